@@ -1,0 +1,9 @@
+//! skinwire: real-time skinned-mesh deformation, served over HTTP and WebSocket.
+//!
+//! - [`skin`] is the skinning core (Kavan & Žára 2003 and beyond): pure code,
+//!   no I/O. Everything else calls it.
+//!
+//! See `ARCHITECTURE.md` for the map of the crate.
+
+pub mod procedural;
+pub mod skin;

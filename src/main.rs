@@ -1,0 +1,3 @@
+//! The `skinwire` command line.
+
+fn main() {}

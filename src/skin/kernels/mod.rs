@@ -1,0 +1,141 @@
+//! Fast kernels, chosen at run time for the CPU at hand.
+//!
+//! One portable binary: the AVX2+FMA kernels are compiled with
+//! `#[target_feature]` and selected by `is_x86_feature_detected!` on first
+//! use, so the Docker image runs on any x86-64 (and the portable kernels run
+//! everywhere else). `SKINWIRE_KERNELS=portable` forces the portable set, for
+//! comparison and for tests.
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx2;
+pub(crate) mod portable;
+
+use std::sync::OnceLock;
+
+use glam::Vec3A;
+
+/// Which kernel set runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    /// glam (SSE2 on x86-64) and scalar code.
+    Portable,
+    /// Hand-written AVX2 + FMA.
+    Avx2,
+}
+
+impl Backend {
+    /// The name printed by the bench.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Portable => "portable",
+            Backend::Avx2 => "avx2+fma",
+        }
+    }
+
+    /// The best set this CPU runs, unless `SKINWIRE_KERNELS=portable`.
+    pub fn detect() -> Backend {
+        static CHOSEN: OnceLock<Backend> = OnceLock::new();
+        *CHOSEN.get_or_init(|| {
+            if std::env::var("SKINWIRE_KERNELS").is_ok_and(|v| v == "portable") {
+                return Backend::Portable;
+            }
+            Self::best_supported()
+        })
+    }
+
+    /// The best set the CPU supports, ignoring the environment.
+    pub fn best_supported() -> Backend {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return Backend::Avx2;
+        }
+        Backend::Portable
+    }
+
+    /// Whether this CPU can run the set.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Backend::Portable => true,
+            Backend::Avx2 => Self::best_supported() == Backend::Avx2,
+        }
+    }
+}
+
+/// The per-vertex inputs the kernels read: bind positions and normals, and
+/// the fixed-width influence rows.
+#[derive(Clone, Copy)]
+pub(crate) struct Rows<'a> {
+    pub positions: &'a [[f32; 3]],
+    pub normals: Option<&'a [[f32; 3]]>,
+    pub stride: usize,
+    pub joints: &'a [u16],
+    pub weights: &'a [f32],
+    pub dominant: &'a [u16],
+}
+
+/// Where kernels write: raw pointers into the frame's position and normal
+/// arrays, shared by the parallel tasks.
+///
+/// Raw pointers because tasks write disjoint but non-contiguous sets of
+/// vertices (bones-blending blocks scatter to their vertex indices), which
+/// `split_at_mut` cannot express. The invariant every caller upholds: each
+/// vertex index is written by exactly one task, and every index is below
+/// `len`.
+pub(crate) struct Out {
+    pos: *mut [f32; 3],
+    nrm: *mut [f32; 3],
+    len: usize,
+}
+
+// SAFETY: `Out` is only shared between tasks that write disjoint indices (see
+// the type's invariant), so no two threads touch the same element.
+unsafe impl Send for Out {}
+// SAFETY: as above.
+unsafe impl Sync for Out {}
+
+impl Out {
+    /// Wraps the frame's arrays. `normals` is empty when not wanted.
+    pub(crate) fn new(positions: &mut [[f32; 3]], normals: &mut [[f32; 3]]) -> Self {
+        debug_assert!(normals.is_empty() || normals.len() == positions.len());
+        Self {
+            pos: positions.as_mut_ptr(),
+            nrm: if normals.is_empty() {
+                std::ptr::null_mut()
+            } else {
+                normals.as_mut_ptr()
+            },
+            len: positions.len(),
+        }
+    }
+
+    /// Whether normals are written.
+    #[inline]
+    pub(crate) fn has_normals(&self) -> bool {
+        !self.nrm.is_null()
+    }
+
+    pub(crate) fn pos_ptr(&self) -> *mut [f32; 3] {
+        self.pos
+    }
+
+    pub(crate) fn nrm_ptr(&self) -> *mut [f32; 3] {
+        self.nrm
+    }
+
+    /// Writes vertex `v`.
+    ///
+    /// # Safety
+    /// No other task may write `v` concurrently.
+    #[inline]
+    pub(crate) unsafe fn write(&self, v: usize, pos: Vec3A, nrm: Option<Vec3A>) {
+        assert!(v < self.len, "vertex {v} out of range");
+        // SAFETY: `v < len` was checked; exclusivity is the caller's contract.
+        unsafe {
+            *self.pos.add(v) = pos.to_array();
+            if let (Some(n), false) = (nrm, self.nrm.is_null()) {
+                *self.nrm.add(v) = n.to_array();
+            }
+        }
+    }
+}

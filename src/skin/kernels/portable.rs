@@ -1,0 +1,200 @@
+//! Portable fast kernels: the same data flow as the SIMD kernels (cached
+//! per-joint constants, fixed-width rows, SoA blocks), written with glam's
+//! SSE2-backed vectors. They run where AVX2 is missing, and serve as the
+//! second implementation the SIMD kernels are tested against.
+
+use glam::{Mat3A, Mat4, Vec3A, Vec4};
+
+use super::{Out, Rows};
+use crate::skin::bones_blending::{Block, LANES, NormalBlock};
+use crate::skin::cache::{BlendJoint, JointCache, normal_matrix, rotate_half};
+use crate::skin::dual_quat::DualQuat;
+
+#[inline]
+fn load(p: &[f32; 3]) -> Vec3A {
+    Vec3A::from_array(*p)
+}
+
+#[inline]
+fn normalize(v: Vec3A) -> Vec3A {
+    v.normalize_or_zero()
+}
+
+/// The blended matrix `Σ wᵢ S(jᵢ)` as four columns.
+#[inline]
+fn blend_matrix(skin: &[Mat4], joints: &[u16], weights: &[f32]) -> [Vec4; 4] {
+    let mut c = [Vec4::ZERO; 4];
+    for (&j, &w) in joints.iter().zip(weights) {
+        let m = &skin[j as usize];
+        c[0] += m.x_axis * w;
+        c[1] += m.y_axis * w;
+        c[2] += m.z_axis * w;
+        c[3] += m.w_axis * w;
+    }
+    c
+}
+
+/// Applies blended columns to a point.
+#[inline]
+fn apply(c: &[Vec4; 4], p: Vec3A) -> Vec3A {
+    Vec3A::from_vec4(c[0] * p.x + c[1] * p.y + c[2] * p.z + c[3])
+}
+
+/// LBS of one vertex with any number of influences.
+#[inline]
+pub(crate) fn lbs_vertex(
+    skin: &[Mat4],
+    joints: &[u16],
+    weights: &[f32],
+    p: &[f32; 3],
+    n: Option<&[f32; 3]>,
+) -> (Vec3A, Vec3A) {
+    let c = blend_matrix(skin, joints, weights);
+    let pos = apply(&c, load(p));
+    let nrm = match n {
+        Some(n) => {
+            let m = Mat3A::from_cols(
+                Vec3A::from_vec4(c[0]),
+                Vec3A::from_vec4(c[1]),
+                Vec3A::from_vec4(c[2]),
+            );
+            normalize(normal_matrix(m) * load(n))
+        }
+        None => Vec3A::ZERO,
+    };
+    (pos, nrm)
+}
+
+/// LBS over vertices `start..end`.
+pub(crate) fn lbs(skin: &[Mat4], rows: &Rows, start: usize, end: usize, out: &Out) {
+    let s = rows.stride;
+    for v in start..end {
+        let (pos, nrm) = lbs_vertex(
+            skin,
+            &rows.joints[v * s..(v + 1) * s],
+            &rows.weights[v * s..(v + 1) * s],
+            &rows.positions[v],
+            rows.normals.map(|n| &n[v]),
+        );
+        // SAFETY: `v` is in this task's range; tasks are disjoint.
+        unsafe { out.write(v, pos, rows.normals.is_some().then_some(nrm)) };
+    }
+}
+
+/// Rigid skinning over `start..end`: each vertex follows its dominant joint.
+pub(crate) fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+    for v in start..end {
+        let j = rows.dominant[v] as usize;
+        let pos = Vec3A::from(cache.skin[j].transform_point3a(load(&rows.positions[v])));
+        let nrm = rows
+            .normals
+            .map(|n| normalize(cache.normal[j] * load(&n[v])));
+        // SAFETY: as in `lbs`.
+        unsafe { out.write(v, pos, nrm) };
+    }
+}
+
+/// DQS of one vertex with any number of influences.
+#[inline]
+pub(crate) fn dqs_vertex(
+    cache: &JointCache,
+    joints: &[u16],
+    weights: &[f32],
+    p: &[f32; 3],
+    n: Option<&[f32; 3]>,
+) -> (Vec3A, Vec3A) {
+    let first = &cache.dq[joints[0] as usize];
+    let mut acc = DualQuat {
+        real: first.real * weights[0],
+        dual: first.dual * weights[0],
+    };
+    for (&j, &w) in joints.iter().zip(weights).skip(1) {
+        let dq = &cache.dq[j as usize];
+        let w = if first.real.dot(dq.real) < 0.0 { -w } else { w };
+        acc = acc.add_scaled(dq, w);
+    }
+    let len = acc.real.length();
+    let (r, d) = (acc.real / len, acc.dual / len);
+    let mut pos = load(p);
+    let mut nrm = n.map(load);
+    if cache.any_stretch {
+        let mut stretch = Mat3A::ZERO;
+        for (&j, &w) in joints.iter().zip(weights) {
+            stretch += Mat3A::from(cache.stretch[j as usize]) * w;
+        }
+        pos = stretch * pos;
+        nrm = nrm.map(|n| normal_matrix(stretch) * n);
+    }
+    // p' = p + 2 r×(r×p + w p) + 2 (w d − d_w r + r × d), r and d the vector parts.
+    let rv = Vec3A::from_vec4(r);
+    let dv = Vec3A::from_vec4(d);
+    let rotate = |x: Vec3A| x + 2.0 * rv.cross(rv.cross(x) + r.w * x);
+    let t = 2.0 * (r.w * dv - d.w * rv + rv.cross(dv));
+    let pos = rotate(pos) + t;
+    let nrm = nrm.map_or(Vec3A::ZERO, |n| normalize(rotate(n)));
+    (pos, nrm)
+}
+
+/// DQS over `start..end`.
+pub(crate) fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+    let s = rows.stride;
+    for v in start..end {
+        let (pos, nrm) = dqs_vertex(
+            cache,
+            &rows.joints[v * s..(v + 1) * s],
+            &rows.weights[v * s..(v + 1) * s],
+            &rows.positions[v],
+            rows.normals.map(|n| &n[v]),
+        );
+        // SAFETY: as in `lbs`.
+        unsafe { out.write(v, pos, rows.normals.is_some().then_some(nrm)) };
+    }
+}
+
+/// Bones blending of one lane, rigid `S(p)^-1 S(j)` or not.
+#[inline]
+pub(crate) fn blend_lane(bj: &BlendJoint, x: Vec3A, t: f32, n: Option<Vec3A>) -> (Vec3A, Vec3A) {
+    let half = 0.5 * t * bj.screw.angle;
+    let (s, c) = half.sin_cos();
+    let axis = Vec3A::from(bj.screw.axis);
+    let sp3 = Mat3A::from_mat4(bj.parent_skin);
+    match bj.stretch {
+        None => {
+            let v = rotate_half(axis, s, c, x - Vec3A::from(bj.screw.point));
+            let pos = Vec3A::from(bj.base) + t * Vec3A::from(bj.shift_out) + sp3 * v;
+            let nrm = n.map_or(Vec3A::ZERO, |n| {
+                normalize(bj.parent_normal * rotate_half(axis, s, c, n))
+            });
+            (pos, nrm)
+        }
+        Some(p) => {
+            let pt = Mat3A::IDENTITY + (Mat3A::from(p) - Mat3A::IDENTITY) * t;
+            let pivot = Vec3A::from(bj.pivot);
+            let xk = pivot + pt * (x - pivot);
+            let v = rotate_half(axis, s, c, xk - Vec3A::from(bj.screw.point));
+            let pos = Vec3A::from(bj.base) + t * Vec3A::from(bj.shift_out) + sp3 * v;
+            let nrm = n.map_or(Vec3A::ZERO, |n| {
+                let rot = Mat3A::from_quat(glam::Quat::from_axis_angle(bj.screw.axis, 2.0 * half));
+                normalize(normal_matrix(sp3 * rot * pt) * n)
+            });
+            (pos, nrm)
+        }
+    }
+}
+
+/// Bones blending over a run of blocks of one joint.
+pub(crate) fn blend(bj: &BlendJoint, blocks: &[Block], normals: Option<&[NormalBlock]>, out: &Out) {
+    for (b, block) in blocks.iter().enumerate() {
+        for lane in 0..LANES {
+            let v = block.index[lane];
+            if v == u32::MAX {
+                continue;
+            }
+            let x = Vec3A::new(block.x[lane], block.y[lane], block.z[lane]);
+            let n = normals.map(|nb| Vec3A::new(nb[b].x[lane], nb[b].y[lane], nb[b].z[lane]));
+            let (pos, nrm) = blend_lane(bj, x, block.t[lane], n);
+            // SAFETY: each vertex index appears in exactly one lane of one block.
+            unsafe { out.write(v as usize, pos, n.map(|_| nrm)) };
+        }
+    }
+}

@@ -1,0 +1,108 @@
+//! The deformable mesh: a skeleton, bind-space vertices and their influences.
+
+use glam::Vec3;
+
+use super::bindings::Influences;
+use super::error::SkinError;
+use super::skeleton::Skeleton;
+
+/// A validated skinned mesh. Positions and normals are in bind space (the
+/// space the inverse bind matrices map from), as `[f32; 3]` so they can be
+/// copied to the wire unchanged.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkinnedMesh {
+    skeleton: Skeleton,
+    positions: Vec<[f32; 3]>,
+    normals: Option<Vec<[f32; 3]>>,
+    influences: Influences,
+}
+
+impl SkinnedMesh {
+    /// Checks that every array has one entry per vertex and every value is finite.
+    /// Normals are normalised; a zero normal stays zero.
+    pub fn new(
+        skeleton: Skeleton,
+        positions: Vec<[f32; 3]>,
+        normals: Option<Vec<[f32; 3]>>,
+        influences: Influences,
+    ) -> Result<Self, SkinError> {
+        let n = positions.len();
+        if influences.vertex_count() != n {
+            return Err(SkinError::LengthMismatch {
+                what: "influences",
+                got: influences.vertex_count(),
+                expected: n,
+            });
+        }
+        if let Some(v) = positions
+            .iter()
+            .position(|p| !Vec3::from_array(*p).is_finite())
+        {
+            return Err(SkinError::NonFiniteVertex {
+                vertex: v,
+                what: "position",
+            });
+        }
+        let normals = match normals {
+            None => None,
+            Some(mut ns) => {
+                if ns.len() != n {
+                    return Err(SkinError::LengthMismatch {
+                        what: "normals",
+                        got: ns.len(),
+                        expected: n,
+                    });
+                }
+                for (v, nrm) in ns.iter_mut().enumerate() {
+                    let x = Vec3::from_array(*nrm);
+                    if !x.is_finite() {
+                        return Err(SkinError::NonFiniteVertex {
+                            vertex: v,
+                            what: "normal",
+                        });
+                    }
+                    *nrm = x.normalize_or_zero().to_array();
+                }
+                Some(ns)
+            }
+        };
+        Ok(Self {
+            skeleton,
+            positions,
+            normals,
+            influences,
+        })
+    }
+
+    /// The skeleton.
+    pub fn skeleton(&self) -> &Skeleton {
+        &self.skeleton
+    }
+
+    /// Number of vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Bind-space positions.
+    pub fn positions(&self) -> &[[f32; 3]] {
+        &self.positions
+    }
+
+    /// Bind-space unit normals, if the mesh has them.
+    pub fn normals(&self) -> Option<&[[f32; 3]]> {
+        self.normals.as_deref()
+    }
+
+    /// The vertex-blending weights.
+    pub fn influences(&self) -> &Influences {
+        &self.influences
+    }
+
+    /// Bytes held by the vertex and binding arrays, for memory accounting.
+    pub fn heap_bytes(&self) -> usize {
+        self.positions.capacity() * 12
+            + self.normals.as_ref().map_or(0, |n| n.capacity() * 12)
+            + self.influences.heap_bytes()
+    }
+}

@@ -1,0 +1,425 @@
+//! The skinning core: pure code, no I/O, no HTTP, no JSON, no files.
+//!
+//! It works on validated data: a [`Skeleton`], a [`Pose`], per-vertex
+//! [`Influences`] and bind-space vertices ([`SkinnedMesh`]), and writes a
+//! [`Frame`]. Every edge of the product (REST, WebSocket, CLI, bench) calls
+//! [`deform`].
+//!
+//! ## Semantics
+//! - **Forward kinematics.** `F(j) = F(p(j))·L(j)` in one pass in joint
+//!   order; skinning matrices `S(j) = F(j)·IBM(j)` ([`JointCache::pose`]).
+//! - **Rigid** (paper §2): `v' = S(d) v`, `d` the vertex's dominant joint.
+//! - **Vertex blending / LBS** (paper §2): `v' = Σ wᵢ S(jᵢ) v`, any number of
+//!   influences, with a fixed-width fast path for up to four.
+//! - **Bones blending** (paper §3): a vertex bound to `j` with parameter `t`
+//!   gets `S(p) · pow(S(p)^-1 S(j), t) · v`, `p = p(j)` (`S(p) = I` at a root).
+//!   `pow(M, t)` rotates by `t·φ` about the axis of `M` through `j`'s bind
+//!   position; a translation of `M` that rotation does not explain is
+//!   interpolated as a screw (screw-linear interpolation). For consistent
+//!   rigs this equals the paper's `F(p(j)) R(j) T(j)^t A(j)^-1`. A
+//!   non-rigid `M` is split by polar decomposition and its stretch is
+//!   interpolated linearly about the pivot ([`cache::BlendJoint`]).
+//!   Unbound vertices keep LBS (a hybrid, as in the paper's application).
+//! - **Dual quaternion skinning** (Kavan et al. 2007): see [`dual_quat`].
+//! - **Normals.** LBS and rigid use the normal matrix (inverse transpose, up
+//!   to a positive factor) of the (blended) matrix; bones blending and DQS
+//!   rotate by the vertex's own rotation. All are renormalised.
+//!
+//! ## Speed
+//! [`deform`] allocates nothing once the [`JointCache`] and [`Frame`] exist
+//! and the cache has seen one frame of the method. Meshes of
+//! [`PARALLEL_THRESHOLD`] vertices or more are split across rayon's threads;
+//! every vertex is computed by the same instructions whatever the split, so
+//! single- and multi-threaded results are bit-identical.
+//! A plain scalar implementation of every method lives in [`reference`];
+//! tests compare the fast kernels against it.
+
+pub mod bindings;
+pub mod bones_blending;
+pub mod cache;
+pub mod clip;
+pub mod dual_quat;
+pub mod error;
+pub mod kernels;
+pub mod mesh;
+pub mod pose;
+pub mod reference;
+pub mod rotation;
+pub mod skeleton;
+
+use rayon::prelude::*;
+
+pub use bindings::Influences;
+pub use bones_blending::{
+    BindingMode, BonesBlendingBinding, BonesBlendingConfig, JointConfig, TCurve,
+};
+pub use cache::JointCache;
+pub use error::{QuatError, SkinError};
+pub use kernels::Backend;
+pub use mesh::SkinnedMesh;
+pub use pose::{Pose, UnitQuat};
+pub use skeleton::{JointIndex, Skeleton, Transform};
+
+use bones_blending::{LANES, VERTICES_PER_TASK};
+use kernels::{Out, Rows, portable};
+
+/// Meshes with at least this many vertices are deformed on all threads.
+/// Below it, one task of ~30 µs beats the cost of waking other threads, and
+/// the service gains more from running requests side by side.
+pub const PARALLEL_THRESHOLD: usize = 32 * 1024;
+
+/// A skinning method.
+#[derive(Debug, Clone, Copy)]
+pub enum Method<'a> {
+    /// Every vertex follows its dominant joint (paper §2).
+    Rigid,
+    /// Vertex blending (linear blend skinning, paper §2).
+    Lbs,
+    /// Bones blending (paper §3) with this binding; unbound vertices use LBS.
+    BonesBlending(&'a BonesBlendingBinding),
+    /// Dual quaternion skinning.
+    Dqs,
+}
+
+/// The method names of the API, without a binding attached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum MethodKind {
+    /// See [`Method::Rigid`].
+    Rigid,
+    /// See [`Method::Lbs`].
+    #[default]
+    Lbs,
+    /// See [`Method::BonesBlending`].
+    BonesBlending,
+    /// See [`Method::Dqs`].
+    Dqs,
+}
+
+impl MethodKind {
+    /// Every method, in documentation order.
+    pub const ALL: [MethodKind; 4] = [
+        MethodKind::Rigid,
+        MethodKind::Lbs,
+        MethodKind::BonesBlending,
+        MethodKind::Dqs,
+    ];
+
+    /// The wire name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MethodKind::Rigid => "rigid",
+            MethodKind::Lbs => "lbs",
+            MethodKind::BonesBlending => "bones_blending",
+            MethodKind::Dqs => "dqs",
+        }
+    }
+
+    /// Parses a wire name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.as_str() == s)
+    }
+}
+
+impl Method<'_> {
+    /// The method's name without its binding.
+    pub fn kind(&self) -> MethodKind {
+        match self {
+            Method::Rigid => MethodKind::Rigid,
+            Method::Lbs => MethodKind::Lbs,
+            Method::BonesBlending(_) => MethodKind::BonesBlending,
+            Method::Dqs => MethodKind::Dqs,
+        }
+    }
+}
+
+/// Deformed vertices: positions, and normals when asked for, in the mesh's
+/// vertex order. Allocated once per rig and reused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    positions: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    with_normals: bool,
+}
+
+impl Frame {
+    /// A frame for `vertex_count` vertices, with room for normals if `normals`.
+    pub fn new(vertex_count: usize, normals: bool) -> Self {
+        Self {
+            positions: vec![[0.0; 3]; vertex_count],
+            normals: if normals {
+                vec![[0.0; 3]; vertex_count]
+            } else {
+                Vec::new()
+            },
+            with_normals: normals,
+        }
+    }
+
+    /// Deformed positions.
+    pub fn positions(&self) -> &[[f32; 3]] {
+        &self.positions
+    }
+
+    /// Deformed unit normals, if the frame carries them.
+    pub fn normals(&self) -> Option<&[[f32; 3]]> {
+        self.with_normals.then_some(&self.normals[..])
+    }
+
+    /// Whether normals are computed into this frame.
+    pub fn wants_normals(&self) -> bool {
+        self.with_normals
+    }
+
+    /// Number of vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Resizes for another vertex count or normal choice, reusing memory.
+    pub fn reshape(&mut self, vertex_count: usize, normals: bool) {
+        self.positions.resize(vertex_count, [0.0; 3]);
+        self.normals
+            .resize(if normals { vertex_count } else { 0 }, [0.0; 3]);
+        self.with_normals = normals;
+    }
+
+    /// Bytes held, for memory accounting.
+    pub fn heap_bytes(&self) -> usize {
+        (self.positions.capacity() + self.normals.capacity()) * 12
+    }
+}
+
+/// Whether to split the work across threads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Threads {
+    /// All of rayon's threads at or above [`PARALLEL_THRESHOLD`] vertices.
+    #[default]
+    Auto,
+    /// The calling thread only.
+    Single,
+}
+
+/// How [`deform_with`] runs: threads and kernel set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeformOptions {
+    /// Threading.
+    pub threads: Threads,
+    /// Kernel set; must be supported by the CPU.
+    pub backend: Backend,
+}
+
+impl Default for DeformOptions {
+    fn default() -> Self {
+        Self {
+            threads: Threads::Auto,
+            backend: Backend::detect(),
+        }
+    }
+}
+
+/// Deforms `mesh` into `frame` by `method` at `pose`, with the default options.
+pub fn deform(
+    mesh: &SkinnedMesh,
+    pose: &Pose,
+    method: Method<'_>,
+    cache: &mut JointCache,
+    frame: &mut Frame,
+) -> Result<(), SkinError> {
+    deform_with(mesh, pose, method, cache, frame, DeformOptions::default())
+}
+
+/// [`deform`] with explicit threading and kernel choice.
+pub fn deform_with(
+    mesh: &SkinnedMesh,
+    pose: &Pose,
+    method: Method<'_>,
+    cache: &mut JointCache,
+    frame: &mut Frame,
+    options: DeformOptions,
+) -> Result<(), SkinError> {
+    let n = mesh.vertex_count();
+    if frame.vertex_count() != n {
+        return Err(SkinError::Mismatch {
+            what: "frame",
+            got: frame.vertex_count(),
+            expected: n,
+            unit: "vertices",
+        });
+    }
+    let want_normals = frame.wants_normals();
+    let normals = match (want_normals, mesh.normals()) {
+        (true, None) => return Err(SkinError::NoNormals),
+        (true, Some(ns)) => Some(ns),
+        (false, _) => None,
+    };
+    let skel = mesh.skeleton();
+    cache.pose(skel, pose)?;
+    let infl = mesh.influences();
+    let (joints, weights) = infl.rows();
+    let rows = Rows {
+        positions: mesh.positions(),
+        normals,
+        stride: infl.stride(),
+        joints,
+        weights,
+        dominant: infl.dominant_slice(),
+    };
+    let backend = if options.backend.is_supported() {
+        options.backend
+    } else {
+        Backend::Portable
+    };
+    let parallel = options.threads == Threads::Auto
+        && n >= PARALLEL_THRESHOLD
+        && rayon::current_num_threads() > 1;
+    let out = Out::new(&mut frame.positions, &mut frame.normals);
+    let cache = &*{
+        match method {
+            Method::Rigid if want_normals => cache.prepare_normals(),
+            Method::Dqs => cache.prepare_dqs(skel)?,
+            Method::BonesBlending(b) => {
+                if b.vertex_count() != n || b.joint_count() != skel.len() {
+                    return Err(SkinError::Mismatch {
+                        what: "bones-blending binding",
+                        got: b.vertex_count(),
+                        expected: n,
+                        unit: "vertices",
+                    });
+                }
+                cache.prepare_blend(skel, b)?;
+            }
+            _ => {}
+        }
+        cache
+    };
+    let kind = method.kind();
+    let range = |start: usize, end: usize| run_range(backend, kind, cache, &rows, start, end, &out);
+    match method {
+        Method::BonesBlending(binding) => {
+            let runs = binding.lbs_runs();
+            let tasks = binding.tasks();
+            let block_task = |&(g, s, e): &(u32, u32, u32)| {
+                let bj = &cache.blend[g as usize];
+                let blocks = &binding.blocks()[s as usize..e as usize];
+                let nblocks = normals.map(|_| &binding.normal_blocks()[s as usize..e as usize]);
+                run_blocks(backend, bj, blocks, nblocks, &out);
+            };
+            if parallel {
+                runs.par_iter()
+                    .for_each(|&(s, e)| range(s as usize, e as usize));
+                tasks.par_iter().for_each(block_task);
+            } else {
+                runs.iter()
+                    .for_each(|&(s, e)| range(s as usize, e as usize));
+                tasks.iter().for_each(block_task);
+            }
+            fix_wide(
+                kind,
+                cache,
+                infl,
+                &rows,
+                binding.lbs_wide().iter().map(|&i| i as usize),
+                &out,
+            );
+        }
+        _ => {
+            if parallel {
+                (0..n.div_ceil(VERTICES_PER_TASK))
+                    .into_par_iter()
+                    .for_each(|t| {
+                        range(t * VERTICES_PER_TASK, ((t + 1) * VERTICES_PER_TASK).min(n))
+                    });
+            } else {
+                range(0, n);
+            }
+            if kind != MethodKind::Rigid {
+                fix_wide(
+                    kind,
+                    cache,
+                    infl,
+                    &rows,
+                    0..infl.wide_vertices().len(),
+                    &out,
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+fn run_range(
+    backend: Backend,
+    kind: MethodKind,
+    cache: &JointCache,
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    match backend {
+        #[cfg(target_arch = "x86_64")]
+        Backend::Avx2 => {
+            // SAFETY: `backend` is only Avx2 when the CPU supports AVX2 and FMA
+            // (checked in `deform_with`); the range is within the mesh and
+            // owned by this task.
+            unsafe {
+                match kind {
+                    MethodKind::Rigid => kernels::avx2::rigid(cache, rows, start, end, out),
+                    MethodKind::Lbs | MethodKind::BonesBlending => {
+                        kernels::avx2::lbs(&cache.skin, rows, start, end, out)
+                    }
+                    MethodKind::Dqs => kernels::avx2::dqs(cache, rows, start, end, out),
+                }
+            }
+        }
+        _ => match kind {
+            MethodKind::Rigid => portable::rigid(cache, rows, start, end, out),
+            MethodKind::Lbs | MethodKind::BonesBlending => {
+                portable::lbs(&cache.skin, rows, start, end, out)
+            }
+            MethodKind::Dqs => portable::dqs(cache, rows, start, end, out),
+        },
+    }
+}
+
+fn run_blocks(
+    backend: Backend,
+    bj: &cache::BlendJoint,
+    blocks: &[bones_blending::Block],
+    normals: Option<&[bones_blending::NormalBlock]>,
+    out: &Out,
+) {
+    match backend {
+        #[cfg(target_arch = "x86_64")]
+        Backend::Avx2 if bj.stretch.is_none() => {
+            // SAFETY: AVX2+FMA support was checked; block indices are unique.
+            unsafe { kernels::avx2::blend(bj, blocks, normals, out) }
+        }
+        _ => portable::blend(bj, blocks, normals, out),
+    }
+}
+
+/// Recomputes the vertices with more influences than the fixed row holds.
+fn fix_wide(
+    kind: MethodKind,
+    cache: &JointCache,
+    infl: &Influences,
+    rows: &Rows,
+    which: impl Iterator<Item = usize>,
+    out: &Out,
+) {
+    for i in which {
+        let v = infl.wide_vertices()[i] as usize;
+        let (j, w) = infl.wide(i);
+        let p = &rows.positions[v];
+        let n = rows.normals.map(|ns| &ns[v]);
+        let (pos, nrm) = match kind {
+            MethodKind::Dqs => portable::dqs_vertex(cache, j, w, p, n),
+            _ => portable::lbs_vertex(&cache.skin, j, w, p, n),
+        };
+        // SAFETY: runs after the parallel passes, on the calling thread only.
+        unsafe { out.write(v, pos, n.map(|_| nrm)) };
+    }
+}
+
+const _: () = assert!(VERTICES_PER_TASK % LANES == 0);

@@ -1,0 +1,214 @@
+//! Poses: per-joint overrides of the rest transform.
+//!
+//! For each joint a pose may give, each optionally:
+//! - `rotation`, a local rotation that replaces the rest rotation (glTF
+//!   animation semantics);
+//! - `delta_rotation`, the paper's `T(j)`, composed after the rest local
+//!   transform: the local rotation becomes `rot(j)·T(j)`. With a uniform rest
+//!   scale this is exactly the paper's `R(j)·T(j)`; with a non-uniform one the
+//!   delta acts in the joint's unscaled frame, so the local transform stays a
+//!   translation-rotation-scale;
+//! - `translation` and `scale`, which replace the rest values.
+//!
+//! Joints that are not named keep their rest transform. Quaternions are
+//! `[x, y, z, w]`; a non-unit one is normalised, and a non-finite one or one
+//! with norm below [`MIN_QUAT_NORM`] is refused with an error naming the joint.
+
+use glam::{Quat, Vec3};
+
+use super::error::{QuatError, SkinError};
+use super::skeleton::{JointIndex, Skeleton, Transform};
+
+/// Quaternions shorter than this carry no usable direction (their
+/// normalisation would amplify rounding noise by more than 10^6).
+pub const MIN_QUAT_NORM: f32 = 1e-6;
+
+/// A unit quaternion, normalised from user input. Cannot hold NaN.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UnitQuat(Quat);
+
+impl UnitQuat {
+    /// Normalises `[x, y, z, w]`; refuses non-finite and near-zero input.
+    pub fn new(xyzw: [f32; 4]) -> Result<Self, QuatError> {
+        let q = Quat::from_array(xyzw);
+        if !q.is_finite() {
+            return Err(QuatError::NonFinite);
+        }
+        // Compute the norm in f64 so that huge but finite components do not
+        // overflow to infinity and tiny ones do not underflow to zero.
+        let norm = xyzw
+            .iter()
+            .map(|&c| (c as f64) * (c as f64))
+            .sum::<f64>()
+            .sqrt();
+        if norm < MIN_QUAT_NORM as f64 {
+            return Err(QuatError::TooSmall { norm: norm as f32 });
+        }
+        let inv = 1.0 / norm;
+        Ok(Self(Quat::from_xyzw(
+            (xyzw[0] as f64 * inv) as f32,
+            (xyzw[1] as f64 * inv) as f32,
+            (xyzw[2] as f64 * inv) as f32,
+            (xyzw[3] as f64 * inv) as f32,
+        )))
+    }
+
+    /// Wraps a quaternion that is already unit length (from the core's own math).
+    pub(crate) fn from_unit(q: Quat) -> Self {
+        Self(q)
+    }
+
+    /// The quaternion.
+    #[inline]
+    pub fn get(self) -> Quat {
+        self.0
+    }
+}
+
+/// The overrides for one joint.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointPose {
+    /// Replaces the rest rotation.
+    pub rotation: Option<UnitQuat>,
+    /// The paper's `T(j)`, applied after the (possibly replaced) rotation.
+    pub delta_rotation: Option<UnitQuat>,
+    /// Replaces the rest translation.
+    pub translation: Option<Vec3>,
+    /// Replaces the rest scale.
+    pub scale: Option<Vec3>,
+}
+
+impl JointPose {
+    /// The local transform this override gives on top of `rest`.
+    #[inline]
+    pub fn apply(&self, rest: &Transform) -> Transform {
+        let base = self.rotation.map_or(rest.rotation, UnitQuat::get);
+        let rotation = match self.delta_rotation {
+            Some(d) => (base * d.get()).normalize(),
+            None => base,
+        };
+        Transform {
+            translation: self.translation.unwrap_or(rest.translation),
+            rotation,
+            scale: self.scale.unwrap_or(rest.scale),
+        }
+    }
+}
+
+/// A dense pose: one (possibly empty) override per joint of one skeleton.
+///
+/// It is allocated once per skeleton and refilled in place, so streams and
+/// clip playback reuse it frame after frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pose {
+    joints: Vec<JointPose>,
+}
+
+impl Pose {
+    /// The rest pose of a skeleton with `joint_count` joints.
+    pub fn rest(joint_count: usize) -> Self {
+        Self {
+            joints: vec![JointPose::default(); joint_count],
+        }
+    }
+
+    /// The rest pose sized for `skeleton`.
+    pub fn for_skeleton(skeleton: &Skeleton) -> Self {
+        Self::rest(skeleton.len())
+    }
+
+    /// Number of joints this pose is sized for.
+    pub fn len(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Whether it is sized for an empty skeleton.
+    pub fn is_empty(&self) -> bool {
+        self.joints.is_empty()
+    }
+
+    /// Clears every override, back to the rest pose, without freeing.
+    pub fn reset(&mut self) {
+        self.joints.fill(JointPose::default());
+    }
+
+    /// The override for joint `j`.
+    #[inline]
+    pub fn joint(&self, j: JointIndex) -> &JointPose {
+        &self.joints[j.get()]
+    }
+
+    /// Mutable override for joint `j`.
+    #[inline]
+    pub fn joint_mut(&mut self, j: JointIndex) -> &mut JointPose {
+        &mut self.joints[j.get()]
+    }
+
+    /// All overrides, indexed by joint.
+    pub fn as_slice(&self) -> &[JointPose] {
+        &self.joints
+    }
+
+    /// Copies another pose of the same size into this one, without allocating.
+    pub fn copy_from(&mut self, other: &Pose) {
+        self.joints.copy_from_slice(&other.joints);
+    }
+
+    /// Sets one joint's override from raw components, validating each and
+    /// naming the joint on error. `joint` is a name or a decimal index.
+    pub fn set_raw(
+        &mut self,
+        skeleton: &Skeleton,
+        joint: &str,
+        raw: &RawJointPose,
+    ) -> Result<(), SkinError> {
+        let j = skeleton.resolve(joint)?;
+        if self.joints.len() != skeleton.len() {
+            return Err(SkinError::Mismatch {
+                what: "pose",
+                got: self.joints.len(),
+                expected: skeleton.len(),
+                unit: "joints",
+            });
+        }
+        let label = || skeleton.label(j);
+        let quat = |q: [f32; 4]| {
+            UnitQuat::new(q).map_err(|source| SkinError::BadQuaternion {
+                joint: label(),
+                source,
+            })
+        };
+        let vec = |v: [f32; 3], what| {
+            let v = Vec3::from_array(v);
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(SkinError::NonFinitePose {
+                    joint: label(),
+                    what,
+                })
+            }
+        };
+        let entry = JointPose {
+            rotation: raw.rotation.map(quat).transpose()?,
+            delta_rotation: raw.delta_rotation.map(quat).transpose()?,
+            translation: raw.translation.map(|v| vec(v, "translation")).transpose()?,
+            scale: raw.scale.map(|v| vec(v, "scale")).transpose()?,
+        };
+        self.joints[j.get()] = entry;
+        Ok(())
+    }
+}
+
+/// Unvalidated per-joint input, as it arrives from JSON or a caller.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RawJointPose {
+    /// `[x, y, z, w]`, replaces the rest rotation.
+    pub rotation: Option<[f32; 4]>,
+    /// `[x, y, z, w]`, the paper's `T(j)`.
+    pub delta_rotation: Option<[f32; 4]>,
+    /// Replaces the rest translation.
+    pub translation: Option<[f32; 3]>,
+    /// Replaces the rest scale.
+    pub scale: Option<[f32; 3]>,
+}
