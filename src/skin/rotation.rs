@@ -11,22 +11,24 @@ use glam::{Mat3, Mat4, Quat, Vec3};
 /// moves a point 1 km from the axis by 1 mm, below f32 resolution there.
 pub const MIN_ANGLE: f32 = 1e-6;
 
-/// Axis and angle of a rotation matrix, by Eberly's method: the angle from the
-/// trace, the axis from the skew part, or from the symmetric part near π.
+/// Axis and angle of a rotation matrix, after Eberly: the angle from the trace
+/// and the skew part, the axis from the skew part, or from the symmetric part near π.
 /// The angle is in `[0, π]`; for (near) identity the axis is +X.
 pub fn axis_angle_from_mat3(m: Mat3) -> (Vec3, f32) {
     let trace = m.x_axis.x + m.y_axis.y + m.z_axis.z;
     let cos = ((trace - 1.0) * 0.5).clamp(-1.0, 1.0);
-    let angle = cos.acos();
-    if angle < MIN_ANGLE {
-        return (Vec3::X, 0.0);
-    }
-    // Skew part: (m - m^T)/2 = sin(angle) [axis]x.
+    // Skew part: (m − mᵀ)/2 = sin(angle)·[axis]×.
     let skew = Vec3::new(
         m.y_axis.z - m.z_axis.y,
         m.z_axis.x - m.x_axis.z,
         m.x_axis.y - m.y_axis.x,
     );
+    // atan2 of both parts keeps full precision at every angle; acos of the
+    // trace alone loses half the digits near 0.
+    let angle = (0.5 * skew.length()).atan2(cos);
+    if angle < MIN_ANGLE {
+        return (Vec3::X, 0.0);
+    }
     if angle < std::f32::consts::PI - 1e-3 {
         return (skew.normalize(), angle);
     }

@@ -1,0 +1,113 @@
+//! Zero heap allocations per frame after warm-up, proven with a counting
+//! global allocator. This file is its own test binary so that no other test
+//! allocates while it counts.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use glam::Quat;
+use skinwire::procedural::bench_mesh;
+use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
+use skinwire::skin::{
+    BonesBlendingBinding, BonesBlendingConfig, Frame, JointCache, Method, Pose, deform,
+};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator and only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// 1,000 frames of every method, with and without normals, on a mesh large
+/// enough to run on all threads and one small enough to run on one, with the
+/// pose sampled from a clip each frame: not one allocation after warm-up.
+///
+/// The frames run inside a rayon pool, as they do in the service and the
+/// bench: a parallel loop started from outside any pool goes through rayon's
+/// global injector queue, which allocates a block per 63 jobs it carries.
+/// Inside the pool, work is split through the workers' own deques, which do
+/// not allocate once grown.
+#[test]
+fn deform_allocates_nothing_after_warm_up() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(run_frames);
+}
+
+fn run_frames() {
+    for vertices in [5_000, 100_000] {
+        let mesh = bench_mesh(vertices, 16, 4).unwrap();
+        let binding = BonesBlendingBinding::build(&mesh, &BonesBlendingConfig::default()).unwrap();
+        assert!(binding.bound_vertices() > 0);
+        let skel = mesh.skeleton();
+        let channels = skel
+            .joints()
+            .map(|j| {
+                let q = Quat::from_rotation_z(0.5 + 0.1 * j.get() as f32);
+                let mut v = Quat::IDENTITY.to_array().to_vec();
+                v.extend_from_slice(&q.to_array());
+                Channel::new(
+                    j,
+                    Property::Rotation,
+                    Interpolation::Linear,
+                    vec![0.0, 1.0],
+                    v,
+                )
+                .unwrap()
+            })
+            .collect();
+        let clip = Clip::new("wave", channels);
+        let mut cache = JointCache::new(skel);
+        let mut pose = Pose::for_skeleton(skel);
+        for normals in [false, true] {
+            let mut frame = Frame::new(mesh.vertex_count(), normals);
+            for method in [
+                Method::Rigid,
+                Method::Lbs,
+                Method::Dqs,
+                Method::BonesBlending(&binding),
+            ] {
+                // Warm-up: first frame may size the cache's per-method parts
+                // and let rayon start its threads.
+                for i in 0..3 {
+                    clip.sample_into(i as f32 * 0.1, Wrap::Loop, &mut pose);
+                    deform(&mesh, &pose, method, &mut cache, &mut frame).unwrap();
+                }
+                let before = ALLOCATIONS.load(Ordering::SeqCst);
+                for i in 0..1000 {
+                    clip.sample_into(i as f32 / 60.0, Wrap::Loop, &mut pose);
+                    deform(&mesh, &pose, method, &mut cache, &mut frame).unwrap();
+                }
+                let after = ALLOCATIONS.load(Ordering::SeqCst);
+                println!(
+                    "{} vertices, {}, normals {normals}: {} allocations in 1000 frames",
+                    vertices,
+                    method.kind().as_str(),
+                    after - before
+                );
+                assert_eq!(after - before, 0, "{} allocated", method.kind().as_str());
+            }
+        }
+    }
+}
