@@ -5,5 +5,6 @@
 //!
 //! See `ARCHITECTURE.md` for the map of the crate.
 
+pub mod bench;
 pub mod procedural;
 pub mod skin;

@@ -52,7 +52,14 @@ fn deform_allocates_nothing_after_warm_up() {
         .num_threads(2)
         .build()
         .unwrap();
-    pool.install(run_frames);
+    pool.install(|| {
+        // Start every worker and let it settle before anything is counted:
+        // thread start-up allocates (thread-locals, stacks' bookkeeping).
+        for _ in 0..10 {
+            rayon::broadcast(|_| std::hint::black_box(0));
+        }
+        run_frames()
+    });
 }
 
 fn run_frames() {

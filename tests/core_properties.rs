@@ -76,9 +76,9 @@ proptest! {
         for _ in &verts { b.push(&[(0, 1.0)]).unwrap(); }
         let mesh = SkinnedMesh::new(skel.clone(), positions, None, b.finish()).unwrap();
         let mut pose = Pose::for_skeleton(&skel);
-        for j in 0..n {
+        for (j, d) in deltas.iter().enumerate().take(n) {
             pose.set_raw(&skel, &j.to_string(), &RawJointPose {
-                delta_rotation: Some(deltas[j].to_array()), ..Default::default()
+                delta_rotation: Some(d.to_array()), ..Default::default()
             }).unwrap();
         }
         // The paper's matrices: R(j) rest, T(j) delta, A(j) = R(0)…R(j), F(j) = F(p) R(j) T(j).
@@ -136,8 +136,7 @@ proptest! {
         let normals = verts.iter().map(|v| v.1.normalize_or(Vec3::Z).to_array()).collect();
         let mesh = SkinnedMesh::new(skel.clone(), positions, Some(normals), b.finish()).unwrap();
         let mut pose = Pose::for_skeleton(&skel);
-        for j in 0..n {
-            let (q, t, s, mode) = pose_spec[j];
+        for (j, &(q, t, s, mode)) in pose_spec.iter().enumerate().take(n) {
             let raw = match mode {
                 0 => RawJointPose { rotation: Some(q.to_array()), ..Default::default() },
                 1 => RawJointPose { delta_rotation: Some(q.to_array()), translation: Some(t.to_array()), ..Default::default() },

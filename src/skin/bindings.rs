@@ -36,6 +36,8 @@ pub struct Influences {
     wide_offsets: Vec<u32>,
     wide_joints: Vec<u16>,
     wide_weights: Vec<f32>,
+    /// Every `(first, other)` joint pair that shares a vertex in the fixed rows.
+    pairs: Vec<(u16, u16)>,
     renormalised: usize,
 }
 
@@ -129,6 +131,17 @@ impl InfluencesBuilder {
                 wide_offsets.push(wide_joints.len() as u32);
             }
         }
+        let mut pairs: Vec<(u16, u16)> = Vec::new();
+        {
+            let mut seen = std::collections::HashSet::new();
+            for row in joints.chunks(stride) {
+                for &other in &row[1..] {
+                    if other != row[0] && seen.insert((row[0], other)) {
+                        pairs.push((row[0], other));
+                    }
+                }
+            }
+        }
         Influences {
             vertex_count: n,
             stride,
@@ -139,6 +152,7 @@ impl InfluencesBuilder {
             wide_offsets,
             wide_joints,
             wide_weights,
+            pairs,
             renormalised: self.renormalised,
         }
     }
@@ -203,6 +217,12 @@ impl Influences {
         (&self.joints, &self.weights)
     }
 
+    /// Distinct `(first joint, other joint)` pairs of the fixed rows: the only
+    /// pairs whose dual quaternions DQS ever compares.
+    pub(crate) fn pairs(&self) -> &[(u16, u16)] {
+        &self.pairs
+    }
+
     /// Vertices whose full list is longer than the fixed row.
     pub(crate) fn wide_vertices(&self) -> &[u32] {
         &self.wide_vertices
@@ -242,5 +262,6 @@ impl Influences {
             + self.wide_offsets.capacity() * 4
             + self.wide_joints.capacity() * 2
             + self.wide_weights.capacity() * 4
+            + self.pairs.capacity() * 4
     }
 }

@@ -54,15 +54,24 @@ pub struct BlendJoint {
     pub pivot: Vec3,
 }
 
+/// A skinning matrix on its own 64-byte cache line, so that the kernels'
+/// whole-matrix loads never straddle two lines.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+pub struct LineMat4(pub Mat4);
+
 /// Per-rig, per-frame workspace. Create once per skeleton, reuse every frame.
 #[derive(Debug, Clone)]
 pub struct JointCache {
     pub(crate) world: Vec<Mat4>,
-    pub(crate) skin: Vec<Mat4>,
+    pub(crate) skin: Vec<LineMat4>,
     pub(crate) normal: Vec<Mat3A>,
     pub(crate) dq: Vec<DualQuat>,
     pub(crate) stretch: Vec<Mat3>,
     pub(crate) any_stretch: bool,
+    /// No vertex of the current mesh pairs two antipodal dual quaternions
+    /// this frame, so the DQS sign test would flip nothing and is skipped.
+    pub(crate) dq_sign_free: bool,
     pub(crate) blend: Vec<BlendJoint>,
 }
 
@@ -72,11 +81,12 @@ impl JointCache {
         let n = skeleton.len();
         Self {
             world: vec![Mat4::IDENTITY; n],
-            skin: vec![Mat4::IDENTITY; n],
+            skin: vec![LineMat4(Mat4::IDENTITY); n],
             normal: vec![Mat3A::IDENTITY; n],
             dq: vec![DualQuat::default(); n],
             stretch: vec![Mat3::IDENTITY; n],
             any_stretch: false,
+            dq_sign_free: false,
             blend: Vec::new(),
         }
     }
@@ -91,9 +101,9 @@ impl JointCache {
         &self.world
     }
 
-    /// The skinning matrices `S(j)` of the last frame.
-    pub fn skinning_matrices(&self) -> &[Mat4] {
-        &self.skin
+    /// The skinning matrix `S(j)` of joint `j` in the last frame.
+    pub fn skinning_matrix(&self, j: usize) -> Mat4 {
+        self.skin[j].0
     }
 
     /// Bytes held, for memory accounting.
@@ -133,7 +143,7 @@ impl JointCache {
                 None => local,
             };
             self.world[j] = world;
-            self.skin[j] = world * ibm[j];
+            self.skin[j] = LineMat4(world * ibm[j]);
         }
         Ok(())
     }
@@ -141,16 +151,27 @@ impl JointCache {
     /// Normal matrices of every `S(j)`, for rigid skinning with normals.
     pub(crate) fn prepare_normals(&mut self) {
         for (n, s) in self.normal.iter_mut().zip(&self.skin) {
-            *n = normal_matrix(Mat3A::from_mat4(*s));
+            *n = normal_matrix(Mat3A::from_mat4(s.0));
         }
     }
 
     /// Dual quaternions of the rigid parts of every `S(j)`, and their
     /// stretches (see [`super::dual_quat`] for the policy).
-    pub(crate) fn prepare_dqs(&mut self, skeleton: &Skeleton) -> Result<(), SkinError> {
+    ///
+    /// Each joint's dual quaternion is then put in its parent's hemisphere
+    /// (negating a dual quaternion does not change the motion it stands for,
+    /// nor any blend: the first influence's sign sets the others'). Neighbours
+    /// in the tree are what share vertices, so usually no `pair` of the mesh
+    /// is then antipodal, and `dq_sign_free` lets the kernel skip the
+    /// per-influence sign test, with identical results.
+    pub(crate) fn prepare_dqs(
+        &mut self,
+        skeleton: &Skeleton,
+        pairs: &[(u16, u16)],
+    ) -> Result<(), SkinError> {
         self.any_stretch = false;
         for j in 0..self.skin.len() {
-            let s = self.skin[j];
+            let s = self.skin[j].0;
             let m3 = Mat3::from_mat4(s);
             let Some((r, p)) = polar(m3) else {
                 return Err(SkinError::NotARotation {
@@ -165,7 +186,17 @@ impl JointCache {
                 self.any_stretch = true;
             }
             self.stretch[j] = p;
+            if let Some(parent) = skeleton.parent_slice()[j]
+                && self.dq[j].real.dot(self.dq[parent.get()].real) < 0.0
+            {
+                let dq = &mut self.dq[j];
+                dq.real = -dq.real;
+                dq.dual = -dq.dual;
+            }
         }
+        self.dq_sign_free = pairs
+            .iter()
+            .all(|&(a, b)| self.dq[a as usize].real.dot(self.dq[b as usize].real) >= 0.0);
         Ok(())
     }
 
@@ -177,12 +208,12 @@ impl JointCache {
     ) -> Result<(), SkinError> {
         self.blend.clear();
         for g in binding.groups() {
-            let sj = self.skin[g.joint.get()];
-            let sp = g.parent.map_or(Mat4::IDENTITY, |p| self.skin[p.get()]);
+            let sj = self.skin[g.joint.get()].0;
+            let sp = g.parent.map_or(Mat4::IDENTITY, |p| self.skin[p.get()].0);
             let pivot = skeleton.bind_position(g.joint);
             let label = || skeleton.label(g.joint);
             let sp3 = Mat3::from_mat4(sp);
-            if !(sp3.determinant().abs() > 1e-12) {
+            if sp3.determinant().abs() <= 1e-12 || !sp3.determinant().is_finite() {
                 return Err(SkinError::NotARotation {
                     joint: label(),
                     method: "bones blending (parent matrix)",

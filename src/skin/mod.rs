@@ -276,7 +276,7 @@ pub fn deform_with(
     let cache = &*{
         match method {
             Method::Rigid if want_normals => cache.prepare_normals(),
-            Method::Dqs => cache.prepare_dqs(skel)?,
+            Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
             Method::BonesBlending(b) => {
                 if b.vertex_count() != n || b.joint_count() != skel.len() {
                     return Err(SkinError::Mismatch {
@@ -358,13 +358,16 @@ fn run_range(
 ) {
     match backend {
         #[cfg(target_arch = "x86_64")]
-        Backend::Avx2 => {
-            // SAFETY: `backend` is only Avx2 when the CPU supports AVX2 and FMA
-            // (checked in `deform_with`); the range is within the mesh and
-            // owned by this task.
+        Backend::Avx2 | Backend::Avx512 => {
+            // SAFETY: `backend` is only Avx2/Avx512 when the CPU supports the
+            // features (checked in `deform_with`); the range is within the
+            // mesh and owned by this task.
             unsafe {
                 match kind {
                     MethodKind::Rigid => kernels::avx2::rigid(cache, rows, start, end, out),
+                    MethodKind::Lbs | MethodKind::BonesBlending if backend == Backend::Avx512 => {
+                        kernels::avx512::lbs(&cache.skin, rows, start, end, out)
+                    }
                     MethodKind::Lbs | MethodKind::BonesBlending => {
                         kernels::avx2::lbs(&cache.skin, rows, start, end, out)
                     }
@@ -391,7 +394,7 @@ fn run_blocks(
 ) {
     match backend {
         #[cfg(target_arch = "x86_64")]
-        Backend::Avx2 if bj.stretch.is_none() => {
+        Backend::Avx2 | Backend::Avx512 if bj.stretch.is_none() => {
             // SAFETY: AVX2+FMA support was checked; block indices are unique.
             unsafe { kernels::avx2::blend(bj, blocks, normals, out) }
         }
@@ -422,4 +425,4 @@ fn fix_wide(
     }
 }
 
-const _: () = assert!(VERTICES_PER_TASK % LANES == 0);
+const _: () = assert!(VERTICES_PER_TASK.is_multiple_of(LANES));

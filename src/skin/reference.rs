@@ -210,3 +210,18 @@ fn dqs_vertex(
     let nrm = n.map(|n| (dq.rotation() * transform_normal(stretch, n)).normalize_or_zero());
     Ok((pos, nrm))
 }
+
+/// Diagonal of the axis-aligned bounding box of `points` (0 when empty).
+pub fn bbox_diagonal(points: &[[f32; 3]]) -> f32 {
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for p in points {
+        lo = lo.min(Vec3::from_array(*p));
+        hi = hi.max(Vec3::from_array(*p));
+    }
+    if points.is_empty() {
+        0.0
+    } else {
+        (hi - lo).length()
+    }
+}

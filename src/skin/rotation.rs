@@ -29,10 +29,12 @@ pub fn axis_angle_from_mat3(m: Mat3) -> (Vec3, f32) {
     if angle < MIN_ANGLE {
         return (Vec3::X, 0.0);
     }
-    if angle < std::f32::consts::PI - 1e-3 {
+    // Up to π/2 the skew part is well conditioned; beyond, 1 − cos ≥ 1 makes
+    // the symmetric part the better source (the skew part vanishes at π).
+    if angle <= std::f32::consts::FRAC_PI_2 {
         return (skew.normalize(), angle);
     }
-    // Near π the skew part vanishes. The symmetric part is
+    // The symmetric part is
     // cos·I + (1 − cos)·a·aᵀ, so a column of it, less cos on the diagonal,
     // is a multiple of a; take the column with the largest diagonal entry.
     let sym = (m + m.transpose()) * 0.5;
@@ -68,7 +70,7 @@ pub fn matrix_slerp(k: Mat3, l: Mat3, t: f32) -> Mat3 {
 /// detected up front and returned as is.
 pub fn polar(m: Mat3) -> Option<(Mat3, Mat3)> {
     let det = m.determinant();
-    if !(det > 1e-12) || !det.is_finite() {
+    if det <= 1e-12 || !det.is_finite() {
         return None;
     }
     if is_rotation(m) {

@@ -1,5 +1,8 @@
 //! Helpers shared by the integration tests.
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports, clippy::type_complexity)]
+
+/// Positions and, when asked for, normals.
+pub type Output = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>);
 
 use glam::Vec3;
 use skinwire::skin::{
@@ -9,7 +12,7 @@ use skinwire::skin::{
 
 /// Every kernel set this CPU runs.
 pub fn backends() -> Vec<Backend> {
-    [Backend::Portable, Backend::Avx2]
+    Backend::ALL
         .into_iter()
         .filter(|b| b.is_supported())
         .collect()
@@ -23,7 +26,7 @@ pub fn fast(
     normals: bool,
     backend: Backend,
     threads: Threads,
-) -> Result<(Vec<[f32; 3]>, Option<Vec<[f32; 3]>>), SkinError> {
+) -> Result<Output, SkinError> {
     let mut cache = JointCache::new(mesh.skeleton());
     let mut frame = Frame::new(mesh.vertex_count(), normals);
     deform_with(
@@ -70,13 +73,4 @@ pub fn max_dist(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// Diagonal of the bounding box of the points.
-pub fn bbox_diagonal(points: &[[f32; 3]]) -> f32 {
-    let mut lo = Vec3::splat(f32::INFINITY);
-    let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for p in points {
-        lo = lo.min(Vec3::from_array(*p));
-        hi = hi.max(Vec3::from_array(*p));
-    }
-    (hi - lo).length()
-}
+pub use skinwire::skin::reference::bbox_diagonal;

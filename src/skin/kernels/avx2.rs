@@ -21,7 +21,7 @@
 
 use std::arch::x86_64::*;
 
-use glam::Mat4;
+use crate::skin::cache::LineMat4;
 
 use super::{Out, Rows};
 use crate::skin::bones_blending::{Block, LANES, NormalBlock};
@@ -38,19 +38,6 @@ unsafe fn cross(a: __m128, b: __m128) -> __m128 {
     let b_yzx = _mm_shuffle_ps::<0b11_00_10_01>(b, b);
     let c = _mm_fmsub_ps(a, b_yzx, _mm_mul_ps(a_yzx, b));
     _mm_shuffle_ps::<0b11_00_10_01>(c, c)
-}
-
-/// Loads `[x, y, z, 0]` without reading past the 12-byte record.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn load3(p: *const [f32; 3]) -> __m128 {
-    let f = p as *const f32;
-    // SAFETY: `p` points to a valid [f32; 3] (caller's contract).
-    unsafe {
-        let xy = _mm_castpd_ps(_mm_load_sd(f as *const f64));
-        let z = _mm_load_ss(f.add(2));
-        _mm_movelh_ps(xy, z)
-    }
 }
 
 /// Stores lanes 0..3 of `v` at `p`. When `spill` is true the fourth lane is
@@ -83,7 +70,14 @@ unsafe fn normalize3(v: __m128) -> __m128 {
 /// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v` and its normal.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn apply_columns(a01: __m256, a23: __m256, rows: &Rows, v: usize, end: usize, out: &Out) {
+pub(crate) unsafe fn apply_columns(
+    a01: __m256,
+    a23: __m256,
+    rows: &Rows,
+    v: usize,
+    end: usize,
+    out: &Out,
+) {
     // SAFETY: `v < end <= vertex count`; the output records from `v` to
     // `end` belong to this task.
     unsafe {
@@ -121,7 +115,7 @@ unsafe fn apply_columns(a01: __m256, a23: __m256, rows: &Rows, v: usize, end: us
 
 /// LBS over `start..end`, specialised on the row width.
 #[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn lbs(skin: &[Mat4], rows: &Rows, start: usize, end: usize, out: &Out) {
+pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
     // SAFETY: forwarded contract.
     unsafe {
         match rows.stride {
@@ -135,7 +129,13 @@ pub(crate) unsafe fn lbs(skin: &[Mat4], rows: &Rows, start: usize, end: usize, o
 
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn lbs_k<const K: usize>(skin: &[Mat4], rows: &Rows, start: usize, end: usize, out: &Out) {
+unsafe fn lbs_k<const K: usize>(
+    skin: &[LineMat4],
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
     assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
@@ -217,18 +217,130 @@ pub(crate) unsafe fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usi
     }
     // SAFETY: forwarded contract.
     unsafe {
-        match rows.stride {
-            1 => dqs_k::<1>(cache, rows, start, end, out),
-            2 => dqs_k::<2>(cache, rows, start, end, out),
-            3 => dqs_k::<3>(cache, rows, start, end, out),
-            _ => dqs_k::<4>(cache, rows, start, end, out),
+        match (rows.stride, cache.dq_sign_free) {
+            (1, _) => dqs_k::<1, false>(cache, rows, start, end, out),
+            (2, true) => dqs_k::<2, false>(cache, rows, start, end, out),
+            (2, false) => dqs_k::<2, true>(cache, rows, start, end, out),
+            (3, true) => dqs_k::<3, false>(cache, rows, start, end, out),
+            (3, false) => dqs_k::<3, true>(cache, rows, start, end, out),
+            (_, true) => dqs_k::<4, false>(cache, rows, start, end, out),
+            (_, false) => dqs_k::<4, true>(cache, rows, start, end, out),
         }
     }
 }
 
+/// Transposes eight rows of eight floats into eight columns.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn dqs_k<const K: usize>(
+unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
+}
+
+/// Loads eight consecutive `[f32; 3]` records as `[x…], [y…], [z…]`.
+///
+/// # Safety
+/// `p` must point to eight readable records.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn load_soa8(p: *const [f32; 3]) -> [__m256; 3] {
+    let f = p as *const f32;
+    // SAFETY: 24 floats are readable from `f` (caller's contract).
+    unsafe {
+        let m03 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f)),
+            _mm_loadu_ps(f.add(12)),
+        );
+        let m14 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f.add(4))),
+            _mm_loadu_ps(f.add(16)),
+        );
+        let m25 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f.add(8))),
+            _mm_loadu_ps(f.add(20)),
+        );
+        let xy = _mm256_shuffle_ps::<0b10_01_11_10>(m14, m25);
+        let yz = _mm256_shuffle_ps::<0b01_00_10_01>(m03, m14);
+        [
+            _mm256_shuffle_ps::<0b10_00_11_00>(m03, xy),
+            _mm256_shuffle_ps::<0b11_01_10_00>(yz, xy),
+            _mm256_shuffle_ps::<0b11_00_11_01>(yz, m25),
+        ]
+    }
+}
+
+/// Stores `[x…], [y…], [z…]` as eight consecutive `[f32; 3]` records.
+///
+/// # Safety
+/// `p` must point to eight writable records.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
+    let [x, y, z] = v;
+    let rxy = _mm256_shuffle_ps::<0b10_00_10_00>(x, y);
+    let ryz = _mm256_shuffle_ps::<0b11_01_11_01>(y, z);
+    let rzx = _mm256_shuffle_ps::<0b11_01_10_00>(z, x);
+    let r03 = _mm256_shuffle_ps::<0b10_00_10_00>(rxy, rzx);
+    let r14 = _mm256_shuffle_ps::<0b11_01_10_00>(ryz, rxy);
+    let r25 = _mm256_shuffle_ps::<0b11_01_11_01>(rzx, ryz);
+    let f = p as *mut f32;
+    // SAFETY: 24 floats are writable at `f` (caller's contract).
+    unsafe {
+        _mm256_storeu_ps(f, _mm256_permute2f128_ps::<0x20>(r03, r14));
+        _mm256_storeu_ps(f.add(8), _mm256_permute2f128_ps::<0x30>(r25, r03));
+        _mm256_storeu_ps(f.add(16), _mm256_permute2f128_ps::<0x31>(r14, r25));
+    }
+}
+
+/// Normalises SoA vectors; zero vectors stay zero.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
+    let l2 = _mm256_fmadd_ps(
+        n[0],
+        n[0],
+        _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
+    );
+    let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
+    let len = _mm256_sqrt_ps(l2);
+    n.map(|c| _mm256_and_ps(_mm256_div_ps(c, len), nz))
+}
+
+/// Eight-float rows in 32-byte alignment, for transposing.
+#[repr(C, align(32))]
+struct Rows8([[f32; 8]; 8]);
+
+/// DQS in two phases per batch of eight vertices: blend each vertex's dual
+/// quaternions in one register (with the antipodality sign test unless
+/// `SIGNED` is false, see `JointCache::prepare_dqs`), then normalise and
+/// transform all eight structure-of-arrays.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
     cache: &JointCache,
     rows: &Rows,
     start: usize,
@@ -240,52 +352,165 @@ unsafe fn dqs_k<const K: usize>(
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
     let sign = _mm_set1_ps(SIGN);
-    let two = _mm_set1_ps(2.0);
-    for v in start..end {
-        // SAFETY: as in `lbs_k`; `dq` has one 32-byte entry per joint.
-        unsafe {
-            let j0 = *jrow.add(v * K) as usize;
-            debug_assert!(j0 < cache.dq.len());
-            let q0 = _mm256_loadu_ps(dqs.add(j0 * 8));
-            let r0 = _mm256_castps256_ps128(q0);
-            let mut acc = _mm256_mul_ps(_mm256_broadcast_ss(&*wrow.add(v * K)), q0);
-            for k in 1..K {
-                let j = *jrow.add(v * K + k) as usize;
-                debug_assert!(j < cache.dq.len());
-                let q = _mm256_loadu_ps(dqs.add(j * 8));
-                let d = _mm_dp_ps::<0xFF>(r0, _mm256_castps256_ps128(q));
-                let w = _mm_xor_ps(_mm_broadcast_ss(&*wrow.add(v * K + k)), _mm_and_ps(d, sign));
-                acc = _mm256_fmadd_ps(_mm256_broadcastss_ps(w), q, acc);
-            }
-            let r = _mm256_castps256_ps128(acc);
-            let d = _mm256_extractf128_ps::<1>(acc);
-            let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(_mm_dp_ps::<0xFF>(r, r)));
-            let r = _mm_mul_ps(r, inv);
-            let d = _mm_mul_ps(d, inv);
-            let rw = _mm_shuffle_ps::<0xFF>(r, r);
-            let dw = _mm_shuffle_ps::<0xFF>(d, d);
-            // Vector parts with lane 3 cleared, so crosses and sums stay 3-D.
-            let mask = _mm_castsi128_ps(_mm_set_epi32(0, -1, -1, -1));
-            let rv = _mm_and_ps(r, mask);
-            let dv = _mm_and_ps(d, mask);
-            // t = 2 (w·d − d_w·r + r × d)
-            let t = _mm_mul_ps(
-                two,
-                _mm_add_ps(_mm_fmsub_ps(rw, dv, _mm_mul_ps(dw, rv)), cross(rv, dv)),
-            );
-            let p = load3(rows.positions.as_ptr().add(v));
-            // p' = p + 2 r × (r × p + w p) + t
-            let inner = _mm_fmadd_ps(rw, p, cross(rv, p));
-            let pos = _mm_add_ps(_mm_fmadd_ps(two, cross(rv, inner), p), t);
-            let spill = v + 1 < end;
-            store3(out.pos_ptr().add(v), pos, spill);
-            if let Some(ns) = rows.normals {
-                let n = load3(ns.as_ptr().add(v));
-                let inner = _mm_fmadd_ps(rw, n, cross(rv, n));
-                let n = _mm_fmadd_ps(two, cross(rv, inner), n);
-                store3(out.nrm_ptr().add(v), normalize3(n), spill);
+    let identity = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+    let mut blended = Rows8([identity; 8]);
+    let mut pin = Rows8([[0.0; 8]; 8]);
+    let mut pout = Rows8([[0.0; 8]; 8]);
+    let mut v0 = start;
+    while v0 < end {
+        let count = (end - v0).min(LANES);
+        for i in 0..count {
+            let v = v0 + i;
+            // SAFETY: rows have `K` entries per vertex and `v < end`; every
+            // joint index was checked when the influences were built, and
+            // `dq` has one 32-byte entry per joint.
+            unsafe {
+                let j0 = *jrow.add(v * K) as usize;
+                debug_assert!(j0 < cache.dq.len());
+                let q0 = _mm256_loadu_ps(dqs.add(j0 * 8));
+                let mut acc = _mm256_mul_ps(_mm256_broadcast_ss(&*wrow.add(v * K)), q0);
+                for k in 1..K {
+                    let j = *jrow.add(v * K + k) as usize;
+                    debug_assert!(j < cache.dq.len());
+                    let q = _mm256_loadu_ps(dqs.add(j * 8));
+                    let w = if SIGNED {
+                        let d = _mm_dp_ps::<0xFF>(
+                            _mm256_castps256_ps128(q0),
+                            _mm256_castps256_ps128(q),
+                        );
+                        let w = _mm_xor_ps(
+                            _mm_broadcast_ss(&*wrow.add(v * K + k)),
+                            _mm_and_ps(d, sign),
+                        );
+                        _mm256_broadcastss_ps(w)
+                    } else {
+                        _mm256_broadcast_ss(&*wrow.add(v * K + k))
+                    };
+                    acc = _mm256_fmadd_ps(w, q, acc);
+                }
+                _mm256_store_ps(blended.0[i].as_mut_ptr(), acc);
             }
         }
+        let full = count == LANES;
+        if !full {
+            for i in 0..count {
+                let p = &rows.positions[v0 + i];
+                (pin.0[0][i], pin.0[1][i], pin.0[2][i]) = (p[0], p[1], p[2]);
+                if let Some(ns) = rows.normals {
+                    let n = &ns[v0 + i];
+                    (pin.0[3][i], pin.0[4][i], pin.0[5][i]) = (n[0], n[1], n[2]);
+                }
+            }
+        }
+        // Lanes past `count` keep the identity from the previous fill or
+        // the initial one; they are computed and dropped.
+        // SAFETY: aligned loads of the 32-byte aligned local rows.
+        unsafe {
+            let c = transpose8(std::array::from_fn(|i| {
+                _mm256_load_ps(blended.0[i].as_ptr())
+            }));
+            let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
+            let n2 = _mm256_fmadd_ps(
+                rx,
+                rx,
+                _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
+            );
+            let inv = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2));
+            let (rx, ry, rz, rw) = (
+                _mm256_mul_ps(rx, inv),
+                _mm256_mul_ps(ry, inv),
+                _mm256_mul_ps(rz, inv),
+                _mm256_mul_ps(rw, inv),
+            );
+            let (dx, dy, dz, dw) = (
+                _mm256_mul_ps(dx, inv),
+                _mm256_mul_ps(dy, inv),
+                _mm256_mul_ps(dz, inv),
+                _mm256_mul_ps(dw, inv),
+            );
+            let two = _mm256_set1_ps(2.0);
+            // t = 2 (w·d − d_w·r + r × d)
+            let t = [
+                _mm256_mul_ps(
+                    two,
+                    _mm256_add_ps(
+                        _mm256_fmsub_ps(rw, dx, _mm256_mul_ps(dw, rx)),
+                        _mm256_fmsub_ps(ry, dz, _mm256_mul_ps(rz, dy)),
+                    ),
+                ),
+                _mm256_mul_ps(
+                    two,
+                    _mm256_add_ps(
+                        _mm256_fmsub_ps(rw, dy, _mm256_mul_ps(dw, ry)),
+                        _mm256_fmsub_ps(rz, dx, _mm256_mul_ps(rx, dz)),
+                    ),
+                ),
+                _mm256_mul_ps(
+                    two,
+                    _mm256_add_ps(
+                        _mm256_fmsub_ps(rw, dz, _mm256_mul_ps(dw, rz)),
+                        _mm256_fmsub_ps(rx, dy, _mm256_mul_ps(ry, dx)),
+                    ),
+                ),
+            ];
+            // x' = x + 2 r × (r × x + w x)
+            let rotate = |x: [__m256; 3]| {
+                let ux =
+                    _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
+                let uy =
+                    _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
+                let uz =
+                    _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
+                [
+                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
+                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
+                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
+                ]
+            };
+            // A full batch moves its eight records with shuffles; a partial
+            // one goes through the scratch rows. The lane arithmetic is the same.
+            let load = |r: usize| _mm256_load_ps(pin.0[r].as_ptr());
+            let p_in = if full {
+                load_soa8(rows.positions.as_ptr().add(v0))
+            } else {
+                [load(0), load(1), load(2)]
+            };
+            let p = rotate(p_in);
+            let p = [
+                _mm256_add_ps(p[0], t[0]),
+                _mm256_add_ps(p[1], t[1]),
+                _mm256_add_ps(p[2], t[2]),
+            ];
+            let n = rows.normals.map(|ns| {
+                let n_in = if full {
+                    load_soa8(ns.as_ptr().add(v0))
+                } else {
+                    [load(3), load(4), load(5)]
+                };
+                normalize_soa(rotate(n_in))
+            });
+            if full {
+                store_soa8(out.pos_ptr().add(v0), p);
+                if let Some(n) = n {
+                    store_soa8(out.nrm_ptr().add(v0), n);
+                }
+            } else {
+                for c in 0..3 {
+                    _mm256_store_ps(pout.0[c].as_mut_ptr(), p[c]);
+                    if let Some(n) = n {
+                        _mm256_store_ps(pout.0[3 + c].as_mut_ptr(), n[c]);
+                    }
+                }
+                for i in 0..count {
+                    let v = v0 + i;
+                    *out.pos_ptr().add(v) = [pout.0[0][i], pout.0[1][i], pout.0[2][i]];
+                    if n.is_some() {
+                        *out.nrm_ptr().add(v) = [pout.0[3][i], pout.0[4][i], pout.0[5][i]];
+                    }
+                }
+            }
+        }
+        v0 += count;
     }
 }
 
@@ -405,52 +630,47 @@ pub(crate) unsafe fn blend(
                 _mm256_sub_ps(_mm256_load_ps(block.z.as_ptr()), g.pz),
             ];
             let r = mat3_mul(&g.m, rotate(&g, k1, k2, v));
-            let mut px = [0f32; LANES];
-            let mut py = [0f32; LANES];
-            let mut pz = [0f32; LANES];
-            _mm256_storeu_ps(
-                px.as_mut_ptr(),
+            let pos = [
                 _mm256_add_ps(_mm256_fmadd_ps(t, g.shift[0], g.base[0]), r[0]),
-            );
-            _mm256_storeu_ps(
-                py.as_mut_ptr(),
                 _mm256_add_ps(_mm256_fmadd_ps(t, g.shift[1], g.base[1]), r[1]),
-            );
-            _mm256_storeu_ps(
-                pz.as_mut_ptr(),
                 _mm256_add_ps(_mm256_fmadd_ps(t, g.shift[2], g.base[2]), r[2]),
+            ];
+            let nrm = match (out.has_normals(), normals) {
+                (true, Some(nb)) => {
+                    let nb = &nb[b];
+                    let n = [
+                        _mm256_load_ps(nb.x.as_ptr()),
+                        _mm256_load_ps(nb.y.as_ptr()),
+                        _mm256_load_ps(nb.z.as_ptr()),
+                    ];
+                    Some(normalize_soa(mat3_mul(&g.n, rotate(&g, k1, k2, n))))
+                }
+                _ => None,
+            };
+            // Real meshes store a body part's vertices together, so a block
+            // usually covers eight consecutive vertices: store those with
+            // shuffles, and scatter the others lane by lane.
+            let idx = _mm256_load_si256(block.index.as_ptr() as *const __m256i);
+            let first = block.index[0];
+            let want = _mm256_add_epi32(
+                _mm256_set1_epi32(first as i32),
+                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
             );
-            let mut nx = [0f32; LANES];
-            let mut ny = [0f32; LANES];
-            let mut nz = [0f32; LANES];
-            let with_normals = out.has_normals() && normals.is_some();
-            if let (true, Some(nb)) = (with_normals, normals) {
-                let nb = &nb[b];
-                let n = [
-                    _mm256_load_ps(nb.x.as_ptr()),
-                    _mm256_load_ps(nb.y.as_ptr()),
-                    _mm256_load_ps(nb.z.as_ptr()),
-                ];
-                let n = mat3_mul(&g.n, rotate(&g, k1, k2, n));
-                let l2 = _mm256_fmadd_ps(
-                    n[0],
-                    n[0],
-                    _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
-                );
-                let nzm = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
-                let len = _mm256_sqrt_ps(l2);
-                _mm256_storeu_ps(
-                    nx.as_mut_ptr(),
-                    _mm256_and_ps(_mm256_div_ps(n[0], len), nzm),
-                );
-                _mm256_storeu_ps(
-                    ny.as_mut_ptr(),
-                    _mm256_and_ps(_mm256_div_ps(n[1], len), nzm),
-                );
-                _mm256_storeu_ps(
-                    nz.as_mut_ptr(),
-                    _mm256_and_ps(_mm256_div_ps(n[2], len), nzm),
-                );
+            let consecutive =
+                _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
+            if consecutive && first != u32::MAX && (first as usize) + LANES <= out.len {
+                store_soa8(out.pos_ptr().add(first as usize), pos);
+                if let Some(n) = nrm {
+                    store_soa8(out.nrm_ptr().add(first as usize), n);
+                }
+                continue;
+            }
+            let mut lanes = Rows8([[0.0; 8]; 8]);
+            for c in 0..3 {
+                _mm256_store_ps(lanes.0[c].as_mut_ptr(), pos[c]);
+                if let Some(n) = nrm {
+                    _mm256_store_ps(lanes.0[3 + c].as_mut_ptr(), n[c]);
+                }
             }
             for lane in 0..LANES {
                 let v = block.index[lane];
@@ -459,11 +679,42 @@ pub(crate) unsafe fn blend(
                 }
                 let v = v as usize;
                 assert!(v < out.len, "vertex {v} out of range");
-                *out.pos_ptr().add(v) = [px[lane], py[lane], pz[lane]];
-                if with_normals {
-                    *out.nrm_ptr().add(v) = [nx[lane], ny[lane], nz[lane]];
+                *out.pos_ptr().add(v) = [lanes.0[0][lane], lanes.0[1][lane], lanes.0[2][lane]];
+                if nrm.is_some() {
+                    *out.nrm_ptr().add(v) = [lanes.0[3][lane], lanes.0[4][lane], lanes.0[5][lane]];
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aos_soa_round_trip() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            return;
+        }
+        let recs: Vec<[f32; 3]> = (0..8)
+            .map(|i| [i as f32, 10.0 + i as f32, 20.0 + i as f32])
+            .collect();
+        let mut back = vec![[0.0f32; 3]; 8];
+        // SAFETY: AVX2 and FMA were detected; both buffers hold 8 records.
+        unsafe {
+            let soa = load_soa8(recs.as_ptr());
+            let mut lanes = [[0.0f32; 8]; 3];
+            for c in 0..3 {
+                _mm256_storeu_ps(lanes[c].as_mut_ptr(), soa[c]);
+            }
+            for i in 0..8 {
+                assert_eq!([lanes[0][i], lanes[1][i], lanes[2][i]], recs[i], "lane {i}");
+            }
+            store_soa8(back.as_mut_ptr(), soa);
+        }
+        assert_eq!(back, recs);
     }
 }

@@ -8,6 +8,8 @@
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx512;
 pub(crate) mod portable;
 
 use std::sync::OnceLock;
@@ -21,6 +23,8 @@ pub enum Backend {
     Portable,
     /// Hand-written AVX2 + FMA.
     Avx2,
+    /// AVX2 + FMA, with AVX-512 where it pays (LBS).
+    Avx512,
 }
 
 impl Backend {
@@ -29,35 +33,62 @@ impl Backend {
         match self {
             Backend::Portable => "portable",
             Backend::Avx2 => "avx2+fma",
+            Backend::Avx512 => "avx512f",
         }
     }
 
-    /// The best set this CPU runs, unless `SKINWIRE_KERNELS=portable`.
+    /// Every kernel set, weakest first.
+    pub const ALL: [Backend; 3] = [Backend::Portable, Backend::Avx2, Backend::Avx512];
+
+    /// The best set this CPU runs, unless `SKINWIRE_KERNELS` names another
+    /// (`portable`, `avx2`, `avx512`) that it also runs.
     pub fn detect() -> Backend {
         static CHOSEN: OnceLock<Backend> = OnceLock::new();
         *CHOSEN.get_or_init(|| {
-            if std::env::var("SKINWIRE_KERNELS").is_ok_and(|v| v == "portable") {
-                return Backend::Portable;
+            let asked = std::env::var("SKINWIRE_KERNELS")
+                .ok()
+                .and_then(|v| Self::parse(&v));
+            match asked {
+                Some(b) if b.is_supported() => b,
+                _ => Self::best_supported(),
             }
-            Self::best_supported()
         })
+    }
+
+    /// Parses `portable`, `avx2` or `avx512`.
+    pub fn parse(s: &str) -> Option<Backend> {
+        match s {
+            "portable" => Some(Backend::Portable),
+            "avx2" => Some(Backend::Avx2),
+            "avx512" => Some(Backend::Avx512),
+            _ => None,
+        }
     }
 
     /// The best set the CPU supports, ignoring the environment.
     pub fn best_supported() -> Backend {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            return Backend::Avx2;
-        }
-        Backend::Portable
+        Self::ALL
+            .into_iter()
+            .rev()
+            .find(|b| b.is_supported())
+            .unwrap_or(Backend::Portable)
     }
 
     /// Whether this CPU can run the set.
     pub fn is_supported(self) -> bool {
-        match self {
-            Backend::Portable => true,
-            Backend::Avx2 => Self::best_supported() == Backend::Avx2,
+        #[cfg(target_arch = "x86_64")]
+        {
+            let avx2 = std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
+            match self {
+                Backend::Portable => true,
+                Backend::Avx2 => avx2,
+                Backend::Avx512 => avx2 && std::arch::is_x86_feature_detected!("avx512f"),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self == Backend::Portable
         }
     }
 }

@@ -3,11 +3,11 @@
 //! SSE2-backed vectors. They run where AVX2 is missing, and serve as the
 //! second implementation the SIMD kernels are tested against.
 
-use glam::{Mat3A, Mat4, Vec3A, Vec4};
+use glam::{Mat3A, Vec3A, Vec4};
 
 use super::{Out, Rows};
 use crate::skin::bones_blending::{Block, LANES, NormalBlock};
-use crate::skin::cache::{BlendJoint, JointCache, normal_matrix, rotate_half};
+use crate::skin::cache::{BlendJoint, JointCache, LineMat4, normal_matrix, rotate_half};
 use crate::skin::dual_quat::DualQuat;
 
 #[inline]
@@ -22,10 +22,10 @@ fn normalize(v: Vec3A) -> Vec3A {
 
 /// The blended matrix `Σ wᵢ S(jᵢ)` as four columns.
 #[inline]
-fn blend_matrix(skin: &[Mat4], joints: &[u16], weights: &[f32]) -> [Vec4; 4] {
+fn blend_matrix(skin: &[LineMat4], joints: &[u16], weights: &[f32]) -> [Vec4; 4] {
     let mut c = [Vec4::ZERO; 4];
     for (&j, &w) in joints.iter().zip(weights) {
-        let m = &skin[j as usize];
+        let m = &skin[j as usize].0;
         c[0] += m.x_axis * w;
         c[1] += m.y_axis * w;
         c[2] += m.z_axis * w;
@@ -43,7 +43,7 @@ fn apply(c: &[Vec4; 4], p: Vec3A) -> Vec3A {
 /// LBS of one vertex with any number of influences.
 #[inline]
 pub(crate) fn lbs_vertex(
-    skin: &[Mat4],
+    skin: &[LineMat4],
     joints: &[u16],
     weights: &[f32],
     p: &[f32; 3],
@@ -66,7 +66,7 @@ pub(crate) fn lbs_vertex(
 }
 
 /// LBS over vertices `start..end`.
-pub(crate) fn lbs(skin: &[Mat4], rows: &Rows, start: usize, end: usize, out: &Out) {
+pub(crate) fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
     let s = rows.stride;
     for v in start..end {
         let (pos, nrm) = lbs_vertex(
@@ -85,7 +85,7 @@ pub(crate) fn lbs(skin: &[Mat4], rows: &Rows, start: usize, end: usize, out: &Ou
 pub(crate) fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
     for v in start..end {
         let j = rows.dominant[v] as usize;
-        let pos = Vec3A::from(cache.skin[j].transform_point3a(load(&rows.positions[v])));
+        let pos = cache.skin[j].0.transform_point3a(load(&rows.positions[v]));
         let nrm = rows
             .normals
             .map(|n| normalize(cache.normal[j] * load(&n[v])));

@@ -1,0 +1,457 @@
+//! The skinning benchmark behind `skinwire bench` and `cargo bench`.
+//!
+//! One run times every method on synthetic meshes (a 64-joint chain) next to
+//! two baselines measured in the same run: the scalar reference
+//! implementation, and a memcpy that moves as many bytes per vertex as LBS
+//! with 4 influences (36 read + 12 written = 48): it copies 24 bytes per
+//! vertex, 24 read and 24 written. Figures are ratios within the run, because
+//! the machines are shared and noisy.
+//!
+//! Before printing, every fast result is checked against the reference on
+//! the same mesh and pose (within 1e-5 of the mesh's bounding-box diagonal).
+
+use std::time::{Duration, Instant};
+
+use glam::{Quat, Vec3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::procedural::{SplitMix, bench_mesh};
+use crate::skin::pose::RawJointPose;
+use crate::skin::{
+    Backend, BonesBlendingBinding, DeformOptions, Frame, JointCache, Method, MethodKind, Pose,
+    SkinnedMesh, Threads, deform_with, reference,
+};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchConfig {
+    /// Mesh sizes in vertices.
+    pub sizes: Vec<usize>,
+    /// Thread counts to run each row with.
+    pub threads: Vec<usize>,
+    /// Joints in the synthetic chain.
+    pub joints: usize,
+    /// Minimum time spent on each row.
+    pub min_time: Duration,
+    /// Also time the scalar reference (slow at 1M vertices).
+    pub reference: bool,
+}
+
+impl BenchConfig {
+    /// The default: 10k, 100k and 1M vertices, one thread and all.
+    pub fn standard(threads: Option<usize>) -> Self {
+        let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self {
+            sizes: vec![10_000, 100_000, 1_000_000],
+            threads: match threads {
+                Some(t) => vec![t.max(1)],
+                None if all > 1 => vec![1, all],
+                None => vec![1],
+            },
+            joints: 64,
+            min_time: Duration::from_millis(300),
+            reference: true,
+        }
+    }
+}
+
+/// One line of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    /// `rigid`, `lbs`, `bones_blending`, `dqs`, `scalar_reference_<method>` or `memcpy`.
+    pub method: String,
+    /// Influences per vertex of the mesh.
+    pub influences: usize,
+    /// Vertices.
+    pub vertices: usize,
+    /// Threads.
+    pub threads: usize,
+    /// Whether normals were computed.
+    pub normals: bool,
+    /// Millions of vertices per second, from the median frame time.
+    pub mvert_per_s: f64,
+    /// This row over the memcpy row of the same size and threads.
+    pub vs_memcpy: Option<f64>,
+    /// This row over the scalar reference of the same method, size and normals.
+    pub vs_reference: Option<f64>,
+    /// Largest distance from the reference result, over the bbox diagonal.
+    pub max_rel_error: Option<f64>,
+}
+
+/// A whole run.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Kernel set that ran.
+    pub backend: String,
+    /// CPU model, from /proc/cpuinfo where available.
+    pub cpu: String,
+    /// The rows.
+    pub rows: Vec<BenchRow>,
+}
+
+struct Case {
+    kind: MethodKind,
+    influences: usize,
+}
+
+const CASES: [Case; 6] = [
+    Case {
+        kind: MethodKind::Rigid,
+        influences: 4,
+    },
+    Case {
+        kind: MethodKind::Lbs,
+        influences: 1,
+    },
+    Case {
+        kind: MethodKind::Lbs,
+        influences: 2,
+    },
+    Case {
+        kind: MethodKind::Lbs,
+        influences: 4,
+    },
+    Case {
+        kind: MethodKind::BonesBlending,
+        influences: 4,
+    },
+    Case {
+        kind: MethodKind::Dqs,
+        influences: 4,
+    },
+];
+
+/// Bursts per row; see `run`.
+const ROUNDS: u32 = 3;
+
+/// Agreement bound between fast and reference, relative to the bbox diagonal.
+pub const AGREEMENT: f64 = 1e-5;
+
+fn bench_pose(mesh: &SkinnedMesh) -> Pose {
+    let skel = mesh.skeleton();
+    let mut pose = Pose::for_skeleton(skel);
+    let mut rng = SplitMix(7);
+    for j in skel.joints() {
+        let axis = Vec3::new(rng.signed(), rng.signed(), rng.signed()).normalize_or(Vec3::Z);
+        let q = Quat::from_axis_angle(axis, 0.3 + 0.6 * rng.unit());
+        let raw = RawJointPose {
+            delta_rotation: Some(q.to_array()),
+            ..Default::default()
+        };
+        // Joint labels come from the skeleton itself, so this cannot fail.
+        let _ = pose.set_raw(skel, &j.get().to_string(), &raw);
+    }
+    pose
+}
+
+/// The worst case for bones blending: every vertex bound, `0 < t < 1`.
+fn worst_case_binding(mesh: &SkinnedMesh) -> Result<BonesBlendingBinding, String> {
+    let skel = mesh.skeleton();
+    let mut rng = SplitMix(11);
+    let assignments: Vec<_> = (0..mesh.vertex_count())
+        .map(|v| {
+            let j = mesh.influences().dominant(v).max(1);
+            Ok((
+                v,
+                skel.index(j).map_err(|e| e.to_string())?,
+                0.05 + 0.9 * rng.unit(),
+            ))
+        })
+        .collect::<Result<_, String>>()?;
+    BonesBlendingBinding::from_assignments(mesh, &assignments).map_err(|e| e.to_string())
+}
+
+/// A reference result: method, influences, normals, positions, seconds.
+type RefResult = (MethodKind, usize, bool, Vec<[f32; 3]>, f64);
+
+/// One timed row: a method on a mesh with its own workspace.
+struct Run<'m> {
+    kind: MethodKind,
+    influences: usize,
+    normals: bool,
+    mesh: &'m SkinnedMesh,
+    cache: JointCache,
+    frame: Frame,
+    samples: Vec<f64>,
+}
+
+impl Run<'_> {
+    fn frame_once(
+        &mut self,
+        pose: &Pose,
+        binding: &BonesBlendingBinding,
+        opts: DeformOptions,
+    ) -> Result<(), String> {
+        let method = method_of(self.kind, binding);
+        deform_with(
+            self.mesh,
+            pose,
+            method,
+            &mut self.cache,
+            &mut self.frame,
+            opts,
+        )
+        .map_err(|e| e.to_string())
+    }
+}
+
+fn median(samples: &mut [f64]) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}
+
+fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+    let diag = crate::skin::reference::bbox_diagonal(b).max(1e-12) as f64;
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| Vec3::from_array(*p).distance(Vec3::from_array(*q)) as f64)
+        .fold(0.0, f64::max)
+        / diag
+}
+
+/// Runs the benchmark. Fails if any fast path disagrees with the reference.
+pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<BenchReport, String> {
+    let backend = Backend::detect();
+    let mut rows = Vec::new();
+    for &n in &config.sizes {
+        let meshes: Vec<(usize, SkinnedMesh)> = [1, 2, 4]
+            .into_iter()
+            .map(|k| {
+                bench_mesh(n, config.joints, k)
+                    .map(|m| (k, m))
+                    .map_err(|e| e.to_string())
+            })
+            .collect::<Result<_, _>>()?;
+        let mesh_for = |k: usize| {
+            &meshes
+                .iter()
+                .find(|(kk, _)| *kk == k)
+                .expect("built above")
+                .1
+        };
+        let binding = worst_case_binding(mesh_for(4))?;
+        let pose = bench_pose(mesh_for(4));
+        // Reference results (and timings) once per method and normals choice.
+        let mut refs: Vec<RefResult> = Vec::new();
+        for case in &CASES {
+            for normals in [false, true] {
+                let mesh = mesh_for(case.influences);
+                let method = method_of(case.kind, &binding);
+                progress(&format!(
+                    "reference {} k={} n={n} normals={normals}",
+                    case.kind.as_str(),
+                    case.influences
+                ));
+                let t0 = Instant::now();
+                let r =
+                    reference::deform(mesh, &pose, method, normals).map_err(|e| e.to_string())?;
+                let secs = t0.elapsed().as_secs_f64();
+                refs.push((case.kind, case.influences, normals, r.positions, secs));
+            }
+        }
+        for &threads in &config.threads {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .map_err(|e| e.to_string())?;
+            let opts = DeformOptions {
+                threads: if threads == 1 {
+                    Threads::Single
+                } else {
+                    Threads::Auto
+                },
+                backend,
+            };
+            // memcpy baseline: 24 bytes per vertex copied.
+            let src = vec![1u8; n * 24];
+            let mut dst = vec![0u8; n * 24];
+            let mut memcpy = || {
+                if threads == 1 {
+                    dst.copy_from_slice(&src);
+                } else {
+                    dst.par_chunks_mut(1 << 20)
+                        .zip(src.par_chunks(1 << 20))
+                        .for_each(|(d, s)| d.copy_from_slice(s));
+                }
+                std::hint::black_box(&mut dst);
+            };
+            let mut runs: Vec<Run> = Vec::new();
+            for case in &CASES {
+                for normals in [false, true] {
+                    let mesh = mesh_for(case.influences);
+                    runs.push(Run {
+                        kind: case.kind,
+                        influences: case.influences,
+                        normals,
+                        mesh,
+                        cache: JointCache::new(mesh.skeleton()),
+                        frame: Frame::new(n, normals),
+                        samples: Vec::new(),
+                    });
+                }
+            }
+            progress(&format!(
+                "n={n} threads={threads}: {} rows, interleaved",
+                runs.len() + 1
+            ));
+            // Rows take turns in bursts: each burst starts with one untimed
+            // frame (so the row's data is as warm as in steady use), and the
+            // rounds spread a slow spell of the shared machine over every row.
+            let mut memcpy_samples = Vec::new();
+            let burst = config.min_time / ROUNDS;
+            pool.install(|| -> Result<(), String> {
+                for _ in 0..ROUNDS {
+                    memcpy();
+                    let start = Instant::now();
+                    while memcpy_samples.len() < 3 || start.elapsed() < burst {
+                        let t = Instant::now();
+                        memcpy();
+                        memcpy_samples.push(t.elapsed().as_secs_f64());
+                    }
+                    for r in runs.iter_mut() {
+                        r.frame_once(&pose, &binding, opts)?;
+                        let start = Instant::now();
+                        let mut k = 0;
+                        while k < 3 || start.elapsed() < burst {
+                            let t = Instant::now();
+                            r.frame_once(&pose, &binding, opts)?;
+                            r.samples.push(t.elapsed().as_secs_f64());
+                            k += 1;
+                        }
+                    }
+                }
+                Ok(())
+            })?;
+            let memcpy = n as f64 / median(&mut memcpy_samples) / 1e6;
+            rows.push(BenchRow {
+                method: "memcpy".into(),
+                influences: 0,
+                vertices: n,
+                threads,
+                normals: false,
+                mvert_per_s: memcpy,
+                vs_memcpy: Some(1.0),
+                vs_reference: None,
+                max_rel_error: None,
+            });
+            for r in runs.iter_mut() {
+                let (_, _, _, want, _) = refs
+                    .iter()
+                    .find(|x| x.0 == r.kind && x.1 == r.influences && x.2 == r.normals)
+                    .expect("reference computed above");
+                let err = max_rel_error(r.frame.positions(), want);
+                if err > AGREEMENT {
+                    return Err(format!(
+                        "{} ({} influences, {n} vertices) disagrees with the reference: {err:e} of the bbox diagonal",
+                        r.kind.as_str(),
+                        r.influences
+                    ));
+                }
+                let mvps = n as f64 / median(&mut r.samples) / 1e6;
+                rows.push(BenchRow {
+                    method: r.kind.as_str().into(),
+                    influences: if r.kind == MethodKind::Rigid {
+                        1
+                    } else {
+                        r.influences
+                    },
+                    vertices: n,
+                    threads,
+                    normals: r.normals,
+                    mvert_per_s: mvps,
+                    vs_memcpy: Some(mvps / memcpy),
+                    vs_reference: None,
+                    max_rel_error: Some(err),
+                });
+            }
+        }
+        if config.reference {
+            for (kind, k, normals, _, secs) in &refs {
+                let mvps = n as f64 / secs / 1e6;
+                for row in rows.iter_mut().filter(|r| {
+                    r.vertices == n
+                        && r.method == kind.as_str()
+                        && r.normals == *normals
+                        && (r.influences == *k || *kind == MethodKind::Rigid)
+                }) {
+                    row.vs_reference = Some(row.mvert_per_s / mvps);
+                }
+                rows.push(BenchRow {
+                    method: format!("scalar_reference_{}", kind.as_str()),
+                    influences: if *kind == MethodKind::Rigid { 1 } else { *k },
+                    vertices: n,
+                    threads: 1,
+                    normals: *normals,
+                    mvert_per_s: mvps,
+                    vs_memcpy: None,
+                    vs_reference: Some(1.0),
+                    max_rel_error: Some(0.0),
+                });
+            }
+        }
+    }
+    Ok(BenchReport {
+        backend: backend.as_str().into(),
+        cpu: cpu_model(),
+        rows,
+    })
+}
+
+fn method_of(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
+    match kind {
+        MethodKind::Rigid => Method::Rigid,
+        MethodKind::Lbs => Method::Lbs,
+        MethodKind::BonesBlending => Method::BonesBlending(binding),
+        MethodKind::Dqs => Method::Dqs,
+    }
+}
+
+/// The CPU model name, for the record.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_owned())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned())
+}
+
+impl BenchReport {
+    /// A fixed-width table.
+    pub fn table(&self) -> String {
+        let mut s = format!("backend: {}   cpu: {}\n", self.backend, self.cpu);
+        s += &format!(
+            "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12} {:>9} {:>9} {:>9}\n",
+            "method",
+            "infl",
+            "vertices",
+            "threads",
+            "normals",
+            "Mvert/s",
+            "/memcpy",
+            "/scalar",
+            "rel.err"
+        );
+        for r in &self.rows {
+            let opt =
+                |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
+            s += &format!(
+                "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12.1} {:>9} {:>9} {:>9}\n",
+                r.method,
+                r.influences,
+                r.vertices,
+                r.threads,
+                r.normals,
+                r.mvert_per_s,
+                opt(r.vs_memcpy, 2),
+                opt(r.vs_reference, 1),
+                r.max_rel_error.map_or("-".into(), |e| format!("{e:.1e}")),
+            );
+        }
+        s
+    }
+}
