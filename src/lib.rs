@@ -7,4 +7,7 @@
 
 pub mod bench;
 pub mod procedural;
+pub mod request;
+pub mod rig;
 pub mod skin;
+pub mod wire;

@@ -1,0 +1,93 @@
+//! One deformation request against a rig, the same for the REST API, the
+//! WebSocket streams and the CLI: choose the pose (JSON or a clip at a
+//! time), choose the method and binding, run the core.
+
+use thiserror::Error;
+
+use crate::rig::Rig;
+use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::skin::clip::Wrap;
+use crate::skin::{Frame, JointCache, Method, MethodKind, Pose, SkinError, deform};
+use crate::wire::WireError;
+use crate::wire::pose::PoseJson;
+
+/// Where the pose comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum PoseSource<'a> {
+    /// Explicit joint overrides.
+    Pose(&'a PoseJson),
+    /// A stored clip, by name or index, sampled at `time` seconds.
+    Clip {
+        /// Name or decimal index.
+        clip: &'a str,
+        /// Seconds.
+        time: f32,
+        /// Clamp or loop outside the clip.
+        wrap: Wrap,
+    },
+}
+
+/// Why a request failed.
+#[derive(Debug, Error)]
+pub enum RequestError {
+    /// The pose JSON is wrong.
+    #[error(transparent)]
+    Wire(#[from] WireError),
+    /// The core refused.
+    #[error(transparent)]
+    Skin(#[from] SkinError),
+    /// No such clip.
+    #[error("the rig has no clip {0:?} (clips are named in the rig summary, or use an index)")]
+    UnknownClip(String),
+    /// A time that is not a finite number.
+    #[error("time {0} is not a finite number of seconds")]
+    BadTime(f32),
+}
+
+/// Fills `pose` from `source`.
+pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(), RequestError> {
+    match source {
+        PoseSource::Pose(p) => p.apply(rig.mesh.skeleton(), pose)?,
+        PoseSource::Clip { clip, time, wrap } => {
+            if !time.is_finite() {
+                return Err(RequestError::BadTime(time));
+            }
+            let (_, c) = rig
+                .clip(clip)
+                .ok_or_else(|| RequestError::UnknownClip(clip.to_owned()))?;
+            if pose.len() != rig.mesh.skeleton().len() {
+                *pose = Pose::for_skeleton(rig.mesh.skeleton());
+            }
+            c.sample_into(time, wrap, pose);
+        }
+    }
+    Ok(())
+}
+
+/// The core method for `kind`, with `binding` for bones blending.
+pub fn method(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
+    match kind {
+        MethodKind::Rigid => Method::Rigid,
+        MethodKind::Lbs => Method::Lbs,
+        MethodKind::BonesBlending => Method::BonesBlending(binding),
+        MethodKind::Dqs => Method::Dqs,
+    }
+}
+
+/// Poses and deforms `rig` into `frame`, reshaping it for `normals`.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    rig: &Rig,
+    binding: &BonesBlendingBinding,
+    source: PoseSource<'_>,
+    kind: MethodKind,
+    normals: bool,
+    pose: &mut Pose,
+    cache: &mut JointCache,
+    frame: &mut Frame,
+) -> Result<(), RequestError> {
+    fill_pose(rig, source, pose)?;
+    frame.reshape(rig.mesh.vertex_count(), normals);
+    deform(&rig.mesh, pose, method(kind, binding), cache, frame)?;
+    Ok(())
+}

@@ -1,0 +1,207 @@
+//! Rigs: what users upload. A [`Rig`] is a validated skinned mesh (the
+//! core's [`SkinnedMesh`]), its clips, and what export needs to write it
+//! back (primitives, UVs, materials, textures).
+//!
+//! - [`import`] turns glTF 2.0 bytes into a `Rig` (see its module docs for
+//!   every rule: scene graph, vertex order, weights, animations).
+//! - [`export`] writes a posed mesh, or the rig itself, as GLB.
+//! - [`glb`] is the binary container.
+
+pub mod export;
+pub mod glb;
+pub mod import;
+
+use gltf::json;
+use serde::Serialize;
+
+use crate::skin::SkinnedMesh;
+use crate::skin::clip::Clip;
+
+pub use import::{ImportError, ImportLimits, import};
+
+/// One triangle primitive of the source, and where its vertices sit in the
+/// rig's vertex order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Primitive {
+    /// The glTF node it came from.
+    pub node: usize,
+    /// The glTF mesh.
+    pub mesh: usize,
+    /// Its index within the mesh.
+    pub index: usize,
+    /// First vertex in the rig's order.
+    pub first_vertex: usize,
+    /// Number of vertices.
+    pub vertex_count: usize,
+    /// Triangle indices, relative to `first_vertex`.
+    pub indices: Vec<u32>,
+    /// `TEXCOORD_0`, if present.
+    pub texcoords: Option<Vec<[f32; 2]>>,
+    /// Material index into [`MaterialSet::materials`].
+    pub material: Option<usize>,
+}
+
+/// An embedded image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// Its name in the source.
+    pub name: Option<String>,
+    /// `image/png` or `image/jpeg`.
+    pub mime: String,
+    /// The encoded image.
+    pub bytes: Vec<u8>,
+}
+
+/// Materials, textures, samplers and images, carried through unchanged so
+/// that a posed export looks like the source.
+#[derive(Debug, Clone, Default)]
+pub struct MaterialSet {
+    /// Materials as in the source JSON.
+    pub materials: Vec<json::Material>,
+    /// Textures (sampler and image indices into the vectors here).
+    pub textures: Vec<json::Texture>,
+    /// Samplers.
+    pub samplers: Vec<json::texture::Sampler>,
+    /// Images, decoded from data URIs or buffer views.
+    pub images: Vec<Image>,
+    /// Extensions the materials use that are carried through.
+    pub extensions_used: Vec<String>,
+}
+
+/// A validated, deformable rig.
+#[derive(Debug, Clone)]
+pub struct Rig {
+    /// The skeleton, bind-space vertices and weights.
+    pub mesh: SkinnedMesh,
+    /// Keyframe clips, in the file's animation order.
+    pub clips: Vec<Clip>,
+    /// The glTF node of each skeleton joint.
+    pub joint_nodes: Vec<usize>,
+    /// Source primitives, in vertex order.
+    pub primitives: Vec<Primitive>,
+    /// Materials and textures.
+    pub materials: MaterialSet,
+    /// What import changed or left out.
+    pub warnings: Vec<String>,
+}
+
+/// A joint as the summary lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JointSummary {
+    /// Skeleton index, used by poses.
+    pub index: usize,
+    /// Name (the node's, or `node_<i>`).
+    pub name: String,
+    /// The glTF node.
+    pub node: usize,
+    /// Parent joint index.
+    pub parent: Option<usize>,
+}
+
+/// A clip as the summary lists it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClipSummary {
+    /// Index, usable where names are missing or repeated.
+    pub index: usize,
+    /// Name.
+    pub name: String,
+    /// Seconds from first to last key.
+    pub duration: f32,
+    /// Time of the first key.
+    pub start: f32,
+}
+
+/// What `skinwire inspect` prints and the API returns.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RigSummary {
+    /// Vertices, in the documented vertex order.
+    pub vertex_count: usize,
+    /// Triangles.
+    pub triangle_count: usize,
+    /// The most non-zero influences on one vertex.
+    pub max_influences: usize,
+    /// Whether the mesh carries normals (it always does after import).
+    pub has_normals: bool,
+    /// Joints.
+    pub joints: Vec<JointSummary>,
+    /// Clips.
+    pub clips: Vec<ClipSummary>,
+    /// Import warnings.
+    pub warnings: Vec<String>,
+}
+
+impl Rig {
+    /// Triangles over all primitives.
+    pub fn triangle_count(&self) -> usize {
+        self.primitives.iter().map(|p| p.indices.len() / 3).sum()
+    }
+
+    /// The summary.
+    pub fn summary(&self) -> RigSummary {
+        let skel = self.mesh.skeleton();
+        RigSummary {
+            vertex_count: self.mesh.vertex_count(),
+            triangle_count: self.triangle_count(),
+            max_influences: self.mesh.influences().max_influences(),
+            has_normals: self.mesh.normals().is_some(),
+            joints: skel
+                .joints()
+                .map(|j| JointSummary {
+                    index: j.get(),
+                    name: skel.name(j).to_owned(),
+                    node: self.joint_nodes[j.get()],
+                    parent: skel.parent(j).map(|p| p.get()),
+                })
+                .collect(),
+            clips: self
+                .clips
+                .iter()
+                .enumerate()
+                .map(|(index, c)| ClipSummary {
+                    index,
+                    name: c.name().to_owned(),
+                    duration: c.duration(),
+                    start: c.start(),
+                })
+                .collect(),
+            warnings: self.warnings.clone(),
+        }
+    }
+
+    /// Finds a clip by name, or by index written as a decimal string.
+    pub fn clip(&self, key: &str) -> Option<(usize, &Clip)> {
+        self.clips
+            .iter()
+            .enumerate()
+            .find(|(_, c)| c.name() == key)
+            .or_else(|| {
+                key.parse::<usize>()
+                    .ok()
+                    .and_then(|i| self.clips.get(i).map(|c| (i, c)))
+            })
+    }
+
+    /// Bytes held by the decoded rig, for the memory budget.
+    pub fn heap_bytes(&self) -> usize {
+        let prims: usize = self
+            .primitives
+            .iter()
+            .map(|p| {
+                p.indices.capacity() * 4 + p.texcoords.as_ref().map_or(0, |t| t.capacity() * 8)
+            })
+            .sum();
+        let clips: usize = self
+            .clips
+            .iter()
+            .flat_map(|c| c.channels())
+            .map(|ch| (ch.times().len() + ch.values().len()) * 4)
+            .sum();
+        let images: usize = self
+            .materials
+            .images
+            .iter()
+            .map(|i| i.bytes.capacity())
+            .sum();
+        self.mesh.heap_bytes() + prims + clips + images
+    }
+}

@@ -1,0 +1,72 @@
+//! `POSE`: `{"joints": {"<name or index>": {"rotation"|"delta_rotation": [x,y,z,w],
+//! "translation": [x,y,z], "scale": [x,y,z]}}}`.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::WireError;
+use crate::skin::pose::RawJointPose;
+use crate::skin::{Pose, Skeleton};
+
+/// One joint's entry. Unknown fields are refused, so a typo is an error
+/// rather than a silently ignored override.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointPoseJson {
+    /// Replaces the rest rotation, `[x, y, z, w]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation: Option<[f32; 4]>,
+    /// The paper's `T(j)`, applied after the rest rotation, `[x, y, z, w]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_rotation: Option<[f32; 4]>,
+    /// Replaces the rest translation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub translation: Option<[f32; 3]>,
+    /// Replaces the rest scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<[f32; 3]>,
+}
+
+/// A pose as JSON: overrides keyed by joint name or decimal index.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseJson {
+    /// The overrides. Joints not named keep their rest transform.
+    #[serde(default)]
+    pub joints: BTreeMap<String, JointPoseJson>,
+}
+
+impl PoseJson {
+    /// Parses JSON bytes.
+    pub fn from_slice(bytes: &[u8]) -> Result<Self, WireError> {
+        Ok(serde_json::from_slice(bytes)?)
+    }
+
+    /// Writes the overrides into `pose` (reset first), validating each.
+    /// Allocates nothing when `pose` is already sized for `skeleton`.
+    pub fn apply(&self, skeleton: &Skeleton, pose: &mut Pose) -> Result<(), WireError> {
+        if pose.len() != skeleton.len() {
+            *pose = Pose::for_skeleton(skeleton);
+        } else {
+            pose.reset();
+        }
+        for (key, j) in &self.joints {
+            let raw = RawJointPose {
+                rotation: j.rotation,
+                delta_rotation: j.delta_rotation,
+                translation: j.translation,
+                scale: j.scale,
+            };
+            pose.set_raw(skeleton, key, &raw)?;
+        }
+        Ok(())
+    }
+
+    /// A fresh pose for `skeleton`.
+    pub fn to_pose(&self, skeleton: &Skeleton) -> Result<Pose, WireError> {
+        let mut pose = Pose::for_skeleton(skeleton);
+        self.apply(skeleton, &mut pose)?;
+        Ok(pose)
+    }
+}
