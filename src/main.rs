@@ -50,6 +50,15 @@ enum Command {
         /// A GLB or self-contained glTF file.
         file: PathBuf,
     },
+    /// Write a rig as skinwire stores it: a skinned GLB with joints, weights,
+    /// inverse bind matrices, clips, materials and textures.
+    Export {
+        /// A GLB or self-contained glTF file.
+        file: PathBuf,
+        /// Output GLB.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Deform a rig offline, through the same core as the service.
     Deform {
         /// A GLB or self-contained glTF file.
@@ -101,6 +110,10 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect { file } => inspect(&file),
+        Command::Export { file, out } => load_rig(&file).and_then(|rig| {
+            std::fs::write(&out, rig::export::rig_glb(&rig))
+                .map_err(|e| format!("{}: {e}", out.display()))
+        }),
         Command::Deform {
             rig,
             pose,

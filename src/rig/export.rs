@@ -322,7 +322,8 @@ pub fn rig_glb(rig: &Rig) -> Vec<u8> {
         n.children = (!children.is_empty()).then_some(children);
         w.root.nodes.push(n);
     }
-    // Weights, four per set, padded with weight 0 on joints the vertex does not use.
+    // Weights, four per set; unused slots are joint 0 with weight 0, as the
+    // validator expects (a zero weight on another joint draws a warning).
     let infl = mesh.influences();
     let sets = infl.max_influences().div_ceil(4).max(1);
     let n = mesh.vertex_count();
@@ -330,12 +331,8 @@ pub fn rig_glb(rig: &Rig) -> Vec<u8> {
     let mut weights = vec![vec![0f32; n * 4]; sets];
     for v in 0..n {
         let list: Vec<(usize, f32)> = infl.vertex(v).collect();
-        let mut pad = (0..nj).filter(|j| !list.iter().any(|(k, _)| k == j));
         for slot in 0..sets * 4 {
-            let (j, wt) = match list.get(slot) {
-                Some(&(j, wt)) => (j, wt),
-                None => (pad.next().unwrap_or(0), 0.0),
-            };
+            let (j, wt) = list.get(slot).copied().unwrap_or((0, 0.0));
             joints[slot / 4][v * 4 + slot % 4] = j as u16;
             weights[slot / 4][v * 4 + slot % 4] = wt;
         }

@@ -1,0 +1,191 @@
+//! Posed and rig GLB export: the Khronos glTF-Validator finds no errors, a
+//! rig survives export and re-import unchanged, and a posed GLB carries the
+//! deformed vertices with the source's UVs, materials and textures (issue 3).
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use common::{bbox_diagonal, max_dist};
+use skinwire::rig::{ImportLimits, Rig, export, import};
+use skinwire::skin::clip::Wrap;
+use skinwire::skin::{Frame, JointCache, Method, Pose, deform};
+
+const FIXTURES: [&str; 5] = [
+    "SimpleSkin.gltf",
+    "RiggedSimple.gltf",
+    "RiggedSimple.glb",
+    "RiggedFigure.gltf",
+    "CesiumMan.gltf",
+];
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn load(name: &str) -> Rig {
+    let bytes = std::fs::read(root().join("tests/fixtures").join(name)).unwrap();
+    import(&bytes, &ImportLimits::default()).unwrap()
+}
+
+fn posed(rig: &Rig, normals: bool) -> Frame {
+    let skel = rig.mesh.skeleton();
+    let mut pose = Pose::for_skeleton(skel);
+    let clip = &rig.clips[0];
+    clip.sample_into(clip.start() + 0.4 * clip.duration(), Wrap::Clamp, &mut pose);
+    let mut frame = Frame::new(rig.mesh.vertex_count(), normals);
+    deform(
+        &rig.mesh,
+        &pose,
+        Method::Lbs,
+        &mut JointCache::new(skel),
+        &mut frame,
+    )
+    .unwrap();
+    frame
+}
+
+fn scratch() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("skinwire-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn exported_glbs_pass_the_khronos_validator() {
+    let dir = scratch();
+    let mut files = Vec::new();
+    for name in FIXTURES {
+        let rig = load(name);
+        let p = dir.join(format!("posed-{name}.glb"));
+        std::fs::write(&p, export::posed_glb(&rig, &posed(&rig, true))).unwrap();
+        let r = dir.join(format!("rig-{name}.glb"));
+        std::fs::write(&r, export::rig_glb(&rig)).unwrap();
+        files.push(p);
+        files.push(r);
+    }
+    let script = root().join("tools/peer/validate.mjs");
+    assert!(
+        root()
+            .join("tools/peer/node_modules/gltf-validator")
+            .exists(),
+        "the validator is not installed: run `npm ci --prefix tools/peer` (.ci/run does)"
+    );
+    let out = Command::new("node")
+        .arg(&script)
+        .args(&files)
+        .output()
+        .expect("node must be installed to run the glTF-Validator");
+    assert!(
+        out.status.success(),
+        "validator failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), files.len());
+    for report in &lines {
+        println!(
+            "{}: {} errors, {} warnings, {} infos",
+            report["file"].as_str().unwrap().rsplit('/').next().unwrap(),
+            report["errors"],
+            report["warnings"],
+            report["infos"]
+        );
+        assert_eq!(
+            report["errors"], 0,
+            "validator errors: {}",
+            report["messages"]
+        );
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn rig_glb_round_trips_to_the_same_deformation() {
+    for name in FIXTURES {
+        let rig = load(name);
+        let again = import(&export::rig_glb(&rig), &ImportLimits::default()).unwrap();
+        assert_eq!(again.mesh.vertex_count(), rig.mesh.vertex_count(), "{name}");
+        assert_eq!(again.triangle_count(), rig.triangle_count(), "{name}");
+        assert_eq!(
+            again.mesh.skeleton().len(),
+            rig.mesh.skeleton().len(),
+            "{name}"
+        );
+        assert_eq!(again.clips.len(), rig.clips.len(), "{name}");
+        let names = |r: &Rig| {
+            r.summary()
+                .joints
+                .into_iter()
+                .map(|j| (j.name, j.parent))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(names(&again), names(&rig), "{name}: joints");
+        assert!(again.warnings.is_empty(), "{name}: {:?}", again.warnings);
+        for t in [0.0, 0.37, 0.81, 1.0] {
+            let mut a = Pose::for_skeleton(rig.mesh.skeleton());
+            let mut b = a.clone();
+            let clip = &rig.clips[0];
+            let time = clip.start() + t * clip.duration();
+            clip.sample_into(time, Wrap::Clamp, &mut a);
+            again.clips[0].sample_into(time, Wrap::Clamp, &mut b);
+            let mut fa = Frame::new(rig.mesh.vertex_count(), true);
+            let mut fb = fa.clone();
+            deform(
+                &rig.mesh,
+                &a,
+                Method::Lbs,
+                &mut JointCache::new(rig.mesh.skeleton()),
+                &mut fa,
+            )
+            .unwrap();
+            deform(
+                &again.mesh,
+                &b,
+                Method::Lbs,
+                &mut JointCache::new(again.mesh.skeleton()),
+                &mut fb,
+            )
+            .unwrap();
+            let e = max_dist(fa.positions(), fb.positions()) / bbox_diagonal(fa.positions());
+            assert!(e < 1e-6, "{name} at {time}: {e:e}");
+        }
+    }
+}
+
+#[test]
+fn posed_glb_carries_deformed_vertices_uvs_materials_and_textures() {
+    let rig = load("CesiumMan.gltf");
+    let frame = posed(&rig, true);
+    let glb = export::posed_glb(&rig, &frame);
+    let doc = gltf::Gltf::from_slice(&glb).unwrap();
+    let blob = doc.blob.clone().unwrap();
+    assert_eq!(doc.materials().count(), rig.materials.materials.len());
+    assert_eq!(doc.textures().count(), 1);
+    let image = doc.images().next().unwrap();
+    let gltf::image::Source::View { view, mime_type } = image.source() else {
+        panic!("image should be embedded in a buffer view")
+    };
+    assert_eq!(mime_type, "image/jpeg");
+    assert_eq!(
+        &blob[view.offset()..view.offset() + view.length()],
+        &rig.materials.images[0].bytes[..]
+    );
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|_| Some(&blob[..]));
+    let pos: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
+    assert_eq!(pos, frame.positions());
+    let uv: Vec<[f32; 2]> = reader.read_tex_coords(0).unwrap().into_f32().collect();
+    assert_eq!(&uv, rig.primitives[0].texcoords.as_ref().unwrap());
+    let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+    assert_eq!(idx, rig.primitives[0].indices);
+    // A posed export is static: no skin, no JOINTS/WEIGHTS.
+    assert!(prim.get(&gltf::Semantic::Joints(0)).is_none());
+    assert!(prim.get(&gltf::Semantic::Weights(0)).is_none());
+    assert_eq!(doc.skins().count(), 0);
+}
