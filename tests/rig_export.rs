@@ -52,6 +52,21 @@ fn scratch() -> PathBuf {
     dir
 }
 
+/// Installs the pinned validator on first use, so that `cargo test` alone
+/// works on a fresh machine (it needs Node.js, npm and the npm registry).
+fn ensure_peer_tools() {
+    let peer = root().join("tools/peer");
+    if peer.join("node_modules/gltf-validator").exists() {
+        return;
+    }
+    let status = Command::new("npm")
+        .args(["ci", "--no-audit", "--no-fund", "--prefix"])
+        .arg(&peer)
+        .status()
+        .expect("npm must be installed to fetch the glTF-Validator");
+    assert!(status.success(), "npm ci --prefix tools/peer failed");
+}
+
 #[test]
 fn exported_glbs_pass_the_khronos_validator() {
     let dir = scratch();
@@ -66,12 +81,7 @@ fn exported_glbs_pass_the_khronos_validator() {
         files.push(r);
     }
     let script = root().join("tools/peer/validate.mjs");
-    assert!(
-        root()
-            .join("tools/peer/node_modules/gltf-validator")
-            .exists(),
-        "the validator is not installed: run `npm ci --prefix tools/peer` (.ci/run does)"
-    );
+    ensure_peer_tools();
     let out = Command::new("node")
         .arg(&script)
         .args(&files)

@@ -672,6 +672,15 @@ impl<'a> Builder<'a> {
             if joints.is_empty() {
                 return Err(ImportError::Content(format!("skin {s} has no joints")));
             }
+            if let Some((k, j)) = joints
+                .iter()
+                .enumerate()
+                .find(|(_, j)| !graph.in_scene[**j])
+            {
+                return Err(ImportError::Content(format!(
+                    "skin {s}: joint {k} (node {j}) is not in the scene"
+                )));
+            }
             let mats: Vec<Mat4> = match skin.inverse_bind_matrices() {
                 Some(acc) => {
                     expect_type(
@@ -697,11 +706,6 @@ impl<'a> Builder<'a> {
                 None => vec![Mat4::IDENTITY; joints.len()],
             };
             for (k, &j) in joints.iter().enumerate() {
-                if !graph.in_scene[j] {
-                    return Err(ImportError::Content(format!(
-                        "skin {s}: joint {k} (node {j}) is not in the scene"
-                    )));
-                }
                 is_joint[j] = true;
                 if let Some(prev) = ibm.insert(j, mats[k])
                     && prev != mats[k]
