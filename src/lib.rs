@@ -9,5 +9,8 @@ pub mod bench;
 pub mod procedural;
 pub mod request;
 pub mod rig;
+pub mod service;
 pub mod skin;
+pub mod store;
+pub mod streams;
 pub mod wire;

@@ -6,10 +6,15 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use skinwire::request::{self, PoseSource};
+use std::sync::Arc;
+
 use skinwire::rig::{self, ImportLimits};
+use skinwire::service::{self, AppState, ServiceConfig};
 use skinwire::skin::bones_blending::BonesBlendingBinding;
 use skinwire::skin::clip::Wrap;
 use skinwire::skin::{Frame, JointCache, MethodKind, Pose};
+use skinwire::store::FsStore;
+use skinwire::streams::InProcess;
 use skinwire::wire::bones_blending::BonesBlendingJson;
 use skinwire::wire::frame::{self, JsonFrame};
 use skinwire::wire::pose::PoseJson;
@@ -43,8 +48,107 @@ enum FormatArg {
     Glb,
 }
 
+/// `skinwire serve`: every flag is also an environment variable.
+#[derive(clap::Args, Debug)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "SKINWIRE_ADDR", default_value = "127.0.0.1:8080")]
+    addr: std::net::SocketAddr,
+    /// Data folder: one sub-folder per rig under rigs/.
+    #[arg(long, env = "SKINWIRE_DATA", default_value = "./data")]
+    data: PathBuf,
+    /// Require `Authorization: Bearer <TOKEN>` on /v1 routes.
+    #[arg(long, env = "SKINWIRE_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Largest upload (e.g. 256MiB).
+    #[arg(long, env = "SKINWIRE_MAX_UPLOAD", default_value = "256MiB", value_parser = parse_size)]
+    max_upload: usize,
+    /// Largest body of every other route.
+    #[arg(long, env = "SKINWIRE_MAX_BODY", default_value = "1MiB", value_parser = parse_size)]
+    max_body: usize,
+    /// Deadline for a whole request, body included (e.g. 30s).
+    #[arg(long, env = "SKINWIRE_REQUEST_TIMEOUT", default_value = "30s", value_parser = humantime::parse_duration)]
+    request_timeout: std::time::Duration,
+    /// Memory for decoded rigs; the least recently used are evicted past it.
+    #[arg(long, env = "SKINWIRE_RIG_MEMORY", default_value = "1GiB", value_parser = parse_size)]
+    rig_memory: usize,
+    /// Workspaces per rig (default: worker threads).
+    #[arg(long, env = "SKINWIRE_POOL_SIZE")]
+    pool_size: Option<usize>,
+    /// CPU jobs admitted at once; more get 503 with Retry-After (default: 16 per thread).
+    #[arg(long, env = "SKINWIRE_MAX_INFLIGHT")]
+    max_inflight: Option<usize>,
+    /// Largest client WebSocket message; larger closes with 1009.
+    #[arg(long, env = "SKINWIRE_WS_MAX_MESSAGE", default_value = "1MiB", value_parser = parse_size)]
+    ws_max_message: usize,
+    /// Largest client WebSocket frame.
+    #[arg(long, env = "SKINWIRE_WS_MAX_FRAME", default_value = "1MiB", value_parser = parse_size)]
+    ws_max_frame: usize,
+    /// Bytes buffered for a WebSocket peer that does not read.
+    #[arg(long, env = "SKINWIRE_WS_MAX_WRITE_BUFFER", default_value = "16MiB", value_parser = parse_size)]
+    ws_max_write_buffer: usize,
+    /// Origins allowed by CORS, comma-separated, or `*`; unset disables CORS.
+    #[arg(long, env = "SKINWIRE_CORS_ORIGINS", value_delimiter = ',')]
+    cors_origins: Vec<String>,
+    /// Time to drain requests and close streams at shutdown.
+    #[arg(long, env = "SKINWIRE_SHUTDOWN_GRACE", default_value = "10s", value_parser = humantime::parse_duration)]
+    shutdown_grace: std::time::Duration,
+    /// Import limit: vertices per rig.
+    #[arg(long, env = "SKINWIRE_MAX_VERTICES", default_value_t = ImportLimits::default().vertices)]
+    max_vertices: usize,
+    /// Import limit: joints per rig.
+    #[arg(long, env = "SKINWIRE_MAX_JOINTS", default_value_t = ImportLimits::default().joints)]
+    max_joints: usize,
+    /// Import limit: influences per vertex.
+    #[arg(long, env = "SKINWIRE_MAX_INFLUENCES", default_value_t = ImportLimits::default().influences)]
+    max_influences: usize,
+    /// Import limit: nodes per file.
+    #[arg(long, env = "SKINWIRE_MAX_NODES", default_value_t = ImportLimits::default().nodes)]
+    max_nodes: usize,
+    /// Import limit: hierarchy depth.
+    #[arg(long, env = "SKINWIRE_MAX_DEPTH", default_value_t = ImportLimits::default().depth)]
+    max_depth: usize,
+    /// Log format.
+    #[arg(long, env = "SKINWIRE_LOG_FORMAT", value_enum, default_value = "text")]
+    log_format: LogFormat,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+}
+
+/// Parses `1024`, `64KiB`, `256MiB`, `1GiB` (also `KB`/`MB`/`GB` as powers of 1000).
+fn parse_size(s: &str) -> Result<usize, String> {
+    let s = s.trim();
+    let split = s.find(|c: char| !c.is_ascii_digit()).unwrap_or(s.len());
+    let (num, unit) = s.split_at(split);
+    let n: usize = num
+        .parse()
+        .map_err(|_| format!("{s:?} is not a size like 256MiB"))?;
+    let mult = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "kib" | "k" => 1 << 10,
+        "mib" | "m" => 1 << 20,
+        "gib" | "g" => 1 << 30,
+        "kb" => 1000,
+        "mb" => 1_000_000,
+        "gb" => 1_000_000_000,
+        _ => {
+            return Err(format!(
+                "{s:?}: unknown unit {unit:?} (use B, KiB, MiB, GiB)"
+            ));
+        }
+    };
+    n.checked_mul(mult)
+        .ok_or_else(|| format!("{s:?} is too large"))
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// Run the HTTP and WebSocket service on a data folder.
+    Serve(Box<ServeArgs>),
     /// Print a rig's summary (vertices, triangles, joints, clips, warnings) as JSON.
     Inspect {
         /// A GLB or self-contained glTF file.
@@ -109,6 +213,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Serve(args) => serve(*args),
         Command::Inspect { file } => inspect(&file),
         Command::Export { file, out } => load_rig(&file).and_then(|rig| {
             std::fs::write(&out, rig::export::rig_glb(&rig))
@@ -251,4 +356,48 @@ fn deform(a: DeformArgs) -> Result<(), String> {
         FormatArg::Glb => rig::export::posed_glb(&rig, &frame),
     };
     std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))
+}
+
+fn serve(a: ServeArgs) -> Result<(), String> {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tower_http=warn"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter);
+    match a.log_format {
+        LogFormat::Text => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+    let defaults = ServiceConfig::default();
+    let config = ServiceConfig {
+        max_upload: a.max_upload,
+        max_body: a.max_body,
+        token: a.token.filter(|t| !t.is_empty()),
+        request_timeout: a.request_timeout,
+        rig_memory_budget: a.rig_memory,
+        pool_size: a.pool_size.unwrap_or(defaults.pool_size).max(1),
+        max_inflight: a.max_inflight.unwrap_or(defaults.max_inflight).max(1),
+        ws_max_message: a.ws_max_message,
+        ws_max_frame: a.ws_max_frame,
+        ws_max_write_buffer: a.ws_max_write_buffer,
+        cors_origins: a.cors_origins,
+        import_limits: ImportLimits {
+            vertices: a.max_vertices,
+            joints: a.max_joints,
+            influences: a.max_influences,
+            nodes: a.max_nodes,
+            depth: a.max_depth,
+        },
+        ..defaults
+    };
+    let store =
+        FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    runtime.block_on(async move {
+        let state = AppState::new(config, Arc::new(store), Arc::new(InProcess::default()));
+        service::serve(a.addr, state, a.shutdown_grace)
+            .await
+            .map_err(|e| format!("serve on {}: {e}", a.addr))
+    })
 }

@@ -12,7 +12,7 @@ pub mod glb;
 pub mod import;
 
 use gltf::json;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::skin::SkinnedMesh;
 use crate::skin::clip::Clip;
@@ -86,7 +86,7 @@ pub struct Rig {
 }
 
 /// A joint as the summary lists it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JointSummary {
     /// Skeleton index, used by poses.
     pub index: usize,
@@ -99,7 +99,7 @@ pub struct JointSummary {
 }
 
 /// A clip as the summary lists it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClipSummary {
     /// Index, usable where names are missing or repeated.
     pub index: usize,
@@ -112,7 +112,7 @@ pub struct ClipSummary {
 }
 
 /// What `skinwire inspect` prints and the API returns.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RigSummary {
     /// Vertices, in the documented vertex order.
     pub vertex_count: usize,

@@ -154,6 +154,43 @@ impl Pose {
         self.joints.copy_from_slice(&other.joints);
     }
 
+    /// Writes into `out` the pose a fraction `u` of the way from `self` to
+    /// `other`: rotations (replacing and delta) by shortest-path slerp,
+    /// translations and scales linearly. A component one side leaves out is
+    /// taken from the rest transform (the identity for a delta rotation).
+    /// Allocates nothing when `out` is already sized for `skeleton`.
+    pub fn interpolate_into(&self, other: &Pose, u: f32, skeleton: &Skeleton, out: &mut Pose) {
+        if out.len() != skeleton.len() {
+            *out = Pose::for_skeleton(skeleton);
+        }
+        for j in skeleton.joints() {
+            let (a, b) = (self.joints.get(j.get()), other.joints.get(j.get()));
+            let (a, b) = (
+                a.copied().unwrap_or_default(),
+                b.copied().unwrap_or_default(),
+            );
+            let rest = skeleton.rest(j);
+            let rot = |x: Option<UnitQuat>, y: Option<UnitQuat>, default: Quat| match (x, y) {
+                (None, None) => None,
+                (x, y) => {
+                    let qa = x.map_or(default, UnitQuat::get);
+                    let qb = y.map_or(default, UnitQuat::get);
+                    Some(UnitQuat::from_unit(qa.slerp(qb, u).normalize()))
+                }
+            };
+            let vec = |x: Option<Vec3>, y: Option<Vec3>, default: Vec3| match (x, y) {
+                (None, None) => None,
+                (x, y) => Some(x.unwrap_or(default).lerp(y.unwrap_or(default), u)),
+            };
+            out.joints[j.get()] = JointPose {
+                rotation: rot(a.rotation, b.rotation, rest.rotation),
+                delta_rotation: rot(a.delta_rotation, b.delta_rotation, Quat::IDENTITY),
+                translation: vec(a.translation, b.translation, rest.translation),
+                scale: vec(a.scale, b.scale, rest.scale),
+            };
+        }
+    }
+
     /// Sets one joint's override from raw components, validating each and
     /// naming the joint on error. `joint` is a name or a decimal index.
     pub fn set_raw(

@@ -29,27 +29,53 @@ pub fn encoded_len(frame: &Frame) -> usize {
     HEADER_LEN + frame.vertex_count() * 12 * if frame.normals().is_some() { 2 } else { 1 }
 }
 
-fn put_floats(out: &mut Vec<u8>, data: &[[f32; 3]]) {
+/// A growable byte buffer a frame can be appended to.
+pub trait Sink {
+    /// Appends bytes.
+    fn put(&mut self, bytes: &[u8]);
+    /// Reserves room for `n` more bytes.
+    fn reserve_more(&mut self, n: usize);
+}
+
+impl Sink for Vec<u8> {
+    fn put(&mut self, bytes: &[u8]) {
+        self.extend_from_slice(bytes);
+    }
+    fn reserve_more(&mut self, n: usize) {
+        self.reserve(n);
+    }
+}
+
+impl Sink for bytes::BytesMut {
+    fn put(&mut self, bytes: &[u8]) {
+        self.extend_from_slice(bytes);
+    }
+    fn reserve_more(&mut self, n: usize) {
+        self.reserve(n);
+    }
+}
+
+fn put_floats(out: &mut impl Sink, data: &[[f32; 3]]) {
     let flat: &[f32] = bytemuck::cast_slice(data);
     if cfg!(target_endian = "little") {
-        out.extend_from_slice(bytemuck::cast_slice(flat));
+        out.put(bytemuck::cast_slice(flat));
     } else {
         for x in flat {
-            out.extend_from_slice(&x.to_le_bytes());
+            out.put(&x.to_le_bytes());
         }
     }
 }
 
-/// Appends the `SKW1` encoding of `frame` to `out`. With `out` reserved to
-/// [`encoded_len`], this does not allocate.
-pub fn encode(seq: u32, frame: &Frame, out: &mut Vec<u8>) {
-    out.reserve(encoded_len(frame));
+/// Appends the `SKW1` encoding of `frame` to `out`. With room for
+/// [`encoded_len`] bytes already reserved, this does not allocate.
+pub fn encode(seq: u32, frame: &Frame, out: &mut impl Sink) {
+    out.reserve_more(encoded_len(frame));
     let normals = frame.normals();
     let flags = FLAG_POSITIONS | if normals.is_some() { FLAG_NORMALS } else { 0 };
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&seq.to_le_bytes());
-    out.extend_from_slice(&(frame.vertex_count() as u32).to_le_bytes());
-    out.extend_from_slice(&flags.to_le_bytes());
+    out.put(MAGIC);
+    out.put(&seq.to_le_bytes());
+    out.put(&(frame.vertex_count() as u32).to_le_bytes());
+    out.put(&flags.to_le_bytes());
     put_floats(out, frame.positions());
     if let Some(n) = normals {
         put_floats(out, n);

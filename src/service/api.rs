@@ -1,0 +1,709 @@
+//! REST handlers. They parse and check input, hand CPU work to the state's
+//! compute gate, and encode results: no math happens here.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use axum::body::{Body, Bytes};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, Request, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+
+use super::problem::Problem;
+use super::state::{AppState, LoadedRig, RigMeta};
+use crate::request::{self, PoseSource, RequestError};
+use crate::rig::{ImportError, export, import};
+use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::skin::clip::Wrap;
+use crate::skin::{MethodKind, SkinError};
+use crate::wire::WireError;
+use crate::wire::bones_blending::BonesBlendingJson;
+use crate::wire::frame::{self, JsonFrame};
+use crate::wire::pose::PoseJson;
+
+/// The media type of `SKW1` frames.
+pub const OCTET: &str = "application/octet-stream";
+/// GLB.
+pub const GLB: &str = "model/gltf-binary";
+/// glTF JSON.
+pub const GLTF_JSON: &str = "model/gltf+json";
+
+/// Reads a body up to `limit` bytes, answering 413 past it.
+pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Problem> {
+    axum::body::to_bytes(body, limit).await.map_err(|e| {
+        let too_large = std::error::Error::source(&e)
+            .is_some_and(|s| s.is::<http_body_util::LengthLimitError>())
+            || e.to_string().contains("length limit");
+        if too_large {
+            Problem::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "payload-too-large",
+                "Payload too large",
+                format!("the {what} is larger than the limit of {limit} bytes"),
+            )
+        } else {
+            Problem::bad_request(format!("could not read the request body: {e}"))
+        }
+    })
+}
+
+/// Rig ids are 32 lowercase hex digits; anything else cannot name a rig.
+pub fn check_id(id: &str) -> Result<(), Problem> {
+    if id.len() == 32
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+    {
+        Ok(())
+    } else {
+        Err(Problem::not_found(format!("no rig with id {id:?}")))
+    }
+}
+
+fn media_type(headers: &HeaderMap) -> Option<String> {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| {
+            v.split(';')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_ascii_lowercase()
+        })
+}
+
+fn json_response(status: StatusCode, value: &serde_json::Value) -> Response {
+    let mut res = (status, value.to_string()).into_response();
+    res.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    res
+}
+
+/// Maps an import error to 422 with the importer's message.
+fn import_problem(e: ImportError) -> Problem {
+    let slug = match e {
+        ImportError::Limit { .. } => "rig-limit",
+        ImportError::ExternalUri { .. } => "external-uri",
+        _ => "invalid-gltf",
+    };
+    Problem::unprocessable(slug, "Invalid glTF", e.to_string())
+}
+
+/// Maps a request error to 400 or 422.
+pub fn request_problem(e: RequestError) -> Problem {
+    match e {
+        RequestError::Wire(WireError::Json(j)) => {
+            Problem::bad_request(format!("invalid JSON: {j}"))
+        }
+        RequestError::UnknownClip(_) => {
+            Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
+        }
+        RequestError::BadTime(_) => {
+            Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
+        }
+        RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => skin_problem(s),
+        RequestError::Wire(WireError::Invalid(m)) => {
+            Problem::unprocessable("invalid-pose", "Invalid pose", m)
+        }
+    }
+}
+
+fn skin_problem(e: SkinError) -> Problem {
+    match e {
+        SkinError::NotARotation { .. } => Problem::unprocessable(
+            "not-deformable",
+            "Cannot deform with this method",
+            e.to_string(),
+        ),
+        SkinError::BonesBlending { .. } => Problem::unprocessable(
+            "invalid-bones-blending",
+            "Invalid bones-blending configuration",
+            e.to_string(),
+        ),
+        _ => Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string()),
+    }
+}
+
+/// Query of `POST /v1/rigs`.
+#[derive(Debug, Deserialize)]
+pub struct CreateQuery {
+    name: Option<String>,
+}
+
+/// `POST /v1/rigs`: upload a rig.
+pub async fn create_rig(
+    State(s): State<AppState>,
+    query: Result<Query<CreateQuery>, QueryRejection>,
+    request: Request,
+) -> Result<Response, Problem> {
+    let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let headers = request.headers().clone();
+    let content_type = match media_type(&headers).as_deref() {
+        Some(GLB) => GLB,
+        Some(GLTF_JSON) => GLTF_JSON,
+        other => {
+            return Err(Problem::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported-media-type",
+                "Unsupported media type",
+                format!(
+                    "Content-Type {:?} is not accepted; send model/gltf-binary (GLB) or model/gltf+json (self-contained glTF)",
+                    other.unwrap_or("(none)")
+                ),
+            ));
+        }
+    };
+    if let Some(name) = &query.name
+        && (name.is_empty() || name.chars().count() > 200 || name.chars().any(char::is_control))
+    {
+        return Err(Problem::bad_request(
+            "name must be 1 to 200 characters with no control characters",
+        ));
+    }
+    let body = read_body(request.into_body(), s.config.max_upload, "upload").await?;
+    let digest = hex::encode(Sha256::digest(&body));
+    if let Some(claimed) = headers.get("content-sha256") {
+        let claimed = claimed.to_str().unwrap_or("").trim().to_ascii_lowercase();
+        if claimed.len() != 64 || !claimed.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(Problem::bad_request("Content-SHA256 must be 64 hex digits"));
+        }
+        if claimed != digest {
+            return Err(Problem::new(
+                StatusCode::BAD_REQUEST,
+                "digest-mismatch",
+                "Digest mismatch",
+                format!("Content-SHA256 is {claimed}, but the body's SHA-256 is {digest}"),
+            ));
+        }
+    }
+    let limits = s.config.import_limits;
+    let bytes = body.clone();
+    let decoded = s
+        .compute(move || -> Result<_, Problem> {
+            let rig = import(&bytes, &limits).map_err(import_problem)?;
+            let config = BonesBlendingJson::default();
+            let resolved = config
+                .resolve(rig.mesh.skeleton())
+                .map_err(|e| request_problem(e.into()))?;
+            let binding =
+                BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(skin_problem)?;
+            let glb = export::rig_glb(&rig);
+            Ok((rig, binding, config, glb))
+        })
+        .await??;
+    let (rig, binding, config, glb) = decoded;
+    let id = uuid::Uuid::new_v4().simple().to_string();
+    let created_at = time::OffsetDateTime::now_utc()
+        .format(&time::format_description::well_known::Rfc3339)
+        .map_err(|e| Problem::internal("formatting a timestamp", e))?;
+    let meta = RigMeta {
+        id: id.clone(),
+        name: query.name.unwrap_or_else(|| id.clone()),
+        created_at,
+        content_sha256: digest,
+        content_type: content_type.to_owned(),
+        bones_blending: BonesBlendingJson::describe(&binding, rig.mesh.skeleton()),
+        bones_blending_config: config,
+        summary: rig.summary(),
+    };
+    let meta_json =
+        serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
+    let store = Arc::clone(&s.store);
+    let rid = id.clone();
+    tokio::task::spawn_blocking(move || -> Result<(), crate::store::StoreError> {
+        store.put(&rid, "source", &body)?;
+        store.put(&rid, "rig.glb", &glb)?;
+        // Written last: a rig exists once its meta.json does.
+        store.put(&rid, "meta.json", &meta_json)
+    })
+    .await
+    .map_err(|e| Problem::internal("storing a rig", e))?
+    .map_err(|e| Problem::internal("storing a rig", e))?;
+    let loaded = s.assemble(rig, binding);
+    let summary = meta.to_json();
+    s.register(meta, loaded);
+    tracing::info!(rig = %id, "rig stored");
+    let mut res = json_response(StatusCode::CREATED, &summary);
+    res.headers_mut().insert(
+        header::LOCATION,
+        HeaderValue::from_str(&format!("/v1/rigs/{id}")).expect("ids are ASCII"),
+    );
+    Ok(res)
+}
+
+/// `GET /v1/rigs`.
+pub async fn list_rigs(State(s): State<AppState>) -> Response {
+    s.wait_ready().await;
+    let rigs: Vec<serde_json::Value> = s.rigs.list().iter().map(RigMeta::to_json).collect();
+    json_response(StatusCode::OK, &serde_json::json!({ "rigs": rigs }))
+}
+
+/// `GET /v1/rigs/{id}`.
+pub async fn get_rig(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let entry = s.entry(&id).await?;
+    Ok(json_response(StatusCode::OK, &entry.meta().to_json()))
+}
+
+/// `DELETE /v1/rigs/{id}`.
+pub async fn delete_rig(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    s.entry(&id).await?;
+    let store = Arc::clone(&s.store);
+    let rid = id.clone();
+    tokio::task::spawn_blocking(move || store.delete(&rid))
+        .await
+        .map_err(|e| Problem::internal("deleting a rig", e))?
+        .map_err(|e| Problem::internal("deleting a rig", e))?;
+    s.unregister(&id);
+    s.fanout.drop_rig(&id);
+    tracing::info!(rig = %id, "rig deleted");
+    Ok(StatusCode::NO_CONTENT.into_response())
+}
+
+/// `GET /v1/rigs/{id}/gltf`: the stored skinned GLB.
+pub async fn get_gltf(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    s.entry(&id).await?;
+    let store = Arc::clone(&s.store);
+    let rid = id.clone();
+    let glb = tokio::task::spawn_blocking(move || store.get(&rid, "rig.glb"))
+        .await
+        .map_err(|e| Problem::internal("reading a rig", e))?
+        .map_err(|e| Problem::internal("reading a rig", e))?
+        .ok_or_else(|| Problem::not_found(format!("rig {id} has no stored GLB")))?;
+    Ok(([(header::CONTENT_TYPE, GLB)], glb).into_response())
+}
+
+/// `GET /v1/rigs/{id}/bones-blending`.
+pub async fn get_bones_blending(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let entry = s.entry(&id).await?;
+    let config = serde_json::to_value(&entry.meta().bones_blending_config)
+        .map_err(|e| Problem::internal("encoding a configuration", e))?;
+    Ok(json_response(StatusCode::OK, &config))
+}
+
+/// `PUT /v1/rigs/{id}/bones-blending`: replace the configuration.
+pub async fn put_bones_blending(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let body = read_body(request.into_body(), s.config.max_body, "configuration").await?;
+    let config =
+        BonesBlendingJson::from_slice(&body).map_err(|e| Problem::bad_request(e.to_string()))?;
+    let (entry, loaded) = s.loaded(&id).await?;
+    let l = Arc::clone(&loaded);
+    let cfg = config.clone();
+    let (binding, described) = s
+        .compute(move || -> Result<_, Problem> {
+            let skel = l.rig.mesh.skeleton();
+            let resolved = cfg.resolve(skel).map_err(|e| match e {
+                WireError::Skin(e) => skin_problem(e),
+                other => Problem::unprocessable(
+                    "invalid-bones-blending",
+                    "Invalid bones-blending configuration",
+                    other.to_string(),
+                ),
+            })?;
+            let binding =
+                BonesBlendingBinding::build(&l.rig.mesh, &resolved).map_err(skin_problem)?;
+            let described = BonesBlendingJson::describe(&binding, skel);
+            Ok((binding, described))
+        })
+        .await??;
+    let mut meta = entry.meta();
+    meta.bones_blending_config = config;
+    meta.bones_blending = described;
+    let meta_json =
+        serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
+    let store = Arc::clone(&s.store);
+    let rid = id.clone();
+    tokio::task::spawn_blocking(move || store.put(&rid, "meta.json", &meta_json))
+        .await
+        .map_err(|e| Problem::internal("storing a configuration", e))?
+        .map_err(|e| Problem::internal("storing a configuration", e))?;
+    *loaded.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(binding);
+    let summary = meta.to_json();
+    *entry.meta.write().unwrap_or_else(|e| e.into_inner()) = meta;
+    s.keep_loaded(&entry, loaded);
+    Ok(json_response(StatusCode::OK, &summary))
+}
+
+/// The method names of the API.
+#[derive(Debug, Clone, Copy, Deserialize, Default, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum MethodName {
+    /// Linear blend skinning.
+    #[default]
+    Lbs,
+    /// Bones blending (paper §3).
+    BonesBlending,
+    /// Dual quaternion skinning.
+    Dqs,
+    /// Rigid skinning.
+    Rigid,
+}
+
+impl MethodName {
+    /// The core's method kind.
+    pub fn kind(self) -> MethodKind {
+        match self {
+            MethodName::Lbs => MethodKind::Lbs,
+            MethodName::BonesBlending => MethodKind::BonesBlending,
+            MethodName::Dqs => MethodKind::Dqs,
+            MethodName::Rigid => MethodKind::Rigid,
+        }
+    }
+}
+
+/// A clip reference: by name or index, at a time.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipRef {
+    /// Clip name.
+    pub name: Option<String>,
+    /// Clip index.
+    pub index: Option<usize>,
+    /// Seconds.
+    pub time: f32,
+    /// Wrap around instead of clamping.
+    #[serde(default, rename = "loop")]
+    pub looping: bool,
+}
+
+impl ClipRef {
+    /// The clip key for [`crate::rig::Rig::clip`].
+    pub fn key(&self) -> Result<String, Problem> {
+        match (&self.name, self.index) {
+            (Some(n), None) => Ok(n.clone()),
+            (None, Some(i)) => Ok(i.to_string()),
+            _ => Err(Problem::bad_request(
+                "a clip is given by exactly one of \"name\" or \"index\"",
+            )),
+        }
+    }
+
+    /// The wrap mode.
+    pub fn wrap(&self) -> Wrap {
+        if self.looping {
+            Wrap::Loop
+        } else {
+            Wrap::Clamp
+        }
+    }
+}
+
+/// Body of `POST /v1/rigs/{id}/deform`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeformBody {
+    #[serde(default)]
+    method: MethodName,
+    pose: Option<PoseJson>,
+    clip: Option<ClipRef>,
+    #[serde(default)]
+    normals: bool,
+}
+
+/// What `Accept` asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `SKW1`.
+    Frame,
+    /// JSON arrays.
+    Json,
+    /// Posed GLB.
+    Glb,
+}
+
+/// Content negotiation on `Accept` (first acceptable type in the header's
+/// order; `q=0` excludes). No header, or `*/*`, gives `SKW1`.
+pub fn negotiate(headers: &HeaderMap, allowed: &[Format]) -> Result<Format, Problem> {
+    let Some(accept) = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()) else {
+        return Ok(allowed[0]);
+    };
+    for item in accept.split(',') {
+        let mut parts = item.split(';');
+        let ty = parts.next().unwrap_or("").trim().to_ascii_lowercase();
+        if parts.any(|p| p.trim().replace(' ', "") == "q=0") {
+            continue;
+        }
+        let f = match ty.as_str() {
+            OCTET => Format::Frame,
+            "application/json" => Format::Json,
+            GLB => Format::Glb,
+            "*/*" | "application/*" => allowed[0],
+            _ => continue,
+        };
+        if allowed.contains(&f) {
+            return Ok(f);
+        }
+    }
+    Err(Problem::new(
+        StatusCode::NOT_ACCEPTABLE,
+        "not-acceptable",
+        "Not acceptable",
+        format!(
+            "this route answers {}; Accept was {accept:?}",
+            allowed
+                .iter()
+                .map(|f| match f {
+                    Format::Frame => OCTET,
+                    Format::Json => "application/json",
+                    Format::Glb => GLB,
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    ))
+}
+
+fn source_of<'a>(
+    pose: &'a Option<PoseJson>,
+    clip: &'a Option<ClipRef>,
+    key: &'a Option<String>,
+) -> Result<PoseSource<'a>, Problem> {
+    match (pose, clip, key) {
+        (Some(p), None, _) => Ok(PoseSource::Pose(p)),
+        (None, Some(c), Some(k)) => Ok(PoseSource::Clip {
+            clip: k,
+            time: c.time,
+            wrap: c.wrap(),
+        }),
+        _ => Err(Problem::bad_request(
+            "give exactly one of \"pose\" or \"clip\"",
+        )),
+    }
+}
+
+/// `POST /v1/rigs/{id}/deform`.
+pub async fn deform(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    request: Request,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let format = negotiate(&headers, &[Format::Frame, Format::Json, Format::Glb])?;
+    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    let req: DeformBody = serde_json::from_slice(&body)
+        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
+    source_of(&req.pose, &req.clip, &key)?;
+    let (_, loaded) = s.loaded(&id).await?;
+    let mut ws = loaded.pool.checkout().await;
+    let l = Arc::clone(&loaded);
+    let out = s
+        .compute(move || -> Result<Vec<u8>, Problem> {
+            let source = source_of(&req.pose, &req.clip, &key)?;
+            let ws = &mut *ws;
+            let binding = l.binding();
+            request::run(
+                &l.rig,
+                &binding,
+                source,
+                req.method.kind(),
+                req.normals,
+                &mut ws.pose,
+                &mut ws.cache,
+                &mut ws.frame,
+            )
+            .map_err(request_problem)?;
+            Ok(encode(&l, &ws.frame, format, &mut ws.buf))
+        })
+        .await??;
+    s.metrics.frames.with_label_values(&["rest"]).inc();
+    s.metrics
+        .frame_bytes
+        .with_label_values(&["rest"])
+        .inc_by(out.len() as u64);
+    let ct = match format {
+        Format::Frame => OCTET,
+        Format::Json => "application/json",
+        Format::Glb => GLB,
+    };
+    Ok(([(header::CONTENT_TYPE, ct)], out).into_response())
+}
+
+fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format, buf: &mut Vec<u8>) -> Vec<u8> {
+    match format {
+        Format::Frame => {
+            buf.clear();
+            frame::encode(0, frame, buf);
+            buf.clone()
+        }
+        Format::Json => serde_json::to_vec(&JsonFrame::of(frame)).unwrap_or_default(),
+        Format::Glb => export::posed_glb(&l.rig, frame),
+    }
+}
+
+/// Body of `POST /v1/rigs/{id}/deform/batch`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatchBody {
+    #[serde(default)]
+    method: MethodName,
+    poses: Vec<PoseJson>,
+    #[serde(default)]
+    normals: bool,
+}
+
+/// Most bytes one batch may answer with.
+pub const MAX_BATCH_BYTES: usize = 256 << 20;
+
+/// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.
+pub async fn deform_batch(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    request: Request,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    negotiate(&headers, &[Format::Frame])?;
+    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    let req: BatchBody = serde_json::from_slice(&body)
+        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    if req.poses.len() > s.config.max_batch {
+        return Err(Problem::unprocessable(
+            "batch-too-large",
+            "Batch too large",
+            format!(
+                "{} poses, over the limit of {}",
+                req.poses.len(),
+                s.config.max_batch
+            ),
+        ));
+    }
+    let (_, loaded) = s.loaded(&id).await?;
+    let per =
+        frame::HEADER_LEN + loaded.rig.mesh.vertex_count() * 12 * if req.normals { 2 } else { 1 };
+    if per.saturating_mul(req.poses.len()) > MAX_BATCH_BYTES {
+        return Err(Problem::unprocessable(
+            "batch-too-large",
+            "Batch too large",
+            format!(
+                "the batch would answer {} bytes, over the limit of {MAX_BATCH_BYTES}",
+                per * req.poses.len()
+            ),
+        ));
+    }
+    let mut ws = loaded.pool.checkout().await;
+    let l = Arc::clone(&loaded);
+    let n = req.poses.len();
+    let out = s
+        .compute(move || -> Result<Vec<u8>, Problem> {
+            let ws = &mut *ws;
+            let binding = l.binding();
+            let mut out = Vec::with_capacity(per * n);
+            for (i, pose) in req.poses.iter().enumerate() {
+                request::run(
+                    &l.rig,
+                    &binding,
+                    PoseSource::Pose(pose),
+                    req.method.kind(),
+                    req.normals,
+                    &mut ws.pose,
+                    &mut ws.cache,
+                    &mut ws.frame,
+                )
+                .map_err(|e| {
+                    let mut p = request_problem(e);
+                    p.detail = format!("pose {i}: {}", p.detail);
+                    p
+                })?;
+                frame::encode(i as u32, &ws.frame, &mut out);
+            }
+            Ok(out)
+        })
+        .await??;
+    s.metrics
+        .frames
+        .with_label_values(&["batch"])
+        .inc_by(n as u64);
+    s.metrics
+        .frame_bytes
+        .with_label_values(&["batch"])
+        .inc_by(out.len() as u64);
+    Ok(([(header::CONTENT_TYPE, OCTET)], out).into_response())
+}
+
+/// `GET /openapi.yaml`.
+pub async fn openapi() -> Response {
+    (
+        [(header::CONTENT_TYPE, "application/yaml")],
+        include_str!("../../openapi.yaml"),
+    )
+        .into_response()
+}
+
+/// `GET /healthz`: the process is up.
+pub async fn healthz() -> Response {
+    json_response(StatusCode::OK, &serde_json::json!({ "status": "ok" }))
+}
+
+/// `GET /readyz`: the store is loaded.
+pub async fn readyz(State(s): State<AppState>) -> Response {
+    if s.is_ready() {
+        json_response(
+            StatusCode::OK,
+            &serde_json::json!({ "status": "ready", "rigs": s.rigs.len() }),
+        )
+    } else {
+        Problem::unavailable("not-ready", "Not ready", "the store is still loading", 1)
+            .into_response()
+    }
+}
+
+/// `GET /metrics`: Prometheus text format.
+pub async fn metrics(State(s): State<AppState>) -> Response {
+    (
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        s.metrics.render(),
+    )
+        .into_response()
+}
+
+/// Unknown routes: 404 as problem+json.
+pub async fn not_found(uri: axum::http::Uri) -> Problem {
+    Problem::not_found(format!("no route {}", uri.path()))
+}
+
+/// Known routes, wrong method: 405 as problem+json.
+pub async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> Problem {
+    Problem::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method-not-allowed",
+        "Method not allowed",
+        format!(
+            "{method} is not allowed on {}; see /openapi.yaml",
+            uri.path()
+        ),
+    )
+}
+
+/// Query of the stream routes.
+pub type ChannelQuery = HashMap<String, String>;

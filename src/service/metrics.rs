@@ -1,0 +1,152 @@
+//! Prometheus metrics, served as text at `GET /metrics`.
+
+use prometheus::{
+    Encoder, HistogramOpts, HistogramVec, IntCounter, IntCounterVec, IntGauge, IntGaugeVec, Opts,
+    Registry, TextEncoder,
+};
+
+/// Every metric the service exports.
+#[derive(Debug)]
+pub struct Metrics {
+    registry: Registry,
+    /// Requests by route template, method and status.
+    pub requests: IntCounterVec,
+    /// Request latency by route template.
+    pub latency: HistogramVec,
+    /// Frames produced, by source (`rest`, `batch`, `stream`, `keyframe`, `playback`).
+    pub frames: IntCounterVec,
+    /// Frame bytes sent, by source.
+    pub frame_bytes: IntCounterVec,
+    /// Open pose streams.
+    pub streams_open: IntGauge,
+    /// Connected viewers.
+    pub viewers: IntGauge,
+    /// Frames a slow viewer never saw because a newer one replaced them.
+    pub viewer_skipped: IntCounter,
+    /// Workspace checkouts.
+    pub pool_checkouts: IntCounter,
+    /// Checkouts that reused a returned workspace.
+    pub pool_hits: IntCounter,
+    /// Checkouts that created a workspace.
+    pub pool_misses: IntCounter,
+    /// Checkouts that had to wait for a return.
+    pub pool_waits: IntCounter,
+    /// Requests refused with 503 because the compute queue was full.
+    pub overload: IntCounter,
+    /// Rigs in the store.
+    pub rigs_stored: IntGauge,
+    /// Rigs decoded in memory.
+    pub rigs_loaded: IntGauge,
+    /// Bytes held by decoded rigs.
+    pub rig_memory: IntGauge,
+    /// Bytes a decoded rig holds, by rig id.
+    pub rig_resident: IntGaugeVec,
+    /// Bytes of a rig's vertex and binding arrays, by rig id.
+    pub rig_arrays: IntGaugeVec,
+}
+
+impl Metrics {
+    /// Registers every metric.
+    pub fn new() -> Self {
+        let registry = Registry::new_custom(Some("skinwire".into()), None).expect("valid prefix");
+        let counter_vec = |name: &str, help: &str, labels: &[&str]| {
+            let c = IntCounterVec::new(Opts::new(name, help), labels).expect("valid metric");
+            registry
+                .register(Box::new(c.clone()))
+                .expect("unique metric");
+            c
+        };
+        let counter = |name: &str, help: &str| {
+            let c = IntCounter::new(name, help).expect("valid metric");
+            registry
+                .register(Box::new(c.clone()))
+                .expect("unique metric");
+            c
+        };
+        let gauge = |name: &str, help: &str| {
+            let g = IntGauge::new(name, help).expect("valid metric");
+            registry
+                .register(Box::new(g.clone()))
+                .expect("unique metric");
+            g
+        };
+        let gauge_vec = |name: &str, help: &str, labels: &[&str]| {
+            let g = IntGaugeVec::new(Opts::new(name, help), labels).expect("valid metric");
+            registry
+                .register(Box::new(g.clone()))
+                .expect("unique metric");
+            g
+        };
+        let latency = HistogramVec::new(
+            HistogramOpts::new(
+                "http_request_duration_seconds",
+                "HTTP request latency by route",
+            )
+            .buckets(vec![
+                0.000_25, 0.000_5, 0.001, 0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0,
+                2.5, 5.0, 10.0,
+            ]),
+            &["route"],
+        )
+        .expect("valid metric");
+        registry
+            .register(Box::new(latency.clone()))
+            .expect("unique metric");
+        Self {
+            requests: counter_vec(
+                "http_requests_total",
+                "HTTP requests by route, method and status",
+                &["route", "method", "status"],
+            ),
+            latency,
+            frames: counter_vec("frames_total", "Frames produced, by source", &["source"]),
+            frame_bytes: counter_vec(
+                "frame_bytes_total",
+                "Frame bytes sent, by source",
+                &["source"],
+            ),
+            streams_open: gauge("streams_open", "Open pose streams"),
+            viewers: gauge("viewers", "Connected viewers"),
+            viewer_skipped: counter(
+                "viewer_frames_skipped_total",
+                "Frames a slow viewer skipped (latest-value-wins)",
+            ),
+            pool_checkouts: counter("pool_checkouts_total", "Workspace checkouts"),
+            pool_hits: counter("pool_hits_total", "Checkouts that reused a workspace"),
+            pool_misses: counter("pool_misses_total", "Checkouts that created a workspace"),
+            pool_waits: counter(
+                "pool_waits_total",
+                "Checkouts that waited for a free workspace",
+            ),
+            overload: counter(
+                "overload_rejections_total",
+                "Requests refused with 503: compute queue full",
+            ),
+            rigs_stored: gauge("rigs_stored", "Rigs in the store"),
+            rigs_loaded: gauge("rigs_loaded", "Rigs decoded in memory"),
+            rig_memory: gauge("rig_memory_bytes", "Bytes held by decoded rigs"),
+            rig_resident: gauge_vec("rig_resident_bytes", "Bytes a decoded rig holds", &["rig"]),
+            rig_arrays: gauge_vec(
+                "rig_array_bytes",
+                "Bytes of a rig's vertex and binding arrays",
+                &["rig"],
+            ),
+            registry,
+        }
+    }
+
+    /// The Prometheus text exposition.
+    pub fn render(&self) -> String {
+        let mut buf = Vec::new();
+        TextEncoder::new()
+            .encode(&self.registry.gather(), &mut buf)
+            .expect("text encoding cannot fail");
+        String::from_utf8(buf).unwrap_or_default()
+    }
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}

@@ -1,0 +1,202 @@
+//! The HTTP and WebSocket service (`skinwire serve`).
+//!
+//! `app(state)` builds the axum router, so tests can drive it in process;
+//! `serve` binds, loads the store and runs until SIGTERM or Ctrl-C.
+
+pub mod api;
+pub mod metrics;
+pub mod pool;
+pub mod problem;
+pub mod state;
+pub mod ws;
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use subtle::ConstantTimeEq;
+use tower_http::cors::{AllowOrigin, Any, CorsLayer};
+
+use problem::Problem;
+pub use state::{AppState, ServiceConfig};
+
+/// Every route and its methods: the contract `openapi.yaml` documents
+/// (a test checks that both are the same set).
+pub const ROUTES: &[(&str, &[&str])] = &[
+    ("/v1/rigs", &["GET", "POST"]),
+    ("/v1/rigs/{id}", &["GET", "DELETE"]),
+    ("/v1/rigs/{id}/gltf", &["GET"]),
+    ("/v1/rigs/{id}/bones-blending", &["GET", "PUT"]),
+    ("/v1/rigs/{id}/deform", &["POST"]),
+    ("/v1/rigs/{id}/deform/batch", &["POST"]),
+    ("/v1/rigs/{id}/stream", &["GET"]),
+    ("/v1/rigs/{id}/watch", &["GET"]),
+    ("/openapi.yaml", &["GET"]),
+    ("/healthz", &["GET"]),
+    ("/readyz", &["GET"]),
+    ("/metrics", &["GET"]),
+];
+
+/// The router with every route, error fallbacks and middleware.
+pub fn app(state: AppState) -> Router {
+    let v1 = Router::new()
+        .route("/v1/rigs", post(api::create_rig).get(api::list_rigs))
+        .route("/v1/rigs/{id}", get(api::get_rig).delete(api::delete_rig))
+        .route("/v1/rigs/{id}/gltf", get(api::get_gltf))
+        .route(
+            "/v1/rigs/{id}/bones-blending",
+            get(api::get_bones_blending).put(api::put_bones_blending),
+        )
+        .route("/v1/rigs/{id}/deform", post(api::deform))
+        .route("/v1/rigs/{id}/deform/batch", post(api::deform_batch))
+        .route("/v1/rigs/{id}/stream", get(ws::stream))
+        .route("/v1/rigs/{id}/watch", get(ws::watch))
+        .route_layer(middleware::from_fn_with_state(state.clone(), authorize));
+    let ops = Router::new()
+        .route("/openapi.yaml", get(api::openapi))
+        .route("/healthz", get(api::healthz))
+        .route("/readyz", get(api::readyz))
+        .route("/metrics", get(api::metrics));
+    let mut router = Router::new()
+        .merge(v1)
+        .merge(ops)
+        .fallback(api::not_found)
+        .method_not_allowed_fallback(api::method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), observe));
+    if let Some(cors) = cors(&state.config.cors_origins) {
+        router = router.layer(cors);
+    }
+    router.with_state(state)
+}
+
+fn cors(origins: &[String]) -> Option<CorsLayer> {
+    if origins.is_empty() {
+        return None;
+    }
+    let layer = CorsLayer::new()
+        .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
+        .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE, header::ACCEPT])
+        .expose_headers([header::LOCATION]);
+    Some(if origins.iter().any(|o| o == "*") {
+        layer.allow_origin(Any)
+    } else {
+        let list: Vec<HeaderValue> = origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        layer.allow_origin(AllowOrigin::list(list))
+    })
+}
+
+/// `Authorization: Bearer <token>` on `/v1` when a token is configured,
+/// compared in constant time.
+async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    if let Some(token) = &s.config.token {
+        let given = req
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .unwrap_or("");
+        let ok: bool = given.as_bytes().ct_eq(token.as_bytes()).into();
+        if !ok {
+            return Problem::new(
+                StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "Unauthorized",
+                "this route needs Authorization: Bearer <token>",
+            )
+            .into_response();
+        }
+    }
+    next.run(req).await
+}
+
+/// Metrics per route template and the whole-request deadline.
+async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
+    let method = req.method().clone();
+    let start = Instant::now();
+    let res = match tokio::time::timeout(s.config.request_timeout, next.run(req)).await {
+        Ok(res) => res,
+        Err(_) => Problem::new(
+            StatusCode::REQUEST_TIMEOUT,
+            "request-timeout",
+            "Request timeout",
+            format!(
+                "the request did not complete within {} s (the deadline includes reading the body)",
+                s.config.request_timeout.as_secs_f32()
+            ),
+        )
+        .into_response(),
+    };
+    s.metrics
+        .requests
+        .with_label_values(&[&route, method.as_str(), res.status().as_str()])
+        .inc();
+    s.metrics
+        .latency
+        .with_label_values(&[&route])
+        .observe(start.elapsed().as_secs_f64());
+    res
+}
+
+/// Serves until SIGTERM or Ctrl-C, then drains HTTP requests, closes
+/// WebSockets with 1001, and returns within `grace`.
+pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::io::Result<()> {
+    let listener = tokio::net::TcpListener::bind(addr).await?;
+    let local = listener.local_addr()?;
+    tracing::info!(listen = %local, data = %state.store.describe(), "skinwire listening on http://{local}");
+    state.load_in_background();
+    let shutdown = state.shutdown.clone();
+    let server = axum::serve(listener, app(state)).with_graceful_shutdown({
+        let shutdown = shutdown.clone();
+        async move {
+            wait_for_signal().await;
+            tracing::info!("shutting down: draining requests, closing streams with 1001");
+            shutdown.cancel();
+        }
+    });
+    let handle = tokio::spawn(async move { server.await });
+    shutdown.cancelled().await;
+    match tokio::time::timeout(grace, handle).await {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => Err(std::io::Error::other(e)),
+        Err(_) => {
+            tracing::warn!(
+                grace_s = grace.as_secs_f32(),
+                "connections still open after the grace period; exiting"
+            );
+            Ok(())
+        }
+    }
+}
+
+async fn wait_for_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,131 @@
+//! The per-rig joint-cache pool: a bounded set of per-frame workspaces
+//! (the core's `JointCache`, a `Pose`, a `Frame` and an encode buffer).
+//!
+//! Each REST request and each stream frame checks one out and returns it,
+//! so a steady stream reuses the same buffers frame after frame. The bound
+//! (default: the number of worker threads) caps the memory a rig can take
+//! under load; a checkout beyond it waits for a return.
+
+use std::sync::{Arc, Mutex};
+
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+
+use super::metrics::Metrics;
+use crate::skin::{Frame, JointCache, Pose, Skeleton};
+
+/// Everything one frame needs.
+#[derive(Debug)]
+pub struct Workspace {
+    /// Forward kinematics and per-joint method data.
+    pub cache: JointCache,
+    /// The pose being deformed.
+    pub pose: Pose,
+    /// The deformed vertices.
+    pub frame: Frame,
+    /// The encoded response.
+    pub buf: Vec<u8>,
+}
+
+/// A bounded pool of workspaces for one rig.
+#[derive(Debug)]
+pub struct WorkspacePool {
+    free: Mutex<Vec<Workspace>>,
+    permits: Arc<Semaphore>,
+    skeleton: Skeleton,
+    vertices: usize,
+    metrics: Arc<Metrics>,
+}
+
+impl WorkspacePool {
+    /// A pool of at most `size` workspaces for this skeleton and vertex count.
+    pub fn new(skeleton: Skeleton, vertices: usize, size: usize, metrics: Arc<Metrics>) -> Self {
+        Self {
+            free: Mutex::new(Vec::new()),
+            permits: Arc::new(Semaphore::new(size.max(1))),
+            skeleton,
+            vertices,
+            metrics,
+        }
+    }
+
+    /// Takes a workspace, waiting if all are out. Reuses a returned one when
+    /// there is one (a hit); creates one otherwise (a miss, at most `size` ever).
+    pub async fn checkout(self: &Arc<Self>) -> Pooled {
+        self.metrics.pool_checkouts.inc();
+        let permit = match self.permits.clone().try_acquire_owned() {
+            Ok(p) => p,
+            Err(_) => {
+                self.metrics.pool_waits.inc();
+                self.permits
+                    .clone()
+                    .acquire_owned()
+                    .await
+                    .expect("the pool's semaphore is never closed")
+            }
+        };
+        let reused = self.free.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        let ws = match reused {
+            Some(ws) => {
+                self.metrics.pool_hits.inc();
+                ws
+            }
+            None => {
+                self.metrics.pool_misses.inc();
+                Workspace {
+                    cache: JointCache::new(&self.skeleton),
+                    pose: Pose::for_skeleton(&self.skeleton),
+                    frame: Frame::new(self.vertices, false),
+                    buf: Vec::new(),
+                }
+            }
+        };
+        Pooled {
+            ws: Some(ws),
+            pool: Arc::clone(self),
+            _permit: permit,
+        }
+    }
+
+    /// Bytes held by idle workspaces, for memory accounting.
+    pub fn idle_bytes(&self) -> usize {
+        self.free
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .map(|w| w.cache.heap_bytes() + w.frame.heap_bytes() + w.buf.capacity())
+            .sum()
+    }
+}
+
+/// A checked-out workspace; returns itself to the pool when dropped.
+#[derive(Debug)]
+pub struct Pooled {
+    ws: Option<Workspace>,
+    pool: Arc<WorkspacePool>,
+    _permit: OwnedSemaphorePermit,
+}
+
+impl std::ops::Deref for Pooled {
+    type Target = Workspace;
+    fn deref(&self) -> &Workspace {
+        self.ws.as_ref().expect("present until drop")
+    }
+}
+
+impl std::ops::DerefMut for Pooled {
+    fn deref_mut(&mut self) -> &mut Workspace {
+        self.ws.as_mut().expect("present until drop")
+    }
+}
+
+impl Drop for Pooled {
+    fn drop(&mut self) {
+        if let Some(ws) = self.ws.take() {
+            self.pool
+                .free
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push(ws);
+        }
+    }
+}

@@ -1,0 +1,558 @@
+//! Shared state: configuration, the store, the fan-out, the registry of
+//! rigs (with the decoded-rig memory budget), and the compute gate.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::{Semaphore, watch};
+use tokio_util::sync::CancellationToken;
+
+use super::metrics::Metrics;
+use super::pool::WorkspacePool;
+use super::problem::Problem;
+use crate::rig::{ImportLimits, Rig, RigSummary, import};
+use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::store::RigStore;
+use crate::streams::FanOut;
+use crate::wire::bones_blending::BonesBlendingJson;
+
+/// Everything configurable about the service. See `skinwire serve --help`.
+#[derive(Debug, Clone)]
+pub struct ServiceConfig {
+    /// Largest upload body.
+    pub max_upload: usize,
+    /// Largest body of every other route.
+    pub max_body: usize,
+    /// Bearer token for `/v1`; `None` leaves it open.
+    pub token: Option<String>,
+    /// Deadline for a whole request, body included.
+    pub request_timeout: Duration,
+    /// Bytes of decoded rigs kept in memory.
+    pub rig_memory_budget: usize,
+    /// Workspaces per rig.
+    pub pool_size: usize,
+    /// CPU jobs admitted at once before answering 503.
+    pub max_inflight: usize,
+    /// Largest client WebSocket message.
+    pub ws_max_message: usize,
+    /// Largest client WebSocket frame.
+    pub ws_max_frame: usize,
+    /// Bytes buffered for a viewer that does not read before it is closed.
+    pub ws_max_write_buffer: usize,
+    /// Origins allowed by CORS (`*` for any); empty disables CORS.
+    pub cors_origins: Vec<String>,
+    /// Import limits.
+    pub import_limits: ImportLimits,
+    /// Most poses in one batch.
+    pub max_batch: usize,
+    /// Most keyframes a stream buffers.
+    pub max_keyframes: usize,
+    /// Highest stream frame rate.
+    pub max_fps: f32,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Self {
+            max_upload: 256 << 20,
+            max_body: 1 << 20,
+            token: None,
+            request_timeout: Duration::from_secs(30),
+            rig_memory_budget: 1 << 30,
+            pool_size: threads,
+            max_inflight: threads * 16,
+            ws_max_message: 1 << 20,
+            ws_max_frame: 1 << 20,
+            ws_max_write_buffer: 16 << 20,
+            cors_origins: Vec::new(),
+            import_limits: ImportLimits::default(),
+            max_batch: 1024,
+            max_keyframes: 256,
+            max_fps: 240.0,
+        }
+    }
+}
+
+/// What `meta.json` holds: everything the API reports about a rig without
+/// decoding it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RigMeta {
+    /// Server-generated opaque id.
+    pub id: String,
+    /// The name given at upload (or the id).
+    pub name: String,
+    /// RFC 3339 upload time.
+    pub created_at: String,
+    /// SHA-256 of the uploaded bytes, hex.
+    pub content_sha256: String,
+    /// The upload's media type.
+    pub content_type: String,
+    /// The bones-blending configuration as given.
+    pub bones_blending_config: BonesBlendingJson,
+    /// The configuration as resolved, with bound-vertex counts.
+    pub bones_blending: serde_json::Value,
+    /// Counts, joints, clips, warnings.
+    pub summary: RigSummary,
+}
+
+impl RigMeta {
+    /// The API's summary object.
+    pub fn to_json(&self) -> serde_json::Value {
+        let s = &self.summary;
+        serde_json::json!({
+            "id": self.id,
+            "name": self.name,
+            "vertex_count": s.vertex_count,
+            "triangle_count": s.triangle_count,
+            "max_influences": s.max_influences,
+            "joints": s.joints,
+            "clips": s.clips,
+            "bones_blending": self.bones_blending,
+            "warnings": s.warnings,
+            "content_sha256": self.content_sha256,
+            "created_at": self.created_at,
+        })
+    }
+}
+
+/// A decoded rig, ready to deform.
+#[derive(Debug)]
+pub struct LoadedRig {
+    /// The rig.
+    pub rig: Rig,
+    /// The current bones-blending binding (replaced by PUT).
+    pub binding: RwLock<Arc<BonesBlendingBinding>>,
+    /// Per-frame workspaces.
+    pub pool: Arc<WorkspacePool>,
+}
+
+impl LoadedRig {
+    /// Bytes of the vertex and binding arrays (positions, normals, weights,
+    /// the bones-blending blocks, triangles and UVs).
+    pub fn array_bytes(&self) -> usize {
+        let prims: usize = self
+            .rig
+            .primitives
+            .iter()
+            .map(|p| p.indices.len() * 4 + p.texcoords.as_ref().map_or(0, |t| t.len() * 8))
+            .sum();
+        self.rig.mesh.heap_bytes() + self.binding().heap_bytes() + prims
+    }
+
+    /// Everything held: the arrays, clips, images, idle workspaces.
+    pub fn resident_bytes(&self) -> usize {
+        self.rig.heap_bytes() + self.binding().heap_bytes() + self.pool.idle_bytes()
+    }
+
+    /// The current binding.
+    pub fn binding(&self) -> Arc<BonesBlendingBinding> {
+        Arc::clone(&self.binding.read().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// One rig in the registry.
+#[derive(Debug)]
+pub struct RigEntry {
+    /// Its metadata.
+    pub meta: RwLock<RigMeta>,
+    loaded: Mutex<Option<(Arc<LoadedRig>, usize)>>,
+    load_lock: tokio::sync::Mutex<()>,
+    last_used: AtomicU64,
+}
+
+impl RigEntry {
+    /// A snapshot of the metadata.
+    pub fn meta(&self) -> RigMeta {
+        self.meta.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+/// All rigs: metadata always in memory, decoded rigs under a byte budget.
+#[derive(Debug, Default)]
+pub struct RigRegistry {
+    entries: RwLock<HashMap<String, Arc<RigEntry>>>,
+    loaded_bytes: AtomicUsize,
+    clock: AtomicU64,
+}
+
+/// The state every handler shares.
+#[derive(Clone)]
+pub struct AppState(pub Arc<Inner>);
+
+/// What `AppState` points to.
+pub struct Inner {
+    /// Configuration.
+    pub config: ServiceConfig,
+    /// Durable rig storage.
+    pub store: Arc<dyn RigStore>,
+    /// Stream fan-out.
+    pub fanout: Arc<dyn FanOut>,
+    /// Metrics.
+    pub metrics: Arc<Metrics>,
+    /// The rigs.
+    pub rigs: RigRegistry,
+    compute: Arc<Semaphore>,
+    ready: watch::Sender<bool>,
+    /// Cancelled at shutdown: streams close with 1001.
+    pub shutdown: CancellationToken,
+}
+
+impl std::ops::Deref for AppState {
+    type Target = Inner;
+    fn deref(&self) -> &Inner {
+        &self.0
+    }
+}
+
+impl AppState {
+    /// State over a store and a fan-out. Call [`AppState::load`] (or
+    /// [`AppState::load_in_background`]) before serving `/v1`.
+    pub fn new(config: ServiceConfig, store: Arc<dyn RigStore>, fanout: Arc<dyn FanOut>) -> Self {
+        let inflight = config.max_inflight.max(1);
+        Self(Arc::new(Inner {
+            config,
+            store,
+            fanout,
+            metrics: Arc::new(Metrics::new()),
+            rigs: RigRegistry::default(),
+            compute: Arc::new(Semaphore::new(inflight)),
+            ready: watch::channel(false).0,
+            shutdown: CancellationToken::new(),
+        }))
+    }
+
+    /// Whether the store has been loaded.
+    pub fn is_ready(&self) -> bool {
+        *self.ready.borrow()
+    }
+
+    /// Waits until the store is loaded.
+    pub async fn wait_ready(&self) {
+        let mut rx = self.ready.subscribe();
+        let _ = rx.wait_for(|r| *r).await;
+    }
+
+    /// Reloads every rig from the store. A partial or corrupt entry is
+    /// skipped with a logged error; it is never served and never fatal.
+    /// Returns (loaded, skipped).
+    pub async fn load(&self) -> (usize, usize) {
+        let this = self.clone();
+        let (ok, bad) = tokio::task::spawn_blocking(move || {
+            let ids = match this.store.list() {
+                Ok(ids) => ids,
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot list the store; starting empty");
+                    Vec::new()
+                }
+            };
+            let (mut ok, mut bad) = (0, 0);
+            for id in ids {
+                match this.load_entry(&id) {
+                    Ok(()) => ok += 1,
+                    Err(e) => {
+                        bad += 1;
+                        tracing::error!(rig = %id, error = %e, "skipping a stored rig that cannot be loaded");
+                    }
+                }
+            }
+            (ok, bad)
+        })
+        .await
+        .unwrap_or((0, 0));
+        self.metrics.rigs_stored.set(self.rigs.len() as i64);
+        self.ready.send_replace(true);
+        (ok, bad)
+    }
+
+    /// [`AppState::load`] on a task; `/readyz` answers 503 until it is done.
+    pub fn load_in_background(&self) {
+        let this = self.clone();
+        tokio::spawn(async move {
+            let (ok, bad) = this.load().await;
+            tracing::info!(loaded = ok, skipped = bad, "store loaded");
+        });
+    }
+
+    fn load_entry(&self, id: &str) -> Result<(), String> {
+        let meta = self
+            .store
+            .get(id, "meta.json")
+            .map_err(|e| e.to_string())?
+            .ok_or("no meta.json: the upload never completed")?;
+        let meta: RigMeta = serde_json::from_slice(&meta).map_err(|e| format!("meta.json: {e}"))?;
+        if meta.id != id {
+            return Err(format!("meta.json names rig {}, not {id}", meta.id));
+        }
+        // Decode once to prove the entry is sound; keep it if the budget allows.
+        let loaded = self.decode(&meta)?;
+        let entry = self.rigs.insert(meta);
+        self.keep_loaded(&entry, loaded);
+        Ok(())
+    }
+
+    /// Decodes a stored rig (blocking).
+    fn decode(&self, meta: &RigMeta) -> Result<Arc<LoadedRig>, String> {
+        let source = self
+            .store
+            .get(&meta.id, "source")
+            .map_err(|e| e.to_string())?
+            .ok_or("no source blob")?;
+        if self
+            .store
+            .get(&meta.id, "rig.glb")
+            .map_err(|e| e.to_string())?
+            .is_none()
+        {
+            return Err("no rig.glb blob".into());
+        }
+        let rig = import(&source, &self.config.import_limits).map_err(|e| e.to_string())?;
+        let config = meta
+            .bones_blending_config
+            .resolve(rig.mesh.skeleton())
+            .map_err(|e| e.to_string())?;
+        let binding = BonesBlendingBinding::build(&rig.mesh, &config).map_err(|e| e.to_string())?;
+        Ok(self.assemble(rig, binding))
+    }
+
+    /// Wraps a rig and binding with a workspace pool.
+    pub fn assemble(&self, rig: Rig, binding: BonesBlendingBinding) -> Arc<LoadedRig> {
+        let pool = Arc::new(WorkspacePool::new(
+            rig.mesh.skeleton().clone(),
+            rig.mesh.vertex_count(),
+            self.config.pool_size,
+            Arc::clone(&self.metrics),
+        ));
+        Arc::new(LoadedRig {
+            rig,
+            binding: RwLock::new(Arc::new(binding)),
+            pool,
+        })
+    }
+
+    /// Keeps a decoded rig in memory and evicts least recently used others
+    /// past the budget.
+    pub fn keep_loaded(&self, entry: &Arc<RigEntry>, loaded: Arc<LoadedRig>) {
+        let bytes = loaded.resident_bytes();
+        let id = entry.meta().id;
+        self.metrics
+            .rig_resident
+            .with_label_values(&[&id])
+            .set(bytes as i64);
+        self.metrics
+            .rig_arrays
+            .with_label_values(&[&id])
+            .set(loaded.array_bytes() as i64);
+        let old = entry
+            .loaded
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .replace((loaded, bytes));
+        if let Some((_, b)) = old {
+            self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+        }
+        self.rigs.loaded_bytes.fetch_add(bytes, Ordering::Relaxed);
+        entry.last_used.store(self.rigs.tick(), Ordering::Relaxed);
+        self.evict(&id);
+        self.report_memory();
+    }
+
+    fn evict(&self, keep: &str) {
+        while self.rigs.loaded_bytes.load(Ordering::Relaxed) > self.config.rig_memory_budget {
+            let victim = {
+                let entries = self.rigs.entries.read().unwrap_or_else(|e| e.into_inner());
+                entries
+                    .iter()
+                    .filter(|(id, e)| {
+                        id.as_str() != keep
+                            && e.loaded.lock().unwrap_or_else(|p| p.into_inner()).is_some()
+                    })
+                    .min_by_key(|(_, e)| e.last_used.load(Ordering::Relaxed))
+                    .map(|(_, e)| Arc::clone(e))
+            };
+            let Some(v) = victim else { break };
+            if let Some((_, b)) = v.loaded.lock().unwrap_or_else(|e| e.into_inner()).take() {
+                self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+                tracing::info!(rig = %v.meta().id, bytes = b, "evicted a decoded rig from memory");
+            }
+        }
+    }
+
+    fn report_memory(&self) {
+        self.metrics
+            .rig_memory
+            .set(self.rigs.loaded_bytes.load(Ordering::Relaxed) as i64);
+        self.metrics
+            .rigs_loaded
+            .set(self.rigs.loaded_count() as i64);
+    }
+
+    /// The registry entry of `id`, waiting for the store to load first.
+    pub async fn entry(&self, id: &str) -> Result<Arc<RigEntry>, Problem> {
+        self.wait_ready().await;
+        self.rigs
+            .get(id)
+            .ok_or_else(|| Problem::not_found(format!("no rig with id {id:?}")))
+    }
+
+    /// The decoded rig `id`, from memory or reloaded from the store.
+    pub async fn loaded(&self, id: &str) -> Result<(Arc<RigEntry>, Arc<LoadedRig>), Problem> {
+        let entry = self.entry(id).await?;
+        if let Some(l) = entry.cached(&self.rigs) {
+            return Ok((entry, l));
+        }
+        let loaded = {
+            let _guard = entry.load_lock.lock().await;
+            match entry.cached(&self.rigs) {
+                Some(l) => l,
+                None => {
+                    let meta = entry.meta();
+                    let this = self.clone();
+                    let loaded = tokio::task::spawn_blocking(move || this.decode(&meta))
+                        .await
+                        .map_err(|e| Problem::internal("reloading a rig", e))?
+                        .map_err(|e| Problem::internal("reloading a rig", e))?;
+                    self.keep_loaded(&entry, Arc::clone(&loaded));
+                    loaded
+                }
+            }
+        };
+        Ok((entry, loaded))
+    }
+
+    /// Runs CPU work on rayon's pool, off the async reactor. Refuses with
+    /// 503 (and `Retry-After`) when `max_inflight` jobs are already admitted,
+    /// so load never queues without bound.
+    pub async fn compute<T: Send + 'static>(
+        &self,
+        job: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, Problem> {
+        let permit = match Arc::clone(&self.compute).try_acquire_owned() {
+            Ok(p) => p,
+            Err(_) => {
+                self.metrics.overload.inc();
+                return Err(Problem::unavailable(
+                    "overloaded",
+                    "Overloaded",
+                    "the server is at its compute limit; retry shortly",
+                    1,
+                ));
+            }
+        };
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        rayon::spawn(move || {
+            let out = job();
+            drop(permit);
+            let _ = tx.send(out);
+        });
+        rx.await.map_err(|e| Problem::internal("a compute job", e))
+    }
+
+    /// Adds a rig to the registry and the gauges.
+    pub fn register(&self, meta: RigMeta, loaded: Arc<LoadedRig>) -> Arc<RigEntry> {
+        let entry = self.rigs.insert(meta);
+        self.keep_loaded(&entry, loaded);
+        self.metrics.rigs_stored.set(self.rigs.len() as i64);
+        entry
+    }
+
+    /// Removes a rig from the registry (not the store).
+    pub fn unregister(&self, id: &str) {
+        if let Some(e) = self.rigs.remove(id)
+            && let Some((_, b)) = e.loaded.lock().unwrap_or_else(|p| p.into_inner()).take()
+        {
+            self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+        }
+        let _ = self.metrics.rig_resident.remove_label_values(&[id]);
+        let _ = self.metrics.rig_arrays.remove_label_values(&[id]);
+        self.metrics.rigs_stored.set(self.rigs.len() as i64);
+        self.report_memory();
+    }
+}
+
+impl RigEntry {
+    fn cached(&self, reg: &RigRegistry) -> Option<Arc<LoadedRig>> {
+        let l = self
+            .loaded
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .as_ref()
+            .map(|(l, _)| Arc::clone(l));
+        if l.is_some() {
+            self.last_used.store(reg.tick(), Ordering::Relaxed);
+        }
+        l
+    }
+}
+
+impl RigRegistry {
+    fn tick(&self) -> u64 {
+        self.clock.fetch_add(1, Ordering::Relaxed)
+    }
+
+    fn insert(&self, meta: RigMeta) -> Arc<RigEntry> {
+        let id = meta.id.clone();
+        let entry = Arc::new(RigEntry {
+            meta: RwLock::new(meta),
+            loaded: Mutex::new(None),
+            load_lock: tokio::sync::Mutex::new(()),
+            last_used: AtomicU64::new(0),
+        });
+        self.entries
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id, Arc::clone(&entry));
+        entry
+    }
+
+    fn remove(&self, id: &str) -> Option<Arc<RigEntry>> {
+        self.entries
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(id)
+    }
+
+    /// The entry of `id`.
+    pub fn get(&self, id: &str) -> Option<Arc<RigEntry>> {
+        self.entries
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(id)
+            .cloned()
+    }
+
+    /// Every rig's metadata, oldest first.
+    pub fn list(&self) -> Vec<RigMeta> {
+        let mut v: Vec<RigMeta> = self
+            .entries
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .values()
+            .map(|e| e.meta())
+            .collect();
+        v.sort_by(|a, b| a.created_at.cmp(&b.created_at).then(a.id.cmp(&b.id)));
+        v
+    }
+
+    /// Number of rigs.
+    pub fn len(&self) -> usize {
+        self.entries.read().unwrap_or_else(|e| e.into_inner()).len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn loaded_count(&self) -> usize {
+        self.entries
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .values()
+            .filter(|e| e.loaded.lock().unwrap_or_else(|p| p.into_inner()).is_some())
+            .count()
+    }
+}

@@ -1,0 +1,740 @@
+//! WebSocket pose streams and viewer channels.
+//!
+//! ## `GET /v1/rigs/{id}/stream[?channel=NAME]`
+//! The server's first message is `{"type": "hello", "rig": summary}`. The
+//! client sends JSON text; the server answers with binary `SKW1` frames.
+//! - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": POSE}` or
+//!   `{"seq": n, "clip": {"name"|"index", "time", "loop"?}}` → one frame, `seq` echoed.
+//! - **Keyframes:** `{"keyframe": {"time": s, "pose": POSE}}` buffers a
+//!   timestamped pose; `{"configure": {"fps", "delay_ms", "method"?, "normals"?, "timestamps"?}}`
+//!   starts output at `fps`. Playback time is `now − t0 − delay`, where `t0`
+//!   maps stream time to wall time at the first keyframe's arrival, so the
+//!   delay is a jitter buffer: keyframes posted at 10 Hz are watched at a
+//!   smooth 60 Hz. Each output frame interpolates the two keyframes around
+//!   the playback time (slerp for rotations); before the first it holds the
+//!   first, after the last it holds the last. Keyframes may arrive out of
+//!   order (they are kept sorted); one that arrives after its time was played
+//!   still serves frames after it. A keyframe at an existing time replaces
+//!   it; past the buffer limit the oldest are dropped. With
+//!   `"timestamps": true` each frame is preceded by
+//!   `{"type": "frame", "seq", "time"}` giving its playback time.
+//! - **Playback:** `{"play": {"clip", "speed"?, "loop"?, "fps"?, "method"?, "normals"?}}`
+//!   plays a stored clip; `{"stop": {}}` stops playback and keyframe output.
+//! - A bad message gets `{"type": "error", "problem": {…}}` and the stream
+//!   stays open. A binary message closes with 1003, an oversized one with
+//!   1009; shutdown closes with 1001.
+//! - With `?channel=NAME` every frame is also published to that channel.
+//!
+//! ## `GET /v1/rigs/{id}/watch?channel=NAME`
+//! A viewer: `{"type": "hello", "rig": summary, "channel": NAME}`, then the
+//! channel's current frame at once and every newer one it keeps up with.
+//! Latest-value-wins: a slow viewer skips frames and slows no one; one that
+//! accepts nothing for 30 s is closed.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::extract::rejection::QueryRejection;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
+use axum::extract::{Path, Query, State};
+use axum::http::StatusCode;
+use axum::response::Response;
+use bytes::{Bytes, BytesMut};
+use futures_util::{SinkExt, StreamExt};
+use serde::Deserialize;
+use tokio::time::{MissedTickBehavior, interval};
+
+use super::api::{ChannelQuery, ClipRef, MethodName, check_id, request_problem};
+use super::problem::Problem;
+use super::state::{AppState, LoadedRig};
+use crate::request::{self, PoseSource};
+use crate::skin::clip::Wrap;
+use crate::skin::{MethodKind, Pose};
+use crate::streams::{ChannelKey, valid_channel_name};
+use crate::wire::frame;
+use crate::wire::pose::PoseJson;
+
+/// A viewer that accepts nothing for this long is closed.
+pub const VIEWER_SEND_TIMEOUT: Duration = Duration::from_secs(30);
+
+fn upgrade(
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    s: &AppState,
+) -> Result<WebSocketUpgrade, Problem> {
+    let ws = ws.map_err(|e| {
+        Problem::new(
+            StatusCode::UPGRADE_REQUIRED,
+            "upgrade-required",
+            "WebSocket upgrade required",
+            format!("this route is a WebSocket: {}", e.body_text()),
+        )
+    })?;
+    Ok(ws
+        .max_message_size(s.config.ws_max_message)
+        .max_frame_size(s.config.ws_max_frame)
+        .max_write_buffer_size(s.config.ws_max_write_buffer)
+        .write_buffer_size(0))
+}
+
+fn channel(
+    query: Result<Query<ChannelQuery>, QueryRejection>,
+    id: &str,
+    required: bool,
+) -> Result<Option<ChannelKey>, Problem> {
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    match q.get("channel") {
+        Some(name) if valid_channel_name(name) => Ok(Some(ChannelKey {
+            rig: id.to_owned(),
+            name: name.clone(),
+        })),
+        Some(name) => Err(Problem::bad_request(format!(
+            "channel {name:?} must be 1 to 64 letters, digits, '-', '_' or '.'"
+        ))),
+        None if required => Err(Problem::bad_request("give ?channel=NAME")),
+        None => Ok(None),
+    }
+}
+
+/// `GET /v1/rigs/{id}/stream`.
+pub async fn stream(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<Query<ChannelQuery>, QueryRejection>,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let key = channel(query, &id, false)?;
+    let (entry, loaded) = s.loaded(&id).await?;
+    let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
+    let ws = upgrade(ws, &s)?;
+    Ok(ws.on_upgrade(move |socket| async move {
+        s.metrics.streams_open.inc();
+        Stream::new(s.clone(), loaded, key).run(socket, hello).await;
+        s.metrics.streams_open.dec();
+    }))
+}
+
+/// `GET /v1/rigs/{id}/watch`.
+pub async fn watch(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    query: Result<Query<ChannelQuery>, QueryRejection>,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let key = channel(query, &id, true)?.expect("required");
+    let entry = s.entry(&id).await?;
+    let hello =
+        serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
+            .to_string();
+    let ws = upgrade(ws, &s)?;
+    Ok(ws.on_upgrade(move |socket| async move {
+        s.metrics.viewers.inc();
+        view(s.clone(), key, socket, hello).await;
+        s.metrics.viewers.dec();
+    }))
+}
+
+fn close(code: u16, reason: &'static str) -> Message {
+    Message::Close(Some(CloseFrame {
+        code,
+        reason: Utf8Bytes::from_static(reason),
+    }))
+}
+
+fn error_message(p: &Problem) -> Message {
+    Message::Text(
+        serde_json::json!({"type": "error", "problem": p})
+            .to_string()
+            .into(),
+    )
+}
+
+/// Whether a receive error is a message or frame over the size limits.
+fn is_capacity(e: &axum::Error) -> bool {
+    let mut src: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(err) = src {
+        if let Some(t) = err.downcast_ref::<tokio_tungstenite::tungstenite::Error>() {
+            return matches!(t, tokio_tungstenite::tungstenite::Error::Capacity(_));
+        }
+        src = err.source();
+    }
+    e.to_string().to_ascii_lowercase().contains("too long") || e.to_string().contains("Space limit")
+}
+
+async fn view(s: AppState, key: ChannelKey, socket: WebSocket, hello: String) {
+    let (mut sink, mut incoming) = socket.split();
+    if sink.send(Message::Text(hello.into())).await.is_err() {
+        return;
+    }
+    let mut rx = s.fanout.subscribe(&key);
+    let mut last_seq: Option<u32> = None;
+    loop {
+        tokio::select! {
+            _ = s.shutdown.cancelled() => {
+                let _ = tokio::time::timeout(Duration::from_secs(1), sink.send(close(close_code::AWAY, "server shutting down"))).await;
+                return;
+            }
+            changed = rx.changed() => {
+                if changed.is_err() {
+                    let _ = sink.send(close(close_code::AWAY, "channel closed")).await;
+                    return;
+                }
+                let Some(f) = rx.borrow_and_update().clone() else { continue };
+                if let Some(d) = frame_seq(&f) {
+                    if let Some(prev) = last_seq && d > prev.wrapping_add(1) {
+                        s.metrics.viewer_skipped.inc_by(u64::from(d - prev - 1));
+                    }
+                    last_seq = Some(d);
+                }
+                let len = f.len();
+                tokio::select! {
+                    sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, sink.send(Message::Binary(f))) => match sent {
+                        Ok(Ok(())) => {
+                            s.metrics.frame_bytes.with_label_values(&["viewer"]).inc_by(len as u64);
+                        }
+                        _ => return,
+                    },
+                    _ = s.shutdown.cancelled() => return,
+                }
+            }
+            msg = incoming.next() => match msg {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                Some(Ok(Message::Binary(_))) => {
+                    let _ = sink.send(close(close_code::UNSUPPORTED, "viewers send no binary messages")).await;
+                    return;
+                }
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+}
+
+fn frame_seq(f: &[u8]) -> Option<u32> {
+    (f.len() >= 8).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
+}
+
+/// A message from the poster.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClientMessage {
+    seq: Option<u32>,
+    method: Option<MethodName>,
+    normals: Option<bool>,
+    pose: Option<PoseJson>,
+    clip: Option<ClipRef>,
+    keyframe: Option<KeyframeMsg>,
+    configure: Option<ConfigureMsg>,
+    play: Option<PlayMsg>,
+    stop: Option<serde_json::Value>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KeyframeMsg {
+    time: f64,
+    pose: PoseJson,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConfigureMsg {
+    fps: Option<f32>,
+    delay_ms: Option<f64>,
+    method: Option<MethodName>,
+    normals: Option<bool>,
+    timestamps: Option<bool>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum ClipKey {
+    Index(usize),
+    Name(String),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlayMsg {
+    clip: ClipKey,
+    speed: Option<f32>,
+    #[serde(rename = "loop")]
+    looping: Option<bool>,
+    fps: Option<f32>,
+    method: Option<MethodName>,
+    normals: Option<bool>,
+}
+
+/// What the output clock produces.
+enum Clock {
+    Keyframes {
+        delay: Duration,
+    },
+    Playback {
+        clip: String,
+        speed: f32,
+        wrap: Wrap,
+        started: Instant,
+    },
+}
+
+struct Output {
+    clock: Clock,
+    method: MethodKind,
+    normals: bool,
+    timestamps: bool,
+    ticker: tokio::time::Interval,
+}
+
+struct Stream {
+    s: AppState,
+    rig: Arc<LoadedRig>,
+    key: Option<ChannelKey>,
+    buf: BytesMut,
+    keyframes: BTreeMap<TimeKey, Pose>,
+    t0: Option<Instant>,
+    output: Option<Output>,
+    out_seq: u32,
+    scratch: Pose,
+}
+
+/// Keyframe times as a total order (finite f64 seconds).
+#[derive(Debug, Clone, Copy)]
+struct TimeKey(f64);
+impl PartialEq for TimeKey {
+    fn eq(&self, o: &Self) -> bool {
+        self.cmp(o).is_eq()
+    }
+}
+impl Eq for TimeKey {}
+impl PartialOrd for TimeKey {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for TimeKey {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&o.0)
+    }
+}
+
+enum Produce<'a> {
+    Source(PoseSource<'a>),
+    Pose(&'a Pose),
+}
+
+impl Stream {
+    fn new(s: AppState, rig: Arc<LoadedRig>, key: Option<ChannelKey>) -> Self {
+        let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
+        Self {
+            s,
+            rig,
+            key,
+            buf: BytesMut::new(),
+            keyframes: BTreeMap::new(),
+            t0: None,
+            output: None,
+            out_seq: 0,
+            scratch,
+        }
+    }
+
+    async fn run(mut self, socket: WebSocket, hello: String) {
+        let (mut sink, mut incoming) = socket.split();
+        if sink.send(Message::Text(hello.into())).await.is_err() {
+            return;
+        }
+        let shutdown = self.s.shutdown.clone();
+        loop {
+            let tick = async {
+                match self.output.as_mut() {
+                    Some(o) => {
+                        o.ticker.tick().await;
+                    }
+                    None => std::future::pending::<()>().await,
+                }
+            };
+            tokio::select! {
+                _ = shutdown.cancelled() => {
+                    let _ = tokio::time::timeout(Duration::from_secs(1), sink.send(close(close_code::AWAY, "server shutting down"))).await;
+                    return;
+                }
+                _ = tick => {
+                    for m in self.tick().await {
+                        if sink.send(m).await.is_err() {
+                            return;
+                        }
+                    }
+                }
+                msg = incoming.next() => {
+                    let replies = match msg {
+                        None | Some(Ok(Message::Close(_))) => return,
+                        Some(Err(e)) => {
+                            if is_capacity(&e) {
+                                let _ = sink.send(close(close_code::SIZE, "message too large")).await;
+                            }
+                            return;
+                        }
+                        Some(Ok(Message::Binary(_))) => {
+                            let _ = sink.send(close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
+                            return;
+                        }
+                        Some(Ok(Message::Text(t))) => self.handle(t.as_str()).await,
+                        Some(Ok(_)) => Vec::new(),
+                    };
+                    for m in replies {
+                        if sink.send(m).await.is_err() {
+                            return;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Computes one frame and encodes it with `seq`; publishes it to the
+    /// channel, if any.
+    async fn produce(
+        &mut self,
+        what: Produce<'_>,
+        method: MethodKind,
+        normals: bool,
+        seq: u32,
+        source: &'static str,
+    ) -> Result<Bytes, Problem> {
+        let mut ws = self.rig.pool.checkout().await;
+        let rig = Arc::clone(&self.rig);
+        let buf = std::mem::take(&mut self.buf);
+        // The compute job needs owned input: the pose JSON, a clip key, or
+        // the pose itself, copied into the workspace.
+        let input = match what {
+            Produce::Source(PoseSource::Pose(p)) => JobInput::Json(p.clone()),
+            Produce::Source(PoseSource::Clip { clip, time, wrap }) => {
+                JobInput::Clip(clip.to_owned(), time, wrap)
+            }
+            Produce::Pose(p) => {
+                ws.pose.copy_from(p);
+                JobInput::Ready
+            }
+        };
+        let (result, buf) = self
+            .s
+            .compute(move || {
+                let ws = &mut *ws;
+                let binding = rig.binding();
+                let r = match &input {
+                    JobInput::Json(p) => request::run(
+                        &rig.rig,
+                        &binding,
+                        PoseSource::Pose(p),
+                        method,
+                        normals,
+                        &mut ws.pose,
+                        &mut ws.cache,
+                        &mut ws.frame,
+                    ),
+                    JobInput::Clip(c, t, w) => request::run(
+                        &rig.rig,
+                        &binding,
+                        PoseSource::Clip {
+                            clip: c,
+                            time: *t,
+                            wrap: *w,
+                        },
+                        method,
+                        normals,
+                        &mut ws.pose,
+                        &mut ws.cache,
+                        &mut ws.frame,
+                    ),
+                    JobInput::Ready => {
+                        ws.frame.reshape(rig.rig.mesh.vertex_count(), normals);
+                        crate::skin::deform(
+                            &rig.rig.mesh,
+                            &ws.pose,
+                            request::method(method, &binding),
+                            &mut ws.cache,
+                            &mut ws.frame,
+                        )
+                        .map_err(Into::into)
+                    }
+                };
+                let mut buf = buf;
+                // Reuses the previous frame's allocation once every clone of
+                // it (the socket's, a channel's) is gone.
+                let out = r.map(|()| {
+                    buf.clear();
+                    frame::encode(seq, &ws.frame, &mut buf);
+                    buf.split().freeze()
+                });
+                (out, buf)
+            })
+            .await?;
+        self.buf = buf;
+        let bytes = result.map_err(request_problem)?;
+        self.s.metrics.frames.with_label_values(&[source]).inc();
+        self.s
+            .metrics
+            .frame_bytes
+            .with_label_values(&[source])
+            .inc_by(bytes.len() as u64);
+        if let Some(k) = &self.key {
+            self.s.fanout.publish(k, bytes.clone());
+        }
+        Ok(bytes)
+    }
+
+    async fn handle(&mut self, text: &str) -> Vec<Message> {
+        let msg: ClientMessage = match serde_json::from_str(text) {
+            Ok(m) => m,
+            Err(e) => {
+                return vec![error_message(&Problem::bad_request(format!(
+                    "invalid message: {e}"
+                )))];
+            }
+        };
+        match self.dispatch(msg).await {
+            Ok(out) => out,
+            Err(p) => vec![error_message(&p)],
+        }
+    }
+
+    async fn dispatch(&mut self, msg: ClientMessage) -> Result<Vec<Message>, Problem> {
+        let kinds = [
+            msg.pose.is_some() || msg.clip.is_some(),
+            msg.keyframe.is_some(),
+            msg.configure.is_some(),
+            msg.play.is_some(),
+            msg.stop.is_some(),
+        ];
+        if kinds.iter().filter(|k| **k).count() != 1 {
+            return Err(Problem::bad_request(
+                "a message is exactly one of: a direct pose or clip (with seq), keyframe, configure, play, stop",
+            ));
+        }
+        if let Some(k) = msg.keyframe {
+            if !k.time.is_finite() {
+                return Err(Problem::bad_request(
+                    "keyframe time must be a finite number of seconds",
+                ));
+            }
+            let pose = k
+                .pose
+                .to_pose(self.rig.rig.mesh.skeleton())
+                .map_err(|e| request_problem(e.into()))?;
+            if self.t0.is_none() {
+                self.t0 = Some(Instant::now() - Duration::from_secs_f64(k.time.max(0.0)));
+            }
+            self.keyframes.insert(TimeKey(k.time), pose);
+            while self.keyframes.len() > self.s.config.max_keyframes {
+                self.keyframes.pop_first();
+            }
+            return Ok(Vec::new());
+        }
+        if let Some(c) = msg.configure {
+            let fps = self.fps(c.fps.unwrap_or(60.0))?;
+            let delay = c.delay_ms.unwrap_or(100.0);
+            if !(0.0..=60_000.0).contains(&delay) {
+                return Err(Problem::bad_request("delay_ms must be between 0 and 60000"));
+            }
+            self.output = Some(Output {
+                clock: Clock::Keyframes {
+                    delay: Duration::from_secs_f64(delay / 1000.0),
+                },
+                method: c.method.unwrap_or_default().kind(),
+                normals: c.normals.unwrap_or(false),
+                timestamps: c.timestamps.unwrap_or(false),
+                ticker: ticker(fps),
+            });
+            return Ok(Vec::new());
+        }
+        if let Some(p) = msg.play {
+            let key = match p.clip {
+                ClipKey::Index(i) => i.to_string(),
+                ClipKey::Name(n) => n,
+            };
+            if self.rig.rig.clip(&key).is_none() {
+                return Err(Problem::unprocessable(
+                    "unknown-clip",
+                    "Unknown clip",
+                    format!("the rig has no clip {key:?}"),
+                ));
+            }
+            let speed = p.speed.unwrap_or(1.0);
+            if !speed.is_finite() || speed.abs() > 1000.0 {
+                return Err(Problem::bad_request(
+                    "speed must be a finite number within ±1000",
+                ));
+            }
+            let fps = self.fps(p.fps.unwrap_or(60.0))?;
+            self.output = Some(Output {
+                clock: Clock::Playback {
+                    clip: key,
+                    speed,
+                    wrap: if p.looping.unwrap_or(true) {
+                        Wrap::Loop
+                    } else {
+                        Wrap::Clamp
+                    },
+                    started: Instant::now(),
+                },
+                method: p.method.unwrap_or_default().kind(),
+                normals: p.normals.unwrap_or(false),
+                timestamps: false,
+                ticker: ticker(fps),
+            });
+            return Ok(Vec::new());
+        }
+        if msg.stop.is_some() {
+            self.output = None;
+            return Ok(Vec::new());
+        }
+        // Direct mode.
+        let seq = msg
+            .seq
+            .ok_or_else(|| Problem::bad_request("a direct pose or clip needs \"seq\""))?;
+        let key = msg.clip.as_ref().map(ClipRef::key).transpose()?;
+        let source = match (&msg.pose, &msg.clip, &key) {
+            (Some(p), None, _) => PoseSource::Pose(p),
+            (None, Some(c), Some(k)) => PoseSource::Clip {
+                clip: k,
+                time: c.time,
+                wrap: c.wrap(),
+            },
+            _ => {
+                return Err(Problem::bad_request(
+                    "give exactly one of \"pose\" or \"clip\"",
+                ));
+            }
+        };
+        let method = msg.method.unwrap_or_default().kind();
+        let normals = msg.normals.unwrap_or(false);
+        let bytes = self
+            .produce(Produce::Source(source), method, normals, seq, "stream")
+            .await?;
+        Ok(vec![Message::Binary(bytes)])
+    }
+
+    fn fps(&self, fps: f32) -> Result<f32, Problem> {
+        if fps.is_finite() && fps > 0.0 && fps <= self.s.config.max_fps {
+            Ok(fps)
+        } else {
+            Err(Problem::bad_request(format!(
+                "fps must be in (0, {}]",
+                self.s.config.max_fps
+            )))
+        }
+    }
+
+    /// One tick of the output clock.
+    async fn tick(&mut self) -> Vec<Message> {
+        let Some(out) = &self.output else {
+            return Vec::new();
+        };
+        let (method, normals, timestamps) = (out.method, out.normals, out.timestamps);
+        let seq = self.out_seq;
+        let (result, time) = match &out.clock {
+            Clock::Playback {
+                clip,
+                speed,
+                wrap,
+                started,
+            } => {
+                let (clip, speed, wrap) = (clip.clone(), *speed, *wrap);
+                let start = self.rig.rig.clip(&clip).map_or(0.0, |(_, c)| c.start());
+                let t = start + speed * started.elapsed().as_secs_f32();
+                let src = PoseSource::Clip {
+                    clip: &clip,
+                    time: t,
+                    wrap,
+                };
+                (
+                    self.produce(Produce::Source(src), method, normals, seq, "playback")
+                        .await,
+                    f64::from(t),
+                )
+            }
+            Clock::Keyframes { delay } => {
+                let (Some(t0), false) = (self.t0, self.keyframes.is_empty()) else {
+                    return Vec::new();
+                };
+                let tau = (Instant::now() - t0).as_secs_f64() - delay.as_secs_f64();
+                self.sample_keyframes(tau);
+                let pose = std::mem::replace(&mut self.scratch, Pose::rest(0));
+                let r = self
+                    .produce(Produce::Pose(&pose), method, normals, seq, "keyframe")
+                    .await;
+                self.scratch = pose;
+                (r, tau)
+            }
+        };
+        self.out_seq = self.out_seq.wrapping_add(1);
+        match result {
+            Ok(bytes) => {
+                let mut msgs = Vec::with_capacity(2);
+                if timestamps {
+                    msgs.push(Message::Text(
+                        serde_json::json!({"type": "frame", "seq": seq, "time": time})
+                            .to_string()
+                            .into(),
+                    ));
+                }
+                msgs.push(Message::Binary(bytes));
+                msgs
+            }
+            Err(p) if p.status == 503 => Vec::new(),
+            Err(p) => {
+                self.output = None;
+                vec![error_message(&p)]
+            }
+        }
+    }
+
+    /// Writes the keyframe interpolation at playback time `tau` into
+    /// `scratch`, and forgets keyframes no later frame can need.
+    fn sample_keyframes(&mut self, tau: f64) {
+        let skel = self.rig.rig.mesh.skeleton();
+        let before = self
+            .keyframes
+            .range(..=TimeKey(tau))
+            .next_back()
+            .map(|(k, p)| (k.0, p));
+        let after = self
+            .keyframes
+            .range(TimeKey(tau)..)
+            .find(|(k, _)| k.0 > tau)
+            .map(|(k, p)| (k.0, p));
+        match (before, after) {
+            (Some((ta, a)), Some((tb, b))) => {
+                let u = ((tau - ta) / (tb - ta)) as f32;
+                a.interpolate_into(b, u, skel, &mut self.scratch);
+            }
+            (Some((_, p)), None) | (None, Some((_, p))) => self.scratch.copy_from(p),
+            (None, None) => self.scratch.reset(),
+        }
+        // Keep the newest keyframe at or before tau; older ones are done.
+        if let Some((k, _)) = before {
+            while self
+                .keyframes
+                .first_key_value()
+                .is_some_and(|(f, _)| f.0 < k)
+            {
+                self.keyframes.pop_first();
+            }
+        }
+    }
+}
+
+enum JobInput {
+    Json(PoseJson),
+    Clip(String, f32, Wrap),
+    Ready,
+}
+
+fn ticker(fps: f32) -> tokio::time::Interval {
+    let mut t = interval(Duration::from_secs_f64(1.0 / f64::from(fps)));
+    t.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    t
+}

@@ -1,0 +1,60 @@
+//! Rig storage behind a small trait, so that an object-store backend can
+//! replace the default data folder without touching the service.
+//!
+//! A rig is a set of named blobs under its id. The service writes
+//! `source` (the upload), `rig.glb` (the canonical skinned GLB) and, last,
+//! `meta.json`: a rig whose `meta.json` is missing was never completed and
+//! is skipped at start.
+
+mod fs;
+
+pub use fs::FsStore;
+
+use thiserror::Error;
+
+/// Why a store operation failed.
+#[derive(Debug, Error)]
+pub enum StoreError {
+    /// The backend's I/O failed.
+    #[error("{op} {path}: {source}")]
+    Io {
+        /// What was being done.
+        op: &'static str,
+        /// Where.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A rig id or blob key that is not of the documented form.
+    #[error("invalid store key {0:?}")]
+    BadKey(String),
+}
+
+/// Durable storage of rigs as named blobs.
+///
+/// Every method may block; the service calls them off the async reactor.
+pub trait RigStore: Send + Sync + 'static {
+    /// Writes a blob atomically and durably: once this returns, the blob
+    /// survives a crash, and a crash before it returns leaves the old blob
+    /// (or none), never a torn one.
+    fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError>;
+    /// Reads a blob, `None` if absent.
+    fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError>;
+    /// Every rig id with any blob.
+    fn list(&self) -> Result<Vec<String>, StoreError>;
+    /// Removes a rig and all its blobs.
+    fn delete(&self, rig: &str) -> Result<(), StoreError>;
+    /// A line for logs: where the data lives.
+    fn describe(&self) -> String;
+}
+
+/// Rig ids and blob keys: lowercase letters, digits, `.`, `-`, `_`, 1–64
+/// characters, not starting with `.` (so they can never escape a folder).
+pub fn valid_key(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 64
+        && !s.starts_with('.')
+        && s.bytes().all(|b| {
+            b.is_ascii_lowercase() || b.is_ascii_digit() || matches!(b, b'.' | b'-' | b'_')
+        })
+}
