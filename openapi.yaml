@@ -1,0 +1,633 @@
+openapi: 3.1.0
+info:
+  title: skinwire
+  version: 0.1.0
+  summary: Real-time skinned-mesh deformation over HTTP and WebSocket.
+  description: |
+    skinwire stores rigs (glTF 2.0 / GLB) and deforms them with rigid skinning,
+    linear blend skinning (LBS), bones blending (Kavan & Žára 2003) or dual
+    quaternion skinning. Poses arrive as joint rotations or keyframes over REST
+    and WebSocket; deformed vertices leave as `SKW1` binary frames, JSON or a
+    posed GLB.
+
+    ## Errors
+    Every error, unknown routes (404) and wrong methods (405) included, is an
+    RFC 9457 problem document (`application/problem+json`) with `type`,
+    `title`, `status` and `detail`. `type` is `/problems/<slug>`:
+
+    | slug | status | meaning |
+    |---|---|---|
+    | `bad-request` | 400 | malformed JSON, query or parameters |
+    | `digest-mismatch` | 400 | `Content-SHA256` does not match the body |
+    | `unauthorized` | 401 | missing or wrong bearer token |
+    | `not-found` | 404 | no such route or rig |
+    | `method-not-allowed` | 405 | the route exists, the method does not |
+    | `not-acceptable` | 406 | no acceptable response type in `Accept` |
+    | `request-timeout` | 408 | the request (body included) missed the deadline |
+    | `payload-too-large` | 413 | the body is over the route's limit |
+    | `unsupported-media-type` | 415 | upload that is neither GLB nor glTF JSON |
+    | `upgrade-required` | 426 | a WebSocket route called without an upgrade |
+    | `invalid-gltf` | 422 | the importer refused the file (`detail` says why) |
+    | `external-uri` | 422 | the glTF refers to files outside the upload |
+    | `rig-limit` | 422 | the rig exceeds an import limit (named in `detail`) |
+    | `invalid-pose` | 422 | unknown joint, bad quaternion, non-finite value |
+    | `unknown-clip` | 422 | the rig has no such clip |
+    | `invalid-bones-blending` | 422 | the configuration does not fit the rig |
+    | `not-deformable` | 422 | the method needs rotations the pose does not give |
+    | `batch-too-large` | 422 | too many poses, or too many bytes, in a batch |
+    | `overloaded` | 503 | compute queue full; retry after `Retry-After` seconds |
+    | `not-ready` | 503 | the store is still loading |
+    | `internal` | 500 | logged on the server; never detailed to clients |
+
+    ## The `SKW1` frame
+    Used by REST (`application/octet-stream`) and WebSocket (binary
+    messages). All little-endian:
+
+    | bytes | field |
+    |---|---|
+    | 0–3 | magic `SKW1` |
+    | 4–7 | u32 sequence number (0 outside streams; the index in a batch) |
+    | 8–11 | u32 vertex count N |
+    | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present |
+    | 16… | N×3 f32 positions, then N×3 f32 normals when bit 1 is set |
+
+    Vertices are in the rig's vertex order: mesh nodes in ascending node
+    index, then primitives in order, then vertices in accessor order.
+  license:
+    name: MIT OR Apache-2.0
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - {}
+  - bearer: []
+tags:
+  - name: rigs
+  - name: deform
+  - name: streams
+  - name: operations
+paths:
+  /v1/rigs:
+    post:
+      tags: [rigs]
+      operationId: createRig
+      summary: Upload a rig
+      description: |
+        The body is a GLB, or glTF JSON whose buffers and images are all
+        `data:` URIs. Limited to `--max-upload` bytes (default 256 MiB).
+      parameters:
+        - name: name
+          in: query
+          required: false
+          description: A display name, 1–200 characters. Defaults to the id.
+          schema: { type: string, minLength: 1, maxLength: 200 }
+        - name: Content-SHA256
+          in: header
+          required: false
+          description: Hex SHA-256 of the body; a mismatch is 400.
+          schema: { type: string, pattern: "^[0-9a-fA-F]{64}$" }
+      requestBody:
+        required: true
+        content:
+          model/gltf-binary:
+            schema: { type: string, contentEncoding: binary }
+          model/gltf+json:
+            schema: { type: object }
+      responses:
+        "201":
+          description: Stored.
+          headers:
+            Location:
+              description: "`/v1/rigs/{id}`"
+              schema: { type: string }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/RigSummary" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+    get:
+      tags: [rigs]
+      operationId: listRigs
+      summary: List rigs, oldest first
+      responses:
+        "200":
+          description: Every stored rig.
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [rigs]
+                properties:
+                  rigs:
+                    type: array
+                    items: { $ref: "#/components/schemas/RigSummary" }
+        "401": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    get:
+      tags: [rigs]
+      operationId: getRig
+      summary: A rig's summary
+      responses:
+        "200":
+          description: The summary.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/RigSummary" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+    delete:
+      tags: [rigs]
+      operationId: deleteRig
+      summary: Delete a rig, its stored files and its channels
+      responses:
+        "204": { description: Deleted. }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/gltf:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    get:
+      tags: [rigs]
+      operationId: getRigGltf
+      summary: The stored rig as a skinned GLB
+      description: |
+        The canonical GLB skinwire wrote at upload: joints with their rest
+        transforms, weights, inverse bind matrices, clips, materials and
+        textures. Byte-identical across restarts.
+      responses:
+        "200":
+          description: The GLB.
+          content:
+            model/gltf-binary:
+              schema: { type: string, contentEncoding: binary }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/bones-blending:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    get:
+      tags: [rigs]
+      operationId: getBonesBlending
+      summary: The bones-blending configuration as last set
+      responses:
+        "200":
+          description: The configuration (the shape PUT takes).
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/BonesBlendingConfig" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+    put:
+      tags: [rigs]
+      operationId: putBonesBlending
+      summary: Replace the bones-blending configuration
+      description: 'Persisted with the rig. The default is `{"binding": "weights"}`.' 
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/BonesBlendingConfig" }
+      responses:
+        "200":
+          description: The updated summary.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/RigSummary" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/deform:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [deform]
+      operationId: deform
+      summary: Deform the rig at one pose
+      description: |
+        The response type follows `Accept`: `application/octet-stream` (the
+        default, also for `*/*`) gives an `SKW1` frame, `application/json`
+        gives `{"positions": [...], "normals": [...]}`, `model/gltf-binary`
+        gives the posed mesh as a static GLB.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/DeformRequest" }
+      responses:
+        "200":
+          description: The deformed vertices.
+          content:
+            application/octet-stream:
+              schema: { $ref: "#/components/schemas/Skw1Frame" }
+            application/json:
+              schema: { $ref: "#/components/schemas/JsonFrame" }
+            model/gltf-binary:
+              schema: { type: string, contentEncoding: binary }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "406": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/deform/batch:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [deform]
+      operationId: deformBatch
+      summary: Deform the rig at many poses
+      description: |
+        The response is the `SKW1` frames one after another, `seq` = the
+        pose's index. At most 1,024 poses and 256 MiB of frames.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/BatchRequest" }
+      responses:
+        "200":
+          description: Concatenated frames.
+          content:
+            application/octet-stream:
+              schema: { type: string, contentEncoding: binary }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "406": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/stream:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+      - name: channel
+        in: query
+        required: false
+        description: Also publish every frame to this channel (1–64 of `[A-Za-z0-9._-]`).
+        schema: { type: string, pattern: "^[A-Za-z0-9._-]{1,64}$" }
+    get:
+      tags: [streams]
+      operationId: stream
+      summary: A pose stream (WebSocket)
+      description: |
+        Upgrades to a WebSocket. The server first sends the text
+        `{"type": "hello", "rig": RigSummary}`. The client sends JSON text
+        messages (`StreamMessage`); the server answers with binary `SKW1`
+        frames.
+
+        - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": Pose}` or
+          `{"seq": n, "clip": ClipRef}` gives one frame with `seq` echoed.
+        - **Keyframes:** `{"keyframe": {"time": s, "pose": Pose}}` buffers
+          timestamped poses; `{"configure": {"fps": 60, "delay_ms": 100,
+          "method"?, "normals"?, "timestamps"?}}` starts output at `fps`. The
+          playback time is wall time since the first keyframe, minus
+          `delay_ms` (a jitter buffer); frames interpolate the keyframes
+          around it (slerp), hold the first before it and the last after.
+          Out-of-order keyframes are sorted in; late ones still serve later
+          frames; at most 256 are buffered. With `timestamps`, each frame is
+          preceded by `{"type": "frame", "seq", "time"}`.
+        - **Playback:** `{"play": {"clip", "speed"?: 1.0, "loop"?: true,
+          "fps"?: 60, "method"?, "normals"?}}` plays a stored clip;
+          `{"stop": {}}` stops playback and keyframe output.
+
+        A bad message gets the text `{"type": "error", "problem": Problem}`
+        and the stream stays open. Close codes: 1001 server shutdown, 1003 a
+        binary client message, 1009 a message over 1 MiB (`--ws-max-message`).
+      responses:
+        "101": { description: Switching to the WebSocket protocol. }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "426": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/watch:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+      - name: channel
+        in: query
+        required: true
+        schema: { type: string, pattern: "^[A-Za-z0-9._-]{1,64}$" }
+    get:
+      tags: [streams]
+      operationId: watch
+      summary: Watch a channel (WebSocket)
+      description: |
+        Upgrades to a WebSocket. The server sends
+        `{"type": "hello", "rig": RigSummary, "channel": NAME}`, then the
+        channel's current frame at once (if any), then every newer frame the
+        viewer keeps up with. Latest-value-wins: a slow viewer skips frames
+        and slows neither the poster nor other viewers; one that accepts
+        nothing for 30 s is closed.
+      responses:
+        "101": { description: Switching to the WebSocket protocol. }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "426": { $ref: "#/components/responses/Problem" }
+  /openapi.yaml:
+    get:
+      tags: [operations]
+      operationId: openapi
+      summary: This document
+      security: [{}]
+      responses:
+        "200":
+          description: OpenAPI 3.1 YAML.
+          content:
+            application/yaml:
+              schema: { type: string }
+  /healthz:
+    get:
+      tags: [operations]
+      operationId: healthz
+      summary: The process is up
+      security: [{}]
+      responses:
+        "200":
+          description: Up.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  status: { const: ok }
+  /readyz:
+    get:
+      tags: [operations]
+      operationId: readyz
+      summary: The store is loaded
+      security: [{}]
+      responses:
+        "200":
+          description: Ready.
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  status: { const: ready }
+                  rigs: { type: integer }
+        "503": { $ref: "#/components/responses/Problem" }
+  /metrics:
+    get:
+      tags: [operations]
+      operationId: metrics
+      summary: Prometheus metrics
+      description: |
+        Text exposition format. `skinwire_http_requests_total{route,method,status}`,
+        `skinwire_http_request_duration_seconds{route}`, `skinwire_frames_total{source}`,
+        `skinwire_frame_bytes_total{source}`, `skinwire_streams_open`,
+        `skinwire_viewers`, `skinwire_viewer_frames_skipped_total`,
+        `skinwire_pool_checkouts_total`, `skinwire_pool_hits_total`,
+        `skinwire_pool_misses_total`, `skinwire_pool_waits_total`,
+        `skinwire_overload_rejections_total`, `skinwire_rigs_stored`,
+        `skinwire_rigs_loaded`, `skinwire_rig_memory_bytes`,
+        `skinwire_rig_resident_bytes{rig}`, `skinwire_rig_array_bytes{rig}`.
+      security: [{}]
+      responses:
+        "200":
+          description: Metrics.
+          content:
+            text/plain:
+              schema: { type: string }
+components:
+  securitySchemes:
+    bearer:
+      type: http
+      scheme: bearer
+      description: Required on /v1 routes when the server runs with `--token`.
+  parameters:
+    RigId:
+      name: id
+      in: path
+      required: true
+      description: The opaque id the server gave at upload (32 hex digits).
+      schema: { type: string, pattern: "^[0-9a-f]{32}$" }
+  responses:
+    Problem:
+      description: An RFC 9457 problem.
+      headers:
+        Retry-After:
+          description: Seconds to wait (503 only).
+          schema: { type: integer }
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+  schemas:
+    Problem:
+      type: object
+      required: [type, title, status, detail]
+      properties:
+        type: { type: string, format: uri-reference, examples: ["/problems/not-found"] }
+        title: { type: string }
+        status: { type: integer }
+        detail: { type: string }
+        retry_after: { type: integer, description: Same as the Retry-After header. }
+    Joint:
+      type: object
+      required: [index, name, node, parent]
+      properties:
+        index: { type: integer, description: Skeleton index; poses may name joints by it. }
+        name: { type: string, description: "The node's name, or `node_<i>`." }
+        node: { type: integer, description: The glTF node. }
+        parent: { type: [integer, "null"] }
+    Clip:
+      type: object
+      required: [index, name, duration, start]
+      properties:
+        index: { type: integer }
+        name: { type: string, description: "From the file, or `animation_<i>`." }
+        duration: { type: number, description: Seconds from first to last key. }
+        start: { type: number, description: Time of the first key. }
+    RigSummary:
+      type: object
+      required: [id, name, vertex_count, triangle_count, joints, clips, bones_blending, warnings, content_sha256, created_at]
+      properties:
+        id: { type: string }
+        name: { type: string }
+        vertex_count: { type: integer }
+        triangle_count: { type: integer }
+        max_influences: { type: integer }
+        joints: { type: array, items: { $ref: "#/components/schemas/Joint" } }
+        clips: { type: array, items: { $ref: "#/components/schemas/Clip" } }
+        bones_blending: { $ref: "#/components/schemas/BonesBlendingState" }
+        warnings: { type: array, items: { type: string } }
+        content_sha256: { type: string, description: SHA-256 of the uploaded bytes. }
+        created_at: { type: string, format: date-time }
+    BonesBlendingState:
+      type: object
+      description: The configuration as resolved, with the values used and the vertices bound.
+      required: [binding, joints, bound_vertices]
+      properties:
+        binding: { enum: [geometric, weights] }
+        bound_vertices: { type: integer }
+        joints:
+          type: array
+          items:
+            type: object
+            properties:
+              joint: { type: string }
+              index: { type: integer }
+              parent: { type: [integer, "null"] }
+              child: { type: [string, "null"] }
+              t_min: { type: [number, "null"] }
+              t_max: { type: [number, "null"] }
+              t_curve: { enum: [linear, smoothstep] }
+              vertices: { type: integer }
+    JointRef:
+      description: A joint name, or its index (as a number or a decimal string).
+      oneOf:
+        - { type: string }
+        - { type: integer, minimum: 0 }
+    BonesBlendingConfig:
+      type: object
+      additionalProperties: false
+      properties:
+        binding:
+          enum: [geometric, weights]
+          default: weights
+          description: |
+            `geometric`: distance along the bone from the joint towards its
+            child (paper §3). `weights`: a vertex whose two largest weights
+            are on a parent and its child gets `t = w_child/(w_parent + w_child)`.
+        joints:
+          type: array
+          description: The enabled joints; may be omitted with `weights` (every parent–child pair found is used).
+          items:
+            type: object
+            required: [joint]
+            additionalProperties: false
+            properties:
+              joint: { $ref: "#/components/schemas/JointRef" }
+              t_min: { type: number, description: "Geometric: t' where only the parent's motion applies. Default from the weight region, else −L/4." }
+              t_max: { type: number, description: "Geometric: t' where all of the joint's motion applies. Default from the weight region, else +L/4." }
+              child: { $ref: "#/components/schemas/JointRef" }
+              t_curve: { enum: [linear, smoothstep], default: linear }
+    JointPose:
+      type: object
+      additionalProperties: false
+      properties:
+        rotation: { $ref: "#/components/schemas/Quat", description: Replaces the rest rotation. }
+        delta_rotation: { $ref: "#/components/schemas/Quat", description: "The paper's T(j), after the rest rotation." }
+        translation: { $ref: "#/components/schemas/Vec3" }
+        scale: { $ref: "#/components/schemas/Vec3" }
+    Quat:
+      type: array
+      description: "[x, y, z, w]; normalised; non-finite or norm below 1e-6 is 422."
+      items: { type: number }
+      minItems: 4
+      maxItems: 4
+    Vec3:
+      type: array
+      items: { type: number }
+      minItems: 3
+      maxItems: 3
+    Pose:
+      type: object
+      additionalProperties: false
+      properties:
+        joints:
+          type: object
+          description: Overrides keyed by joint name or decimal index; other joints keep their rest transform.
+          additionalProperties: { $ref: "#/components/schemas/JointPose" }
+    ClipRef:
+      type: object
+      additionalProperties: false
+      required: [time]
+      description: Exactly one of name or index.
+      properties:
+        name: { type: string }
+        index: { type: integer }
+        time: { type: number, description: Seconds; clamped to the keys unless loop. }
+        loop: { type: boolean, default: false }
+    Method:
+      enum: [lbs, bones_blending, dqs, rigid]
+      default: lbs
+      description: "`bones_blending` uses the rig's configuration."
+    DeformRequest:
+      type: object
+      additionalProperties: false
+      description: Exactly one of pose or clip.
+      properties:
+        method: { $ref: "#/components/schemas/Method" }
+        pose: { $ref: "#/components/schemas/Pose" }
+        clip: { $ref: "#/components/schemas/ClipRef" }
+        normals: { type: boolean, default: false }
+    BatchRequest:
+      type: object
+      additionalProperties: false
+      required: [poses]
+      properties:
+        method: { $ref: "#/components/schemas/Method" }
+        normals: { type: boolean, default: false }
+        poses:
+          type: array
+          maxItems: 1024
+          items: { $ref: "#/components/schemas/Pose" }
+    JsonFrame:
+      type: object
+      required: [positions]
+      properties:
+        positions: { type: array, items: { type: number }, description: "x, y, z per vertex, flat." }
+        normals: { type: array, items: { type: number } }
+    Skw1Frame:
+      type: string
+      contentEncoding: binary
+      description: The `SKW1` frame described at the top of this document.
+    StreamMessage:
+      description: A client message on /stream (exactly one kind per message).
+      oneOf:
+        - type: object
+          required: [seq]
+          properties:
+            seq: { type: integer }
+            method: { $ref: "#/components/schemas/Method" }
+            normals: { type: boolean }
+            pose: { $ref: "#/components/schemas/Pose" }
+            clip: { $ref: "#/components/schemas/ClipRef" }
+        - type: object
+          required: [keyframe]
+          properties:
+            keyframe:
+              type: object
+              required: [time, pose]
+              properties:
+                time: { type: number }
+                pose: { $ref: "#/components/schemas/Pose" }
+        - type: object
+          required: [configure]
+          properties:
+            configure:
+              type: object
+              properties:
+                fps: { type: number, exclusiveMinimum: 0, maximum: 240, default: 60 }
+                delay_ms: { type: number, minimum: 0, maximum: 60000, default: 100 }
+                method: { $ref: "#/components/schemas/Method" }
+                normals: { type: boolean }
+                timestamps: { type: boolean, default: false }
+        - type: object
+          required: [play]
+          properties:
+            play:
+              type: object
+              required: [clip]
+              properties:
+                clip: { oneOf: [{ type: string }, { type: integer }] }
+                speed: { type: number, default: 1 }
+                loop: { type: boolean, default: true }
+                fps: { type: number, default: 60 }
+                method: { $ref: "#/components/schemas/Method" }
+                normals: { type: boolean }
+        - type: object
+          required: [stop]
+          properties:
+            stop: { type: object }

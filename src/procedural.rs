@@ -169,3 +169,54 @@ impl SplitMix {
         2.0 * self.unit() - 1.0
     }
 }
+
+/// A synthetic rig (the bench mesh as a [`crate::rig::Rig`]): `vertices`
+/// vertices on a `joints`-joint chain with `influences` weights each,
+/// triangles over consecutive vertex triples, and one 2-second clip that
+/// bends every joint. For service tests and load tests at sizes no fixture
+/// has.
+pub fn synthetic_rig(
+    vertices: usize,
+    joints: usize,
+    influences: usize,
+) -> Result<crate::rig::Rig, SkinError> {
+    use crate::skin::clip::{Channel, Clip, Interpolation, Property};
+    let mesh = bench_mesh(vertices, joints, influences)?;
+    let skel = mesh.skeleton();
+    let channels = skel
+        .joints()
+        .map(|j| {
+            let rest = skel.rest(j).rotation;
+            let bent = rest * Quat::from_rotation_z(0.4) * Quat::from_rotation_x(0.2);
+            let mut values = rest.to_array().to_vec();
+            values.extend_from_slice(&bent.to_array());
+            values.extend_from_slice(&rest.to_array());
+            Channel::new(
+                j,
+                Property::Rotation,
+                Interpolation::Linear,
+                vec![0.0, 1.0, 2.0],
+                values,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let indices = (0..(vertices / 3 * 3) as u32).collect();
+    let joint_nodes = (0..skel.len()).collect();
+    Ok(crate::rig::Rig {
+        primitives: vec![crate::rig::Primitive {
+            node: skel.len(),
+            mesh: 0,
+            index: 0,
+            first_vertex: 0,
+            vertex_count: vertices,
+            indices,
+            texcoords: None,
+            material: None,
+        }],
+        clips: vec![Clip::new("bend", channels)],
+        joint_nodes,
+        materials: Default::default(),
+        warnings: Vec::new(),
+        mesh,
+    })
+}

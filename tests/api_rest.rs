@@ -1,0 +1,696 @@
+//! The REST contract, in process through `app(state)` (issue 4).
+
+mod common;
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use common::service::*;
+use serde_json::json;
+use skinwire::request::{self, PoseSource};
+use skinwire::rig::{ImportLimits, import};
+use skinwire::service::{ROUTES, ServiceConfig, app};
+use skinwire::skin::bones_blending::BonesBlendingBinding;
+use skinwire::skin::clip::Wrap;
+use skinwire::skin::{Frame, JointCache, MethodKind, Pose};
+use skinwire::wire::bones_blending::BonesBlendingJson;
+use skinwire::wire::frame;
+use skinwire::wire::pose::PoseJson;
+
+const FIXTURES: [&str; 5] = [
+    "SimpleSkin.gltf",
+    "RiggedSimple.gltf",
+    "RiggedSimple.glb",
+    "RiggedFigure.gltf",
+    "CesiumMan.gltf",
+];
+
+/// The core's output for a fixture, a pose source and a method, computed
+/// without the service.
+fn core_frame(
+    name: &str,
+    source: PoseSource<'_>,
+    kind: MethodKind,
+    normals: bool,
+    config: &BonesBlendingJson,
+) -> Frame {
+    let rig = import(&fixture(name), &ImportLimits::default()).unwrap();
+    let resolved = config.resolve(rig.mesh.skeleton()).unwrap();
+    let binding = BonesBlendingBinding::build(&rig.mesh, &resolved).unwrap();
+    let mut pose = Pose::for_skeleton(rig.mesh.skeleton());
+    let mut cache = JointCache::new(rig.mesh.skeleton());
+    let mut frame = Frame::new(rig.mesh.vertex_count(), normals);
+    request::run(
+        &rig, &binding, source, kind, normals, &mut pose, &mut cache, &mut frame,
+    )
+    .unwrap();
+    frame
+}
+
+fn flat(v: &[[f32; 3]]) -> Vec<f32> {
+    v.iter().flatten().copied().collect()
+}
+
+#[tokio::test]
+async fn upload_every_fixture_and_deform_with_every_method_and_format() {
+    let dir = TempDir::new("rest");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let methods = [
+        ("lbs", MethodKind::Lbs),
+        ("bones_blending", MethodKind::BonesBlending),
+        ("dqs", MethodKind::Dqs),
+        ("rigid", MethodKind::Rigid),
+    ];
+    for name in FIXTURES {
+        let summary = upload_bytes(&app, fixture(name), content_type_of(name)).await;
+        let id = summary["id"].as_str().unwrap();
+        assert_eq!(summary["name"], id, "the default name is the id");
+        for key in [
+            "vertex_count",
+            "triangle_count",
+            "joints",
+            "clips",
+            "bones_blending",
+            "warnings",
+            "content_sha256",
+            "created_at",
+        ] {
+            assert!(summary.get(key).is_some(), "{name}: summary lacks {key}");
+        }
+        let duration = summary["clips"][0]["duration"].as_f64().unwrap() as f32;
+        let time = 0.37 * duration;
+        for (m, kind) in methods {
+            let body = json!({"method": m, "clip": {"index": 0, "time": time}, "normals": true});
+            let want = core_frame(
+                name,
+                PoseSource::Clip {
+                    clip: "0",
+                    time,
+                    wrap: Wrap::Clamp,
+                },
+                kind,
+                true,
+                &BonesBlendingJson::default(),
+            );
+            // SKW1, the default.
+            let r = call(
+                &app,
+                post_json(&format!("/v1/rigs/{id}/deform"), body.clone()),
+            )
+            .await;
+            assert_eq!(
+                r.status,
+                StatusCode::OK,
+                "{name} {m}: {}",
+                String::from_utf8_lossy(&r.body)
+            );
+            assert_eq!(r.content_type(), "application/octet-stream");
+            let d = frame::decode(&r.body).unwrap();
+            assert_eq!(d.positions, want.positions(), "{name} {m}");
+            assert_eq!(d.normals.as_deref(), want.normals(), "{name} {m}");
+            // JSON.
+            let mut req = post_json(&format!("/v1/rigs/{id}/deform"), body.clone());
+            req.headers_mut()
+                .insert("accept", "application/json".parse().unwrap());
+            let r = call(&app, req).await;
+            assert_eq!(r.content_type(), "application/json");
+            let v = r.json();
+            let got: Vec<f32> = v["positions"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect();
+            assert_eq!(got, flat(want.positions()), "{name} {m} json");
+            // GLB.
+            let mut req = post_json(&format!("/v1/rigs/{id}/deform"), body);
+            req.headers_mut()
+                .insert("accept", "model/gltf-binary".parse().unwrap());
+            let r = call(&app, req).await;
+            assert_eq!(r.content_type(), "model/gltf-binary");
+            let doc = gltf::Gltf::from_slice(&r.body).unwrap();
+            let blob = doc.blob.clone().unwrap();
+            let mut positions = Vec::new();
+            for prim in doc.meshes().next().unwrap().primitives() {
+                let reader = prim.reader(|_| Some(&blob[..]));
+                positions.extend(reader.read_positions().unwrap());
+            }
+            assert_eq!(positions, want.positions(), "{name} {m} glb");
+        }
+    }
+}
+
+#[tokio::test]
+async fn deform_by_pose_and_batch() {
+    let dir = TempDir::new("batch");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "RiggedFigure.gltf").await;
+    let poses: Vec<serde_json::Value> = (0..3)
+        .map(|i| json!({"joints": {"node_3": {"rotation": [0.0, (0.1 * i as f32).sin(), 0.0, (0.1 * i as f32).cos()]}, "5": {"delta_rotation": [0.2, 0.0, 0.0, 0.98]}}}))
+        .collect();
+    let r = call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/deform/batch"),
+            json!({"method": "dqs", "poses": poses}),
+        ),
+    )
+    .await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let n = 370;
+    let per = frame::HEADER_LEN + n * 12;
+    assert_eq!(r.body.len(), 3 * per);
+    for (i, pose) in poses.iter().enumerate() {
+        let d = frame::decode(&r.body[i * per..(i + 1) * per]).unwrap();
+        assert_eq!(d.seq, i as u32);
+        let pj: PoseJson = serde_json::from_value(pose.clone()).unwrap();
+        let want = core_frame(
+            "RiggedFigure.gltf",
+            PoseSource::Pose(&pj),
+            MethodKind::Dqs,
+            false,
+            &BonesBlendingJson::default(),
+        );
+        assert_eq!(d.positions, want.positions(), "pose {i}");
+        // The same pose through the single-frame route gives the same frame.
+        let one = call(
+            &app,
+            post_json(
+                &format!("/v1/rigs/{id}/deform"),
+                json!({"method": "dqs", "pose": pose}),
+            ),
+        )
+        .await;
+        assert_eq!(frame::decode(&one.body).unwrap().positions, d.positions);
+    }
+}
+
+#[tokio::test]
+async fn bones_blending_configuration_is_set_persisted_and_used() {
+    let dir = TempDir::new("bb");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "RiggedSimple.glb").await;
+    let r = call(
+        &app,
+        Request::get(format!("/v1/rigs/{id}/bones-blending"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.json(), json!({"binding": "weights", "joints": []}));
+    let config = json!({"binding": "geometric", "joints": [{"joint": "node_2", "t_min": -0.8, "t_max": 0.8, "t_curve": "smoothstep"}]});
+    let mut put = post_json(&format!("/v1/rigs/{id}/bones-blending"), config.clone());
+    *put.method_mut() = axum::http::Method::PUT;
+    let r = call(&app, put).await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
+    let s = r.json();
+    assert_eq!(s["bones_blending"]["binding"], "geometric");
+    assert!(s["bones_blending"]["bound_vertices"].as_u64().unwrap() > 0);
+    let r = call(
+        &app,
+        Request::get(format!("/v1/rigs/{id}/bones-blending"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.json()["joints"][0]["t_curve"], "smoothstep");
+    let pose = json!({"joints": {"node_3": {"delta_rotation": [0.0, 0.7071068, 0.0, 0.7071068]}}});
+    let r = call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/deform"),
+            json!({"method": "bones_blending", "pose": pose}),
+        ),
+    )
+    .await;
+    let pj: PoseJson = serde_json::from_value(pose).unwrap();
+    let cfg: BonesBlendingJson = serde_json::from_value(config).unwrap();
+    let want = core_frame(
+        "RiggedSimple.glb",
+        PoseSource::Pose(&pj),
+        MethodKind::BonesBlending,
+        false,
+        &cfg,
+    );
+    assert_eq!(frame::decode(&r.body).unwrap().positions, want.positions());
+    // A configuration the rig cannot take is 422, and the old one stays.
+    let mut bad = post_json(
+        &format!("/v1/rigs/{id}/bones-blending"),
+        json!({"binding": "geometric", "joints": [{"joint": "knee"}]}),
+    );
+    *bad.method_mut() = axum::http::Method::PUT;
+    call(&app, bad).await.assert_problem(422, "invalid-pose");
+    let r = call(
+        &app,
+        Request::get(format!("/v1/rigs/{id}/bones-blending"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.json()["binding"], "geometric");
+}
+
+#[tokio::test]
+async fn list_get_gltf_and_delete() {
+    let dir = TempDir::new("crud");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let a = upload(&app, "SimpleSkin.gltf").await;
+    let b = upload(&app, "RiggedSimple.glb").await;
+    let r = call(&app, Request::get("/v1/rigs").body(Body::empty()).unwrap()).await;
+    let ids: Vec<String> = r.json()["rigs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["id"].as_str().unwrap().to_owned())
+        .collect();
+    assert_eq!(ids, vec![a.clone(), b.clone()]);
+    let r = call(
+        &app,
+        Request::get(format!("/v1/rigs/{a}/gltf"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.content_type(), "model/gltf-binary");
+    let rig = import(&r.body, &ImportLimits::default()).unwrap();
+    assert_eq!(rig.mesh.vertex_count(), 10);
+    let r = call(
+        &app,
+        Request::delete(format!("/v1/rigs/{a}"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::NO_CONTENT);
+    call(
+        &app,
+        Request::get(format!("/v1/rigs/{a}"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .assert_problem(404, "not-found");
+    call(
+        &app,
+        Request::delete(format!("/v1/rigs/{a}"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .assert_problem(404, "not-found");
+    assert!(
+        !dir.0.join("rigs").join(&a).exists(),
+        "the rig's folder is gone"
+    );
+    assert!(dir.0.join("rigs").join(&b).join("meta.json").exists());
+}
+
+#[tokio::test]
+async fn every_error_status_is_problem_json() {
+    let dir = TempDir::new("errors");
+    let config = ServiceConfig {
+        max_upload: 50_000,
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    let id = upload(&app, "RiggedSimple.glb").await;
+    // 415: not glTF.
+    let r = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "text/plain")
+            .body(Body::from("hi"))
+            .unwrap(),
+    )
+    .await;
+    r.assert_problem(415, "unsupported-media-type");
+    // 413: over the upload limit.
+    let r = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "model/gltf+json")
+            .body(Body::from(fixture("CesiumMan.gltf")))
+            .unwrap(),
+    )
+    .await;
+    let p = r.assert_problem(413, "payload-too-large");
+    assert!(p["detail"].as_str().unwrap().contains("50000"));
+    // 422: the importer's message in detail.
+    let r = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "model/gltf+json")
+            .body(Body::from(fixture("bad/node-cycle.gltf")))
+            .unwrap(),
+    )
+    .await;
+    let p = r.assert_problem(422, "invalid-gltf");
+    assert!(p["detail"].as_str().unwrap().contains("cycle"));
+    let r = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "model/gltf+json")
+            .body(Body::from(fixture("bad/file-uri.gltf")))
+            .unwrap(),
+    )
+    .await;
+    r.assert_problem(422, "external-uri");
+    // 400: digest mismatch.
+    let r = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "model/gltf-binary")
+            .header("content-sha256", "00".repeat(32))
+            .body(Body::from(fixture("RiggedSimple.glb")))
+            .unwrap(),
+    )
+    .await;
+    r.assert_problem(400, "digest-mismatch");
+    // A matching digest is accepted.
+    let digest = "7ca34257a492f48e37910a8062cb895e161cbabbd546781b22909369aec833cf";
+    let r = call(
+        &app,
+        Request::post("/v1/rigs?name=simple")
+            .header("content-type", "model/gltf-binary")
+            .header("content-sha256", digest)
+            .body(Body::from(fixture("RiggedSimple.glb")))
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::CREATED);
+    assert_eq!(r.json()["content_sha256"], digest);
+    assert_eq!(r.json()["name"], "simple");
+    // 404: unknown id, malformed id, unknown route.
+    call(
+        &app,
+        Request::get(format!("/v1/rigs/{}", "0".repeat(32)))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .assert_problem(404, "not-found");
+    call(
+        &app,
+        Request::get("/v1/rigs/../../etc")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .assert_problem(404, "not-found");
+    call(
+        &app,
+        Request::get("/v2/nothing").body(Body::empty()).unwrap(),
+    )
+    .await
+    .assert_problem(404, "not-found");
+    // 405.
+    let r = call(&app, Request::put("/v1/rigs").body(Body::empty()).unwrap()).await;
+    r.assert_problem(405, "method-not-allowed");
+    // 400: invalid JSON, a body with both pose and clip, an unknown field.
+    let uri = format!("/v1/rigs/{id}/deform");
+    let r = call(&app, Request::post(&uri).body(Body::from("{nope")).unwrap()).await;
+    r.assert_problem(400, "bad-request");
+    call(
+        &app,
+        post_json(
+            &uri,
+            json!({"pose": {"joints": {}}, "clip": {"index": 0, "time": 0}}),
+        ),
+    )
+    .await
+    .assert_problem(400, "bad-request");
+    call(
+        &app,
+        post_json(
+            &uri,
+            json!({"pose": {"joints": {"node_2": {"rotaton": [0, 0, 0, 1]}}}}),
+        ),
+    )
+    .await
+    .assert_problem(400, "bad-request");
+    // 422: unknown joint, NaN-free but zero quaternion, unknown clip.
+    let p = call(
+        &app,
+        post_json(
+            &uri,
+            json!({"pose": {"joints": {"knee": {"rotation": [0, 0, 0, 1]}}}}),
+        ),
+    )
+    .await
+    .assert_problem(422, "invalid-pose");
+    assert!(p["detail"].as_str().unwrap().contains("knee"));
+    call(
+        &app,
+        post_json(
+            &uri,
+            json!({"pose": {"joints": {"node_2": {"rotation": [0, 0, 0, 0]}}}}),
+        ),
+    )
+    .await
+    .assert_problem(422, "invalid-pose");
+    call(
+        &app,
+        post_json(&uri, json!({"clip": {"name": "walk", "time": 0}})),
+    )
+    .await
+    .assert_problem(422, "unknown-clip");
+    // 406.
+    let mut req = post_json(&uri, json!({"clip": {"index": 0, "time": 0}}));
+    req.headers_mut()
+        .insert("accept", "image/png".parse().unwrap());
+    call(&app, req).await.assert_problem(406, "not-acceptable");
+    // 413 on a small route: a deform body over 1 MiB.
+    let big = format!(
+        "{{\"pose\": {{\"joints\": {{}}}}, \"pad\": \"{}\"}}",
+        "x".repeat(2 << 20)
+    );
+    call(&app, Request::post(&uri).body(Body::from(big)).unwrap())
+        .await
+        .assert_problem(413, "payload-too-large");
+    // 426: a WebSocket route without an upgrade.
+    call(
+        &app,
+        Request::get(format!("/v1/rigs/{id}/stream"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .assert_problem(426, "upgrade-required");
+    // 422: too many poses in a batch.
+    let poses: Vec<_> = (0..1025).map(|_| json!({"joints": {}})).collect();
+    call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/deform/batch"),
+            json!({"poses": poses}),
+        ),
+    )
+    .await
+    .assert_problem(422, "batch-too-large");
+}
+
+#[tokio::test]
+async fn bearer_token_guards_v1_and_leaves_operations_open() {
+    let dir = TempDir::new("auth");
+    let config = ServiceConfig {
+        token: Some("s3cret".into()),
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    call(&app, Request::get("/v1/rigs").body(Body::empty()).unwrap())
+        .await
+        .assert_problem(401, "unauthorized");
+    let r = call(
+        &app,
+        Request::get("/v1/rigs")
+            .header("authorization", "Bearer wrong")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    let p = r.assert_problem(401, "unauthorized");
+    assert!(p.is_object());
+    assert_eq!(r.headers.get("www-authenticate").unwrap(), "Bearer");
+    let r = call(
+        &app,
+        Request::get("/v1/rigs")
+            .header("authorization", "Bearer s3cret")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    for open in ["/healthz", "/readyz", "/metrics", "/openapi.yaml"] {
+        let r = call(&app, Request::get(open).body(Body::empty()).unwrap()).await;
+        assert_eq!(r.status, StatusCode::OK, "{open}");
+    }
+    // Without a token the same routes are open.
+    let dir2 = TempDir::new("noauth");
+    let open = skinwire::service::app(state_in(&dir2, ServiceConfig::default()).await);
+    assert_eq!(
+        call(&open, Request::get("/v1/rigs").body(Body::empty()).unwrap())
+            .await
+            .status,
+        StatusCode::OK
+    );
+}
+
+#[tokio::test]
+async fn overload_answers_503_with_retry_after() {
+    let dir = TempDir::new("overload");
+    let config = ServiceConfig {
+        max_inflight: 1,
+        ..ServiceConfig::default()
+    };
+    let s = state_in(&dir, config).await;
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let busy = {
+        let s = s.clone();
+        tokio::spawn(async move { s.compute(move || rx.recv().ok()).await })
+    };
+    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    let p = s.compute(|| ()).await.unwrap_err();
+    assert_eq!((p.status, p.retry_after), (503, Some(1)));
+    let r = axum::response::IntoResponse::into_response(p);
+    assert_eq!(r.headers().get("retry-after").unwrap(), "1");
+    tx.send(()).unwrap();
+    busy.await.unwrap().unwrap();
+    assert!(s.compute(|| ()).await.is_ok(), "the gate opens again");
+    let metrics = s.metrics.render();
+    assert!(
+        metrics.contains("skinwire_overload_rejections_total 1"),
+        "{metrics}"
+    );
+}
+
+#[tokio::test]
+async fn readyz_waits_for_the_store() {
+    let dir = TempDir::new("ready");
+    let store = skinwire::store::FsStore::open(&dir.0).unwrap();
+    let s = skinwire::service::AppState::new(
+        ServiceConfig::default(),
+        std::sync::Arc::new(store),
+        std::sync::Arc::new(skinwire::streams::InProcess::default()),
+    );
+    let app = app(s.clone());
+    call(&app, Request::get("/readyz").body(Body::empty()).unwrap())
+        .await
+        .assert_problem(503, "not-ready");
+    assert_eq!(
+        call(&app, Request::get("/healthz").body(Body::empty()).unwrap())
+            .await
+            .status,
+        StatusCode::OK
+    );
+    s.load().await;
+    let r = call(&app, Request::get("/readyz").body(Body::empty()).unwrap()).await;
+    assert_eq!(r.json()["status"], "ready");
+}
+
+#[tokio::test]
+async fn metrics_show_requests_frames_pool_and_rig_memory() {
+    let dir = TempDir::new("metrics");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "CesiumMan.gltf").await;
+    for t in 0..5 {
+        let r = call(
+            &app,
+            post_json(
+                &format!("/v1/rigs/{id}/deform"),
+                json!({"clip": {"index": 0, "time": t as f32 * 0.1}}),
+            ),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::OK);
+    }
+    let m = String::from_utf8(
+        call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
+            .await
+            .body
+            .to_vec(),
+    )
+    .unwrap();
+    let value = |name: &str| -> f64 {
+        m.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.rsplit(' ').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {name} in\n{m}"))
+    };
+    assert_eq!(value("skinwire_frames_total{source=\"rest\"}"), 5.0);
+    assert_eq!(value("skinwire_pool_checkouts_total"), 5.0);
+    assert_eq!(
+        value("skinwire_pool_misses_total") + value("skinwire_pool_hits_total"),
+        5.0
+    );
+    assert!(value("skinwire_pool_hits_total") >= 4.0 - value("skinwire_pool_misses_total"));
+    assert_eq!(value("skinwire_rigs_stored"), 1.0);
+    assert!(value("skinwire_rig_memory_bytes") > 0.0);
+    assert!(m.contains("skinwire_http_requests_total{method=\"POST\",route=\"/v1/rigs/{id}/deform\",status=\"200\"} 5"), "{m}");
+    assert!(m.contains("skinwire_http_request_duration_seconds_bucket"));
+}
+
+/// The router's routes and the spec's paths are the same set, method for
+/// method; every listed method is routed, and an unlisted one gets 405.
+#[tokio::test]
+async fn routes_match_openapi_yaml() {
+    let spec: serde_yaml::Value = serde_yaml::from_str(include_str!("../openapi.yaml")).unwrap();
+    let mut from_spec: Vec<(String, String)> = Vec::new();
+    for (path, item) in spec["paths"].as_mapping().unwrap() {
+        for (k, _) in item.as_mapping().unwrap() {
+            let k = k.as_str().unwrap();
+            if ["get", "post", "put", "delete", "patch"].contains(&k) {
+                from_spec.push((path.as_str().unwrap().to_owned(), k.to_ascii_uppercase()));
+            }
+        }
+    }
+    let mut from_code: Vec<(String, String)> = ROUTES
+        .iter()
+        .flat_map(|(p, ms)| ms.iter().map(move |m| (p.to_string(), m.to_string())))
+        .collect();
+    from_spec.sort();
+    from_code.sort();
+    assert_eq!(from_spec, from_code);
+    let dir = TempDir::new("routes");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = "0".repeat(32);
+    for (path, methods) in ROUTES {
+        let uri = path.replace("{id}", &id);
+        for m in ["GET", "POST", "PUT", "DELETE"] {
+            let r = call(
+                &app,
+                Request::builder()
+                    .method(m)
+                    .uri(&uri)
+                    .body(Body::empty())
+                    .unwrap(),
+            )
+            .await;
+            if methods.contains(&m) {
+                assert_ne!(
+                    r.status,
+                    StatusCode::METHOD_NOT_ALLOWED,
+                    "{m} {path} should be routed"
+                );
+                if r.status == StatusCode::NOT_FOUND {
+                    // Routed, but the rig does not exist.
+                    assert!(
+                        r.json()["detail"].as_str().unwrap().contains("no rig"),
+                        "{m} {path}"
+                    );
+                }
+            } else {
+                r.assert_problem(405, "method-not-allowed");
+            }
+        }
+    }
+}
