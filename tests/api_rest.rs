@@ -223,7 +223,8 @@ async fn bones_blending_configuration_is_set_persisted_and_used() {
     )
     .await;
     assert_eq!(r.json()["joints"][0]["t_curve"], "smoothstep");
-    let pose = json!({"joints": {"node_3": {"delta_rotation": [0.0, 0.7071068, 0.0, 0.7071068]}}});
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let pose = json!({"joints": {"node_3": {"delta_rotation": [0.0, h, 0.0, h]}}});
     let r = call(
         &app,
         post_json(
