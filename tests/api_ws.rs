@@ -1,0 +1,489 @@
+//! WebSocket streams, viewer channels, restart and shutdown, against a real
+//! server on port 0 (issue 4).
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use axum::body::Body;
+use axum::http::Request;
+use common::service::*;
+use futures_util::{SinkExt, StreamExt};
+use glam::Quat;
+use serde_json::json;
+use skinwire::rig::{ImportLimits, Rig, import};
+use skinwire::service::{ServiceConfig, app};
+use skinwire::skin::{Frame, JointCache, Method, Pose, deform};
+use skinwire::wire::frame;
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+use tokio_tungstenite::{MaybeTlsStream, WebSocketStream, connect_async};
+
+type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
+
+async fn connect(server: &Server, path: &str) -> Ws {
+    let (ws, _) = connect_async(format!("ws://{}{path}", server.addr))
+        .await
+        .unwrap();
+    ws
+}
+
+async fn next(ws: &mut Ws) -> Message {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
+            Ok(Some(Ok(Message::Ping(_) | Message::Pong(_)))) => continue,
+            Ok(Some(Ok(m))) => return m,
+            other => panic!("no message: {other:?}"),
+        }
+    }
+}
+
+async fn next_json(ws: &mut Ws) -> serde_json::Value {
+    match next(ws).await {
+        Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
+        other => panic!("expected text, got {other:?}"),
+    }
+}
+
+async fn next_frame(ws: &mut Ws) -> frame::Decoded {
+    match next(ws).await {
+        Message::Binary(b) => frame::decode(&b).unwrap(),
+        Message::Text(t) => panic!("expected a frame, got {t}"),
+        other => panic!("expected a frame, got {other:?}"),
+    }
+}
+
+async fn send(ws: &mut Ws, v: serde_json::Value) {
+    ws.send(Message::Text(v.to_string().into())).await.unwrap();
+}
+
+async fn close_code(ws: &mut Ws) -> CloseCode {
+    match next(ws).await {
+        Message::Close(Some(f)) => f.code,
+        other => panic!("expected a close frame, got {other:?}"),
+    }
+}
+
+async fn server_with(dir: &TempDir, config: ServiceConfig) -> Server {
+    spawn_server(state_in(dir, config).await).await
+}
+
+async fn upload_to(server: &Server, name: &str) -> String {
+    upload(&app(server.state.clone()), name).await
+}
+
+fn rig(name: &str) -> Rig {
+    import(&fixture(name), &ImportLimits::default()).unwrap()
+}
+
+fn core(rig: &Rig, pose: &Pose) -> Frame {
+    let mut f = Frame::new(rig.mesh.vertex_count(), false);
+    deform(
+        &rig.mesh,
+        pose,
+        Method::Lbs,
+        &mut JointCache::new(rig.mesh.skeleton()),
+        &mut f,
+    )
+    .unwrap();
+    f
+}
+
+fn twist(angle: f32) -> serde_json::Value {
+    let q = Quat::from_rotation_y(angle);
+    json!({"joints": {"node_3": {"rotation": q.to_array()}}})
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn direct_mode_answers_200_poses_with_200_frames_in_order() {
+    let dir = TempDir::new("ws-direct");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    let hello = next_json(&mut ws).await;
+    assert_eq!(hello["type"], "hello");
+    assert_eq!(hello["rig"]["id"], id);
+    for seq in 0..200u32 {
+        send(
+            &mut ws,
+            json!({"seq": seq * 3 + 7, "pose": twist(seq as f32 * 0.01)}),
+        )
+        .await;
+    }
+    let r = rig("RiggedSimple.glb");
+    for seq in 0..200u32 {
+        let f = next_frame(&mut ws).await;
+        assert_eq!(f.seq, seq * 3 + 7, "frames arrive in order with seq echoed");
+        if seq % 50 == 0 {
+            let pj: skinwire::wire::pose::PoseJson =
+                serde_json::from_value(twist(seq as f32 * 0.01)).unwrap();
+            let want = core(&r, &pj.to_pose(r.mesh.skeleton()).unwrap());
+            assert_eq!(f.positions, want.positions());
+        }
+    }
+    // A clip in direct mode.
+    send(
+        &mut ws,
+        json!({"seq": 1, "clip": {"index": 0, "time": 1.0}, "normals": true}),
+    )
+    .await;
+    let f = next_frame(&mut ws).await;
+    assert!(f.normals.is_some());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_messages_get_errors_and_violations_close_the_stream() {
+    let dir = TempDir::new("ws-bad");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    for bad in [
+        "not json".to_owned(),
+        json!({"seq": 1, "pose": {"joints": {"knee": {"rotation": [0, 0, 0, 1]}}}}).to_string(),
+        json!({"pose": {"joints": {}}}).to_string(),
+        json!({"play": {"clip": "walk"}}).to_string(),
+        json!({"configure": {"fps": 0}}).to_string(),
+    ] {
+        ws.send(Message::Text(bad.clone().into())).await.unwrap();
+        let e = next_json(&mut ws).await;
+        assert_eq!(e["type"], "error", "{bad}");
+        assert!(e["problem"]["status"].as_u64().is_some(), "{e}");
+    }
+    // Still open: a good pose gets its frame.
+    send(&mut ws, json!({"seq": 9, "pose": twist(0.3)})).await;
+    assert_eq!(next_frame(&mut ws).await.seq, 9);
+    // A binary message is not part of the protocol: 1003.
+    ws.send(Message::Binary(vec![1, 2, 3].into()))
+        .await
+        .unwrap();
+    assert_eq!(close_code(&mut ws).await, CloseCode::Unsupported);
+    // An oversized message: 1009.
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    let huge = format!("{{\"seq\": 1, \"pad\": \"{}\"}}", "x".repeat(2 << 20));
+    let _ = ws.send(Message::Text(huge.into())).await;
+    assert_eq!(close_code(&mut ws).await, CloseCode::Size);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keyframe_mode_frames_are_the_core_slerp_at_their_times() {
+    let dir = TempDir::new("ws-key");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    let a = Quat::from_rotation_y(0.1);
+    let b = Quat::from_rotation_y(1.4) * Quat::from_rotation_x(0.5);
+    let c = Quat::from_rotation_x(-0.7);
+    let kf = |t: f64, q: Quat| json!({"keyframe": {"time": t, "pose": {"joints": {"node_3": {"rotation": q.to_array()}}}}});
+    // a at 0 s and b at 2 s, then c at 1 s out of order: it is sorted in.
+    send(&mut ws, kf(0.0, a)).await;
+    send(&mut ws, kf(2.0, b)).await;
+    send(&mut ws, kf(1.0, c)).await;
+    send(
+        &mut ws,
+        json!({"configure": {"fps": 30, "delay_ms": 0, "timestamps": true}}),
+    )
+    .await;
+    let r = rig("RiggedSimple.glb");
+    let skel = r.mesh.skeleton();
+    let j = skel.find("node_3").unwrap();
+    let mut checked = [0, 0];
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(2300) {
+        let stamp = next_json(&mut ws).await;
+        assert_eq!(stamp["type"], "frame");
+        let time = stamp["time"].as_f64().unwrap();
+        let f = next_frame(&mut ws).await;
+        assert_eq!(f.seq, stamp["seq"].as_u64().unwrap() as u32);
+        // The expectation: glam's slerp of the keyframes around the frame's
+        // time, then LBS.
+        let q = match time {
+            t if t <= 0.0 => a,
+            t if t < 1.0 => a.slerp(c, t as f32),
+            t if t < 2.0 => c.slerp(b, (t - 1.0) as f32),
+            _ => b,
+        };
+        let mut pose = Pose::for_skeleton(skel);
+        pose.joint_mut(j).rotation = Some(skinwire::skin::UnitQuat::new(q.to_array()).unwrap());
+        let want = core(&r, &pose);
+        let err = common::max_dist(&f.positions, want.positions());
+        assert!(err < 1e-5, "frame at {time}: {err:e}");
+        if (0.05..0.95).contains(&time) {
+            checked[0] += 1;
+        }
+        if (1.05..1.95).contains(&time) {
+            checked[1] += 1;
+        }
+    }
+    assert!(
+        checked[0] >= 10 && checked[1] >= 10,
+        "frames between keyframes: {checked:?}"
+    );
+    send(&mut ws, json!({"stop": {}})).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn playback_arrives_at_the_requested_rate() {
+    let dir = TempDir::new("ws-play");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    send(
+        &mut ws,
+        json!({"play": {"clip": 0, "speed": 1.0, "loop": true, "fps": 30}}),
+    )
+    .await;
+    let first = next_frame(&mut ws).await.seq;
+    let start = Instant::now();
+    let mut n = 0;
+    while start.elapsed() < Duration::from_secs(2) {
+        next_frame(&mut ws).await;
+        n += 1;
+    }
+    let rate = n as f64 / start.elapsed().as_secs_f64();
+    println!(
+        "playback: {n} frames in {:.2} s = {rate:.1} fps (asked 30), first seq {first}",
+        start.elapsed().as_secs_f64()
+    );
+    assert!((24.0..=36.0).contains(&rate), "rate {rate}");
+    send(&mut ws, json!({"stop": {}})).await;
+}
+
+/// Three viewers get the poster's frames; a viewer that never reads blocks
+/// no one, and the server's memory stays bounded while it is stuck.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
+    let dir = TempDir::new("ws-chan");
+    let config = ServiceConfig {
+        ws_max_write_buffer: 4 << 20,
+        ..ServiceConfig::default()
+    };
+    let server = server_with(&dir, config).await;
+    // A 100k-vertex rig: 1.2 MB per frame, so an unbounded buffer would show.
+    let synthetic = skinwire::procedural::synthetic_rig(100_000, 32, 4).unwrap();
+    let glb = skinwire::rig::export::rig_glb(&synthetic);
+    let id = upload_bytes(&app(server.state.clone()), glb, "model/gltf-binary").await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+
+    // The stuck viewer: a WebSocket handshake, then never a read.
+    let stuck = {
+        let (ws, _) = connect_async(format!("ws://{}/v1/rigs/{id}/watch?channel=c", server.addr))
+            .await
+            .unwrap();
+        ws
+    };
+    let mut viewers = Vec::new();
+    for _ in 0..3 {
+        let mut v = connect(&server, &format!("/v1/rigs/{id}/watch?channel=c")).await;
+        assert_eq!(next_json(&mut v).await["channel"], "c");
+        viewers.push(v);
+    }
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=c")).await;
+    next_json(&mut poster).await;
+    let m = server.state.metrics.render();
+    assert!(
+        m.contains("skinwire_viewers 4") && m.contains("skinwire_streams_open 1"),
+        "{m}"
+    );
+    let rss_before = rss_bytes();
+    let frames = 150u32;
+    // The viewers read concurrently with the poster.
+    let readers: Vec<_> = viewers
+        .into_iter()
+        .map(|mut v| {
+            tokio::spawn(async move {
+                let mut seqs = Vec::new();
+                loop {
+                    let f = next_frame(&mut v).await;
+                    seqs.push(f.seq);
+                    if f.seq == frames - 1 {
+                        return seqs;
+                    }
+                }
+            })
+        })
+        .collect();
+    let start = Instant::now();
+    for seq in 0..frames {
+        send(&mut poster, json!({"seq": seq, "pose": {"joints": {"3": {"delta_rotation": Quat::from_rotation_z(seq as f32 * 0.01).to_array()}}}})).await;
+        let f = next_frame(&mut poster).await;
+        assert_eq!(f.seq, seq);
+    }
+    let posting = start.elapsed();
+    let rss_peak = rss_bytes();
+    for r in readers {
+        let seqs = tokio::time::timeout(Duration::from_secs(20), r)
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "increasing seqs");
+        assert_eq!(
+            *seqs.last().unwrap(),
+            frames - 1,
+            "every viewer sees the newest frame"
+        );
+    }
+    let grew = rss_peak.saturating_sub(rss_before);
+    println!(
+        "posted {frames} frames of 1.2 MB in {:.2} s with a stuck viewer; server RSS grew {:.1} MB ({:.1} MB would be every frame)",
+        posting.as_secs_f64(),
+        grew as f64 / 1e6,
+        frames as f64 * 1.2
+    );
+    assert!(
+        grew < 64 << 20,
+        "memory grew by {grew} bytes while a viewer was stuck"
+    );
+    drop(stuck);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_viewer_joining_mid_stream_gets_the_current_frame_at_once() {
+    let dir = TempDir::new("ws-join");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=live")).await;
+    next_json(&mut poster).await;
+    send(&mut poster, json!({"seq": 41, "pose": twist(0.5)})).await;
+    next_frame(&mut poster).await;
+    let mut late = connect(&server, &format!("/v1/rigs/{id}/watch?channel=live")).await;
+    next_json(&mut late).await;
+    assert_eq!(next_frame(&mut late).await.seq, 41);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn restart_keeps_rigs_byte_identical_and_deforming_identically() {
+    let dir = TempDir::new("ws-restart");
+    let (id, glb, frame_before) = {
+        let server = server_with(&dir, ServiceConfig::default()).await;
+        let a = app(server.state.clone());
+        let id = upload(&a, "CesiumMan.gltf").await;
+        let glb = call(
+            &a,
+            Request::get(format!("/v1/rigs/{id}/gltf"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .body;
+        let f = call(
+            &a,
+            post_json(
+                &format!("/v1/rigs/{id}/deform"),
+                json!({"clip": {"index": 0, "time": 0.77}}),
+            ),
+        )
+        .await
+        .body;
+        server.state.shutdown.cancel();
+        server.task.await.unwrap();
+        (id, glb, f)
+    };
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let a = app(server.state.clone());
+    let r = call(
+        &a,
+        Request::get(format!("/v1/rigs/{id}"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.json()["vertex_count"], 3273);
+    let glb2 = call(
+        &a,
+        Request::get(format!("/v1/rigs/{id}/gltf"))
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await
+    .body;
+    assert_eq!(glb, glb2, "GET …/gltf is byte-identical after a restart");
+    let f2 = call(
+        &a,
+        post_json(
+            &format!("/v1/rigs/{id}/deform"),
+            json!({"clip": {"index": 0, "time": 0.77}}),
+        ),
+    )
+    .await
+    .body;
+    assert_eq!(frame_before, f2);
+    // Over WebSocket too.
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    send(
+        &mut ws,
+        json!({"seq": 0, "clip": {"index": 0, "time": 0.77}}),
+    )
+    .await;
+    assert_eq!(
+        next_frame(&mut ws).await.positions,
+        frame::decode(&frame_before).unwrap().positions
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn partial_and_corrupt_store_entries_are_skipped() {
+    let dir = TempDir::new("ws-corrupt");
+    let good = {
+        let s = state_in(&dir, ServiceConfig::default()).await;
+        upload(&app(s), "SimpleSkin.gltf").await
+    };
+    // A partial entry (no meta.json) and a corrupt one (garbage source).
+    let rigs = dir.0.join("rigs");
+    std::fs::create_dir_all(rigs.join("aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa")).unwrap();
+    std::fs::write(
+        rigs.join("aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa/source"),
+        b"glTF",
+    )
+    .unwrap();
+    let bad = rigs.join("bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb");
+    std::fs::create_dir_all(&bad).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(rigs.join(&good).join("meta.json")).unwrap())
+            .unwrap();
+    meta["id"] = json!("bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb");
+    std::fs::write(bad.join("meta.json"), meta.to_string()).unwrap();
+    std::fs::write(bad.join("source"), b"{\"asset\": 12}").unwrap();
+    std::fs::write(bad.join("rig.glb"), b"x").unwrap();
+    let s = state_in(&dir, ServiceConfig::default()).await;
+    let a = app(s);
+    let r = call(&a, Request::get("/v1/rigs").body(Body::empty()).unwrap()).await;
+    let ids: Vec<_> = r.json()["rigs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["id"].as_str().unwrap().to_owned())
+        .collect();
+    assert_eq!(ids, vec![good]);
+    assert!(
+        bad.join("source").exists(),
+        "a corrupt entry is never deleted"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn shutdown_closes_streams_with_1001() {
+    let dir = TempDir::new("ws-shutdown");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=x")).await;
+    next_json(&mut poster).await;
+    let mut viewer = connect(&server, &format!("/v1/rigs/{id}/watch?channel=x")).await;
+    next_json(&mut viewer).await;
+    let start = Instant::now();
+    server.state.shutdown.cancel();
+    assert_eq!(close_code(&mut poster).await, CloseCode::Away);
+    assert_eq!(close_code(&mut viewer).await, CloseCode::Away);
+    tokio::time::timeout(Duration::from_secs(5), server.task)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(start.elapsed() < Duration::from_secs(5));
+}
