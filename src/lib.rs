@@ -6,6 +6,7 @@
 //! See `ARCHITECTURE.md` for the map of the crate.
 
 pub mod bench;
+pub mod loadtest;
 pub mod procedural;
 pub mod request;
 pub mod rig;

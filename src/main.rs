@@ -193,6 +193,36 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Drive a running server over loopback and report throughput and latency.
+    Loadtest {
+        /// The server.
+        #[arg(long, default_value = "http://127.0.0.1:8080")]
+        url: String,
+        /// A rig to test (repeatable); default uploads CesiumMan and a synthetic rig.
+        #[arg(long)]
+        rig: Vec<String>,
+        /// Bearer token.
+        #[arg(long, env = "SKINWIRE_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Time per measurement.
+        #[arg(long, default_value = "3s", value_parser = humantime::parse_duration)]
+        duration: std::time::Duration,
+        /// REST concurrency levels.
+        #[arg(long, value_delimiter = ',', default_value = "1,8,32")]
+        clients: Vec<usize>,
+        /// Vertices of the synthetic rig.
+        #[arg(long, default_value_t = 100_000)]
+        synthetic_vertices: usize,
+        /// Viewers in the fan-out measurement.
+        #[arg(long, default_value_t = 16)]
+        viewers: usize,
+        /// Frame rate of the fan-out poster.
+        #[arg(long, default_value_t = 60.0)]
+        fanout_fps: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time every skinning method on synthetic meshes (one run, ratios within it).
     Bench {
         /// Mesh size; default runs 10k, 100k and 1M.
@@ -240,6 +270,29 @@ fn main() -> ExitCode {
             format,
             out,
         }),
+        Command::Loadtest {
+            url,
+            rig,
+            token,
+            duration,
+            clients,
+            synthetic_vertices,
+            viewers,
+            fanout_fps,
+            json,
+        } => loadtest(
+            skinwire::loadtest::LoadConfig {
+                url,
+                rigs: rig,
+                token,
+                duration,
+                clients,
+                synthetic_vertices,
+                viewers,
+                fanout_fps,
+            },
+            json,
+        ),
         Command::Bench {
             vertices,
             threads,
@@ -343,7 +396,13 @@ fn deform(a: DeformArgs) -> Result<(), String> {
     let mut cache = JointCache::new(skel);
     let mut frame = Frame::new(rig.mesh.vertex_count(), a.normals);
     request::run(
-        &rig, &binding, source, kind, a.normals, &mut pose, &mut cache, &mut frame,
+        &rig,
+        &binding,
+        source,
+        request::Settings::new(kind, a.normals),
+        &mut pose,
+        &mut cache,
+        &mut frame,
     )
     .map_err(|e| e.to_string())?;
     let bytes = match a.format {
@@ -400,4 +459,23 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             .await
             .map_err(|e| format!("serve on {}: {e}", a.addr))
     })
+}
+
+fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), String> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let reports = runtime.block_on(skinwire::loadtest::run(&config, |m| {
+        eprintln!("loadtest: {m}")
+    }))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&reports).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", skinwire::loadtest::table(&reports));
+    }
+    Ok(())
 }

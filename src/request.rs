@@ -7,7 +7,9 @@ use thiserror::Error;
 use crate::rig::Rig;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::clip::Wrap;
-use crate::skin::{Frame, JointCache, Method, MethodKind, Pose, SkinError, deform};
+use crate::skin::{
+    DeformOptions, Frame, JointCache, Method, MethodKind, Pose, SkinError, deform_with,
+};
 use crate::wire::WireError;
 use crate::wire::pose::PoseJson;
 
@@ -74,20 +76,47 @@ pub fn method(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
     }
 }
 
-/// Poses and deforms `rig` into `frame`, reshaping it for `normals`.
-#[allow(clippy::too_many_arguments)]
+/// How to deform: method, normals, threading.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    /// The method.
+    pub kind: MethodKind,
+    /// Compute normals too.
+    pub normals: bool,
+    /// Threads and kernel set.
+    pub options: DeformOptions,
+}
+
+impl Settings {
+    /// `kind`, with or without normals, on the default options.
+    pub fn new(kind: MethodKind, normals: bool) -> Self {
+        Self {
+            kind,
+            normals,
+            options: DeformOptions::default(),
+        }
+    }
+}
+
+/// Poses and deforms `rig` into `frame`, reshaping it for the normals choice.
 pub fn run(
     rig: &Rig,
     binding: &BonesBlendingBinding,
     source: PoseSource<'_>,
-    kind: MethodKind,
-    normals: bool,
+    settings: Settings,
     pose: &mut Pose,
     cache: &mut JointCache,
     frame: &mut Frame,
 ) -> Result<(), RequestError> {
     fill_pose(rig, source, pose)?;
-    frame.reshape(rig.mesh.vertex_count(), normals);
-    deform(&rig.mesh, pose, method(kind, binding), cache, frame)?;
+    frame.reshape(rig.mesh.vertex_count(), settings.normals);
+    deform_with(
+        &rig.mesh,
+        pose,
+        method(settings.kind, binding),
+        cache,
+        frame,
+        settings.options,
+    )?;
     Ok(())
 }

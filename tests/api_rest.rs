@@ -40,7 +40,13 @@ fn core_frame(
     let mut cache = JointCache::new(rig.mesh.skeleton());
     let mut frame = Frame::new(rig.mesh.vertex_count(), normals);
     request::run(
-        &rig, &binding, source, kind, normals, &mut pose, &mut cache, &mut frame,
+        &rig,
+        &binding,
+        source,
+        request::Settings::new(kind, normals),
+        &mut pose,
+        &mut cache,
+        &mut frame,
     )
     .unwrap();
     frame

@@ -225,7 +225,7 @@ pub async fn create_rig(
     .await
     .map_err(|e| Problem::internal("storing a rig", e))?
     .map_err(|e| Problem::internal("storing a rig", e))?;
-    let loaded = s.assemble(rig, binding);
+    let loaded = s.assemble(&id, rig, binding);
     let summary = meta.to_json();
     s.register(meta, loaded);
     tracing::info!(rig = %id, "rig stored");
@@ -514,23 +514,28 @@ pub async fn deform(
     let (_, loaded) = s.loaded(&id).await?;
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
+    let options = s.deform_options();
     let out = s
         .compute(move || -> Result<Vec<u8>, Problem> {
             let source = source_of(&req.pose, &req.clip, &key)?;
             let ws = &mut *ws;
             let binding = l.binding();
+            let settings = request::Settings {
+                kind: req.method.kind(),
+                normals: req.normals,
+                options,
+            };
             request::run(
                 &l.rig,
                 &binding,
                 source,
-                req.method.kind(),
-                req.normals,
+                settings,
                 &mut ws.pose,
                 &mut ws.cache,
                 &mut ws.frame,
             )
             .map_err(request_problem)?;
-            Ok(encode(&l, &ws.frame, format, &mut ws.buf))
+            Ok(encode(&l, &ws.frame, format))
         })
         .await??;
     s.metrics.frames.with_label_values(&["rest"]).inc();
@@ -546,12 +551,13 @@ pub async fn deform(
     Ok(([(header::CONTENT_TYPE, ct)], out).into_response())
 }
 
-fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format, buf: &mut Vec<u8>) -> Vec<u8> {
+fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Vec<u8> {
     match format {
         Format::Frame => {
-            buf.clear();
-            frame::encode(0, frame, buf);
-            buf.clone()
+            // Straight into the response body: one copy of the vertices.
+            let mut out = Vec::with_capacity(frame::encoded_len(frame));
+            frame::encode(0, frame, &mut out);
+            out
         }
         Format::Json => serde_json::to_vec(&JsonFrame::of(frame)).unwrap_or_default(),
         Format::Glb => export::posed_glb(&l.rig, frame),
@@ -611,6 +617,11 @@ pub async fn deform_batch(
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
     let n = req.poses.len();
+    let settings = request::Settings {
+        kind: req.method.kind(),
+        normals: req.normals,
+        options: s.deform_options(),
+    };
     let out = s
         .compute(move || -> Result<Vec<u8>, Problem> {
             let ws = &mut *ws;
@@ -621,8 +632,7 @@ pub async fn deform_batch(
                     &l.rig,
                     &binding,
                     PoseSource::Pose(pose),
-                    req.method.kind(),
-                    req.normals,
+                    settings,
                     &mut ws.pose,
                     &mut ws.cache,
                     &mut ws.frame,

@@ -43,6 +43,8 @@ pub struct Metrics {
     pub rig_resident: IntGaugeVec,
     /// Bytes of a rig's vertex and binding arrays, by rig id.
     pub rig_arrays: IntGaugeVec,
+    /// Bytes of a rig's per-frame workspaces, by rig id.
+    pub pool_bytes: IntGaugeVec,
 }
 
 impl Metrics {
@@ -129,6 +131,11 @@ impl Metrics {
             rig_arrays: gauge_vec(
                 "rig_array_bytes",
                 "Bytes of a rig's vertex and binding arrays",
+                &["rig"],
+            ),
+            pool_bytes: gauge_vec(
+                "pool_workspace_bytes",
+                "Bytes of a rig's per-frame workspaces (joint caches and frames)",
                 &["rig"],
             ),
             registry,

@@ -22,8 +22,6 @@ pub struct Workspace {
     pub pose: Pose,
     /// The deformed vertices.
     pub frame: Frame,
-    /// The encoded response.
-    pub buf: Vec<u8>,
 }
 
 /// A bounded pool of workspaces for one rig.
@@ -34,17 +32,28 @@ pub struct WorkspacePool {
     skeleton: Skeleton,
     vertices: usize,
     metrics: Arc<Metrics>,
+    /// Bytes of this rig's workspaces (`skinwire_pool_workspace_bytes{rig}`).
+    bytes: prometheus::IntGauge,
 }
 
 impl WorkspacePool {
-    /// A pool of at most `size` workspaces for this skeleton and vertex count.
-    pub fn new(skeleton: Skeleton, vertices: usize, size: usize, metrics: Arc<Metrics>) -> Self {
+    /// A pool of at most `size` workspaces for this skeleton and vertex
+    /// count, reporting its bytes under `rig`.
+    pub fn new(
+        skeleton: Skeleton,
+        vertices: usize,
+        size: usize,
+        metrics: Arc<Metrics>,
+        rig: &str,
+    ) -> Self {
+        let bytes = metrics.pool_bytes.with_label_values(&[rig]);
         Self {
             free: Mutex::new(Vec::new()),
             permits: Arc::new(Semaphore::new(size.max(1))),
             skeleton,
             vertices,
             metrics,
+            bytes,
         }
     }
 
@@ -71,12 +80,16 @@ impl WorkspacePool {
             }
             None => {
                 self.metrics.pool_misses.inc();
-                Workspace {
+                let ws = Workspace {
                     cache: JointCache::new(&self.skeleton),
                     pose: Pose::for_skeleton(&self.skeleton),
-                    frame: Frame::new(self.vertices, false),
-                    buf: Vec::new(),
-                }
+                    // With room for normals, so a request that asks for them
+                    // does not grow it later.
+                    frame: Frame::new(self.vertices, true),
+                };
+                self.bytes
+                    .add((ws.cache.heap_bytes() + ws.frame.heap_bytes()) as i64);
+                ws
             }
         };
         Pooled {
@@ -86,14 +99,9 @@ impl WorkspacePool {
         }
     }
 
-    /// Bytes held by idle workspaces, for memory accounting.
-    pub fn idle_bytes(&self) -> usize {
-        self.free
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .iter()
-            .map(|w| w.cache.heap_bytes() + w.frame.heap_bytes() + w.buf.capacity())
-            .sum()
+    /// Bytes of every workspace this pool made.
+    pub fn workspace_bytes(&self) -> usize {
+        self.bytes.get().max(0) as usize
     }
 }
 

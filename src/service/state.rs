@@ -52,6 +52,10 @@ pub struct ServiceConfig {
     pub max_keyframes: usize,
     /// Highest stream frame rate.
     pub max_fps: f32,
+    /// Split one frame across threads (large rigs). Off by default: the
+    /// service already runs requests and streams side by side, and on a
+    /// few cores splitting frames as well makes threads wait for each other.
+    pub parallel_frames: bool,
 }
 
 impl Default for ServiceConfig {
@@ -73,6 +77,7 @@ impl Default for ServiceConfig {
             max_batch: 1024,
             max_keyframes: 256,
             max_fps: 240.0,
+            parallel_frames: false,
         }
     }
 }
@@ -143,9 +148,12 @@ impl LoadedRig {
         self.rig.mesh.heap_bytes() + self.binding().heap_bytes() + prims
     }
 
-    /// Everything held: the arrays, clips, images, idle workspaces.
+    /// Everything the stored rig holds while decoded: its arrays, clips,
+    /// images and binding. Per-frame workspaces are counted apart
+    /// ([`WorkspacePool::workspace_bytes`]): they scale with concurrency,
+    /// not with the rig.
     pub fn resident_bytes(&self) -> usize {
-        self.rig.heap_bytes() + self.binding().heap_bytes() + self.pool.idle_bytes()
+        self.rig.heap_bytes() + self.binding().heap_bytes()
     }
 
     /// The current binding.
@@ -223,6 +231,18 @@ impl AppState {
             ready: watch::channel(false).0,
             shutdown: CancellationToken::new(),
         }))
+    }
+
+    /// Threading for one frame, from `parallel_frames`.
+    pub fn deform_options(&self) -> crate::skin::DeformOptions {
+        crate::skin::DeformOptions {
+            threads: if self.config.parallel_frames {
+                crate::skin::Threads::Auto
+            } else {
+                crate::skin::Threads::Single
+            },
+            ..Default::default()
+        }
     }
 
     /// Whether the store has been loaded.
@@ -315,16 +335,17 @@ impl AppState {
             .resolve(rig.mesh.skeleton())
             .map_err(|e| e.to_string())?;
         let binding = BonesBlendingBinding::build(&rig.mesh, &config).map_err(|e| e.to_string())?;
-        Ok(self.assemble(rig, binding))
+        Ok(self.assemble(&meta.id, rig, binding))
     }
 
     /// Wraps a rig and binding with a workspace pool.
-    pub fn assemble(&self, rig: Rig, binding: BonesBlendingBinding) -> Arc<LoadedRig> {
+    pub fn assemble(&self, id: &str, rig: Rig, binding: BonesBlendingBinding) -> Arc<LoadedRig> {
         let pool = Arc::new(WorkspacePool::new(
             rig.mesh.skeleton().clone(),
             rig.mesh.vertex_count(),
             self.config.pool_size,
             Arc::clone(&self.metrics),
+            id,
         ));
         Arc::new(LoadedRig {
             rig,
@@ -423,9 +444,15 @@ impl AppState {
         Ok((entry, loaded))
     }
 
-    /// Runs CPU work on rayon's pool, off the async reactor. Refuses with
-    /// 503 (and `Retry-After`) when `max_inflight` jobs are already admitted,
-    /// so load never queues without bound.
+    /// Runs CPU work off the async reactor. Refuses with 503 (and
+    /// `Retry-After`) when `max_inflight` jobs are already admitted, so load
+    /// never queues without bound.
+    ///
+    /// On the multi-threaded runtime the job runs in `block_in_place`: the
+    /// worker hands its other tasks to another thread and computes here,
+    /// without the two thread wake-ups a hand-off to a pool costs (they
+    /// dominated a frame's latency on two cores). Elsewhere (single-threaded
+    /// runtimes, as in tests) it goes to rayon's pool.
     pub async fn compute<T: Send + 'static>(
         &self,
         job: impl FnOnce() -> T + Send + 'static,
@@ -442,6 +469,13 @@ impl AppState {
                 ));
             }
         };
+        if tokio::runtime::Handle::current().runtime_flavor()
+            == tokio::runtime::RuntimeFlavor::MultiThread
+        {
+            let out = tokio::task::block_in_place(job);
+            drop(permit);
+            return Ok(out);
+        }
         let (tx, rx) = tokio::sync::oneshot::channel();
         rayon::spawn(move || {
             let out = job();
@@ -468,6 +502,7 @@ impl AppState {
         }
         let _ = self.metrics.rig_resident.remove_label_values(&[id]);
         let _ = self.metrics.rig_arrays.remove_label_values(&[id]);
+        let _ = self.metrics.pool_bytes.remove_label_values(&[id]);
         self.metrics.rigs_stored.set(self.rigs.len() as i64);
         self.report_memory();
     }

@@ -346,6 +346,20 @@ impl Stream {
         if sink.send(Message::Text(hello.into())).await.is_err() {
             return;
         }
+        // A writer task sends while the next frame is computed, so a stream's
+        // frame rate is bounded by the slower of the two, not their sum. The
+        // small queue is the back-pressure: a poster that stops reading stops
+        // the stream at 4 frames ahead.
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<Message>(4);
+        let writer = tokio::spawn(async move {
+            while let Some(m) = rx.recv().await {
+                let last = matches!(m, Message::Close(_));
+                if sink.send(m).await.is_err() || last {
+                    break;
+                }
+            }
+            let _ = sink.close().await;
+        });
         let shutdown = self.s.shutdown.clone();
         loop {
             let tick = async {
@@ -356,42 +370,36 @@ impl Stream {
                     None => std::future::pending::<()>().await,
                 }
             };
-            tokio::select! {
+            let replies = tokio::select! {
                 _ = shutdown.cancelled() => {
-                    let _ = tokio::time::timeout(Duration::from_secs(1), sink.send(close(close_code::AWAY, "server shutting down"))).await;
+                    let _ = tx.send(close(close_code::AWAY, "server shutting down")).await;
+                    break;
+                }
+                _ = tick => self.tick().await,
+                msg = incoming.next() => match msg {
+                    None | Some(Ok(Message::Close(_))) => break,
+                    Some(Err(e)) => {
+                        if is_capacity(&e) {
+                            let _ = tx.send(close(close_code::SIZE, "message too large")).await;
+                        }
+                        break;
+                    }
+                    Some(Ok(Message::Binary(_))) => {
+                        let _ = tx.send(close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
+                        break;
+                    }
+                    Some(Ok(Message::Text(t))) => self.handle(t.as_str()).await,
+                    Some(Ok(_)) => Vec::new(),
+                },
+            };
+            for m in replies {
+                if tx.send(m).await.is_err() {
                     return;
-                }
-                _ = tick => {
-                    for m in self.tick().await {
-                        if sink.send(m).await.is_err() {
-                            return;
-                        }
-                    }
-                }
-                msg = incoming.next() => {
-                    let replies = match msg {
-                        None | Some(Ok(Message::Close(_))) => return,
-                        Some(Err(e)) => {
-                            if is_capacity(&e) {
-                                let _ = sink.send(close(close_code::SIZE, "message too large")).await;
-                            }
-                            return;
-                        }
-                        Some(Ok(Message::Binary(_))) => {
-                            let _ = sink.send(close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
-                            return;
-                        }
-                        Some(Ok(Message::Text(t))) => self.handle(t.as_str()).await,
-                        Some(Ok(_)) => Vec::new(),
-                    };
-                    for m in replies {
-                        if sink.send(m).await.is_err() {
-                            return;
-                        }
-                    }
                 }
             }
         }
+        drop(tx);
+        let _ = tokio::time::timeout(Duration::from_secs(1), writer).await;
     }
 
     /// Computes one frame and encodes it with `seq`; publishes it to the
@@ -419,56 +427,52 @@ impl Stream {
                 JobInput::Ready
             }
         };
+        let settings = request::Settings {
+            kind: method,
+            normals,
+            options: self.s.deform_options(),
+        };
         let (result, buf) = self
             .s
             .compute(move || {
                 let ws = &mut *ws;
                 let binding = rig.binding();
-                let r = match &input {
-                    JobInput::Json(p) => request::run(
+                let n = rig.rig.mesh.vertex_count();
+                let mut buf = buf;
+                buf.clear();
+                // Pose first, then deform straight into the bytes that go on
+                // the wire; the buffer's allocation is reused once every clone
+                // of the previous frame (the socket's, a channel's) is gone.
+                let posed = match &input {
+                    JobInput::Json(p) => {
+                        request::fill_pose(&rig.rig, PoseSource::Pose(p), &mut ws.pose)
+                    }
+                    JobInput::Clip(c, t, w) => request::fill_pose(
                         &rig.rig,
-                        &binding,
-                        PoseSource::Pose(p),
-                        method,
-                        normals,
-                        &mut ws.pose,
-                        &mut ws.cache,
-                        &mut ws.frame,
-                    ),
-                    JobInput::Clip(c, t, w) => request::run(
-                        &rig.rig,
-                        &binding,
                         PoseSource::Clip {
                             clip: c,
                             time: *t,
                             wrap: *w,
                         },
-                        method,
-                        normals,
                         &mut ws.pose,
-                        &mut ws.cache,
-                        &mut ws.frame,
                     ),
-                    JobInput::Ready => {
-                        ws.frame.reshape(rig.rig.mesh.vertex_count(), normals);
-                        crate::skin::deform(
+                    JobInput::Ready => Ok(()),
+                };
+                let r = posed.and_then(|()| {
+                    frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
+                        crate::skin::deform_into(
                             &rig.rig.mesh,
                             &ws.pose,
                             request::method(method, &binding),
                             &mut ws.cache,
-                            &mut ws.frame,
+                            pos,
+                            nrm,
+                            settings.options,
                         )
-                        .map_err(Into::into)
-                    }
-                };
-                let mut buf = buf;
-                // Reuses the previous frame's allocation once every clone of
-                // it (the socket's, a channel's) is gone.
-                let out = r.map(|()| {
-                    buf.clear();
-                    frame::encode(seq, &ws.frame, &mut buf);
-                    buf.split().freeze()
+                    })
+                    .map_err(Into::into)
                 });
+                let out = r.map(|()| buf.split().freeze());
                 (out, buf)
             })
             .await?;

@@ -237,16 +237,45 @@ pub fn deform_with(
     frame: &mut Frame,
     options: DeformOptions,
 ) -> Result<(), SkinError> {
+    let normals = if frame.with_normals {
+        Some(&mut frame.normals[..])
+    } else {
+        None
+    };
+    deform_into(
+        mesh,
+        pose,
+        method,
+        cache,
+        &mut frame.positions,
+        normals,
+        options,
+    )
+}
+
+/// Deforms into caller-provided arrays: `positions`, and `normals` when
+/// given, one entry per vertex. This lets an encoder hand out the arrays of
+/// its own output buffer (the service writes frames straight into the
+/// bytes it sends). Every entry is written.
+pub fn deform_into(
+    mesh: &SkinnedMesh,
+    pose: &Pose,
+    method: Method<'_>,
+    cache: &mut JointCache,
+    positions: &mut [[f32; 3]],
+    out_normals: Option<&mut [[f32; 3]]>,
+    options: DeformOptions,
+) -> Result<(), SkinError> {
     let n = mesh.vertex_count();
-    if frame.vertex_count() != n {
+    if positions.len() != n || out_normals.as_ref().is_some_and(|o| o.len() != n) {
         return Err(SkinError::Mismatch {
             what: "frame",
-            got: frame.vertex_count(),
+            got: positions.len(),
             expected: n,
             unit: "vertices",
         });
     }
-    let want_normals = frame.wants_normals();
+    let want_normals = out_normals.is_some();
     let normals = match (want_normals, mesh.normals()) {
         (true, None) => return Err(SkinError::NoNormals),
         (true, Some(ns)) => Some(ns),
@@ -272,7 +301,8 @@ pub fn deform_with(
     let parallel = options.threads == Threads::Auto
         && n >= PARALLEL_THRESHOLD
         && rayon::current_num_threads() > 1;
-    let out = Out::new(&mut frame.positions, &mut frame.normals);
+    let mut no_normals: [[f32; 3]; 0] = [];
+    let out = Out::new(positions, out_normals.unwrap_or(&mut no_normals));
     let cache = &*{
         match method {
             Method::Rigid if want_normals => cache.prepare_normals(),

@@ -143,3 +143,43 @@ impl<'a> JsonFrame<'a> {
         }
     }
 }
+
+/// Appends a frame of `vertex_count` vertices to `buf`, letting `fill`
+/// write the positions (and normals, if `normals`) straight into the
+/// buffer: no copy of the vertices. Where the buffer is not 4-byte aligned,
+/// or the host is big-endian, `fill` writes into scratch arrays that are
+/// then encoded, with the same result.
+pub fn encode_with<E>(
+    seq: u32,
+    vertex_count: usize,
+    normals: bool,
+    buf: &mut bytes::BytesMut,
+    fill: impl FnOnce(&mut [[f32; 3]], Option<&mut [[f32; 3]]>) -> Result<(), E>,
+) -> Result<(), E> {
+    let arrays = vertex_count * 12 * if normals { 2 } else { 1 };
+    let flags = FLAG_POSITIONS | if normals { FLAG_NORMALS } else { 0 };
+    let start = buf.len();
+    buf.reserve(HEADER_LEN + arrays);
+    buf.extend_from_slice(MAGIC);
+    buf.extend_from_slice(&seq.to_le_bytes());
+    buf.extend_from_slice(&(vertex_count as u32).to_le_bytes());
+    buf.extend_from_slice(&flags.to_le_bytes());
+    let body = start + HEADER_LEN;
+    buf.resize(body + arrays, 0);
+    let in_place = cfg!(target_endian = "little")
+        && bytemuck::try_cast_slice_mut::<u8, [f32; 3]>(&mut buf[body..]).is_ok();
+    if in_place {
+        let all: &mut [[f32; 3]] = bytemuck::cast_slice_mut(&mut buf[body..]);
+        let (pos, nrm) = all.split_at_mut(vertex_count);
+        return fill(pos, normals.then_some(nrm));
+    }
+    let mut pos = vec![[0f32; 3]; vertex_count];
+    let mut nrm = vec![[0f32; 3]; if normals { vertex_count } else { 0 }];
+    fill(&mut pos, normals.then_some(&mut nrm[..]))?;
+    let mut at = body;
+    for v in pos.iter().chain(nrm.iter()).flatten() {
+        buf[at..at + 4].copy_from_slice(&v.to_le_bytes());
+        at += 4;
+    }
+    Ok(())
+}
