@@ -417,6 +417,19 @@ async fn core(cfg: &LoadConfig, rig: &str, clip_len: f32) -> Result<(f64, usize)
     .map_err(|e| e.to_string())?
 }
 
+/// The status of `GET url` (for `skinwire probe`).
+pub async fn get_status(url: &str) -> Result<u16, String> {
+    let rest = url
+        .strip_prefix("http://")
+        .ok_or_else(|| format!("{url}: only http:// URLs are supported"))?;
+    let (host, path) = match rest.find('/') {
+        Some(i) => (&rest[..i], &rest[i..]),
+        None => (rest, "/"),
+    };
+    let mut conn = Conn::open(host, None).await?;
+    Ok(conn.send("GET", path, None, None, Bytes::new()).await?.0)
+}
+
 async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> {
     let host = host_port(&cfg.url)?;
     let mut conn = Conn::open(&host, None).await?;

@@ -193,6 +193,12 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Exit 0 if a URL answers 2xx (the container health check).
+    Probe {
+        /// What to fetch.
+        #[arg(long, default_value = "http://127.0.0.1:8080/healthz")]
+        url: String,
+    },
     /// Drive a running server over loopback and report throughput and latency.
     Loadtest {
         /// The server.
@@ -270,6 +276,7 @@ fn main() -> ExitCode {
             format,
             out,
         }),
+        Command::Probe { url } => probe(&url),
         Command::Loadtest {
             url,
             rig,
@@ -478,4 +485,24 @@ fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), St
         print!("{}", skinwire::loadtest::table(&reports));
     }
     Ok(())
+}
+
+fn probe(url: &str) -> Result<(), String> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let status = runtime.block_on(async {
+        tokio::time::timeout(
+            std::time::Duration::from_secs(3),
+            skinwire::loadtest::get_status(url),
+        )
+        .await
+        .map_err(|_| format!("{url}: no answer within 3 s"))?
+    })?;
+    if (200..300).contains(&status) {
+        Ok(())
+    } else {
+        Err(format!("{url}: status {status}"))
+    }
 }
