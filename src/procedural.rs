@@ -85,6 +85,23 @@ pub fn cylinder_arm(spec: ArmSpec) -> Result<SkinnedMesh, SkinError> {
     SkinnedMesh::new(skeleton, positions, Some(normals), b.finish())
 }
 
+/// Triangles of [`cylinder_arm`]: two per quad between consecutive rings,
+/// wound outwards.
+pub fn cylinder_arm_triangles(spec: ArmSpec) -> Vec<[u32; 3]> {
+    let s = spec.segments as u32;
+    let mut tris = Vec::new();
+    for ring in 0..spec.rings as u32 - 1 {
+        for k in 0..s {
+            let a = ring * s + k;
+            let b = ring * s + (k + 1) % s;
+            let (c, d) = (a + s, b + s);
+            tris.push([a, b, d]);
+            tris.push([a, d, c]);
+        }
+    }
+    tris
+}
+
 /// A synthetic mesh for the bench: a chain of `joints` joints along +X,
 /// each bone 1 unit long with a small rest rotation, and `vertices`
 /// vertices spread along the chain in runs of one bone each (as real meshes

@@ -701,3 +701,48 @@ async fn routes_match_openapi_yaml() {
         }
     }
 }
+
+#[tokio::test]
+async fn cors_is_configurable() {
+    let dir = TempDir::new("cors");
+    let config = ServiceConfig {
+        cors_origins: vec!["https://viewer.example".into()],
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    let pre = Request::builder()
+        .method("OPTIONS")
+        .uri("/v1/rigs")
+        .header("origin", "https://viewer.example")
+        .header("access-control-request-method", "POST")
+        .body(Body::empty())
+        .unwrap();
+    let r = call(&app, pre).await;
+    assert_eq!(
+        r.headers.get("access-control-allow-origin").unwrap(),
+        "https://viewer.example"
+    );
+    let other = Request::get("/v1/rigs")
+        .header("origin", "https://evil.example")
+        .body(Body::empty())
+        .unwrap();
+    assert!(
+        call(&app, other)
+            .await
+            .headers
+            .get("access-control-allow-origin")
+            .is_none()
+    );
+    // Off by default.
+    let dir2 = TempDir::new("nocors");
+    let plain = skinwire::service::app(state_in(&dir2, ServiceConfig::default()).await);
+    let r = call(
+        &plain,
+        Request::get("/v1/rigs")
+            .header("origin", "https://viewer.example")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert!(r.headers.get("access-control-allow-origin").is_none());
+}

@@ -157,6 +157,7 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
     tracing::info!(listen = %local, data = %state.store.describe(), "skinwire listening on http://{local}");
     state.load_in_background();
     let shutdown = state.shutdown.clone();
+    let state_sessions = state.sessions.clone();
     let server = axum::serve(listener, app(state)).with_graceful_shutdown({
         let shutdown = shutdown.clone();
         async move {
@@ -167,7 +168,15 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
     });
     let handle = tokio::spawn(async move { server.await });
     shutdown.cancelled().await;
-    match tokio::time::timeout(grace, handle).await {
+    let sessions = state_sessions;
+    sessions.close();
+    let drained = async {
+        let served = handle.await;
+        // WebSocket sessions were told to close with 1001; let them finish.
+        sessions.wait().await;
+        served
+    };
+    match tokio::time::timeout(grace, drained).await {
         Ok(Ok(r)) => r,
         Ok(Err(e)) => Err(std::io::Error::other(e)),
         Err(_) => {

@@ -207,6 +207,9 @@ pub struct Inner {
     ready: watch::Sender<bool>,
     /// Cancelled at shutdown: streams close with 1001.
     pub shutdown: CancellationToken,
+    /// Open WebSocket sessions, so shutdown can wait for their close frames
+    /// (hyper does not track upgraded connections).
+    pub sessions: tokio_util::task::TaskTracker,
 }
 
 impl std::ops::Deref for AppState {
@@ -230,6 +233,7 @@ impl AppState {
             compute: Arc::new(Semaphore::new(inflight)),
             ready: watch::channel(false).0,
             shutdown: CancellationToken::new(),
+            sessions: tokio_util::task::TaskTracker::new(),
         }))
     }
 

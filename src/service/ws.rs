@@ -109,10 +109,13 @@ pub async fn stream(
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     let ws = upgrade(ws, &s)?;
-    Ok(ws.on_upgrade(move |socket| async move {
-        s.metrics.streams_open.inc();
-        Stream::new(s.clone(), loaded, key).run(socket, hello).await;
-        s.metrics.streams_open.dec();
+    let sessions = s.sessions.clone();
+    Ok(ws.on_upgrade(move |socket| {
+        sessions.track_future(async move {
+            s.metrics.streams_open.inc();
+            Stream::new(s.clone(), loaded, key).run(socket, hello).await;
+            s.metrics.streams_open.dec();
+        })
     }))
 }
 
@@ -130,10 +133,13 @@ pub async fn watch(
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
     let ws = upgrade(ws, &s)?;
-    Ok(ws.on_upgrade(move |socket| async move {
-        s.metrics.viewers.inc();
-        view(s.clone(), key, socket, hello).await;
-        s.metrics.viewers.dec();
+    let sessions = s.sessions.clone();
+    Ok(ws.on_upgrade(move |socket| {
+        sessions.track_future(async move {
+            s.metrics.viewers.inc();
+            view(s.clone(), key, socket, hello).await;
+            s.metrics.viewers.dec();
+        })
     }))
 }
 
