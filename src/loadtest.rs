@@ -518,7 +518,7 @@ pub async fn run(
         progress(&format!("{name}: REST json, 8 clients"));
         rest_rows.push(rest(cfg, &rig, 8, true, clip_len).await?);
         progress(&format!("{name}: WebSocket direct mode"));
-        let ws_fps = ws_direct(cfg, &rig, clip_len, 4).await?;
+        let ws_fps = ws_direct(cfg, &rig, clip_len, 8).await?;
         progress(&format!("{name}: in-process core"));
         let (core_mvps, _) = core(cfg, &rig, clip_len).await?;
         progress(&format!("{name}: fan-out, 1 viewer"));
