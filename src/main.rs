@@ -164,35 +164,7 @@ enum Command {
         out: PathBuf,
     },
     /// Deform a rig offline, through the same core as the service.
-    Deform {
-        /// A GLB or self-contained glTF file.
-        #[arg(long)]
-        rig: PathBuf,
-        /// A pose: {"joints": {"<name or index>": {"rotation": [x,y,z,w], ...}}}.
-        #[arg(long, conflicts_with = "animation")]
-        pose: Option<PathBuf>,
-        /// A clip of the rig, by name or index.
-        #[arg(long, requires = "time")]
-        animation: Option<String>,
-        /// Seconds into the clip (clamped to its keys).
-        #[arg(long)]
-        time: Option<f32>,
-        /// Skinning method.
-        #[arg(long, value_enum, default_value = "lbs")]
-        method: MethodArg,
-        /// Bones-blending configuration: {"binding": "geometric"|"weights", "joints": [...]}.
-        #[arg(long)]
-        bones_blending: Option<PathBuf>,
-        /// Compute normals too.
-        #[arg(long)]
-        normals: bool,
-        /// Output format.
-        #[arg(long, value_enum, default_value = "frame")]
-        format: FormatArg,
-        /// Output file.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Deform(DeformArgs),
     /// Exit 0 if a URL answers 2xx (the container health check).
     Probe {
         /// What to fetch.
@@ -255,27 +227,7 @@ fn main() -> ExitCode {
             std::fs::write(&out, rig::export::rig_glb(&rig))
                 .map_err(|e| format!("{}: {e}", out.display()))
         }),
-        Command::Deform {
-            rig,
-            pose,
-            animation,
-            time,
-            method,
-            bones_blending,
-            normals,
-            format,
-            out,
-        } => deform(DeformArgs {
-            rig,
-            pose,
-            animation,
-            time,
-            method,
-            bones_blending,
-            normals,
-            format,
-            out,
-        }),
+        Command::Deform(args) => deform(args),
         Command::Probe { url } => probe(&url),
         Command::Loadtest {
             url,
@@ -355,15 +307,35 @@ fn inspect(file: &Path) -> Result<(), String> {
     Ok(())
 }
 
+/// `skinwire deform`.
+#[derive(clap::Args)]
 struct DeformArgs {
+    /// A GLB or self-contained glTF file.
+    #[arg(long)]
     rig: PathBuf,
+    /// A pose: {"joints": {"<name or index>": {"rotation": [x,y,z,w], ...}}}.
+    #[arg(long, conflicts_with = "animation")]
     pose: Option<PathBuf>,
+    /// A clip of the rig, by name or index.
+    #[arg(long, requires = "time")]
     animation: Option<String>,
+    /// Seconds into the clip (clamped to its keys).
+    #[arg(long)]
     time: Option<f32>,
+    /// Skinning method.
+    #[arg(long, value_enum, default_value = "lbs")]
     method: MethodArg,
+    /// Bones-blending configuration: {"binding": "geometric"|"weights", "joints": [...]}.
+    #[arg(long)]
     bones_blending: Option<PathBuf>,
+    /// Compute normals too.
+    #[arg(long)]
     normals: bool,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "frame")]
     format: FormatArg,
+    /// Output file.
+    #[arg(long)]
     out: PathBuf,
 }
 

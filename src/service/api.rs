@@ -50,6 +50,17 @@ pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Pr
     })
 }
 
+/// Runs a store operation on the blocking pool; a failure is a logged 500.
+async fn store_op<T: Send + 'static>(
+    what: &'static str,
+    op: impl FnOnce() -> Result<T, crate::store::StoreError> + Send + 'static,
+) -> Result<T, Problem> {
+    tokio::task::spawn_blocking(op)
+        .await
+        .map_err(|e| Problem::internal(what, e))?
+        .map_err(|e| Problem::internal(what, e))
+}
+
 /// Rig ids are 32 lowercase hex digits; anything else cannot name a rig.
 pub fn check_id(id: &str) -> Result<(), Problem> {
     if id.len() == 32
@@ -216,15 +227,13 @@ pub async fn create_rig(
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
-    tokio::task::spawn_blocking(move || -> Result<(), crate::store::StoreError> {
+    store_op("storing a rig", move || {
         store.put(&rid, "source", &body)?;
         store.put(&rid, "rig.glb", &glb)?;
         // Written last: a rig exists once its meta.json does.
         store.put(&rid, "meta.json", &meta_json)
     })
-    .await
-    .map_err(|e| Problem::internal("storing a rig", e))?
-    .map_err(|e| Problem::internal("storing a rig", e))?;
+    .await?;
     let loaded = s.assemble(&id, rig, binding);
     let summary = meta.to_json();
     s.register(meta, loaded);
@@ -263,10 +272,7 @@ pub async fn delete_rig(
     s.entry(&id).await?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
-    tokio::task::spawn_blocking(move || store.delete(&rid))
-        .await
-        .map_err(|e| Problem::internal("deleting a rig", e))?
-        .map_err(|e| Problem::internal("deleting a rig", e))?;
+    store_op("deleting a rig", move || store.delete(&rid)).await?;
     s.unregister(&id);
     s.fanout.drop_rig(&id);
     tracing::info!(rig = %id, "rig deleted");
@@ -282,10 +288,8 @@ pub async fn get_gltf(
     s.entry(&id).await?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
-    let glb = tokio::task::spawn_blocking(move || store.get(&rid, "rig.glb"))
-        .await
-        .map_err(|e| Problem::internal("reading a rig", e))?
-        .map_err(|e| Problem::internal("reading a rig", e))?
+    let glb = store_op("reading a rig", move || store.get(&rid, "rig.glb"))
+        .await?
         .ok_or_else(|| Problem::not_found(format!("rig {id} has no stored GLB")))?;
     Ok(([(header::CONTENT_TYPE, GLB)], glb).into_response())
 }
@@ -339,10 +343,10 @@ pub async fn put_bones_blending(
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
-    tokio::task::spawn_blocking(move || store.put(&rid, "meta.json", &meta_json))
-        .await
-        .map_err(|e| Problem::internal("storing a configuration", e))?
-        .map_err(|e| Problem::internal("storing a configuration", e))?;
+    store_op("storing a configuration", move || {
+        store.put(&rid, "meta.json", &meta_json)
+    })
+    .await?;
     *loaded.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(binding);
     let summary = meta.to_json();
     *entry.meta.write().unwrap_or_else(|e| e.into_inner()) = meta;
