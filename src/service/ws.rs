@@ -279,7 +279,7 @@ enum Clock {
         delay: Duration,
     },
     Playback {
-        clip: String,
+        clip: usize,
         speed: f32,
         wrap: Wrap,
         started: Instant,
@@ -327,7 +327,8 @@ impl Ord for TimeKey {
 }
 
 enum Produce<'a> {
-    Source(PoseSource<'a>),
+    Json(&'a PoseJson),
+    Clip { index: usize, time: f32, wrap: Wrap },
     Pose(&'a Pose),
 }
 
@@ -381,7 +382,7 @@ impl Stream {
                     let _ = tx.send(close(close_code::AWAY, "server shutting down")).await;
                     break;
                 }
-                _ = tick => self.tick().await,
+                _ = tick => Replies::Tick(self.tick().await),
                 msg = incoming.next() => match msg {
                     None | Some(Ok(Message::Close(_))) => break,
                     Some(Err(e)) => {
@@ -394,11 +395,15 @@ impl Stream {
                         let _ = tx.send(close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
                         break;
                     }
-                    Some(Ok(Message::Text(t))) => self.handle(t.as_str()).await,
-                    Some(Ok(_)) => Vec::new(),
+                    Some(Ok(Message::Text(t))) => Replies::Many(self.handle(t.as_str()).await),
+                    Some(Ok(_)) => Replies::Many(Vec::new()),
                 },
             };
-            for m in replies {
+            let (tick, many) = match replies {
+                Replies::Tick(t) => (t, Vec::new()),
+                Replies::Many(m) => ([None, None], m),
+            };
+            for m in tick.into_iter().flatten().chain(many) {
                 if tx.send(m).await.is_err() {
                     return;
                 }
@@ -424,10 +429,8 @@ impl Stream {
         // The compute job needs owned input: the pose JSON, a clip key, or
         // the pose itself, copied into the workspace.
         let input = match what {
-            Produce::Source(PoseSource::Pose(p)) => JobInput::Json(p.clone()),
-            Produce::Source(PoseSource::Clip { clip, time, wrap }) => {
-                JobInput::Clip(clip.to_owned(), time, wrap)
-            }
+            Produce::Json(p) => JobInput::Json(p.clone()),
+            Produce::Clip { index, time, wrap } => JobInput::Clip(index, time, wrap),
             Produce::Pose(p) => {
                 ws.pose.copy_from(p);
                 JobInput::Ready
@@ -453,15 +456,11 @@ impl Stream {
                     JobInput::Json(p) => {
                         request::fill_pose(&rig.rig, PoseSource::Pose(p), &mut ws.pose)
                     }
-                    JobInput::Clip(c, t, w) => request::fill_pose(
-                        &rig.rig,
-                        PoseSource::Clip {
-                            clip: c,
-                            time: *t,
-                            wrap: *w,
-                        },
-                        &mut ws.pose,
-                    ),
+                    JobInput::Clip(i, t, w) if t.is_finite() => {
+                        rig.rig.clips[*i].sample_into(*t, *w, &mut ws.pose);
+                        Ok(())
+                    }
+                    JobInput::Clip(_, t, _) => Err(request::RequestError::BadTime(*t)),
                     JobInput::Ready => Ok(()),
                 };
                 let r = posed.and_then(|()| {
@@ -565,13 +564,13 @@ impl Stream {
                 ClipKey::Index(i) => i.to_string(),
                 ClipKey::Name(n) => n,
             };
-            if self.rig.rig.clip(&key).is_none() {
+            let Some((index, _)) = self.rig.rig.clip(&key) else {
                 return Err(Problem::unprocessable(
                     "unknown-clip",
                     "Unknown clip",
                     format!("the rig has no clip {key:?}"),
                 ));
-            }
+            };
             let speed = p.speed.unwrap_or(1.0);
             if !speed.is_finite() || speed.abs() > 1000.0 {
                 return Err(Problem::bad_request(
@@ -581,7 +580,7 @@ impl Stream {
             let fps = self.fps(p.fps.unwrap_or(60.0))?;
             self.output = Some(Output {
                 clock: Clock::Playback {
-                    clip: key,
+                    clip: index,
                     speed,
                     wrap: if p.looping.unwrap_or(true) {
                         Wrap::Loop
@@ -606,13 +605,18 @@ impl Stream {
             .seq
             .ok_or_else(|| Problem::bad_request("a direct pose or clip needs \"seq\""))?;
         let key = msg.clip.as_ref().map(ClipRef::key).transpose()?;
-        let source = match (&msg.pose, &msg.clip, &key) {
-            (Some(p), None, _) => PoseSource::Pose(p),
-            (None, Some(c), Some(k)) => PoseSource::Clip {
-                clip: k,
-                time: c.time,
-                wrap: c.wrap(),
-            },
+        let what = match (&msg.pose, &msg.clip, &key) {
+            (Some(p), None, _) => Produce::Json(p),
+            (None, Some(c), Some(k)) => {
+                let (index, _) = self.rig.rig.clip(k).ok_or_else(|| {
+                    request_problem(request::RequestError::UnknownClip(k.clone()))
+                })?;
+                Produce::Clip {
+                    index,
+                    time: c.time,
+                    wrap: c.wrap(),
+                }
+            }
             _ => {
                 return Err(Problem::bad_request(
                     "give exactly one of \"pose\" or \"clip\"",
@@ -621,9 +625,7 @@ impl Stream {
         };
         let method = msg.method.unwrap_or_default().kind();
         let normals = msg.normals.unwrap_or(false);
-        let bytes = self
-            .produce(Produce::Source(source), method, normals, seq, "stream")
-            .await?;
+        let bytes = self.produce(what, method, normals, seq, "stream").await?;
         Ok(vec![Message::Binary(bytes)])
     }
 
@@ -638,10 +640,11 @@ impl Stream {
         }
     }
 
-    /// One tick of the output clock.
-    async fn tick(&mut self) -> Vec<Message> {
+    /// One tick of the output clock: at most a timestamp and a frame, in
+    /// an array, so a steady stream allocates no list per frame.
+    async fn tick(&mut self) -> [Option<Message>; 2] {
         let Some(out) = &self.output else {
-            return Vec::new();
+            return [None, None];
         };
         let (method, normals, timestamps) = (out.method, out.normals, out.timestamps);
         let seq = self.out_seq;
@@ -652,23 +655,18 @@ impl Stream {
                 wrap,
                 started,
             } => {
-                let (clip, speed, wrap) = (clip.clone(), *speed, *wrap);
-                let start = self.rig.rig.clip(&clip).map_or(0.0, |(_, c)| c.start());
-                let t = start + speed * started.elapsed().as_secs_f32();
-                let src = PoseSource::Clip {
-                    clip: &clip,
-                    time: t,
-                    wrap,
-                };
+                let (index, speed, wrap) = (*clip, *speed, *wrap);
+                let start = self.rig.rig.clips[index].start();
+                let time = start + speed * started.elapsed().as_secs_f32();
+                let what = Produce::Clip { index, time, wrap };
                 (
-                    self.produce(Produce::Source(src), method, normals, seq, "playback")
-                        .await,
-                    f64::from(t),
+                    self.produce(what, method, normals, seq, "playback").await,
+                    f64::from(time),
                 )
             }
             Clock::Keyframes { delay } => {
                 let (Some(t0), false) = (self.t0, self.keyframes.is_empty()) else {
-                    return Vec::new();
+                    return [None, None];
                 };
                 let tau = (Instant::now() - t0).as_secs_f64() - delay.as_secs_f64();
                 self.sample_keyframes(tau);
@@ -683,21 +681,19 @@ impl Stream {
         self.out_seq = self.out_seq.wrapping_add(1);
         match result {
             Ok(bytes) => {
-                let mut msgs = Vec::with_capacity(2);
-                if timestamps {
-                    msgs.push(Message::Text(
+                let stamp = timestamps.then(|| {
+                    Message::Text(
                         serde_json::json!({"type": "frame", "seq": seq, "time": time})
                             .to_string()
                             .into(),
-                    ));
-                }
-                msgs.push(Message::Binary(bytes));
-                msgs
+                    )
+                });
+                [stamp, Some(Message::Binary(bytes))]
             }
-            Err(p) if p.status == 503 => Vec::new(),
+            Err(p) if p.status == 503 => [None, None],
             Err(p) => {
                 self.output = None;
-                vec![error_message(&p)]
+                [Some(error_message(&p)), None]
             }
         }
     }
@@ -737,9 +733,18 @@ impl Stream {
     }
 }
 
+/// What one turn of the stream loop sends back.
+enum Replies {
+    /// An output tick: a timestamp and a frame, without a heap list.
+    Tick([Option<Message>; 2]),
+    /// Answers to a client message.
+    Many(Vec<Message>),
+}
+
 enum JobInput {
     Json(PoseJson),
-    Clip(String, f32, Wrap),
+    /// A clip of the rig by index (checked), a time and a wrap.
+    Clip(usize, f32, Wrap),
     Ready,
 }
 

@@ -1,10 +1,11 @@
 //! AVX-512 kernels, where they beat AVX2.
 //!
 //! Only LBS gains: a whole skinning matrix (16 floats) fits one 512-bit
-//! register, so each influence is one FMA instead of two, and a 4-influence
-//! vertex issues half the blend instructions. Applying the blend, normals,
-//! and every other method reuse the AVX2 code, whose work does not shrink
-//! with wider registers.
+//! register, so each influence is one FMA instead of two, and applying the
+//! blend to `(x, y, z, 1)` is one multiply of the four columns by the
+//! spread point plus a sum of quarters, with masked loads and stores that
+//! need no tail handling. Normals and every other method reuse the AVX2
+//! code, whose work does not shrink with wider registers.
 
 use std::arch::x86_64::*;
 
@@ -14,7 +15,7 @@ use super::avx2::apply_columns;
 use super::{Out, Rows};
 
 /// LBS over `start..end`, specialised on the row width.
-#[target_feature(enable = "avx512f,avx2,fma")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
     // SAFETY: forwarded contract.
     unsafe {
@@ -28,7 +29,7 @@ pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usiz
 }
 
 #[inline]
-#[target_feature(enable = "avx512f,avx2,fma")]
+#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 unsafe fn lbs_k<const K: usize>(
     skin: &[LineMat4],
     rows: &Rows,
@@ -52,9 +53,27 @@ unsafe fn lbs_k<const K: usize>(
                 let w = _mm512_set1_ps(*wrow.add(v * K + k));
                 acc = _mm512_fmadd_ps(w, _mm512_loadu_ps(mats.add(j * 16)), acc);
             }
-            let a01 = _mm512_castps512_ps256(acc);
-            let a23 = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc)));
-            apply_columns(a01, a23, rows, v, end, out);
+            if rows.normals.is_some() {
+                let a01 = _mm512_castps512_ps256(acc);
+                let a23 = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc)));
+                apply_columns(a01, a23, rows, v, end, out);
+            } else {
+                // [c0|c1|c2|c3] · [x…|y…|z…|1…] in one multiply, then the
+                // four 128-bit quarters summed; masked load and store keep
+                // to the vertex's own 12 bytes.
+                let pp = rows.positions.as_ptr().add(v) as *const f32;
+                let p = _mm_mask_loadu_ps(_mm_set_ps(1.0, 0.0, 0.0, 0.0), 0b0111, pp);
+                let spread = _mm512_permutexvar_ps(
+                    _mm512_set_epi32(3, 3, 3, 3, 2, 2, 2, 2, 1, 1, 1, 1, 0, 0, 0, 0),
+                    _mm512_castps128_ps512(p),
+                );
+                let r = _mm512_mul_ps(acc, spread);
+                let lo = _mm512_castps512_ps256(r);
+                let hi = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(r)));
+                let h = _mm256_add_ps(lo, hi);
+                let pos = _mm_add_ps(_mm256_castps256_ps128(h), _mm256_extractf128_ps::<1>(h));
+                _mm_mask_storeu_ps(out.pos_ptr().add(v) as *mut f32, 0b0111, pos);
+            }
         }
     }
 }

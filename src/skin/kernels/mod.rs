@@ -83,7 +83,10 @@ impl Backend {
             match self {
                 Backend::Portable => true,
                 Backend::Avx2 => avx2,
-                Backend::Avx512 => avx2 && std::arch::is_x86_feature_detected!("avx512f"),
+                Backend::Avx512 => {
+                    avx2 && std::arch::is_x86_feature_detected!("avx512f")
+                        && std::arch::is_x86_feature_detected!("avx512vl")
+                }
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
