@@ -384,6 +384,13 @@ fn deform(a: DeformArgs) -> Result<(), String> {
         &mut frame,
     )
     .map_err(|e| e.to_string())?;
+    if !matches!(a.format, FormatArg::Frame) && !frame::all_finite(&frame) {
+        return Err(
+            "the pose deforms vertices beyond f32 range (a scale or translation is too large); \
+                    --format frame carries them as IEEE floats"
+                .into(),
+        );
+    }
     let bytes = match a.format {
         FormatArg::Frame => {
             let mut out = Vec::new();

@@ -470,6 +470,16 @@ async fn every_error_status_is_problem_json() {
     )
     .await
     .assert_problem(422, "unknown-clip");
+    // 422: values that overflow f32 cannot be JSON; SKW1 carries them.
+    let huge = json!({"pose": {"joints": {"0": {"scale": [1e30, 1e30, 1e30]}, "node_2": {"scale": [1e30, 1e30, 1e30]}}}});
+    let mut req = post_json(&uri, huge.clone());
+    req.headers_mut()
+        .insert("accept", "application/json".parse().unwrap());
+    call(&app, req).await.assert_problem(422, "invalid-pose");
+    assert_eq!(
+        call(&app, post_json(&uri, huge)).await.status,
+        StatusCode::OK
+    );
     // 406.
     let mut req = post_json(&uri, json!({"clip": {"index": 0, "time": 0}}));
     req.headers_mut()

@@ -539,7 +539,7 @@ pub async fn deform(
                 &mut ws.frame,
             )
             .map_err(request_problem)?;
-            Ok(encode(&l, &ws.frame, format))
+            encode(&l, &ws.frame, format)
         })
         .await??;
     s.metrics.frames.with_label_values(&["rest"]).inc();
@@ -555,8 +555,20 @@ pub async fn deform(
     Ok(([(header::CONTENT_TYPE, ct)], out).into_response())
 }
 
-fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Vec<u8> {
-    match format {
+fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Result<Vec<u8>, Problem> {
+    // JSON has no infinities and glTF requires finite bounds: a pose whose
+    // values overflow f32 (huge but finite scales or translations) is refused
+    // for those formats. SKW1 carries IEEE floats as they are.
+    if format != Format::Frame {
+        if !frame::all_finite(frame) {
+            return Err(Problem::unprocessable(
+                "invalid-pose",
+                "Invalid pose",
+                "the pose deforms vertices beyond f32 range (a scale or translation is too large)",
+            ));
+        }
+    }
+    Ok(match format {
         Format::Frame => {
             // Straight into the response body: one copy of the vertices.
             let mut out = Vec::with_capacity(frame::encoded_len(frame));
@@ -565,7 +577,7 @@ fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Vec<u8> 
         }
         Format::Json => serde_json::to_vec(&JsonFrame::of(frame)).unwrap_or_default(),
         Format::Glb => export::posed_glb(&l.rig, frame),
-    }
+    })
 }
 
 /// Body of `POST /v1/rigs/{id}/deform/batch`.

@@ -67,11 +67,25 @@ pub fn app(state: AppState) -> Router {
         .merge(ops)
         .fallback(api::not_found)
         .method_not_allowed_fallback(api::method_not_allowed)
+        // A bug that panics a handler answers 500 (logged) instead of
+        // dropping the connection.
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            panic_response,
+        ))
         .layer(middleware::from_fn_with_state(state.clone(), observe));
     if let Some(cors) = cors(&state.config.cors_origins) {
         router = router.layer(cors);
     }
     router.with_state(state)
+}
+
+fn panic_response(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let msg = panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into());
+    Problem::internal("a handler panicked", msg).into_response()
 }
 
 fn cors(origins: &[String]) -> Option<CorsLayer> {

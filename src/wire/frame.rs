@@ -124,6 +124,13 @@ pub fn decode(bytes: &[u8]) -> Option<Decoded> {
     })
 }
 
+/// Whether every position and normal is finite (JSON has no infinities,
+/// and glTF needs finite bounds; `SKW1` carries any IEEE float).
+pub fn all_finite(frame: &Frame) -> bool {
+    let finite = |v: &[[f32; 3]]| v.iter().flatten().all(|x| x.is_finite());
+    finite(frame.positions()) && frame.normals().is_none_or(finite)
+}
+
 /// The JSON frame: `{"positions": [x, y, z, …], "normals": […]}`, flat.
 #[derive(Debug, Serialize)]
 pub struct JsonFrame<'a> {
