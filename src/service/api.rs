@@ -559,14 +559,12 @@ fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Result<V
     // JSON has no infinities and glTF requires finite bounds: a pose whose
     // values overflow f32 (huge but finite scales or translations) is refused
     // for those formats. SKW1 carries IEEE floats as they are.
-    if format != Format::Frame {
-        if !frame::all_finite(frame) {
-            return Err(Problem::unprocessable(
-                "invalid-pose",
-                "Invalid pose",
-                "the pose deforms vertices beyond f32 range (a scale or translation is too large)",
-            ));
-        }
+    if format != Format::Frame && !frame::all_finite(frame) {
+        return Err(Problem::unprocessable(
+            "invalid-pose",
+            "Invalid pose",
+            "the pose deforms vertices beyond f32 range (a scale or translation is too large)",
+        ));
     }
     Ok(match format {
         Format::Frame => {
