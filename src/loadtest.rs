@@ -517,10 +517,22 @@ pub async fn run(
         }
         progress(&format!("{name}: REST json, 8 clients"));
         rest_rows.push(rest(cfg, &rig, 8, true, clip_len).await?);
-        progress(&format!("{name}: WebSocket direct mode"));
-        let ws_fps = ws_direct(cfg, &rig, clip_len, 8).await?;
-        progress(&format!("{name}: in-process core"));
-        let (core_mvps, _) = core(cfg, &rig, clip_len).await?;
+        // WebSocket direct mode and the in-process core take turns in three
+        // slices each, so that a slow spell of the shared machine weighs on
+        // both sides of their ratio alike.
+        progress(&format!(
+            "{name}: WebSocket direct mode and the in-process core, interleaved"
+        ));
+        let slice = LoadConfig {
+            duration: cfg.duration / 3,
+            ..cfg.clone()
+        };
+        let (mut ws_sum, mut core_sum) = (0.0, 0.0);
+        for _ in 0..3 {
+            ws_sum += ws_direct(&slice, &rig, clip_len, 8).await?;
+            core_sum += core(&slice, &rig, clip_len).await?.0;
+        }
+        let (ws_fps, core_mvps) = (ws_sum / 3.0, core_sum / 3.0);
         progress(&format!("{name}: fan-out, 1 viewer"));
         let one = fanout(cfg, &rig, clip_len, 1).await?;
         progress(&format!("{name}: fan-out, {} viewers", cfg.viewers));

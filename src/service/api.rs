@@ -196,7 +196,7 @@ pub async fn create_rig(
     let limits = s.config.import_limits;
     let bytes = body.clone();
     let decoded = s
-        .compute(move || -> Result<_, Problem> {
+        .compute(usize::MAX, move || -> Result<_, Problem> {
             let rig = import(&bytes, &limits).map_err(import_problem)?;
             let config = BonesBlendingJson::default();
             let resolved = config
@@ -320,7 +320,7 @@ pub async fn put_bones_blending(
     let l = Arc::clone(&loaded);
     let cfg = config.clone();
     let (binding, described) = s
-        .compute(move || -> Result<_, Problem> {
+        .compute(usize::MAX, move || -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let resolved = cfg.resolve(skel).map_err(|e| match e {
                 WireError::Skin(e) => skin_problem(e),
@@ -520,27 +520,30 @@ pub async fn deform(
     let l = Arc::clone(&loaded);
     let options = s.deform_options();
     let out = s
-        .compute(move || -> Result<Vec<u8>, Problem> {
-            let source = source_of(&req.pose, &req.clip, &key)?;
-            let ws = &mut *ws;
-            let binding = l.binding();
-            let settings = request::Settings {
-                kind: req.method.kind(),
-                normals: req.normals,
-                options,
-            };
-            request::run(
-                &l.rig,
-                &binding,
-                source,
-                settings,
-                &mut ws.pose,
-                &mut ws.cache,
-                &mut ws.frame,
-            )
-            .map_err(request_problem)?;
-            encode(&l, &ws.frame, format)
-        })
+        .compute(
+            l.rig.mesh.vertex_count(),
+            move || -> Result<Vec<u8>, Problem> {
+                let source = source_of(&req.pose, &req.clip, &key)?;
+                let ws = &mut *ws;
+                let binding = l.binding();
+                let settings = request::Settings {
+                    kind: req.method.kind(),
+                    normals: req.normals,
+                    options,
+                };
+                request::run(
+                    &l.rig,
+                    &binding,
+                    source,
+                    settings,
+                    &mut ws.pose,
+                    &mut ws.cache,
+                    &mut ws.frame,
+                )
+                .map_err(request_problem)?;
+                encode(&l, &ws.frame, format)
+            },
+        )
         .await??;
     s.metrics.frames.with_label_values(&["rest"]).inc();
     s.metrics
@@ -637,29 +640,32 @@ pub async fn deform_batch(
         options: s.deform_options(),
     };
     let out = s
-        .compute(move || -> Result<Vec<u8>, Problem> {
-            let ws = &mut *ws;
-            let binding = l.binding();
-            let mut out = Vec::with_capacity(per * n);
-            for (i, pose) in req.poses.iter().enumerate() {
-                request::run(
-                    &l.rig,
-                    &binding,
-                    PoseSource::Pose(pose),
-                    settings,
-                    &mut ws.pose,
-                    &mut ws.cache,
-                    &mut ws.frame,
-                )
-                .map_err(|e| {
-                    let mut p = request_problem(e);
-                    p.detail = format!("pose {i}: {}", p.detail);
-                    p
-                })?;
-                frame::encode(i as u32, &ws.frame, &mut out);
-            }
-            Ok(out)
-        })
+        .compute(
+            l.rig.mesh.vertex_count().saturating_mul(n),
+            move || -> Result<Vec<u8>, Problem> {
+                let ws = &mut *ws;
+                let binding = l.binding();
+                let mut out = Vec::with_capacity(per * n);
+                for (i, pose) in req.poses.iter().enumerate() {
+                    request::run(
+                        &l.rig,
+                        &binding,
+                        PoseSource::Pose(pose),
+                        settings,
+                        &mut ws.pose,
+                        &mut ws.cache,
+                        &mut ws.frame,
+                    )
+                    .map_err(|e| {
+                        let mut p = request_problem(e);
+                        p.detail = format!("pose {i}: {}", p.detail);
+                        p
+                    })?;
+                    frame::encode(i as u32, &ws.frame, &mut out);
+                }
+                Ok(out)
+            },
+        )
         .await??;
     s.metrics
         .frames

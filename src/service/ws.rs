@@ -441,9 +441,10 @@ impl Stream {
             normals,
             options: self.s.deform_options(),
         };
+        let cost = self.rig.rig.mesh.vertex_count();
         let (result, buf) = self
             .s
-            .compute(move || {
+            .compute(cost, move || {
                 let ws = &mut *ws;
                 let binding = rig.binding();
                 let n = rig.rig.mesh.vertex_count();
