@@ -18,14 +18,7 @@ use super::{Out, Rows};
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
     // SAFETY: forwarded contract.
-    unsafe {
-        match rows.stride {
-            1 => lbs_k::<1>(skin, rows, start, end, out),
-            2 => lbs_k::<2>(skin, rows, start, end, out),
-            3 => lbs_k::<3>(skin, rows, start, end, out),
-            _ => lbs_k::<4>(skin, rows, start, end, out),
-        }
-    }
+    unsafe { by_stride!(rows.stride, lbs_k(skin, rows, start, end, out)) }
 }
 
 #[inline]

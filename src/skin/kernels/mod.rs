@@ -3,8 +3,21 @@
 //! One portable binary: the AVX2+FMA kernels are compiled with
 //! `#[target_feature]` and selected by `is_x86_feature_detected!` on first
 //! use, so the Docker image runs on any x86-64 (and the portable kernels run
-//! everywhere else). `SKINWIRE_KERNELS=portable` forces the portable set, for
-//! comparison and for tests.
+//! everywhere else). `SKINWIRE_KERNELS=portable|avx2|avx512` picks a set the
+//! CPU supports, for comparison; tests run every supported set.
+
+/// Calls `$f::<K>(args)` with `K` the row width (1 to 4): the kernels are
+/// specialised per width so their inner loop over influences unrolls.
+macro_rules! by_stride {
+    ($stride:expr, $f:ident($($arg:expr),* $(,)?)) => {
+        match $stride {
+            1 => $f::<1>($($arg),*),
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            _ => $f::<4>($($arg),*),
+        }
+    };
+}
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx2;
