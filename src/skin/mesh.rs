@@ -4,6 +4,7 @@ use glam::Vec3;
 
 use super::bindings::Influences;
 use super::error::SkinError;
+use super::lbs_groups::LbsGroups;
 use super::skeleton::Skeleton;
 
 /// A validated skinned mesh. Positions and normals are in bind space (the
@@ -15,6 +16,7 @@ pub struct SkinnedMesh {
     positions: Vec<[f32; 3]>,
     normals: Option<Vec<[f32; 3]>>,
     influences: Influences,
+    groups: LbsGroups,
 }
 
 impl SkinnedMesh {
@@ -66,11 +68,13 @@ impl SkinnedMesh {
                 Some(ns)
             }
         };
+        let groups = LbsGroups::build(&influences, &positions, normals.as_deref());
         Ok(Self {
             skeleton,
             positions,
             normals,
             influences,
+            groups,
         })
     }
 
@@ -99,10 +103,16 @@ impl SkinnedMesh {
         &self.influences
     }
 
+    /// Vertices grouped by joint set, for the SIMD LBS kernel.
+    pub fn lbs_groups(&self) -> &LbsGroups {
+        &self.groups
+    }
+
     /// Bytes held by the vertex and binding arrays, for memory accounting.
     pub fn heap_bytes(&self) -> usize {
         self.positions.capacity() * 12
             + self.normals.as_ref().map_or(0, |n| n.capacity() * 12)
             + self.influences.heap_bytes()
+            + self.groups.heap_bytes()
     }
 }

@@ -26,6 +26,7 @@ use crate::skin::cache::LineMat4;
 use super::{Out, Rows};
 use crate::skin::bones_blending::{Block, LANES, NormalBlock};
 use crate::skin::cache::{BlendJoint, JointCache};
+use crate::skin::lbs_groups::Lanes;
 
 /// The sign bit of an f32 lane.
 const SIGN: f32 = -0.0;
@@ -402,64 +403,6 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
             let c = transpose8(std::array::from_fn(|i| {
                 _mm256_load_ps(blended.0[i].as_ptr())
             }));
-            let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
-            let n2 = _mm256_fmadd_ps(
-                rx,
-                rx,
-                _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
-            );
-            let inv = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2));
-            let (rx, ry, rz, rw) = (
-                _mm256_mul_ps(rx, inv),
-                _mm256_mul_ps(ry, inv),
-                _mm256_mul_ps(rz, inv),
-                _mm256_mul_ps(rw, inv),
-            );
-            let (dx, dy, dz, dw) = (
-                _mm256_mul_ps(dx, inv),
-                _mm256_mul_ps(dy, inv),
-                _mm256_mul_ps(dz, inv),
-                _mm256_mul_ps(dw, inv),
-            );
-            let two = _mm256_set1_ps(2.0);
-            // t = 2 (w·d − d_w·r + r × d)
-            let t = [
-                _mm256_mul_ps(
-                    two,
-                    _mm256_add_ps(
-                        _mm256_fmsub_ps(rw, dx, _mm256_mul_ps(dw, rx)),
-                        _mm256_fmsub_ps(ry, dz, _mm256_mul_ps(rz, dy)),
-                    ),
-                ),
-                _mm256_mul_ps(
-                    two,
-                    _mm256_add_ps(
-                        _mm256_fmsub_ps(rw, dy, _mm256_mul_ps(dw, ry)),
-                        _mm256_fmsub_ps(rz, dx, _mm256_mul_ps(rx, dz)),
-                    ),
-                ),
-                _mm256_mul_ps(
-                    two,
-                    _mm256_add_ps(
-                        _mm256_fmsub_ps(rw, dz, _mm256_mul_ps(dw, rz)),
-                        _mm256_fmsub_ps(rx, dy, _mm256_mul_ps(ry, dx)),
-                    ),
-                ),
-            ];
-            // x' = x + 2 r × (r × x + w x)
-            let rotate = |x: [__m256; 3]| {
-                let ux =
-                    _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
-                let uy =
-                    _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
-                let uz =
-                    _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
-                [
-                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
-                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
-                    _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
-                ]
-            };
             // A full batch moves its eight records with shuffles; a partial
             // one goes through the scratch rows. The lane arithmetic is the same.
             let load = |r: usize| _mm256_load_ps(pin.0[r].as_ptr());
@@ -468,20 +411,14 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
             } else {
                 [load(0), load(1), load(2)]
             };
-            let p = rotate(p_in);
-            let p = [
-                _mm256_add_ps(p[0], t[0]),
-                _mm256_add_ps(p[1], t[1]),
-                _mm256_add_ps(p[2], t[2]),
-            ];
-            let n = rows.normals.map(|ns| {
-                let n_in = if full {
+            let n_in = rows.normals.map(|ns| {
+                if full {
                     load_soa8(ns.as_ptr().add(v0))
                 } else {
                     [load(3), load(4), load(5)]
-                };
-                normalize_soa(rotate(n_in))
+                }
             });
+            let (p, n) = dq_apply_soa(c, p_in, n_in);
             if full {
                 store_soa8(out.pos_ptr().add(v0), p);
                 if let Some(n) = n {
@@ -505,6 +442,80 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
         }
         v0 += count;
     }
+}
+
+/// Normalises eight blended dual quaternions (SoA: real xyzw, dual xyzw)
+/// and applies them to eight points and, if given, normals.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dq_apply_soa(
+    c: [__m256; 8],
+    p_in: [__m256; 3],
+    n_in: Option<[__m256; 3]>,
+) -> ([__m256; 3], Option<[__m256; 3]>) {
+    let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
+    let n2 = _mm256_fmadd_ps(
+        rx,
+        rx,
+        _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
+    );
+    let inv = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2));
+    let (rx, ry, rz, rw) = (
+        _mm256_mul_ps(rx, inv),
+        _mm256_mul_ps(ry, inv),
+        _mm256_mul_ps(rz, inv),
+        _mm256_mul_ps(rw, inv),
+    );
+    let (dx, dy, dz, dw) = (
+        _mm256_mul_ps(dx, inv),
+        _mm256_mul_ps(dy, inv),
+        _mm256_mul_ps(dz, inv),
+        _mm256_mul_ps(dw, inv),
+    );
+    let two = _mm256_set1_ps(2.0);
+    // t = 2 (w·d − d_w·r + r × d)
+    let t = [
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dx, _mm256_mul_ps(dw, rx)),
+                _mm256_fmsub_ps(ry, dz, _mm256_mul_ps(rz, dy)),
+            ),
+        ),
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dy, _mm256_mul_ps(dw, ry)),
+                _mm256_fmsub_ps(rz, dx, _mm256_mul_ps(rx, dz)),
+            ),
+        ),
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dz, _mm256_mul_ps(dw, rz)),
+                _mm256_fmsub_ps(rx, dy, _mm256_mul_ps(ry, dx)),
+            ),
+        ),
+    ];
+    // x' = x + 2 r × (r × x + w x)
+    let rotate = |x: [__m256; 3]| {
+        let ux = _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
+        let uy = _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
+        let uz = _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
+        [
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
+        ]
+    };
+    let p = rotate(p_in);
+    let p = [
+        _mm256_add_ps(p[0], t[0]),
+        _mm256_add_ps(p[1], t[1]),
+        _mm256_add_ps(p[2], t[2]),
+    ];
+    // SAFETY: AVX2+FMA are enabled in this function, hence in the closure's caller.
+    (p, n_in.map(|n| unsafe { normalize_soa(rotate(n)) }))
 }
 
 /// Eight lanes of `sin(h)` and `cos(h)` for `h ∈ [0, π/2]`: Taylor series in
@@ -677,6 +688,220 @@ pub(crate) unsafe fn blend(
                     *out.nrm_ptr().add(v) = [lanes.0[3][lane], lanes.0[4][lane], lanes.0[5][lane]];
                 }
             }
+        }
+    }
+}
+
+/// SoA cross product.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
+    [
+        _mm256_fmsub_ps(a[1], b[2], _mm256_mul_ps(a[2], b[1])),
+        _mm256_fmsub_ps(a[2], b[0], _mm256_mul_ps(a[0], b[2])),
+        _mm256_fmsub_ps(a[0], b[1], _mm256_mul_ps(a[1], b[0])),
+    ]
+}
+
+/// Writes eight SoA results to their vertices: consecutive ones with
+/// shuffles, others lane by lane; padding lanes are skipped.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store_lanes(index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>, out: &Out) {
+    // SAFETY: every index below `u32::MAX` is a vertex of the mesh owned by
+    // this block only (checked against `out.len`).
+    unsafe {
+        let idx = _mm256_loadu_si256(index.as_ptr() as *const __m256i);
+        let first = index[0];
+        let want = _mm256_add_epi32(
+            _mm256_set1_epi32(first as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        );
+        let consecutive =
+            _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
+        if consecutive && first != u32::MAX && (first as usize) + LANES <= out.len {
+            store_soa8(out.pos_ptr().add(first as usize), pos);
+            if let Some(n) = nrm {
+                store_soa8(out.nrm_ptr().add(first as usize), n);
+            }
+            return;
+        }
+        let mut lanes = Rows8([[0.0; 8]; 8]);
+        for c in 0..3 {
+            _mm256_store_ps(lanes.0[c].as_mut_ptr(), pos[c]);
+            if let Some(n) = nrm {
+                _mm256_store_ps(lanes.0[3 + c].as_mut_ptr(), n[c]);
+            }
+        }
+        for (lane, &v) in index.iter().enumerate() {
+            if v == u32::MAX {
+                continue;
+            }
+            let v = v as usize;
+            assert!(v < out.len, "vertex {v} out of range");
+            *out.pos_ptr().add(v) = [lanes.0[0][lane], lanes.0[1][lane], lanes.0[2][lane]];
+            if nrm.is_some() {
+                *out.nrm_ptr().add(v) = [lanes.0[3][lane], lanes.0[4][lane], lanes.0[5][lane]];
+            }
+        }
+    }
+}
+
+/// LBS over blocks of one joint-set group (see `skin::lbs_groups`): the
+/// group's matrix entries are broadcast once, each block blends them with
+/// its eight lanes' weights, structure-of-arrays.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn lbs_group(
+    skin: &[LineMat4],
+    stride: usize,
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
+    out: &Out,
+) {
+    // SAFETY: forwarded contract.
+    unsafe { by_stride!(stride, lbs_group_k(skin, joints, blocks, normals, out)) }
+}
+
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lbs_group_k<const K: usize>(
+    skin: &[LineMat4],
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
+    out: &Out,
+) {
+    // Entries 0..12 of each matrix, column-major without the bottom row.
+    let mut bc = [[_mm256_setzero_ps(); 12]; K];
+    for (k, b) in bc.iter_mut().enumerate() {
+        let m = skin[joints[k] as usize].0.to_cols_array();
+        for c in 0..4 {
+            for r in 0..3 {
+                b[c * 3 + r] = _mm256_set1_ps(m[c * 4 + r]);
+            }
+        }
+    }
+    let with_normals = out.has_normals() && normals.is_some();
+    for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
+        // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
+        unsafe {
+            let mut acc = [_mm256_setzero_ps(); 12];
+            for (k, b) in bc.iter().enumerate() {
+                let w = _mm256_load_ps(block[3 + k].0.as_ptr());
+                for e in 0..12 {
+                    acc[e] = _mm256_fmadd_ps(w, b[e], acc[e]);
+                }
+            }
+            let x = _mm256_load_ps(block[0].0.as_ptr());
+            let y = _mm256_load_ps(block[1].0.as_ptr());
+            let z = _mm256_load_ps(block[2].0.as_ptr());
+            let pos = [0, 1, 2].map(|r| {
+                _mm256_fmadd_ps(
+                    acc[r],
+                    x,
+                    _mm256_fmadd_ps(acc[3 + r], y, _mm256_fmadd_ps(acc[6 + r], z, acc[9 + r])),
+                )
+            });
+            let nrm = match (with_normals, normals) {
+                (true, Some(nb)) => {
+                    let nb = &nb[i];
+                    let c0 = [acc[0], acc[1], acc[2]];
+                    let c1 = [acc[3], acc[4], acc[5]];
+                    let c2 = [acc[6], acc[7], acc[8]];
+                    let x12 = cross_soa(c1, c2);
+                    let x20 = cross_soa(c2, c0);
+                    let x01 = cross_soa(c0, c1);
+                    let det = _mm256_fmadd_ps(
+                        c0[0],
+                        x12[0],
+                        _mm256_fmadd_ps(c0[1], x12[1], _mm256_mul_ps(c0[2], x12[2])),
+                    );
+                    let sign = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
+                    let (nx, ny, nz) = (
+                        _mm256_load_ps(nb.x.as_ptr()),
+                        _mm256_load_ps(nb.y.as_ptr()),
+                        _mm256_load_ps(nb.z.as_ptr()),
+                    );
+                    let n = [0, 1, 2].map(|c| {
+                        let v = _mm256_fmadd_ps(
+                            nx,
+                            x12[c],
+                            _mm256_fmadd_ps(ny, x20[c], _mm256_mul_ps(nz, x01[c])),
+                        );
+                        _mm256_xor_ps(v, sign)
+                    });
+                    Some(normalize_soa(n))
+                }
+                _ => None,
+            };
+            let index: &[u32; LANES] = bytemuck::cast_ref(&block[3 + K].0);
+            store_lanes(index, pos, nrm, out);
+        }
+    }
+}
+
+/// DQS over blocks of one joint-set group: the group's dual quaternions are
+/// broadcast once; each block blends them with its lanes' weights and
+/// normalises and transforms structure-of-arrays. Only for sign-free frames
+/// (`JointCache::dq_sign_free`): then no pair the mesh blends is antipodal,
+/// the per-vertex sign test against the first influence flips nothing, and
+/// a whole group shares one blend rule.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn dqs_group(
+    cache: &JointCache,
+    stride: usize,
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
+    out: &Out,
+) {
+    // SAFETY: forwarded contract.
+    unsafe { by_stride!(stride, dqs_group_k(cache, joints, blocks, normals, out)) }
+}
+
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn dqs_group_k<const K: usize>(
+    cache: &JointCache,
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
+    out: &Out,
+) {
+    debug_assert!(cache.dq_sign_free);
+    let mut bc = [[_mm256_setzero_ps(); 8]; K];
+    for (k, b) in bc.iter_mut().enumerate() {
+        let dq = cache.dq[joints[k] as usize];
+        let (r, d) = (dq.real.to_array(), dq.dual.to_array());
+        for c in 0..4 {
+            b[c] = _mm256_set1_ps(r[c]);
+            b[4 + c] = _mm256_set1_ps(d[c]);
+        }
+    }
+    let with_normals = out.has_normals() && normals.is_some();
+    for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
+        // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
+        unsafe {
+            let mut acc = [_mm256_setzero_ps(); 8];
+            for (k, b) in bc.iter().enumerate() {
+                let w = _mm256_load_ps(block[3 + k].0.as_ptr());
+                for c in 0..8 {
+                    acc[c] = _mm256_fmadd_ps(w, b[c], acc[c]);
+                }
+            }
+            let p = [0, 1, 2].map(|r| _mm256_load_ps(block[r].0.as_ptr()));
+            let n = match (with_normals, normals) {
+                (true, Some(nb)) => Some([
+                    _mm256_load_ps(nb[i].x.as_ptr()),
+                    _mm256_load_ps(nb[i].y.as_ptr()),
+                    _mm256_load_ps(nb[i].z.as_ptr()),
+                ]),
+                _ => None,
+            };
+            let (pos, nrm) = dq_apply_soa(acc, p, n);
+            let index: &[u32; LANES] = bytemuck::cast_ref(&block[3 + K].0);
+            store_lanes(index, pos, nrm, out);
         }
     }
 }
