@@ -33,6 +33,8 @@ struct Cli {
 #[derive(Clone, Copy, ValueEnum)]
 enum MethodArg {
     Lbs,
+    /// Also spelled `bones_blending`, as in the API.
+    #[value(alias = "bones_blending")]
     BonesBlending,
     Dqs,
     Rigid,

@@ -154,7 +154,7 @@ fn deform_by_pose_with_bones_blending_config() {
     let o = bin()
         .args(["deform", "--rig", &fixture("RiggedSimple.glb"), "--pose"])
         .arg(&pose)
-        .args(["--method", "bones-blending", "--bones-blending"])
+        .args(["--method", "bones_blending", "--bones-blending"])
         .arg(&cfg)
         .arg("--out")
         .arg(&out)
