@@ -487,3 +487,34 @@ async fn shutdown_closes_streams_with_1001() {
         .unwrap();
     assert!(start.elapsed() < Duration::from_secs(5));
 }
+
+/// A client that sends an upload's headers and then trickles its body gets
+/// 408 once the whole-request deadline passes: slow uploads cannot hold a
+/// connection and a body buffer forever.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_upload_hits_the_request_deadline() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = TempDir::new("ws-slow");
+    let config = ServiceConfig {
+        request_timeout: Duration::from_millis(300),
+        ..ServiceConfig::default()
+    };
+    let server = server_with(&dir, config).await;
+    let mut s = TcpStream::connect(server.addr).await.unwrap();
+    s.write_all(b"POST /v1/rigs HTTP/1.1\r\nHost: x\r\nContent-Type: model/gltf-binary\r\nContent-Length: 100000\r\n\r\nglTF")
+        .await
+        .unwrap();
+    let start = Instant::now();
+    let mut buf = vec![0u8; 4096];
+    let n = tokio::time::timeout(Duration::from_secs(5), s.read(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    let text = String::from_utf8_lossy(&buf[..n]);
+    assert!(text.starts_with("HTTP/1.1 408"), "{text}");
+    assert!(
+        text.contains("application/problem+json") && text.contains("/problems/request-timeout"),
+        "{text}"
+    );
+    assert!(start.elapsed() < Duration::from_secs(2));
+}
