@@ -388,9 +388,9 @@ fn check_accessors(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<(), Impo
                     ));
                 }
             }
-        } else if acc.sparse().is_none() && count > 0 {
-            // All zeros: allowed by the spec, and read as such.
         }
+        // An accessor without a buffer view is all zeros (spec §3.6.2.3),
+        // plus its sparse values if any: nothing to bound here.
         if let Some(sparse) = acc.sparse() {
             let n = sparse.count() as u64;
             if n == 0 {
