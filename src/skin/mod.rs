@@ -354,63 +354,28 @@ pub fn deform_into(
                 &out,
             );
         }
+        // Grouped by joint set: eight vertices per step with the group's
+        // matrices (or dual quaternions) broadcast (see `lbs_groups`). DQS
+        // takes this path on sign-free frames only.
         #[cfg(target_arch = "x86_64")]
-        Method::Lbs if matches!(backend, Backend::Avx2 | Backend::Avx512) => {
-            // Grouped by joint set: eight vertices per step with the group's
-            // matrices broadcast (see `lbs_groups`).
-            let groups = mesh.lbs_groups();
-            let task = |&(g, s, e): &(u32, u32, u32)| {
-                let group = &groups.groups()[g as usize];
-                let blocks = groups.block_rows(s as usize, e as usize);
-                let nblocks = normals.map(|_| &groups.normal_blocks()[s as usize..e as usize]);
-                // SAFETY: AVX2+FMA support was checked; every block index is
-                // a distinct vertex of this mesh; joints were validated.
-                unsafe {
-                    kernels::avx2::lbs_group(
-                        &cache.skin,
-                        groups.stride(),
-                        &group.joints,
-                        blocks,
-                        nblocks,
-                        &out,
-                    )
-                }
-            };
-            if parallel {
-                groups.tasks().par_iter().for_each(task);
-            } else {
-                groups.tasks().iter().for_each(task);
-            }
-            fix_wide(
-                kind,
-                cache,
-                infl,
-                &rows,
-                0..infl.wide_vertices().len(),
-                &out,
-            );
-        }
-        #[cfg(target_arch = "x86_64")]
-        Method::Dqs
+        Method::Lbs | Method::Dqs
             if matches!(backend, Backend::Avx2 | Backend::Avx512)
-                && !cache.any_stretch
-                && cache.dq_sign_free =>
+                && (kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free)) =>
         {
             let groups = mesh.lbs_groups();
             let task = |&(g, s, e): &(u32, u32, u32)| {
-                let group = &groups.groups()[g as usize];
+                let joints = &groups.groups()[g as usize].joints;
                 let blocks = groups.block_rows(s as usize, e as usize);
                 let nblocks = normals.map(|_| &groups.normal_blocks()[s as usize..e as usize]);
-                // SAFETY: as for LBS above.
+                let stride = groups.stride();
+                // SAFETY: AVX2+FMA support was checked; every block index is
+                // a distinct vertex of this mesh; joints were validated.
                 unsafe {
-                    kernels::avx2::dqs_group(
-                        cache,
-                        groups.stride(),
-                        &group.joints,
-                        blocks,
-                        nblocks,
-                        &out,
-                    )
+                    if kind == MethodKind::Lbs {
+                        kernels::avx2::lbs_group(&cache.skin, stride, joints, blocks, nblocks, &out)
+                    } else {
+                        kernels::avx2::dqs_group(cache, stride, joints, blocks, nblocks, &out)
+                    }
                 }
             };
             if parallel {

@@ -747,6 +747,26 @@ unsafe fn store_lanes(index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m25
     }
 }
 
+/// The weighted sum of a group's broadcast entries for a block's eight
+/// lanes: `Σₖ wₖ · entries[k][e]` for each entry `e`, the weights in rows
+/// `3..3+K` of the block.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn blend_block<const K: usize, const N: usize>(
+    block: &[Lanes],
+    entries: &[[__m256; N]; K],
+) -> [__m256; N] {
+    let mut acc = [_mm256_setzero_ps(); N];
+    for (k, b) in entries.iter().enumerate() {
+        // SAFETY: lane rows are 32-byte aligned.
+        let w = unsafe { _mm256_load_ps(block[3 + k].0.as_ptr()) };
+        for e in 0..N {
+            acc[e] = _mm256_fmadd_ps(w, b[e], acc[e]);
+        }
+    }
+    acc
+}
+
 /// LBS over blocks of one joint-set group (see `skin::lbs_groups`): the
 /// group's matrix entries are broadcast once, each block blends them with
 /// its eight lanes' weights, structure-of-arrays.
@@ -786,13 +806,7 @@ unsafe fn lbs_group_k<const K: usize>(
     for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
         // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
         unsafe {
-            let mut acc = [_mm256_setzero_ps(); 12];
-            for (k, b) in bc.iter().enumerate() {
-                let w = _mm256_load_ps(block[3 + k].0.as_ptr());
-                for e in 0..12 {
-                    acc[e] = _mm256_fmadd_ps(w, b[e], acc[e]);
-                }
-            }
+            let acc = blend_block(block, &bc);
             let x = _mm256_load_ps(block[0].0.as_ptr());
             let y = _mm256_load_ps(block[1].0.as_ptr());
             let z = _mm256_load_ps(block[2].0.as_ptr());
@@ -883,13 +897,7 @@ unsafe fn dqs_group_k<const K: usize>(
     for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
         // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
         unsafe {
-            let mut acc = [_mm256_setzero_ps(); 8];
-            for (k, b) in bc.iter().enumerate() {
-                let w = _mm256_load_ps(block[3 + k].0.as_ptr());
-                for c in 0..8 {
-                    acc[c] = _mm256_fmadd_ps(w, b[c], acc[c]);
-                }
-            }
+            let acc = blend_block(block, &bc);
             let p = [0, 1, 2].map(|r| _mm256_load_ps(block[r].0.as_ptr()));
             let n = match (with_normals, normals) {
                 (true, Some(nb)) => Some([
