@@ -652,42 +652,9 @@ pub(crate) unsafe fn blend(
                 _ => None,
             };
             // Real meshes store a body part's vertices together, so a block
-            // usually covers eight consecutive vertices: store those with
-            // shuffles, and scatter the others lane by lane.
-            let idx = _mm256_load_si256(block.index.as_ptr() as *const __m256i);
-            let first = block.index[0];
-            let want = _mm256_add_epi32(
-                _mm256_set1_epi32(first as i32),
-                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
-            );
-            let consecutive =
-                _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
-            if consecutive && first != u32::MAX && (first as usize) + LANES <= out.len {
-                store_soa8(out.pos_ptr().add(first as usize), pos);
-                if let Some(n) = nrm {
-                    store_soa8(out.nrm_ptr().add(first as usize), n);
-                }
-                continue;
-            }
-            let mut lanes = Rows8([[0.0; 8]; 8]);
-            for c in 0..3 {
-                _mm256_store_ps(lanes.0[c].as_mut_ptr(), pos[c]);
-                if let Some(n) = nrm {
-                    _mm256_store_ps(lanes.0[3 + c].as_mut_ptr(), n[c]);
-                }
-            }
-            for lane in 0..LANES {
-                let v = block.index[lane];
-                if v == u32::MAX {
-                    continue;
-                }
-                let v = v as usize;
-                assert!(v < out.len, "vertex {v} out of range");
-                *out.pos_ptr().add(v) = [lanes.0[0][lane], lanes.0[1][lane], lanes.0[2][lane]];
-                if nrm.is_some() {
-                    *out.nrm_ptr().add(v) = [lanes.0[3][lane], lanes.0[4][lane], lanes.0[5][lane]];
-                }
-            }
+            // usually covers eight consecutive vertices: `store_lanes` writes
+            // those with shuffles and scatters the others.
+            store_lanes(&block.index, pos, nrm, out);
         }
     }
 }
