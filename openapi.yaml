@@ -48,11 +48,25 @@ info:
     | 0–3 | magic `SKW1` |
     | 4–7 | u32 sequence number (0 outside streams; the index in a batch) |
     | 8–11 | u32 vertex count N |
-    | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present |
+    | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present, bit 2 quantised (`q16`) |
     | 16… | N×3 f32 positions, then N×3 f32 normals when bit 1 is set |
 
     Vertices are in the rig's vertex order: mesh nodes in ascending node
     index, then primitives in order, then vertices in accessor order.
+
+    **The `q16` layout** (flag bit 2; a stream opts in with
+    `?encoding=q16`): half the bytes, for viewers on real networks. After
+    the same 16-byte header:
+
+    | bytes | field |
+    |---|---|
+    | 16–27 | f32×3 `origin`: the frame's minimum x, y, z |
+    | 28–39 | f32×3 `step`: (max − min) / 65535 per axis |
+    | 40… | N×3 u16 positions, `p = origin + q × step`; then N×3 i16 normals, `n = q / 32767`, when bit 1 is set |
+
+    A position is within half a step of the f32 value (15 µm on a 2 m
+    character). A pose that deforms vertices beyond the f32 range gets an
+    `invalid-pose` error message instead of a frame.
   license:
     name: MIT OR Apache-2.0
 servers:
@@ -275,6 +289,15 @@ paths:
         required: false
         description: Also publish every frame to this channel (1–64 of `[A-Za-z0-9._-]`).
         schema: { type: string, pattern: "^[A-Za-z0-9._-]{1,64}$" }
+      - name: encoding
+        in: query
+        required: false
+        description: |
+          The layout of this stream's frames (and of its channel's):
+          `f32` (the default, the core's floats bit for bit) or `q16`
+          (16-bit, half the bytes; see the `SKW1` frame above). Another
+          value is 400.
+        schema: { type: string, enum: [f32, q16], default: f32 }
     get:
       tags: [streams]
       operationId: stream
@@ -326,7 +349,8 @@ paths:
         channel's current frame at once (if any), then every newer frame the
         viewer keeps up with. Latest-value-wins: a slow viewer skips frames
         and slows neither the poster nor other viewers; one that accepts
-        nothing for 30 s is closed.
+        nothing for 30 s is closed. Frames come in the poster's encoding
+        (each frame's flags say which); `?encoding=` here is 400.
       responses:
         "101": { description: Switching to the WebSocket protocol. }
         "400": { $ref: "#/components/responses/Problem" }

@@ -7,7 +7,7 @@
 //! - REST deform (binary) at 1, 8 and 32 concurrent clients, each on its own
 //!   keep-alive connection: requests/s, p50 and p99 latency; JSON at 8.
 //! - WebSocket direct mode: frames/s and delivered vertices/s, with a few
-//!   poses in flight.
+//!   poses in flight, in f32 frames and in `q16` frames.
 //! - Watch fan-out: per-viewer frames/s with 1 viewer and with 16.
 //! - The in-process core, one thread, on the same poses: vertices/s.
 //! - The rig's memory from `/metrics`.
@@ -91,6 +91,12 @@ pub struct RigReport {
     pub core_mvert_per_s: f64,
     /// `ws_mvert_per_s / core_mvert_per_s`.
     pub ws_vs_core: f64,
+    /// WebSocket direct mode with `?encoding=q16`, frames per second.
+    pub ws_q16_frames_per_s: f64,
+    /// The same, delivered vertices per second (millions).
+    pub ws_q16_mvert_per_s: f64,
+    /// `ws_q16_mvert_per_s / core_mvert_per_s`.
+    pub ws_q16_vs_core: f64,
     /// The fan-out poster's frame rate.
     pub fanout_poster_fps: f64,
     /// Frames per second reaching a lone viewer.
@@ -297,8 +303,14 @@ fn pose_message(seq: u64, clip_len: f32) -> Message {
 }
 
 /// Direct mode with `window` poses in flight: frames per second.
-async fn ws_direct(cfg: &LoadConfig, rig: &str, clip_len: f32, window: u64) -> Result<f64, String> {
-    let mut ws = ws_connect(cfg, &format!("/v1/rigs/{rig}/stream")).await?;
+async fn ws_direct(
+    cfg: &LoadConfig,
+    rig: &str,
+    clip_len: f32,
+    window: u64,
+    encoding: &str,
+) -> Result<f64, String> {
+    let mut ws = ws_connect(cfg, &format!("/v1/rigs/{rig}/stream?encoding={encoding}")).await?;
     let (mut sent, mut got) = (0u64, 0u64);
     let start = Instant::now();
     while start.elapsed() < cfg.duration {
@@ -527,12 +539,14 @@ pub async fn run(
             duration: cfg.duration / 3,
             ..cfg.clone()
         };
-        let (mut ws_sum, mut core_sum) = (0.0, 0.0);
+        let (mut ws_sum, mut q16_sum, mut core_sum) = (0.0, 0.0, 0.0);
         for _ in 0..3 {
-            ws_sum += ws_direct(&slice, &rig, clip_len, 8).await?;
+            ws_sum += ws_direct(&slice, &rig, clip_len, 8, "f32").await?;
+            q16_sum += ws_direct(&slice, &rig, clip_len, 8, "q16").await?;
             core_sum += core(&slice, &rig, clip_len).await?.0;
         }
-        let (ws_fps, core_mvps) = (ws_sum / 3.0, core_sum / 3.0);
+        let (ws_fps, q16_fps, core_mvps) = (ws_sum / 3.0, q16_sum / 3.0, core_sum / 3.0);
+        let q16_mvps = q16_fps * vertices as f64 / 1e6;
         progress(&format!("{name}: fan-out, 1 viewer"));
         let one = fanout(cfg, &rig, clip_len, 1).await?;
         progress(&format!("{name}: fan-out, {} viewers", cfg.viewers));
@@ -550,6 +564,9 @@ pub async fn run(
             ws_mvert_per_s: ws_mvps,
             core_mvert_per_s: core_mvps,
             ws_vs_core: ws_mvps / core_mvps,
+            ws_q16_frames_per_s: q16_fps,
+            ws_q16_mvert_per_s: q16_mvps,
+            ws_q16_vs_core: q16_mvps / core_mvps,
             fanout_poster_fps: cfg.fanout_fps,
             single_viewer_fps: one,
             fanout_min_viewer_fps: many,
@@ -589,6 +606,10 @@ pub fn table(reports: &[RigReport]) -> String {
         s += &format!(
             "  WebSocket direct: {:.0} frames/s = {:.1} Mvert/s; in-process core (1 thread): {:.1} Mvert/s; ratio {:.2}\n",
             r.ws_frames_per_s, r.ws_mvert_per_s, r.core_mvert_per_s, r.ws_vs_core
+        );
+        s += &format!(
+            "  WebSocket direct, q16 frames: {:.0} frames/s = {:.1} Mvert/s; ratio {:.2}\n",
+            r.ws_q16_frames_per_s, r.ws_q16_mvert_per_s, r.ws_q16_vs_core
         );
         s += &format!(
             "  Fan-out (poster at {:.0} fps): 1 viewer {:.1} fps; {} viewers, slowest {:.1} fps; ratio {:.2}\n",

@@ -44,6 +44,9 @@ pub enum RequestError {
     /// A time that is not a finite number.
     #[error("time {0} is not a finite number of seconds")]
     BadTime(f32),
+    /// The frame cannot be quantised for the `q16` encoding.
+    #[error(transparent)]
+    NotFinite(#[from] crate::wire::frame::NotFinite),
 }
 
 /// Fills `pose` from `source`.

@@ -133,6 +133,103 @@ async fn direct_mode_answers_200_poses_with_200_frames_in_order() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
+    let dir = TempDir::new("ws-q16");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let mut viewer = connect(&server, &format!("/v1/rigs/{id}/watch?channel=q")).await;
+    next_json(&mut viewer).await;
+    let mut ws = connect(
+        &server,
+        &format!("/v1/rigs/{id}/stream?channel=q&encoding=q16"),
+    )
+    .await;
+    next_json(&mut ws).await;
+    send(
+        &mut ws,
+        json!({"seq": 4, "clip": {"index": 0, "time": 0.5}, "normals": true}),
+    )
+    .await;
+    let bytes = match next(&mut ws).await {
+        Message::Binary(b) => b,
+        other => panic!("expected a frame, got {other:?}"),
+    };
+    let r = rig("CesiumMan.gltf");
+    let n = r.mesh.vertex_count();
+    assert_eq!(
+        bytes.len(),
+        16 + 24 + n * 12,
+        "6 bytes a vertex for each array"
+    );
+    let flags = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
+    assert_eq!(flags, 1 | 2 | 4, "positions, normals, quantised");
+    let got = frame::decode(&bytes).unwrap();
+    assert_eq!(got.seq, 4);
+
+    // The core on the same clip time, in f32.
+    let mut pose = Pose::for_skeleton(r.mesh.skeleton());
+    r.clips[0].sample_into(0.5, skinwire::skin::clip::Wrap::Clamp, &mut pose);
+    let mut want = Frame::new(n, true);
+    deform(
+        &r.mesh,
+        &pose,
+        Method::Lbs,
+        &mut JointCache::new(r.mesh.skeleton()),
+        &mut want,
+    )
+    .unwrap();
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for p in want.positions() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let mut worst = 0f32;
+    for (p, q) in want.positions().iter().zip(&got.positions) {
+        for a in 0..3 {
+            let step = (hi[a] - lo[a]) / 65535.0;
+            let err = (p[a] - q[a]).abs();
+            worst = worst.max(err / step);
+            assert!(err <= 0.5 * step + 2.0 * f32::EPSILON * p[a].abs().max(1.0));
+        }
+    }
+    let normals = got.normals.as_ref().unwrap();
+    for (p, q) in want.normals().unwrap().iter().zip(normals) {
+        for a in 0..3 {
+            assert!((p[a] - q[a]).abs() <= 0.5 / 32767.0 + 1e-6, "{p:?} {q:?}");
+        }
+    }
+    println!(
+        "q16 CesiumMan: {} bytes against {} in f32; worst position error {worst:.3} steps",
+        bytes.len(),
+        16 + n * 24
+    );
+    // The channel's viewer gets the poster's bytes.
+    match next(&mut viewer).await {
+        Message::Binary(b) => assert_eq!(b, bytes),
+        other => panic!("expected a frame, got {other:?}"),
+    }
+
+    // Unknown encodings, and an encoding asked of a viewer, are 400 before
+    // the upgrade.
+    for path in [
+        format!("/v1/rigs/{id}/stream?encoding=f16"),
+        format!("/v1/rigs/{id}/watch?channel=q&encoding=q16"),
+    ] {
+        match connect_async(format!("ws://{}{path}", server.addr)).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                assert_eq!(resp.status(), 400, "{path}");
+                let body: serde_json::Value =
+                    serde_json::from_slice(resp.body().as_deref().unwrap()).unwrap();
+                assert_eq!(body["status"], 400, "{body}");
+            }
+            other => panic!("{path}: expected 400, got {other:?}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_messages_get_errors_and_violations_close_the_stream() {
     let dir = TempDir::new("ws-bad");
     let server = server_with(&dir, ServiceConfig::default()).await;

@@ -115,7 +115,7 @@ pub fn request_problem(e: RequestError) -> Problem {
         RequestError::UnknownClip(_) => {
             Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
         }
-        RequestError::BadTime(_) => {
+        RequestError::BadTime(_) | RequestError::NotFinite(_) => {
             Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
         }
         RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => skin_problem(s),

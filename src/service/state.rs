@@ -19,11 +19,14 @@ use crate::store::RigStore;
 use crate::streams::FanOut;
 use crate::wire::bones_blending::BonesBlendingJson;
 
-/// Jobs deforming fewer vertices run in place on the async worker: at
-/// ~300 Mvert/s, 8,192 vertices take under 30 µs, less than the ~20 µs each
-/// thread hand-off costs here, and within tokio's guidance for time between
-/// awaits.
-pub const INLINE_VERTICES: usize = 8192;
+/// Jobs deforming fewer vertices run in place on the async worker. The
+/// alternative, `block_in_place`, makes the runtime wake (or start) a
+/// thread to take over the worker's other tasks: on a 100k-vertex stream
+/// that cost 20% of the frame rate (1,040 against 1,260 frames/s here). At
+/// ~450 Mvert/s, 131,072 vertices take about 0.3 ms, a few times tokio's
+/// guidance for time between awaits but below one frame's network time;
+/// larger rigs (1M vertices: 2+ ms) still leave the reactor.
+pub const INLINE_VERTICES: usize = 131_072;
 
 /// Everything configurable about the service. See `skinwire serve --help`.
 #[derive(Debug, Clone)]

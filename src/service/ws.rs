@@ -1,6 +1,6 @@
 //! WebSocket pose streams and viewer channels.
 //!
-//! ## `GET /v1/rigs/{id}/stream[?channel=NAME]`
+//! ## `GET /v1/rigs/{id}/stream[?channel=NAME][&encoding=f32|q16]`
 //! The server's first message is `{"type": "hello", "rig": summary}`. The
 //! client sends JSON text; the server answers with binary `SKW1` frames.
 //! - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": POSE}` or
@@ -24,6 +24,9 @@
 //!   stays open. A binary message closes with 1003, an oversized one with
 //!   1009; shutdown closes with 1001.
 //! - With `?channel=NAME` every frame is also published to that channel.
+//! - With `?encoding=q16` frames use the quantised layout of
+//!   [`crate::wire::frame`]: half the bytes; the core writes into the
+//!   workspace and the frame is quantised from there.
 //!
 //! ## `GET /v1/rigs/{id}/watch?channel=NAME`
 //! A viewer: `{"type": "hello", "rig": summary, "channel": NAME}`, then the
@@ -53,7 +56,7 @@ use crate::request::{self, PoseSource};
 use crate::skin::clip::Wrap;
 use crate::skin::{MethodKind, Pose};
 use crate::streams::{ChannelKey, valid_channel_name};
-use crate::wire::frame;
+use crate::wire::frame::{self, Encoding};
 use crate::wire::pose::PoseJson;
 
 /// A viewer that accepts nothing for this long is closed.
@@ -78,12 +81,7 @@ fn upgrade(
         .write_buffer_size(0))
 }
 
-fn channel(
-    query: Result<Query<ChannelQuery>, QueryRejection>,
-    id: &str,
-    required: bool,
-) -> Result<Option<ChannelKey>, Problem> {
-    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+fn channel(q: &ChannelQuery, id: &str, required: bool) -> Result<Option<ChannelKey>, Problem> {
     match q.get("channel") {
         Some(name) if valid_channel_name(name) => Ok(Some(ChannelKey {
             rig: id.to_owned(),
@@ -105,7 +103,14 @@ pub async fn stream(
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
-    let key = channel(query, &id, false)?;
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let key = channel(&q, &id, false)?;
+    let encoding = match q.get("encoding") {
+        None => Encoding::F32,
+        Some(e) => Encoding::parse(e).ok_or_else(|| {
+            Problem::bad_request(format!("encoding {e:?} is not one of \"f32\", \"q16\""))
+        })?,
+    };
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     let ws = upgrade(ws, &s)?;
@@ -113,7 +118,9 @@ pub async fn stream(
     Ok(ws.on_upgrade(move |socket| {
         sessions.track_future(async move {
             s.metrics.streams_open.inc();
-            Stream::new(s.clone(), loaded, key).run(socket, hello).await;
+            Stream::new(s.clone(), loaded, key, encoding)
+                .run(socket, hello)
+                .await;
             s.metrics.streams_open.dec();
         })
     }))
@@ -127,7 +134,14 @@ pub async fn watch(
     ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
-    let key = channel(query, &id, true)?.expect("required");
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let key = channel(&q, &id, true)?.expect("required");
+    if q.contains_key("encoding") {
+        return Err(Problem::bad_request(
+            "viewers receive frames in the poster's encoding (GET …/stream?encoding=); \
+             the flags of each frame say which",
+        ));
+    }
     let entry = s.entry(&id).await?;
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
@@ -298,7 +312,8 @@ struct Stream {
     s: AppState,
     rig: Arc<LoadedRig>,
     key: Option<ChannelKey>,
-    buf: BytesMut,
+    encoding: Encoding,
+    buffers: FrameBuffers,
     keyframes: BTreeMap<TimeKey, Pose>,
     t0: Option<Instant>,
     output: Option<Output>,
@@ -333,13 +348,14 @@ enum Produce<'a> {
 }
 
 impl Stream {
-    fn new(s: AppState, rig: Arc<LoadedRig>, key: Option<ChannelKey>) -> Self {
+    fn new(s: AppState, rig: Arc<LoadedRig>, key: Option<ChannelKey>, encoding: Encoding) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         Self {
             s,
             rig,
             key,
-            buf: BytesMut::new(),
+            encoding,
+            buffers: FrameBuffers::default(),
             keyframes: BTreeMap::new(),
             t0: None,
             output: None,
@@ -425,7 +441,7 @@ impl Stream {
     ) -> Result<Bytes, Problem> {
         let mut ws = self.rig.pool.checkout().await;
         let rig = Arc::clone(&self.rig);
-        let buf = std::mem::take(&mut self.buf);
+        let buf = self.buffers.take();
         // The compute job needs owned input: the pose JSON, a clip key, or
         // the pose itself, copied into the workspace.
         let input = match what {
@@ -442,17 +458,16 @@ impl Stream {
             options: self.s.deform_options(),
         };
         let cost = self.rig.rig.mesh.vertex_count();
-        let (result, buf) = self
+        let encoding = self.encoding;
+        let result = self
             .s
             .compute(cost, move || {
                 let ws = &mut *ws;
                 let binding = rig.binding();
                 let n = rig.rig.mesh.vertex_count();
                 let mut buf = buf;
-                buf.clear();
                 // Pose first, then deform straight into the bytes that go on
-                // the wire; the buffer's allocation is reused once every clone
-                // of the previous frame (the socket's, a channel's) is gone.
+                // the wire.
                 let posed = match &input {
                     JobInput::Json(p) => {
                         request::fill_pose(&rig.rig, PoseSource::Pose(p), &mut ws.pose)
@@ -464,26 +479,41 @@ impl Stream {
                     JobInput::Clip(_, t, _) => Err(request::RequestError::BadTime(*t)),
                     JobInput::Ready => Ok(()),
                 };
-                let r = posed.and_then(|()| {
-                    frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
+                let method = request::method(method, &binding);
+                let r = posed.and_then(|()| match encoding {
+                    // Quantising reads the whole frame for its bounds first,
+                    // so the core writes into the workspace, not the wire.
+                    Encoding::Q16 => {
+                        ws.frame.reshape(n, normals);
+                        crate::skin::deform_with(
+                            &rig.rig.mesh,
+                            &ws.pose,
+                            method,
+                            &mut ws.cache,
+                            &mut ws.frame,
+                            settings.options,
+                        )?;
+                        let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
+                        Ok(frame::encode_q16(seq, &ws.frame, out)?)
+                    }
+                    Encoding::F32 => frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
                         crate::skin::deform_into(
                             &rig.rig.mesh,
                             &ws.pose,
-                            request::method(method, &binding),
+                            method,
                             &mut ws.cache,
                             pos,
                             nrm,
                             settings.options,
                         )
                     })
-                    .map_err(Into::into)
+                    .map_err(Into::into),
                 });
-                let out = r.map(|()| buf.split().freeze());
-                (out, buf)
+                r.map(|()| buf.freeze())
             })
             .await?;
-        self.buf = buf;
         let bytes = result.map_err(request_problem)?;
+        self.buffers.keep(&bytes);
         self.s.metrics.frames.with_label_values(&[source]).inc();
         self.s
             .metrics
@@ -740,6 +770,41 @@ enum Replies {
     Tick([Option<Message>; 2]),
     /// Answers to a client message.
     Many(Vec<Message>),
+}
+
+/// One stream's frame buffers. A frame leaves as `Bytes` (to the writer
+/// task, and to a channel's viewers); its allocation is written again once
+/// every clone is dropped, so a steady stream neither allocates nor zeroes
+/// 1.2 MB per frame of a 100k-vertex rig.
+#[derive(Default)]
+struct FrameBuffers {
+    sent: Vec<Bytes>,
+}
+
+impl FrameBuffers {
+    /// Buffers kept per stream: the frame being computed, the one being
+    /// sent and the writer queue's four. Past that, a frame still held
+    /// (by a slow viewer) is let go and a new buffer allocated.
+    const KEEP: usize = 6;
+
+    /// A buffer no one else holds, or a new empty one.
+    fn take(&mut self) -> BytesMut {
+        if let Some(i) = self.sent.iter().position(Bytes::is_unique) {
+            match self.sent.swap_remove(i).try_into_mut() {
+                Ok(buf) => return buf,
+                Err(still_shared) => self.sent.push(still_shared),
+            }
+        }
+        BytesMut::new()
+    }
+
+    /// Remembers a sent frame, to write into again once it is free.
+    fn keep(&mut self, frame: &Bytes) {
+        if self.sent.len() >= Self::KEEP {
+            self.sent.remove(0);
+        }
+        self.sent.push(frame.clone());
+    }
 }
 
 enum JobInput {

@@ -157,6 +157,21 @@ impl Frame {
         }
     }
 
+    /// A frame holding these vertices (for encoders and their tests).
+    pub fn from_vertices(positions: Vec<[f32; 3]>, normals: Option<Vec<[f32; 3]>>) -> Self {
+        let with_normals = normals.is_some();
+        let normals = normals.unwrap_or_default();
+        assert!(
+            !with_normals || normals.len() == positions.len(),
+            "one normal per position"
+        );
+        Self {
+            positions,
+            normals,
+            with_normals,
+        }
+    }
+
     /// Deformed positions.
     pub fn positions(&self) -> &[[f32; 3]] {
         &self.positions
