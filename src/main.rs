@@ -86,9 +86,6 @@ struct ServeArgs {
     /// Largest client WebSocket frame.
     #[arg(long, env = "SKINWIRE_WS_MAX_FRAME", default_value = "1MiB", value_parser = parse_size)]
     ws_max_frame: usize,
-    /// Bytes buffered for a WebSocket peer that does not read.
-    #[arg(long, env = "SKINWIRE_WS_MAX_WRITE_BUFFER", default_value = "16MiB", value_parser = parse_size)]
-    ws_max_write_buffer: usize,
     /// Origins allowed by CORS, comma-separated, or `*`; unset disables CORS.
     #[arg(long, env = "SKINWIRE_CORS_ORIGINS", value_delimiter = ',')]
     cors_origins: Vec<String>,
@@ -424,7 +421,6 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         max_inflight: a.max_inflight.unwrap_or(defaults.max_inflight).max(1),
         ws_max_message: a.ws_max_message,
         ws_max_frame: a.ws_max_frame,
-        ws_max_write_buffer: a.ws_max_write_buffer,
         cors_origins: a.cors_origins,
         import_limits: ImportLimits {
             vertices: a.max_vertices,

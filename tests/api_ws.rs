@@ -17,7 +17,8 @@ use skinwire::skin::{Frame, JointCache, Method, Pose, deform};
 use skinwire::wire::frame;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+use tokio_tungstenite::tungstenite::protocol::frame::Frame as WsFrame;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::{CloseCode, Data, OpCode};
 use tokio_tungstenite::{MaybeTlsStream, WebSocketStream, connect_async};
 
 type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
@@ -264,6 +265,73 @@ async fn bad_messages_get_errors_and_violations_close_the_stream() {
     assert_eq!(close_code(&mut ws).await, CloseCode::Size);
 }
 
+/// A raw client frame: `fin` false for a fragment.
+fn raw(payload: &[u8], opcode: Data, fin: bool) -> Message {
+    Message::Frame(WsFrame::message(
+        payload.to_vec(),
+        OpCode::Data(opcode),
+        fin,
+    ))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fragments_pings_and_malformed_frames_follow_rfc_6455() {
+    let dir = TempDir::new("ws-rfc");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let path = format!("/v1/rigs/{id}/stream");
+
+    // A pose in three fragments is one message; a ping is answered in
+    // between with the same payload.
+    let mut ws = connect(&server, &path).await;
+    next_json(&mut ws).await;
+    let text = json!({"seq": 41, "pose": twist(0.2)}).to_string();
+    let (a, rest) = text.as_bytes().split_at(5);
+    let (b, c) = rest.split_at(7);
+    ws.send(raw(a, Data::Text, false)).await.unwrap();
+    ws.send(Message::Ping(b"are you there".to_vec().into()))
+        .await
+        .unwrap();
+    ws.send(raw(b, Data::Continue, false)).await.unwrap();
+    ws.send(raw(c, Data::Continue, true)).await.unwrap();
+    let mut pong = None;
+    let frame = loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next())
+            .await
+            .unwrap()
+        {
+            Some(Ok(Message::Pong(p))) => pong = Some(p.to_vec()),
+            Some(Ok(Message::Binary(b))) => break frame::decode(&b).unwrap(),
+            other => panic!("unexpected {other:?}"),
+        }
+    };
+    assert_eq!(frame.seq, 41);
+    assert_eq!(pong.as_deref(), Some(&b"are you there"[..]));
+
+    // Fragments each under the 1 MiB limit, over it together: 1009.
+    let mut ws = connect(&server, &path).await;
+    next_json(&mut ws).await;
+    let half = vec![b' '; 600 << 10];
+    ws.send(raw(b"{", Data::Text, false)).await.unwrap();
+    ws.send(raw(&half, Data::Continue, false)).await.unwrap();
+    let _ = ws.send(raw(&half, Data::Continue, true)).await;
+    assert_eq!(close_code(&mut ws).await, CloseCode::Size);
+
+    // A text message that is not UTF-8: 1007.
+    let mut ws = connect(&server, &path).await;
+    next_json(&mut ws).await;
+    ws.send(raw(&[b'{', 0xff, 0xfe, b'}'], Data::Text, true))
+        .await
+        .unwrap();
+    assert_eq!(close_code(&mut ws).await, CloseCode::Invalid);
+
+    // A continuation with nothing to continue: 1002.
+    let mut ws = connect(&server, &path).await;
+    next_json(&mut ws).await;
+    ws.send(raw(b"{}", Data::Continue, true)).await.unwrap();
+    assert_eq!(close_code(&mut ws).await, CloseCode::Protocol);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn keyframe_mode_frames_are_the_core_slerp_at_their_times() {
     let dir = TempDir::new("ws-key");
@@ -355,11 +423,7 @@ async fn playback_arrives_at_the_requested_rate() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
     let dir = TempDir::new("ws-chan");
-    let config = ServiceConfig {
-        ws_max_write_buffer: 4 << 20,
-        ..ServiceConfig::default()
-    };
-    let server = server_with(&dir, config).await;
+    let server = server_with(&dir, ServiceConfig::default()).await;
     // A 100k-vertex rig: 1.2 MB per frame, so an unbounded buffer would show.
     let synthetic = skinwire::procedural::synthetic_rig(100_000, 32, 4).unwrap();
     let glb = skinwire::rig::export::rig_glb(&synthetic);

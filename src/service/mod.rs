@@ -7,6 +7,7 @@ pub mod api;
 pub mod metrics;
 pub mod pool;
 pub mod problem;
+pub mod socket;
 pub mod state;
 pub mod ws;
 

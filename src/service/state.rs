@@ -49,8 +49,6 @@ pub struct ServiceConfig {
     pub ws_max_message: usize,
     /// Largest client WebSocket frame.
     pub ws_max_frame: usize,
-    /// Bytes buffered for a viewer that does not read before it is closed.
-    pub ws_max_write_buffer: usize,
     /// Origins allowed by CORS (`*` for any); empty disables CORS.
     pub cors_origins: Vec<String>,
     /// Import limits.
@@ -80,7 +78,6 @@ impl Default for ServiceConfig {
             max_inflight: threads * 16,
             ws_max_message: 1 << 20,
             ws_max_frame: 1 << 20,
-            ws_max_write_buffer: 16 << 20,
             cors_origins: Vec::new(),
             import_limits: ImportLimits::default(),
             max_batch: 1024,

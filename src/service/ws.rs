@@ -39,18 +39,15 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::extract::rejection::QueryRejection;
-use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade, close_code};
 use axum::extract::{Path, Query, State};
-use axum::http::StatusCode;
 use axum::response::Response;
 use bytes::{Bytes, BytesMut};
-use futures_util::{SinkExt, StreamExt};
 use serde::Deserialize;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::api::{ChannelQuery, ClipRef, MethodName, check_id, request_problem};
 use super::problem::Problem;
+use super::socket::{Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
 use crate::request::{self, PoseSource};
 use crate::skin::clip::Wrap;
@@ -62,23 +59,11 @@ use crate::wire::pose::PoseJson;
 /// A viewer that accepts nothing for this long is closed.
 pub const VIEWER_SEND_TIMEOUT: Duration = Duration::from_secs(30);
 
-fn upgrade(
-    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
-    s: &AppState,
-) -> Result<WebSocketUpgrade, Problem> {
-    let ws = ws.map_err(|e| {
-        Problem::new(
-            StatusCode::UPGRADE_REQUIRED,
-            "upgrade-required",
-            "WebSocket upgrade required",
-            format!("this route is a WebSocket: {}", e.body_text()),
-        )
-    })?;
-    Ok(ws
-        .max_message_size(s.config.ws_max_message)
-        .max_frame_size(s.config.ws_max_frame)
-        .max_write_buffer_size(s.config.ws_max_write_buffer)
-        .write_buffer_size(0))
+fn limits(s: &AppState) -> Limits {
+    Limits {
+        max_message: s.config.ws_max_message,
+        max_frame: s.config.ws_max_frame,
+    }
 }
 
 fn channel(q: &ChannelQuery, id: &str, required: bool) -> Result<Option<ChannelKey>, Problem> {
@@ -100,7 +85,7 @@ pub async fn stream(
     State(s): State<AppState>,
     Path(id): Path<String>,
     query: Result<Query<ChannelQuery>, QueryRejection>,
-    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    ws: Result<WsUpgrade, Problem>,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
@@ -113,13 +98,13 @@ pub async fn stream(
     };
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
-    let ws = upgrade(ws, &s)?;
+    let ws = ws?;
     let sessions = s.sessions.clone();
-    Ok(ws.on_upgrade(move |socket| {
+    Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
             s.metrics.streams_open.inc();
             Stream::new(s.clone(), loaded, key, encoding)
-                .run(socket, hello)
+                .run(reader, writer, hello)
                 .await;
             s.metrics.streams_open.dec();
         })
@@ -131,7 +116,7 @@ pub async fn watch(
     State(s): State<AppState>,
     Path(id): Path<String>,
     query: Result<Query<ChannelQuery>, QueryRejection>,
-    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    ws: Result<WsUpgrade, Problem>,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
@@ -146,61 +131,34 @@ pub async fn watch(
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
-    let ws = upgrade(ws, &s)?;
+    let ws = ws?;
     let sessions = s.sessions.clone();
-    Ok(ws.on_upgrade(move |socket| {
+    Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
             s.metrics.viewers.inc();
-            view(s.clone(), key, socket, hello).await;
+            view(s.clone(), key, reader, writer, hello).await;
             s.metrics.viewers.dec();
         })
     }))
 }
 
-fn close(code: u16, reason: &'static str) -> Message {
-    Message::Close(Some(CloseFrame {
-        code,
-        reason: Utf8Bytes::from_static(reason),
-    }))
+fn error_message(p: &Problem) -> Out {
+    Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
 }
 
-fn error_message(p: &Problem) -> Message {
-    Message::Text(
-        serde_json::json!({"type": "error", "problem": p})
-            .to_string()
-            .into(),
-    )
-}
-
-/// Whether a receive error is a message or frame over the size limits.
-fn is_capacity(e: &axum::Error) -> bool {
-    let mut src: Option<&(dyn std::error::Error + 'static)> = Some(e);
-    while let Some(err) = src {
-        if let Some(t) = err.downcast_ref::<tokio_tungstenite::tungstenite::Error>() {
-            return matches!(t, tokio_tungstenite::tungstenite::Error::Capacity(_));
-        }
-        src = err.source();
-    }
-    e.to_string().to_ascii_lowercase().contains("too long") || e.to_string().contains("Space limit")
-}
-
-async fn view(s: AppState, key: ChannelKey, socket: WebSocket, hello: String) {
-    let (mut sink, mut incoming) = socket.split();
-    if sink.send(Message::Text(hello.into())).await.is_err() {
+async fn view(s: AppState, key: ChannelKey, reader: Reader, mut w: Writer, hello: String) {
+    if w.send(&Out::Text(hello)).await.is_err() {
         return;
     }
+    let mut incoming = reader.spawn();
     let mut rx = s.fanout.subscribe(&key);
     let mut last_seq: Option<u32> = None;
-    loop {
+    let bye = loop {
         tokio::select! {
-            _ = s.shutdown.cancelled() => {
-                let _ = tokio::time::timeout(Duration::from_secs(1), sink.send(close(close_code::AWAY, "server shutting down"))).await;
-                return;
-            }
+            _ = s.shutdown.cancelled() => break Some((close_code::AWAY, "server shutting down")),
             changed = rx.changed() => {
                 if changed.is_err() {
-                    let _ = sink.send(close(close_code::AWAY, "channel closed")).await;
-                    return;
+                    break Some((close_code::AWAY, "channel closed"));
                 }
                 let Some(f) = rx.borrow_and_update().clone() else { continue };
                 if let Some(d) = frame_seq(&f) {
@@ -210,8 +168,9 @@ async fn view(s: AppState, key: ChannelKey, socket: WebSocket, hello: String) {
                     last_seq = Some(d);
                 }
                 let len = f.len();
+                let frame = Out::Binary(f);
                 tokio::select! {
-                    sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, sink.send(Message::Binary(f))) => match sent {
+                    sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, w.send(&frame)) => match sent {
                         Ok(Ok(())) => {
                             s.metrics.frame_bytes.with_label_values(&["viewer"]).inc_by(len as u64);
                         }
@@ -220,15 +179,22 @@ async fn view(s: AppState, key: ChannelKey, socket: WebSocket, hello: String) {
                     _ = s.shutdown.cancelled() => return,
                 }
             }
-            msg = incoming.next() => match msg {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
-                Some(Ok(Message::Binary(_))) => {
-                    let _ = sink.send(close(close_code::UNSUPPORTED, "viewers send no binary messages")).await;
-                    return;
+            msg = incoming.recv() => match msg {
+                Some(Incoming::Control(out)) => {
+                    if w.send(&out).await.is_err() {
+                        return;
+                    }
                 }
-                Some(Ok(_)) => {}
+                None | Some(Incoming::Closed) => break None,
+                Some(Incoming::Failed(code)) => break code.map(|c| (c, "protocol error")),
+                Some(Incoming::Binary) => break Some((close_code::UNSUPPORTED, "viewers send no binary messages")),
+                Some(Incoming::Text(_)) => {}
             },
         }
+    };
+    if let Some((code, reason)) = bye {
+        let _ =
+            tokio::time::timeout(Duration::from_secs(1), w.send(&Out::Close(code, reason))).await;
     }
 }
 
@@ -364,24 +330,23 @@ impl Stream {
         }
     }
 
-    async fn run(mut self, socket: WebSocket, hello: String) {
-        let (mut sink, mut incoming) = socket.split();
-        if sink.send(Message::Text(hello.into())).await.is_err() {
+    async fn run(mut self, reader: Reader, mut w: Writer, hello: String) {
+        if w.send(&Out::Text(hello)).await.is_err() {
             return;
         }
+        let mut incoming = reader.spawn();
         // A writer task sends while the next frame is computed, so a stream's
         // frame rate is bounded by the slower of the two, not their sum. The
         // small queue is the back-pressure: a poster that stops reading stops
         // the stream at 4 frames ahead.
-        let (tx, mut rx) = tokio::sync::mpsc::channel::<Message>(4);
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<Out>(4);
         let writer = tokio::spawn(async move {
             while let Some(m) = rx.recv().await {
-                let last = matches!(m, Message::Close(_));
-                if sink.send(m).await.is_err() || last {
+                let last = matches!(m, Out::Close(..));
+                if w.send(&m).await.is_err() || last {
                     break;
                 }
             }
-            let _ = sink.close().await;
         });
         let shutdown = self.s.shutdown.clone();
         loop {
@@ -395,24 +360,25 @@ impl Stream {
             };
             let replies = tokio::select! {
                 _ = shutdown.cancelled() => {
-                    let _ = tx.send(close(close_code::AWAY, "server shutting down")).await;
+                    let _ = tx.send(Out::Close(close_code::AWAY, "server shutting down")).await;
                     break;
                 }
                 _ = tick => Replies::Tick(self.tick().await),
-                msg = incoming.next() => match msg {
-                    None | Some(Ok(Message::Close(_))) => break,
-                    Some(Err(e)) => {
-                        if is_capacity(&e) {
-                            let _ = tx.send(close(close_code::SIZE, "message too large")).await;
+                msg = incoming.recv() => match msg {
+                    None | Some(Incoming::Closed) => break,
+                    Some(Incoming::Control(out)) => Replies::Many(vec![out]),
+                    Some(Incoming::Failed(code)) => {
+                        if let Some(code) = code {
+                            let reason = if code == close_code::SIZE { "message too large" } else { "protocol error" };
+                            let _ = tx.send(Out::Close(code, reason)).await;
                         }
                         break;
                     }
-                    Some(Ok(Message::Binary(_))) => {
-                        let _ = tx.send(close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
+                    Some(Incoming::Binary) => {
+                        let _ = tx.send(Out::Close(close_code::UNSUPPORTED, "send poses as JSON text messages")).await;
                         break;
                     }
-                    Some(Ok(Message::Text(t))) => Replies::Many(self.handle(t.as_str()).await),
-                    Some(Ok(_)) => Replies::Many(Vec::new()),
+                    Some(Incoming::Text(t)) => Replies::Many(self.handle(&t).await),
                 },
             };
             let (tick, many) = match replies {
@@ -526,7 +492,7 @@ impl Stream {
         Ok(bytes)
     }
 
-    async fn handle(&mut self, text: &str) -> Vec<Message> {
+    async fn handle(&mut self, text: &str) -> Vec<Out> {
         let msg: ClientMessage = match serde_json::from_str(text) {
             Ok(m) => m,
             Err(e) => {
@@ -541,7 +507,7 @@ impl Stream {
         }
     }
 
-    async fn dispatch(&mut self, msg: ClientMessage) -> Result<Vec<Message>, Problem> {
+    async fn dispatch(&mut self, msg: ClientMessage) -> Result<Vec<Out>, Problem> {
         let kinds = [
             msg.pose.is_some() || msg.clip.is_some(),
             msg.keyframe.is_some(),
@@ -657,7 +623,7 @@ impl Stream {
         let method = msg.method.unwrap_or_default().kind();
         let normals = msg.normals.unwrap_or(false);
         let bytes = self.produce(what, method, normals, seq, "stream").await?;
-        Ok(vec![Message::Binary(bytes)])
+        Ok(vec![Out::Binary(bytes)])
     }
 
     fn fps(&self, fps: f32) -> Result<f32, Problem> {
@@ -673,7 +639,7 @@ impl Stream {
 
     /// One tick of the output clock: at most a timestamp and a frame, in
     /// an array, so a steady stream allocates no list per frame.
-    async fn tick(&mut self) -> [Option<Message>; 2] {
+    async fn tick(&mut self) -> [Option<Out>; 2] {
         let Some(out) = &self.output else {
             return [None, None];
         };
@@ -713,13 +679,11 @@ impl Stream {
         match result {
             Ok(bytes) => {
                 let stamp = timestamps.then(|| {
-                    Message::Text(
-                        serde_json::json!({"type": "frame", "seq": seq, "time": time})
-                            .to_string()
-                            .into(),
+                    Out::Text(
+                        serde_json::json!({"type": "frame", "seq": seq, "time": time}).to_string(),
                     )
                 });
-                [stamp, Some(Message::Binary(bytes))]
+                [stamp, Some(Out::Binary(bytes))]
             }
             Err(p) if p.status == 503 => [None, None],
             Err(p) => {
@@ -767,9 +731,9 @@ impl Stream {
 /// What one turn of the stream loop sends back.
 enum Replies {
     /// An output tick: a timestamp and a frame, without a heap list.
-    Tick([Option<Message>; 2]),
+    Tick([Option<Out>; 2]),
     /// Answers to a client message.
-    Many(Vec<Message>),
+    Many(Vec<Out>),
 }
 
 /// One stream's frame buffers. A frame leaves as `Bytes` (to the writer
