@@ -4,6 +4,8 @@
 FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock clippy.toml openapi.yaml ./
+# tokio_unstable, for the server runtime's scheduling (see the file).
+COPY .cargo .cargo
 COPY src src
 COPY benches benches
 # The load test embeds this fixture (src/loadtest.rs).

@@ -433,16 +433,23 @@ fn serve(a: ServeArgs) -> Result<(), String> {
     };
     let store =
         FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| e.to_string())?;
+    let runtime = server_runtime().map_err(|e| e.to_string())?;
     runtime.block_on(async move {
         let state = AppState::new(config, Arc::new(store), Arc::new(InProcess::default()));
         service::serve(a.addr, state, a.shutdown_grace)
             .await
             .map_err(|e| format!("serve on {}: {e}", a.addr))
     })
+}
+
+/// The server's multi-threaded runtime, one worker per core, without the
+/// LIFO slot where tokio_unstable allows it (see `.cargo/config.toml`).
+fn server_runtime() -> std::io::Result<tokio::runtime::Runtime> {
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    builder.enable_all();
+    #[cfg(tokio_unstable)]
+    builder.disable_lifo_slot();
+    builder.build()
 }
 
 fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), String> {

@@ -279,6 +279,7 @@ struct Stream {
     rig: Arc<LoadedRig>,
     key: Option<ChannelKey>,
     encoding: Encoding,
+    q16_hint: frame::Q16Hint,
     buffers: FrameBuffers,
     keyframes: BTreeMap<TimeKey, Pose>,
     t0: Option<Instant>,
@@ -321,6 +322,7 @@ impl Stream {
             rig,
             key,
             encoding,
+            q16_hint: frame::Q16Hint::default(),
             buffers: FrameBuffers::default(),
             keyframes: BTreeMap::new(),
             t0: None,
@@ -425,7 +427,8 @@ impl Stream {
         };
         let cost = self.rig.rig.mesh.vertex_count();
         let encoding = self.encoding;
-        let result = self
+        let mut hint = self.q16_hint;
+        let (result, hint) = self
             .s
             .compute(cost, move || {
                 let ws = &mut *ws;
@@ -460,7 +463,7 @@ impl Stream {
                             settings.options,
                         )?;
                         let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
-                        Ok(frame::encode_q16(seq, &ws.frame, out)?)
+                        Ok(frame::encode_q16_hinted(seq, &ws.frame, out, &mut hint)?)
                     }
                     Encoding::F32 => frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
                         crate::skin::deform_into(
@@ -475,9 +478,10 @@ impl Stream {
                     })
                     .map_err(Into::into),
                 });
-                r.map(|()| buf.freeze())
+                (r.map(|()| buf.freeze()), hint)
             })
             .await?;
+        self.q16_hint = hint;
         let bytes = result.map_err(request_problem)?;
         self.buffers.keep(&bytes);
         self.s.metrics.frames.with_label_values(&[source]).inc();

@@ -20,9 +20,13 @@
 //! | 28–39 | f32×3 `step`: (max − min) / 65535 per axis |
 //! | 40… | N×3 u16 positions, `p = origin + q × step`, then N×3 i16 normals, `n = q / 32767`, when bit 1 is set |
 //!
-//! The range is the frame's own bounding box, so a position is off by at
-//! most half a step: 15 µm on a 2 m character, below what any display
-//! resolves. Every value must be finite (as for JSON and glTF).
+//! `origin` and `origin + 65535 × step` bound every position: the frame's
+//! own bounding box, or on a stream the last frame's grown by 1/16 on each
+//! side while this frame fits in it and spans at least 3/4 of it per axis
+//! (one pass over the frame instead of two). A position is off by at most
+//! half a step, and a step is at most 4/3 of the frame's own: 20 µm on a
+//! 2 m character, below what any display resolves. Every value must be
+//! finite (as for JSON and glTF).
 
 use serde::Serialize;
 
@@ -47,7 +51,7 @@ pub enum Encoding {
     /// 32-bit floats, bit for bit what the core computed.
     #[default]
     F32,
-    /// 16-bit integers over the frame's bounding box: half the bytes.
+    /// 16-bit integers over a box around the frame: half the bytes.
     Q16,
 }
 
@@ -251,9 +255,53 @@ fn put_header(out: &mut [u8], seq: u32, vertex_count: usize, flags: u32) {
     out[12..16].copy_from_slice(&flags.to_le_bytes());
 }
 
+/// Per-axis bounds: `(min, max)`.
+pub type Bounds = ([f32; 3], [f32; 3]);
+
+/// Running per-lane minimum, maximum and finiteness of 24 lanes (eight
+/// points, x y z interleaved), kept in registers by the loops below.
+struct Extent {
+    lo: [f32; 24],
+    hi: [f32; 24],
+    // x · 0 is ±0 for every finite x and NaN otherwise: one multiply-add per
+    // value finds a NaN or an infinity, which min and max would pass over.
+    poison: [f32; 24],
+}
+
+impl Extent {
+    #[inline(always)]
+    fn new() -> Self {
+        Self {
+            lo: [f32::INFINITY; 24],
+            hi: [f32::NEG_INFINITY; 24],
+            poison: [0.0; 24],
+        }
+    }
+
+    #[inline(always)]
+    fn add(&mut self, i: usize, x: f32) {
+        self.lo[i] = if x < self.lo[i] { x } else { self.lo[i] };
+        self.hi[i] = if x > self.hi[i] { x } else { self.hi[i] };
+        self.poison[i] += x * 0.0;
+    }
+
+    /// The per-axis bounds, or `None` if a value was not finite.
+    fn finish(self) -> Option<Bounds> {
+        if self.poison.iter().any(|p| *p != 0.0) {
+            return None;
+        }
+        let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for i in 0..24 {
+            min[i % 3] = min[i % 3].min(self.lo[i]);
+            max[i % 3] = max[i % 3].max(self.hi[i]);
+        }
+        Some((min, max))
+    }
+}
+
 /// Per-axis minimum and maximum of `points`, or `None` if a value is not
 /// finite.
-fn bounds(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
+fn bounds(points: &[[f32; 3]]) -> Option<Bounds> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2.
@@ -265,87 +313,90 @@ fn bounds(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
 /// [`bounds`] compiled for AVX2: twice the lanes of the x86-64 baseline.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn bounds_avx2(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
+unsafe fn bounds_avx2(points: &[[f32; 3]]) -> Option<Bounds> {
     bounds_body(points)
 }
 
 /// Eight points at a time in 24 lanes, so that it vectorises.
 #[inline(always)]
-fn bounds_body(points: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
+fn bounds_body(points: &[[f32; 3]]) -> Option<Bounds> {
     let flat: &[f32] = bytemuck::cast_slice(points);
-    let (mut lo, mut hi) = ([f32::INFINITY; 24], [f32::NEG_INFINITY; 24]);
-    // x · 0 is ±0 for every finite x and NaN otherwise: one multiply-add per value
-    // finds a NaN or an infinity, which min and max would pass over.
-    let mut poison = [0f32; 24];
+    let mut e = Extent::new();
     let mut blocks = flat.chunks_exact(24);
     for b in &mut blocks {
-        for i in 0..24 {
-            lo[i] = if b[i] < lo[i] { b[i] } else { lo[i] };
-            hi[i] = if b[i] > hi[i] { b[i] } else { hi[i] };
-            poison[i] += b[i] * 0.0;
+        for (i, &x) in b.iter().enumerate() {
+            e.add(i, x);
         }
     }
     for (i, &x) in blocks.remainder().iter().enumerate() {
-        lo[i] = lo[i].min(x);
-        hi[i] = hi[i].max(x);
-        poison[i] += x * 0.0;
+        e.add(i, x);
     }
-    if poison.iter().any(|p| *p != 0.0) {
-        return None;
-    }
-    let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for i in 0..24 {
-        min[i % 3] = min[i % 3].min(lo[i]);
-        max[i % 3] = max[i % 3].max(hi[i]);
-    }
-    Some((min, max))
+    e.finish()
 }
 
-/// Writes `clamp((x − origin)·scale + bias)`, rounded to nearest, as
-/// 16-bit little-endian integers (two's complement below zero).
-fn quantise(src: &[f32], origin: [f32; 3], scale: [f32; 3], range: [f32; 3], out: &mut [u8]) {
+/// Writes `round((x − origin)·scale)` clamped to `0..=65535` (positions),
+/// or with `SNORM`, `round(x · 32767)` clamped to ±32767 as two's
+/// complement (unit normals), as 16-bit little-endian integers. Returns the
+/// exact bounds of `src`, or `None` if a value is not finite (the output is
+/// then meaningless, but nothing undefined happened).
+fn quantise<const SNORM: bool>(
+    src: &[f32],
+    origin: [f32; 3],
+    scale: [f32; 3],
+    out: &mut [u8],
+) -> Option<Bounds> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2.
-        return unsafe { quantise_avx2(src, origin, scale, range, out) };
+        return unsafe { quantise_avx2::<SNORM>(src, origin, scale, out) };
     }
-    quantise_body(src, origin, scale, range, out)
+    quantise_body::<SNORM>(src, origin, scale, out)
 }
 
 /// [`quantise`] compiled for AVX2, whose 8-lane pack the baseline lacks
 /// (on SSE2 the packing shuffles were most of the loop).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn quantise_avx2(
+unsafe fn quantise_avx2<const SNORM: bool>(
     src: &[f32],
     origin: [f32; 3],
     scale: [f32; 3],
-    range: [f32; 3],
     out: &mut [u8],
-) {
-    quantise_body(src, origin, scale, range, out)
+) -> Option<Bounds> {
+    quantise_body::<SNORM>(src, origin, scale, out)
 }
 
-/// Eight vertices (24 lanes) at a time, so that it vectorises. `range` is
-/// `[bias, lo, hi]`.
+/// Eight vertices (24 lanes) at a time, so that it vectorises: positions
+/// are sub, mul, add, max, min and a truncation per lane, plus the bounds.
 #[inline(always)]
-fn quantise_body(
+fn quantise_body<const SNORM: bool>(
     src: &[f32],
     origin: [f32; 3],
     scale: [f32; 3],
-    [bias, lo, hi]: [f32; 3],
     out: &mut [u8],
-) {
+) -> Option<Bounds> {
     let o: [f32; 24] = std::array::from_fn(|i| origin[i % 3]);
     let k: [f32; 24] = std::array::from_fn(|i| scale[i % 3]);
+    // The clamps are written as comparisons so that a NaN becomes the lower
+    // limit (as x86's max does) and every conversion below is sound; the
+    // Extent reports the NaN.
+    let clamp = |y: f32, lo: f32, hi: f32| {
+        let y = if y > lo { y } else { lo };
+        if y < hi { y } else { hi }
+    };
     let one = |x: f32, i: usize| -> u16 {
-        let y = ((x - o[i]) * k[i] + bias).clamp(lo, hi);
-        // Round half away from zero, then truncate; the clamp keeps the
-        // value inside i32, so the unchecked conversion is sound.
-        let r = y + if y < 0.0 { -0.5 } else { 0.5 } - bias;
-        // SAFETY: r is finite and within [lo − 0.5, hi + 0.5] ⊂ i32.
+        let r = if SNORM {
+            // Round half away from zero, then truncate.
+            let y = clamp(x * 32767.0, -32767.0, 32767.0);
+            y + 0.5f32.copysign(y)
+        } else {
+            // Non-negative: +0.5 and truncation round to nearest.
+            clamp((x - o[i]) * k[i] + 0.5, 0.0, 65535.0)
+        };
+        // SAFETY: r is finite and within ±65536 (clamped above), inside i32.
         (unsafe { r.to_int_unchecked::<i32>() }) as u16
     };
+    let mut e = Extent::new();
     let words: Option<&mut [u16]> = if cfg!(target_endian = "little") {
         bytemuck::try_cast_slice_mut(out).ok()
     } else {
@@ -357,6 +408,7 @@ fn quantise_body(
             let mut blocks = src.chunks_exact(24);
             for (b, d) in (&mut blocks).zip(&mut dst) {
                 for i in 0..24 {
+                    e.add(i, b[i]);
                     d[i] = one(b[i], i);
                 }
             }
@@ -366,70 +418,119 @@ fn quantise_body(
                 .zip(dst.into_remainder())
                 .enumerate()
             {
+                e.add(i, *x);
                 *d = one(*x, i);
             }
         }
         None => {
             for (i, (x, d)) in src.iter().zip(out.chunks_exact_mut(2)).enumerate() {
+                e.add(i % 24, *x);
                 d.copy_from_slice(&one(*x, i % 24).to_le_bytes());
             }
         }
     }
+    e.finish()
+}
+
+/// What a stream remembers between `q16` frames: the last frame's bounds.
+/// With it, a frame is quantised in one pass over a box grown from them,
+/// instead of one pass for the bounds and one to quantise (on a 100k-vertex
+/// stream each pass was as slow as a fifth of the skinning: both are
+/// memory-bound).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Q16Hint {
+    last: Option<Bounds>,
+}
+
+/// The box a frame is quantised over when the last one had `last`: grown
+/// by 1/16 of its size on each side, plus a few ulps for flat axes.
+fn grown(last: Bounds) -> Bounds {
+    let (lo, hi) = last;
+    let mut out = last;
+    for a in 0..3 {
+        let pad = (hi[a] - lo[a]) / 16.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
+        out.0[a] = lo[a] - pad;
+        out.1[a] = hi[a] + pad;
+    }
+    out
+}
+
+/// Whether a frame with bounds `got` may be sent over `used`: it fits, and
+/// `used` is at most 4/3 of it per axis (so that precision stays within
+/// 4/3 of the tight step).
+fn fits(got: Bounds, used: Bounds) -> bool {
+    (0..3).all(|a| {
+        let (span, used_span) = (got.1[a] - got.0[a], used.1[a] - used.0[a]);
+        // A flat axis (span 0) fits a box of a few ulps.
+        let flat = used_span <= 8.0 * f32::EPSILON * used.0[a].abs().max(used.1[a].abs());
+        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 4.0 >= used_span * 3.0 || flat)
+    })
 }
 
 /// Writes the `q16` encoding of `frame` into `out`, which must be
-/// [`Encoding::frame_len`] bytes long. Allocates nothing.
+/// [`Encoding::frame_len`] bytes long, over the frame's own bounding box.
+/// Allocates nothing.
 pub fn encode_q16(seq: u32, frame: &Frame, out: &mut [u8]) -> Result<(), NotFinite> {
+    encode_q16_hinted(seq, frame, out, &mut Q16Hint::default())
+}
+
+/// [`encode_q16`] for the frames of one stream: over the frame's bounding
+/// box, or over the last frame's grown by 1/16 a side while this frame fits
+/// in it and fills 3/4 of it per axis (one pass instead of two). `hint`
+/// learns this frame's bounds.
+pub fn encode_q16_hinted(
+    seq: u32,
+    frame: &Frame,
+    out: &mut [u8],
+    hint: &mut Q16Hint,
+) -> Result<(), NotFinite> {
     let n = frame.vertex_count();
     let normals = frame.normals();
     assert_eq!(out.len(), Encoding::Q16.frame_len(n, normals.is_some()));
-    let (origin, step) = match bounds(frame.positions()) {
-        Some((min, max)) if n > 0 => {
-            let step = std::array::from_fn(|a| (max[a] - min[a]) / 65535.0);
-            if !step.iter().all(|s: &f32| s.is_finite()) {
-                return Err(NotFinite);
-            }
-            (min, step)
-        }
-        Some(_) => ([0.0; 3], [0.0; 3]),
-        None => return Err(NotFinite),
-    };
-    if let Some(nrm) = normals
-        && bounds(nrm).is_none()
-    {
-        return Err(NotFinite);
-    }
     let flags = FLAG_POSITIONS | FLAG_Q16 | if normals.is_some() { FLAG_NORMALS } else { 0 };
     put_header(out, seq, n, flags);
     let (range, arrays) = out[HEADER_LEN..].split_at_mut(Q16_RANGE_LEN);
-    for (i, v) in origin.iter().chain(step.iter()).enumerate() {
-        range[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
-    }
     let (pos_out, nrm_out) = arrays.split_at_mut(n * 6);
-    // A zero step (a flat axis) quantises every value to 0.
-    let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
-    fn flat(v: &[[f32; 3]]) -> &[f32] {
-        bytemuck::cast_slice(v)
-    }
-    // (x − origin)·inv lies in [0, 65535] up to rounding; +0.5 then
-    // truncation rounds to nearest.
-    quantise(
-        flat(frame.positions()),
-        origin,
-        inv,
-        [0.5, 0.0, 65535.0],
-        pos_out,
-    );
+    let positions: &[f32] = bytemuck::cast_slice(frame.positions());
+    // Quantises over `used`; the positions' own bounds come back.
+    let over = |used: Bounds, range: &mut [u8], pos_out: &mut [u8]| {
+        let (origin, max) = used;
+        let step: [f32; 3] = std::array::from_fn(|a| (max[a] - origin[a]) / 65535.0);
+        if !step.iter().all(|s| s.is_finite()) {
+            return Err(NotFinite);
+        }
+        for (i, v) in origin.iter().chain(step.iter()).enumerate() {
+            range[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
+        }
+        // A zero step (a flat axis) quantises every value to 0.
+        let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
+        quantise::<false>(positions, origin, inv, pos_out).ok_or(NotFinite)
+    };
+    let tight = match hint.last {
+        Some(last) if n > 0 => {
+            let used = grown(last);
+            let got = over(used, range, pos_out)?;
+            if !fits(got, used) {
+                over(got, range, pos_out)?;
+            }
+            got
+        }
+        _ => {
+            let got = bounds(frame.positions()).ok_or(NotFinite)?;
+            if n > 0 {
+                over(got, range, pos_out)?;
+            } else {
+                range.fill(0);
+            }
+            got
+        }
+    };
     if let Some(nrm) = normals {
         // Normals are unit: snorm16, q = round(n·32767), kept as the i16's bits.
-        quantise(
-            flat(nrm),
-            [0.0; 3],
-            [32767.0; 3],
-            [0.0, -32767.0, 32767.0],
-            nrm_out,
-        );
+        quantise::<true>(bytemuck::cast_slice(nrm), [0.0; 3], [1.0; 3], nrm_out)
+            .ok_or(NotFinite)?;
     }
+    hint.last = (n > 0).then_some(tight);
     Ok(())
 }
 
