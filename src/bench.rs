@@ -9,6 +9,10 @@
 //!
 //! Before printing, every fast result is checked against the reference on
 //! the same mesh and pose (within 1e-5 of the mesh's bounding-box diagonal).
+//!
+//! One thread also times the `q16` wire encoding of an LBS frame
+//! (`encode_q16`: bounds, then quantise; `encode_q16_stream`: one pass over
+//! the last frame's box, as a stream does), against the same memcpy.
 
 use std::time::{Duration, Instant};
 
@@ -22,6 +26,7 @@ use crate::skin::{
     Backend, BonesBlendingBinding, DeformOptions, Frame, JointCache, Method, MethodKind, Pose,
     SkinnedMesh, Threads, deform_with, reference,
 };
+use crate::wire::frame::{Encoding, Q16Hint, encode_q16, encode_q16_hinted};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -59,7 +64,8 @@ impl BenchConfig {
 /// One line of the table.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchRow {
-    /// `rigid`, `lbs`, `bones_blending`, `dqs`, `scalar_reference_<method>` or `memcpy`.
+    /// `rigid`, `lbs`, `bones_blending`, `dqs`, `scalar_reference_<method>`, `memcpy`,
+    /// `encode_q16` or `encode_q16_stream`.
     pub method: String,
     /// Influences per vertex of the mesh.
     pub influences: usize,
@@ -276,6 +282,33 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 }
                 std::hint::black_box(&mut dst);
             };
+            // The wire encoding of one LBS frame, timed on one thread only.
+            let wire_frame = {
+                let mesh = mesh_for(4);
+                let mut f = Frame::new(n, false);
+                deform_with(
+                    mesh,
+                    &pose,
+                    Method::Lbs,
+                    &mut JointCache::new(mesh.skeleton()),
+                    &mut f,
+                    opts,
+                )
+                .map_err(|e| e.to_string())?;
+                f
+            };
+            let mut q16_out = vec![0u8; Encoding::Q16.frame_len(n, false)];
+            let mut hint = Q16Hint::default();
+            let mut encode = |stream: bool| -> Result<(), String> {
+                let r = if stream {
+                    encode_q16_hinted(0, &wire_frame, &mut q16_out, &mut hint)
+                } else {
+                    encode_q16(0, &wire_frame, &mut q16_out)
+                };
+                std::hint::black_box(&mut q16_out);
+                r.map_err(|e| e.to_string())
+            };
+            let mut encode_samples = [Vec::new(), Vec::new()];
             let mut runs: Vec<Run> = Vec::new();
             for case in &CASES {
                 for normals in [false, true] {
@@ -309,6 +342,18 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                         memcpy();
                         memcpy_samples.push(t.elapsed().as_secs_f64());
                     }
+                    for (stream, samples) in encode_samples.iter_mut().enumerate() {
+                        if threads != 1 {
+                            break;
+                        }
+                        encode(stream == 1)?;
+                        let start = Instant::now();
+                        while samples.len() < 3 || start.elapsed() < burst {
+                            let t = Instant::now();
+                            encode(stream == 1)?;
+                            samples.push(t.elapsed().as_secs_f64());
+                        }
+                    }
                     for r in runs.iter_mut() {
                         r.frame_once(&pose, &binding, opts)?;
                         let start = Instant::now();
@@ -335,6 +380,26 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 vs_reference: None,
                 max_rel_error: None,
             });
+            for (name, samples) in ["encode_q16", "encode_q16_stream"]
+                .iter()
+                .zip(encode_samples.iter_mut())
+            {
+                if samples.is_empty() {
+                    continue;
+                }
+                let mvps = n as f64 / median(samples) / 1e6;
+                rows.push(BenchRow {
+                    method: (*name).into(),
+                    influences: 0,
+                    vertices: n,
+                    threads,
+                    normals: false,
+                    mvert_per_s: mvps,
+                    vs_memcpy: Some(mvps / memcpy),
+                    vs_reference: None,
+                    max_rel_error: None,
+                });
+            }
             for r in runs.iter_mut() {
                 let (_, _, _, want, _) = refs
                     .iter()
