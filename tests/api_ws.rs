@@ -212,6 +212,57 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         other => panic!("expected a frame, got {other:?}"),
     }
 
+    // Later frames of the stream, positions only: quantised over the last
+    // frame's box grown by 1/16 a side (straight from the LBS kernel where
+    // it can), still within half a step, the step at most 4/3 of the tight.
+    for (seq, time) in [(5u32, 0.51f32), (6, 0.52), (7, 1.5)] {
+        send(
+            &mut ws,
+            json!({"seq": seq, "clip": {"index": 0, "time": time}}),
+        )
+        .await;
+        let bytes = match next(&mut ws).await {
+            Message::Binary(b) => b,
+            other => panic!("expected a frame, got {other:?}"),
+        };
+        assert_eq!(bytes.len(), 16 + 24 + n * 6);
+        let got = frame::decode(&bytes).unwrap();
+        r.clips[0].sample_into(time, skinwire::skin::clip::Wrap::Clamp, &mut pose);
+        let mut want = Frame::new(n, false);
+        deform(
+            &r.mesh,
+            &pose,
+            Method::Lbs,
+            &mut JointCache::new(r.mesh.skeleton()),
+            &mut want,
+        )
+        .unwrap();
+        let f = |at: usize| f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
+        let (origin, step): ([f32; 3], [f32; 3]) = (
+            std::array::from_fn(|a| f(16 + a * 4)),
+            std::array::from_fn(|a| f(28 + a * 4)),
+        );
+        let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+        for p in want.positions() {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        for a in 0..3 {
+            assert!(origin[a] <= lo[a], "seq {seq}: the box holds the frame");
+            assert!(origin[a] + 65535.0 * step[a] >= hi[a] * (1.0 - 1e-6));
+            assert!(step[a] <= (hi[a] - lo[a]) / 65535.0 * 4.0 / 3.0 * (1.0 + 1e-5));
+        }
+        for (p, q) in want.positions().iter().zip(&got.positions) {
+            for a in 0..3 {
+                let err = (p[a] - q[a]).abs();
+                assert!(err <= 0.5 * step[a] + 2.0 * f32::EPSILON * p[a].abs().max(1.0), "seq {seq}");
+            }
+        }
+        println!("q16 frame {seq}: origin {origin:?}, tight min {lo:?}");
+    }
+
     // Unknown encodings, and an encoding asked of a viewer, are 400 before
     // the upgrade.
     for path in [

@@ -432,6 +432,72 @@ pub fn deform_into(
     Ok(())
 }
 
+/// Per-axis bounds of a frame: `(min, max)`.
+pub type Bounds = ([f32; 3], [f32; 3]);
+
+/// LBS straight into 16-bit positions over a box, without writing the
+/// frame as floats: per axis `q = trunc(clamp((p − origin)·scale + 0.5, 0,
+/// 65535))`, the arrays of the `q16` wire layout, bit for bit what
+/// quantising [`deform_into`]'s floats gives. One thread.
+///
+/// Returns the frame's exact bounds (`None` inside when a position is not
+/// finite), or `Ok(None)` where this path does not apply (no AVX2, or
+/// vertices with more influences than the fixed rows hold): the caller then
+/// deforms into floats and quantises those.
+pub fn deform_lbs_quantised(
+    mesh: &SkinnedMesh,
+    pose: &Pose,
+    cache: &mut JointCache,
+    backend: Backend,
+    origin: [f32; 3],
+    scale: [f32; 3],
+    out: &mut [[u16; 3]],
+) -> Result<Option<Option<Bounds>>, SkinError> {
+    let n = mesh.vertex_count();
+    if out.len() != n {
+        return Err(SkinError::Mismatch {
+            what: "frame",
+            got: out.len(),
+            expected: n,
+            unit: "vertices",
+        });
+    }
+    #[cfg(target_arch = "x86_64")]
+    if matches!(backend, Backend::Avx2 | Backend::Avx512)
+        && backend.is_supported()
+        && mesh.influences().wide_vertices().is_empty()
+    {
+        cache.pose(mesh.skeleton(), pose)?;
+        let groups = mesh.lbs_groups();
+        let q = kernels::avx2::QuantOut {
+            ptr: out.as_mut_ptr(),
+            len: n,
+            origin,
+            scale,
+        };
+        let mut ext = kernels::avx2::Extent3::default();
+        for &(g, s, e) in groups.tasks() {
+            let joints = &groups.groups()[g as usize].joints;
+            let blocks = groups.block_rows(s as usize, e as usize);
+            // SAFETY: AVX2+FMA support was checked; every block index is a
+            // distinct vertex of this mesh (below `n`); joints were validated.
+            unsafe {
+                kernels::avx2::lbs_group_quantised(
+                    &cache.skin,
+                    groups.stride(),
+                    joints,
+                    blocks,
+                    &q,
+                    &mut ext,
+                );
+            }
+        }
+        return Ok(Some(ext.finite.then_some((ext.lo, ext.hi))));
+    }
+    let _ = (pose, cache, backend, origin, scale);
+    Ok(None)
+}
+
 fn run_range(
     backend: Backend,
     kind: MethodKind,

@@ -448,7 +448,7 @@ fn grown(last: Bounds) -> Bounds {
     let (lo, hi) = last;
     let mut out = last;
     for a in 0..3 {
-        let pad = (hi[a] - lo[a]) / 16.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
+        let pad = (hi[a] - lo[a]) / 8.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
         out.0[a] = lo[a] - pad;
         out.1[a] = hi[a] + pad;
     }
@@ -463,7 +463,7 @@ fn fits(got: Bounds, used: Bounds) -> bool {
         let (span, used_span) = (got.1[a] - got.0[a], used.1[a] - used.0[a]);
         // A flat axis (span 0) fits a box of a few ulps.
         let flat = used_span <= 8.0 * f32::EPSILON * used.0[a].abs().max(used.1[a].abs());
-        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 4.0 >= used_span * 3.0 || flat)
+        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 3.0 >= used_span * 2.0 || flat)
     })
 }
 
@@ -532,6 +532,55 @@ pub fn encode_q16_hinted(
     }
     hint.last = (n > 0).then_some(tight);
     Ok(())
+}
+
+/// A stream's next `q16` frame straight from the core, positions only.
+/// `fused(origin, scale, q)` writes the 16-bit positions over the last
+/// frame's grown box and returns the frame's exact bounds, `None` inside if
+/// one is not finite, or `None` where it cannot (see
+/// `skin::deform_lbs_quantised`). `Ok(true)`: the frame is written, as
+/// [`encode_q16_hinted`] would have written it. `Ok(false)`: no box yet,
+/// the path does not apply, or the frame left the box; encode from floats
+/// with [`encode_q16_hinted`] (which then needs one pass, `hint` having
+/// learnt this frame's bounds).
+pub fn encode_q16_fused<E: From<NotFinite>>(
+    seq: u32,
+    vertex_count: usize,
+    out: &mut [u8],
+    hint: &mut Q16Hint,
+    fused: impl FnOnce([f32; 3], [f32; 3], &mut [[u16; 3]]) -> Result<Option<Option<Bounds>>, E>,
+) -> Result<bool, E> {
+    let n = vertex_count;
+    assert_eq!(out.len(), Encoding::Q16.frame_len(n, false));
+    let Some(last) = hint.last.filter(|_| n > 0 && cfg!(target_endian = "little")) else {
+        return Ok(false);
+    };
+    let used = grown(last);
+    let step: [f32; 3] = std::array::from_fn(|a| (used.1[a] - used.0[a]) / 65535.0);
+    if !step.iter().all(|s| s.is_finite()) {
+        return Ok(false);
+    }
+    let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
+    let (head, arrays) = out.split_at_mut(HEADER_LEN + Q16_RANGE_LEN);
+    let Ok(q) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
+        return Ok(false);
+    };
+    match fused(used.0, inv, q)? {
+        None => Ok(false),
+        Some(None) => Err(NotFinite.into()),
+        Some(Some(got)) => {
+            hint.last = Some(got);
+            if !fits(got, used) {
+                return Ok(false);
+            }
+            put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);
+            for (i, v) in used.0.iter().chain(step.iter()).enumerate() {
+                let at = HEADER_LEN + i * 4;
+                head[at..at + 4].copy_from_slice(&v.to_le_bytes());
+            }
+            Ok(true)
+        }
+    }
 }
 
 /// Writes a frame of `vertex_count` vertices into `buf`, replacing what it

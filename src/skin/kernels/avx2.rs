@@ -759,6 +759,49 @@ unsafe fn lbs_group_k<const K: usize>(
     normals: Option<&[NormalBlock]>,
     out: &Out,
 ) {
+    // SAFETY: forwarded contract.
+    unsafe {
+        lbs_blocks::<K>(
+            skin,
+            joints,
+            blocks,
+            normals.filter(|_| out.has_normals()),
+            &mut OutSink(out),
+        )
+    }
+}
+
+/// Where a kernel's eight SoA results go.
+trait LaneSink {
+    /// Writes the lanes of `index` (padding lanes are `u32::MAX`).
+    ///
+    /// # Safety
+    /// Called from AVX2+FMA code only; every real index is a distinct
+    /// vertex owned by the caller.
+    unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>);
+}
+
+/// Floats into the frame's arrays.
+struct OutSink<'a>(&'a Out);
+
+impl LaneSink for OutSink<'_> {
+    #[inline(always)]
+    unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>) {
+        // SAFETY: forwarded contract.
+        unsafe { store_lanes(index, pos, nrm, self.0) }
+    }
+}
+
+/// The LBS loop over one group's blocks, into any sink.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lbs_blocks<const K: usize>(
+    skin: &[LineMat4],
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
+    sink: &mut impl LaneSink,
+) {
     // Entries 0..12 of each matrix, column-major without the bottom row.
     let mut bc = [[_mm256_setzero_ps(); 12]; K];
     for (k, b) in bc.iter_mut().enumerate() {
@@ -769,7 +812,7 @@ unsafe fn lbs_group_k<const K: usize>(
             }
         }
     }
-    let with_normals = out.has_normals() && normals.is_some();
+    let with_normals = normals.is_some();
     for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
         // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
         unsafe {
@@ -817,9 +860,138 @@ unsafe fn lbs_group_k<const K: usize>(
                 _ => None,
             };
             let index: &[u32; LANES] = bytemuck::cast_ref(&block[3 + K].0);
-            store_lanes(index, pos, nrm, out);
+            sink.put(index, pos, nrm);
         }
     }
+}
+
+/// 16-bit positions over a box, the `q16` wire layout's arrays:
+/// `q = trunc(clamp((p − origin)·scale + 0.5, 0, 65535))`, the same
+/// operations in the same order as `wire::frame`'s quantiser, so that the
+/// integers are identical.
+pub(crate) struct QuantOut {
+    /// `len` writable records.
+    pub(crate) ptr: *mut [u16; 3],
+    /// Vertices.
+    pub(crate) len: usize,
+    /// The box's low corner.
+    pub(crate) origin: [f32; 3],
+    /// 1 / step per axis (0 for a flat axis).
+    pub(crate) scale: [f32; 3],
+}
+
+/// Exact bounds of the positions a kernel produced, and whether all were
+/// finite.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Extent3 {
+    pub(crate) lo: [f32; 3],
+    pub(crate) hi: [f32; 3],
+    pub(crate) finite: bool,
+}
+
+impl Default for Extent3 {
+    fn default() -> Self {
+        Self {
+            lo: [f32::INFINITY; 3],
+            hi: [f32::NEG_INFINITY; 3],
+            finite: true,
+        }
+    }
+}
+
+/// Quantises lanes in registers and keeps their running bounds.
+struct QuantSink<'a> {
+    out: &'a QuantOut,
+    origin: [__m256; 3],
+    scale: [__m256; 3],
+    lo: [__m256; 3],
+    hi: [__m256; 3],
+    poison: __m256,
+}
+
+impl LaneSink for QuantSink<'_> {
+    #[inline(always)]
+    unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], _nrm: Option<[__m256; 3]>) {
+        // SAFETY: AVX2 context (trait contract); indices are checked below.
+        unsafe { quant_put(self, index, pos) }
+    }
+}
+
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
+    // SAFETY: the index row is 32 bytes; stores are bounds-checked.
+    unsafe {
+        let idx = _mm256_loadu_si256(index.as_ptr() as *const __m256i);
+        let pad = _mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, _mm256_set1_epi32(-1)));
+        let (half, top, zero) = (
+            _mm256_set1_ps(0.5),
+            _mm256_set1_ps(65535.0),
+            _mm256_setzero_ps(),
+        );
+        let mut q = [[0i32; 8]; 3];
+        for c in 0..3 {
+            let p = pos[c];
+            // Padding lanes leave the bounds alone.
+            s.lo[c] = _mm256_min_ps(_mm256_blendv_ps(p, s.lo[c], pad), s.lo[c]);
+            s.hi[c] = _mm256_max_ps(_mm256_blendv_ps(p, s.hi[c], pad), s.hi[c]);
+            s.poison = _mm256_add_ps(s.poison, _mm256_blendv_ps(_mm256_mul_ps(p, zero), zero, pad));
+            // max/min as in the scalar quantiser: a NaN becomes 0.
+            let y = _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(p, s.origin[c]), s.scale[c]), half);
+            let y = _mm256_min_ps(_mm256_max_ps(y, zero), top);
+            _mm256_storeu_si256(q[c].as_mut_ptr() as *mut __m256i, _mm256_cvttps_epi32(y));
+        }
+        for (lane, &v) in index.iter().enumerate() {
+            if v == u32::MAX {
+                continue;
+            }
+            let v = v as usize;
+            assert!(v < s.out.len, "vertex {v} out of range");
+            *s.out.ptr.add(v) = [q[0][lane] as u16, q[1][lane] as u16, q[2][lane] as u16];
+        }
+    }
+}
+
+/// LBS over one group's blocks straight into 16-bit positions (see
+/// [`QuantOut`]), folding the group's exact bounds into `ext`.
+///
+/// # Safety
+/// AVX2+FMA; every block index is a distinct vertex below `out.len`.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn lbs_group_quantised(
+    skin: &[LineMat4],
+    stride: usize,
+    joints: &[u16; 4],
+    blocks: &[Lanes],
+    out: &QuantOut,
+    ext: &mut Extent3,
+) {
+    let mut sink = QuantSink {
+        out,
+        origin: out.origin.map(|v| _mm256_set1_ps(v)),
+        scale: out.scale.map(|v| _mm256_set1_ps(v)),
+        lo: [_mm256_set1_ps(f32::INFINITY); 3],
+        hi: [_mm256_set1_ps(f32::NEG_INFINITY); 3],
+        poison: _mm256_setzero_ps(),
+    };
+    // SAFETY: forwarded contract.
+    unsafe { by_stride!(stride, lbs_blocks(skin, joints, blocks, None, &mut sink)) };
+    let mut lanes = Rows8([[0.0; 8]; 8]);
+    // SAFETY: Rows8 rows are 32-byte aligned.
+    unsafe {
+        for c in 0..3 {
+            _mm256_store_ps(lanes.0[c].as_mut_ptr(), sink.lo[c]);
+            _mm256_store_ps(lanes.0[3 + c].as_mut_ptr(), sink.hi[c]);
+        }
+        _mm256_store_ps(lanes.0[6].as_mut_ptr(), sink.poison);
+    }
+    for c in 0..3 {
+        for l in 0..8 {
+            ext.lo[c] = ext.lo[c].min(lanes.0[c][l]);
+            ext.hi[c] = ext.hi[c].max(lanes.0[3 + c][l]);
+        }
+    }
+    ext.finite &= lanes.0[6].iter().all(|p| *p == 0.0);
 }
 
 /// DQS over blocks of one joint-set group: the group's dual quaternions are

@@ -1,0 +1,149 @@
+//! LBS straight into 16-bit positions (the `q16` wire arrays) gives the
+//! integers that quantising the float frame gives, bit for bit, and the
+//! frame's exact bounds (issue 4, WebSocket throughput).
+
+mod common;
+
+use common::{backends, fast};
+use glam::Quat;
+use skinwire::procedural::bench_mesh;
+use skinwire::skin::pose::RawJointPose;
+use skinwire::skin::{
+    Backend, JointCache, Method, Pose, SkinnedMesh, Threads, deform_lbs_quantised,
+};
+
+fn bent(mesh: &SkinnedMesh, amount: f32) -> Pose {
+    let skel = mesh.skeleton();
+    let mut pose = Pose::for_skeleton(skel);
+    for j in 0..skel.len() {
+        let q = Quat::from_euler(glam::EulerRot::ZYX, amount, 0.07 * j as f32, -0.3 * amount);
+        pose.set_raw(
+            skel,
+            &j.to_string(),
+            &RawJointPose {
+                delta_rotation: Some(q.to_array()),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+    }
+    pose
+}
+
+/// The definition, per value, written out here.
+fn quantise(p: f32, origin: f32, scale: f32) -> u16 {
+    let y = (p - origin) * scale + 0.5;
+    let y = if y > 0.0 { y } else { 0.0 };
+    let y = if y < 65535.0 { y } else { 65535.0 };
+    y as u16
+}
+
+#[test]
+fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit() {
+    // Odd counts so the last SIMD block is partial; 1 to 4 influences.
+    for (n, k) in [(1001usize, 1usize), (2003, 2), (4099, 4)] {
+        let mesh = bench_mesh(n, 12, k).unwrap();
+        for backend in backends() {
+            for amount in [0.0f32, 0.4, 1.1] {
+                let pose = bent(&mesh, amount);
+                let (floats, _) =
+                    fast(&mesh, &pose, Method::Lbs, false, backend, Threads::Single).unwrap();
+                let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+                for p in &floats {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(p[a]);
+                        hi[a] = hi[a].max(p[a]);
+                    }
+                }
+                // A box a little larger than the frame, as a stream uses.
+                let origin = [lo[0] - 0.01, lo[1] - 0.02, lo[2]];
+                let scale: [f32; 3] =
+                    std::array::from_fn(|a| 65535.0 / (hi[a] + 0.03 - origin[a]));
+                let mut q = vec![[0u16; 3]; n];
+                let mut cache = JointCache::new(mesh.skeleton());
+                let got = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, origin, scale, &mut q)
+                    .unwrap();
+                let label = format!("n={n} k={k} {} amount {amount}", backend.as_str());
+                if backend == Backend::Portable {
+                    assert_eq!(got, None, "{label}: the portable backend declines");
+                    continue;
+                }
+                assert_eq!(got, Some(Some((lo, hi))), "{label}: exact bounds");
+                for (v, (p, qv)) in floats.iter().zip(&q).enumerate() {
+                    let want: [u16; 3] = std::array::from_fn(|a| quantise(p[a], origin[a], scale[a]));
+                    assert_eq!(*qv, want, "{label}: vertex {v}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn quantised_lbs_clamps_outside_the_box_and_reports_the_true_bounds() {
+    let mesh = bench_mesh(777, 8, 4).unwrap();
+    let pose = bent(&mesh, 0.8);
+    let Some(&backend) = backends().iter().find(|b| **b != Backend::Portable) else {
+        println!("no SIMD backend on this CPU: nothing to test");
+        return;
+    };
+    let (floats, _) = fast(&mesh, &pose, Method::Lbs, false, backend, Threads::Single).unwrap();
+    // A box around the origin that cuts the mesh.
+    let origin = [-0.1f32; 3];
+    let scale = [65535.0 / 0.2f32; 3];
+    let mut q = vec![[7u16; 3]; 777];
+    let got = deform_lbs_quantised(
+        &mesh,
+        &pose,
+        &mut JointCache::new(mesh.skeleton()),
+        backend,
+        origin,
+        scale,
+        &mut q,
+    )
+    .unwrap()
+    .unwrap()
+    .unwrap();
+    let mut clamped = 0;
+    for (p, qv) in floats.iter().zip(&q) {
+        for a in 0..3 {
+            assert_eq!(qv[a], quantise(p[a], origin[a], scale[a]));
+            clamped += usize::from(qv[a] == 0 || qv[a] == 65535);
+            assert!(got.0[a] <= p[a] && p[a] <= got.1[a]);
+        }
+    }
+    assert!(clamped > 0, "the box cuts the mesh");
+}
+
+#[test]
+fn quantised_lbs_declines_wide_vertices_and_checks_lengths() {
+    // Six influences: more than the fixed rows hold.
+    let mesh = bench_mesh(300, 10, 6).unwrap();
+    let pose = bent(&mesh, 0.3);
+    let mut q = vec![[0u16; 3]; 300];
+    for backend in backends() {
+        let got = deform_lbs_quantised(
+            &mesh,
+            &pose,
+            &mut JointCache::new(mesh.skeleton()),
+            backend,
+            [0.0; 3],
+            [1.0; 3],
+            &mut q,
+        )
+        .unwrap();
+        assert_eq!(got, None, "{}", backend.as_str());
+    }
+    let mut short = vec![[0u16; 3]; 299];
+    assert!(
+        deform_lbs_quantised(
+            &mesh,
+            &pose,
+            &mut JointCache::new(mesh.skeleton()),
+            Backend::Portable,
+            [0.0; 3],
+            [1.0; 3],
+            &mut short,
+        )
+        .is_err()
+    );
+}
