@@ -64,10 +64,11 @@ info:
     | 28–39 | f32×3 `step`: the box's size / 65535 per axis |
     | 40… | N×3 u16 positions, `p = origin + q × step`; then N×3 i16 normals, `n = q / 32767`, when bit 1 is set |
 
-    The box is the frame's bounding box, or on a stream the last frame's
-    grown by 1/16 a side while this frame fits in it and spans 3/4 of it
-    per axis. A position is within half a step of the f32 value, and a
-    step is at most 4/3 of the bounding box's (20 µm on a 2 m character).
+    The box holds every position and is at most twice the frame's
+    bounding box per axis (the bounding box itself, or on a stream a box
+    carried over from the last frame or taken from the joints' moved rest
+    boxes). A position is within half a step of the f32 value: 30 µm on a
+    2 m character at worst.
     A pose that deforms vertices beyond the f32 range gets an
     `invalid-pose` error message instead of a frame.
   license:

@@ -308,7 +308,21 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 std::hint::black_box(&mut q16_out);
                 r.map_err(|e| e.to_string())
             };
-            let mut encode_samples = [Vec::new(), Vec::new()];
+            let mut fused_q = vec![[0u16; 3]; n];
+            let mut fused_cache = JointCache::new(mesh_for(4).skeleton());
+            let mut fused = || -> Result<(), String> {
+                crate::skin::deform_lbs_quantised(
+                    mesh_for(4),
+                    &pose,
+                    &mut fused_cache,
+                    backend,
+                    &mut fused_q,
+                )
+                .map_err(|e| e.to_string())?;
+                std::hint::black_box(&mut fused_q);
+                Ok(())
+            };
+            let mut encode_samples = [Vec::new(), Vec::new(), Vec::new()];
             let mut runs: Vec<Run> = Vec::new();
             for case in &CASES {
                 for normals in [false, true] {
@@ -346,11 +360,18 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                         if threads != 1 {
                             break;
                         }
-                        encode(stream == 1)?;
+                        let mut once = || {
+                            if stream == 2 {
+                                fused()
+                            } else {
+                                encode(stream == 1)
+                            }
+                        };
+                        once()?;
                         let start = Instant::now();
                         while samples.len() < 3 || start.elapsed() < burst {
                             let t = Instant::now();
-                            encode(stream == 1)?;
+                            once()?;
                             samples.push(t.elapsed().as_secs_f64());
                         }
                     }
@@ -380,7 +401,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 vs_reference: None,
                 max_rel_error: None,
             });
-            for (name, samples) in ["encode_q16", "encode_q16_stream"]
+            for (name, samples) in ["encode_q16", "encode_q16_stream", "lbs_into_q16"]
                 .iter()
                 .zip(encode_samples.iter_mut())
             {

@@ -212,9 +212,10 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         other => panic!("expected a frame, got {other:?}"),
     }
 
-    // Later frames of the stream, positions only: quantised over the last
-    // frame's box grown by 1/16 a side (straight from the LBS kernel where
-    // it can), still within half a step, the step at most 4/3 of the tight.
+    // Later frames of the stream, positions only: quantised over a box
+    // around the frame (straight from the LBS kernel, over the joints'
+    // moved rest boxes, where it can), still within half a step, the step
+    // at most twice the tight one.
     for (seq, time) in [(5u32, 0.51f32), (6, 0.52), (7, 1.5)] {
         send(
             &mut ws,
@@ -252,12 +253,15 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         for a in 0..3 {
             assert!(origin[a] <= lo[a], "seq {seq}: the box holds the frame");
             assert!(origin[a] + 65535.0 * step[a] >= hi[a] * (1.0 - 1e-6));
-            assert!(step[a] <= (hi[a] - lo[a]) / 65535.0 * 4.0 / 3.0 * (1.0 + 1e-5));
+            assert!(step[a] <= (hi[a] - lo[a]) / 65535.0 * 2.0 * (1.0 + 1e-5));
         }
         for (p, q) in want.positions().iter().zip(&got.positions) {
             for a in 0..3 {
                 let err = (p[a] - q[a]).abs();
-                assert!(err <= 0.5 * step[a] + 2.0 * f32::EPSILON * p[a].abs().max(1.0), "seq {seq}");
+                assert!(
+                    err <= 0.5 * step[a] + 2.0 * f32::EPSILON * p[a].abs().max(1.0),
+                    "seq {seq}"
+                );
             }
         }
         println!("q16 frame {seq}: origin {origin:?}, tight min {lo:?}");

@@ -39,8 +39,9 @@ fn quantise(p: f32, origin: f32, scale: f32) -> u16 {
 }
 
 #[test]
-fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit() {
+fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
     // Odd counts so the last SIMD block is partial; 1 to 4 influences.
+    let mut worst_ratio = 0f32;
     for (n, k) in [(1001usize, 1usize), (2003, 2), (4099, 4)] {
         let mesh = bench_mesh(n, 12, k).unwrap();
         for backend in backends() {
@@ -55,63 +56,36 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit() {
                         hi[a] = hi[a].max(p[a]);
                     }
                 }
-                // A box a little larger than the frame, as a stream uses.
-                let origin = [lo[0] - 0.01, lo[1] - 0.02, lo[2]];
-                let scale: [f32; 3] =
-                    std::array::from_fn(|a| 65535.0 / (hi[a] + 0.03 - origin[a]));
                 let mut q = vec![[0u16; 3]; n];
                 let mut cache = JointCache::new(mesh.skeleton());
-                let got = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, origin, scale, &mut q)
-                    .unwrap();
+                let got = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q).unwrap();
                 let label = format!("n={n} k={k} {} amount {amount}", backend.as_str());
-                if backend == Backend::Portable {
-                    assert_eq!(got, None, "{label}: the portable backend declines");
+                let Some(f) = got else {
+                    assert_eq!(
+                        backend,
+                        Backend::Portable,
+                        "{label}: only portable declines"
+                    );
                     continue;
+                };
+                assert_ne!(backend, Backend::Portable, "{label}");
+                assert_eq!(f.bounds, Some((lo, hi)), "{label}: exact bounds");
+                let scale = f.step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
+                for a in 0..3 {
+                    // Weights sum to one: every position is inside the box.
+                    let top = f.origin[a] + 65535.0 * f.step[a];
+                    assert!(f.origin[a] <= lo[a] && hi[a] <= top, "{label}: axis {a}");
+                    worst_ratio = worst_ratio.max((top - f.origin[a]) / (hi[a] - lo[a]));
                 }
-                assert_eq!(got, Some(Some((lo, hi))), "{label}: exact bounds");
                 for (v, (p, qv)) in floats.iter().zip(&q).enumerate() {
-                    let want: [u16; 3] = std::array::from_fn(|a| quantise(p[a], origin[a], scale[a]));
+                    let want: [u16; 3] =
+                        std::array::from_fn(|a| quantise(p[a], f.origin[a], scale[a]));
                     assert_eq!(*qv, want, "{label}: vertex {v}");
                 }
             }
         }
     }
-}
-
-#[test]
-fn quantised_lbs_clamps_outside_the_box_and_reports_the_true_bounds() {
-    let mesh = bench_mesh(777, 8, 4).unwrap();
-    let pose = bent(&mesh, 0.8);
-    let Some(&backend) = backends().iter().find(|b| **b != Backend::Portable) else {
-        println!("no SIMD backend on this CPU: nothing to test");
-        return;
-    };
-    let (floats, _) = fast(&mesh, &pose, Method::Lbs, false, backend, Threads::Single).unwrap();
-    // A box around the origin that cuts the mesh.
-    let origin = [-0.1f32; 3];
-    let scale = [65535.0 / 0.2f32; 3];
-    let mut q = vec![[7u16; 3]; 777];
-    let got = deform_lbs_quantised(
-        &mesh,
-        &pose,
-        &mut JointCache::new(mesh.skeleton()),
-        backend,
-        origin,
-        scale,
-        &mut q,
-    )
-    .unwrap()
-    .unwrap()
-    .unwrap();
-    let mut clamped = 0;
-    for (p, qv) in floats.iter().zip(&q) {
-        for a in 0..3 {
-            assert_eq!(qv[a], quantise(p[a], origin[a], scale[a]));
-            clamped += usize::from(qv[a] == 0 || qv[a] == 65535);
-            assert!(got.0[a] <= p[a] && p[a] <= got.1[a]);
-        }
-    }
-    assert!(clamped > 0, "the box cuts the mesh");
+    println!("joint box over the frame's bounding box, worst axis: {worst_ratio:.3}");
 }
 
 #[test]
@@ -126,8 +100,6 @@ fn quantised_lbs_declines_wide_vertices_and_checks_lengths() {
             &pose,
             &mut JointCache::new(mesh.skeleton()),
             backend,
-            [0.0; 3],
-            [1.0; 3],
             &mut q,
         )
         .unwrap();
@@ -140,8 +112,6 @@ fn quantised_lbs_declines_wide_vertices_and_checks_lengths() {
             &pose,
             &mut JointCache::new(mesh.skeleton()),
             Backend::Portable,
-            [0.0; 3],
-            [1.0; 3],
             &mut short,
         )
         .is_err()

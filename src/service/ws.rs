@@ -453,30 +453,24 @@ impl Stream {
                     // Quantising reads the whole frame for its bounds first,
                     // so the core writes into the workspace, not the wire.
                     // LBS positions go straight from the kernel into 16-bit
-                    // integers over the last frame's box when they can.
+                    // integers (over the joints' moved rest boxes) when
+                    // they can; otherwise floats, then the quantiser.
                     Encoding::Q16 => {
                         let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
                         let fused = !normals
                             && matches!(method, crate::skin::Method::Lbs)
-                            && frame::encode_q16_fused(seq, n, out, &mut hint, |o, k, q| {
-                                crate::skin::deform_lbs_quantised(
+                            && frame::encode_q16_fused(seq, n, out, &mut hint, |q| {
+                                let got = crate::skin::deform_lbs_quantised(
                                     &rig.rig.mesh,
                                     &ws.pose,
                                     &mut ws.cache,
                                     settings.options.backend,
-                                    o,
-                                    k,
                                     q,
+                                )?;
+                                Ok::<_, request::RequestError>(
+                                    got.map(|f| (f.origin, f.step, f.bounds)),
                                 )
-                                .map_err(request::RequestError::from)
                             })?;
-                        {
-                            static HIT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-                            static ALL: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-                            let a = ALL.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                            if fused { HIT.fetch_add(1, std::sync::atomic::Ordering::Relaxed); }
-                            if a % 2000 == 0 { eprintln!("DEBUG fused {}/{}", HIT.load(std::sync::atomic::Ordering::Relaxed), a + 1); }
-                        }
                         if !fused {
                             ws.frame.reshape(n, normals);
                             crate::skin::deform_with(

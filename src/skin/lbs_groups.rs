@@ -34,6 +34,10 @@ pub struct LbsGroup {
     pub start: u32,
     /// One past the last block.
     pub end: u32,
+    /// Bounds of the group's rest positions, `(min, max)`: moved by each of
+    /// the group's joints, their union holds every LBS result of the group
+    /// (a convex combination of those moves, for weights summing to one).
+    pub rest_bounds: ([f32; 3], [f32; 3]),
 }
 
 /// All vertices of a mesh grouped by joint set, in blocks of eight.
@@ -123,10 +127,18 @@ impl LbsGroups {
                 tasks.push((g as u32, s, e));
                 s = e;
             }
+            let mut rest_bounds = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+            for &(v, _) in list {
+                for (c, &x) in positions[v as usize].iter().enumerate() {
+                    rest_bounds.0[c] = rest_bounds.0[c].min(x);
+                    rest_bounds.1[c] = rest_bounds.1[c].max(x);
+                }
+            }
             groups.push(LbsGroup {
                 joints: *key,
                 start,
                 end,
+                rest_bounds,
             });
         }
         Self {

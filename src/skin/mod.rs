@@ -49,6 +49,7 @@ pub mod reference;
 pub mod rotation;
 pub mod skeleton;
 
+use glam::Vec3;
 use rayon::prelude::*;
 
 pub use bindings::Influences;
@@ -435,24 +436,63 @@ pub fn deform_into(
 /// Per-axis bounds of a frame: `(min, max)`.
 pub type Bounds = ([f32; 3], [f32; 3]);
 
-/// LBS straight into 16-bit positions over a box, without writing the
-/// frame as floats: per axis `q = trunc(clamp((p − origin)·scale + 0.5, 0,
-/// 65535))`, the arrays of the `q16` wire layout, bit for bit what
-/// quantising [`deform_into`]'s floats gives. One thread.
+/// A frame quantised by [`deform_lbs_quantised`]: the box it was written
+/// over, and the frame's exact bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuantisedFrame {
+    /// The box's low corner.
+    pub origin: [f32; 3],
+    /// The box's size / 65535 per axis.
+    pub step: [f32; 3],
+    /// The positions' exact bounds; `None` if one is not finite.
+    pub bounds: Option<Bounds>,
+}
+
+/// The box that holds every LBS result this frame: each group's rest box
+/// moved by each of its joints (centre by the matrix, half-size by its
+/// absolute values), united, and padded by a few ulps of its size for the
+/// kernel's rounding. Exact containment needs weights that sum to one;
+/// [`deform_lbs_quantised`] checks it.
+fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Bounds {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for g in mesh.lbs_groups().groups() {
+        let (rmin, rmax) = g.rest_bounds;
+        if rmin[0] > rmax[0] {
+            continue;
+        }
+        let c = Vec3::from(rmin).lerp(Vec3::from(rmax), 0.5);
+        let e = (Vec3::from(rmax) - Vec3::from(rmin)) * 0.5;
+        for &j in &g.joints {
+            let m = cache.skin[j as usize].0;
+            let centre = m.transform_point3(c);
+            let half = glam::Mat3::from_mat4(m).abs() * e;
+            for a in 0..3 {
+                lo[a] = lo[a].min(centre[a] - half[a]);
+                hi[a] = hi[a].max(centre[a] + half[a]);
+            }
+        }
+    }
+    let pad = 1e-5 * (0..3).fold(0f32, |m, a| m.max(lo[a].abs()).max(hi[a].abs()));
+    (lo.map(|x| x - pad), hi.map(|x| x + pad))
+}
+
+/// LBS straight into 16-bit positions, without writing the frame as
+/// floats: over the box of `lbs_box`, per axis `q = trunc(clamp((p −
+/// origin)/step + 0.5, 0, 65535))`, the arrays of the `q16` wire layout,
+/// bit for bit what quantising [`deform_into`]'s floats over that box gives.
+/// One thread.
 ///
-/// Returns the frame's exact bounds (`None` inside when a position is not
-/// finite), or `Ok(None)` where this path does not apply (no AVX2, or
-/// vertices with more influences than the fixed rows hold): the caller then
-/// deforms into floats and quantises those.
+/// Returns the box and the frame's exact bounds, or `Ok(None)` where this
+/// path does not apply (no AVX2, or vertices with more influences than the
+/// fixed rows hold): the caller then deforms into floats. The caller checks
+/// the bounds against the box: weights that do not sum to one can leave it.
 pub fn deform_lbs_quantised(
     mesh: &SkinnedMesh,
     pose: &Pose,
     cache: &mut JointCache,
     backend: Backend,
-    origin: [f32; 3],
-    scale: [f32; 3],
     out: &mut [[u16; 3]],
-) -> Result<Option<Option<Bounds>>, SkinError> {
+) -> Result<Option<QuantisedFrame>, SkinError> {
     let n = mesh.vertex_count();
     if out.len() != n {
         return Err(SkinError::Mismatch {
@@ -466,14 +506,20 @@ pub fn deform_lbs_quantised(
     if matches!(backend, Backend::Avx2 | Backend::Avx512)
         && backend.is_supported()
         && mesh.influences().wide_vertices().is_empty()
+        && n > 0
     {
         cache.pose(mesh.skeleton(), pose)?;
+        let (origin, top) = lbs_box(mesh, cache);
+        let step: [f32; 3] = std::array::from_fn(|a| (top[a] - origin[a]) / 65535.0);
+        if !step.iter().chain(origin.iter()).all(|v| v.is_finite()) {
+            return Ok(None);
+        }
         let groups = mesh.lbs_groups();
         let q = kernels::avx2::QuantOut {
             ptr: out.as_mut_ptr(),
             len: n,
             origin,
-            scale,
+            scale: step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 }),
         };
         let mut ext = kernels::avx2::Extent3::default();
         for &(g, s, e) in groups.tasks() {
@@ -492,9 +538,13 @@ pub fn deform_lbs_quantised(
                 );
             }
         }
-        return Ok(Some(ext.finite.then_some((ext.lo, ext.hi))));
+        return Ok(Some(QuantisedFrame {
+            origin,
+            step,
+            bounds: ext.finite.then_some((ext.lo, ext.hi)),
+        }));
     }
-    let _ = (pose, cache, backend, origin, scale);
+    let _ = (pose, cache, backend);
     Ok(None)
 }
 

@@ -20,13 +20,15 @@
 //! | 28–39 | f32×3 `step`: (max − min) / 65535 per axis |
 //! | 40… | N×3 u16 positions, `p = origin + q × step`, then N×3 i16 normals, `n = q / 32767`, when bit 1 is set |
 //!
-//! `origin` and `origin + 65535 × step` bound every position: the frame's
-//! own bounding box, or on a stream the last frame's grown by 1/16 on each
-//! side while this frame fits in it and spans at least 3/4 of it per axis
-//! (one pass over the frame instead of two). A position is off by at most
-//! half a step, and a step is at most 4/3 of the frame's own: 20 µm on a
-//! 2 m character, below what any display resolves. Every value must be
-//! finite (as for JSON and glTF).
+//! `origin` and `origin + 65535 × step` bound every position, in a box at
+//! most twice the frame's bounding box per axis: the bounding box itself;
+//! on a stream, the last frame's grown by 1/16 on each side while this
+//! frame fits in it and spans at least 3/4 of it (one pass over the frame
+//! instead of two); or for LBS positions straight from the kernel, the
+//! joints' moved rest boxes (`skin::deform_lbs_quantised`), used while that
+//! box is at most twice the frame's. A position is off by at most half a
+//! step: 30 µm on a 2 m character at worst, below what any display
+//! resolves. Every value must be finite (as for JSON and glTF).
 
 use serde::Serialize;
 
@@ -448,7 +450,7 @@ fn grown(last: Bounds) -> Bounds {
     let (lo, hi) = last;
     let mut out = last;
     for a in 0..3 {
-        let pad = (hi[a] - lo[a]) / 8.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
+        let pad = (hi[a] - lo[a]) / 16.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
         out.0[a] = lo[a] - pad;
         out.1[a] = hi[a] + pad;
     }
@@ -463,7 +465,7 @@ fn fits(got: Bounds, used: Bounds) -> bool {
         let (span, used_span) = (got.1[a] - got.0[a], used.1[a] - used.0[a]);
         // A flat axis (span 0) fits a box of a few ulps.
         let flat = used_span <= 8.0 * f32::EPSILON * used.0[a].abs().max(used.1[a].abs());
-        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 3.0 >= used_span * 2.0 || flat)
+        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 4.0 >= used_span * 3.0 || flat)
     })
 }
 
@@ -534,53 +536,56 @@ pub fn encode_q16_hinted(
     Ok(())
 }
 
-/// A stream's next `q16` frame straight from the core, positions only.
-/// `fused(origin, scale, q)` writes the 16-bit positions over the last
-/// frame's grown box and returns the frame's exact bounds, `None` inside if
-/// one is not finite, or `None` where it cannot (see
-/// `skin::deform_lbs_quantised`). `Ok(true)`: the frame is written, as
-/// [`encode_q16_hinted`] would have written it. `Ok(false)`: no box yet,
-/// the path does not apply, or the frame left the box; encode from floats
-/// with [`encode_q16_hinted`] (which then needs one pass, `hint` having
-/// learnt this frame's bounds).
+/// The box a frame came quantised in from the core, and its exact bounds
+/// (`None` if a position is not finite): `skin::QuantisedFrame`'s fields.
+pub type CoreQuantised = ([f32; 3], [f32; 3], Option<Bounds>);
+
+/// A `q16` frame straight from the core, positions only: `fused(q)` writes
+/// the 16-bit positions over a box of its choosing and returns the box
+/// (origin, step) and the frame's exact bounds, or `None` where it cannot.
+/// `Ok(true)`: the frame is written. `Ok(false)`: the path does not apply,
+/// a position left the box (by more than rounding), or the box is more than
+/// twice the frame's bounds on an axis; encode from floats instead with
+/// [`encode_q16_hinted`] (`hint` has learnt this frame's bounds).
 pub fn encode_q16_fused<E: From<NotFinite>>(
     seq: u32,
     vertex_count: usize,
     out: &mut [u8],
     hint: &mut Q16Hint,
-    fused: impl FnOnce([f32; 3], [f32; 3], &mut [[u16; 3]]) -> Result<Option<Option<Bounds>>, E>,
+    fused: impl FnOnce(&mut [[u16; 3]]) -> Result<Option<CoreQuantised>, E>,
 ) -> Result<bool, E> {
     let n = vertex_count;
     assert_eq!(out.len(), Encoding::Q16.frame_len(n, false));
-    let Some(last) = hint.last.filter(|_| n > 0 && cfg!(target_endian = "little")) else {
-        return Ok(false);
-    };
-    let used = grown(last);
-    let step: [f32; 3] = std::array::from_fn(|a| (used.1[a] - used.0[a]) / 65535.0);
-    if !step.iter().all(|s| s.is_finite()) {
+    if n == 0 || cfg!(target_endian = "big") {
         return Ok(false);
     }
-    let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
     let (head, arrays) = out.split_at_mut(HEADER_LEN + Q16_RANGE_LEN);
     let Ok(q) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
         return Ok(false);
     };
-    match fused(used.0, inv, q)? {
-        None => Ok(false),
-        Some(None) => Err(NotFinite.into()),
-        Some(Some(got)) => {
-            hint.last = Some(got);
-            if !fits(got, used) {
-                return Ok(false);
-            }
-            put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);
-            for (i, v) in used.0.iter().chain(step.iter()).enumerate() {
-                let at = HEADER_LEN + i * 4;
-                head[at..at + 4].copy_from_slice(&v.to_le_bytes());
-            }
-            Ok(true)
-        }
+    let Some((origin, step, bounds)) = fused(q)? else {
+        return Ok(false);
+    };
+    let got = bounds.ok_or(NotFinite)?;
+    hint.last = Some(got);
+    let usable = (0..3).all(|a| {
+        let top = origin[a] + 65535.0 * step[a];
+        let (span, box_span) = (got.1[a] - got.0[a], top - origin[a]);
+        // Within the box up to a hundredth of a step (the kernel's and the
+        // box's rounding), and at most twice the frame's span.
+        let slack = step[a] * 0.01;
+        let flat = box_span <= 8.0 * f32::EPSILON * origin[a].abs().max(top.abs());
+        got.0[a] >= origin[a] - slack && got.1[a] <= top + slack && (span * 2.0 >= box_span || flat)
+    });
+    if !usable {
+        return Ok(false);
     }
+    put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);
+    for (i, v) in origin.iter().chain(step.iter()).enumerate() {
+        let at = HEADER_LEN + i * 4;
+        head[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    Ok(true)
 }
 
 /// Writes a frame of `vertex_count` vertices into `buf`, replacing what it

@@ -909,37 +909,101 @@ struct QuantSink<'a> {
     poison: __m256,
 }
 
+/// `pshufb` masks that interleave three vectors of eight u16 (x, y, z) into
+/// three vectors of 24 u16 in vertex order: `[output][component]`.
+const INTERLEAVE_U16: [[[i8; 16]; 3]; 3] = {
+    let mut m = [[[-128i8; 16]; 3]; 3];
+    let mut k = 0;
+    while k < 3 {
+        let mut slot = 0;
+        while slot < 8 {
+            let g = 8 * k + slot;
+            let (v, c) = (g / 3, g % 3);
+            m[k][c][2 * slot] = (2 * v) as i8;
+            m[k][c][2 * slot + 1] = (2 * v + 1) as i8;
+            slot += 1;
+        }
+        k += 1;
+    }
+    m
+};
+
 impl LaneSink for QuantSink<'_> {
     #[inline(always)]
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], _nrm: Option<[__m256; 3]>) {
-        // SAFETY: AVX2 context (trait contract); indices are checked below.
+        // SAFETY: AVX2 context (trait contract); indices are checked there.
         unsafe { quant_put(self, index, pos) }
     }
 }
 
-#[inline]
+/// Quantises and stores one block's lanes. A function of its own on
+/// purpose: inlined into the kernel's loop it ran at 0.6× the speed
+/// (register pressure), measured with `skinwire bench` (`lbs_into_q16`).
+#[inline(never)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
     // SAFETY: the index row is 32 bytes; stores are bounds-checked.
     unsafe {
         let idx = _mm256_loadu_si256(index.as_ptr() as *const __m256i);
         let pad = _mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, _mm256_set1_epi32(-1)));
+        let padded = _mm256_movemask_ps(pad) != 0;
         let (half, top, zero) = (
             _mm256_set1_ps(0.5),
             _mm256_set1_ps(65535.0),
             _mm256_setzero_ps(),
         );
-        let mut q = [[0i32; 8]; 3];
+        let mut q = [_mm256_setzero_si256(); 3];
         for c in 0..3 {
             let p = pos[c];
-            // Padding lanes leave the bounds alone.
-            s.lo[c] = _mm256_min_ps(_mm256_blendv_ps(p, s.lo[c], pad), s.lo[c]);
-            s.hi[c] = _mm256_max_ps(_mm256_blendv_ps(p, s.hi[c], pad), s.hi[c]);
-            s.poison = _mm256_add_ps(s.poison, _mm256_blendv_ps(_mm256_mul_ps(p, zero), zero, pad));
+            // Padding lanes (only in a group's last block) leave the bounds
+            // alone.
+            let (for_lo, for_hi, for_poison) = if padded {
+                (
+                    _mm256_blendv_ps(p, s.lo[c], pad),
+                    _mm256_blendv_ps(p, s.hi[c], pad),
+                    _mm256_blendv_ps(_mm256_mul_ps(p, zero), zero, pad),
+                )
+            } else {
+                (p, p, _mm256_mul_ps(p, zero))
+            };
+            s.lo[c] = _mm256_min_ps(for_lo, s.lo[c]);
+            s.hi[c] = _mm256_max_ps(for_hi, s.hi[c]);
+            s.poison = _mm256_add_ps(s.poison, for_poison);
             // max/min as in the scalar quantiser: a NaN becomes 0.
-            let y = _mm256_add_ps(_mm256_mul_ps(_mm256_sub_ps(p, s.origin[c]), s.scale[c]), half);
+            let y = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_sub_ps(p, s.origin[c]), s.scale[c]),
+                half,
+            );
             let y = _mm256_min_ps(_mm256_max_ps(y, zero), top);
-            _mm256_storeu_si256(q[c].as_mut_ptr() as *mut __m256i, _mm256_cvttps_epi32(y));
+            q[c] = _mm256_cvttps_epi32(y);
+        }
+        let first = index[0];
+        let want = _mm256_add_epi32(
+            _mm256_set1_epi32(first as i32),
+            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        );
+        let consecutive =
+            _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
+        if consecutive && (first as usize) + LANES <= s.out.len {
+            // Eight u16 per component (values are 0..=65535: the unsigned
+            // pack keeps them), then interleaved into 48 bytes.
+            let u = q.map(|v| {
+                _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
+            });
+            let dst = s.out.ptr.add(first as usize) as *mut __m128i;
+            for (k, masks) in INTERLEAVE_U16.iter().enumerate() {
+                let mut acc = _mm_setzero_si128();
+                for c in 0..3 {
+                    let m = _mm_loadu_si128(masks[c].as_ptr() as *const __m128i);
+                    acc = _mm_or_si128(acc, _mm_shuffle_epi8(u[c], m));
+                }
+                _mm_storeu_si128(dst.add(k), acc);
+            }
+            return;
+        }
+        let mut lanes = [[0i32; 8]; 3];
+        for c in 0..3 {
+            _mm256_storeu_si256(lanes[c].as_mut_ptr() as *mut __m256i, q[c]);
         }
         for (lane, &v) in index.iter().enumerate() {
             if v == u32::MAX {
@@ -947,7 +1011,11 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
             }
             let v = v as usize;
             assert!(v < s.out.len, "vertex {v} out of range");
-            *s.out.ptr.add(v) = [q[0][lane] as u16, q[1][lane] as u16, q[2][lane] as u16];
+            *s.out.ptr.add(v) = [
+                lanes[0][lane] as u16,
+                lanes[1][lane] as u16,
+                lanes[2][lane] as u16,
+            ];
         }
     }
 }
