@@ -452,18 +452,38 @@ impl Stream {
                 let r = posed.and_then(|()| match encoding {
                     // Quantising reads the whole frame for its bounds first,
                     // so the core writes into the workspace, not the wire.
+                    // LBS positions go straight from the kernel into 16-bit
+                    // integers (over the joints' moved rest boxes) when
+                    // they can; otherwise floats, then the quantiser.
                     Encoding::Q16 => {
-                        ws.frame.reshape(n, normals);
-                        crate::skin::deform_with(
-                            &rig.rig.mesh,
-                            &ws.pose,
-                            method,
-                            &mut ws.cache,
-                            &mut ws.frame,
-                            settings.options,
-                        )?;
                         let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
-                        Ok(frame::encode_q16_hinted(seq, &ws.frame, out, &mut hint)?)
+                        let fused = !normals
+                            && matches!(method, crate::skin::Method::Lbs)
+                            && frame::encode_q16_fused(seq, n, out, &mut hint, |q| {
+                                let got = crate::skin::deform_lbs_quantised(
+                                    &rig.rig.mesh,
+                                    &ws.pose,
+                                    &mut ws.cache,
+                                    settings.options.backend,
+                                    q,
+                                )?;
+                                Ok::<_, request::RequestError>(
+                                    got.map(|f| (f.origin, f.step, f.bounds)),
+                                )
+                            })?;
+                        if !fused {
+                            ws.frame.reshape(n, normals);
+                            crate::skin::deform_with(
+                                &rig.rig.mesh,
+                                &ws.pose,
+                                method,
+                                &mut ws.cache,
+                                &mut ws.frame,
+                                settings.options,
+                            )?;
+                            frame::encode_q16_hinted(seq, &ws.frame, out, &mut hint)?;
+                        }
+                        Ok(())
                     }
                     Encoding::F32 => frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
                         crate::skin::deform_into(
