@@ -12,7 +12,8 @@
 //!
 //! One thread also times the `q16` wire encoding of an LBS frame
 //! (`encode_q16`: bounds, then quantise; `encode_q16_stream`: one pass over
-//! the last frame's box, as a stream does), against the same memcpy.
+//! the last frame's box) and LBS straight into q16 positions
+//! (`lbs_into_q16`, as a stream does), against the same memcpy.
 
 use std::time::{Duration, Instant};
 
@@ -65,7 +66,7 @@ impl BenchConfig {
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchRow {
     /// `rigid`, `lbs`, `bones_blending`, `dqs`, `scalar_reference_<method>`, `memcpy`,
-    /// `encode_q16` or `encode_q16_stream`.
+    /// `encode_q16`, `encode_q16_stream` or `lbs_into_q16`.
     pub method: String,
     /// Influences per vertex of the mesh.
     pub influences: usize,
