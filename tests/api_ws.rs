@@ -133,6 +133,18 @@ async fn direct_mode_answers_200_poses_with_200_frames_in_order() {
     assert!(f.normals.is_some());
 }
 
+/// Per-axis bounds of `points`.
+fn bbox(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for p in points {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (lo, hi)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
     let dir = TempDir::new("ws-q16");
@@ -179,13 +191,7 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         &mut want,
     )
     .unwrap();
-    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    for p in want.positions() {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
+    let (lo, hi) = bbox(want.positions());
     let mut worst = 0f32;
     for (p, q) in want.positions().iter().zip(&got.positions) {
         for a in 0..3 {
@@ -243,13 +249,7 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
             std::array::from_fn(|a| f(16 + a * 4)),
             std::array::from_fn(|a| f(28 + a * 4)),
         );
-        let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-        for p in want.positions() {
-            for a in 0..3 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
+        let (lo, hi) = bbox(want.positions());
         for a in 0..3 {
             assert!(origin[a] <= lo[a], "seq {seq}: the box holds the frame");
             assert!(origin[a] + 65535.0 * step[a] >= hi[a] * (1.0 - 1e-6));

@@ -670,6 +670,23 @@ unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
     ]
 }
 
+/// The first vertex of a block whose eight lanes are eight consecutive
+/// vertices below `len` (then one wide store serves them), else `None`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn consecutive_run(index: &[u32; LANES], len: usize) -> Option<usize> {
+    // SAFETY: the index row is 32 readable bytes.
+    let idx = unsafe { _mm256_loadu_si256(index.as_ptr() as *const __m256i) };
+    let first = index[0];
+    let want = _mm256_add_epi32(
+        _mm256_set1_epi32(first as i32),
+        _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+    );
+    let consecutive =
+        _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
+    (consecutive && first != u32::MAX && (first as usize) + LANES <= len).then_some(first as usize)
+}
+
 /// Writes eight SoA results to their vertices: consecutive ones with
 /// shuffles, others lane by lane; padding lanes are skipped.
 #[inline]
@@ -678,18 +695,10 @@ unsafe fn store_lanes(index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m25
     // SAFETY: every index below `u32::MAX` is a vertex of the mesh owned by
     // this block only (checked against `out.len`).
     unsafe {
-        let idx = _mm256_loadu_si256(index.as_ptr() as *const __m256i);
-        let first = index[0];
-        let want = _mm256_add_epi32(
-            _mm256_set1_epi32(first as i32),
-            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
-        );
-        let consecutive =
-            _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
-        if consecutive && first != u32::MAX && (first as usize) + LANES <= out.len {
-            store_soa8(out.pos_ptr().add(first as usize), pos);
+        if let Some(first) = consecutive_run(index, out.len) {
+            store_soa8(out.pos_ptr().add(first), pos);
             if let Some(n) = nrm {
-                store_soa8(out.nrm_ptr().add(first as usize), n);
+                store_soa8(out.nrm_ptr().add(first), n);
             }
             return;
         }
@@ -977,20 +986,13 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
             let y = _mm256_min_ps(_mm256_max_ps(y, zero), top);
             q[c] = _mm256_cvttps_epi32(y);
         }
-        let first = index[0];
-        let want = _mm256_add_epi32(
-            _mm256_set1_epi32(first as i32),
-            _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
-        );
-        let consecutive =
-            _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, want))) == 0xFF;
-        if consecutive && (first as usize) + LANES <= s.out.len {
+        if let Some(first) = consecutive_run(index, s.out.len) {
             // Eight u16 per component (values are 0..=65535: the unsigned
             // pack keeps them), then interleaved into 48 bytes.
             let u = q.map(|v| {
                 _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
             });
-            let dst = s.out.ptr.add(first as usize) as *mut __m128i;
+            let dst = s.out.ptr.add(first) as *mut __m128i;
             for (k, masks) in INTERLEAVE_U16.iter().enumerate() {
                 let mut acc = _mm_setzero_si128();
                 for c in 0..3 {
