@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::Request;
 use common::service::*;
+use common::{bbox, q16_range};
 use futures_util::{SinkExt, StreamExt};
 use glam::Quat;
 use serde_json::json;
@@ -79,7 +80,11 @@ fn rig(name: &str) -> Rig {
 }
 
 fn core(rig: &Rig, pose: &Pose) -> Frame {
-    let mut f = Frame::new(rig.mesh.vertex_count(), false);
+    core_with(rig, pose, false)
+}
+
+fn core_with(rig: &Rig, pose: &Pose, normals: bool) -> Frame {
+    let mut f = Frame::new(rig.mesh.vertex_count(), normals);
     deform(
         &rig.mesh,
         pose,
@@ -133,18 +138,6 @@ async fn direct_mode_answers_200_poses_with_200_frames_in_order() {
     assert!(f.normals.is_some());
 }
 
-/// Per-axis bounds of `points`.
-fn bbox(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    for p in points {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    (lo, hi)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
     let dir = TempDir::new("ws-q16");
@@ -182,15 +175,7 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
     // The core on the same clip time, in f32.
     let mut pose = Pose::for_skeleton(r.mesh.skeleton());
     r.clips[0].sample_into(0.5, skinwire::skin::clip::Wrap::Clamp, &mut pose);
-    let mut want = Frame::new(n, true);
-    deform(
-        &r.mesh,
-        &pose,
-        Method::Lbs,
-        &mut JointCache::new(r.mesh.skeleton()),
-        &mut want,
-    )
-    .unwrap();
+    let want = core_with(&r, &pose, true);
     let (lo, hi) = bbox(want.positions());
     let mut worst = 0f32;
     for (p, q) in want.positions().iter().zip(&got.positions) {
@@ -235,20 +220,8 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         assert_eq!(bytes.len(), 16 + 24 + n * 6);
         let got = frame::decode(&bytes).unwrap();
         r.clips[0].sample_into(time, skinwire::skin::clip::Wrap::Clamp, &mut pose);
-        let mut want = Frame::new(n, false);
-        deform(
-            &r.mesh,
-            &pose,
-            Method::Lbs,
-            &mut JointCache::new(r.mesh.skeleton()),
-            &mut want,
-        )
-        .unwrap();
-        let f = |at: usize| f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
-        let (origin, step): ([f32; 3], [f32; 3]) = (
-            std::array::from_fn(|a| f(16 + a * 4)),
-            std::array::from_fn(|a| f(28 + a * 4)),
-        );
+        let want = core(&r, &pose);
+        let (origin, step) = q16_range(&bytes);
         let (lo, hi) = bbox(want.positions());
         for a in 0..3 {
             assert!(origin[a] <= lo[a], "seq {seq}: the box holds the frame");

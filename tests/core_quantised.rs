@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{backends, fast};
+use common::{backends, bbox, fast};
 use glam::Quat;
 use skinwire::procedural::bench_mesh;
 use skinwire::skin::pose::RawJointPose;
@@ -49,13 +49,7 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
                 let pose = bent(&mesh, amount);
                 let (floats, _) =
                     fast(&mesh, &pose, Method::Lbs, false, backend, Threads::Single).unwrap();
-                let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-                for p in &floats {
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(p[a]);
-                        hi[a] = hi[a].max(p[a]);
-                    }
-                }
+                let (lo, hi) = bbox(&floats);
                 let mut q = vec![[0u16; 3]; n];
                 let mut cache = JointCache::new(mesh.skeleton());
                 let got = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q).unwrap();

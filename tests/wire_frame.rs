@@ -2,7 +2,10 @@
 //! WebSocket throughput). Expectations are computed here from the layout's
 //! definition, not by calling the encoder twice.
 
+mod common;
+
 use bytes::BytesMut;
+use common::{bbox, q16_range};
 use skinwire::skin::Frame;
 use skinwire::wire::frame::{self, Encoding, NotFinite};
 
@@ -93,13 +96,7 @@ fn q16_positions_are_within_half_a_step_and_normals_within_half_a_unit() {
     assert_eq!(bytes.len(), 16 + 24 + n * 12);
     let d = frame::decode(&bytes).unwrap();
     // The step, from the definition: the bounding box over 65535.
-    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    for p in &positions {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
+    let (lo, hi) = bbox(&positions);
     let mut worst = [0f32; 3];
     for (p, q) in positions.iter().zip(&d.positions) {
         for a in 0..3 {
@@ -201,25 +198,6 @@ fn encodings_parse_by_name() {
     assert_eq!(Encoding::Q16.frame_len(100, false), 640);
 }
 
-fn range_of(bytes: &[u8]) -> ([f32; 3], [f32; 3]) {
-    let f = |at: usize| f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
-    (
-        std::array::from_fn(|a| f(16 + a * 4)),
-        std::array::from_fn(|a| f(28 + a * 4)),
-    )
-}
-
-fn bbox(p: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
-    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    for v in p {
-        for a in 0..3 {
-            lo[a] = lo[a].min(v[a]);
-            hi[a] = hi[a].max(v[a]);
-        }
-    }
-    (lo, hi)
-}
-
 fn hinted(frame: &Frame, hint: &mut frame::Q16Hint) -> Result<Vec<u8>, NotFinite> {
     let mut out = vec![0u8; Encoding::Q16.frame_len(frame.vertex_count(), false)];
     frame::encode_q16_hinted(3, frame, &mut out, hint)?;
@@ -238,7 +216,7 @@ fn q16_streams_reuse_the_last_box_grown_by_a_sixteenth_while_it_fits() {
     // First frame: its own bounding box.
     let first = hinted(&Frame::from_vertices(base.clone(), None), &mut hint).unwrap();
     let (lo, hi) = bbox(&base);
-    let (origin, step) = range_of(&first);
+    let (origin, step) = q16_range(&first);
     assert_eq!(origin, lo);
     for a in 0..3 {
         assert_eq!(step[a], (hi[a] - lo[a]) / 65535.0);
@@ -247,7 +225,7 @@ fn q16_streams_reuse_the_last_box_grown_by_a_sixteenth_while_it_fits() {
     // of its step, which is at most 4/3 of the tight one.
     let moved = shifted(0.01);
     let bytes = hinted(&Frame::from_vertices(moved.clone(), None), &mut hint).unwrap();
-    let (origin, step) = range_of(&bytes);
+    let (origin, step) = q16_range(&bytes);
     for a in 0..3 {
         let pad = (hi[a] - lo[a]) / 16.0 + 4.0 * f32::EPSILON * lo[a].abs().max(hi[a].abs());
         assert_eq!(origin[a], lo[a] - pad, "axis {a}: the last box, grown");
@@ -266,14 +244,14 @@ fn q16_streams_reuse_the_last_box_grown_by_a_sixteenth_while_it_fits() {
     // A jump out of it: the frame's own box again.
     let jumped = shifted(0.5);
     let bytes = hinted(&Frame::from_vertices(jumped.clone(), None), &mut hint).unwrap();
-    assert_eq!(range_of(&bytes).0, bbox(&jumped).0);
+    assert_eq!(q16_range(&bytes).0, bbox(&jumped).0);
     // A frame that shrank to a small part of the box: its own box too.
     let small: Vec<[f32; 3]> = jumped
         .iter()
         .map(|p| [p[0] * 0.5, p[1] * 0.5, p[2] * 0.5])
         .collect();
     let bytes = hinted(&Frame::from_vertices(small.clone(), None), &mut hint).unwrap();
-    assert_eq!(range_of(&bytes).0, bbox(&small).0);
+    assert_eq!(q16_range(&bytes).0, bbox(&small).0);
     // Not finite, with a hint: refused all the same.
     let mut bad = small.clone();
     bad[500][2] = f32::NAN;

@@ -285,13 +285,9 @@ pub fn deform_into(
     options: DeformOptions,
 ) -> Result<(), SkinError> {
     let n = mesh.vertex_count();
-    if positions.len() != n || out_normals.as_ref().is_some_and(|o| o.len() != n) {
-        return Err(SkinError::Mismatch {
-            what: "frame",
-            got: positions.len(),
-            expected: n,
-            unit: "vertices",
-        });
+    frame_fits(positions.len(), n)?;
+    if let Some(o) = &out_normals {
+        frame_fits(o.len(), n)?;
     }
     let want_normals = out_normals.is_some();
     let normals = match (want_normals, mesh.normals()) {
@@ -433,6 +429,19 @@ pub fn deform_into(
     Ok(())
 }
 
+/// An output array of `got` vertices for a mesh of `n`.
+fn frame_fits(got: usize, n: usize) -> Result<(), SkinError> {
+    if got == n {
+        return Ok(());
+    }
+    Err(SkinError::Mismatch {
+        what: "frame",
+        got,
+        expected: n,
+        unit: "vertices",
+    })
+}
+
 /// Per-axis bounds of a frame: `(min, max)`.
 pub type Bounds = ([f32; 3], [f32; 3]);
 
@@ -494,14 +503,7 @@ pub fn deform_lbs_quantised(
     out: &mut [[u16; 3]],
 ) -> Result<Option<QuantisedFrame>, SkinError> {
     let n = mesh.vertex_count();
-    if out.len() != n {
-        return Err(SkinError::Mismatch {
-            what: "frame",
-            got: out.len(),
-            expected: n,
-            unit: "vertices",
-        });
-    }
+    frame_fits(out.len(), n)?;
     #[cfg(target_arch = "x86_64")]
     if matches!(backend, Backend::Avx2 | Backend::Avx512)
         && backend.is_supported()

@@ -457,16 +457,28 @@ fn grown(last: Bounds) -> Bounds {
     out
 }
 
-/// Whether a frame with bounds `got` may be sent over `used`: it fits, and
-/// `used` is at most 4/3 of it per axis (so that precision stays within
-/// 4/3 of the tight step).
-fn fits(got: Bounds, used: Bounds) -> bool {
+/// Whether a frame with bounds `got` may be sent over the box `used`: it
+/// lies inside, give or take `slack` steps of the box (rounding), and the
+/// box is at most `ratio.0 / ratio.1` of the frame per axis, so that the
+/// step stays within that factor of the tight one. A flat axis (span 0)
+/// fits a box of a few ulps.
+fn fits(got: Bounds, used: Bounds, slack: f32, ratio: (f32, f32)) -> bool {
     (0..3).all(|a| {
         let (span, used_span) = (got.1[a] - got.0[a], used.1[a] - used.0[a]);
-        // A flat axis (span 0) fits a box of a few ulps.
         let flat = used_span <= 8.0 * f32::EPSILON * used.0[a].abs().max(used.1[a].abs());
-        got.0[a] >= used.0[a] && got.1[a] <= used.1[a] && (span * 4.0 >= used_span * 3.0 || flat)
+        let slack = used_span / 65535.0 * slack;
+        got.0[a] >= used.0[a] - slack
+            && got.1[a] <= used.1[a] + slack
+            && (span * ratio.0 >= used_span * ratio.1 || flat)
     })
+}
+
+/// Writes `origin` and `step` (the q16 range) into the 24 bytes after the
+/// header.
+fn put_range(range: &mut [u8], origin: [f32; 3], step: [f32; 3]) {
+    for (i, v) in origin.iter().chain(step.iter()).enumerate() {
+        range[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
+    }
 }
 
 /// Writes the `q16` encoding of `frame` into `out`, which must be
@@ -501,9 +513,7 @@ pub fn encode_q16_hinted(
         if !step.iter().all(|s| s.is_finite()) {
             return Err(NotFinite);
         }
-        for (i, v) in origin.iter().chain(step.iter()).enumerate() {
-            range[i * 4..i * 4 + 4].copy_from_slice(&v.to_le_bytes());
-        }
+        put_range(range, origin, step);
         // A zero step (a flat axis) quantises every value to 0.
         let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
         quantise::<false>(positions, origin, inv, pos_out).ok_or(NotFinite)
@@ -512,7 +522,7 @@ pub fn encode_q16_hinted(
         Some(last) if n > 0 => {
             let used = grown(last);
             let got = over(used, range, pos_out)?;
-            if !fits(got, used) {
+            if !fits(got, used, 0.0, (4.0, 3.0)) {
                 over(got, range, pos_out)?;
             }
             got
@@ -568,23 +578,14 @@ pub fn encode_q16_fused<E: From<NotFinite>>(
     };
     let got = bounds.ok_or(NotFinite)?;
     hint.last = Some(got);
-    let usable = (0..3).all(|a| {
-        let top = origin[a] + 65535.0 * step[a];
-        let (span, box_span) = (got.1[a] - got.0[a], top - origin[a]);
-        // Within the box up to a hundredth of a step (the kernel's and the
-        // box's rounding), and at most twice the frame's span.
-        let slack = step[a] * 0.01;
-        let flat = box_span <= 8.0 * f32::EPSILON * origin[a].abs().max(top.abs());
-        got.0[a] >= origin[a] - slack && got.1[a] <= top + slack && (span * 2.0 >= box_span || flat)
-    });
-    if !usable {
+    // Within the box up to a hundredth of a step (the kernel's and the box's
+    // rounding), and the box at most twice the frame's span.
+    let top: [f32; 3] = std::array::from_fn(|a| origin[a] + 65535.0 * step[a]);
+    if !fits(got, (origin, top), 0.01, (2.0, 1.0)) {
         return Ok(false);
     }
     put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);
-    for (i, v) in origin.iter().chain(step.iter()).enumerate() {
-        let at = HEADER_LEN + i * 4;
-        head[at..at + 4].copy_from_slice(&v.to_le_bytes());
-    }
+    put_range(&mut head[HEADER_LEN..], origin, step);
     Ok(true)
 }
 

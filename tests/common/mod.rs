@@ -75,3 +75,25 @@ pub fn max_dist(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
 
 pub use skinwire::skin::reference::bbox_diagonal;
 pub mod service;
+
+/// Per-axis bounds of `points`, `(min, max)`.
+pub fn bbox(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
+    for p in points {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The `q16` range of an `SKW1` frame: `(origin, step)`, read from bytes
+/// 16–39 as the layout defines them.
+pub fn q16_range(bytes: &[u8]) -> ([f32; 3], [f32; 3]) {
+    let f = |at: usize| f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap());
+    (
+        std::array::from_fn(|a| f(16 + a * 4)),
+        std::array::from_fn(|a| f(28 + a * 4)),
+    )
+}
