@@ -413,13 +413,16 @@ paths:
       description: |
         Text exposition format. `skinwire_http_requests_total{route,method,status}`,
         `skinwire_http_request_duration_seconds{route}`, `skinwire_frames_total{source}`,
-        `skinwire_frame_bytes_total{source}`, `skinwire_streams_open`,
+        `skinwire_frame_bytes_total{source}`, `skinwire_q16_frames_total{path}`
+        (`kernel`: quantised straight from the LBS kernel; `floats`: deformed,
+        then quantised), `skinwire_streams_open`,
         `skinwire_viewers`, `skinwire_viewer_frames_skipped_total`,
         `skinwire_pool_checkouts_total`, `skinwire_pool_hits_total`,
         `skinwire_pool_misses_total`, `skinwire_pool_waits_total`,
         `skinwire_overload_rejections_total`, `skinwire_rigs_stored`,
         `skinwire_rigs_loaded`, `skinwire_rig_memory_bytes`,
-        `skinwire_rig_resident_bytes{rig}`, `skinwire_rig_array_bytes{rig}`.
+        `skinwire_rig_resident_bytes{rig}`, `skinwire_rig_array_bytes{rig}`,
+        `skinwire_pool_workspace_bytes{rig}`.
       security: [{}]
       responses:
         "200":

@@ -239,6 +239,13 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         }
         println!("q16 frame {seq}: origin {origin:?}, tight min {lo:?}");
     }
+    // The frame with normals went through floats; the three without, on
+    // these gentle poses, straight from the kernel.
+    let m = server.state.metrics.render();
+    for (path, want) in [("floats", 1), ("kernel", 3)] {
+        let line = format!("skinwire_q16_frames_total{{path=\"{path}\"}} {want}");
+        assert!(m.lines().any(|l| l == line), "{line} in\n{m}");
+    }
 
     // Unknown encodings, and an encoding asked of a viewer, are 400 before
     // the upgrade.

@@ -1,10 +1,11 @@
 //! LBS straight into 16-bit positions (the `q16` wire arrays) gives the
-//! integers that quantising the float frame gives, bit for bit, and the
-//! frame's exact bounds (issue 4, WebSocket throughput).
+//! integers that quantising the float frame gives, bit for bit, over a box
+//! that holds the frame, and its witness vertices' range (issue 4,
+//! WebSocket throughput).
 
 mod common;
 
-use common::{backends, bbox, fast};
+use common::{backends, bbox, fast, pose_each};
 use glam::Quat;
 use skinwire::procedural::bench_mesh;
 use skinwire::skin::pose::RawJointPose;
@@ -13,21 +14,13 @@ use skinwire::skin::{
 };
 
 fn bent(mesh: &SkinnedMesh, amount: f32) -> Pose {
-    let skel = mesh.skeleton();
-    let mut pose = Pose::for_skeleton(skel);
-    for j in 0..skel.len() {
-        let q = Quat::from_euler(glam::EulerRot::ZYX, amount, 0.07 * j as f32, -0.3 * amount);
-        pose.set_raw(
-            skel,
-            &j.to_string(),
-            &RawJointPose {
-                delta_rotation: Some(q.to_array()),
-                ..Default::default()
-            },
-        )
-        .unwrap();
-    }
-    pose
+    pose_each(mesh, |j| RawJointPose {
+        delta_rotation: Some(
+            Quat::from_euler(glam::EulerRot::ZYX, amount, 0.07 * j as f32, -0.3 * amount)
+                .to_array(),
+        ),
+        ..Default::default()
+    })
 }
 
 /// The definition, per value, written out here.
@@ -41,7 +34,7 @@ fn quantise(p: f32, origin: f32, scale: f32) -> u16 {
 #[test]
 fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
     // Odd counts so the last SIMD block is partial; 1 to 4 influences.
-    let mut worst_ratio = 0f32;
+    let (mut worst_ratio, mut worst_cover) = (0f32, 1f32);
     for (n, k) in [(1001usize, 1usize), (2003, 2), (4099, 4)] {
         let mesh = bench_mesh(n, 12, k).unwrap();
         for backend in backends() {
@@ -63,7 +56,6 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
                     continue;
                 };
                 assert_ne!(backend, Backend::Portable, "{label}");
-                assert_eq!(f.bounds, Some((lo, hi)), "{label}: exact bounds");
                 let scale = f.step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
                 for a in 0..3 {
                     // Weights sum to one: every position is inside the box.
@@ -76,10 +68,32 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
                         std::array::from_fn(|a| quantise(p[a], f.origin[a], scale[a]));
                     assert_eq!(*qv, want, "{label}: vertex {v}");
                 }
+                // The witness range is the range of those vertices' values,
+                // and spans most of the frame's own.
+                let witnesses = mesh.lbs_groups().witnesses();
+                assert!(!witnesses.is_empty(), "{label}");
+                for a in 0..3 {
+                    let values = witnesses.iter().map(|&w| q[w as usize][a]);
+                    let (wlo, whi) = (values.clone().min().unwrap(), values.max().unwrap());
+                    assert_eq!(
+                        (f.witness_range.0[a], f.witness_range.1[a]),
+                        (wlo, whi),
+                        "{label}: axis {a}"
+                    );
+                    let all = q.iter().map(|v| v[a]);
+                    let (qlo, qhi) = (all.clone().min().unwrap(), all.max().unwrap());
+                    let covered = f32::from(whi - wlo) / f32::from(qhi - qlo).max(1.0);
+                    worst_cover = worst_cover.min(covered);
+                    assert!(
+                        covered >= 0.9,
+                        "{label}: axis {a}: witnesses span {covered:.3} of the frame"
+                    );
+                }
             }
         }
     }
     println!("joint box over the frame's bounding box, worst axis: {worst_ratio:.3}");
+    println!("witness span over the frame's span, worst axis: {worst_cover:.3}");
 }
 
 #[test]
@@ -110,4 +124,21 @@ fn quantised_lbs_declines_wide_vertices_and_checks_lengths() {
         )
         .is_err()
     );
+}
+
+#[test]
+fn quantised_lbs_declines_a_pose_whose_matrices_overflow() {
+    // Scale 1e30 on every joint of a chain: the skinning matrices overflow
+    // to infinity two joints down, and no box can hold the frame.
+    let mesh = bench_mesh(500, 6, 2).unwrap();
+    let skel = mesh.skeleton();
+    let pose = pose_each(&mesh, |_| RawJointPose {
+        scale: Some([1e30; 3]),
+        ..Default::default()
+    });
+    let mut q = vec![[0u16; 3]; 500];
+    for backend in backends() {
+        let got = deform_lbs_quantised(&mesh, &pose, &mut JointCache::new(skel), backend, &mut q);
+        assert!(matches!(got, Ok(None)), "{}: {got:?}", backend.as_str());
+    }
 }

@@ -2,12 +2,12 @@
 
 mod common;
 
-use common::{backends, fast};
+use common::{backends, fast, pose_each};
 use glam::Quat;
 use skinwire::procedural::bench_mesh;
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::{
-    BonesBlendingBinding, BonesBlendingConfig, Method, PARALLEL_THRESHOLD, Pose, Threads,
+    BonesBlendingBinding, BonesBlendingConfig, Method, PARALLEL_THRESHOLD, Threads,
 };
 
 #[test]
@@ -16,21 +16,12 @@ fn single_and_multi_threaded_results_are_bit_identical() {
     // task and the last SIMD block are partial.
     let mesh = bench_mesh(3 * PARALLEL_THRESHOLD + 1237, 24, 4).unwrap();
     let binding = BonesBlendingBinding::build(&mesh, &BonesBlendingConfig::default()).unwrap();
-    let skel = mesh.skeleton();
-    let mut pose = Pose::for_skeleton(skel);
-    for j in 0..skel.len() {
-        pose.set_raw(
-            skel,
-            &j.to_string(),
-            &RawJointPose {
-                delta_rotation: Some(
-                    Quat::from_euler(glam::EulerRot::ZYX, 0.2, 0.1 * j as f32, 0.05).to_array(),
-                ),
-                ..Default::default()
-            },
-        )
-        .unwrap();
-    }
+    let pose = pose_each(&mesh, |j| RawJointPose {
+        delta_rotation: Some(
+            Quat::from_euler(glam::EulerRot::ZYX, 0.2, 0.1 * j as f32, 0.05).to_array(),
+        ),
+        ..Default::default()
+    });
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(4)
         .build()

@@ -17,6 +17,8 @@ pub struct Metrics {
     pub frames: IntCounterVec,
     /// Frame bytes sent, by source.
     pub frame_bytes: IntCounterVec,
+    /// `q16` stream frames by how they were quantised.
+    pub q16_frames: IntCounterVec,
     /// Open pose streams.
     pub streams_open: IntGauge,
     /// Connected viewers.
@@ -106,6 +108,11 @@ impl Metrics {
                 "frame_bytes_total",
                 "Frame bytes sent, by source",
                 &["source"],
+            ),
+            q16_frames: counter_vec(
+                "q16_frames_total",
+                "q16 stream frames by path: kernel (straight from the LBS kernel) or floats (deformed, then quantised)",
+                &["path"],
             ),
             streams_open: gauge("streams_open", "Open pose streams"),
             viewers: gauge("viewers", "Connected viewers"),

@@ -460,16 +460,14 @@ impl Stream {
                         let fused = !normals
                             && matches!(method, crate::skin::Method::Lbs)
                             && frame::encode_q16_fused(seq, n, out, &mut hint, |q| {
-                                let got = crate::skin::deform_lbs_quantised(
+                                crate::skin::deform_lbs_quantised(
                                     &rig.rig.mesh,
                                     &ws.pose,
                                     &mut ws.cache,
                                     settings.options.backend,
                                     q,
-                                )?;
-                                Ok::<_, request::RequestError>(
-                                    got.map(|f| (f.origin, f.step, f.bounds)),
                                 )
+                                .map_err(request::RequestError::from)
                             })?;
                         if !fused {
                             ws.frame.reshape(n, normals);
@@ -483,7 +481,7 @@ impl Stream {
                             )?;
                             frame::encode_q16_hinted(seq, &ws.frame, out, &mut hint)?;
                         }
-                        Ok(())
+                        Ok(Some(fused))
                     }
                     Encoding::F32 => frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
                         crate::skin::deform_into(
@@ -496,13 +494,18 @@ impl Stream {
                             settings.options,
                         )
                     })
+                    .map(|()| None)
                     .map_err(Into::into),
                 });
-                (r.map(|()| buf.freeze()), hint)
+                (r.map(|fused| (buf.freeze(), fused)), hint)
             })
             .await?;
         self.q16_hint = hint;
-        let bytes = result.map_err(request_problem)?;
+        let (bytes, fused) = result.map_err(request_problem)?;
+        if let Some(fused) = fused {
+            let path = if fused { "kernel" } else { "floats" };
+            self.s.metrics.q16_frames.with_label_values(&[path]).inc();
+        }
         self.buffers.keep(&bytes);
         self.s.metrics.frames.with_label_values(&[source]).inc();
         self.s

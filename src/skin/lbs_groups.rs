@@ -50,6 +50,31 @@ pub struct LbsGroups {
     normal_blocks: Vec<NormalBlock>,
     /// `(group, first block, end block)` work items.
     tasks: Vec<(u32, u32, u32)>,
+    /// Vertices extreme in rest pose within their group, ascending.
+    witnesses: Vec<u32>,
+}
+
+/// The directions along which each group's extreme rest vertices are kept
+/// as witnesses: the 26 of a cube's faces, edges and corners. A body turned
+/// any way has one of these within 35° of each axis, so its witnesses span
+/// most of its posed extent (`skin::deform_lbs_quantised` reads them for
+/// its precision rule instead of bounding every vertex).
+const WITNESS_DIRECTIONS: usize = 26;
+
+fn witness_directions() -> [[f32; 3]; WITNESS_DIRECTIONS] {
+    let mut out = [[0.0; 3]; WITNESS_DIRECTIONS];
+    let mut k = 0;
+    for x in [-1.0f32, 0.0, 1.0] {
+        for y in [-1.0f32, 0.0, 1.0] {
+            for z in [-1.0f32, 0.0, 1.0] {
+                if (x, y, z) != (0.0, 0.0, 0.0) {
+                    out[k] = [x, y, z];
+                    k += 1;
+                }
+            }
+        }
+    }
+    out
 }
 
 impl LbsGroups {
@@ -91,6 +116,8 @@ impl LbsGroups {
         let mut rows: Vec<Lanes> = Vec::new();
         let mut normal_blocks = Vec::new();
         let mut tasks = Vec::new();
+        let mut witnesses = Vec::new();
+        let directions = witness_directions();
         for (g, (key, list)) in keys.iter().zip(&members).enumerate() {
             let start = (rows.len() / per) as u32;
             for chunk in list.chunks(LANES) {
@@ -127,6 +154,17 @@ impl LbsGroups {
                 tasks.push((g as u32, s, e));
                 s = e;
             }
+            for d in &directions {
+                let along = |v: u32| {
+                    let p = positions[v as usize];
+                    d[0] * p[0] + d[1] * p[1] + d[2] * p[2]
+                };
+                let far = list
+                    .iter()
+                    .map(|&(v, _)| v)
+                    .max_by(|&a, &b| along(a).total_cmp(&along(b)));
+                witnesses.extend(far);
+            }
             let mut rest_bounds = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
             for &(v, _) in list {
                 for (c, &x) in positions[v as usize].iter().enumerate() {
@@ -141,12 +179,16 @@ impl LbsGroups {
                 rest_bounds,
             });
         }
+        witnesses.sort_unstable();
+        witnesses.dedup();
+        witnesses.shrink_to_fit();
         Self {
             stride,
             groups,
             rows,
             normal_blocks,
             tasks,
+            witnesses,
         }
     }
 
@@ -176,11 +218,18 @@ impl LbsGroups {
         &self.tasks
     }
 
+    /// Each group's extreme rest vertices along 26 directions, ascending:
+    /// posed, their bounds are inside the frame's and span most of it.
+    pub fn witnesses(&self) -> &[u32] {
+        &self.witnesses
+    }
+
     /// Bytes held, for memory accounting.
     pub fn heap_bytes(&self) -> usize {
         self.rows.capacity() * std::mem::size_of::<Lanes>()
             + self.normal_blocks.capacity() * std::mem::size_of::<NormalBlock>()
             + self.groups.capacity() * std::mem::size_of::<LbsGroup>()
             + self.tasks.capacity() * 12
+            + self.witnesses.capacity() * 4
     }
 }

@@ -446,23 +446,27 @@ fn frame_fits(got: usize, n: usize) -> Result<(), SkinError> {
 pub type Bounds = ([f32; 3], [f32; 3]);
 
 /// A frame quantised by [`deform_lbs_quantised`]: the box it was written
-/// over, and the frame's exact bounds.
+/// over, and the quantised range of its witness vertices.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QuantisedFrame {
     /// The box's low corner.
     pub origin: [f32; 3],
     /// The box's size / 65535 per axis.
     pub step: [f32; 3],
-    /// The positions' exact bounds; `None` if one is not finite.
-    pub bounds: Option<Bounds>,
+    /// Per axis, the lowest and highest 16-bit value of the mesh's witness
+    /// vertices (`LbsGroups::witnesses`): the frame's positions span at
+    /// least `(hi − lo − 1)` steps.
+    pub witness_range: ([u16; 3], [u16; 3]),
 }
 
 /// The box that holds every LBS result this frame: each group's rest box
 /// moved by each of its joints (centre by the matrix, half-size by its
 /// absolute values), united, and padded by a few ulps of its size for the
-/// kernel's rounding. Exact containment needs weights that sum to one;
-/// [`deform_lbs_quantised`] checks it.
-fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Bounds {
+/// kernel's rounding. It holds them because a vertex's LBS result is a
+/// convex combination of its joints' moves of it (`Influences` weights are
+/// non-negative and sum to one). `None` if a skinning matrix or the box is
+/// not finite.
+fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Option<Bounds> {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for g in mesh.lbs_groups().groups() {
         let (rmin, rmax) = g.rest_bounds;
@@ -473,6 +477,10 @@ fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Bounds {
         let e = (Vec3::from(rmax) - Vec3::from(rmin)) * 0.5;
         for &j in &g.joints {
             let m = cache.skin[j as usize].0;
+            // `min`/`max` below would skip a NaN: refuse it here.
+            if !m.is_finite() {
+                return None;
+            }
             let centre = m.transform_point3(c);
             let half = glam::Mat3::from_mat4(m).abs() * e;
             for a in 0..3 {
@@ -482,7 +490,12 @@ fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Bounds {
         }
     }
     let pad = 1e-5 * (0..3).fold(0f32, |m, a| m.max(lo[a].abs()).max(hi[a].abs()));
-    (lo.map(|x| x - pad), hi.map(|x| x + pad))
+    let out = (lo.map(|x| x - pad), hi.map(|x| x + pad));
+    out.0
+        .iter()
+        .chain(&out.1)
+        .all(|v| v.is_finite())
+        .then_some(out)
 }
 
 /// LBS straight into 16-bit positions, without writing the frame as
@@ -491,10 +504,14 @@ fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Bounds {
 /// bit for bit what quantising [`deform_into`]'s floats over that box gives.
 /// One thread.
 ///
-/// Returns the box and the frame's exact bounds, or `Ok(None)` where this
-/// path does not apply (no AVX2, or vertices with more influences than the
-/// fixed rows hold): the caller then deforms into floats. The caller checks
-/// the bounds against the box: weights that do not sum to one can leave it.
+/// Every position is inside the box by construction, so no vertex is
+/// bounded one by one; the caller judges the box's precision from
+/// [`QuantisedFrame::witness_range`] (a loose box on an odd pose: quantise
+/// floats over their own bounds instead).
+///
+/// Returns `Ok(None)` where this path does not apply: no AVX2, vertices
+/// with more influences than the fixed rows hold, or a box that is not
+/// finite. The caller then deforms into floats.
 pub fn deform_lbs_quantised(
     mesh: &SkinnedMesh,
     pose: &Pose,
@@ -511,9 +528,11 @@ pub fn deform_lbs_quantised(
         && n > 0
     {
         cache.pose(mesh.skeleton(), pose)?;
-        let (origin, top) = lbs_box(mesh, cache);
+        let Some((origin, top)) = lbs_box(mesh, cache) else {
+            return Ok(None);
+        };
         let step: [f32; 3] = std::array::from_fn(|a| (top[a] - origin[a]) / 65535.0);
-        if !step.iter().chain(origin.iter()).all(|v| v.is_finite()) {
+        if !step.iter().all(|v| v.is_finite()) {
             return Ok(None);
         }
         let groups = mesh.lbs_groups();
@@ -523,7 +542,6 @@ pub fn deform_lbs_quantised(
             origin,
             scale: step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 }),
         };
-        let mut ext = kernels::avx2::Extent3::default();
         for &(g, s, e) in groups.tasks() {
             let joints = &groups.groups()[g as usize].joints;
             let blocks = groups.block_rows(s as usize, e as usize);
@@ -536,14 +554,19 @@ pub fn deform_lbs_quantised(
                     joints,
                     blocks,
                     &q,
-                    &mut ext,
                 );
             }
+        }
+        let mut range = ([u16::MAX; 3], [0u16; 3]);
+        for &w in groups.witnesses() {
+            let v = out[w as usize];
+            range.0 = std::array::from_fn(|a| range.0[a].min(v[a]));
+            range.1 = std::array::from_fn(|a| range.1[a].max(v[a]));
         }
         return Ok(Some(QuantisedFrame {
             origin,
             step,
-            bounds: ext.finite.then_some((ext.lo, ext.hi)),
+            witness_range: range,
         }));
     }
     let _ = (pose, cache, backend);

@@ -32,7 +32,7 @@
 
 use serde::Serialize;
 
-use crate::skin::Frame;
+use crate::skin::{Frame, QuantisedFrame};
 
 /// The frame magic.
 pub const MAGIC: &[u8; 4] = b"SKW1";
@@ -546,23 +546,19 @@ pub fn encode_q16_hinted(
     Ok(())
 }
 
-/// The box a frame came quantised in from the core, and its exact bounds
-/// (`None` if a position is not finite): `skin::QuantisedFrame`'s fields.
-pub type CoreQuantised = ([f32; 3], [f32; 3], Option<Bounds>);
-
 /// A `q16` frame straight from the core, positions only: `fused(q)` writes
-/// the 16-bit positions over a box of its choosing and returns the box
-/// (origin, step) and the frame's exact bounds, or `None` where it cannot.
+/// the 16-bit positions over a box of its choosing and returns the box and
+/// its witnesses' range ([`QuantisedFrame`]), or `None` where it cannot.
 /// `Ok(true)`: the frame is written. `Ok(false)`: the path does not apply,
-/// a position left the box (by more than rounding), or the box is more than
-/// twice the frame's bounds on an axis; encode from floats instead with
-/// [`encode_q16_hinted`] (`hint` has learnt this frame's bounds).
+/// or the witnesses do not show the box to be at most twice the frame's
+/// bounds on every axis; encode from floats instead with
+/// [`encode_q16_hinted`] (`hint` has learnt the witnesses' bounds).
 pub fn encode_q16_fused<E: From<NotFinite>>(
     seq: u32,
     vertex_count: usize,
     out: &mut [u8],
     hint: &mut Q16Hint,
-    fused: impl FnOnce(&mut [[u16; 3]]) -> Result<Option<CoreQuantised>, E>,
+    fused: impl FnOnce(&mut [[u16; 3]]) -> Result<Option<QuantisedFrame>, E>,
 ) -> Result<bool, E> {
     let n = vertex_count;
     assert_eq!(out.len(), Encoding::Q16.frame_len(n, false));
@@ -573,15 +569,25 @@ pub fn encode_q16_fused<E: From<NotFinite>>(
     let Ok(q) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
         return Ok(false);
     };
-    let Some((origin, step, bounds)) = fused(q)? else {
+    let Some(f) = fused(q)? else {
         return Ok(false);
     };
-    let got = bounds.ok_or(NotFinite)?;
-    hint.last = Some(got);
-    // Within the box up to a hundredth of a step (the kernel's and the box's
-    // rounding), and the box at most twice the frame's span.
+    let (origin, step) = (f.origin, f.step);
+    // A witness with value q was within half a step of origin + q·step, so
+    // this box lies inside the frame's bounds.
+    let (wlo, whi) = f.witness_range;
+    let span = |a: usize| {
+        let (l, h) = (wlo[a] as f32, whi[a] as f32);
+        let (l, h) = if h > l { (l + 0.5, h - 0.5) } else { (l, l) };
+        (origin[a] + l * step[a], origin[a] + h * step[a])
+    };
+    let inside: Bounds = (
+        std::array::from_fn(|a| span(a).0),
+        std::array::from_fn(|a| span(a).1),
+    );
+    hint.last = Some(inside);
     let top: [f32; 3] = std::array::from_fn(|a| origin[a] + 65535.0 * step[a]);
-    if !fits(got, (origin, top), 0.01, (2.0, 1.0)) {
+    if !fits(inside, (origin, top), 0.01, (2.0, 1.0)) {
         return Ok(false);
     }
     put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);

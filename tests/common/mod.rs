@@ -97,3 +97,16 @@ pub fn q16_range(bytes: &[u8]) -> ([f32; 3], [f32; 3]) {
         std::array::from_fn(|a| f(28 + a * 4)),
     )
 }
+
+/// A pose that sets `raw(j)` on every joint `j` of `mesh`'s skeleton.
+pub fn pose_each(
+    mesh: &SkinnedMesh,
+    raw: impl Fn(usize) -> skinwire::skin::pose::RawJointPose,
+) -> Pose {
+    let skel = mesh.skeleton();
+    let mut pose = Pose::for_skeleton(skel);
+    for j in 0..skel.len() {
+        pose.set_raw(skel, &j.to_string(), &raw(j)).unwrap();
+    }
+    pose
+}

@@ -889,33 +889,11 @@ pub(crate) struct QuantOut {
     pub(crate) scale: [f32; 3],
 }
 
-/// Exact bounds of the positions a kernel produced, and whether all were
-/// finite.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Extent3 {
-    pub(crate) lo: [f32; 3],
-    pub(crate) hi: [f32; 3],
-    pub(crate) finite: bool,
-}
-
-impl Default for Extent3 {
-    fn default() -> Self {
-        Self {
-            lo: [f32::INFINITY; 3],
-            hi: [f32::NEG_INFINITY; 3],
-            finite: true,
-        }
-    }
-}
-
-/// Quantises lanes in registers and keeps their running bounds.
+/// Quantises lanes in registers.
 struct QuantSink<'a> {
     out: &'a QuantOut,
     origin: [__m256; 3],
     scale: [__m256; 3],
-    lo: [__m256; 3],
-    hi: [__m256; 3],
-    poison: __m256,
 }
 
 /// `pshufb` masks that interleave three vectors of eight u16 (x, y, z) into
@@ -945,53 +923,35 @@ impl LaneSink for QuantSink<'_> {
     }
 }
 
-/// Quantises and stores one block's lanes. A function of its own on
-/// purpose: inlined into the kernel's loop it ran at 0.6× the speed
-/// (register pressure), measured with `skinwire bench` (`lbs_into_q16`).
+/// Quantises and stores one block's lanes. Out of line on purpose: inlined
+/// into the kernel's loop, an earlier version with more state ran at 0.6×
+/// the speed (register pressure); this lean one measured the same either
+/// way, and out of line it stays predictable.
+///
+/// The clamp of the definition costs nothing here: `cvttps` then the
+/// unsigned-saturating pack give `trunc(clamp(y, 0, 65535))` for every
+/// `y < 2³¹`, and the core only quantises positions inside the box (`y`
+/// within rounding of `0..=65535.5`). No running bounds either: the box
+/// holds every position by construction (see `skin::deform_lbs_quantised`),
+/// and the precision rule reads a few witness vertices afterwards.
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
     // SAFETY: the index row is 32 bytes; stores are bounds-checked.
     unsafe {
-        let idx = _mm256_loadu_si256(index.as_ptr() as *const __m256i);
-        let pad = _mm256_castsi256_ps(_mm256_cmpeq_epi32(idx, _mm256_set1_epi32(-1)));
-        let padded = _mm256_movemask_ps(pad) != 0;
-        let (half, top, zero) = (
-            _mm256_set1_ps(0.5),
-            _mm256_set1_ps(65535.0),
-            _mm256_setzero_ps(),
-        );
-        let mut q = [_mm256_setzero_si256(); 3];
-        for c in 0..3 {
-            let p = pos[c];
-            // Padding lanes (only in a group's last block) leave the bounds
-            // alone.
-            let (for_lo, for_hi, for_poison) = if padded {
-                (
-                    _mm256_blendv_ps(p, s.lo[c], pad),
-                    _mm256_blendv_ps(p, s.hi[c], pad),
-                    _mm256_blendv_ps(_mm256_mul_ps(p, zero), zero, pad),
-                )
-            } else {
-                (p, p, _mm256_mul_ps(p, zero))
-            };
-            s.lo[c] = _mm256_min_ps(for_lo, s.lo[c]);
-            s.hi[c] = _mm256_max_ps(for_hi, s.hi[c]);
-            s.poison = _mm256_add_ps(s.poison, for_poison);
-            // max/min as in the scalar quantiser: a NaN becomes 0.
+        let half = _mm256_set1_ps(0.5);
+        let q = [0, 1, 2].map(|c| {
             let y = _mm256_add_ps(
-                _mm256_mul_ps(_mm256_sub_ps(p, s.origin[c]), s.scale[c]),
+                _mm256_mul_ps(_mm256_sub_ps(pos[c], s.origin[c]), s.scale[c]),
                 half,
             );
-            let y = _mm256_min_ps(_mm256_max_ps(y, zero), top);
-            q[c] = _mm256_cvttps_epi32(y);
-        }
+            _mm256_cvttps_epi32(y)
+        });
+        // Eight u16 per component, saturated to 0..=65535.
+        let u = q
+            .map(|v| _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v)));
         if let Some(first) = consecutive_run(index, s.out.len) {
-            // Eight u16 per component (values are 0..=65535: the unsigned
-            // pack keeps them), then interleaved into 48 bytes.
-            let u = q.map(|v| {
-                _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
-            });
+            // Interleaved into 48 bytes.
             let dst = s.out.ptr.add(first) as *mut __m128i;
             for (k, masks) in INTERLEAVE_U16.iter().enumerate() {
                 let mut acc = _mm_setzero_si128();
@@ -1003,9 +963,9 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
             }
             return;
         }
-        let mut lanes = [[0i32; 8]; 3];
+        let mut lanes = [[0u16; 8]; 3];
         for c in 0..3 {
-            _mm256_storeu_si256(lanes[c].as_mut_ptr() as *mut __m256i, q[c]);
+            _mm_storeu_si128(lanes[c].as_mut_ptr() as *mut __m128i, u[c]);
         }
         for (lane, &v) in index.iter().enumerate() {
             if v == u32::MAX {
@@ -1013,17 +973,13 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
             }
             let v = v as usize;
             assert!(v < s.out.len, "vertex {v} out of range");
-            *s.out.ptr.add(v) = [
-                lanes[0][lane] as u16,
-                lanes[1][lane] as u16,
-                lanes[2][lane] as u16,
-            ];
+            *s.out.ptr.add(v) = [lanes[0][lane], lanes[1][lane], lanes[2][lane]];
         }
     }
 }
 
 /// LBS over one group's blocks straight into 16-bit positions (see
-/// [`QuantOut`]), folding the group's exact bounds into `ext`.
+/// [`QuantOut`]).
 ///
 /// # Safety
 /// AVX2+FMA; every block index is a distinct vertex below `out.len`.
@@ -1034,34 +990,14 @@ pub(crate) unsafe fn lbs_group_quantised(
     joints: &[u16; 4],
     blocks: &[Lanes],
     out: &QuantOut,
-    ext: &mut Extent3,
 ) {
     let mut sink = QuantSink {
         out,
         origin: out.origin.map(|v| _mm256_set1_ps(v)),
         scale: out.scale.map(|v| _mm256_set1_ps(v)),
-        lo: [_mm256_set1_ps(f32::INFINITY); 3],
-        hi: [_mm256_set1_ps(f32::NEG_INFINITY); 3],
-        poison: _mm256_setzero_ps(),
     };
     // SAFETY: forwarded contract.
     unsafe { by_stride!(stride, lbs_blocks(skin, joints, blocks, None, &mut sink)) };
-    let mut lanes = Rows8([[0.0; 8]; 8]);
-    // SAFETY: Rows8 rows are 32-byte aligned.
-    unsafe {
-        for c in 0..3 {
-            _mm256_store_ps(lanes.0[c].as_mut_ptr(), sink.lo[c]);
-            _mm256_store_ps(lanes.0[3 + c].as_mut_ptr(), sink.hi[c]);
-        }
-        _mm256_store_ps(lanes.0[6].as_mut_ptr(), sink.poison);
-    }
-    for c in 0..3 {
-        for l in 0..8 {
-            ext.lo[c] = ext.lo[c].min(lanes.0[c][l]);
-            ext.hi[c] = ext.hi[c].max(lanes.0[3 + c][l]);
-        }
-    }
-    ext.finite &= lanes.0[6].iter().all(|p| *p == 0.0);
 }
 
 /// DQS over blocks of one joint-set group: the group's dual quaternions are
