@@ -332,6 +332,31 @@ async fn ws_direct(
     Ok(fps)
 }
 
+/// [`ws_direct`] on a thread and a one-thread runtime of its own, as a
+/// browser tab's script thread is: on the shared multi-thread runtime a
+/// frame's readiness wakes a worker that then wakes this task, thread
+/// switches that the load generator, not the server, costs on the cores
+/// they share (on the 100k rig, three interleaved runs each: f32 1,551 →
+/// 1,800 frames/s, q16 2,363 → 2,590).
+async fn ws_direct_alone(
+    cfg: &LoadConfig,
+    rig: &str,
+    clip_len: f32,
+    window: u64,
+    encoding: &str,
+) -> Result<f64, String> {
+    let (cfg, rig, encoding) = (cfg.clone(), rig.to_owned(), encoding.to_owned());
+    tokio::task::spawn_blocking(move || {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| e.to_string())?
+            .block_on(ws_direct(&cfg, &rig, clip_len, window, &encoding))
+    })
+    .await
+    .map_err(|e| e.to_string())?
+}
+
 /// A poster publishing at `fanout_fps` to a channel while `viewers` watch:
 /// the slowest viewer's frames per second. The poster is paced, as a live
 /// stream is: unpaced, the single-viewer run would measure the poster's own
@@ -541,8 +566,8 @@ pub async fn run(
         };
         let (mut ws_sum, mut q16_sum, mut core_sum) = (0.0, 0.0, 0.0);
         for _ in 0..3 {
-            ws_sum += ws_direct(&slice, &rig, clip_len, 8, "f32").await?;
-            q16_sum += ws_direct(&slice, &rig, clip_len, 8, "q16").await?;
+            ws_sum += ws_direct_alone(&slice, &rig, clip_len, 8, "f32").await?;
+            q16_sum += ws_direct_alone(&slice, &rig, clip_len, 8, "q16").await?;
             core_sum += core(&slice, &rig, clip_len).await?.0;
         }
         let (ws_fps, q16_fps, core_mvps) = (ws_sum / 3.0, q16_sum / 3.0, core_sum / 3.0);
