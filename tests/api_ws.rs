@@ -365,6 +365,47 @@ async fn fragments_pings_and_malformed_frames_follow_rfc_6455() {
     next_json(&mut ws).await;
     ws.send(raw(b"{}", Data::Continue, true)).await.unwrap();
     assert_eq!(close_code(&mut ws).await, CloseCode::Protocol);
+
+    // A client frame without a mask (RFC 6455 §5.1): 1002. Written by hand,
+    // since client libraries always mask.
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut tcp = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    let request = format!(
+        "GET {path} HTTP/1.1\r\nHost: {}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        server.addr
+    );
+    tcp.write_all(request.as_bytes()).await.unwrap();
+    let mut head = Vec::new();
+    while !head.ends_with(b"\r\n\r\n") {
+        head.push(tcp.read_u8().await.unwrap());
+    }
+    assert!(
+        head.starts_with(b"HTTP/1.1 101"),
+        "{}",
+        String::from_utf8_lossy(&head)
+    );
+    // A server frame: (opcode, payload); lengths up to 64 KiB here.
+    async fn server_frame(tcp: &mut tokio::net::TcpStream) -> (u8, Vec<u8>) {
+        let (b0, b1) = (tcp.read_u8().await.unwrap(), tcp.read_u8().await.unwrap());
+        assert_eq!(b1 & 0x80, 0, "server frames are not masked");
+        let len = match b1 & 0x7f {
+            126 => tcp.read_u16().await.unwrap() as usize,
+            n => n as usize,
+        };
+        let mut payload = vec![0; len];
+        tcp.read_exact(&mut payload).await.unwrap();
+        (b0 & 0x0f, payload)
+    }
+    let (op, _) = server_frame(&mut tcp).await;
+    assert_eq!(op, 1, "the hello is text");
+    let body = br#"{"seq": 1, "pose": {}}"#;
+    let mut unmasked = vec![0x81, body.len() as u8];
+    unmasked.extend_from_slice(body);
+    tcp.write_all(&unmasked).await.unwrap();
+    let (op, payload) = server_frame(&mut tcp).await;
+    assert_eq!(op, 8, "a close frame");
+    assert_eq!(u16::from_be_bytes([payload[0], payload[1]]), 1002);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -12,7 +12,9 @@
 //! messages over a channel, because fastwebsockets' reads are not
 //! cancel-safe and streams `select!` over the client, a clock and shutdown.
 //! It assembles fragmented messages itself, under the message size limit
-//! (fastwebsockets' own collector has no limit across fragments).
+//! (fastwebsockets' own collector has no limit across fragments), and
+//! closes with 1002 on an unmasked client frame, which fastwebsockets
+//! accepts (RFC 6455 §5.1 says a server must not).
 
 use axum::body::Body;
 use axum::extract::FromRequestParts;
@@ -200,10 +202,14 @@ impl Reader {
                     }
                 })
                 .await;
-            let frame = match frame {
+            let mut frame = match frame {
                 Ok(f) => f,
                 Err(e) => return Incoming::Failed(failure_code(&e)),
             };
+            if !masked(&mut frame) {
+                // RFC 6455 §5.1: a server closes on an unmasked client frame.
+                return Incoming::Failed(Some(close_code::PROTOCOL));
+            }
             let (fin, opcode) = (frame.fin, frame.opcode);
             let payload: &[u8] = &frame.payload;
             match opcode {
@@ -257,6 +263,15 @@ impl Drop for Inbox {
     fn drop(&mut self) {
         self.task.abort();
     }
+}
+
+/// Whether a frame came masked. fastwebsockets unmasks what it reads but
+/// neither refuses an unmasked client frame nor exposes the bit; its header
+/// writer does show it (a mask key is kept after unmasking).
+fn masked(frame: &mut Frame<'_>) -> bool {
+    let mut head = [0u8; 16];
+    frame.fmt_head(&mut head);
+    head[1] & 0x80 != 0
 }
 
 fn complete(opcode: OpCode, bytes: Vec<u8>) -> Incoming {
