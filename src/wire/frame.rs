@@ -16,8 +16,8 @@
 //! with `?encoding=q16`. After the same 16-byte header:
 //! | bytes | field |
 //! |---|---|
-//! | 16–27 | f32×3 `origin`: the frame's minimum x, y, z |
-//! | 28–39 | f32×3 `step`: (max − min) / 65535 per axis |
+//! | 16–27 | f32×3 `origin`: the low corner of the box (below) |
+//! | 28–39 | f32×3 `step`: the box's size / 65535 per axis |
 //! | 40… | N×3 u16 positions, `p = origin + q × step`, then N×3 i16 normals, `n = q / 32767`, when bit 1 is set |
 //!
 //! `origin` and `origin + 65535 × step` bound every position, in a box at
@@ -25,10 +25,11 @@
 //! on a stream, the last frame's grown by 1/16 on each side while this
 //! frame fits in it and spans at least 3/4 of it (one pass over the frame
 //! instead of two); or for LBS positions straight from the kernel, the
-//! joints' moved rest boxes (`skin::deform_lbs_quantised`), used while that
-//! box is at most twice the frame's. A position is off by at most half a
-//! step: 30 µm on a 2 m character at worst, below what any display
-//! resolves. Every value must be finite (as for JSON and glTF).
+//! joints' moved rest boxes (`skin::deform_lbs_quantised`), used while the
+//! frame's witness vertices show that box to be at most twice the frame's.
+//! A position is off by at most half a step: 30 µm on a 2 m character at
+//! worst, below what any display resolves. Every value must be finite (as
+//! for JSON and glTF).
 
 use serde::Serialize;
 
