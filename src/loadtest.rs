@@ -303,6 +303,13 @@ fn pose_message(seq: u64, clip_len: f32) -> Message {
 }
 
 /// Direct mode with `window` poses in flight: frames per second.
+///
+/// The client runs on a thread and a one-thread runtime of its own, as a
+/// browser tab's script thread does: on the shared multi-thread runtime a
+/// frame's readiness woke a worker that then woke this task, thread
+/// switches that the load generator, not the server, cost on the cores
+/// they share (on the 100k rig, three interleaved runs each: f32 1,551 →
+/// 1,800 frames/s, q16 2,363 → 2,590).
 async fn ws_direct(
     cfg: &LoadConfig,
     rig: &str,
@@ -310,48 +317,36 @@ async fn ws_direct(
     window: u64,
     encoding: &str,
 ) -> Result<f64, String> {
-    let mut ws = ws_connect(cfg, &format!("/v1/rigs/{rig}/stream?encoding={encoding}")).await?;
-    let (mut sent, mut got) = (0u64, 0u64);
-    let start = Instant::now();
-    while start.elapsed() < cfg.duration {
-        while sent < got + window {
-            ws.send(pose_message(sent, clip_len))
-                .await
-                .map_err(|e| e.to_string())?;
-            sent += 1;
+    let cfg = cfg.clone();
+    let path = format!("/v1/rigs/{rig}/stream?encoding={encoding}");
+    let client = async move {
+        let mut ws = ws_connect(&cfg, &path).await?;
+        let (mut sent, mut got) = (0u64, 0u64);
+        let start = Instant::now();
+        while start.elapsed() < cfg.duration {
+            while sent < got + window {
+                ws.send(pose_message(sent, clip_len))
+                    .await
+                    .map_err(|e| e.to_string())?;
+                sent += 1;
+            }
+            match ws.next().await {
+                Some(Ok(Message::Binary(_))) => got += 1,
+                Some(Ok(Message::Text(t))) => return Err(format!("stream error: {t}")),
+                Some(Ok(_)) => {}
+                other => return Err(format!("stream ended: {other:?}")),
+            }
         }
-        match ws.next().await {
-            Some(Ok(Message::Binary(_))) => got += 1,
-            Some(Ok(Message::Text(t))) => return Err(format!("stream error: {t}")),
-            Some(Ok(_)) => {}
-            other => return Err(format!("stream ended: {other:?}")),
-        }
-    }
-    let fps = got as f64 / start.elapsed().as_secs_f64();
-    let _ = ws.close(None).await;
-    Ok(fps)
-}
-
-/// [`ws_direct`] on a thread and a one-thread runtime of its own, as a
-/// browser tab's script thread is: on the shared multi-thread runtime a
-/// frame's readiness wakes a worker that then wakes this task, thread
-/// switches that the load generator, not the server, costs on the cores
-/// they share (on the 100k rig, three interleaved runs each: f32 1,551 →
-/// 1,800 frames/s, q16 2,363 → 2,590).
-async fn ws_direct_alone(
-    cfg: &LoadConfig,
-    rig: &str,
-    clip_len: f32,
-    window: u64,
-    encoding: &str,
-) -> Result<f64, String> {
-    let (cfg, rig, encoding) = (cfg.clone(), rig.to_owned(), encoding.to_owned());
+        let fps = got as f64 / start.elapsed().as_secs_f64();
+        let _ = ws.close(None).await;
+        Ok(fps)
+    };
     tokio::task::spawn_blocking(move || {
         tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .map_err(|e| e.to_string())?
-            .block_on(ws_direct(&cfg, &rig, clip_len, window, &encoding))
+            .block_on(client)
     })
     .await
     .map_err(|e| e.to_string())?
@@ -566,8 +561,8 @@ pub async fn run(
         };
         let (mut ws_sum, mut q16_sum, mut core_sum) = (0.0, 0.0, 0.0);
         for _ in 0..3 {
-            ws_sum += ws_direct_alone(&slice, &rig, clip_len, 8, "f32").await?;
-            q16_sum += ws_direct_alone(&slice, &rig, clip_len, 8, "q16").await?;
+            ws_sum += ws_direct(&slice, &rig, clip_len, 8, "f32").await?;
+            q16_sum += ws_direct(&slice, &rig, clip_len, 8, "q16").await?;
             core_sum += core(&slice, &rig, clip_len).await?.0;
         }
         let (ws_fps, q16_fps, core_mvps) = (ws_sum / 3.0, q16_sum / 3.0, core_sum / 3.0);
