@@ -55,10 +55,10 @@ pub struct LbsGroups {
 }
 
 /// The directions along which each group's extreme rest vertices are kept
-/// as witnesses: the 26 of a cube's faces, edges and corners. A body turned
-/// any way has one of these within 35° of each axis, so its witnesses span
-/// most of its posed extent (`skin::deform_lbs_quantised` reads them for
-/// its precision rule instead of bounding every vertex).
+/// as witnesses: the 26 of a cube's faces, edges and corners. Every
+/// direction is within 28° of one of them, so however a body is turned,
+/// its witnesses span most of its posed extent (`skin::deform_lbs_quantised`
+/// reads them for its precision rule instead of bounding every vertex).
 const WITNESS_DIRECTIONS: usize = 26;
 
 fn witness_directions() -> [[f32; 3]; WITNESS_DIRECTIONS] {
