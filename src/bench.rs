@@ -318,6 +318,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     &mut fused_cache,
                     backend,
                     &mut fused_q,
+                    None,
                 )
                 .map_err(|e| e.to_string())?;
                 std::hint::black_box(&mut fused_q);

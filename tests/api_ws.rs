@@ -80,15 +80,15 @@ fn rig(name: &str) -> Rig {
 }
 
 fn core(rig: &Rig, pose: &Pose) -> Frame {
-    core_with(rig, pose, false)
+    core_with(rig, pose, Method::Lbs, false)
 }
 
-fn core_with(rig: &Rig, pose: &Pose, normals: bool) -> Frame {
+fn core_with(rig: &Rig, pose: &Pose, method: Method, normals: bool) -> Frame {
     let mut f = Frame::new(rig.mesh.vertex_count(), normals);
     deform(
         &rig.mesh,
         pose,
-        Method::Lbs,
+        method,
         &mut JointCache::new(rig.mesh.skeleton()),
         &mut f,
     )
@@ -151,45 +151,55 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
     )
     .await;
     next_json(&mut ws).await;
-    send(
-        &mut ws,
-        json!({"seq": 4, "clip": {"index": 0, "time": 0.5}, "normals": true}),
-    )
-    .await;
-    let bytes = match next(&mut ws).await {
-        Message::Binary(b) => b,
-        other => panic!("expected a frame, got {other:?}"),
-    };
+    // With normals: LBS (straight from the kernel), then DQS (floats, then
+    // the quantiser), each within half a step of the core.
     let r = rig("CesiumMan.gltf");
     let n = r.mesh.vertex_count();
-    assert_eq!(
-        bytes.len(),
-        16 + 24 + n * 12,
-        "6 bytes a vertex for each array"
-    );
-    let flags = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
-    assert_eq!(flags, 1 | 2 | 4, "positions, normals, quantised");
-    let got = frame::decode(&bytes).unwrap();
-    assert_eq!(got.seq, 4);
-
-    // The core on the same clip time, in f32.
     let mut pose = Pose::for_skeleton(r.mesh.skeleton());
     r.clips[0].sample_into(0.5, skinwire::skin::clip::Wrap::Clamp, &mut pose);
-    let want = core_with(&r, &pose, true);
-    let (lo, hi) = bbox(want.positions());
+    let mut bytes = Vec::new();
     let mut worst = 0f32;
-    for (p, q) in want.positions().iter().zip(&got.positions) {
+    for (seq, method, m) in [(4u32, "lbs", Method::Lbs), (3, "dqs", Method::Dqs)] {
+        send(
+            &mut ws,
+            json!({"seq": seq, "method": method, "clip": {"index": 0, "time": 0.5}, "normals": true}),
+        )
+        .await;
+        bytes = match next(&mut ws).await {
+            Message::Binary(b) => b.to_vec(),
+            other => panic!("expected a frame, got {other:?}"),
+        };
+        assert_eq!(
+            bytes.len(),
+            16 + 24 + n * 12,
+            "6 bytes a vertex for each array"
+        );
+        let flags = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
+        assert_eq!(flags, 1 | 2 | 4, "positions, normals, quantised");
+        let got = frame::decode(&bytes).unwrap();
+        assert_eq!(got.seq, seq);
+        let want = core_with(&r, &pose, m, true);
+        let (origin, step) = q16_range(&bytes);
+        let (lo, hi) = bbox(want.positions());
         for a in 0..3 {
-            let step = (hi[a] - lo[a]) / 65535.0;
-            let err = (p[a] - q[a]).abs();
-            worst = worst.max(err / step);
-            assert!(err <= 0.5 * step + 2.0 * f32::EPSILON * p[a].abs().max(1.0));
+            assert!(step[a] <= (hi[a] - lo[a]) / 65535.0 * 2.0 * (1.0 + 1e-5));
         }
-    }
-    let normals = got.normals.as_ref().unwrap();
-    for (p, q) in want.normals().unwrap().iter().zip(normals) {
-        for a in 0..3 {
-            assert!((p[a] - q[a]).abs() <= 0.5 / 32767.0 + 1e-6, "{p:?} {q:?}");
+        for (p, q) in want.positions().iter().zip(&got.positions) {
+            for a in 0..3 {
+                assert!(origin[a] <= p[a] && p[a] <= origin[a] + 65535.0 * step[a]);
+                let err = (p[a] - q[a]).abs();
+                worst = worst.max(err / step[a]);
+                assert!(err <= 0.5 * step[a] + 2.0 * f32::EPSILON * p[a].abs().max(1.0));
+            }
+        }
+        let normals = got.normals.as_ref().unwrap();
+        for (p, q) in want.normals().unwrap().iter().zip(normals) {
+            for a in 0..3 {
+                assert!(
+                    (p[a] - q[a]).abs() <= 0.5 / 32767.0 + 1e-6,
+                    "{method}: {p:?} {q:?}"
+                );
+            }
         }
     }
     println!(
@@ -197,10 +207,13 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         bytes.len(),
         16 + n * 24
     );
-    // The channel's viewer gets the poster's bytes.
-    match next(&mut viewer).await {
-        Message::Binary(b) => assert_eq!(b, bytes),
-        other => panic!("expected a frame, got {other:?}"),
+    // The channel's viewer gets the poster's bytes (the latest frame).
+    let mut seen = Vec::new();
+    while seen != bytes {
+        match next(&mut viewer).await {
+            Message::Binary(b) => seen = b.to_vec(),
+            other => panic!("expected a frame, got {other:?}"),
+        }
     }
 
     // Later frames of the stream, positions only: quantised over a box
@@ -239,10 +252,10 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         }
         println!("q16 frame {seq}: origin {origin:?}, tight min {lo:?}");
     }
-    // The frame with normals went through floats; the three without, on
-    // these gentle poses, straight from the kernel.
+    // The DQS frame went through floats; the LBS ones, on these gentle
+    // poses, straight from the kernel.
     let m = server.state.metrics.render();
-    for (path, want) in [("floats", 1), ("kernel", 3)] {
+    for (path, want) in [("floats", 1), ("kernel", 4)] {
         let line = format!("skinwire_q16_frames_total{{path=\"{path}\"}} {want}");
         assert!(m.lines().any(|l| l == line), "{line} in\n{m}");
     }

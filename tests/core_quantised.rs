@@ -1,5 +1,6 @@
-//! LBS straight into 16-bit positions (the `q16` wire arrays) gives the
-//! integers that quantising the float frame gives, bit for bit, over a box
+//! LBS straight into 16-bit positions and normals (the `q16` wire arrays)
+//! gives the integers that quantising the float frame gives, bit for bit,
+//! over a box
 //! that holds the frame, and its witness vertices' range (issue 4,
 //! WebSocket throughput).
 
@@ -10,7 +11,7 @@ use glam::Quat;
 use skinwire::procedural::bench_mesh;
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::{
-    Backend, JointCache, Method, Pose, SkinnedMesh, Threads, deform_lbs_quantised,
+    Backend, JointCache, Method, Pose, SkinError, SkinnedMesh, Threads, deform_lbs_quantised,
 };
 
 fn bent(mesh: &SkinnedMesh, amount: f32) -> Pose {
@@ -31,6 +32,14 @@ fn quantise(p: f32, origin: f32, scale: f32) -> u16 {
     y as u16
 }
 
+/// The wire's snorm16, written out here: `round(n·32767)` half away from
+/// zero, clamped to ±32767, as the i16's bits.
+fn snorm(n: f32) -> u16 {
+    let y = (n * 32767.0).clamp(-32767.0, 32767.0);
+    let r = y + 0.5f32.copysign(y);
+    (r as i32) as i16 as u16
+}
+
 #[test]
 fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
     // Odd counts so the last SIMD block is partial; 1 to 4 influences.
@@ -40,12 +49,21 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
         for backend in backends() {
             for amount in [0.0f32, 0.4, 1.1] {
                 let pose = bent(&mesh, amount);
-                let (floats, _) =
-                    fast(&mesh, &pose, Method::Lbs, false, backend, Threads::Single).unwrap();
+                let (floats, float_normals) =
+                    fast(&mesh, &pose, Method::Lbs, true, backend, Threads::Single).unwrap();
                 let (lo, hi) = bbox(&floats);
-                let mut q = vec![[0u16; 3]; n];
+                let (mut q, mut qn) = (vec![[0u16; 3]; n], vec![[0u16; 3]; n]);
                 let mut cache = JointCache::new(mesh.skeleton());
-                let got = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q).unwrap();
+                let got =
+                    deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q, Some(&mut qn))
+                        .unwrap();
+                // Without normals: the same positions and box.
+                let mut q_alone = vec![[0u16; 3]; n];
+                let alone =
+                    deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q_alone, None)
+                        .unwrap();
+                assert_eq!(alone, got);
+                assert_eq!(q_alone, q);
                 let label = format!("n={n} k={k} {} amount {amount}", backend.as_str());
                 let Some(f) = got else {
                     assert_eq!(
@@ -67,6 +85,10 @@ fn quantised_lbs_is_the_float_frame_quantised_bit_for_bit_within_its_box() {
                     let want: [u16; 3] =
                         std::array::from_fn(|a| quantise(p[a], f.origin[a], scale[a]));
                     assert_eq!(*qv, want, "{label}: vertex {v}");
+                }
+                for (v, (nv, qv)) in float_normals.unwrap().iter().zip(&qn).enumerate() {
+                    let want: [u16; 3] = std::array::from_fn(|a| snorm(nv[a]));
+                    assert_eq!(*qv, want, "{label}: normal {v}");
                 }
                 // The witness range is the range of those vertices' values,
                 // and spans most of the frame's own.
@@ -109,21 +131,49 @@ fn quantised_lbs_declines_wide_vertices_and_checks_lengths() {
             &mut JointCache::new(mesh.skeleton()),
             backend,
             &mut q,
+            None,
         )
         .unwrap();
         assert_eq!(got, None, "{}", backend.as_str());
     }
     let mut short = vec![[0u16; 3]; 299];
-    assert!(
-        deform_lbs_quantised(
-            &mesh,
-            &pose,
-            &mut JointCache::new(mesh.skeleton()),
-            Backend::Portable,
-            &mut short,
-        )
-        .is_err()
+    let mut cache = JointCache::new(mesh.skeleton());
+    let short_positions = deform_lbs_quantised(
+        &mesh,
+        &pose,
+        &mut cache,
+        Backend::Portable,
+        &mut short,
+        None,
     );
+    let mut short_normals = short.clone();
+    let short_normals = deform_lbs_quantised(
+        &mesh,
+        &pose,
+        &mut cache,
+        Backend::Portable,
+        &mut q,
+        Some(&mut short_normals),
+    );
+    for got in [short_positions, short_normals] {
+        assert!(
+            matches!(got, Err(SkinError::Mismatch { what: "frame", .. })),
+            "{got:?}"
+        );
+    }
+    // Normals asked of a mesh without them.
+    let bare = SkinnedMesh::new(
+        mesh.skeleton().clone(),
+        mesh.positions().to_vec(),
+        None,
+        mesh.influences().clone(),
+    )
+    .unwrap();
+    let mut qn = vec![[0u16; 3]; 300];
+    for backend in backends() {
+        let got = deform_lbs_quantised(&bare, &pose, &mut cache, backend, &mut q, Some(&mut qn));
+        assert_eq!(got, Err(SkinError::NoNormals), "{}", backend.as_str());
+    }
 }
 
 #[test]
@@ -138,7 +188,38 @@ fn quantised_lbs_declines_a_pose_whose_matrices_overflow() {
     });
     let mut q = vec![[0u16; 3]; 500];
     for backend in backends() {
-        let got = deform_lbs_quantised(&mesh, &pose, &mut JointCache::new(skel), backend, &mut q);
+        let got = deform_lbs_quantised(
+            &mesh,
+            &pose,
+            &mut JointCache::new(skel),
+            backend,
+            &mut q,
+            None,
+        );
         assert!(matches!(got, Ok(None)), "{}: {got:?}", backend.as_str());
+    }
+}
+
+#[test]
+fn quantised_normals_decline_matrices_whose_cofactors_could_overflow() {
+    // Scale 1e10 at the root: every matrix is finite and so is the box, but
+    // a normal's squared cofactors would pass f32's range. Positions alone
+    // still take the kernel path.
+    let mesh = bench_mesh(500, 6, 2).unwrap();
+    let pose = pose_each(&mesh, |j| RawJointPose {
+        scale: (j == 0).then_some([1e10; 3]),
+        ..Default::default()
+    });
+    let (mut q, mut qn) = (vec![[0u16; 3]; 500], vec![[0u16; 3]; 500]);
+    let mut cache = JointCache::new(mesh.skeleton());
+    for backend in backends().into_iter().filter(|b| *b != Backend::Portable) {
+        let with = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q, Some(&mut qn));
+        assert!(matches!(with, Ok(None)), "{}: {with:?}", backend.as_str());
+        let alone = deform_lbs_quantised(&mesh, &pose, &mut cache, backend, &mut q, None);
+        assert!(
+            matches!(alone, Ok(Some(_))),
+            "{}: {alone:?}",
+            backend.as_str()
+        );
     }
 }

@@ -450,25 +450,32 @@ impl Stream {
                 };
                 let method = request::method(method, &binding);
                 let r = posed.and_then(|()| match encoding {
-                    // Quantising reads the whole frame for its bounds first,
-                    // so the core writes into the workspace, not the wire.
-                    // LBS positions go straight from the kernel into 16-bit
-                    // integers (over the joints' moved rest boxes) when
-                    // they can; otherwise floats, then the quantiser.
+                    // LBS goes straight from the kernel into 16-bit
+                    // integers (over the joints' moved rest boxes) when it
+                    // can. Otherwise the core writes floats into the
+                    // workspace, not the wire, since quantising reads the
+                    // whole frame for its bounds first.
                     Encoding::Q16 => {
                         let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
-                        let fused = !normals
-                            && matches!(method, crate::skin::Method::Lbs)
-                            && frame::encode_q16_fused(seq, n, out, &mut hint, |q| {
-                                crate::skin::deform_lbs_quantised(
-                                    &rig.rig.mesh,
-                                    &ws.pose,
-                                    &mut ws.cache,
-                                    settings.options.backend,
-                                    q,
-                                )
-                                .map_err(request::RequestError::from)
-                            })?;
+                        let fused = matches!(method, crate::skin::Method::Lbs)
+                            && frame::encode_q16_fused(
+                                seq,
+                                n,
+                                normals,
+                                out,
+                                &mut hint,
+                                |q, qn| {
+                                    crate::skin::deform_lbs_quantised(
+                                        &rig.rig.mesh,
+                                        &ws.pose,
+                                        &mut ws.cache,
+                                        settings.options.backend,
+                                        q,
+                                        qn,
+                                    )
+                                    .map_err(request::RequestError::from)
+                                },
+                            )?;
                         if !fused {
                             ws.frame.reshape(n, normals);
                             crate::skin::deform_with(

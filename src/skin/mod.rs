@@ -502,7 +502,8 @@ fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Option<Bounds> {
 /// floats: over the box of `lbs_box`, per axis `q = trunc(clamp((p −
 /// origin)/step + 0.5, 0, 65535))`, the arrays of the `q16` wire layout,
 /// bit for bit what quantising [`deform_into`]'s floats over that box gives.
-/// One thread.
+/// With `normals`, the normals too, as the wire's snorm16 (`round(n·32767)`
+/// half away from zero, the i16's bits), bit for bit likewise. One thread.
 ///
 /// Every position is inside the box by construction, so no vertex is
 /// bounded one by one; the caller judges the box's precision from
@@ -510,17 +511,25 @@ fn lbs_box(mesh: &SkinnedMesh, cache: &JointCache) -> Option<Bounds> {
 /// floats over their own bounds instead).
 ///
 /// Returns `Ok(None)` where this path does not apply: no AVX2, vertices
-/// with more influences than the fixed rows hold, or a box that is not
-/// finite. The caller then deforms into floats.
+/// with more influences than the fixed rows hold, a box that is not
+/// finite, or (with normals) skinning matrices so large that the normals'
+/// cofactors could overflow. The caller then deforms into floats.
 pub fn deform_lbs_quantised(
     mesh: &SkinnedMesh,
     pose: &Pose,
     cache: &mut JointCache,
     backend: Backend,
     out: &mut [[u16; 3]],
+    mut normals: Option<&mut [[u16; 3]]>,
 ) -> Result<Option<QuantisedFrame>, SkinError> {
     let n = mesh.vertex_count();
     frame_fits(out.len(), n)?;
+    if let Some(o) = &normals {
+        frame_fits(o.len(), n)?;
+        if mesh.normals().is_none() {
+            return Err(SkinError::NoNormals);
+        }
+    }
     #[cfg(target_arch = "x86_64")]
     if matches!(backend, Backend::Avx2 | Backend::Avx512)
         && backend.is_supported()
@@ -535,24 +544,42 @@ pub fn deform_lbs_quantised(
         if !step.iter().all(|v| v.is_finite()) {
             return Ok(None);
         }
+        // A normal's square length is a sum of squared 2×2 cofactors: with
+        // matrix entries under 1e9 it stays below f32's range, so none is
+        // infinite or NaN (zero ones stay zero).
+        if normals.is_some()
+            && cache
+                .skin
+                .iter()
+                .any(|m| m.0.to_cols_array().iter().any(|v| v.abs() >= 1e9))
+        {
+            return Ok(None);
+        }
         let groups = mesh.lbs_groups();
         let q = kernels::avx2::QuantOut {
             ptr: out.as_mut_ptr(),
+            nrm: normals
+                .as_deref_mut()
+                .map_or(std::ptr::null_mut(), |o| o.as_mut_ptr()),
             len: n,
             origin,
             scale: step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 }),
         };
+        let with_normals = normals.is_some();
         for &(g, s, e) in groups.tasks() {
             let joints = &groups.groups()[g as usize].joints;
             let blocks = groups.block_rows(s as usize, e as usize);
+            let nblocks = with_normals.then(|| &groups.normal_blocks()[s as usize..e as usize]);
             // SAFETY: AVX2+FMA support was checked; every block index is a
-            // distinct vertex of this mesh (below `n`); joints were validated.
+            // distinct vertex of this mesh (below `n`); joints were validated;
+            // `q.nrm` has `n` records when normals were asked for.
             unsafe {
                 kernels::avx2::lbs_group_quantised(
                     &cache.skin,
                     groups.stride(),
                     joints,
                     blocks,
+                    nblocks,
                     &q,
                 );
             }
@@ -569,7 +596,7 @@ pub fn deform_lbs_quantised(
             witness_range: range,
         }));
     }
-    let _ = (pose, cache, backend);
+    let _ = (pose, cache, backend, normals);
     Ok(None)
 }
 

@@ -547,9 +547,10 @@ pub fn encode_q16_hinted(
     Ok(())
 }
 
-/// A `q16` frame straight from the core, positions only: `fused(q)` writes
-/// the 16-bit positions over a box of its choosing and returns the box and
-/// its witnesses' range ([`QuantisedFrame`]), or `None` where it cannot.
+/// A `q16` frame straight from the core: `fused(positions, normals)` writes
+/// the 16-bit positions over a box of its choosing (and, if `normals`, the
+/// snorm16 normals) and returns the box and its witnesses' range
+/// ([`QuantisedFrame`]), or `None` where it cannot.
 /// `Ok(true)`: the frame is written. `Ok(false)`: the path does not apply,
 /// or the witnesses do not show the box to be at most twice the frame's
 /// bounds on every axis; encode from floats instead with
@@ -557,20 +558,22 @@ pub fn encode_q16_hinted(
 pub fn encode_q16_fused<E: From<NotFinite>>(
     seq: u32,
     vertex_count: usize,
+    normals: bool,
     out: &mut [u8],
     hint: &mut Q16Hint,
-    fused: impl FnOnce(&mut [[u16; 3]]) -> Result<Option<QuantisedFrame>, E>,
+    fused: impl FnOnce(&mut [[u16; 3]], Option<&mut [[u16; 3]]>) -> Result<Option<QuantisedFrame>, E>,
 ) -> Result<bool, E> {
     let n = vertex_count;
-    assert_eq!(out.len(), Encoding::Q16.frame_len(n, false));
+    assert_eq!(out.len(), Encoding::Q16.frame_len(n, normals));
     if n == 0 || cfg!(target_endian = "big") {
         return Ok(false);
     }
     let (head, arrays) = out.split_at_mut(HEADER_LEN + Q16_RANGE_LEN);
-    let Ok(q) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
+    let Ok(records) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
         return Ok(false);
     };
-    let Some(f) = fused(q)? else {
+    let (pos, nrm) = records.split_at_mut(n);
+    let Some(f) = fused(pos, normals.then_some(nrm))? else {
         return Ok(false);
     };
     let (origin, step) = (f.origin, f.step);
@@ -591,7 +594,8 @@ pub fn encode_q16_fused<E: From<NotFinite>>(
     if !fits(inside, (origin, top), 0.01, (2.0, 1.0)) {
         return Ok(false);
     }
-    put_header(head, seq, n, FLAG_POSITIONS | FLAG_Q16);
+    let flags = FLAG_POSITIONS | FLAG_Q16 | if normals { FLAG_NORMALS } else { 0 };
+    put_header(head, seq, n, flags);
     put_range(&mut head[HEADER_LEN..], origin, step);
     Ok(true)
 }

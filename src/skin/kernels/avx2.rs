@@ -881,6 +881,9 @@ unsafe fn lbs_blocks<const K: usize>(
 pub(crate) struct QuantOut {
     /// `len` writable records.
     pub(crate) ptr: *mut [u16; 3],
+    /// `len` writable normal records (snorm16, `round(n·32767)` as the
+    /// i16's bits, as `wire::frame` writes them), or null for none.
+    pub(crate) nrm: *mut [u16; 3],
     /// Vertices.
     pub(crate) len: usize,
     /// The box's low corner.
@@ -917,16 +920,17 @@ const INTERLEAVE_U16: [[[i8; 16]; 3]; 3] = {
 
 impl LaneSink for QuantSink<'_> {
     #[inline(always)]
-    unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], _nrm: Option<[__m256; 3]>) {
+    unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>) {
         // SAFETY: AVX2 context (trait contract); indices are checked there.
-        unsafe { quant_put(self, index, pos) }
+        unsafe { quant_put(self, index, pos, nrm) }
     }
 }
 
 /// Quantises and stores one block's lanes. Out of line on purpose: inlined
 /// into the kernel's loop, an earlier version with more state ran at 0.6×
-/// the speed (register pressure); this lean one measured the same either
-/// way, and out of line it stays predictable.
+/// the speed (register pressure); this one measured the same or slower
+/// inlined (positions 1.13–1.42× the float kernel's time against 1.08×,
+/// with normals no faster).
 ///
 /// The clamp of the definition costs nothing here: `cvttps` then the
 /// unsigned-saturating pack give `trunc(clamp(y, 0, 65535))` for every
@@ -936,8 +940,14 @@ impl LaneSink for QuantSink<'_> {
 /// and the precision rule reads a few witness vertices afterwards.
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
-    // SAFETY: the index row is 32 bytes; stores are bounds-checked.
+unsafe fn quant_put(
+    s: &mut QuantSink<'_>,
+    index: &[u32; LANES],
+    pos: [__m256; 3],
+    nrm: Option<[__m256; 3]>,
+) {
+    // SAFETY: stores are bounds-checked in `store_u16x3`; `nrm` is only
+    // Some when the output has normal records.
     unsafe {
         let half = _mm256_set1_ps(0.5);
         let q = [0, 1, 2].map(|c| {
@@ -950,9 +960,36 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
         // Eight u16 per component, saturated to 0..=65535.
         let u = q
             .map(|v| _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v)));
-        if let Some(first) = consecutive_run(index, s.out.len) {
-            // Interleaved into 48 bytes.
-            let dst = s.out.ptr.add(first) as *mut __m128i;
+        store_u16x3(index, u, s.out.ptr, s.out.len);
+        if let Some(n) = nrm {
+            // Unit normals: `n·32767` is within rounding of ±32767, so
+            // rounding half away from zero, truncating and the signed
+            // saturating pack give the wire quantiser's clamped integers.
+            let (scale, sign) = (_mm256_set1_ps(32767.0), _mm256_set1_ps(SIGN));
+            let q = n.map(|c| {
+                let y = _mm256_mul_ps(c, scale);
+                let r = _mm256_add_ps(y, _mm256_or_ps(half, _mm256_and_ps(y, sign)));
+                _mm256_cvttps_epi32(r)
+            });
+            let u = q.map(|v| {
+                _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
+            });
+            store_u16x3(index, u, s.out.nrm, s.out.len);
+        }
+    }
+}
+
+/// Writes eight records of three 16-bit lanes (`u[component]`) to the
+/// vertices of `index` in `dst` (`len` records): consecutive ones as 48
+/// interleaved bytes, others lane by lane; padding lanes are skipped.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store_u16x3(index: &[u32; LANES], u: [__m128i; 3], dst: *mut [u16; 3], len: usize) {
+    // SAFETY: every index below `u32::MAX` is a vertex owned by this block
+    // only, checked against `len`.
+    unsafe {
+        if let Some(first) = consecutive_run(index, len) {
+            let dst = dst.add(first) as *mut __m128i;
             for (k, masks) in INTERLEAVE_U16.iter().enumerate() {
                 let mut acc = _mm_setzero_si128();
                 for c in 0..3 {
@@ -972,14 +1009,14 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
                 continue;
             }
             let v = v as usize;
-            assert!(v < s.out.len, "vertex {v} out of range");
-            *s.out.ptr.add(v) = [lanes[0][lane], lanes[1][lane], lanes[2][lane]];
+            assert!(v < len, "vertex {v} out of range");
+            *dst.add(v) = [lanes[0][lane], lanes[1][lane], lanes[2][lane]];
         }
     }
 }
 
-/// LBS over one group's blocks straight into 16-bit positions (see
-/// [`QuantOut`]).
+/// LBS over one group's blocks straight into 16-bit positions, and normals
+/// when `normals` is given and `out` has room for them (see [`QuantOut`]).
 ///
 /// # Safety
 /// AVX2+FMA; every block index is a distinct vertex below `out.len`.
@@ -989,15 +1026,17 @@ pub(crate) unsafe fn lbs_group_quantised(
     stride: usize,
     joints: &[u16; 4],
     blocks: &[Lanes],
+    normals: Option<&[NormalBlock]>,
     out: &QuantOut,
 ) {
+    let normals = normals.filter(|_| !out.nrm.is_null());
     let mut sink = QuantSink {
         out,
         origin: out.origin.map(|v| _mm256_set1_ps(v)),
         scale: out.scale.map(|v| _mm256_set1_ps(v)),
     };
     // SAFETY: forwarded contract.
-    unsafe { by_stride!(stride, lbs_blocks(skin, joints, blocks, None, &mut sink)) };
+    unsafe { by_stride!(stride, lbs_blocks(skin, joints, blocks, normals, &mut sink)) };
 }
 
 /// DQS over blocks of one joint-set group: the group's dual quaternions are
