@@ -921,8 +921,15 @@ const INTERLEAVE_U16: [[[i8; 16]; 3]; 3] = {
 impl LaneSink for QuantSink<'_> {
     #[inline(always)]
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>) {
-        // SAFETY: AVX2 context (trait contract); indices are checked there.
-        unsafe { quant_put(self, index, pos, nrm) }
+        // SAFETY: AVX2 context (trait contract); indices are checked in
+        // `store_u16x3`; `nrm` is only Some when the output has normal
+        // records (`lbs_group_quantised`).
+        unsafe {
+            quant_put(self, index, pos);
+            if let Some(n) = nrm {
+                quant_put_normals(self, index, n);
+            }
+        }
     }
 }
 
@@ -940,14 +947,8 @@ impl LaneSink for QuantSink<'_> {
 /// and the precision rule reads a few witness vertices afterwards.
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn quant_put(
-    s: &mut QuantSink<'_>,
-    index: &[u32; LANES],
-    pos: [__m256; 3],
-    nrm: Option<[__m256; 3]>,
-) {
-    // SAFETY: stores are bounds-checked in `store_u16x3`; `nrm` is only
-    // Some when the output has normal records.
+unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
+    // SAFETY: stores are bounds-checked in `store_u16x3`.
     unsafe {
         let half = _mm256_set1_ps(0.5);
         let q = [0, 1, 2].map(|c| {
@@ -960,31 +961,49 @@ unsafe fn quant_put(
         // Eight u16 per component, saturated to 0..=65535.
         let u = q
             .map(|v| _mm_packus_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v)));
-        store_u16x3(index, u, s.out.ptr, s.out.len);
-        if let Some(n) = nrm {
-            // Unit normals: `n·32767` is within rounding of ±32767, so
-            // rounding half away from zero, truncating and the signed
-            // saturating pack give the wire quantiser's clamped integers.
-            let (scale, sign) = (_mm256_set1_ps(32767.0), _mm256_set1_ps(SIGN));
-            let q = n.map(|c| {
-                let y = _mm256_mul_ps(c, scale);
-                let r = _mm256_add_ps(y, _mm256_or_ps(half, _mm256_and_ps(y, sign)));
-                _mm256_cvttps_epi32(r)
-            });
-            let u = q.map(|v| {
-                _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v))
-            });
-            store_u16x3(index, u, s.out.nrm, s.out.len);
-        }
+        store_u16x3::<false>(index, u, s.out.ptr, s.out.len);
+    }
+}
+
+/// Quantises and stores one block's normals as snorm16. Unit normals:
+/// `n·32767` is within rounding of ±32767, so rounding half away from zero,
+/// truncating and the signed saturating pack give the wire quantiser's
+/// clamped integers.
+#[inline(never)]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn quant_put_normals(s: &mut QuantSink<'_>, index: &[u32; LANES], n: [__m256; 3]) {
+    // SAFETY: `s.out.nrm` has `len` records (caller); stores are
+    // bounds-checked in `store_u16x3`.
+    unsafe {
+        let (half, scale, sign) = (
+            _mm256_set1_ps(0.5),
+            _mm256_set1_ps(32767.0),
+            _mm256_set1_ps(SIGN),
+        );
+        let q = n.map(|c| {
+            let y = _mm256_mul_ps(c, scale);
+            let r = _mm256_add_ps(y, _mm256_or_ps(half, _mm256_and_ps(y, sign)));
+            _mm256_cvttps_epi32(r)
+        });
+        let u =
+            q.map(|v| _mm_packs_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v)));
+        store_u16x3::<true>(index, u, s.out.nrm, s.out.len);
     }
 }
 
 /// Writes eight records of three 16-bit lanes (`u[component]`) to the
 /// vertices of `index` in `dst` (`len` records): consecutive ones as 48
 /// interleaved bytes, others lane by lane; padding lanes are skipped.
+/// `NORMALS` only makes one copy per caller, so that each is inlined (one
+/// shared copy was not, and the positions-only path ran 10% slower).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn store_u16x3(index: &[u32; LANES], u: [__m128i; 3], dst: *mut [u16; 3], len: usize) {
+unsafe fn store_u16x3<const NORMALS: bool>(
+    index: &[u32; LANES],
+    u: [__m128i; 3],
+    dst: *mut [u16; 3],
+    len: usize,
+) {
     // SAFETY: every index below `u32::MAX` is a vertex owned by this block
     // only, checked against `len`.
     unsafe {
@@ -1035,8 +1054,18 @@ pub(crate) unsafe fn lbs_group_quantised(
         origin: out.origin.map(|v| _mm256_set1_ps(v)),
         scale: out.scale.map(|v| _mm256_set1_ps(v)),
     };
-    // SAFETY: forwarded contract.
-    unsafe { by_stride!(stride, lbs_blocks(skin, joints, blocks, normals, &mut sink)) };
+    // SAFETY: forwarded contract. The positions-only call passes `None`
+    // itself, so that its loop is compiled without the normals (with the
+    // option passed through it ran 15–20% slower).
+    unsafe {
+        match normals {
+            None => by_stride!(stride, lbs_blocks(skin, joints, blocks, None, &mut sink)),
+            Some(nb) => by_stride!(
+                stride,
+                lbs_blocks(skin, joints, blocks, Some(nb), &mut sink)
+            ),
+        }
+    }
 }
 
 /// DQS over blocks of one joint-set group: the group's dual quaternions are
