@@ -1055,8 +1055,7 @@ pub(crate) unsafe fn lbs_group_quantised(
         scale: out.scale.map(|v| _mm256_set1_ps(v)),
     };
     // SAFETY: forwarded contract. The positions-only call passes `None`
-    // itself, so that its loop is compiled without the normals (with the
-    // option passed through it ran 15–20% slower).
+    // itself, so that its loop is compiled without the normals branch.
     unsafe {
         match normals {
             None => by_stride!(stride, lbs_blocks(skin, joints, blocks, None, &mut sink)),
