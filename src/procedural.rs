@@ -237,3 +237,70 @@ pub fn synthetic_rig(
         mesh,
     })
 }
+
+/// The report's arm: the paper's coarse two-bone cylinder (Figs. 4, 8),
+/// closed by a cap at each end so that its volume is defined, as a
+/// [`crate::rig::Rig`]. The defaults give 9 rings one unit apart, so one
+/// ring sits at the elbow, and an LBS blend over `L ± 2` (rings 3 to 5 blend
+/// both joints), so the weights binding of bones blending binds the three
+/// middle rings and their triangles are the ones "connected to" the elbow.
+pub fn paper_arm_spec() -> ArmSpec {
+    ArmSpec {
+        radius: 0.5,
+        bone_length: 4.0,
+        rings: 9,
+        segments: 12,
+        blend_half_width: 2.0,
+    }
+}
+
+/// [`cylinder_arm`] with end caps (a centre vertex at each end, a fan of
+/// outward-wound triangles), as a rig with one primitive and no clips.
+pub fn paper_arm(spec: ArmSpec) -> Result<crate::rig::Rig, SkinError> {
+    let open = cylinder_arm(spec)?;
+    let skel = open.skeleton().clone();
+    let n = open.vertex_count();
+    let mut positions = open.positions().to_vec();
+    let mut normals = open.normals().expect("the arm has normals").to_vec();
+    let mut b = InfluencesBuilder::new(skel.len());
+    for v in 0..n {
+        let list: Vec<(usize, f32)> = open.influences().vertex(v).collect();
+        b.push(&list)?;
+    }
+    let l = spec.bone_length;
+    positions.push([0.0, 0.0, 0.0]);
+    normals.push([-1.0, 0.0, 0.0]);
+    b.push(&[(arm::SHOULDER, 1.0)])?;
+    positions.push([2.0 * l, 0.0, 0.0]);
+    normals.push([1.0, 0.0, 0.0]);
+    b.push(&[(arm::ELBOW, 1.0)])?;
+    let mut tris = cylinder_arm_triangles(spec);
+    let s = spec.segments as u32;
+    let last = (spec.rings as u32 - 1) * s;
+    let (c0, c1) = (n as u32, n as u32 + 1);
+    for k in 0..s {
+        let k1 = (k + 1) % s;
+        // Seen from -X (outside the first cap) and from +X (outside the last).
+        tris.push([c0, k1, k]);
+        tris.push([c1, last + k, last + k1]);
+    }
+    let mesh = SkinnedMesh::new(skel, positions, Some(normals), b.finish())?;
+    let vertex_count = mesh.vertex_count();
+    Ok(crate::rig::Rig {
+        primitives: vec![crate::rig::Primitive {
+            node: mesh.skeleton().len(),
+            mesh: 0,
+            index: 0,
+            first_vertex: 0,
+            vertex_count,
+            indices: tris.into_iter().flatten().collect(),
+            texcoords: None,
+            material: None,
+        }],
+        clips: Vec::new(),
+        joint_nodes: (0..mesh.skeleton().len()).collect(),
+        materials: Default::default(),
+        warnings: Vec::new(),
+        mesh,
+    })
+}

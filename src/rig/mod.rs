@@ -10,6 +10,7 @@
 pub mod export;
 pub mod glb;
 pub mod import;
+pub mod subdivide;
 
 use gltf::json;
 use serde::{Deserialize, Serialize};

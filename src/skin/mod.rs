@@ -45,9 +45,11 @@ pub mod kernels;
 pub mod lbs_groups;
 pub mod mesh;
 pub mod pose;
+pub mod quality;
 pub mod reference;
 pub mod rotation;
 pub mod skeleton;
+pub mod subdivision;
 
 use glam::Vec3;
 use rayon::prelude::*;

@@ -1,0 +1,91 @@
+//! A rig refined near joints: the core's [`subdivision`] applied to a
+//! [`Rig`]'s primitives, giving a new rig with the same skeleton, clips
+//! and materials.
+//!
+//! Each primitive is one [`Part`]: its new vertices follow its old ones, so
+//! the rig's vertex order (node, primitive, accessor) still holds, and a
+//! primitive's `TEXCOORD_0` travels as an [`Attribute`]. A primitive
+//! without UVs stays without them.
+
+use super::{Primitive, Rig};
+use crate::skin::subdivision::{
+    self, Attribute, Part, Plan, Subdivided, SubdivisionError, Surface,
+};
+
+const UV: &str = "TEXCOORD_0";
+
+/// The rig's primitives as a core [`Surface`].
+pub fn surface(rig: &Rig) -> Surface {
+    let n = rig.mesh.vertex_count();
+    let parts = rig
+        .primitives
+        .iter()
+        .map(|p| Part {
+            first_vertex: p.first_vertex as u32,
+            vertex_count: p.vertex_count as u32,
+            triangles: p
+                .indices
+                .chunks_exact(3)
+                .map(|t| [0, 1, 2].map(|k| t[k] + p.first_vertex as u32))
+                .collect(),
+        })
+        .collect();
+    let mut attributes = Vec::new();
+    if rig.primitives.iter().any(|p| p.texcoords.is_some()) {
+        let mut data = vec![0.0f32; 2 * n];
+        for p in &rig.primitives {
+            if let Some(uv) = &p.texcoords {
+                for (i, t) in uv.iter().enumerate() {
+                    data[2 * (p.first_vertex + i)..2 * (p.first_vertex + i) + 2].copy_from_slice(t);
+                }
+            }
+        }
+        attributes.push(Attribute {
+            name: UV.into(),
+            components: 2,
+            data,
+        });
+    }
+    Surface { parts, attributes }
+}
+
+/// The rig refined by `plan`, and what was done.
+pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Subdivided), SubdivisionError> {
+    let done = subdivision::subdivide(&rig.mesh, &surface(rig), plan)?;
+    let uv = done.surface.attributes.iter().find(|a| a.name == UV);
+    let primitives = rig
+        .primitives
+        .iter()
+        .zip(&done.surface.parts)
+        .map(|(p, part)| {
+            let first = part.first_vertex as usize;
+            let count = part.vertex_count as usize;
+            Primitive {
+                first_vertex: first,
+                vertex_count: count,
+                indices: part
+                    .triangles
+                    .iter()
+                    .flatten()
+                    .map(|&v| v - part.first_vertex)
+                    .collect(),
+                texcoords: p.texcoords.as_ref().and(uv).map(|a| {
+                    a.data[2 * first..2 * (first + count)]
+                        .chunks_exact(2)
+                        .map(|c| [c[0], c[1]])
+                        .collect()
+                }),
+                ..p.clone()
+            }
+        })
+        .collect();
+    let out = Rig {
+        mesh: done.mesh.clone(),
+        clips: rig.clips.clone(),
+        joint_nodes: rig.joint_nodes.clone(),
+        primitives,
+        materials: rig.materials.clone(),
+        warnings: rig.warnings.clone(),
+    };
+    Ok((out, done))
+}
