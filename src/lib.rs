@@ -5,9 +5,12 @@
 //!
 //! See `ARCHITECTURE.md` for the map of the crate.
 
+pub mod analyze;
 pub mod bench;
 pub mod loadtest;
 pub mod procedural;
+pub mod refine;
+pub mod report;
 pub mod request;
 pub mod rig;
 pub mod service;

@@ -1,5 +1,9 @@
-//! The `skinwire` command line: `inspect`, `deform`, `bench`. Errors go to
-//! stderr as one line, with a non-zero exit code.
+//! The `skinwire` command line: `serve`, `inspect`, `export`, `deform`,
+//! `subdivide`, `analyze`, `report`, `bench`, `loadtest`, `probe`. Errors go
+//! to stderr as one line, with a non-zero exit code.
+
+#[path = "cli/paper.rs"]
+mod paper;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -164,6 +168,12 @@ enum Command {
     },
     /// Deform a rig offline, through the same core as the service.
     Deform(DeformArgs),
+    /// Subdivide the triangles near joints (paper §3, 1:3 or 1:4) into a new skinned GLB.
+    Subdivide(paper::SubdivideArgs),
+    /// Measure skin quality (curvature, distance, volume) per method and joint, as JSON.
+    Analyze(paper::AnalyzeArgs),
+    /// Reproduce the paper's experiments (Figs. 8, 9, 11, Tables 1–2) into a folder.
+    Report(paper::ReportArgs),
     /// Exit 0 if a URL answers 2xx (the container health check).
     Probe {
         /// What to fetch.
@@ -227,6 +237,9 @@ fn main() -> ExitCode {
                 .map_err(|e| format!("{}: {e}", out.display()))
         }),
         Command::Deform(args) => deform(args),
+        Command::Subdivide(args) => paper::subdivide(args),
+        Command::Analyze(args) => paper::analyze(args),
+        Command::Report(args) => paper::report(args),
         Command::Probe { url } => probe(&url),
         Command::Loadtest {
             url,

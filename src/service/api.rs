@@ -87,7 +87,8 @@ fn media_type(headers: &HeaderMap) -> Option<String> {
         })
 }
 
-fn json_response(status: StatusCode, value: &serde_json::Value) -> Response {
+/// A JSON body with `status`.
+pub fn json_response(status: StatusCode, value: &serde_json::Value) -> Response {
     let mut res = (status, value.to_string()).into_response();
     res.headers_mut().insert(
         header::CONTENT_TYPE,
@@ -97,7 +98,7 @@ fn json_response(status: StatusCode, value: &serde_json::Value) -> Response {
 }
 
 /// Maps an import error to 422 with the importer's message.
-fn import_problem(e: ImportError) -> Problem {
+pub fn import_problem(e: ImportError) -> Problem {
     let slug = match e {
         ImportError::Limit { .. } => "rig-limit",
         ImportError::ExternalUri { .. } => "external-uri",
@@ -125,7 +126,8 @@ pub fn request_problem(e: RequestError) -> Problem {
     }
 }
 
-fn skin_problem(e: SkinError) -> Problem {
+/// Maps a core error to 422 with its message.
+pub fn skin_problem(e: SkinError) -> Problem {
     match e {
         SkinError::NotARotation { .. } => Problem::unprocessable(
             "not-deformable",
@@ -209,26 +211,64 @@ pub async fn create_rig(
         })
         .await??;
     let (rig, binding, config, glb) = decoded;
+    let new = NewRig {
+        name: query.name,
+        content_sha256: digest,
+        content_type: content_type.to_owned(),
+        source: body,
+        glb,
+        derived_from: None,
+    };
+    store_new_rig(&s, new, rig, binding, config).await
+}
+
+/// A rig about to be stored: its blobs and what its summary says of them.
+pub struct NewRig {
+    /// The name given (the id when `None`).
+    pub name: Option<String>,
+    /// SHA-256 of `source`, hex.
+    pub content_sha256: String,
+    /// The media type of `source`.
+    pub content_type: String,
+    /// The bytes restart re-imports.
+    pub source: Bytes,
+    /// The canonical skinned GLB.
+    pub glb: Vec<u8>,
+    /// How it was derived from another rig, if it was.
+    pub derived_from: Option<serde_json::Value>,
+}
+
+/// Stores a decoded rig (source, GLB, then `meta.json`), registers it and
+/// answers 201 with its summary and `Location`.
+pub async fn store_new_rig(
+    s: &AppState,
+    new: NewRig,
+    rig: crate::rig::Rig,
+    binding: BonesBlendingBinding,
+    config: BonesBlendingJson,
+) -> Result<Response, Problem> {
     let id = uuid::Uuid::new_v4().simple().to_string();
     let created_at = time::OffsetDateTime::now_utc()
         .format(&time::format_description::well_known::Rfc3339)
         .map_err(|e| Problem::internal("formatting a timestamp", e))?;
     let meta = RigMeta {
         id: id.clone(),
-        name: query.name.unwrap_or_else(|| id.clone()),
+        name: new.name.unwrap_or_else(|| id.clone()),
         created_at,
-        content_sha256: digest,
-        content_type: content_type.to_owned(),
+        content_sha256: new.content_sha256,
+        content_type: new.content_type,
         bones_blending: BonesBlendingJson::describe(&binding, rig.mesh.skeleton()),
         bones_blending_config: config,
         summary: rig.summary(),
+        derived_from: new.derived_from,
     };
     let meta_json =
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
+    let (source, glb) = (new.source, new.glb);
     store_op("storing a rig", move || {
-        store.put(&rid, "source", &body)?;
+        store.put(&rid, "source", &source)?;
         store.put(&rid, "rig.glb", &glb)?;
         // Written last: a rig exists once its meta.json does.
         store.put(&rid, "meta.json", &meta_json)
@@ -483,7 +523,8 @@ pub fn negotiate(headers: &HeaderMap, allowed: &[Format]) -> Result<Format, Prob
     ))
 }
 
-fn source_of<'a>(
+/// Exactly one of a pose or a clip reference, as a request source.
+pub fn source_of<'a>(
     pose: &'a Option<PoseJson>,
     clip: &'a Option<ClipRef>,
     key: &'a Option<String>,

@@ -9,6 +9,7 @@ pub mod pool;
 pub mod problem;
 pub mod socket;
 pub mod state;
+pub mod subdivide;
 pub mod ws;
 
 use std::net::SocketAddr;
@@ -35,6 +36,8 @@ pub const ROUTES: &[(&str, &[&str])] = &[
     ("/v1/rigs/{id}/bones-blending", &["GET", "PUT"]),
     ("/v1/rigs/{id}/deform", &["POST"]),
     ("/v1/rigs/{id}/deform/batch", &["POST"]),
+    ("/v1/rigs/{id}/subdivide", &["POST"]),
+    ("/v1/rigs/{id}/analyze", &["POST"]),
     ("/v1/rigs/{id}/stream", &["GET"]),
     ("/v1/rigs/{id}/watch", &["GET"]),
     ("/openapi.yaml", &["GET"]),
@@ -55,6 +58,8 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/v1/rigs/{id}/deform", post(api::deform))
         .route("/v1/rigs/{id}/deform/batch", post(api::deform_batch))
+        .route("/v1/rigs/{id}/subdivide", post(subdivide::subdivide))
+        .route("/v1/rigs/{id}/analyze", post(subdivide::analyze))
         .route("/v1/rigs/{id}/stream", get(ws::stream))
         .route("/v1/rigs/{id}/watch", get(ws::watch))
         .route_layer(middleware::from_fn_with_state(state.clone(), authorize));

@@ -59,6 +59,8 @@ pub struct ServiceConfig {
     pub max_keyframes: usize,
     /// Highest stream frame rate.
     pub max_fps: f32,
+    /// Most triangles a subdivided rig may have.
+    pub max_subdivide_triangles: usize,
     /// Split one frame across threads (large rigs). Off by default: the
     /// service already runs requests and streams side by side, and on a
     /// few cores splitting frames as well makes threads wait for each other.
@@ -83,6 +85,7 @@ impl Default for ServiceConfig {
             max_batch: 1024,
             max_keyframes: 256,
             max_fps: 240.0,
+            max_subdivide_triangles: 2_000_000,
             parallel_frames: false,
         }
     }
@@ -108,13 +111,17 @@ pub struct RigMeta {
     pub bones_blending: serde_json::Value,
     /// Counts, joints, clips, warnings.
     pub summary: RigSummary,
+    /// How the rig was derived from another (`POST …/subdivide`); absent
+    /// for uploads and in metadata written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub derived_from: Option<serde_json::Value>,
 }
 
 impl RigMeta {
     /// The API's summary object.
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.summary;
-        serde_json::json!({
+        let mut v = serde_json::json!({
             "id": self.id,
             "name": self.name,
             "vertex_count": s.vertex_count,
@@ -126,7 +133,11 @@ impl RigMeta {
             "warnings": s.warnings,
             "content_sha256": self.content_sha256,
             "created_at": self.created_at,
-        })
+        });
+        if let Some(d) = &self.derived_from {
+            v["derived_from"] = d.clone();
+        }
+        v
     }
 }
 

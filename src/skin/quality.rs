@@ -111,27 +111,37 @@ impl JointFrame {
     }
 }
 
-/// The distance from `v` to the axis of the bone it lies along: past the
-/// joint (along `joint → child`), the child bone; behind it, the parent
-/// bone. `None` without a bone on that side or of zero length.
-fn axis_distance(v: Vec3, f: &JointFrame) -> Option<f32> {
-    let line = |a: Vec3, b: Vec3| -> Option<f32> {
-        let d = (b - a).try_normalize()?;
-        let r = v - a;
-        Some((r - d * r.dot(d)).length())
-    };
-    let past = f
-        .child
+/// Whether a rest position lies past the joint (along `joint → child`),
+/// where its bone is the child bone; behind it, the parent bone.
+fn past_joint(v: Vec3, f: &JointFrame) -> bool {
+    f.child
         .and_then(|k| (k - f.joint).try_normalize())
-        .is_some_and(|d| (v - f.joint).dot(d) >= 0.0);
-    if past {
-        line(f.joint, f.child?)
-    } else {
-        match f.parent {
-            Some(p) => line(p, f.joint),
-            None => line(f.joint, f.child?),
-        }
+        .is_some_and(|d| (v - f.joint).dot(d) >= 0.0)
+}
+
+/// The distance from `v` to the line through `a` and `b`.
+fn line_distance(v: Vec3, a: Vec3, b: Vec3) -> Option<f32> {
+    let d = (b - a).try_normalize()?;
+    let r = v - a;
+    Some((r - d * r.dot(d)).length())
+}
+
+/// The distance to the axis of the bone chosen by `past`.
+fn bone_distance(v: Vec3, f: &JointFrame, past: bool) -> Option<f32> {
+    match (past, f.parent) {
+        (false, Some(p)) => line_distance(v, p, f.joint),
+        _ => line_distance(v, f.joint, f.child?),
     }
+}
+
+/// One vertex's distance to its bone's axis, posed over rest. Which bone a
+/// vertex lies along (parent or child) is decided at rest and kept; `None`
+/// when that bone is missing or the vertex is on its axis at rest.
+pub fn axis_ratio_of(rest: Vec3, posed: Vec3, rf: &JointFrame, pf: &JointFrame) -> Option<f32> {
+    let past = past_joint(rest, rf);
+    let r = bone_distance(rest, rf, past)?;
+    let p = bone_distance(posed, pf, past)?;
+    (r > 1e-6).then_some(p / r)
 }
 
 /// The metrics of joint `j`: `bound` lists its vertices, `connected` its
@@ -158,26 +168,7 @@ pub fn joint_quality(
     }));
     let ratios: Vec<f32> = bound
         .iter()
-        .filter_map(|&v| {
-            let r = axis_distance(at(rp, v), rf)?;
-            // Which bone a vertex lies along is decided at rest and kept.
-            let past_rest = rf
-                .child
-                .and_then(|k| (k - rf.joint).try_normalize())
-                .is_some_and(|d| (at(rp, v) - rf.joint).dot(d) >= 0.0);
-            let p = if past_rest {
-                pf.child
-                    .and_then(|k| axis_distance_line(at(pp, v), pf.joint, k))
-            } else {
-                match pf.parent {
-                    Some(par) => axis_distance_line(at(pp, v), par, pf.joint),
-                    None => pf
-                        .child
-                        .and_then(|k| axis_distance_line(at(pp, v), pf.joint, k)),
-                }
-            }?;
-            (r > 1e-4 * scale.max(f32::MIN_POSITIVE)).then_some(p / r)
-        })
+        .filter_map(|&v| axis_ratio_of(at(rp, v), at(pp, v), rf, pf))
         .collect();
     let axis_ratio = (!ratios.is_empty()).then(|| AxisRatio {
         min: ratios.iter().copied().fold(f32::INFINITY, f32::min),
@@ -191,12 +182,6 @@ pub fn joint_quality(
         distance_change,
         axis_ratio,
     }
-}
-
-fn axis_distance_line(v: Vec3, a: Vec3, b: Vec3) -> Option<f32> {
-    let d = (b - a).try_normalize()?;
-    let r = v - a;
-    Some((r - d * r.dot(d)).length())
 }
 
 /// Whether every edge of `triangles` (welded indices) is in exactly two triangles.

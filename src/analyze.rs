@@ -1,0 +1,263 @@
+//! One analyze request, the same for the REST API and the CLI: deform a rig
+//! at one pose with several methods and measure each with the core's
+//! quality metrics ([`crate::skin::quality`]) at the joints asked for.
+//!
+//! The triangles "connected to" a joint, and the vertices bound to it, are
+//! the same for every method (so methods are compared on the same skin):
+//! the rig's bones-blending binding when it has a configuration, else each
+//! vertex's dominant joint, as for subdivision.
+
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::rig::Rig;
+use crate::rig::subdivide::surface;
+use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::skin::quality::{self, JointFrame, Stats};
+use crate::skin::subdivision::{bound_joints, connected_joints, weld_by_position};
+use crate::skin::{
+    Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform, subdivision::Surface,
+};
+
+/// Maximum, mean and 95th percentile, in degrees or as a ratio.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StatsJson {
+    /// The largest value.
+    pub max: f32,
+    /// The mean.
+    pub mean: f32,
+    /// The 95th percentile.
+    pub p95: f32,
+}
+
+impl StatsJson {
+    fn of(s: Stats, scale: f32) -> Self {
+        Self {
+            max: s.max * scale,
+            mean: s.mean * scale,
+            p95: s.p95 * scale,
+        }
+    }
+}
+
+/// Posed-over-rest distance to the bone axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AxisJson {
+    /// The most collapsed vertex (0: on the axis; 1: kept).
+    pub min: f32,
+    /// The mean over the bound vertices.
+    pub mean: f32,
+}
+
+/// One joint's metrics under one method.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JointAnalysis {
+    /// Its name.
+    pub joint: String,
+    /// Its index.
+    pub index: usize,
+    /// Vertices bound to it.
+    pub vertices: usize,
+    /// Triangles connected to it.
+    pub triangles: usize,
+    /// The paper's curvature over the connected triangles, degrees, posed.
+    pub curvature_deg: Option<StatsJson>,
+    /// The same at rest: what the mesh has before any pose.
+    pub rest_curvature_deg: Option<StatsJson>,
+    /// Relative change of the bound vertices' distance to the joint.
+    pub distance_change: Option<StatsJson>,
+    /// Distance to the bone axis, posed over rest.
+    pub axis_ratio: Option<AxisJson>,
+}
+
+/// The signed volume of a closed mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct VolumeJson {
+    /// At rest (bind pose).
+    pub rest: f64,
+    /// Posed.
+    pub posed: f64,
+    /// Posed over rest.
+    pub ratio: f64,
+}
+
+/// One method's results.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MethodAnalysis {
+    /// The method's wire name.
+    pub method: &'static str,
+    /// Volume, when the mesh is closed (every welded edge in two triangles).
+    pub volume: Option<VolumeJson>,
+    /// Per joint, in the order asked.
+    pub joints: Vec<JointAnalysis>,
+}
+
+/// The whole answer.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Analysis {
+    /// Vertices of the rig.
+    pub vertex_count: usize,
+    /// Triangles of the rig.
+    pub triangle_count: usize,
+    /// Whether the welded mesh is closed (so volume is defined).
+    pub closed: bool,
+    /// How "connected" was decided: `"bones_blending"` or `"dominant"`.
+    pub connected_by: &'static str,
+    /// Per method, in the order asked.
+    pub methods: Vec<MethodAnalysis>,
+}
+
+/// Most methods and joints one analysis measures.
+pub const MAX_JOINTS: usize = 256;
+
+/// What the rig looks like to the metrics, computed once per analysis.
+struct Prepared {
+    welded: Vec<[u32; 3]>,
+    closed: bool,
+    rest_volume: f64,
+    rest_curvature: Vec<f32>,
+    /// Per joint asked: its bound vertices and connected triangles.
+    members: Vec<(Vec<u32>, Vec<usize>)>,
+    rest_joints: Vec<Vec3>,
+}
+
+fn prepare(
+    rig: &Rig,
+    surface: &Surface,
+    selection: Option<&BonesBlendingBinding>,
+    joints: &[JointIndex],
+) -> Prepared {
+    let mesh = &rig.mesh;
+    let weld = weld_by_position(mesh.positions());
+    let welded: Vec<[u32; 3]> = surface
+        .triangles()
+        .map(|t| t.map(|v| weld[v as usize]))
+        .collect();
+    let bound = bound_joints(mesh, selection);
+    let owner = connected_joints(surface, &bound, joints);
+    let members = joints
+        .iter()
+        .map(|&j| {
+            let verts = (0..mesh.vertex_count() as u32)
+                .filter(|&v| bound[v as usize] == Some(j))
+                .collect();
+            let tris = owner
+                .iter()
+                .enumerate()
+                .filter(|(_, o)| **o == Some(j))
+                .map(|(i, _)| i)
+                .collect();
+            (verts, tris)
+        })
+        .collect();
+    let skel = mesh.skeleton();
+    Prepared {
+        closed: quality::is_closed(&welded),
+        rest_volume: quality::signed_volume(mesh.positions(), &welded),
+        rest_curvature: crate::skin::curvature::triangle_curvatures(mesh.positions(), &welded),
+        welded,
+        members,
+        rest_joints: skel.joints().map(|j| skel.bind_position(j)).collect(),
+    }
+}
+
+/// Measures `methods` at `pose` on `joints`. `binding` is the rig's
+/// bones-blending binding (used by that method); `selection` is it again
+/// when the rig has a configuration, `None` for the dominant-joint rule.
+pub fn analyze(
+    rig: &Rig,
+    binding: &BonesBlendingBinding,
+    selection: Option<&BonesBlendingBinding>,
+    pose: &Pose,
+    methods: &[MethodKind],
+    joints: &[JointIndex],
+) -> Result<Analysis, SkinError> {
+    let surface = surface(rig);
+    let prep = prepare(rig, &surface, selection, joints);
+    let mesh = &rig.mesh;
+    let skel = mesh.skeleton();
+    let mut cache = JointCache::new(skel);
+    let mut frame = Frame::new(mesh.vertex_count(), false);
+    let child_of = |j: JointIndex| {
+        binding
+            .joints()
+            .iter()
+            .find(|r| r.joint == j)
+            .and_then(|r| r.child)
+    };
+    let mut out = Vec::with_capacity(methods.len());
+    for &kind in methods {
+        deform(
+            mesh,
+            pose,
+            crate::request::method(kind, binding),
+            &mut cache,
+            &mut frame,
+        )?;
+        let posed = frame.positions();
+        let posed_joints: Vec<Vec3> = skel
+            .joints()
+            .map(|j| {
+                cache
+                    .skinning_matrix(j.get())
+                    .transform_point3(prep.rest_joints[j.get()])
+            })
+            .collect();
+        let curv = crate::skin::curvature::triangle_curvatures(posed, &prep.welded);
+        let volume = prep.closed.then(|| {
+            let v = quality::signed_volume(posed, &prep.welded);
+            VolumeJson {
+                rest: prep.rest_volume,
+                posed: v,
+                ratio: v / prep.rest_volume,
+            }
+        });
+        let per_joint = joints
+            .iter()
+            .zip(&prep.members)
+            .map(|(&j, (verts, tris))| {
+                let rest_frame = JointFrame::of(skel, j, child_of(j), &prep.rest_joints);
+                let posed_frame = JointFrame::of(skel, j, child_of(j), &posed_joints);
+                let q = quality::joint_quality(
+                    j,
+                    verts,
+                    tris,
+                    &curv,
+                    (mesh.positions(), &rest_frame),
+                    (posed, &posed_frame),
+                );
+                let deg = 180.0 / std::f32::consts::PI;
+                JointAnalysis {
+                    joint: skel.name(j).to_owned(),
+                    index: j.get(),
+                    vertices: q.vertices,
+                    triangles: q.triangles,
+                    curvature_deg: q.curvature.map(|s| StatsJson::of(s, deg)),
+                    rest_curvature_deg: Stats::of(tris.iter().map(|&t| prep.rest_curvature[t]))
+                        .map(|s| StatsJson::of(s, deg)),
+                    distance_change: q.distance_change.map(|s| StatsJson::of(s, 1.0)),
+                    axis_ratio: q.axis_ratio.map(|a| AxisJson {
+                        min: a.min,
+                        mean: a.mean,
+                    }),
+                }
+            })
+            .collect();
+        out.push(MethodAnalysis {
+            method: kind.as_str(),
+            volume,
+            joints: per_joint,
+        });
+    }
+    Ok(Analysis {
+        vertex_count: mesh.vertex_count(),
+        triangle_count: rig.triangle_count(),
+        closed: prep.closed,
+        connected_by: if selection.is_some() {
+            "bones_blending"
+        } else {
+            "dominant"
+        },
+        methods: out,
+    })
+}

@@ -1,0 +1,328 @@
+//! `POST /v1/rigs/{id}/subdivide` and `POST /v1/rigs/{id}/analyze`: the
+//! paper's subdivision near joints and its skin-quality metrics. The
+//! handlers parse and range-check, then call [`crate::refine`] and
+//! [`crate::analyze`] on the compute gate; no math happens here.
+
+use std::sync::Arc;
+
+use axum::body::Bytes;
+use axum::extract::{Path, Request, State};
+use axum::http::StatusCode;
+use axum::response::Response;
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+
+use super::api::{
+    ClipRef, GLB, MethodName, NewRig, check_id, import_problem, json_response, read_body,
+    request_problem, skin_problem, source_of, store_new_rig,
+};
+use super::problem::Problem;
+use super::state::AppState;
+use crate::refine::{self, Adaptive, RefineError, has_configuration};
+use crate::request::fill_pose;
+use crate::rig::{export, import};
+use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::skin::subdivision::{MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError};
+use crate::skin::{MethodKind, Pose};
+use crate::wire::WireError;
+use crate::wire::bones_blending::JointRef;
+use crate::wire::pose::PoseJson;
+
+/// Most joints one request names.
+pub const MAX_JOINTS: usize = 64;
+
+/// The adaptive part of a subdivide body.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveBody {
+    max_curvature_deg: f32,
+    pose: Option<PoseJson>,
+    clip: Option<ClipRef>,
+    #[serde(default)]
+    method: Option<MethodName>,
+    max_triangles: Option<usize>,
+}
+
+/// Body of `POST /v1/rigs/{id}/subdivide`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubdivideBody {
+    joints: Vec<JointRef>,
+    #[serde(default)]
+    scheme: Option<String>,
+    levels: Option<usize>,
+    adaptive: Option<AdaptiveBody>,
+    max_triangles: Option<usize>,
+    name: Option<String>,
+}
+
+fn joint_keys(joints: &[JointRef]) -> Result<Vec<String>, Problem> {
+    if joints.is_empty() || joints.len() > MAX_JOINTS {
+        return Err(Problem::unprocessable(
+            "invalid-joints",
+            "Invalid joints",
+            format!("name 1 to {MAX_JOINTS} joints, not {}", joints.len()),
+        ));
+    }
+    Ok(joints
+        .iter()
+        .map(|j| match j {
+            JointRef::Index(i) => i.to_string(),
+            JointRef::Name(n) => n.clone(),
+        })
+        .collect())
+}
+
+fn refine_problem(e: RefineError) -> Problem {
+    match e {
+        RefineError::Wire(WireError::Skin(s)) | RefineError::Skin(s) => skin_problem(s),
+        RefineError::Wire(w) => {
+            Problem::unprocessable("invalid-joints", "Invalid joints", w.to_string())
+        }
+        RefineError::Subdivision(
+            s
+            @ (SubdivisionError::BudgetExceeded { .. } | SubdivisionError::BudgetBelowMesh { .. }),
+        ) => Problem::unprocessable("budget-exceeded", "Triangle budget exceeded", s.to_string()),
+        RefineError::Subdivision(SubdivisionError::Skin(s)) => skin_problem(s),
+        RefineError::Subdivision(s) => {
+            Problem::unprocessable("invalid-subdivision", "Invalid subdivision", s.to_string())
+        }
+    }
+}
+
+/// `POST /v1/rigs/{id}/subdivide`: a new rig, refined near joints.
+pub async fn subdivide(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    let req: SubdivideBody = serde_json::from_slice(&body)
+        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let joints = joint_keys(&req.joints)?;
+    let scheme = match req.scheme.as_deref() {
+        None => Scheme::Midpoint,
+        Some(x) => Scheme::parse(x).ok_or_else(|| {
+            Problem::unprocessable(
+                "invalid-subdivision",
+                "Invalid subdivision",
+                format!("scheme must be \"1:3\" or \"1:4\", not {x:?}"),
+            )
+        })?,
+    };
+    if req.levels.is_some() && req.adaptive.is_some() {
+        return Err(Problem::bad_request(
+            "give \"levels\" or \"adaptive\", not both",
+        ));
+    }
+    let levels = req.levels.unwrap_or(1);
+    if !(MIN_LEVELS..=MAX_LEVELS).contains(&levels) {
+        return Err(Problem::unprocessable(
+            "invalid-subdivision",
+            "Invalid subdivision",
+            format!("levels must be {MIN_LEVELS} to {MAX_LEVELS}, not {levels}"),
+        ));
+    }
+    let limit = s.config.max_subdivide_triangles;
+    let asked = req
+        .adaptive
+        .as_ref()
+        .and_then(|a| a.max_triangles)
+        .or(req.max_triangles);
+    if let Some(m) = asked
+        && (m == 0 || m > limit)
+    {
+        return Err(Problem::unprocessable(
+            "budget-exceeded",
+            "Triangle budget exceeded",
+            format!("max_triangles must be 1 to this server's limit of {limit}, not {m}"),
+        ));
+    }
+    if let Some(a) = &req.adaptive
+        && !(a.max_curvature_deg.is_finite()
+            && a.max_curvature_deg > 0.0
+            && a.max_curvature_deg <= 180.0)
+    {
+        return Err(Problem::unprocessable(
+            "invalid-subdivision",
+            "Invalid subdivision",
+            format!(
+                "max_curvature_deg must be above 0 and at most 180, not {}",
+                a.max_curvature_deg
+            ),
+        ));
+    }
+    if let Some(name) = &req.name
+        && (name.is_empty() || name.chars().count() > 200 || name.chars().any(char::is_control))
+    {
+        return Err(Problem::bad_request(
+            "name must be 1 to 200 characters with no control characters",
+        ));
+    }
+    let clip_key = req
+        .adaptive
+        .as_ref()
+        .and_then(|a| a.clip.as_ref())
+        .map(ClipRef::key)
+        .transpose()?;
+    if let Some(a) = &req.adaptive {
+        source_of(&a.pose, &a.clip, &clip_key)?;
+    }
+    let (entry, loaded) = s.loaded(&id).await?;
+    let meta = entry.meta();
+    let config = meta.bones_blending_config.clone();
+    let cfg = config.clone();
+    let limits = s.config.import_limits;
+    let source_id = id.clone();
+    let l = Arc::clone(&loaded);
+    let budget = asked.unwrap_or(limit);
+    let (rig, binding, glb, derivation) = s
+        .compute(usize::MAX, move || -> Result<_, Problem> {
+            let adaptive = match &req.adaptive {
+                None => None,
+                Some(a) => {
+                    let mut pose = Pose::for_skeleton(l.rig.mesh.skeleton());
+                    let src = source_of(&a.pose, &a.clip, &clip_key)?;
+                    fill_pose(&l.rig, src, &mut pose).map_err(request_problem)?;
+                    Some(Adaptive {
+                        max_curvature_deg: a.max_curvature_deg,
+                        pose,
+                        method: a.method.unwrap_or(MethodName::BonesBlending).kind(),
+                    })
+                }
+            };
+            let r = refine::Request {
+                joints,
+                scheme,
+                levels,
+                adaptive,
+                max_triangles: budget,
+                max_vertices: limits.vertices,
+            };
+            let (refined, derivation) =
+                refine::refine(&l.rig, &source_id, &cfg, &r).map_err(refine_problem)?;
+            // Store what a restart will read back: the refined rig's GLB,
+            // re-imported, so the rig served now is the one served later.
+            let glb = export::rig_glb(&refined);
+            let rig = import(&glb, &limits).map_err(import_problem)?;
+            let resolved = cfg
+                .resolve(rig.mesh.skeleton())
+                .map_err(|e| request_problem(e.into()))?;
+            let binding =
+                BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(skin_problem)?;
+            Ok((rig, binding, glb, derivation))
+        })
+        .await??;
+    let derived = serde_json::to_value(&derivation)
+        .map_err(|e| Problem::internal("encoding a derivation", e))?;
+    let name = req.name.unwrap_or_else(|| {
+        format!(
+            "{} ({} at {}, {} level{})",
+            meta.name,
+            derivation.scheme,
+            derivation.joints.join(", "),
+            derivation.levels,
+            if derivation.levels == 1 { "" } else { "s" }
+        )
+    });
+    let new = NewRig {
+        name: Some(name.chars().take(200).collect()),
+        content_sha256: hex::encode(Sha256::digest(&glb)),
+        content_type: GLB.to_owned(),
+        source: Bytes::from(glb.clone()),
+        glb,
+        derived_from: Some(derived),
+    };
+    store_new_rig(&s, new, rig, binding, config).await
+}
+
+/// Body of `POST /v1/rigs/{id}/analyze`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalyzeBody {
+    pose: Option<PoseJson>,
+    clip: Option<ClipRef>,
+    #[serde(default)]
+    methods: Option<Vec<MethodName>>,
+    joints: Vec<JointRef>,
+}
+
+/// `POST /v1/rigs/{id}/analyze`: the quality metrics per method and joint.
+pub async fn analyze(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    request: Request,
+) -> Result<Response, Problem> {
+    check_id(&id)?;
+    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    let req: AnalyzeBody = serde_json::from_slice(&body)
+        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let keys = joint_keys(&req.joints)?;
+    let methods: Vec<MethodKind> = match &req.methods {
+        None => vec![MethodKind::Lbs, MethodKind::BonesBlending, MethodKind::Dqs],
+        Some(m) => {
+            let mut kinds: Vec<MethodKind> = Vec::new();
+            for k in m.iter().map(|m| m.kind()) {
+                if kinds.contains(&k) {
+                    return Err(Problem::unprocessable(
+                        "invalid-methods",
+                        "Invalid methods",
+                        format!("method {:?} is listed twice", k.as_str()),
+                    ));
+                }
+                kinds.push(k);
+            }
+            if kinds.is_empty() {
+                return Err(Problem::unprocessable(
+                    "invalid-methods",
+                    "Invalid methods",
+                    "name at least one method",
+                ));
+            }
+            kinds
+        }
+    };
+    let clip_key = req.clip.as_ref().map(ClipRef::key).transpose()?;
+    source_of(&req.pose, &req.clip, &clip_key)?;
+    let (entry, loaded) = s.loaded(&id).await?;
+    let configured = has_configuration(&entry.meta().bones_blending_config);
+    let l = Arc::clone(&loaded);
+    let work = l.rig.mesh.vertex_count().saturating_mul(methods.len());
+    let analysis = s
+        .compute(
+            work.max(super::state::INLINE_VERTICES),
+            move || -> Result<_, Problem> {
+                let skel = l.rig.mesh.skeleton();
+                let mut joints = Vec::with_capacity(keys.len());
+                for k in &keys {
+                    let j = skel.resolve(k).map_err(skin_problem)?;
+                    if joints.contains(&j) {
+                        return Err(Problem::unprocessable(
+                            "invalid-joints",
+                            "Invalid joints",
+                            format!("joint {k:?} is listed twice"),
+                        ));
+                    }
+                    joints.push(j);
+                }
+                let mut pose = Pose::for_skeleton(skel);
+                let src = source_of(&req.pose, &req.clip, &clip_key)?;
+                fill_pose(&l.rig, src, &mut pose).map_err(request_problem)?;
+                let binding = l.binding();
+                crate::analyze::analyze(
+                    &l.rig,
+                    &binding,
+                    configured.then_some(&*binding),
+                    &pose,
+                    &methods,
+                    &joints,
+                )
+                .map_err(skin_problem)
+            },
+        )
+        .await??;
+    let value = serde_json::to_value(&analysis)
+        .map_err(|e| Problem::internal("encoding an analysis", e))?;
+    Ok(json_response(StatusCode::OK, &value))
+}
