@@ -52,21 +52,6 @@ fn scratch() -> PathBuf {
     dir
 }
 
-/// Installs the pinned validator on first use, so that `cargo test` alone
-/// works on a fresh machine (it needs Node.js, npm and the npm registry).
-fn ensure_peer_tools() {
-    let peer = root().join("tools/peer");
-    if peer.join("node_modules/gltf-validator").exists() {
-        return;
-    }
-    let status = Command::new("npm")
-        .args(["ci", "--no-audit", "--no-fund", "--prefix"])
-        .arg(&peer)
-        .status()
-        .expect("npm must be installed to fetch the glTF-Validator");
-    assert!(status.success(), "npm ci --prefix tools/peer failed");
-}
-
 #[test]
 fn exported_glbs_pass_the_khronos_validator() {
     let dir = scratch();
@@ -81,7 +66,7 @@ fn exported_glbs_pass_the_khronos_validator() {
         files.push(r);
     }
     let script = root().join("tools/peer/validate.mjs");
-    ensure_peer_tools();
+    common::ensure_peer_tools();
     let out = Command::new("node")
         .arg(&script)
         .args(&files)

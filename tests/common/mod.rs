@@ -110,3 +110,39 @@ pub fn pose_each(
     }
     pose
 }
+
+/// Installs the pinned peers (three.js, the Khronos glTF-Validator) on
+/// first use, so that `cargo test` alone works on a fresh machine (it needs
+/// Node.js, npm and the npm registry).
+pub fn ensure_peer_tools() {
+    let peer = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/peer");
+    if peer.join("node_modules/gltf-validator").exists() && peer.join("node_modules/three").exists()
+    {
+        return;
+    }
+    let status = std::process::Command::new("npm")
+        .args(["ci", "--no-audit", "--no-fund", "--prefix"])
+        .arg(&peer)
+        .status()
+        .expect("npm must be installed to fetch the peer tools");
+    assert!(status.success(), "npm ci --prefix tools/peer failed");
+}
+
+/// Runs `node tools/peer/SCRIPT ARGS…` and returns its standard output.
+pub fn run_peer(script: &str, args: &[&std::ffi::OsStr]) -> String {
+    ensure_peer_tools();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tools/peer")
+        .join(script);
+    let out = std::process::Command::new("node")
+        .arg(&path)
+        .args(args)
+        .output()
+        .expect("node must be installed to run the peer tools");
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("UTF-8 output")
+}
