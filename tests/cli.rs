@@ -207,3 +207,137 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
         );
     }
 }
+
+/// The arm as a GLB file, for the subdivide and analyze commands.
+fn arm_file() -> std::path::PathBuf {
+    let p = tmp("arm.glb");
+    let rig = skinwire::procedural::paper_arm(skinwire::procedural::paper_arm_spec()).unwrap();
+    std::fs::write(&p, skinwire::rig::export::rig_glb(&rig)).unwrap();
+    p
+}
+
+#[test]
+fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
+    let arm = arm_file();
+    let out_glb = tmp("arm-1x4.glb");
+    let out = bin()
+        .args(["subdivide", "--rig"])
+        .arg(&arm)
+        .args([
+            "--joints", "elbow", "--scheme", "1:4", "--levels", "2", "--out",
+        ])
+        .arg(&out_glb)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(d["levels"], 2);
+    assert_eq!(d["triangles_before"], 216);
+    let rig = import(&std::fs::read(&out_glb).unwrap(), &ImportLimits::default()).unwrap();
+    assert_eq!(d["triangles_after"], rig.triangle_count());
+    assert_eq!(d["vertices_after"], rig.mesh.vertex_count());
+    // Adaptive, with a pose file, and joints by index.
+    let pose = tmp("bend.json");
+    let (s, c) = (0.8f32.sin(), 0.8f32.cos());
+    std::fs::write(
+        &pose,
+        format!(r#"{{"joints": {{"1": {{"delta_rotation": [0, 0, {s}, {c}]}}}}}}"#),
+    )
+    .unwrap();
+    let out = bin()
+        .args(["subdivide", "--rig"])
+        .arg(&arm)
+        .args([
+            "--joints",
+            "1",
+            "--adaptive",
+            "20",
+            "--method",
+            "lbs",
+            "--pose",
+        ])
+        .arg(&pose)
+        .arg("--out")
+        .arg(&out_glb)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(d["mode"], "adaptive");
+    // Errors: one line, non-zero exit.
+    for args in [
+        vec!["--joints", "knee", "--levels", "1"],
+        vec!["--joints", "elbow", "--levels", "5"],
+        vec!["--joints", "elbow", "--scheme", "2:7"],
+    ] {
+        let out = bin()
+            .args(["subdivide", "--rig"])
+            .arg(&arm)
+            .args(&args)
+            .arg("--out")
+            .arg(tmp("never.glb"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+}
+
+#[test]
+fn analyze_prints_the_metrics_the_api_answers() {
+    let arm = arm_file();
+    let pose = tmp("twist.json");
+    std::fs::write(
+        &pose,
+        r#"{"joints": {"elbow": {"delta_rotation": [1, 0, 0, 0]}}}"#,
+    )
+    .unwrap();
+    let out = bin()
+        .args(["analyze", "--rig"])
+        .arg(&arm)
+        .arg("--pose")
+        .arg(&pose)
+        .args(["--methods", "lbs,bones-blending", "--joints", "elbow"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(a["connected_by"], "dominant");
+    assert_eq!(a["methods"][0]["method"], "lbs");
+    assert_eq!(a["methods"][1]["method"], "bones_blending");
+    // Without a configuration the elbow's vertices are those it dominates,
+    // x > 4; the nearest ring (x = 5) has weights ¼, ¾, so a 180° twist puts
+    // it at |¼ − ¾| = ½ of its radius under LBS. Bones blending keeps it.
+    let axis = |m: usize| {
+        a["methods"][m]["joints"][0]["axis_ratio"]["min"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!((axis(0) - 0.5).abs() < 1e-5, "{}", axis(0));
+    assert!((axis(1) - 1.0).abs() < 1e-5, "{}", axis(1));
+    let bb = a["methods"][1]["joints"][0]["distance_change"]["max"]
+        .as_f64()
+        .unwrap();
+    assert!(bb < 1e-4, "{bb}");
+    let out = bin()
+        .args(["analyze", "--rig"])
+        .arg(&arm)
+        .args(["--joints", "elbow"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--pose"));
+}

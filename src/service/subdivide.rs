@@ -23,7 +23,7 @@ use crate::request::fill_pose;
 use crate::rig::{export, import};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::subdivision::{MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError};
-use crate::skin::{MethodKind, Pose};
+use crate::skin::{MethodKind, Pose, SkinError};
 use crate::wire::WireError;
 use crate::wire::bones_blending::JointRef;
 use crate::wire::pose::PoseJson;
@@ -73,9 +73,19 @@ fn joint_keys(joints: &[JointRef]) -> Result<Vec<String>, Problem> {
         .collect())
 }
 
+/// A joint the rig lacks is `unknown-joint`; other core errors as usual.
+fn joint_problem(e: SkinError) -> Problem {
+    match e {
+        SkinError::UnknownJoint { .. } | SkinError::JointIndexOutOfRange { .. } => {
+            Problem::unprocessable("unknown-joint", "Unknown joint", e.to_string())
+        }
+        other => skin_problem(other),
+    }
+}
+
 fn refine_problem(e: RefineError) -> Problem {
     match e {
-        RefineError::Wire(WireError::Skin(s)) | RefineError::Skin(s) => skin_problem(s),
+        RefineError::Wire(WireError::Skin(s)) | RefineError::Skin(s) => joint_problem(s),
         RefineError::Wire(w) => {
             Problem::unprocessable("invalid-joints", "Invalid joints", w.to_string())
         }
@@ -296,7 +306,7 @@ pub async fn analyze(
                 let skel = l.rig.mesh.skeleton();
                 let mut joints = Vec::with_capacity(keys.len());
                 for k in &keys {
-                    let j = skel.resolve(k).map_err(skin_problem)?;
+                    let j = skel.resolve(k).map_err(joint_problem)?;
                     if joints.contains(&j) {
                         return Err(Problem::unprocessable(
                             "invalid-joints",
