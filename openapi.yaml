@@ -81,6 +81,8 @@ security:
 tags:
   - name: rigs
   - name: deform
+  - name: subdivision
+    description: The paper's triangle subdivision near joints and its skin-quality metrics.
   - name: streams
   - name: operations
 paths:
@@ -282,6 +284,94 @@ paths:
         "401": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
         "406": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/subdivide:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [subdivision]
+      operationId: subdivide
+      summary: A new rig, refined near joints (paper §3, 1:3 or 1:4)
+      description: |
+        Refines the triangles *connected to* the named joints (all three
+        vertices bound to one of them: by the rig's bones-blending binding
+        when it has a configuration other than the default, else by each
+        vertex's dominant joint) and stores the result as a **new rig**;
+        the original is kept. `1:4` puts a vertex at each edge midpoint and
+        divides neighbours that share a split edge into 2, 3 or 4 (T-vertex
+        repair), so the mesh stays conforming; `1:3` puts one at the
+        centroid. New vertices interpolate position, normal, UVs and LBS
+        weights (the heaviest kept, renormalised); bones blending's `t` is
+        recomputed on the new mesh. Seams (equal positions) stay welded.
+
+        `levels` (1–4) refines that many times. `adaptive` refines, level
+        after level, the triangles of each joint whose curvature at the
+        test pose exceeds its rest curvature by more than
+        `max_curvature_deg`, until none does, 8 levels are done, or the next
+        level would pass `max_triangles`; `derived_from.stop` says which.
+        A fixed level that would pass `max_triangles` (default and maximum:
+        the server's `--max-subdivide-triangles`, 2,000,000) is 422
+        `budget-exceeded`.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/SubdivideRequest" }
+            examples:
+              levels: { value: { joints: [elbow], scheme: "1:4", levels: 1 } }
+              adaptive:
+                value:
+                  joints: [elbow]
+                  adaptive: { max_curvature_deg: 10, pose: { joints: { elbow: { delta_rotation: [0, 0, 0.7071, 0.7071] } } }, max_triangles: 200000 }
+      responses:
+        "201":
+          description: The new rig's summary, with `derived_from`.
+          headers:
+            Location:
+              description: The new rig, `/v1/rigs/{id}`.
+              schema: { type: string }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/RigSummary" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/analyze:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [subdivision]
+      operationId: analyze
+      summary: Skin-quality metrics per method and joint at one pose
+      description: |
+        Deforms the rig with each method and measures, per joint, over the
+        triangles connected to it and the vertices bound to it (the same
+        rule as `subdivide`, the same for every method): the paper's
+        curvature (max, mean, 95th percentile of the largest angle between
+        a triangle's normal and its edge neighbours', degrees), posed and at
+        rest; the relative change of the vertices' distance to the joint
+        (paper §5); their distance to the bone axis, posed over rest (0: an
+        LBS candy-wrapper collapse, 1: kept); and, for a closed mesh, the
+        signed volume posed over rest.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/AnalyzeRequest" }
+      responses:
+        "200":
+          description: The metrics.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Analysis" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
@@ -494,6 +584,7 @@ components:
         warnings: { type: array, items: { type: string } }
         content_sha256: { type: string, description: SHA-256 of the uploaded bytes. }
         created_at: { type: string, format: date-time }
+        derived_from: { $ref: "#/components/schemas/Derivation" }
     BonesBlendingState:
       type: object
       description: The configuration as resolved, with the values used and the vertices bound.
@@ -593,6 +684,124 @@ components:
         pose: { $ref: "#/components/schemas/Pose" }
         clip: { $ref: "#/components/schemas/ClipRef" }
         normals: { type: boolean, default: false }
+    SubdivideRequest:
+      type: object
+      additionalProperties: false
+      required: [joints]
+      description: "`levels` or `adaptive`, not both (neither: one level)."
+      properties:
+        joints:
+          type: array
+          minItems: 1
+          maxItems: 64
+          items: { $ref: "#/components/schemas/JointRef" }
+        scheme: { enum: ["1:4", "1:3"], default: "1:4" }
+        levels: { type: integer, minimum: 1, maximum: 4, default: 1 }
+        adaptive:
+          type: object
+          additionalProperties: false
+          required: [max_curvature_deg]
+          description: Exactly one of pose or clip gives the test pose.
+          properties:
+            max_curvature_deg: { type: number, exclusiveMinimum: 0, maximum: 180 }
+            pose: { $ref: "#/components/schemas/Pose" }
+            clip: { $ref: "#/components/schemas/ClipRef" }
+            method: { $ref: "#/components/schemas/Method", description: "Deforms the test pose; default bones_blending." }
+            max_triangles: { type: integer, minimum: 1 }
+        max_triangles: { type: integer, minimum: 1, description: "Default and maximum: the server's limit." }
+        name: { type: string, minLength: 1, maxLength: 200, description: "Default: the source's name and what was done." }
+    Derivation:
+      type: object
+      required: [rig, joints, scheme, mode, levels, stop, connected_by, triangles_before, triangles_after, vertices_before, vertices_after, per_level]
+      properties:
+        rig: { type: string, description: The source rig's id. }
+        joints: { type: array, items: { type: string } }
+        scheme: { enum: ["1:4", "1:3"] }
+        mode: { enum: [levels, adaptive] }
+        levels: { type: integer, description: Levels done. }
+        stop: { enum: [levels, converged, budget, max_levels] }
+        connected_by: { enum: [bones_blending, dominant] }
+        triangles_before: { type: integer }
+        triangles_after: { type: integer }
+        vertices_before: { type: integer }
+        vertices_after: { type: integer }
+        max_curvature_deg: { type: number }
+        final_curvature_deg: { type: number, description: "Adaptive: the largest curvature the pose adds on the result." }
+        per_level:
+          type: array
+          items:
+            type: object
+            required: [selected, repaired, triangles, vertices]
+            properties:
+              selected: { type: integer, description: Triangles refined by the scheme. }
+              repaired: { type: integer, description: Neighbours divided to repair T-vertices. }
+              triangles: { type: integer }
+              vertices: { type: integer }
+              max_curvature_deg: { type: number }
+    AnalyzeRequest:
+      type: object
+      additionalProperties: false
+      required: [joints]
+      description: Exactly one of pose or clip.
+      properties:
+        pose: { $ref: "#/components/schemas/Pose" }
+        clip: { $ref: "#/components/schemas/ClipRef" }
+        methods:
+          type: array
+          minItems: 1
+          items: { $ref: "#/components/schemas/Method" }
+          default: [lbs, bones_blending, dqs]
+        joints:
+          type: array
+          minItems: 1
+          maxItems: 64
+          items: { $ref: "#/components/schemas/JointRef" }
+    Stats:
+      type: object
+      required: [max, mean, p95]
+      properties:
+        max: { type: number }
+        mean: { type: number }
+        p95: { type: number, description: 95th percentile (nearest rank). }
+    Analysis:
+      type: object
+      required: [vertex_count, triangle_count, closed, connected_by, methods]
+      properties:
+        vertex_count: { type: integer }
+        triangle_count: { type: integer }
+        closed: { type: boolean, description: Every welded edge in two triangles, so volume is defined. }
+        connected_by: { enum: [bones_blending, dominant] }
+        methods:
+          type: array
+          items:
+            type: object
+            required: [method, volume, joints]
+            properties:
+              method: { $ref: "#/components/schemas/Method" }
+              volume:
+                type: [object, "null"]
+                properties:
+                  rest: { type: number }
+                  posed: { type: number }
+                  ratio: { type: number }
+              joints:
+                type: array
+                items:
+                  type: object
+                  required: [joint, index, vertices, triangles]
+                  properties:
+                    joint: { type: string }
+                    index: { type: integer }
+                    vertices: { type: integer, description: Bound to the joint. }
+                    triangles: { type: integer, description: Connected to the joint. }
+                    curvature_deg: { oneOf: [{ $ref: "#/components/schemas/Stats" }, { type: "null" }] }
+                    rest_curvature_deg: { oneOf: [{ $ref: "#/components/schemas/Stats" }, { type: "null" }] }
+                    distance_change: { oneOf: [{ $ref: "#/components/schemas/Stats" }, { type: "null" }] }
+                    axis_ratio:
+                      type: [object, "null"]
+                      properties:
+                        min: { type: number }
+                        mean: { type: number }
     BatchRequest:
       type: object
       additionalProperties: false

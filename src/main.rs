@@ -111,6 +111,9 @@ struct ServeArgs {
     /// Import limit: hierarchy depth.
     #[arg(long, env = "SKINWIRE_MAX_DEPTH", default_value_t = ImportLimits::default().depth)]
     max_depth: usize,
+    /// Most triangles a rig made by `POST …/subdivide` may have.
+    #[arg(long, env = "SKINWIRE_MAX_SUBDIVIDE_TRIANGLES", default_value_t = ServiceConfig::default().max_subdivide_triangles)]
+    max_subdivide_triangles: usize,
     /// Log format.
     #[arg(long, env = "SKINWIRE_LOG_FORMAT", value_enum, default_value = "text")]
     log_format: LogFormat,
@@ -442,6 +445,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             nodes: a.max_nodes,
             depth: a.max_depth,
         },
+        max_subdivide_triangles: a.max_subdivide_triangles.max(1),
         ..defaults
     };
     let store =
