@@ -10,6 +10,11 @@
 //! Before printing, every fast result is checked against the reference on
 //! the same mesh and pose (within 1e-5 of the mesh's bounding-box diagonal).
 //!
+//! The paper's rows (`paper`): 1:4 subdivision near the elbow of the
+//! built-in arm and of a 100k-vertex arm (input triangles per second), and
+//! LBS against bones blending on each original and 1:4 mesh, one thread,
+//! with bones blending's time over LBS's (the paper's Tables 1–2 ratio).
+//!
 //! One thread also times the `q16` wire encoding of an LBS frame
 //! (`encode_q16`: bounds, then quantise; `encode_q16_stream`: one pass over
 //! the last frame's box) and LBS straight into q16 positions
@@ -42,6 +47,8 @@ pub struct BenchConfig {
     pub min_time: Duration,
     /// Also time the scalar reference (slow at 1M vertices).
     pub reference: bool,
+    /// Also run the paper's rows: subdivision and the Tables 1–2 arms.
+    pub paper: bool,
 }
 
 impl BenchConfig {
@@ -58,6 +65,7 @@ impl BenchConfig {
             joints: 64,
             min_time: Duration::from_millis(300),
             reference: true,
+            paper: true,
         }
     }
 }
@@ -84,6 +92,13 @@ pub struct BenchRow {
     pub vs_reference: Option<f64>,
     /// Largest distance from the reference result, over the bbox diagonal.
     pub max_rel_error: Option<f64>,
+    /// Subdivision rows: millions of input triangles per second.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mtri_per_s: Option<f64>,
+    /// Paper rows: this row's frame time over LBS's on the same mesh (the
+    /// ratio of the paper's Tables 1–2).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vs_lbs: Option<f64>,
 }
 
 /// A whole run.
@@ -402,6 +417,8 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 vs_memcpy: Some(1.0),
                 vs_reference: None,
                 max_rel_error: None,
+                mtri_per_s: None,
+                vs_lbs: None,
             });
             for (name, samples) in ["encode_q16", "encode_q16_stream", "lbs_into_q16"]
                 .iter()
@@ -421,6 +438,8 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     vs_memcpy: Some(mvps / memcpy),
                     vs_reference: None,
                     max_rel_error: None,
+                    mtri_per_s: None,
+                    vs_lbs: None,
                 });
             }
             for r in runs.iter_mut() {
@@ -451,6 +470,8 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     vs_memcpy: Some(mvps / memcpy),
                     vs_reference: None,
                     max_rel_error: Some(err),
+                    mtri_per_s: None,
+                    vs_lbs: None,
                 });
             }
         }
@@ -475,15 +496,141 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     vs_memcpy: None,
                     vs_reference: Some(1.0),
                     max_rel_error: Some(0.0),
+                    mtri_per_s: None,
+                    vs_lbs: None,
                 });
             }
         }
+    }
+    if config.paper {
+        progress("paper: subdivision and the Tables 1-2 arms");
+        rows.extend(paper_rows(config.min_time)?);
     }
     Ok(BenchReport {
         backend: backend.as_str().into(),
         cpu: cpu_model(),
         rows,
     })
+}
+
+/// The median of `f` over bursts filling `min_time` (at least three runs).
+fn median_secs(min_time: Duration, mut f: impl FnMut() -> Result<(), String>) -> Result<f64, String> {
+    f()?;
+    let start = Instant::now();
+    let mut samples = Vec::new();
+    while samples.len() < 3 || start.elapsed() < min_time {
+        let t = Instant::now();
+        f()?;
+        samples.push(t.elapsed().as_secs_f64());
+    }
+    Ok(median(&mut samples))
+}
+
+/// The paper's figures of speed (issue 9): 1:4 subdivision near the elbow
+/// of a 100k-vertex arm (input triangles per second), and LBS against bones
+/// blending on the original and the 1:4 mesh of the built-in arm and of
+/// the 100k arm, one thread (the ratio of the paper's Tables 1–2).
+fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
+    use crate::procedural::{ArmSpec, paper_arm, paper_arm_spec};
+    use crate::skin::subdivision::{Mode, Plan, Scheme};
+    let big = ArmSpec {
+        rings: 1001,
+        segments: 100,
+        ..paper_arm_spec()
+    };
+    let mut rows = Vec::new();
+    for (label, spec) in [("paper_arm", paper_arm_spec()), ("arm_100k", big)] {
+        let rig = paper_arm(spec).map_err(|e| e.to_string())?;
+        let elbow = rig
+            .mesh
+            .skeleton()
+            .index(crate::procedural::arm::ELBOW)
+            .map_err(|e| e.to_string())?;
+        let config = crate::skin::BonesBlendingConfig {
+            mode: crate::skin::BindingMode::Weights,
+            joints: vec![crate::skin::JointConfig {
+                joint: elbow,
+                t_min: None,
+                t_max: None,
+                child: None,
+                curve: crate::skin::TCurve::Linear,
+            }],
+        };
+        let joints = [elbow];
+        let plan = Plan {
+            joints: &joints,
+            scheme: Scheme::Midpoint,
+            mode: Mode::Levels(1),
+            binding: Some(&config),
+            max_triangles: usize::MAX,
+            max_vertices: usize::MAX,
+        };
+        let mut fine = None;
+        let secs = median_secs(min_time, || {
+            fine = Some(crate::rig::subdivide::subdivide(&rig, &plan).map_err(|e| e.to_string())?.0);
+            Ok(())
+        })?;
+        let fine = fine.expect("subdivided at least once");
+        let tris = rig.triangle_count();
+        rows.push(BenchRow {
+            method: format!("subdivide_1x4_{label}"),
+            influences: rig.mesh.influences().max_influences(),
+            vertices: rig.mesh.vertex_count(),
+            threads: 1,
+            normals: true,
+            mvert_per_s: rig.mesh.vertex_count() as f64 / secs / 1e6,
+            vs_memcpy: None,
+            vs_reference: None,
+            max_rel_error: None,
+            mtri_per_s: Some(tris as f64 / secs / 1e6),
+            vs_lbs: None,
+        });
+        for (mesh_label, r) in [("", &rig), ("_1x4", &fine)] {
+            let mesh = &r.mesh;
+            let binding = BonesBlendingBinding::build(mesh, &config).map_err(|e| e.to_string())?;
+            let skel = mesh.skeleton();
+            let mut pose = Pose::for_skeleton(skel);
+            pose.set_raw(
+                skel,
+                "elbow",
+                &RawJointPose {
+                    delta_rotation: Some(Quat::from_rotation_z(1.2).to_array()),
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            let mut cache = JointCache::new(skel);
+            let mut frame = Frame::new(mesh.vertex_count(), false);
+            let opts = DeformOptions {
+                threads: Threads::Single,
+                ..Default::default()
+            };
+            let mut lbs_secs = 0.0;
+            for kind in [MethodKind::Lbs, MethodKind::BonesBlending] {
+                let secs = median_secs(min_time, || {
+                    deform_with(mesh, &pose, method_of(kind, &binding), &mut cache, &mut frame, opts)
+                        .map_err(|e| e.to_string())
+                })?;
+                if kind == MethodKind::Lbs {
+                    lbs_secs = secs;
+                }
+                rows.push(BenchRow {
+                    method: format!("{label}{mesh_label}_{}", kind.as_str()),
+                    influences: mesh.influences().max_influences(),
+                    vertices: mesh.vertex_count(),
+                    threads: 1,
+                    normals: false,
+                    mvert_per_s: mesh.vertex_count() as f64 / secs / 1e6,
+                    vs_memcpy: None,
+                    vs_reference: None,
+                    max_rel_error: None,
+                    mtri_per_s: None,
+                    vs_lbs: Some(secs / lbs_secs),
+                });
+            }
+        }
+    }
+    Ok(rows)
 }
 
 fn method_of(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
@@ -513,7 +660,7 @@ impl BenchReport {
     pub fn table(&self) -> String {
         let mut s = format!("backend: {}   cpu: {}\n", self.backend, self.cpu);
         s += &format!(
-            "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12} {:>9} {:>9} {:>9}\n",
+            "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12} {:>9} {:>9} {:>9} {:>8} {:>6}\n",
             "method",
             "infl",
             "vertices",
@@ -522,13 +669,15 @@ impl BenchReport {
             "Mvert/s",
             "/memcpy",
             "/scalar",
-            "rel.err"
+            "rel.err",
+            "Mtri/s",
+            "/lbs"
         );
         for r in &self.rows {
             let opt =
                 |x: Option<f64>, prec: usize| x.map_or("-".to_string(), |v| format!("{v:.prec$}"));
             s += &format!(
-                "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12.1} {:>9} {:>9} {:>9}\n",
+                "{:<30} {:>4} {:>9} {:>7} {:>7} {:>12.1} {:>9} {:>9} {:>9} {:>8} {:>6}\n",
                 r.method,
                 r.influences,
                 r.vertices,
@@ -538,6 +687,8 @@ impl BenchReport {
                 opt(r.vs_memcpy, 2),
                 opt(r.vs_reference, 1),
                 r.max_rel_error.map_or("-".into(), |e| format!("{e:.1e}")),
+                opt(r.mtri_per_s, 2),
+                opt(r.vs_lbs, 2),
             );
         }
         s

@@ -734,21 +734,30 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
          does not. Posed meshes: `fig11-*.glb`.\n"
     );
     write_file(dir, "fig11.csv", measure_csv(&e.fig11).as_bytes())?;
+    // Volume is what the posture costs LBS most visibly; an open mesh has
+    // none, and then the largest change of distance to the joint is shown.
+    let closed = e.fig11.iter().all(|m| m.volume_ratio.is_some());
     let bars: Vec<(String, f32)> = e
         .fig11
         .iter()
-        .map(|m| (m.variant.label().to_owned(), m.axis_min))
+        .map(|m| {
+            let y = if closed {
+                m.volume_ratio.unwrap_or(0.0) as f32
+            } else {
+                m.distance_change_max
+            };
+            (m.variant.label().to_owned(), y)
+        })
         .collect();
-    write_file(
-        dir,
-        "fig11.svg",
-        plot::bar_chart(
-            "Fig. 11: fencing posture, smallest axis distance / rest",
-            "ratio",
-            &bars,
+    let (title, axis) = if closed {
+        ("Fig. 11: fencing posture, volume / rest", "volume / rest")
+    } else {
+        (
+            "Fig. 11: fencing posture, largest change of distance to the joint",
+            "relative change",
         )
-        .as_bytes(),
-    )?;
+    };
+    write_file(dir, "fig11.svg", plot::bar_chart(title, axis, &bars).as_bytes())?;
     for (name, bytes) in &e.glbs {
         write_file(dir, name, bytes)?;
     }

@@ -120,7 +120,7 @@ fn draw_bars<'a>(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(56)
-        .build_cartesian_2d((0..n).into_segmented(), 0f32..top)?;
+        .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0f32..top)?;
     let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
     chart
         .configure_mesh()
