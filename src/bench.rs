@@ -514,7 +514,10 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
 }
 
 /// The median of `f` over bursts filling `min_time` (at least three runs).
-fn median_secs(min_time: Duration, mut f: impl FnMut() -> Result<(), String>) -> Result<f64, String> {
+fn median_secs(
+    min_time: Duration,
+    mut f: impl FnMut() -> Result<(), String>,
+) -> Result<f64, String> {
     f()?;
     let start = Instant::now();
     let mut samples = Vec::new();
@@ -567,7 +570,11 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
         };
         let mut fine = None;
         let secs = median_secs(min_time, || {
-            fine = Some(crate::rig::subdivide::subdivide(&rig, &plan).map_err(|e| e.to_string())?.0);
+            fine = Some(
+                crate::rig::subdivide::subdivide(&rig, &plan)
+                    .map_err(|e| e.to_string())?
+                    .0,
+            );
             Ok(())
         })?;
         let fine = fine.expect("subdivided at least once");
@@ -608,8 +615,15 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
             let mut lbs_secs = 0.0;
             for kind in [MethodKind::Lbs, MethodKind::BonesBlending] {
                 let secs = median_secs(min_time, || {
-                    deform_with(mesh, &pose, method_of(kind, &binding), &mut cache, &mut frame, opts)
-                        .map_err(|e| e.to_string())
+                    deform_with(
+                        mesh,
+                        &pose,
+                        method_of(kind, &binding),
+                        &mut cache,
+                        &mut frame,
+                        opts,
+                    )
+                    .map_err(|e| e.to_string())
                 })?;
                 if kind == MethodKind::Lbs {
                     lbs_secs = secs;

@@ -17,20 +17,6 @@ use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
 use skinwire::skin::subdivision::{Mode, Plan, Scheme};
 use skinwire::skin::{Frame, JointCache, JointIndex, Method, Pose, deform};
 
-fn load(name: &str) -> Rig {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    import(&std::fs::read(path).unwrap(), &ImportLimits::default()).unwrap()
-}
-
-fn busiest_joint(rig: &Rig) -> JointIndex {
-    let mut count = vec![0usize; rig.mesh.skeleton().len()];
-    for v in 0..rig.mesh.vertex_count() {
-        count[rig.mesh.influences().dominant(v)] += 1;
-    }
-    let j = (0..count.len()).max_by_key(|&j| count[j]).unwrap();
-    rig.mesh.skeleton().index(j).unwrap()
-}
-
 fn refined(rig: &Rig, j: JointIndex, scheme: Scheme, levels: usize) -> Rig {
     let joints = [j];
     let plan = Plan {
@@ -92,18 +78,18 @@ fn subdivided_rigs_validate_reimport_and_agree_with_three_js() {
     let dir = scratch();
     let arm = animated_arm();
     let elbow = arm.mesh.skeleton().index(arm::ELBOW).unwrap();
-    let cesium = load("CesiumMan.gltf");
-    let figure = load("RiggedFigure.gltf");
+    let cesium = common::load_fixture("CesiumMan.gltf");
+    let figure = common::load_fixture("RiggedFigure.gltf");
     let cases = [
         ("arm-1x4x2", refined(&arm, elbow, Scheme::Midpoint, 2)),
         ("arm-1x3", refined(&arm, elbow, Scheme::Centroid, 1)),
         (
             "cesium-1x4",
-            refined(&cesium, busiest_joint(&cesium), Scheme::Midpoint, 1),
+            refined(&cesium, common::busiest_joint(&cesium), Scheme::Midpoint, 1),
         ),
         (
             "figure-1x4",
-            refined(&figure, busiest_joint(&figure), Scheme::Midpoint, 2),
+            refined(&figure, common::busiest_joint(&figure), Scheme::Midpoint, 2),
         ),
     ];
     let mut files = Vec::new();

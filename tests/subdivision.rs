@@ -6,12 +6,14 @@
 //! Every expectation is computed from geometry here (areas, edge counts,
 //! midpoints, the arm's analytic weights), not from the subdivision code.
 
+mod common;
+
 use std::collections::HashMap;
 
 use glam::{DVec3, Quat, Vec3};
 use skinwire::procedural::{arm, paper_arm, paper_arm_spec};
+use skinwire::rig::Rig;
 use skinwire::rig::subdivide::subdivide;
-use skinwire::rig::{ImportLimits, Rig, import};
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::subdivision::{
     MAX_ADAPTIVE_LEVELS, Mode, Plan, Scheme, Stop, SubdivisionError, weld_by_position,
@@ -28,11 +30,6 @@ const FIXTURES: [&str; 5] = [
     "CesiumMan.gltf",
     "RiggedSimple.glb",
 ];
-
-fn load(name: &str) -> Rig {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    import(&std::fs::read(path).unwrap(), &ImportLimits::default()).unwrap()
-}
 
 fn triangles(rig: &Rig) -> Vec<[u32; 3]> {
     rig.primitives
@@ -227,17 +224,6 @@ fn plan<'a>(
     }
 }
 
-/// The joint most vertices are dominated by in a fixture, so that it has
-/// connected triangles under the dominant-joint rule.
-fn busiest_joint(rig: &Rig) -> JointIndex {
-    let mut count = vec![0usize; rig.mesh.skeleton().len()];
-    for v in 0..rig.mesh.vertex_count() {
-        count[rig.mesh.influences().dominant(v)] += 1;
-    }
-    let j = (0..count.len()).max_by_key(|&j| count[j]).unwrap();
-    rig.mesh.skeleton().index(j).unwrap()
-}
-
 #[test]
 fn the_arm_keeps_every_invariant_for_both_schemes_and_three_levels() {
     let rig = paper_arm(paper_arm_spec()).unwrap();
@@ -291,8 +277,8 @@ fn one_to_four_on_the_arm_counts_as_the_paper_draws_it() {
 #[test]
 fn every_fixture_keeps_the_invariants() {
     for name in FIXTURES {
-        let rig = load(name);
-        let joints = [busiest_joint(&rig)];
+        let rig = common::load_fixture(name);
+        let joints = [common::busiest_joint(&rig)];
         for scheme in [Scheme::Centroid, Scheme::Midpoint] {
             for levels in 1..=2 {
                 let (out, _) = subdivide(&rig, &plan(&joints, scheme, levels, None)).unwrap();
@@ -479,8 +465,8 @@ fn welded_seams_stay_welded_under_a_posed_frame() {
     let seamed = seamed_arm();
     let cfg = weights_config();
     let joints = [elbow(&seamed)];
-    let cesium = load("CesiumMan.gltf");
-    let cj = [busiest_joint(&cesium)];
+    let cesium = common::load_fixture("CesiumMan.gltf");
+    let cj = [common::busiest_joint(&cesium)];
     for (name, rig, joints, cfg) in [
         ("seamed arm", &seamed, &joints[..], Some(&cfg)),
         ("CesiumMan", &cesium, &cj[..], None),

@@ -757,7 +757,11 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
             "relative change",
         )
     };
-    write_file(dir, "fig11.svg", plot::bar_chart(title, axis, &bars).as_bytes())?;
+    write_file(
+        dir,
+        "fig11.svg",
+        plot::bar_chart(title, axis, &bars).as_bytes(),
+    )?;
     for (name, bytes) in &e.glbs {
         write_file(dir, name, bytes)?;
     }

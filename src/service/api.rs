@@ -50,6 +50,17 @@ pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Pr
     })
 }
 
+/// Reads a JSON request body under `--max-body` into `T`: 413 past the
+/// limit, 400 with serde's message when it is not the documented shape.
+pub async fn json_body<T: serde::de::DeserializeOwned>(
+    s: &AppState,
+    request: Request,
+) -> Result<T, Problem> {
+    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    serde_json::from_slice(&body)
+        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))
+}
+
 /// Runs a store operation on the blocking pool; a failure is a logged 500.
 async fn store_op<T: Send + 'static>(
     what: &'static str,

@@ -13,7 +13,7 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::api::{
-    ClipRef, GLB, MethodName, NewRig, check_id, import_problem, json_response, read_body,
+    ClipRef, GLB, MethodName, NewRig, check_id, import_problem, json_body, json_response,
     request_problem, skin_problem, source_of, store_new_rig,
 };
 use super::problem::Problem;
@@ -107,9 +107,7 @@ pub async fn subdivide(
     request: Request,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
-    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
-    let req: SubdivideBody = serde_json::from_slice(&body)
-        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let req: SubdivideBody = json_body(&s, request).await?;
     let joints = joint_keys(&req.joints)?;
     let scheme = match req.scheme.as_deref() {
         None => Scheme::Midpoint,
@@ -265,9 +263,7 @@ pub async fn analyze(
     request: Request,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
-    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
-    let req: AnalyzeBody = serde_json::from_slice(&body)
-        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let req: AnalyzeBody = json_body(&s, request).await?;
     let keys = joint_keys(&req.joints)?;
     let methods: Vec<MethodKind> = match &req.methods {
         None => vec![MethodKind::Lbs, MethodKind::BonesBlending, MethodKind::Dqs],

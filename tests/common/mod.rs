@@ -146,3 +146,24 @@ pub fn run_peer(script: &str, args: &[&std::ffi::OsStr]) -> String {
     );
     String::from_utf8(out.stdout).expect("UTF-8 output")
 }
+
+/// The joint that dominates the most vertices of `rig`, so that it has
+/// connected triangles under the dominant-joint rule.
+pub fn busiest_joint(rig: &skinwire::rig::Rig) -> skinwire::skin::JointIndex {
+    let mut count = vec![0usize; rig.mesh.skeleton().len()];
+    for v in 0..rig.mesh.vertex_count() {
+        count[rig.mesh.influences().dominant(v)] += 1;
+    }
+    let j = (0..count.len()).max_by_key(|&j| count[j]).unwrap();
+    rig.mesh.skeleton().index(j).unwrap()
+}
+
+/// A fixture imported with the default limits.
+pub fn load_fixture(name: &str) -> skinwire::rig::Rig {
+    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    skinwire::rig::import(
+        &std::fs::read(path).unwrap(),
+        &skinwire::rig::ImportLimits::default(),
+    )
+    .unwrap()
+}

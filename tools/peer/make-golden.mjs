@@ -19,7 +19,7 @@ import fs from 'node:fs';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import * as THREE from 'three';
-import { loadable, parse, skinnedMeshes, positions, clipRange, normaliseKeys } from './three-load.mjs';
+import { loadable, parse, skinnedMeshes, positions, clipRange, normaliseKeys, seek } from './three-load.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const fixtures = path.resolve(here, '../../tests/fixtures');
@@ -40,25 +40,15 @@ for (const name of names) {
   const samples = [{ clip: -1, time: null, positions: positions(meshes) }];
   normaliseKeys(gltf);
   gltf.animations.forEach((clip, index) => {
-    const mixer = new THREE.AnimationMixer(gltf.scene);
-    const action = mixer.clipAction(clip);
-    action.setLoop(THREE.LoopOnce, 1);
-    action.clampWhenFinished = true;
-    action.play();
-    const [start, end] = clipRange(clip);
     for (const time of clipTimes(clip)) {
       // glTF clamps outside the keys. three's mixer cannot seek before 0, and
-      // with LoopOnce set past the end it shows the first frame, so three is
-      // sampled at the clamped time; `time` records the time asked for.
-      const at = Math.min(Math.max(time, start), end);
-      // A LoopOnce action that reached its end stays paused; start it afresh.
-      action.reset().play();
-      mixer.setTime(at);
-      gltf.scene.updateMatrixWorld(true);
+      // with LoopOnce set past the end it shows the first frame, so `seek`
+      // samples three at the clamped time; `time` records the time asked for.
+      const { mixer, at } = seek(gltf, index, time);
       samples.push({ clip: index, time, three_time: at, positions: positions(meshes) });
+      mixer.stopAllAction();
+      mixer.uncacheRoot(gltf.scene);
     }
-    mixer.stopAllAction();
-    mixer.uncacheRoot(gltf.scene);
   });
   const file = path.join(out, name.replace(/\.(gltf|glb)$/, (m) => (m === '.glb' ? '.glb.json' : '.json')));
   fs.writeFileSync(
