@@ -50,6 +50,26 @@ fn animated_arm() -> Rig {
     rig
 }
 
+/// `rig` with a second UV set and an RGBA colour per vertex.
+fn coloured(mut rig: Rig) -> Rig {
+    let pos = rig.mesh.positions().to_vec();
+    rig.primitives[0].texcoords = Some(pos.iter().map(|p| [p[0] / 8.0, p[2] + 0.5]).collect());
+    rig.primitives[0].attributes = vec![
+        skinwire::rig::VertexAttribute {
+            semantic: skinwire::rig::AttributeSemantic::TexCoord(1),
+            data: pos.iter().flat_map(|p| [p[0] / 8.0, p[1] + 0.5]).collect(),
+        },
+        skinwire::rig::VertexAttribute {
+            semantic: skinwire::rig::AttributeSemantic::Color(0),
+            data: pos
+                .iter()
+                .flat_map(|p| [p[0] / 8.0, p[1] + 0.5, p[2] + 0.5, 1.0])
+                .collect(),
+        },
+    ];
+    rig
+}
+
 fn lbs_at(rig: &Rig, time: f32) -> Vec<[f32; 3]> {
     let skel = rig.mesh.skeleton();
     let mut pose = Pose::for_skeleton(skel);
@@ -83,6 +103,10 @@ fn subdivided_rigs_validate_reimport_and_agree_with_three_js() {
     let cases = [
         ("arm-1x4x2", refined(&arm, elbow, Scheme::Midpoint, 2)),
         ("arm-1x3", refined(&arm, elbow, Scheme::Centroid, 1)),
+        (
+            "arm-colours-1x4",
+            refined(&coloured(arm.clone()), elbow, Scheme::Midpoint, 1),
+        ),
         (
             "cesium-1x4",
             refined(&cesium, common::busiest_joint(&cesium), Scheme::Midpoint, 1),

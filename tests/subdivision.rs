@@ -665,3 +665,74 @@ fn bad_plans_are_refused_with_their_reason() {
         "{e}"
     );
 }
+
+/// The arm with two UV sets and a vertex colour, each a linear
+/// function of the bind position, so that interpolation can be checked
+/// exactly anywhere.
+fn attributed_arm() -> Rig {
+    let mut rig = paper_arm(paper_arm_spec()).unwrap();
+    let pos = rig.mesh.positions().to_vec();
+    let uv1 = |p: &[f32; 3]| [p[0] / 8.0, p[1] + 0.5];
+    let rgba = |p: &[f32; 3]| [p[0] / 8.0, p[1] + 0.5, p[2] + 0.5, 1.0];
+    rig.primitives[0].texcoords = Some(pos.iter().map(|p| [p[0] / 8.0, p[2] + 0.5]).collect());
+    rig.primitives[0].attributes = vec![
+        skinwire::rig::VertexAttribute {
+            semantic: skinwire::rig::AttributeSemantic::TexCoord(1),
+            data: pos.iter().flat_map(uv1).collect(),
+        },
+        skinwire::rig::VertexAttribute {
+            semantic: skinwire::rig::AttributeSemantic::Color(0),
+            data: pos.iter().flat_map(rgba).collect(),
+        },
+    ];
+    rig
+}
+
+#[test]
+fn extra_uv_sets_and_colours_survive_export_and_interpolate_linearly() {
+    let rig = attributed_arm();
+    // Export and import keep them, bit for bit.
+    let again = skinwire::rig::import(
+        &skinwire::rig::export::rig_glb(&rig),
+        &skinwire::rig::ImportLimits::default(),
+    )
+    .unwrap();
+    assert_eq!(again.primitives[0].attributes, rig.primitives[0].attributes);
+    assert_eq!(again.primitives[0].texcoords, rig.primitives[0].texcoords);
+    let joints = [elbow(&rig)];
+    let cfg = weights_config();
+    for (scheme, levels) in [(Scheme::Midpoint, 2), (Scheme::Centroid, 2)] {
+        let (out, _) = subdivide(&again, &plan(&joints, scheme, levels, Some(&cfg))).unwrap();
+        let attrs = &out.primitives[0].attributes;
+        let uv0 = out.primitives[0].texcoords.as_ref().unwrap();
+        assert_eq!(attrs.len(), 2);
+        assert_eq!(
+            attrs[0].semantic,
+            skinwire::rig::AttributeSemantic::TexCoord(1)
+        );
+        assert_eq!(
+            attrs[1].semantic,
+            skinwire::rig::AttributeSemantic::Color(0)
+        );
+        let n = out.mesh.vertex_count();
+        assert_eq!(attrs[0].data.len(), 2 * n);
+        assert_eq!(attrs[1].data.len(), 4 * n);
+        for (v, p) in out.mesh.positions().iter().enumerate() {
+            let want_uv = [p[0] / 8.0, p[1] + 0.5];
+            let want_rgba = [p[0] / 8.0, p[1] + 0.5, p[2] + 0.5, 1.0];
+            for c in 0..2 {
+                assert!(
+                    (attrs[0].data[2 * v + c] - want_uv[c]).abs() < 1e-6,
+                    "v{v} uv1"
+                );
+            }
+            assert!((uv0[v][0] - p[0] / 8.0).abs() < 1e-6 && (uv0[v][1] - p[2] - 0.5).abs() < 1e-6);
+            for c in 0..4 {
+                assert!(
+                    (attrs[1].data[4 * v + c] - want_rgba[c]).abs() < 1e-6,
+                    "v{v} colour"
+                );
+            }
+        }
+    }
+}

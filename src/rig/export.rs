@@ -242,6 +242,29 @@ fn primitive(
         let t = w.floats(&flat, Type::Vec2, 2, false, Some(Target::ArrayBuffer));
         attributes.insert(Checked::Valid(json::mesh::Semantic::TexCoords(0)), t);
     }
+    // glTF wants each semantic's sets numbered 0, 1, … without gaps; an
+    // imported rig already is, a rig built in code may not be.
+    let (mut next_uv, mut next_colour) = (u32::from(p.texcoords.is_some()), 0u32);
+    for a in &p.attributes {
+        let (ty, semantic) = match a.semantic {
+            super::AttributeSemantic::TexCoord(_) => {
+                next_uv += 1;
+                (Type::Vec2, json::mesh::Semantic::TexCoords(next_uv - 1))
+            }
+            super::AttributeSemantic::Color(_) => {
+                next_colour += 1;
+                (Type::Vec4, json::mesh::Semantic::Colors(next_colour - 1))
+            }
+        };
+        let acc = w.floats(
+            &a.data,
+            ty,
+            a.semantic.components(),
+            false,
+            Some(Target::ArrayBuffer),
+        );
+        attributes.insert(Checked::Valid(semantic), acc);
+    }
     let indices = w.indices(&p.indices);
     json::mesh::Primitive {
         attributes,

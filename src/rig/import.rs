@@ -883,6 +883,7 @@ impl<'a> Builder<'a> {
                     }
                     None => None,
                 };
+                let attributes = self.read_extra_attributes(mesh.index(), &prim, vcount)?;
                 let indices: Vec<u32> = match prim.indices() {
                     Some(acc) => {
                         expect_type(
@@ -1033,6 +1034,7 @@ impl<'a> Builder<'a> {
                     vertex_count: vcount,
                     indices,
                     texcoords,
+                    attributes,
                     material: prim.material().index(),
                 });
             }
@@ -1093,6 +1095,93 @@ impl<'a> Builder<'a> {
 
     /// Every `JOINTS_n`/`WEIGHTS_n` pair, as `[u16; 4]` and `[f32; 4]` rows.
     #[allow(clippy::type_complexity)]
+    /// `TEXCOORD_1`… and `COLOR_n` as floats, type-checked before they are
+    /// read, at most [`super::MAX_EXTRA_ATTRIBUTES`] (the rest dropped with
+    /// a warning).
+    fn read_extra_attributes(
+        &mut self,
+        mesh: usize,
+        prim: &gltf::Primitive<'_>,
+        vcount: usize,
+    ) -> Result<Vec<super::VertexAttribute>, ImportError> {
+        use super::AttributeSemantic;
+        let mut wanted: Vec<(AttributeSemantic, gltf::Accessor<'_>)> = prim
+            .attributes()
+            .filter_map(|(sem, acc)| match sem {
+                gltf::Semantic::TexCoords(n) if n > 0 => {
+                    Some((AttributeSemantic::TexCoord(n), acc))
+                }
+                gltf::Semantic::Colors(n) => Some((AttributeSemantic::Color(n), acc)),
+                _ => None,
+            })
+            .collect();
+        wanted.sort_by_key(|(s, _)| *s);
+        if wanted.len() > super::MAX_EXTRA_ATTRIBUTES {
+            self.warnings.push(format!(
+                "mesh {} primitive {}: {} extra UV and colour sets; only the first {} are kept",
+                mesh,
+                prim.index(),
+                wanted.len(),
+                super::MAX_EXTRA_ATTRIBUTES
+            ));
+            wanted.truncate(super::MAX_EXTRA_ATTRIBUTES);
+        }
+        let reader = prim.reader(self.data());
+        let mut out = Vec::with_capacity(wanted.len());
+        for (sem, acc) in wanted {
+            let name = sem.name();
+            let types = [DataType::F32, DataType::U8, DataType::U16];
+            match sem {
+                AttributeSemantic::TexCoord(_) => {
+                    expect_type(&acc, &name, Dimensions::Vec2, &types, true)?
+                }
+                AttributeSemantic::Color(_) => {
+                    let dims = if acc.dimensions() == Dimensions::Vec3 {
+                        Dimensions::Vec3
+                    } else {
+                        Dimensions::Vec4
+                    };
+                    expect_type(&acc, &name, dims, &types, true)?
+                }
+            }
+            check_count(&acc, vcount, &name)?;
+            let data: Vec<f32> = match sem {
+                AttributeSemantic::TexCoord(n) => reader
+                    .read_tex_coords(n)
+                    .map(|t| t.into_f32().flatten().collect())
+                    // An accessor without a buffer view is all zeros.
+                    .unwrap_or_else(|| vec![0.0; vcount * 2]),
+                AttributeSemantic::Color(n) => reader
+                    .read_colors(n)
+                    .map(|c| c.into_rgba_f32().flatten().collect())
+                    .unwrap_or_else(|| vec![0.0; vcount * 4]),
+            };
+            if data.len() != vcount * sem.components() {
+                return Err(layout(
+                    "accessor",
+                    acc.index(),
+                    format!(
+                        "{name} has {} values, expected {}",
+                        data.len(),
+                        vcount * sem.components()
+                    ),
+                ));
+            }
+            if let Some(bad) = data.iter().find(|x| !x.is_finite()) {
+                return Err(ImportError::Content(format!(
+                    "mesh {} primitive {}: {name} holds {bad}, which is not a finite number",
+                    mesh,
+                    prim.index()
+                )));
+            }
+            out.push(super::VertexAttribute {
+                semantic: sem,
+                data,
+            });
+        }
+        Ok(out)
+    }
+
     fn read_weight_sets(
         &self,
         prim: &gltf::Primitive,

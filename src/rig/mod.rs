@@ -38,8 +38,52 @@ pub struct Primitive {
     pub indices: Vec<u32>,
     /// `TEXCOORD_0`, if present.
     pub texcoords: Option<Vec<[f32; 2]>>,
+    /// Further UV sets (`TEXCOORD_1`…) and vertex colours (`COLOR_n`), as
+    /// floats, carried through to every export and interpolated by
+    /// subdivision. At most [`MAX_EXTRA_ATTRIBUTES`], in semantic order.
+    pub attributes: Vec<VertexAttribute>,
     /// Material index into [`MaterialSet::materials`].
     pub material: Option<usize>,
+}
+
+/// Extra attribute sets one primitive keeps; more are dropped with a
+/// warning (glTF puts no bound on them, and each costs a vertex array).
+pub const MAX_EXTRA_ATTRIBUTES: usize = 8;
+
+/// Which glTF attribute a [`VertexAttribute`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum AttributeSemantic {
+    /// `TEXCOORD_n`, n ≥ 1 (set 0 is [`Primitive::texcoords`]): two floats.
+    TexCoord(u32),
+    /// `COLOR_n`: RGBA, four floats in `[0, 1]` (RGB sources get alpha 1).
+    Color(u32),
+}
+
+impl AttributeSemantic {
+    /// The glTF attribute name, e.g. `COLOR_0`.
+    pub fn name(self) -> String {
+        match self {
+            AttributeSemantic::TexCoord(n) => format!("TEXCOORD_{n}"),
+            AttributeSemantic::Color(n) => format!("COLOR_{n}"),
+        }
+    }
+
+    /// Floats per vertex.
+    pub fn components(self) -> usize {
+        match self {
+            AttributeSemantic::TexCoord(_) => 2,
+            AttributeSemantic::Color(_) => 4,
+        }
+    }
+}
+
+/// One extra per-vertex attribute of a primitive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VertexAttribute {
+    /// Which attribute.
+    pub semantic: AttributeSemantic,
+    /// `components × vertex_count` floats.
+    pub data: Vec<f32>,
 }
 
 /// An embedded image.
@@ -188,7 +232,12 @@ impl Rig {
             .primitives
             .iter()
             .map(|p| {
-                p.indices.capacity() * 4 + p.texcoords.as_ref().map_or(0, |t| t.capacity() * 8)
+                p.indices.capacity() * 4
+                    + p.texcoords.as_ref().map_or(0, |t| t.capacity() * 8)
+                    + p.attributes
+                        .iter()
+                        .map(|a| a.data.capacity() * 4)
+                        .sum::<usize>()
             })
             .sum();
         let clips: usize = self

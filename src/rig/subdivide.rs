@@ -4,10 +4,11 @@
 //!
 //! Each primitive is one [`Part`]: its new vertices follow its old ones, so
 //! the rig's vertex order (node, primitive, accessor) still holds, and a
-//! primitive's `TEXCOORD_0` travels as an [`Attribute`]. A primitive
-//! without UVs stays without them.
+//! primitive's `TEXCOORD_0`, further UV sets and colours travel as
+//! [`Attribute`]s (zero where a primitive lacks one). A primitive keeps
+//! exactly the attributes it had.
 
-use super::{Primitive, Rig};
+use super::{AttributeSemantic, Primitive, Rig, VertexAttribute};
 use crate::skin::subdivision::{
     self, Attribute, Part, Plan, Subdivided, SubdivisionError, Surface,
 };
@@ -46,6 +47,28 @@ pub fn surface(rig: &Rig) -> Surface {
             data,
         });
     }
+    let mut semantics: Vec<AttributeSemantic> = rig
+        .primitives
+        .iter()
+        .flat_map(|p| p.attributes.iter().map(|a| a.semantic))
+        .collect();
+    semantics.sort();
+    semantics.dedup();
+    for sem in semantics {
+        let k = sem.components();
+        let mut data = vec![0.0f32; k * n];
+        for p in &rig.primitives {
+            if let Some(a) = p.attributes.iter().find(|a| a.semantic == sem) {
+                data[k * p.first_vertex..k * (p.first_vertex + p.vertex_count)]
+                    .copy_from_slice(&a.data);
+            }
+        }
+        attributes.push(Attribute {
+            name: sem.name(),
+            components: k,
+            data,
+        });
+    }
     Surface { parts, attributes }
 }
 
@@ -75,6 +98,19 @@ pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Subdivided), Subdiv
                         .map(|c| [c[0], c[1]])
                         .collect()
                 }),
+                attributes: p
+                    .attributes
+                    .iter()
+                    .filter_map(|own| {
+                        let name = own.semantic.name();
+                        let k = own.semantic.components();
+                        let a = done.surface.attributes.iter().find(|a| a.name == name)?;
+                        Some(VertexAttribute {
+                            semantic: own.semantic,
+                            data: a.data[k * first..k * (first + count)].to_vec(),
+                        })
+                    })
+                    .collect(),
                 ..p.clone()
             }
         })

@@ -160,7 +160,11 @@ impl LoadedRig {
             .rig
             .primitives
             .iter()
-            .map(|p| p.indices.len() * 4 + p.texcoords.as_ref().map_or(0, |t| t.len() * 8))
+            .map(|p| {
+                p.indices.len() * 4
+                    + p.texcoords.as_ref().map_or(0, |t| t.len() * 8)
+                    + p.attributes.iter().map(|a| a.data.len() * 4).sum::<usize>()
+            })
             .sum();
         self.rig.mesh.heap_bytes() + self.binding().heap_bytes() + prims
     }
