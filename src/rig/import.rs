@@ -1093,8 +1093,6 @@ impl<'a> Builder<'a> {
         })
     }
 
-    /// Every `JOINTS_n`/`WEIGHTS_n` pair, as `[u16; 4]` and `[f32; 4]` rows.
-    #[allow(clippy::type_complexity)]
     /// `TEXCOORD_1`… and `COLOR_n` as floats, type-checked before they are
     /// read, at most [`super::MAX_EXTRA_ATTRIBUTES`] (the rest dropped with
     /// a warning).
@@ -1182,6 +1180,8 @@ impl<'a> Builder<'a> {
         Ok(out)
     }
 
+    /// Every `JOINTS_n`/`WEIGHTS_n` pair, as `[u16; 4]` and `[f32; 4]` rows.
+    #[allow(clippy::type_complexity)]
     fn read_weight_sets(
         &self,
         prim: &gltf::Primitive,
