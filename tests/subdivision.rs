@@ -720,18 +720,12 @@ fn extra_uv_sets_and_colours_survive_export_and_interpolate_linearly() {
         for (v, p) in out.mesh.positions().iter().enumerate() {
             let want_uv = [p[0] / 8.0, p[1] + 0.5];
             let want_rgba = [p[0] / 8.0, p[1] + 0.5, p[2] + 0.5, 1.0];
-            for c in 0..2 {
-                assert!(
-                    (attrs[0].data[2 * v + c] - want_uv[c]).abs() < 1e-6,
-                    "v{v} uv1"
-                );
+            for (got, want) in attrs[0].data[2 * v..2 * v + 2].iter().zip(want_uv) {
+                assert!((got - want).abs() < 1e-6, "v{v} uv1");
             }
             assert!((uv0[v][0] - p[0] / 8.0).abs() < 1e-6 && (uv0[v][1] - p[2] - 0.5).abs() < 1e-6);
-            for c in 0..4 {
-                assert!(
-                    (attrs[1].data[4 * v + c] - want_rgba[c]).abs() < 1e-6,
-                    "v{v} colour"
-                );
+            for (got, want) in attrs[1].data[4 * v..4 * v + 4].iter().zip(want_rgba) {
+                assert!((got - want).abs() < 1e-6, "v{v} colour");
             }
         }
     }
