@@ -768,3 +768,42 @@ async fn slow_upload_hits_the_request_deadline() {
     );
     assert!(start.elapsed() < Duration::from_secs(2));
 }
+
+/// Issue 10, finding 2: client numbers that overflowed `Duration` and
+/// `Instant` arithmetic (a keyframe at 1e20 s, 1e-20 frames/s) panicked the
+/// stream task: no close frame, and the open-streams gauge stayed high.
+/// Each is now an error message on a stream that stays open.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn client_numbers_out_of_range_are_errors_on_an_open_stream() {
+    let dir = TempDir::new("ws-numbers");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    assert_eq!(server.state.metrics.streams_open.get(), 1);
+    for bad in [
+        json!({"keyframe": {"time": 1e20, "pose": {}}}),
+        json!({"keyframe": {"time": -1e20, "pose": {}}}),
+        json!({"keyframe": {"time": 86_401.0, "pose": {}}}),
+        json!({"configure": {"fps": 1e-20}}),
+        json!({"configure": {"fps": 0.05}}),
+        json!({"play": {"clip": 0, "fps": 1e-30}}),
+        json!({"configure": {"fps": 30, "delay_ms": 1e300}}),
+    ] {
+        send(&mut ws, bad.clone()).await;
+        let e = next_json(&mut ws).await;
+        assert_eq!(e["type"], "error", "{bad}: {e}");
+        assert_eq!(e["problem"]["status"], 400, "{bad}: {e}");
+        println!("{bad} → {}", e["problem"]["detail"]);
+    }
+    // The edges of the ranges are accepted, and the stream still answers.
+    send(&mut ws, json!({"keyframe": {"time": 86_400.0, "pose": {}}})).await;
+    send(&mut ws, json!({"seq": 5, "pose": twist(0.2)})).await;
+    assert_eq!(next_frame(&mut ws).await.seq, 5);
+    ws.close(None).await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while server.state.metrics.streams_open.get() != 0 && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(server.state.metrics.streams_open.get(), 0);
+}

@@ -45,6 +45,8 @@ pub mod close_code {
     pub const INVALID: u16 = 1007;
     /// A message over the size limit.
     pub const SIZE: u16 = 1009;
+    /// The server met an unexpected condition (a bug) serving the stream.
+    pub const INTERNAL: u16 = 1011;
 }
 
 /// A frame to send.

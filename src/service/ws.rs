@@ -42,12 +42,13 @@ use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
 use bytes::{Bytes, BytesMut};
+use futures_util::FutureExt;
 use serde::Deserialize;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::api::{ChannelQuery, ClipRef, MethodName, check_id, request_problem};
 use super::problem::Problem;
-use super::socket::{Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
+use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
 use crate::request::{self, PoseSource};
 use crate::skin::clip::Wrap;
@@ -102,11 +103,10 @@ pub async fn stream(
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
-            s.metrics.streams_open.inc();
+            let _open = GaugeGuard::new(&s.metrics.streams_open);
             Stream::new(s.clone(), loaded, key, encoding)
                 .run(reader, writer, hello)
                 .await;
-            s.metrics.streams_open.dec();
         })
     }))
 }
@@ -135,12 +135,35 @@ pub async fn watch(
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
-            s.metrics.viewers.inc();
+            let _open = GaugeGuard::new(&s.metrics.viewers);
             view(s.clone(), key, reader, writer, hello).await;
-            s.metrics.viewers.dec();
         })
     }))
 }
+
+/// Counts a session in a gauge for as long as it lives, unwinding included,
+/// so that a panic cannot leave the gauge high.
+struct GaugeGuard(prometheus::IntGauge);
+
+impl GaugeGuard {
+    fn new(g: &prometheus::IntGauge) -> Self {
+        g.inc();
+        Self(g.clone())
+    }
+}
+
+impl Drop for GaugeGuard {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
+}
+
+/// Keyframe times the stream accepts, seconds either side of zero: a day
+/// of stream time, far inside what `Instant` arithmetic can hold.
+pub const MAX_KEYFRAME_TIME: f64 = 86_400.0;
+
+/// The lowest output rate: one frame every ten seconds.
+pub const MIN_FPS: f32 = 0.1;
 
 fn error_message(p: &Problem) -> Out {
     Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
@@ -350,6 +373,28 @@ impl Stream {
                 }
             }
         });
+        // A bug that panics while serving closes the stream with 1011 (and
+        // is logged) instead of dropping the socket without a close frame.
+        let served = std::panic::AssertUnwindSafe(self.serve(&mut incoming, &tx))
+            .catch_unwind()
+            .await;
+        if let Err(panic) = served {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_owned())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            tracing::error!(panic = %what, "a stream task panicked; closing it with 1011");
+            let _ = tx
+                .send(Out::Close(close_code::INTERNAL, "internal error"))
+                .await;
+        }
+        drop(tx);
+        let _ = tokio::time::timeout(Duration::from_secs(1), writer).await;
+    }
+
+    /// The stream's loop: client messages and output ticks until it ends.
+    async fn serve(&mut self, incoming: &mut Inbox, tx: &tokio::sync::mpsc::Sender<Out>) {
         let shutdown = self.s.shutdown.clone();
         loop {
             let tick = async {
@@ -393,8 +438,6 @@ impl Stream {
                 }
             }
         }
-        drop(tx);
-        let _ = tokio::time::timeout(Duration::from_secs(1), writer).await;
     }
 
     /// Computes one frame and encodes it with `seq`; publishes it to the
@@ -555,17 +598,25 @@ impl Stream {
             ));
         }
         if let Some(k) = msg.keyframe {
-            if !k.time.is_finite() {
-                return Err(Problem::bad_request(
-                    "keyframe time must be a finite number of seconds",
-                ));
+            if !(k.time.is_finite() && k.time.abs() <= MAX_KEYFRAME_TIME) {
+                return Err(Problem::bad_request(format!(
+                    "keyframe time must be a finite number of seconds within ±{MAX_KEYFRAME_TIME}, not {}",
+                    k.time
+                )));
             }
             let pose = k
                 .pose
                 .to_pose(self.rig.rig.mesh.skeleton())
                 .map_err(|e| request_problem(e.into()))?;
             if self.t0.is_none() {
-                self.t0 = Some(Instant::now() - Duration::from_secs_f64(k.time.max(0.0)));
+                // Within MAX_KEYFRAME_TIME; an uptime shorter than the time
+                // starts the clock now rather than before the epoch.
+                let back = Duration::from_secs_f64(k.time.max(0.0));
+                self.t0 = Some(
+                    Instant::now()
+                        .checked_sub(back)
+                        .unwrap_or_else(Instant::now),
+                );
             }
             self.keyframes.insert(TimeKey(k.time), pose);
             while self.keyframes.len() > self.s.config.max_keyframes {
@@ -661,11 +712,11 @@ impl Stream {
     }
 
     fn fps(&self, fps: f32) -> Result<f32, Problem> {
-        if fps.is_finite() && fps > 0.0 && fps <= self.s.config.max_fps {
+        if fps.is_finite() && (MIN_FPS..=self.s.config.max_fps).contains(&fps) {
             Ok(fps)
         } else {
             Err(Problem::bad_request(format!(
-                "fps must be in (0, {}]",
+                "fps must be between {MIN_FPS} and {}, not {fps}",
                 self.s.config.max_fps
             )))
         }
