@@ -374,7 +374,7 @@ fn deform(a: DeformArgs) -> Result<(), String> {
             PoseSource::Pose(&pose_json)
         }
         (None, Some(clip)) => PoseSource::Clip {
-            clip,
+            clip: rig::ClipSel::NameOrIndex(clip),
             time: a.time.unwrap_or(0.0),
             wrap: Wrap::Clamp,
         },

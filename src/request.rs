@@ -4,7 +4,7 @@
 
 use thiserror::Error;
 
-use crate::rig::Rig;
+use crate::rig::{ClipSel, Rig};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::clip::Wrap;
 use crate::skin::{
@@ -20,8 +20,8 @@ pub enum PoseSource<'a> {
     Pose(&'a PoseJson),
     /// A stored clip, by name or index, sampled at `time` seconds.
     Clip {
-        /// Name or decimal index.
-        clip: &'a str,
+        /// The clip, by name or index.
+        clip: ClipSel<'a>,
         /// Seconds.
         time: f32,
         /// Clamp or loop outside the clip.
@@ -39,7 +39,7 @@ pub enum RequestError {
     #[error(transparent)]
     Skin(#[from] SkinError),
     /// No such clip.
-    #[error("the rig has no clip {0:?} (clips are named in the rig summary, or use an index)")]
+    #[error("the rig has no clip {0} (clips are listed in the rig summary)")]
     UnknownClip(String),
     /// A time that is not a finite number.
     #[error("time {0} is not a finite number of seconds")]
@@ -58,8 +58,8 @@ pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(
                 return Err(RequestError::BadTime(time));
             }
             let (_, c) = rig
-                .clip(clip)
-                .ok_or_else(|| RequestError::UnknownClip(clip.to_owned()))?;
+                .select_clip(clip)
+                .ok_or_else(|| RequestError::UnknownClip(clip.to_string()))?;
             if pose.len() != rig.mesh.skeleton().len() {
                 *pose = Pose::for_skeleton(rig.mesh.skeleton());
             }

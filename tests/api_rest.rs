@@ -89,7 +89,7 @@ async fn upload_every_fixture_and_deform_with_every_method_and_format() {
             let want = core_frame(
                 name,
                 PoseSource::Clip {
-                    clip: "0",
+                    clip: skinwire::rig::ClipSel::Index(0),
                     time,
                     wrap: Wrap::Clamp,
                 },
@@ -755,4 +755,82 @@ async fn cors_is_configurable() {
     )
     .await;
     assert!(r.headers.get("access-control-allow-origin").is_none());
+}
+
+/// Issue 10, finding 12: `{"clip": {"index": 1}}` picked a clip *named*
+/// "1" before the clip at index 1. Names and indices are now typed apart.
+#[tokio::test]
+async fn a_clip_index_is_never_taken_for_a_clip_name() {
+    use glam::Quat;
+    use skinwire::skin::clip::{Channel, Clip, Interpolation, Property};
+    let mut arm = skinwire::procedural::paper_arm(skinwire::procedural::paper_arm_spec()).unwrap();
+    let elbow = arm.mesh.skeleton().index(1).unwrap();
+    let clip = |name: &str, q: Quat| {
+        let mut values = Quat::IDENTITY.to_array().to_vec();
+        values.extend_from_slice(&q.to_array());
+        let ch = Channel::new(
+            elbow,
+            Property::Rotation,
+            Interpolation::Linear,
+            vec![0.0, 1.0],
+            values,
+        )
+        .unwrap();
+        Clip::new(name, vec![ch])
+    };
+    // Clip 0 is named "1"; clip 1 is another motion.
+    arm.clips = vec![
+        clip("1", Quat::from_rotation_z(0.9)),
+        clip("twist", Quat::from_rotation_x(2.0)),
+    ];
+    let glb = skinwire::rig::export::rig_glb(&arm);
+    let dir = TempDir::new("clip-index");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload_bytes(&app, glb.clone(), "model/gltf-binary").await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let rig = import(&glb, &ImportLimits::default()).unwrap();
+    let core_at = |index: usize| {
+        let mut pose = Pose::for_skeleton(rig.mesh.skeleton());
+        rig.clips[index].sample_into(1.0, Wrap::Clamp, &mut pose);
+        let mut f = Frame::new(rig.mesh.vertex_count(), false);
+        skinwire::skin::deform(
+            &rig.mesh,
+            &pose,
+            skinwire::skin::Method::Lbs,
+            &mut JointCache::new(rig.mesh.skeleton()),
+            &mut f,
+        )
+        .unwrap();
+        f.positions().to_vec()
+    };
+    for (clip, want) in [
+        (json!({"index": 1, "time": 1.0}), 1),
+        (json!({"index": 0, "time": 1.0}), 0),
+        (json!({"name": "1", "time": 1.0}), 0),
+        (json!({"name": "twist", "time": 1.0}), 1),
+    ] {
+        let r = call(
+            &app,
+            post_json(&format!("/v1/rigs/{id}/deform"), json!({"clip": clip})),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::OK, "{clip}");
+        assert_eq!(
+            frame::decode(&r.body).unwrap().positions,
+            core_at(want),
+            "{clip}"
+        );
+    }
+    assert_ne!(core_at(0), core_at(1));
+    call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/deform"),
+            json!({"clip": {"name": "0", "time": 1.0}}),
+        ),
+    )
+    .await
+    .assert_problem(422, "unknown-clip");
 }

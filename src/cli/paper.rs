@@ -53,7 +53,7 @@ fn pose_of(
             PoseSource::Pose(&json)
         }
         (None, Some(a)) => PoseSource::Clip {
-            clip: a,
+            clip: skinwire::rig::ClipSel::NameOrIndex(a),
             time: time.unwrap_or(0.0),
             wrap: Wrap::Clamp,
         },

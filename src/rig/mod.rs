@@ -130,6 +130,27 @@ pub struct Rig {
     pub warnings: Vec<String>,
 }
 
+/// How a request names a clip. The API's typed `name` and `index` never
+/// mix: a clip named "1" is not clip 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClipSel<'a> {
+    /// By name.
+    Name(&'a str),
+    /// By index.
+    Index(usize),
+    /// By name, else by a decimal index (the CLI's `--animation`).
+    NameOrIndex(&'a str),
+}
+
+impl std::fmt::Display for ClipSel<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ClipSel::Name(n) | ClipSel::NameOrIndex(n) => write!(f, "{n:?}"),
+            ClipSel::Index(i) => write!(f, "with index {i}"),
+        }
+    }
+}
+
 /// A joint as the summary lists it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JointSummary {
@@ -210,6 +231,16 @@ impl Rig {
                 })
                 .collect(),
             warnings: self.warnings.clone(),
+        }
+    }
+
+    /// Finds a clip as `sel` says: by name, by index, or (the CLI's
+    /// `--animation`) by name and else by a decimal index.
+    pub fn select_clip(&self, sel: ClipSel<'_>) -> Option<(usize, &Clip)> {
+        match sel {
+            ClipSel::Name(n) => self.clips.iter().enumerate().find(|(_, c)| c.name() == n),
+            ClipSel::Index(i) => self.clips.get(i).map(|c| (i, c)),
+            ClipSel::NameOrIndex(k) => self.clip(k),
         }
     }
 

@@ -447,12 +447,31 @@ pub struct ClipRef {
     pub looping: bool,
 }
 
+/// A clip named by a request: a name or an index, never one for the other.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ClipKey {
+    /// By name.
+    Name(String),
+    /// By index.
+    Index(usize),
+}
+
+impl ClipKey {
+    /// The selector [`crate::rig::Rig::select_clip`] takes.
+    pub fn sel(&self) -> crate::rig::ClipSel<'_> {
+        match self {
+            ClipKey::Name(n) => crate::rig::ClipSel::Name(n),
+            ClipKey::Index(i) => crate::rig::ClipSel::Index(*i),
+        }
+    }
+}
+
 impl ClipRef {
-    /// The clip key for [`crate::rig::Rig::clip`].
-    pub fn key(&self) -> Result<String, Problem> {
+    /// Which clip: exactly one of `name` or `index`.
+    pub fn key(&self) -> Result<ClipKey, Problem> {
         match (&self.name, self.index) {
-            (Some(n), None) => Ok(n.clone()),
-            (None, Some(i)) => Ok(i.to_string()),
+            (Some(n), None) => Ok(ClipKey::Name(n.clone())),
+            (None, Some(i)) => Ok(ClipKey::Index(i)),
             _ => Err(Problem::bad_request(
                 "a clip is given by exactly one of \"name\" or \"index\"",
             )),
@@ -538,12 +557,12 @@ pub fn negotiate(headers: &HeaderMap, allowed: &[Format]) -> Result<Format, Prob
 pub fn source_of<'a>(
     pose: &'a Option<PoseJson>,
     clip: &'a Option<ClipRef>,
-    key: &'a Option<String>,
+    key: &'a Option<ClipKey>,
 ) -> Result<PoseSource<'a>, Problem> {
     match (pose, clip, key) {
         (Some(p), None, _) => Ok(PoseSource::Pose(p)),
         (None, Some(c), Some(k)) => Ok(PoseSource::Clip {
-            clip: k,
+            clip: k.sel(),
             time: c.time,
             wrap: c.wrap(),
         }),

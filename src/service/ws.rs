@@ -642,15 +642,15 @@ impl Stream {
             return Ok(Vec::new());
         }
         if let Some(p) = msg.play {
-            let key = match p.clip {
-                ClipKey::Index(i) => i.to_string(),
-                ClipKey::Name(n) => n,
+            let sel = match &p.clip {
+                ClipKey::Index(i) => crate::rig::ClipSel::Index(*i),
+                ClipKey::Name(n) => crate::rig::ClipSel::Name(n),
             };
-            let Some((index, _)) = self.rig.rig.clip(&key) else {
+            let Some((index, _)) = self.rig.rig.select_clip(sel) else {
                 return Err(Problem::unprocessable(
                     "unknown-clip",
                     "Unknown clip",
-                    format!("the rig has no clip {key:?}"),
+                    format!("the rig has no clip {sel}"),
                 ));
             };
             let speed = p.speed.unwrap_or(1.0);
@@ -690,8 +690,8 @@ impl Stream {
         let what = match (&msg.pose, &msg.clip, &key) {
             (Some(p), None, _) => Produce::Json(p),
             (None, Some(c), Some(k)) => {
-                let (index, _) = self.rig.rig.clip(k).ok_or_else(|| {
-                    request_problem(request::RequestError::UnknownClip(k.clone()))
+                let (index, _) = self.rig.rig.select_clip(k.sel()).ok_or_else(|| {
+                    request_problem(request::RequestError::UnknownClip(k.sel().to_string()))
                 })?;
                 Produce::Clip {
                     index,
