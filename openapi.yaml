@@ -93,7 +93,11 @@ paths:
       summary: Upload a rig
       description: |
         The body is a GLB, or glTF JSON whose buffers and images are all
-        `data:` URIs. Limited to `--max-upload` bytes (default 256 MiB).
+        `data:` URIs. Limited to `--max-upload` bytes (default 256 MiB); a
+        `Content-Length` past it is 413 before the body is read. All upload
+        bodies being read at once share `--max-upload-in-flight` bytes
+        (default 1 GiB; an upload without `Content-Length` holds the upload
+        limit): past it, 503 with `Retry-After`.
       parameters:
         - name: name
           in: query

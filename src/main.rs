@@ -69,6 +69,9 @@ struct ServeArgs {
     /// Largest upload (e.g. 256MiB).
     #[arg(long, env = "SKINWIRE_MAX_UPLOAD", default_value = "256MiB", value_parser = parse_size)]
     max_upload: usize,
+    /// Bytes of all upload bodies being read at once; past it, 503.
+    #[arg(long, env = "SKINWIRE_MAX_UPLOAD_IN_FLIGHT", default_value = "1GiB", value_parser = parse_size)]
+    max_upload_in_flight: usize,
     /// Largest body of every other route.
     #[arg(long, env = "SKINWIRE_MAX_BODY", default_value = "1MiB", value_parser = parse_size)]
     max_body: usize,
@@ -446,6 +449,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             depth: a.max_depth,
         },
         max_subdivide_triangles: a.max_subdivide_triangles.max(1),
+        max_upload_in_flight: a.max_upload_in_flight.max(1),
         ..defaults
     };
     let store =

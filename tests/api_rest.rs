@@ -834,3 +834,93 @@ async fn a_clip_index_is_never_taken_for_a_clip_name() {
     .await
     .assert_problem(422, "unknown-clip");
 }
+
+fn never_ending_body() -> Body {
+    Body::from_stream(futures_util::stream::pending::<
+        Result<axum::body::Bytes, std::io::Error>,
+    >())
+}
+
+fn upload_announcing(len: usize) -> Request<Body> {
+    Request::post("/v1/rigs")
+        .header("content-type", "model/gltf-binary")
+        .header("content-length", len.to_string())
+        .body(never_ending_body())
+        .unwrap()
+}
+
+/// Issue 10, finding 6: a 300 MiB upload announced by `Content-Length` was
+/// read up to the limit before its 413. Now the header answers, the body is
+/// never read (it never ends here, so reading it would hang the test).
+#[tokio::test]
+async fn an_announced_oversized_upload_is_refused_before_its_body() {
+    let dir = TempDir::new("declared");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let r = tokio::time::timeout(
+        std::time::Duration::from_secs(5),
+        call(&app, upload_announcing(300 << 20)),
+    )
+    .await
+    .expect("answered without reading the body");
+    let p = r.assert_problem(413, "payload-too-large");
+    assert!(p["detail"].as_str().unwrap().contains("314572800"), "{p}");
+    // The same for JSON bodies past --max-body.
+    let r = tokio::time::timeout(
+        std::time::Duration::from_secs(5),
+        call(
+            &app,
+            Request::post("/v1/rigs/00000000000000000000000000000000/subdivide")
+                .header("content-type", "application/json")
+                .header("content-length", (2 << 20).to_string())
+                .body(never_ending_body())
+                .unwrap(),
+        ),
+    )
+    .await
+    .expect("answered without reading the body");
+    r.assert_problem(413, "payload-too-large");
+}
+
+/// Issue 10, finding 6: the bytes of all uploads in flight are bounded, not
+/// only each one: past `--max-upload-in-flight`, 503 with Retry-After.
+#[tokio::test]
+async fn uploads_in_flight_share_one_byte_budget() {
+    let dir = TempDir::new("inflight");
+    let config = ServiceConfig {
+        max_upload_in_flight: 100 << 10,
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    // One upload that alone exceeds the whole budget can never be admitted.
+    call(&app, upload_announcing(200 << 10))
+        .await
+        .assert_problem(413, "payload-too-large");
+    // A slow upload holds 60 KiB while its body trickles (never, here) ...
+    let slow = tokio::spawn({
+        let app = app.clone();
+        async move { call(&app, upload_announcing(60 << 10)).await }
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    // ... so a second 60 KiB upload does not fit: 503, retry later.
+    let r = call(&app, upload_announcing(60 << 10)).await;
+    r.assert_problem(503, "overloaded");
+    assert_eq!(r.headers["retry-after"], "1");
+    // Once the slow one is gone, its share is free again: a real upload fits.
+    slow.abort();
+    let _ = slow.await;
+    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    let ok = call(
+        &app,
+        Request::post("/v1/rigs")
+            .header("content-type", "model/gltf-binary")
+            .body(Body::from(fixture("RiggedSimple.glb")))
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(
+        ok.status,
+        StatusCode::CREATED,
+        "{}",
+        String::from_utf8_lossy(&ok.body)
+    );
+}

@@ -38,16 +38,42 @@ pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Pr
             .is_some_and(|s| s.is::<http_body_util::LengthLimitError>())
             || e.to_string().contains("length limit");
         if too_large {
-            Problem::new(
-                StatusCode::PAYLOAD_TOO_LARGE,
-                "payload-too-large",
-                "Payload too large",
-                format!("the {what} is larger than the limit of {limit} bytes"),
-            )
+            too_large_problem(what, limit)
         } else {
             Problem::bad_request(format!("could not read the request body: {e}"))
         }
     })
+}
+
+fn too_large_problem(what: &str, limit: usize) -> Problem {
+    too_large(what, limit, None)
+}
+
+/// 413 at once when `Content-Length` announces more than `limit`: the body
+/// is never read (a 300 MiB upload was read up to the limit before).
+pub fn check_declared_length(headers: &HeaderMap, limit: usize, what: &str) -> Result<(), Problem> {
+    let declared = headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    match declared {
+        Some(n) if n > limit as u64 => Err(too_large(what, limit, Some(n))),
+        _ => Ok(()),
+    }
+}
+
+fn too_large(what: &str, limit: usize, declared: Option<u64>) -> Problem {
+    Problem::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        "payload-too-large",
+        "Payload too large",
+        match declared {
+            Some(n) => format!(
+                "the {what} is announced as {n} bytes, more than the limit of {limit} bytes"
+            ),
+            None => format!("the {what} is larger than the limit of {limit} bytes"),
+        },
+    )
 }
 
 /// Reads a JSON request body under `--max-body` into `T`: 413 past the
@@ -56,6 +82,7 @@ pub async fn json_body<T: serde::de::DeserializeOwned>(
     s: &AppState,
     request: Request,
 ) -> Result<T, Problem> {
+    check_declared_length(request.headers(), s.config.max_body, "request body")?;
     let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
     serde_json::from_slice(&body)
         .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))
@@ -190,7 +217,11 @@ pub async fn create_rig(
             "name must be 1 to 200 characters with no control characters",
         ));
     }
-    let body = read_body(request.into_body(), s.config.max_upload, "upload").await?;
+    check_declared_length(&headers, s.config.max_upload, "upload")?;
+    // Every upload in flight holds its announced size (or the upload limit
+    // when unannounced) of the in-flight budget while its body is read.
+    let (_budget, allowed) = s.upload_budget(&headers)?;
+    let body = read_body(request.into_body(), allowed, "upload").await?;
     let digest = hex::encode(Sha256::digest(&body));
     if let Some(claimed) = headers.get("content-sha256") {
         let claimed = claimed.to_str().unwrap_or("").trim().to_ascii_lowercase();

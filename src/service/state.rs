@@ -28,6 +28,14 @@ use crate::wire::bones_blending::BonesBlendingJson;
 /// larger rigs (1M vertices: 2+ ms) still leave the reactor.
 pub const INLINE_VERTICES: usize = 131_072;
 
+/// Bytes as 1 KiB semaphore permits, rounded up, within the semaphore's range.
+fn kib(bytes: usize) -> usize {
+    bytes
+        .div_ceil(1024)
+        .min(Semaphore::MAX_PERMITS)
+        .min(u32::MAX as usize)
+}
+
 /// Everything configurable about the service. See `skinwire serve --help`.
 #[derive(Debug, Clone)]
 pub struct ServiceConfig {
@@ -61,6 +69,8 @@ pub struct ServiceConfig {
     pub max_fps: f32,
     /// Most triangles a subdivided rig may have.
     pub max_subdivide_triangles: usize,
+    /// Bytes of all upload bodies being read at once; past it, 503.
+    pub max_upload_in_flight: usize,
     /// Split one frame across threads (large rigs). Off by default: the
     /// service already runs requests and streams side by side, and on a
     /// few cores splitting frames as well makes threads wait for each other.
@@ -86,6 +96,7 @@ impl Default for ServiceConfig {
             max_keyframes: 256,
             max_fps: 240.0,
             max_subdivide_triangles: 2_000_000,
+            max_upload_in_flight: 1 << 30,
             parallel_frames: false,
         }
     }
@@ -225,6 +236,8 @@ pub struct Inner {
     /// The rigs.
     pub rigs: RigRegistry,
     compute: Arc<Semaphore>,
+    /// The upload budget in KiB permits (`max_upload_in_flight`).
+    uploads: Arc<Semaphore>,
     ready: watch::Sender<bool>,
     /// Cancelled at shutdown: streams close with 1001.
     pub shutdown: CancellationToken,
@@ -245,6 +258,7 @@ impl AppState {
     /// [`AppState::load_in_background`]) before serving `/v1`.
     pub fn new(config: ServiceConfig, store: Arc<dyn RigStore>, fanout: Arc<dyn FanOut>) -> Self {
         let inflight = config.max_inflight.max(1);
+        let config_upload_budget = config.max_upload_in_flight;
         Self(Arc::new(Inner {
             config,
             store,
@@ -252,10 +266,53 @@ impl AppState {
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
+            uploads: Arc::new(Semaphore::new(kib(config_upload_budget))),
             ready: watch::channel(false).0,
             shutdown: CancellationToken::new(),
             sessions: tokio_util::task::TaskTracker::new(),
         }))
+    }
+
+    /// A share of the upload budget for one upload, and the bytes it may
+    /// then read: its `Content-Length`, or when it announces none, the
+    /// upload limit (at most the whole budget). 503 with `Retry-After` when
+    /// the uploads in flight hold the rest; 413 when one announced upload
+    /// alone is larger than the whole budget.
+    pub fn upload_budget(
+        &self,
+        headers: &axum::http::HeaderMap,
+    ) -> Result<(tokio::sync::OwnedSemaphorePermit, usize), Problem> {
+        let budget = self.config.max_upload_in_flight;
+        let announced = headers
+            .get(axum::http::header::CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.trim().parse::<usize>().ok());
+        let allowed = match announced {
+            Some(n) if n > budget => {
+                return Err(Problem::new(
+                    axum::http::StatusCode::PAYLOAD_TOO_LARGE,
+                    "payload-too-large",
+                    "Payload too large",
+                    format!(
+                        "the upload is announced as {n} bytes, more than all uploads in flight may hold ({budget})"
+                    ),
+                ));
+            }
+            Some(n) => n.min(self.config.max_upload),
+            None => self.config.max_upload.min(budget),
+        };
+        let permit = Arc::clone(&self.uploads)
+            .try_acquire_many_owned(kib(allowed).max(1) as u32)
+            .map_err(|_| {
+                self.metrics.overload.inc();
+                Problem::unavailable(
+                    "overloaded",
+                    "Overloaded",
+                    "uploads in flight hold the upload budget; retry shortly",
+                    1,
+                )
+            })?;
+        Ok((permit, allowed.max(1)))
     }
 
     /// Threading for one frame, from `parallel_frames`.
