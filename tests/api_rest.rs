@@ -924,3 +924,86 @@ async fn uploads_in_flight_share_one_byte_budget() {
         String::from_utf8_lossy(&ok.body)
     );
 }
+
+/// Issue 10, finding 11: the HTTP method was a label as sent, so invented
+/// methods minted a metrics series each. They now share one, `other`.
+#[tokio::test]
+async fn invented_methods_cannot_mint_metrics_series() {
+    let dir = TempDir::new("metric-labels");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    for i in 0..50 {
+        let m = axum::http::Method::from_bytes(format!("BREW{i}").as_bytes()).unwrap();
+        let r = call(
+            &app,
+            Request::builder()
+                .method(m)
+                .uri("/healthz")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::METHOD_NOT_ALLOWED);
+    }
+    let m = String::from_utf8(
+        call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
+            .await
+            .body
+            .to_vec(),
+    )
+    .unwrap();
+    let series: Vec<&str> = m
+        .lines()
+        .filter(|l| l.starts_with("skinwire_http_requests_total{"))
+        .collect();
+    assert!(!m.contains("BREW"), "{m}");
+    assert!(
+        series
+            .iter()
+            .any(|l| l.contains("method=\"other\"") && l.ends_with(" 50")),
+        "{series:?}"
+    );
+    assert!(series.len() <= 3, "{series:?}");
+}
+
+/// Issue 10, finding 11: per-rig series stayed after their rig was evicted
+/// from memory. An evicted rig now leaves no series behind, and its
+/// series return when it is loaded again.
+#[tokio::test]
+async fn evicted_rigs_leave_no_metrics_series() {
+    let dir = TempDir::new("metric-evict");
+    let config = ServiceConfig {
+        rig_memory_budget: 1,
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    let a = upload(&app, "CesiumMan.gltf").await;
+    let b = upload(&app, "RiggedFigure.gltf").await;
+    let metrics = || async {
+        String::from_utf8(
+            call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
+                .await
+                .body
+                .to_vec(),
+        )
+        .unwrap()
+    };
+    let m = metrics().await;
+    let has =
+        |m: &str, id: &str, name: &str| m.lines().any(|l| l.starts_with(name) && l.contains(id));
+    assert!(!has(&m, &a, "skinwire_rig_resident_bytes"), "{m}");
+    assert!(!has(&m, &a, "skinwire_rig_array_bytes"), "{m}");
+    assert!(has(&m, &b, "skinwire_rig_resident_bytes"), "{m}");
+    // Deforming A reloads it (and evicts B).
+    let r = call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{a}/deform"),
+            json!({"clip": {"index": 0, "time": 0.1}}),
+        ),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    let m = metrics().await;
+    assert!(has(&m, &a, "skinwire_rig_resident_bytes"), "{m}");
+    assert!(!has(&m, &b, "skinwire_rig_resident_bytes"), "{m}");
+}

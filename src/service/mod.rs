@@ -143,7 +143,7 @@ async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Respons
         .extensions()
         .get::<MatchedPath>()
         .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
-    let method = req.method().clone();
+    let method = method_label(req.method());
     let start = Instant::now();
     let res = match tokio::time::timeout(s.config.request_timeout, next.run(req)).await {
         Ok(res) => res,
@@ -160,13 +160,28 @@ async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Respons
     };
     s.metrics
         .requests
-        .with_label_values(&[&route, method.as_str(), res.status().as_str()])
+        .with_label_values(&[&route, method, res.status().as_str()])
         .inc();
     s.metrics
         .latency
         .with_label_values(&[&route])
         .observe(start.elapsed().as_secs_f64());
     res
+}
+
+/// The method as a metrics label: the standard methods by name, any other
+/// as `other`, so invented methods cannot mint new series.
+fn method_label(m: &Method) -> &'static str {
+    match *m {
+        Method::GET => "GET",
+        Method::HEAD => "HEAD",
+        Method::POST => "POST",
+        Method::PUT => "PUT",
+        Method::DELETE => "DELETE",
+        Method::OPTIONS => "OPTIONS",
+        Method::PATCH => "PATCH",
+        _ => "other",
+    }
 }
 
 /// Serves until SIGTERM or Ctrl-C, then drains HTTP requests, closes

@@ -479,7 +479,11 @@ impl AppState {
             let Some(v) = victim else { break };
             if let Some((_, b)) = v.loaded.lock().unwrap_or_else(|e| e.into_inner()).take() {
                 self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
-                tracing::info!(rig = %v.meta().id, bytes = b, "evicted a decoded rig from memory");
+                let id = v.meta().id;
+                // Its per-rig series go with it, so evicted rigs leave none.
+                let _ = self.metrics.rig_resident.remove_label_values(&[&id]);
+                let _ = self.metrics.rig_arrays.remove_label_values(&[&id]);
+                tracing::info!(rig = %id, bytes = b, "evicted a decoded rig from memory");
             }
         }
     }
