@@ -257,3 +257,140 @@ fn mangled_fixtures_never_panic() {
         }
     }
 }
+
+fn simple_skin_json() -> serde_json::Value {
+    let path = format!(
+        "{}/tests/fixtures/SimpleSkin.gltf",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// Issue 10, finding 1: an animation input accessor without a buffer view,
+/// one sparse element and a count of 2e8 decoded 0.8 GB over 3 s (2e9: 7.8
+/// GB, 33 s). Counts are now bounded before anything is read: a 422 in
+/// milliseconds, with flat memory.
+#[test]
+fn a_viewless_sparse_accessor_with_a_huge_count_is_refused_before_reading() {
+    let mut j = simple_skin_json();
+    let accessors = j["accessors"].as_array_mut().unwrap();
+    accessors.push(serde_json::json!({
+        "count": 200_000_000u64,
+        "type": "SCALAR",
+        "componentType": 5126,
+        "sparse": {
+            "count": 1,
+            "indices": {"bufferView": 0, "componentType": 5121},
+            "values": {"bufferView": 0}
+        }
+    }));
+    let huge = accessors.len() - 1;
+    j["animations"][0]["samplers"][0]["input"] = serde_json::json!(huge);
+    let bytes = serde_json::to_vec(&j).unwrap();
+    let start = std::time::Instant::now();
+    let e = import(&bytes, &ImportLimits::default()).unwrap_err();
+    let took = start.elapsed();
+    println!("{e} ({took:?})");
+    assert!(
+        matches!(
+            e,
+            ImportError::Limit {
+                limit: "accessor elements",
+                value: 200_000_000,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    assert!(took < std::time::Duration::from_millis(500), "{took:?}");
+}
+
+/// Issue 10, finding 1: accessors that each fit but together decode to far
+/// more than the file holds (many view-less accessors) are refused too.
+#[test]
+fn accessors_that_together_decode_past_the_budget_are_refused() {
+    let mut j = simple_skin_json();
+    let accessors = j["accessors"].as_array_mut().unwrap();
+    for _ in 0..40 {
+        accessors.push(serde_json::json!({
+            "count": 4_000_000, "type": "VEC4", "componentType": 5126,
+            "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121}, "values": {"bufferView": 0}}
+        }));
+    }
+    let e = import(&serde_json::to_vec(&j).unwrap(), &ImportLimits::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ImportError::Limit {
+                limit: "decoded accessor bytes",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+}
+
+/// Issue 10, finding 1: every URI-less buffer was another copy of the BIN
+/// chunk; only buffer 0 may be it.
+#[test]
+fn a_second_uri_less_buffer_is_refused() {
+    let path = format!(
+        "{}/tests/fixtures/RiggedSimple.glb",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let glb = std::fs::read(path).unwrap();
+    let chunks = skinwire::rig::glb::split(&glb).unwrap();
+    let mut j: serde_json::Value = serde_json::from_slice(chunks.json).unwrap();
+    let len = j["buffers"][0]["byteLength"].clone();
+    for _ in 0..3 {
+        j["buffers"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!({"byteLength": len}));
+    }
+    let bin = chunks.bin.unwrap().to_vec();
+    let bytes = skinwire::rig::glb::write(&serde_json::to_vec(&j).unwrap(), &bin);
+    let e = import(&bytes, &ImportLimits::default()).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("only buffer 0 may refer to the GLB BIN chunk"),
+        "{e}"
+    );
+}
+
+/// Issue 10, finding 1: images that name one buffer view again and again
+/// each copied it; together they may hold no more than the upload.
+#[test]
+fn images_repeating_one_buffer_view_are_bounded() {
+    let path = format!(
+        "{}/tests/fixtures/RiggedSimple.glb",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let glb = std::fs::read(path).unwrap();
+    let chunks = skinwire::rig::glb::split(&glb).unwrap();
+    let mut j: serde_json::Value = serde_json::from_slice(chunks.json).unwrap();
+    // The largest view, named by many images.
+    let views = j["bufferViews"].as_array().unwrap();
+    let (big, _) = views
+        .iter()
+        .enumerate()
+        .max_by_key(|(_, v)| v["byteLength"].as_u64().unwrap())
+        .unwrap();
+    let images: Vec<serde_json::Value> = (0..2000)
+        .map(|_| serde_json::json!({"bufferView": big, "mimeType": "image/png"}))
+        .collect();
+    j["images"] = serde_json::json!(images);
+    let bin = chunks.bin.unwrap().to_vec();
+    let bytes = skinwire::rig::glb::write(&serde_json::to_vec(&j).unwrap(), &bin);
+    let e = import(&bytes, &ImportLimits::default()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ImportError::Limit {
+                limit: "image bytes",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+}

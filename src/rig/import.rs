@@ -142,7 +142,8 @@ pub enum ImportError {
     /// A configured limit was exceeded.
     #[error("the rig has {value} {limit}, over the limit of {max} (limit \"{limit}\")")]
     Limit {
-        /// The limit's name: `vertices`, `joints`, `influences`, `nodes`, `depth`.
+        /// The limit's name: `vertices`, `joints`, `influences`, `nodes`,
+        /// `depth`, `accessor elements`, `decoded accessor bytes`, `image bytes`.
         limit: &'static str,
         /// The value found.
         value: usize,
@@ -226,8 +227,8 @@ fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportErro
     let doc = gltf::Document::from_json(root).map_err(|e| ImportError::Invalid(e.to_string()))?;
     let buffers = load_buffers(&doc, bin)?;
     check_views(&doc, &buffers)?;
-    check_accessors(&doc, &buffers)?;
-    let images = load_images(&doc, &buffers)?;
+    check_accessors(&doc, &buffers, limits, bytes.len())?;
+    let images = load_images(&doc, &buffers, bytes.len())?;
     let graph = Graph::build(&doc, limits)?;
     Builder {
         doc: &doc,
@@ -283,6 +284,15 @@ fn load_buffers(doc: &gltf::Document, bin: Option<&[u8]>) -> Result<Vec<Vec<u8>>
     for buffer in doc.buffers() {
         let i = buffer.index();
         let data = match buffer.source() {
+            // Only the first buffer may be the BIN chunk (glTF §4.4.3.3):
+            // each other one would be another copy of it.
+            gltf::buffer::Source::Bin if i > 0 => {
+                return Err(layout(
+                    "buffer",
+                    i,
+                    "has no URI; only buffer 0 may refer to the GLB BIN chunk",
+                ));
+            }
             gltf::buffer::Source::Bin => match bin {
                 Some(b) => b.to_vec(),
                 None => {
@@ -351,7 +361,19 @@ fn check_views(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<(), ImportEr
     Ok(())
 }
 
-fn check_accessors(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<(), ImportError> {
+/// Bytes the accessors of a file may decode to, in all: what its data can
+/// hold, four times over (normalised integers widen to f32), plus 64 MiB
+/// for accessors without a buffer view (zeros, or a few sparse values).
+fn decoded_budget(input_len: usize) -> u64 {
+    (64 << 20) + 4 * input_len as u64
+}
+
+fn check_accessors(
+    doc: &gltf::Document,
+    buffers: &[Vec<u8>],
+    limits: &ImportLimits,
+    input_len: usize,
+) -> Result<(), ImportError> {
     for acc in doc.accessors() {
         let i = acc.index();
         let count = acc.count() as u64;
@@ -450,13 +472,57 @@ fn check_accessors(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<(), Impo
             }
         }
     }
+    // Bounded before anything is read: a 1 KB file once declared a
+    // view-less accessor of 2e9 elements and decoded 8 GB.
+    let budget = decoded_budget(input_len);
+    // As many elements as the most vertices a rig may have (at least the
+    // default limit, so that a lower vertex limit is still the one named).
+    let max_elements = limits.vertices.max(ImportLimits::default().vertices);
+    let mut decoded = 0u64;
+    for acc in doc.accessors() {
+        let count = acc.count() as u64;
+        if count > max_elements as u64 {
+            return Err(ImportError::Limit {
+                limit: "accessor elements",
+                value: acc.count(),
+                max: max_elements,
+            });
+        }
+        decoded += count * (acc.size() as u64).max(4 * acc.dimensions().multiplicity() as u64);
+        if decoded > budget {
+            return Err(ImportError::Limit {
+                limit: "decoded accessor bytes",
+                value: usize::try_from(decoded).unwrap_or(usize::MAX),
+                max: usize::try_from(budget).unwrap_or(usize::MAX),
+            });
+        }
+    }
     Ok(())
 }
 
-fn load_images(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<Vec<Image>, ImportError> {
+fn load_images(
+    doc: &gltf::Document,
+    buffers: &[Vec<u8>],
+    input_len: usize,
+) -> Result<Vec<Image>, ImportError> {
     let mut out = Vec::new();
+    // Images that name the same buffer view again would each copy it: all
+    // of them together may hold no more than the upload did.
+    let mut total = 0usize;
     for image in doc.images() {
         let i = image.index();
+        let view_len = match image.source() {
+            gltf::image::Source::View { view, .. } => view.length(),
+            _ => 0,
+        };
+        total = total.saturating_add(view_len);
+        if total > input_len {
+            return Err(ImportError::Limit {
+                limit: "image bytes",
+                value: total,
+                max: input_len,
+            });
+        }
         let (mime, bytes) = match image.source() {
             gltf::image::Source::View { view, mime_type } => {
                 let data = &buffers[view.buffer().index()];
