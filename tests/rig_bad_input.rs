@@ -394,3 +394,42 @@ fn images_repeating_one_buffer_view_are_bounded() {
         "{e:?}"
     );
 }
+
+/// Issue 10, finding 1: many channels naming one large key accessor each
+/// decoded it again. The keys all channels decode are bounded together.
+#[test]
+fn channels_repeating_one_key_accessor_are_bounded() {
+    let mut j = simple_skin_json();
+    let accessors = j["accessors"].as_array_mut().unwrap();
+    // 3M keys (12 MB of times, 48 MB of rotations): under the budget once.
+    accessors.push(serde_json::json!({
+        "count": 3_000_000, "type": "SCALAR", "componentType": 5126,
+        "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121}, "values": {"bufferView": 0}}
+    }));
+    accessors.push(serde_json::json!({
+        "count": 3_000_000, "type": "VEC4", "componentType": 5126,
+        "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121}, "values": {"bufferView": 0}}
+    }));
+    let n = accessors.len();
+    let anim = &mut j["animations"][0];
+    anim["samplers"] = serde_json::json!([{"input": n - 2, "output": n - 1}]);
+    let target = anim["channels"][0]["target"].clone();
+    anim["channels"] = serde_json::json!(
+        (0..100)
+            .map(|_| serde_json::json!({"sampler": 0, "target": target}))
+            .collect::<Vec<_>>()
+    );
+    let start = std::time::Instant::now();
+    let e = import(&serde_json::to_vec(&j).unwrap(), &ImportLimits::default()).unwrap_err();
+    println!("{e} ({:?})", start.elapsed());
+    assert!(
+        matches!(
+            e,
+            ImportError::Limit {
+                limit: "decoded animation bytes",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+}

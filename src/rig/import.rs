@@ -143,7 +143,8 @@ pub enum ImportError {
     #[error("the rig has {value} {limit}, over the limit of {max} (limit \"{limit}\")")]
     Limit {
         /// The limit's name: `vertices`, `joints`, `influences`, `nodes`,
-        /// `depth`, `accessor elements`, `decoded accessor bytes`, `image bytes`.
+        /// `depth`, `accessor elements`, `decoded accessor bytes`,
+        /// `decoded animation bytes`, `image bytes`.
         limit: &'static str,
         /// The value found.
         value: usize,
@@ -236,6 +237,7 @@ fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportErro
         graph: &graph,
         limits,
         warnings: Vec::new(),
+        decoded_budget: decoded_budget(bytes.len()),
     }
     .build(images)
 }
@@ -673,6 +675,8 @@ struct Builder<'a> {
     graph: &'a Graph,
     limits: &'a ImportLimits,
     warnings: Vec<String>,
+    /// [`decoded_budget`] of the upload.
+    decoded_budget: u64,
 }
 
 /// Checks an attribute accessor's type before it is read (the gltf crate's
@@ -1297,6 +1301,25 @@ impl<'a> Builder<'a> {
         skeleton: &Skeleton,
     ) -> Result<Vec<Clip>, ImportError> {
         let mut clips = Vec::new();
+        // Channels may name the same accessors again and again; the keys
+        // they decode together are bounded like the accessors themselves.
+        let budget = self.decoded_budget;
+        let decoded: u64 = self
+            .doc
+            .animations()
+            .flat_map(|a| a.channels())
+            .map(|ch| {
+                let (i, o) = (ch.sampler().input(), ch.sampler().output());
+                4 * i.count() as u64 + 4 * o.count() as u64 * o.dimensions().multiplicity() as u64
+            })
+            .sum();
+        if decoded > budget {
+            return Err(ImportError::Limit {
+                limit: "decoded animation bytes",
+                value: usize::try_from(decoded).unwrap_or(usize::MAX),
+                max: usize::try_from(budget).unwrap_or(usize::MAX),
+            });
+        }
         for anim in self.doc.animations() {
             let a = anim.index();
             let name = anim
