@@ -1007,3 +1007,45 @@ async fn evicted_rigs_leave_no_metrics_series() {
     assert!(has(&m, &a, "skinwire_rig_resident_bytes"), "{m}");
     assert!(!has(&m, &b, "skinwire_rig_resident_bytes"), "{m}");
 }
+
+/// Issue 10, finding 10: the scheme was matched as `Bearer ` only, and the
+/// comparison returned early on a length mismatch. Any case of the scheme
+/// is accepted now; prefixes and extensions of the token are not.
+#[tokio::test]
+async fn bearer_scheme_in_any_case_and_only_the_exact_token() {
+    let dir = TempDir::new("auth-case");
+    let config = ServiceConfig {
+        token: Some("s3cret".into()),
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    let with = |v: &str| {
+        Request::get("/v1/rigs")
+            .header("authorization", v)
+            .body(Body::empty())
+            .unwrap()
+    };
+    for ok in [
+        "Bearer s3cret",
+        "bearer s3cret",
+        "BEARER s3cret",
+        "  Bearer   s3cret ",
+    ] {
+        assert_eq!(call(&app, with(ok)).await.status, StatusCode::OK, "{ok:?}");
+    }
+    for bad in [
+        "Bearer s3cre",
+        "Bearer s3cret2",
+        "Bearer",
+        "Basic s3cret",
+        "s3cret",
+        "Bearer S3CRET",
+    ] {
+        call(&app, with(bad))
+            .await
+            .assert_problem(401, "unauthorized");
+    }
+    assert!(skinwire::service::tokens_match("abc", "abc"));
+    assert!(!skinwire::service::tokens_match("abc", "abcd"));
+    assert!(!skinwire::service::tokens_match("", "abc"));
+}

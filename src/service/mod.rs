@@ -121,9 +121,9 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
+            .and_then(bearer_token)
             .unwrap_or("");
-        let ok: bool = given.as_bytes().ct_eq(token.as_bytes()).into();
+        let ok = tokens_match(given, token);
         if !ok {
             return Problem::new(
                 StatusCode::UNAUTHORIZED,
@@ -135,6 +135,25 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
         }
     }
     next.run(req).await
+}
+
+/// The token of an `Authorization` value whose scheme is `Bearer`, in any
+/// case (RFC 9110 §11.1: schemes are case-insensitive).
+fn bearer_token(value: &str) -> Option<&str> {
+    let (scheme, token) = value.trim().split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
+}
+
+/// Constant-time comparison that leaks neither the content nor the length:
+/// both sides are hashed to 32 bytes first (`ct_eq` on slices of unequal
+/// length returns at once).
+pub fn tokens_match(given: &str, expected: &str) -> bool {
+    use sha2::{Digest, Sha256};
+    let (a, b) = (
+        Sha256::digest(given.as_bytes()),
+        Sha256::digest(expected.as_bytes()),
+    );
+    a.as_slice().ct_eq(b.as_slice()).into()
 }
 
 /// Metrics per route template and the whole-request deadline.
