@@ -430,6 +430,13 @@ paths:
         "401": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
         "426": { $ref: "#/components/responses/Problem" }
+        "503":
+          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is freed when its last poster and viewer leave.
+          headers:
+            Retry-After: { schema: { type: integer } }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
   /v1/rigs/{id}/watch:
     parameters:
       - $ref: "#/components/parameters/RigId"
@@ -455,6 +462,13 @@ paths:
         "401": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
         "426": { $ref: "#/components/responses/Problem" }
+        "503":
+          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is freed when its last poster and viewer leave.
+          headers:
+            Retry-After: { schema: { type: integer } }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
   /openapi.yaml:
     get:
       tags: [operations]

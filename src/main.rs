@@ -69,6 +69,12 @@ struct ServeArgs {
     /// Largest upload (e.g. 256MiB).
     #[arg(long, env = "SKINWIRE_MAX_UPLOAD", default_value = "256MiB", value_parser = parse_size)]
     max_upload: usize,
+    /// Channels one rig may have open (posters and viewers on them); past it, 503.
+    #[arg(long, env = "SKINWIRE_MAX_CHANNELS_PER_RIG", default_value_t = skinwire::streams::ChannelLimits::default().per_rig)]
+    max_channels_per_rig: usize,
+    /// Channels the server may have open in all; past it, 503.
+    #[arg(long, env = "SKINWIRE_MAX_CHANNELS", default_value_t = skinwire::streams::ChannelLimits::default().total)]
+    max_channels: usize,
     /// Bytes of all upload bodies being read at once; past it, 503.
     #[arg(long, env = "SKINWIRE_MAX_UPLOAD_IN_FLIGHT", default_value = "1GiB", value_parser = parse_size)]
     max_upload_in_flight: usize,
@@ -452,11 +458,16 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         max_upload_in_flight: a.max_upload_in_flight.max(1),
         ..defaults
     };
+    let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));
     let store =
         FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?;
     let runtime = server_runtime().map_err(|e| e.to_string())?;
     runtime.block_on(async move {
-        let state = AppState::new(config, Arc::new(store), Arc::new(InProcess::default()));
+        let channels = InProcess::with_limits(skinwire::streams::ChannelLimits {
+            per_rig: channel_limits.0,
+            total: channel_limits.1,
+        });
+        let state = AppState::new(config, Arc::new(store), Arc::new(channels));
         service::serve(a.addr, state, a.shutdown_grace)
             .await
             .map_err(|e| format!("serve on {}: {e}", a.addr))

@@ -807,3 +807,97 @@ async fn client_numbers_out_of_range_are_errors_on_an_open_stream() {
     }
     assert_eq!(server.state.metrics.streams_open.get(), 0);
 }
+
+/// Issue 10, finding 3: every distinct `?channel=` lived, with its last
+/// frame, until its rig was deleted. A channel is now freed when its last
+/// poster and viewer leave, and channels per rig and in all are capped.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn channels_are_freed_when_empty_and_capped() {
+    let dir = TempDir::new("ws-channels");
+    let store = skinwire::store::FsStore::open(&dir.0).unwrap();
+    let state = skinwire::service::AppState::new(
+        ServiceConfig::default(),
+        std::sync::Arc::new(store),
+        std::sync::Arc::new(skinwire::streams::InProcess::with_limits(
+            skinwire::streams::ChannelLimits {
+                per_rig: 3,
+                total: 5,
+            },
+        )),
+    );
+    state.load().await;
+    let server = spawn_server(state).await;
+    let fanout = server.state.fanout.clone();
+    let id = upload_to(&server, "RiggedSimple.glb").await;
+    let settle = |want: usize| {
+        let fanout = fanout.clone();
+        async move {
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while fanout.channel_count() != want && Instant::now() < deadline {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            fanout.channel_count()
+        }
+    };
+    // 20 channels posted to one after another: each is gone once its poster is.
+    for i in 0..20 {
+        let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream?channel=c{i}")).await;
+        next_json(&mut ws).await;
+        send(&mut ws, json!({"seq": 1, "pose": twist(0.1)})).await;
+        next_frame(&mut ws).await;
+        assert_eq!(fanout.channel_count(), 1);
+        ws.close(None).await.unwrap();
+        assert_eq!(settle(0).await, 0, "channel c{i} outlived its poster");
+    }
+    // A viewer keeps a channel after its poster left; the viewer leaving frees it.
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=kept")).await;
+    next_json(&mut poster).await;
+    let mut viewer = connect(&server, &format!("/v1/rigs/{id}/watch?channel=kept")).await;
+    next_json(&mut viewer).await;
+    poster.close(None).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(fanout.channel_count(), 1);
+    viewer.close(None).await.unwrap();
+    assert_eq!(settle(0).await, 0);
+    // Three channels on one rig are its limit: a fourth is refused with 503.
+    let mut open = Vec::new();
+    for name in ["a", "b", "c"] {
+        let mut ws = connect(&server, &format!("/v1/rigs/{id}/watch?channel={name}")).await;
+        next_json(&mut ws).await;
+        open.push(ws);
+    }
+    let refused = connect_async(format!(
+        "ws://{}/v1/rigs/{id}/stream?channel=d",
+        server.addr
+    ))
+    .await;
+    match refused {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => {
+            assert_eq!(r.status(), 503);
+            assert_eq!(r.headers()["retry-after"], "1");
+        }
+        other => panic!("expected 503, got {other:?}"),
+    }
+    // A stream without a channel needs none, and joining an open one is fine.
+    let mut plain = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut plain).await;
+    let mut again = connect(&server, &format!("/v1/rigs/{id}/stream?channel=a")).await;
+    next_json(&mut again).await;
+    // The server-wide limit (5) counts every rig's channels.
+    let other = upload_to(&server, "SimpleSkin.gltf").await;
+    for name in ["x", "y"] {
+        let mut ws = connect(&server, &format!("/v1/rigs/{other}/watch?channel={name}")).await;
+        next_json(&mut ws).await;
+        open.push(ws);
+    }
+    let refused = connect_async(format!(
+        "ws://{}/v1/rigs/{other}/watch?channel=z",
+        server.addr
+    ))
+    .await;
+    assert!(
+        matches!(&refused, Err(tokio_tungstenite::tungstenite::Error::Http(r)) if r.status() == 503),
+        "{refused:?}"
+    );
+    assert_eq!(fanout.channel_count(), 5);
+}

@@ -100,11 +100,13 @@ pub async fn stream(
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     let ws = ws?;
+    // Joined before the upgrade, so that a full server refuses it with 503.
+    let member = key.map(|k| Member::poster(&s, k)).transpose()?;
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
             let _open = GaugeGuard::new(&s.metrics.streams_open);
-            Stream::new(s.clone(), loaded, key, encoding)
+            Stream::new(s.clone(), loaded, member, encoding)
                 .run(reader, writer, hello)
                 .await;
         })
@@ -132,11 +134,12 @@ pub async fn watch(
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
     let ws = ws?;
+    let member = Member::viewer(&s, key)?;
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
             let _open = GaugeGuard::new(&s.metrics.viewers);
-            view(s.clone(), key, reader, writer, hello).await;
+            view(s.clone(), member, reader, writer, hello).await;
         })
     }))
 }
@@ -169,12 +172,51 @@ fn error_message(p: &Problem) -> Out {
     Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
 }
 
-async fn view(s: AppState, key: ChannelKey, reader: Reader, mut w: Writer, hello: String) {
+/// A poster or viewer on a channel, for as long as it is there: leaving
+/// (dropping it, unwinding included) lets the last one out free the channel.
+pub struct Member {
+    s: AppState,
+    key: ChannelKey,
+    rx: Option<tokio::sync::watch::Receiver<crate::streams::Latest>>,
+}
+
+impl Member {
+    fn poster(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
+        s.fanout.join(&key).map_err(channel_problem)?;
+        Ok(Self {
+            s: s.clone(),
+            key,
+            rx: None,
+        })
+    }
+
+    fn viewer(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
+        let rx = s.fanout.subscribe(&key).map_err(channel_problem)?;
+        Ok(Self {
+            s: s.clone(),
+            key,
+            rx: Some(rx),
+        })
+    }
+}
+
+impl Drop for Member {
+    fn drop(&mut self) {
+        let poster = self.rx.take().is_none();
+        self.s.fanout.leave(&self.key, poster);
+    }
+}
+
+fn channel_problem(e: crate::streams::FanOutError) -> Problem {
+    Problem::unavailable("too-many-channels", "Too many channels", e.to_string(), 1)
+}
+
+async fn view(s: AppState, mut member: Member, reader: Reader, mut w: Writer, hello: String) {
     if w.send(&Out::Text(hello)).await.is_err() {
         return;
     }
     let mut incoming = reader.spawn();
-    let mut rx = s.fanout.subscribe(&key);
+    let rx = member.rx.as_mut().expect("a viewer has a receiver");
     let mut last_seq: Option<u32> = None;
     let bye = loop {
         tokio::select! {
@@ -300,7 +342,7 @@ struct Output {
 struct Stream {
     s: AppState,
     rig: Arc<LoadedRig>,
-    key: Option<ChannelKey>,
+    member: Option<Member>,
     encoding: Encoding,
     q16_hint: frame::Q16Hint,
     buffers: FrameBuffers,
@@ -338,12 +380,12 @@ enum Produce<'a> {
 }
 
 impl Stream {
-    fn new(s: AppState, rig: Arc<LoadedRig>, key: Option<ChannelKey>, encoding: Encoding) -> Self {
+    fn new(s: AppState, rig: Arc<LoadedRig>, member: Option<Member>, encoding: Encoding) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         Self {
             s,
             rig,
-            key,
+            member,
             encoding,
             q16_hint: frame::Q16Hint::default(),
             buffers: FrameBuffers::default(),
@@ -563,7 +605,7 @@ impl Stream {
             .frame_bytes
             .with_label_values(&[source])
             .inc_by(bytes.len() as u64);
-        if let Some(k) = &self.key {
+        if let Some(k) = self.member.as_ref().map(|m| &m.key) {
             self.s.fanout.publish(k, bytes.clone());
         }
         Ok(bytes)

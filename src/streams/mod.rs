@@ -32,46 +32,164 @@ pub fn valid_channel_name(s: &str) -> bool {
 /// The newest frame of a channel (an encoded `SKW1` frame), if any.
 pub type Latest = Option<Bytes>;
 
+/// Why a channel cannot be joined.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FanOutError {
+    /// The rig already has its most channels open.
+    #[error("rig {rig} has {max} channels open, its limit; close one or reuse a name")]
+    RigChannels {
+        /// The rig.
+        rig: String,
+        /// The limit.
+        max: usize,
+    },
+    /// The server already has its most channels open.
+    #[error("the server has {max} channels open, its limit")]
+    Channels {
+        /// The limit.
+        max: usize,
+    },
+}
+
 /// Fan-out of encoded frames to channel subscribers.
+///
+/// A channel exists while someone is on it: a poster joins with
+/// [`FanOut::join`] (`poster: true`), a viewer with [`FanOut::subscribe`],
+/// and each calls [`FanOut::leave`] when done; the last to leave frees the
+/// channel and its frame.
 pub trait FanOut: Send + Sync + 'static {
+    /// Counts a poster on the channel, creating it within the limits.
+    fn join(&self, key: &ChannelKey) -> Result<(), FanOutError>;
     /// Replaces the channel's newest frame and wakes its viewers.
     fn publish(&self, key: &ChannelKey, frame: Bytes);
-    /// A receiver of the channel's newest frame; it sees the current frame
-    /// at once (if there is one) and every later one it keeps up with.
-    fn subscribe(&self, key: &ChannelKey) -> watch::Receiver<Latest>;
+    /// A receiver of the channel's newest frame, creating the channel
+    /// within the limits; it sees the current frame at once (if there is
+    /// one) and every later one it keeps up with.
+    fn subscribe(&self, key: &ChannelKey) -> Result<watch::Receiver<Latest>, FanOutError>;
+    /// A poster (`poster: true`) or a viewer (whose receiver is dropped)
+    /// has left; frees the channel when no one is on it.
+    fn leave(&self, key: &ChannelKey, poster: bool);
     /// Forgets the channels of a rig (when the rig is deleted).
     fn drop_rig(&self, rig: &str);
+    /// Channels open.
+    fn channel_count(&self) -> usize;
+}
+
+/// Channels one rig and the whole server may have open at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelLimits {
+    /// Per rig.
+    pub per_rig: usize,
+    /// In all.
+    pub total: usize,
+}
+
+impl Default for ChannelLimits {
+    /// 64 per rig, 4,096 in all: each holds one frame (up to a few MB on
+    /// a large rig) while anyone is on it.
+    fn default() -> Self {
+        Self {
+            per_rig: 64,
+            total: 4096,
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Entry {
+    tx: watch::Sender<Latest>,
+    posters: usize,
 }
 
 /// In-process channels: one `tokio::sync::watch` per channel.
 #[derive(Debug, Default)]
 pub struct InProcess {
-    channels: Mutex<HashMap<ChannelKey, watch::Sender<Latest>>>,
+    channels: Mutex<HashMap<ChannelKey, Entry>>,
+    limits: ChannelLimits,
 }
 
 impl InProcess {
-    fn sender(&self, key: &ChannelKey) -> watch::Sender<Latest> {
+    /// Channels under `limits`.
+    pub fn with_limits(limits: ChannelLimits) -> Self {
+        Self {
+            channels: Mutex::default(),
+            limits,
+        }
+    }
+
+    /// Runs `f` on the channel's entry, creating it within the limits.
+    fn entry<T>(
+        &self,
+        key: &ChannelKey,
+        f: impl FnOnce(&mut Entry) -> T,
+    ) -> Result<T, FanOutError> {
         let mut map = self.channels.lock().unwrap_or_else(|e| e.into_inner());
-        map.entry(key.clone())
-            .or_insert_with(|| watch::channel(None).0)
-            .clone()
+        if !map.contains_key(key) {
+            if map.len() >= self.limits.total {
+                return Err(FanOutError::Channels {
+                    max: self.limits.total,
+                });
+            }
+            if map.keys().filter(|k| k.rig == key.rig).count() >= self.limits.per_rig {
+                return Err(FanOutError::RigChannels {
+                    rig: key.rig.clone(),
+                    max: self.limits.per_rig,
+                });
+            }
+            map.insert(
+                key.clone(),
+                Entry {
+                    tx: watch::channel(None).0,
+                    posters: 0,
+                },
+            );
+        }
+        Ok(f(map.get_mut(key).expect("inserted above")))
     }
 }
 
 impl FanOut for InProcess {
-    fn publish(&self, key: &ChannelKey, frame: Bytes) {
-        self.sender(key).send_replace(Some(frame));
+    fn join(&self, key: &ChannelKey) -> Result<(), FanOutError> {
+        self.entry(key, |e| e.posters += 1)
     }
 
-    fn subscribe(&self, key: &ChannelKey) -> watch::Receiver<Latest> {
-        let mut rx = self.sender(key).subscribe();
+    fn publish(&self, key: &ChannelKey, frame: Bytes) {
+        let map = self.channels.lock().unwrap_or_else(|e| e.into_inner());
+        // Only a joined poster publishes; a channel freed under it (its rig
+        // deleted) takes no frame.
+        if let Some(e) = map.get(key) {
+            e.tx.send_replace(Some(frame));
+        }
+    }
+
+    fn subscribe(&self, key: &ChannelKey) -> Result<watch::Receiver<Latest>, FanOutError> {
+        let mut rx = self.entry(key, |e| e.tx.subscribe())?;
         // A viewer that joins mid-stream gets the current frame at once.
         rx.mark_changed();
-        rx
+        Ok(rx)
+    }
+
+    fn leave(&self, key: &ChannelKey, poster: bool) {
+        let mut map = self.channels.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(e) = map.get_mut(key) {
+            if poster {
+                e.posters = e.posters.saturating_sub(1);
+            }
+            if e.posters == 0 && e.tx.receiver_count() == 0 {
+                map.remove(key);
+            }
+        }
     }
 
     fn drop_rig(&self, rig: &str) {
         let mut map = self.channels.lock().unwrap_or_else(|e| e.into_inner());
         map.retain(|k, _| k.rig != rig);
+    }
+
+    fn channel_count(&self) -> usize {
+        self.channels
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .len()
     }
 }
