@@ -1049,3 +1049,36 @@ async fn bearer_scheme_in_any_case_and_only_the_exact_token() {
     assert!(!skinwire::service::tokens_match("abc", "abcd"));
     assert!(!skinwire::service::tokens_match("", "abc"));
 }
+
+/// Issue 10, finding 7: a bare `GET …/stream` (no upgrade) decoded the rig
+/// before answering 426. It now answers without touching the rig: an
+/// evicted rig stays evicted.
+#[tokio::test]
+async fn a_stream_request_without_an_upgrade_loads_no_rig() {
+    let dir = TempDir::new("no-upgrade");
+    let config = ServiceConfig {
+        rig_memory_budget: 1,
+        ..ServiceConfig::default()
+    };
+    let app = app(state_in(&dir, config).await);
+    let a = upload(&app, "CesiumMan.gltf").await;
+    let _b = upload(&app, "RiggedFigure.gltf").await; // evicts a
+    let loaded_a = || async {
+        let m = call(&app, Request::get("/metrics").body(Body::empty()).unwrap()).await;
+        String::from_utf8_lossy(&m.body)
+            .lines()
+            .any(|l| l.starts_with("skinwire_rig_resident_bytes") && l.contains(&a))
+    };
+    assert!(!loaded_a().await);
+    for path in ["stream", "watch?channel=c"] {
+        call(
+            &app,
+            Request::get(format!("/v1/rigs/{a}/{path}"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .assert_problem(426, "upgrade-required");
+    }
+    assert!(!loaded_a().await, "the 426 reloaded the rig");
+}

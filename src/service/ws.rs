@@ -97,9 +97,10 @@ pub async fn stream(
             Problem::bad_request(format!("encoding {e:?} is not one of \"f32\", \"q16\""))
         })?,
     };
+    // A request that is no upgrade gets its 426 before the rig is loaded.
+    let ws = ws?;
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
-    let ws = ws?;
     // Joined before the upgrade, so that a full server refuses it with 503.
     let member = key.map(|k| Member::poster(&s, k)).transpose()?;
     let sessions = s.sessions.clone();
@@ -129,11 +130,11 @@ pub async fn watch(
              the flags of each frame say which",
         ));
     }
+    let ws = ws?;
     let entry = s.entry(&id).await?;
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
-    let ws = ws?;
     let member = Member::viewer(&s, key)?;
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
