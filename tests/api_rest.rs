@@ -1082,3 +1082,45 @@ async fn a_stream_request_without_an_upgrade_loads_no_rig() {
     }
     assert!(!loaded_a().await, "the 426 reloaded the rig");
 }
+
+/// Issue 10, finding 9: a store that could not be listed started empty and
+/// reported ready, so clients saw no rigs instead of an error. It now stays
+/// not ready, says why, answers /v1 with 503, and retries until it can.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unlistable_store_is_not_ready_until_it_can_be_listed() {
+    let dir = TempDir::new("unlistable");
+    let store = skinwire::store::FsStore::open(&dir.0).unwrap();
+    // The rigs folder becomes a file: listing it fails.
+    let rigs = dir.0.join("rigs");
+    std::fs::remove_dir_all(&rigs).unwrap();
+    std::fs::write(&rigs, b"not a folder").unwrap();
+    let state = skinwire::service::AppState::new(
+        ServiceConfig::default(),
+        std::sync::Arc::new(store),
+        std::sync::Arc::new(skinwire::streams::InProcess::default()),
+    );
+    state.load_in_background();
+    let app = app(state.clone());
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    let r = call(&app, Request::get("/readyz").body(Body::empty()).unwrap()).await;
+    let p = r.assert_problem(503, "not-ready");
+    assert!(
+        p["detail"].as_str().unwrap().contains("cannot be listed"),
+        "{p}"
+    );
+    let start = std::time::Instant::now();
+    call(&app, Request::get("/v1/rigs").body(Body::empty()).unwrap())
+        .await
+        .assert_problem(503, "not-ready");
+    assert!(start.elapsed() < std::time::Duration::from_secs(2));
+    // Repaired: the retry loads it and the service becomes ready.
+    std::fs::remove_file(&rigs).unwrap();
+    std::fs::create_dir(&rigs).unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(6);
+    while !state.is_ready() && std::time::Instant::now() < deadline {
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let r = call(&app, Request::get("/v1/rigs").body(Body::empty()).unwrap()).await;
+    assert_eq!(r.status, StatusCode::OK);
+    state.shutdown.cancel();
+}

@@ -329,10 +329,13 @@ pub async fn store_new_rig(
 }
 
 /// `GET /v1/rigs`.
-pub async fn list_rigs(State(s): State<AppState>) -> Response {
-    s.wait_ready().await;
+pub async fn list_rigs(State(s): State<AppState>) -> Result<Response, Problem> {
+    s.wait_ready().await?;
     let rigs: Vec<serde_json::Value> = s.rigs.list().iter().map(RigMeta::to_json).collect();
-    json_response(StatusCode::OK, &serde_json::json!({ "rigs": rigs }))
+    Ok(json_response(
+        StatusCode::OK,
+        &serde_json::json!({ "rigs": rigs }),
+    ))
 }
 
 /// `GET /v1/rigs/{id}`.
@@ -802,8 +805,11 @@ pub async fn readyz(State(s): State<AppState>) -> Response {
             &serde_json::json!({ "status": "ready", "rigs": s.rigs.len() }),
         )
     } else {
-        Problem::unavailable("not-ready", "Not ready", "the store is still loading", 1)
-            .into_response()
+        let detail = match s.store_error() {
+            Some(e) => format!("the store cannot be listed ({e}); retrying"),
+            None => "the store is still loading".to_owned(),
+        };
+        Problem::unavailable("not-ready", "Not ready", detail, 2).into_response()
     }
 }
 

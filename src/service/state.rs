@@ -238,6 +238,8 @@ pub struct Inner {
     compute: Arc<Semaphore>,
     /// The upload budget in KiB permits (`max_upload_in_flight`).
     uploads: Arc<Semaphore>,
+    /// The last error listing the store, while it cannot be listed.
+    store_error: Mutex<Option<String>>,
     ready: watch::Sender<bool>,
     /// Cancelled at shutdown: streams close with 1001.
     pub shutdown: CancellationToken,
@@ -267,6 +269,7 @@ impl AppState {
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
             uploads: Arc::new(Semaphore::new(kib(config_upload_budget))),
+            store_error: Mutex::new(None),
             ready: watch::channel(false).0,
             shutdown: CancellationToken::new(),
             sessions: tokio_util::task::TaskTracker::new(),
@@ -332,23 +335,41 @@ impl AppState {
         *self.ready.borrow()
     }
 
-    /// Waits until the store is loaded.
-    pub async fn wait_ready(&self) {
+    /// Waits until the store is loaded; 503 at once while it cannot be
+    /// listed (an empty registry then is not the store's content).
+    pub async fn wait_ready(&self) -> Result<(), Problem> {
         let mut rx = self.ready.subscribe();
-        let _ = rx.wait_for(|r| *r).await;
+        loop {
+            if *rx.borrow_and_update() {
+                return Ok(());
+            }
+            if let Some(e) = self.store_error() {
+                return Err(Problem::unavailable(
+                    "not-ready",
+                    "Not ready",
+                    format!("the store cannot be listed ({e}); retrying"),
+                    2,
+                ));
+            }
+            // Woken by readiness, or checked again for a listing error.
+            let _ = tokio::time::timeout(std::time::Duration::from_millis(200), rx.changed()).await;
+        }
     }
 
     /// Reloads every rig from the store. A partial or corrupt entry is
     /// skipped with a logged error; it is never served and never fatal.
-    /// Returns (loaded, skipped).
-    pub async fn load(&self) -> (usize, usize) {
+    /// Returns (loaded, skipped), or `None` when the store cannot even be
+    /// listed: then the service stays not ready (`/readyz` 503 with the
+    /// reason) rather than serve an empty store as if it were the real one.
+    pub async fn load(&self) -> Option<(usize, usize)> {
         let this = self.clone();
-        let (ok, bad) = tokio::task::spawn_blocking(move || {
+        let loaded = tokio::task::spawn_blocking(move || {
             let ids = match this.store.list() {
                 Ok(ids) => ids,
                 Err(e) => {
-                    tracing::error!(error = %e, "cannot list the store; starting empty");
-                    Vec::new()
+                    tracing::error!(error = %e, "cannot list the store; not ready");
+                    *this.store_error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
+                    return None;
                 }
             };
             let (mut ok, mut bad) = (0, 0);
@@ -361,21 +382,42 @@ impl AppState {
                     }
                 }
             }
-            (ok, bad)
+            Some((ok, bad))
         })
         .await
-        .unwrap_or((0, 0));
-        self.metrics.rigs_stored.set(self.rigs.len() as i64);
-        self.ready.send_replace(true);
-        (ok, bad)
+        .ok()
+        .flatten();
+        if loaded.is_some() {
+            *self.store_error.lock().unwrap_or_else(|p| p.into_inner()) = None;
+            self.metrics.rigs_stored.set(self.rigs.len() as i64);
+            self.ready.send_replace(true);
+        }
+        loaded
     }
 
-    /// [`AppState::load`] on a task; `/readyz` answers 503 until it is done.
+    /// Why the store could not be loaded, while it cannot.
+    pub fn store_error(&self) -> Option<String> {
+        self.store_error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// [`AppState::load`] on a task, retried every 2 s while the store
+    /// cannot be listed; `/readyz` answers 503 until it is done.
     pub fn load_in_background(&self) {
         let this = self.clone();
         tokio::spawn(async move {
-            let (ok, bad) = this.load().await;
-            tracing::info!(loaded = ok, skipped = bad, "store loaded");
+            loop {
+                if let Some((ok, bad)) = this.load().await {
+                    tracing::info!(loaded = ok, skipped = bad, "store loaded");
+                    return;
+                }
+                tokio::select! {
+                    _ = this.shutdown.cancelled() => return,
+                    _ = tokio::time::sleep(std::time::Duration::from_secs(2)) => {}
+                }
+            }
         });
     }
 
@@ -499,7 +541,7 @@ impl AppState {
 
     /// The registry entry of `id`, waiting for the store to load first.
     pub async fn entry(&self, id: &str) -> Result<Arc<RigEntry>, Problem> {
-        self.wait_ready().await;
+        self.wait_ready().await?;
         self.rigs
             .get(id)
             .ok_or_else(|| Problem::not_found(format!("no rig with id {id:?}")))
