@@ -901,3 +901,49 @@ async fn channels_are_freed_when_empty_and_capped() {
     );
     assert_eq!(fanout.channel_count(), 5);
 }
+
+/// Issue 10, finding 12: the stream writer had no send timeout, and a
+/// stream whose poster stopped reading blocked on its full queue where
+/// shutdown could not reach it, so one stuck poster held shutdown past
+/// its grace. Now every stream session ends within a second or two of
+/// shutdown, stuck poster or not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_poster_that_never_reads_does_not_hold_up_shutdown() {
+    let dir = TempDir::new("ws-stuck");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let mut stuck = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut stuck).await;
+    // 39 KB frames, asked for and never read: far more than the queue and
+    // both sockets' buffers hold.
+    let asked = tokio::time::timeout(Duration::from_secs(5), async {
+        for seq in 0..4000u32 {
+            let m = json!({"seq": seq, "clip": {"index": 0, "time": 0.5}});
+            if stuck
+                .send(Message::Text(m.to_string().into()))
+                .await
+                .is_err()
+            {
+                break;
+            }
+        }
+    })
+    .await;
+    println!(
+        "sending stopped: {}",
+        if asked.is_err() {
+            "server stopped reading"
+        } else {
+            "all sent"
+        }
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let start = Instant::now();
+    server.state.shutdown.cancel();
+    server.state.sessions.close();
+    tokio::time::timeout(Duration::from_secs(4), server.state.sessions.wait())
+        .await
+        .expect("the stuck stream's session ended after shutdown");
+    println!("sessions ended {:?} after shutdown", start.elapsed());
+    assert!(start.elapsed() < Duration::from_secs(3));
+}

@@ -408,10 +408,13 @@ impl Stream {
         // small queue is the back-pressure: a poster that stops reading stops
         // the stream at 4 frames ahead.
         let (tx, mut rx) = tokio::sync::mpsc::channel::<Out>(4);
-        let writer = tokio::spawn(async move {
+        let mut writer = tokio::spawn(async move {
             while let Some(m) = rx.recv().await {
                 let last = matches!(m, Out::Close(..));
-                if w.send(&m).await.is_err() || last {
+                // A poster that stops reading for this long is dropped, as
+                // a viewer is: its writer must not wait for ever.
+                let sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, w.send(&m)).await;
+                if !matches!(sent, Ok(Ok(()))) || last {
                     break;
                 }
             }
@@ -433,7 +436,14 @@ impl Stream {
                 .await;
         }
         drop(tx);
-        let _ = tokio::time::timeout(Duration::from_secs(1), writer).await;
+        // A writer stuck on a client that does not read is not waited for
+        // past a second (shutdown has a grace period to keep).
+        if tokio::time::timeout(Duration::from_secs(1), &mut writer)
+            .await
+            .is_err()
+        {
+            writer.abort();
+        }
     }
 
     /// The stream's loop: client messages and output ticks until it ends.
@@ -450,7 +460,8 @@ impl Stream {
             };
             let replies = tokio::select! {
                 _ = shutdown.cancelled() => {
-                    let _ = tx.send(Out::Close(close_code::AWAY, "server shutting down")).await;
+                    let close = Out::Close(close_code::AWAY, "server shutting down");
+                    let _ = tokio::time::timeout(Duration::from_millis(500), tx.send(close)).await;
                     break;
                 }
                 _ = tick => Replies::Tick(self.tick().await),
@@ -476,8 +487,14 @@ impl Stream {
                 Replies::Many(m) => ([None, None], m),
             };
             for m in tick.into_iter().flatten().chain(many) {
-                if tx.send(m).await.is_err() {
-                    return;
+                // The queue is full while the client does not read; shutdown
+                // must still get through.
+                tokio::select! {
+                    sent = tx.send(m) => if sent.is_err() { return },
+                    _ = shutdown.cancelled() => {
+                        let _ = tx.try_send(Out::Close(close_code::AWAY, "server shutting down"));
+                        return;
+                    }
                 }
             }
         }
