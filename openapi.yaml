@@ -272,7 +272,9 @@ paths:
       summary: Deform the rig at many poses
       description: |
         The response is the `SKW1` frames one after another, `seq` = the
-        pose's index. At most 1,024 poses and 256 MiB of frames.
+        pose's index. At most 1,024 poses and `--max-batch-bytes` of frames
+        (default 16 MiB); a larger batch is 422 `batch-too-large` before any
+        frame is computed.
       requestBody:
         required: true
         content:

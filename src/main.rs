@@ -75,6 +75,9 @@ struct ServeArgs {
     /// Channels the server may have open in all; past it, 503.
     #[arg(long, env = "SKINWIRE_MAX_CHANNELS", default_value_t = skinwire::streams::ChannelLimits::default().total)]
     max_channels: usize,
+    /// Most bytes one `deform/batch` answers with; larger batches are 422.
+    #[arg(long, env = "SKINWIRE_MAX_BATCH_BYTES", default_value = "16MiB", value_parser = parse_size)]
+    max_batch_bytes: usize,
     /// Bytes of all upload bodies being read at once; past it, 503.
     #[arg(long, env = "SKINWIRE_MAX_UPLOAD_IN_FLIGHT", default_value = "1GiB", value_parser = parse_size)]
     max_upload_in_flight: usize,
@@ -456,6 +459,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         },
         max_subdivide_triangles: a.max_subdivide_triangles.max(1),
         max_upload_in_flight: a.max_upload_in_flight.max(1),
+        max_batch_bytes: a.max_batch_bytes.max(1),
         ..defaults
     };
     let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));

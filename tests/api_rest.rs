@@ -1124,3 +1124,37 @@ async fn an_unlistable_store_is_not_ready_until_it_can_be_listed() {
     assert_eq!(r.status, StatusCode::OK);
     state.shutdown.cancel();
 }
+
+/// Issue 10, finding 5: a 20 KB batch request could ask for a 256 MiB
+/// answer. The default bound is 16 MiB (`--max-batch-bytes`), checked
+/// before any frame is computed.
+#[tokio::test]
+async fn a_small_batch_request_cannot_ask_for_a_huge_answer() {
+    let dir = TempDir::new("batch-bytes");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "CesiumMan.gltf").await;
+    // CesiumMan with normals: 16 + 3273 × 24 = 78,568 bytes a frame; 1,000
+    // empty poses (≈ 15 KB of JSON) would answer 78.6 MB.
+    let poses: Vec<_> = (0..1000).map(|_| json!({"joints": {}})).collect();
+    let body = json!({"poses": poses, "normals": true});
+    assert!(body.to_string().len() < 20_000);
+    let r = call(
+        &app,
+        post_json(&format!("/v1/rigs/{id}/deform/batch"), body),
+    )
+    .await;
+    let p = r.assert_problem(422, "batch-too-large");
+    assert!(p["detail"].as_str().unwrap().contains("78568000"), "{p}");
+    // 200 of them (15.7 MB) fit.
+    let poses: Vec<_> = (0..200).map(|_| json!({"joints": {}})).collect();
+    let r = call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/deform/batch"),
+            json!({"poses": poses, "normals": true}),
+        ),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.body.len(), 200 * 78_568);
+}

@@ -697,8 +697,9 @@ pub struct BatchBody {
     normals: bool,
 }
 
-/// Most bytes one batch may answer with.
-pub const MAX_BATCH_BYTES: usize = 256 << 20;
+/// Most bytes one batch may answer with, by default (`--max-batch-bytes`):
+/// 16 MiB, so that a 20 KB request cannot ask for 256 MiB.
+pub const MAX_BATCH_BYTES: usize = 16 << 20;
 
 /// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.
 pub async fn deform_batch(
@@ -726,13 +727,14 @@ pub async fn deform_batch(
     let (_, loaded) = s.loaded(&id).await?;
     let per =
         frame::HEADER_LEN + loaded.rig.mesh.vertex_count() * 12 * if req.normals { 2 } else { 1 };
-    if per.saturating_mul(req.poses.len()) > MAX_BATCH_BYTES {
+    let max = s.config.max_batch_bytes;
+    if per.saturating_mul(req.poses.len()) > max {
         return Err(Problem::unprocessable(
             "batch-too-large",
             "Batch too large",
             format!(
-                "the batch would answer {} bytes, over the limit of {MAX_BATCH_BYTES}",
-                per * req.poses.len()
+                "the batch would answer {} bytes, over the limit of {max}; send fewer poses per batch",
+                per.saturating_mul(req.poses.len())
             ),
         ));
     }

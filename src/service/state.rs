@@ -63,6 +63,8 @@ pub struct ServiceConfig {
     pub import_limits: ImportLimits,
     /// Most poses in one batch.
     pub max_batch: usize,
+    /// Most bytes one batch answers with.
+    pub max_batch_bytes: usize,
     /// Most keyframes a stream buffers.
     pub max_keyframes: usize,
     /// Highest stream frame rate.
@@ -93,6 +95,7 @@ impl Default for ServiceConfig {
             cors_origins: Vec::new(),
             import_limits: ImportLimits::default(),
             max_batch: 1024,
+            max_batch_bytes: super::api::MAX_BATCH_BYTES,
             max_keyframes: 256,
             max_fps: 240.0,
             max_subdivide_triangles: 2_000_000,
