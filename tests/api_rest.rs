@@ -1158,3 +1158,24 @@ async fn a_small_batch_request_cannot_ask_for_a_huge_answer() {
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.body.len(), 200 * 78_568);
 }
+
+/// Issue 10, headers: every answer, errors included, says
+/// `X-Content-Type-Options: nosniff`.
+#[tokio::test]
+async fn every_answer_forbids_content_sniffing() {
+    let dir = TempDir::new("nosniff");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "RiggedSimple.glb").await;
+    for req in [
+        Request::get("/healthz").body(Body::empty()).unwrap(),
+        Request::get(format!("/v1/rigs/{id}/gltf"))
+            .body(Body::empty())
+            .unwrap(),
+        Request::get("/v1/rigs/nope").body(Body::empty()).unwrap(),
+        post_json(&format!("/v1/rigs/{id}/deform"), json!({"pose": {}})),
+    ] {
+        let uri = req.uri().clone();
+        let r = call(&app, req).await;
+        assert_eq!(r.headers["x-content-type-options"], "nosniff", "{uri}");
+    }
+}

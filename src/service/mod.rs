@@ -78,7 +78,14 @@ pub fn app(state: AppState) -> Router {
         .layer(tower_http::catch_panic::CatchPanicLayer::custom(
             panic_response,
         ))
-        .layer(middleware::from_fn_with_state(state.clone(), observe));
+        .layer(middleware::from_fn_with_state(state.clone(), observe))
+        // No response is sniffed into another type (frames, GLBs, JSON).
+        .layer(
+            tower_http::set_header::SetResponseHeaderLayer::if_not_present(
+                header::X_CONTENT_TYPE_OPTIONS,
+                HeaderValue::from_static("nosniff"),
+            ),
+        );
     if let Some(cors) = cors(&state.config.cors_origins) {
         router = router.layer(cors);
     }
