@@ -629,13 +629,7 @@ async fn metrics_show_requests_frames_pool_and_rig_memory() {
         .await;
         assert_eq!(r.status, StatusCode::OK);
     }
-    let m = String::from_utf8(
-        call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
-            .await
-            .body
-            .to_vec(),
-    )
-    .unwrap();
+    let m = metrics_text(&app).await;
     let value = |name: &str| -> f64 {
         m.lines()
             .find(|l| l.starts_with(name))
@@ -762,22 +756,9 @@ async fn cors_is_configurable() {
 #[tokio::test]
 async fn a_clip_index_is_never_taken_for_a_clip_name() {
     use glam::Quat;
-    use skinwire::skin::clip::{Channel, Clip, Interpolation, Property};
     let mut arm = skinwire::procedural::paper_arm(skinwire::procedural::paper_arm_spec()).unwrap();
     let elbow = arm.mesh.skeleton().index(1).unwrap();
-    let clip = |name: &str, q: Quat| {
-        let mut values = Quat::IDENTITY.to_array().to_vec();
-        values.extend_from_slice(&q.to_array());
-        let ch = Channel::new(
-            elbow,
-            Property::Rotation,
-            Interpolation::Linear,
-            vec![0.0, 1.0],
-            values,
-        )
-        .unwrap();
-        Clip::new(name, vec![ch])
-    };
+    let clip = |name: &str, q: Quat| common::rotation_clip(name, elbow, q);
     // Clip 0 is named "1"; clip 1 is another motion.
     arm.clips = vec![
         clip("1", Quat::from_rotation_z(0.9)),
@@ -944,13 +925,7 @@ async fn invented_methods_cannot_mint_metrics_series() {
         .await;
         assert_eq!(r.status, StatusCode::METHOD_NOT_ALLOWED);
     }
-    let m = String::from_utf8(
-        call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
-            .await
-            .body
-            .to_vec(),
-    )
-    .unwrap();
+    let m = metrics_text(&app).await;
     let series: Vec<&str> = m
         .lines()
         .filter(|l| l.starts_with("skinwire_http_requests_total{"))
@@ -978,15 +953,7 @@ async fn evicted_rigs_leave_no_metrics_series() {
     let app = app(state_in(&dir, config).await);
     let a = upload(&app, "CesiumMan.gltf").await;
     let b = upload(&app, "RiggedFigure.gltf").await;
-    let metrics = || async {
-        String::from_utf8(
-            call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
-                .await
-                .body
-                .to_vec(),
-        )
-        .unwrap()
-    };
+    let metrics = || metrics_text(&app);
     let m = metrics().await;
     let has =
         |m: &str, id: &str, name: &str| m.lines().any(|l| l.starts_with(name) && l.contains(id));
@@ -1064,8 +1031,8 @@ async fn a_stream_request_without_an_upgrade_loads_no_rig() {
     let a = upload(&app, "CesiumMan.gltf").await;
     let _b = upload(&app, "RiggedFigure.gltf").await; // evicts a
     let loaded_a = || async {
-        let m = call(&app, Request::get("/metrics").body(Body::empty()).unwrap()).await;
-        String::from_utf8_lossy(&m.body)
+        metrics_text(&app)
+            .await
             .lines()
             .any(|l| l.starts_with("skinwire_rig_resident_bytes") && l.contains(&a))
     };

@@ -13,7 +13,7 @@ use glam::Quat;
 use skinwire::procedural::{arm, paper_arm, paper_arm_spec};
 use skinwire::rig::subdivide::subdivide;
 use skinwire::rig::{ImportLimits, Rig, export, import};
-use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
+use skinwire::skin::clip::Wrap;
 use skinwire::skin::subdivision::{Mode, Plan, Scheme};
 use skinwire::skin::{Frame, JointCache, JointIndex, Method, Pose, deform};
 
@@ -36,17 +36,7 @@ fn animated_arm() -> Rig {
     let mut rig = paper_arm(paper_arm_spec()).unwrap();
     let elbow = rig.mesh.skeleton().index(arm::ELBOW).unwrap();
     let q = Quat::from_rotation_x(2.0) * Quat::from_rotation_z(0.9);
-    let mut values = Quat::IDENTITY.to_array().to_vec();
-    values.extend_from_slice(&q.to_array());
-    let ch = Channel::new(
-        elbow,
-        Property::Rotation,
-        Interpolation::Linear,
-        vec![0.0, 1.0],
-        values,
-    )
-    .unwrap();
-    rig.clips = vec![Clip::new("twist", vec![ch])];
+    rig.clips = vec![common::rotation_clip("twist", elbow, q)];
     rig
 }
 

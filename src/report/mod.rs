@@ -519,6 +519,17 @@ fn measure_csv(rows: &[Measure]) -> String {
     s
 }
 
+/// One plotted curve per variant.
+fn curves(per_variant: &[(Variant, Vec<(f32, f32)>)]) -> Vec<Series> {
+    per_variant
+        .iter()
+        .map(|(v, pts)| Series {
+            name: v.label().into(),
+            points: pts.clone(),
+        })
+        .collect()
+}
+
 fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ReportError> {
     let path = dir.join(name);
     std::fs::write(&path, bytes).map_err(|source| ReportError::Io {
@@ -575,14 +586,7 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
         }
     }
     write_file(dir, "fig8_profile.csv", prof.as_bytes())?;
-    let series: Vec<Series> = e
-        .fig8_profile
-        .iter()
-        .map(|(v, pts)| Series {
-            name: v.label().into(),
-            points: pts.clone(),
-        })
-        .collect();
+    let series = curves(&e.fig8_profile);
     write_file(
         dir,
         "fig8.svg",
@@ -650,14 +654,7 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
          smoother skin. The smoothstep `t` has no such jump. The ordering above is the measured \
          one; `tests/report.rs` asserts it, so a change in it is a regression to explain.\n"
     );
-    let series: Vec<Series> = e
-        .fig9
-        .iter()
-        .map(|(v, pts)| Series {
-            name: v.label().into(),
-            points: pts.clone(),
-        })
-        .collect();
+    let series = curves(&e.fig9);
     write_file(
         dir,
         "fig9.svg",

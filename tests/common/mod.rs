@@ -167,3 +167,24 @@ pub fn load_fixture(name: &str) -> skinwire::rig::Rig {
     )
     .unwrap()
 }
+
+/// A one-second clip named `name` that turns `joint` from its rest
+/// rotation to `to` (linear keys at 0 s and 1 s).
+pub fn rotation_clip(
+    name: &str,
+    joint: skinwire::skin::JointIndex,
+    to: glam::Quat,
+) -> skinwire::skin::clip::Clip {
+    use skinwire::skin::clip::{Channel, Clip, Interpolation, Property};
+    let mut values = glam::Quat::IDENTITY.to_array().to_vec();
+    values.extend_from_slice(&to.to_array());
+    let ch = Channel::new(
+        joint,
+        Property::Rotation,
+        Interpolation::Linear,
+        vec![0.0, 1.0],
+        values,
+    )
+    .unwrap();
+    Clip::new(name, vec![ch])
+}

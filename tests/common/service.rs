@@ -169,3 +169,9 @@ pub fn rss_bytes() -> usize {
         .unwrap_or(0);
     pages * 4096
 }
+
+/// The `/metrics` text of `app`.
+pub async fn metrics_text(app: &Router) -> String {
+    let r = call(app, Request::get("/metrics").body(Body::empty()).unwrap()).await;
+    String::from_utf8(r.body.to_vec()).unwrap()
+}
