@@ -947,3 +947,88 @@ async fn a_poster_that_never_reads_does_not_hold_up_shutdown() {
     println!("sessions ended {:?} after shutdown", start.elapsed());
     assert!(start.elapsed() < Duration::from_secs(3));
 }
+
+/// One raw HTTP/1.1 request over TCP; the status code and the headers.
+async fn raw_http(
+    addr: std::net::SocketAddr,
+    method: &str,
+    path: &str,
+    body: &str,
+) -> (u16, String) {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut c = TcpStream::connect(addr).await.unwrap();
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: test\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    c.write_all(req.as_bytes()).await.unwrap();
+    let mut buf = Vec::new();
+    c.read_to_end(&mut buf).await.unwrap();
+    let text = String::from_utf8_lossy(&buf);
+    let head = text.split("\r\n\r\n").next().unwrap_or("").to_owned();
+    let status = head
+        .split(' ')
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
+    (status, head)
+}
+
+/// Issue 10, finding 7: requests for a hot rig waited for one of its
+/// workspaces before the compute gate, so overload queued to the request
+/// deadline (408) instead of answering 503. Over real HTTP, at many times
+/// what the gate admits, every answer is now 200 or a 503 with
+/// Retry-After, and the server answers normally once the load stops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn overload_over_http_answers_503_not_a_queue() {
+    let dir = TempDir::new("ws-overload");
+    let config = ServiceConfig {
+        max_inflight: 2,
+        pool_size: 1,
+        ..ServiceConfig::default()
+    };
+    let server = server_with(&dir, config).await;
+    let rig = skinwire::procedural::synthetic_rig(400_000, 64, 4).unwrap();
+    let id = upload_bytes(
+        &app(server.state.clone()),
+        skinwire::rig::export::rig_glb(&rig),
+        "model/gltf-binary",
+    )
+    .await["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let path = format!("/v1/rigs/{id}/deform");
+    let body = json!({"clip": {"index": 0, "time": 0.5}}).to_string();
+    let start = Instant::now();
+    let tasks: Vec<_> = (0..64)
+        .map(|_| {
+            let (path, body, addr) = (path.clone(), body.clone(), server.addr);
+            tokio::spawn(async move { raw_http(addr, "POST", &path, &body).await })
+        })
+        .collect();
+    let mut counts = std::collections::BTreeMap::new();
+    for t in tasks {
+        let (status, head) = t.await.unwrap();
+        if status == 503 {
+            assert!(
+                head.to_ascii_lowercase().contains("retry-after: 1"),
+                "{head}"
+            );
+        }
+        *counts.entry(status).or_insert(0) += 1;
+    }
+    println!(
+        "64 concurrent deforms of a 400k-vertex rig in {:?}: {counts:?}",
+        start.elapsed()
+    );
+    assert!(counts.keys().all(|s| *s == 200 || *s == 503), "{counts:?}");
+    assert!(
+        counts.get(&503).copied().unwrap_or(0) > 0,
+        "no request was refused: {counts:?}"
+    );
+    assert!(counts.get(&200).copied().unwrap_or(0) > 0, "{counts:?}");
+    // The load is gone: the next request is served.
+    let (status, _) = raw_http(server.addr, "POST", &path, &body).await;
+    assert_eq!(status, 200);
+}

@@ -621,11 +621,15 @@ pub async fn deform(
     let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &key)?;
     let (_, loaded) = s.loaded(&id).await?;
+    // Through the gate before waiting for a workspace: a hot rig answers
+    // 503 rather than queueing to the deadline.
+    let permit = s.admit()?;
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
     let options = s.deform_options();
     let out = s
-        .compute(
+        .compute_admitted(
+            permit,
             l.rig.mesh.vertex_count(),
             move || -> Result<Vec<u8>, Problem> {
                 let source = source_of(&req.pose, &req.clip, &key)?;
@@ -738,6 +742,7 @@ pub async fn deform_batch(
             ),
         ));
     }
+    let permit = s.admit()?;
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
     let n = req.poses.len();
@@ -747,7 +752,8 @@ pub async fn deform_batch(
         options: s.deform_options(),
     };
     let out = s
-        .compute(
+        .compute_admitted(
+            permit,
             l.rig.mesh.vertex_count().saturating_mul(n),
             move || -> Result<Vec<u8>, Problem> {
                 let ws = &mut *ws;

@@ -592,18 +592,33 @@ impl AppState {
         vertices: usize,
         job: impl FnOnce() -> T + Send + 'static,
     ) -> Result<T, Problem> {
-        let permit = match Arc::clone(&self.compute).try_acquire_owned() {
-            Ok(p) => p,
-            Err(_) => {
-                self.metrics.overload.inc();
-                return Err(Problem::unavailable(
-                    "overloaded",
-                    "Overloaded",
-                    "the server is at its compute limit; retry shortly",
-                    1,
-                ));
-            }
-        };
+        let permit = self.admit()?;
+        self.compute_admitted(permit, vertices, job).await
+    }
+
+    /// A place behind the compute gate, or 503 with `Retry-After`. Handlers
+    /// that must wait for a workspace take it first, so that waiting for a
+    /// hot rig's workspaces is bounded by the gate too (it queued to the
+    /// request deadline before).
+    pub fn admit(&self) -> Result<tokio::sync::OwnedSemaphorePermit, Problem> {
+        Arc::clone(&self.compute).try_acquire_owned().map_err(|_| {
+            self.metrics.overload.inc();
+            Problem::unavailable(
+                "overloaded",
+                "Overloaded",
+                "the server is at its compute limit; retry shortly",
+                1,
+            )
+        })
+    }
+
+    /// [`AppState::compute`] with a place already taken by [`AppState::admit`].
+    pub async fn compute_admitted<T: Send + 'static>(
+        &self,
+        permit: tokio::sync::OwnedSemaphorePermit,
+        vertices: usize,
+        job: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, Problem> {
         if vertices < INLINE_VERTICES {
             let out = job();
             drop(permit);

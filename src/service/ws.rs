@@ -510,6 +510,7 @@ impl Stream {
         seq: u32,
         source: &'static str,
     ) -> Result<Bytes, Problem> {
+        let permit = self.s.admit()?;
         let mut ws = self.rig.pool.checkout().await;
         let rig = Arc::clone(&self.rig);
         let buf = self.buffers.take();
@@ -533,7 +534,7 @@ impl Stream {
         let mut hint = self.q16_hint;
         let (result, hint) = self
             .s
-            .compute(cost, move || {
+            .compute_admitted(permit, cost, move || {
                 let ws = &mut *ws;
                 let binding = rig.binding();
                 let n = rig.rig.mesh.vertex_count();
