@@ -1146,3 +1146,27 @@ async fn every_answer_forbids_content_sniffing() {
         assert_eq!(r.headers["x-content-type-options"], "nosniff", "{uri}");
     }
 }
+
+/// Issue 10, finding 12: no request id in logs or answers. Every answer now
+/// carries `X-Request-Id`: the client's own, or a new UUID.
+#[tokio::test]
+async fn every_answer_carries_a_request_id() {
+    let dir = TempDir::new("request-id");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let mut seen = std::collections::HashSet::new();
+    for uri in ["/healthz", "/v1/rigs", "/v1/rigs/nope", "/nowhere"] {
+        let r = call(&app, Request::get(uri).body(Body::empty()).unwrap()).await;
+        let id = r.headers["x-request-id"].to_str().unwrap().to_owned();
+        assert!(uuid::Uuid::parse_str(&id).is_ok(), "{uri}: {id}");
+        assert!(seen.insert(id), "ids repeat");
+    }
+    let r = call(
+        &app,
+        Request::get("/healthz")
+            .header("x-request-id", "client-42")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.headers["x-request-id"], "client-42");
+}

@@ -85,7 +85,21 @@ pub fn app(state: AppState) -> Router {
                 header::X_CONTENT_TYPE_OPTIONS,
                 HeaderValue::from_static("nosniff"),
             ),
-        );
+        )
+        // Every request has an id (the client's `X-Request-Id`, or a new
+        // UUID), echoed on the answer and carried by the access log's
+        // span, so that a 5xx a client reports can be found in the log.
+        .layer(tower_http::request_id::PropagateRequestIdLayer::x_request_id())
+        .layer(
+            tower_http::trace::TraceLayer::new_for_http()
+                .make_span_with(access_span)
+                .on_response(
+                    tower_http::trace::DefaultOnResponse::new().level(tracing::Level::INFO),
+                ),
+        )
+        .layer(tower_http::request_id::SetRequestIdLayer::x_request_id(
+            tower_http::request_id::MakeRequestUuid,
+        ));
     if let Some(cors) = cors(&state.config.cors_origins) {
         router = router.layer(cors);
     }
@@ -193,6 +207,16 @@ async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Respons
         .with_label_values(&[&route])
         .observe(start.elapsed().as_secs_f64());
     res
+}
+
+/// The access log's span: method, path and the request id.
+fn access_span(req: &Request) -> tracing::Span {
+    let id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    tracing::info_span!("request", method = %req.method(), path = %req.uri().path(), request_id = %id)
 }
 
 /// The method as a metrics label: the standard methods by name, any other
