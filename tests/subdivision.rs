@@ -280,7 +280,7 @@ fn every_fixture_keeps_the_invariants() {
         let rig = common::load_fixture(name);
         let joints = [common::busiest_joint(&rig)];
         for scheme in [Scheme::Centroid, Scheme::Midpoint] {
-            for levels in 1..=2 {
+            for levels in 1..=3 {
                 let (out, _) = subdivide(&rig, &plan(&joints, scheme, levels, None)).unwrap();
                 let label = format!("{name} {} x{levels}", scheme.as_str());
                 check(&label, &rig, &out, rig.mesh.vertex_count() < 400);
@@ -294,6 +294,44 @@ fn every_fixture_keeps_the_invariants() {
                 );
             }
         }
+        // Adaptive, at the middle of the fixture's first clip, under LBS.
+        let mut pose = Pose::for_skeleton(rig.mesh.skeleton());
+        let clip = &rig.clips[0];
+        clip.sample_into(
+            clip.start() + 0.5 * clip.duration(),
+            skinwire::skin::clip::Wrap::Clamp,
+            &mut pose,
+        );
+        let frame = |m: &skinwire::skin::SkinnedMesh, _: &BonesBlendingBinding| {
+            let mut f = Frame::new(m.vertex_count(), false);
+            deform(
+                m,
+                &pose,
+                Method::Lbs,
+                &mut JointCache::new(m.skeleton()),
+                &mut f,
+            )?;
+            Ok(f.positions().to_vec())
+        };
+        let p = Plan {
+            mode: Mode::Adaptive {
+                max_curvature: 5f32.to_radians(),
+                frame: &frame,
+            },
+            max_triangles: 100_000,
+            ..plan(&joints, Scheme::Midpoint, 1, None)
+        };
+        let (out, done) = subdivide(&rig, &p).unwrap();
+        let label = format!("{name} adaptive");
+        check(&label, &rig, &out, false);
+        println!(
+            "{label}: {} → {} triangles in {} levels, stop {:?}",
+            rig.triangle_count(),
+            out.triangle_count(),
+            done.levels.len(),
+            done.stop
+        );
+        assert!(out.triangle_count() <= 100_000);
     }
 }
 
