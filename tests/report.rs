@@ -138,3 +138,33 @@ fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("knee"));
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// A real rig whose weights blend no whole triangle at the joint is studied
+/// by the dominant-joint rule instead of failing, and the report says so.
+#[test]
+fn a_fixture_with_sharp_weights_is_studied_by_dominant_joint() {
+    let path = format!(
+        "{}/tests/fixtures/RiggedSimple.glb",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let rig = skinwire::rig::import(
+        &std::fs::read(path).unwrap(),
+        &skinwire::rig::ImportLimits::default(),
+    )
+    .unwrap();
+    let e = experiments(&rig, "node_2", Duration::from_millis(5)).unwrap();
+    assert!(!e.connected_by_binding);
+    assert!(
+        e.sizes[1].1 > e.sizes[0].1,
+        "the 1:4 mesh is finer: {:?}",
+        e.sizes
+    );
+    let dir = std::env::temp_dir().join(format!("skinwire-report-rs-{}", std::process::id()));
+    skinwire::report::write(&e, "RiggedSimple", &dir).unwrap();
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(md.contains("dominant joint decides"), "{md}");
+    std::fs::remove_dir_all(dir).ok();
+    // A joint without one child cannot be studied: a clear error.
+    let e = experiments(&rig, "node_3", Duration::from_millis(5)).unwrap_err();
+    assert!(e.to_string().contains("children"), "{e}");
+}

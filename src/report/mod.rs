@@ -124,8 +124,10 @@ impl Variant {
 /// A mesh of the study with its bindings.
 struct Subject {
     rig: Rig,
-    /// Linear `t`: selects the connected triangles for every method.
+    /// Linear `t`: selects the connected triangles for every method (when
+    /// `by_binding`; otherwise each vertex's dominant joint does).
     linear: BonesBlendingBinding,
+    by_binding: bool,
     smooth: BonesBlendingBinding,
 }
 
@@ -137,6 +139,7 @@ impl Subject {
             rig,
             linear,
             smooth,
+            by_binding: true,
         })
     }
 
@@ -197,6 +200,9 @@ pub struct TimingRow {
 pub struct Experiments {
     /// The joint studied.
     pub joint: String,
+    /// Whether "connected" came from the weights binding at the joint
+    /// (`false`: from each vertex's dominant joint).
+    pub connected_by_binding: bool,
     /// Vertices and triangles of the original and the 1:4 mesh.
     pub sizes: [(usize, usize); 2],
     /// Fig. 8: the joint twisted 180°.
@@ -270,7 +276,7 @@ fn measure(s: &Subject, v: Variant, j: JointIndex, pose: &Pose) -> Result<Measur
     let a: Analysis = analyze(
         &s.rig,
         s.binding(v),
-        Some(&s.linear),
+        s.by_binding.then_some(&s.linear),
         pose,
         &[v.method()],
         &[j],
@@ -361,17 +367,33 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
     let (j, axis) = joint_of(rig, joint)?;
     let joints = [j];
     let linear = config(j, TCurve::Linear);
+    // The paper's "connected to j" under the weights binding at j; a rig
+    // whose weights blend j with its parent on no whole triangle (sharp
+    // weights) is studied by each vertex's dominant joint instead.
+    let by_binding = {
+        let b = BonesBlendingBinding::build(&rig.mesh, &linear)?;
+        let bound = crate::skin::subdivision::bound_joints(&rig.mesh, Some(&b));
+        crate::skin::subdivision::connected_joints(
+            &crate::rig::subdivide::surface(rig),
+            &bound,
+            &joints,
+        )
+        .iter()
+        .any(Option::is_some)
+    };
     let plan = Plan {
         joints: &joints,
         scheme: Scheme::Midpoint,
         mode: Mode::Levels(1),
-        binding: Some(&linear),
+        binding: by_binding.then_some(&linear),
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
     };
     let (fine, _) = crate::rig::subdivide::subdivide(rig, &plan)?;
-    let original = Subject::new(rig.clone(), j)?;
-    let fine = Subject::new(fine, j)?;
+    let mut original = Subject::new(rig.clone(), j)?;
+    let mut fine = Subject::new(fine, j)?;
+    original.by_binding = by_binding;
+    fine.by_binding = by_binding;
     let subject = |v: Variant| if v.on_subdivided() { &fine } else { &original };
     let name = rig.mesh.skeleton().name(j).to_owned();
     let mut glbs = Vec::new();
@@ -445,6 +467,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
     }
     Ok(Experiments {
         joint: name,
+        connected_by_binding: by_binding,
         sizes: [
             (
                 original.rig.mesh.vertex_count(),
@@ -553,9 +576,15 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
          measured by `skinwire report` on {source}, at joint `{}`. Bones blending uses the \
          weights binding at that joint (its `t` from the rig's LBS weights); the 1:4 mesh is \
          one level of 1:4 subdivision of the triangles connected to it, with T-vertex repair. \
-         Every method is measured on the triangles connected to the joint on its mesh. \
+         Every method is measured on the triangles connected to the joint on its mesh{}. \
          Regenerate with `cargo run --release -- report --out DIR`.\n",
-        e.joint
+        e.joint,
+        if e.connected_by_binding {
+            " (all three vertices bound to it by that binding)"
+        } else {
+            " (the weights binding binds no whole triangle on this rig, so \
+             each vertex's dominant joint decides which are connected)"
+        }
     );
     let _ = writeln!(
         md,
@@ -569,11 +598,16 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
     let lbs = e.fig8.iter().find(|m| m.variant == Variant::Lbs);
     let bb = e.fig8.iter().find(|m| m.variant == Variant::BonesBlending);
     if let (Some(l), Some(b)) = (lbs, bb) {
+        let what = if l.axis_min < 0.5 {
+            "the candy-wrapper collapse of the paper's Fig. 8a"
+        } else {
+            "no collapse: this rig's weights hardly blend across the twisted joint"
+        };
         let _ = writeln!(
             md,
-            "\nLBS pulls the most twisted vertices to {:.1}% of their distance from the bone \
-             (the candy-wrapper collapse of the paper's Fig. 8a); bones blending keeps them at \
-             {:.1}%. Plot: `fig8.svg` (axis distance along the bone); posed meshes: `fig8-*.glb`.\n",
+            "\nLBS leaves the most twisted vertices at {:.1}% of their distance from the bone \
+             ({what}); bones blending keeps them at {:.1}%. Plot: `fig8.svg` (axis distance \
+             along the bone); posed meshes: `fig8-*.glb`.\n",
             100.0 * l.axis_min,
             100.0 * b.axis_min
         );
