@@ -1170,3 +1170,20 @@ async fn every_answer_carries_a_request_id() {
     .await;
     assert_eq!(r.headers["x-request-id"], "client-42");
 }
+
+/// Issue 10, finding 10: a server listening beyond loopback without a
+/// token (as the Dockerfile's does) said nothing. It now warns at start;
+/// the rule, tested here, is what `serve` logs.
+#[test]
+fn listening_beyond_loopback_without_a_token_is_warned_about() {
+    use skinwire::service::exposure_warning;
+    let any: std::net::SocketAddr = "0.0.0.0:8080".parse().unwrap();
+    let lan: std::net::SocketAddr = "[::]:8080".parse().unwrap();
+    let local: std::net::SocketAddr = "127.0.0.1:8080".parse().unwrap();
+    let local6: std::net::SocketAddr = "[::1]:8080".parse().unwrap();
+    assert!(exposure_warning(any, false).unwrap().contains("--token"));
+    assert!(exposure_warning(lan, false).is_some());
+    assert!(exposure_warning(any, true).is_none());
+    assert!(exposure_warning(local, false).is_none());
+    assert!(exposure_warning(local6, false).is_none());
+}

@@ -234,12 +234,27 @@ fn method_label(m: &Method) -> &'static str {
     }
 }
 
+/// The warning due when the service listens beyond loopback with no token:
+/// every rig can then be read, replaced and deleted by anyone who reaches
+/// the port (the Dockerfile listens on 0.0.0.0).
+pub fn exposure_warning(addr: SocketAddr, has_token: bool) -> Option<String> {
+    (!addr.ip().is_loopback() && !has_token).then(|| {
+        format!(
+            "listening on {addr}, beyond loopback, without --token: anyone who reaches this \
+             port can read, replace and delete every rig; set --token (or SKINWIRE_TOKEN)"
+        )
+    })
+}
+
 /// Serves until SIGTERM or Ctrl-C, then drains HTTP requests, closes
 /// WebSockets with 1001, and returns within `grace`.
 pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::io::Result<()> {
     let listener = tokio::net::TcpListener::bind(addr).await?;
     let local = listener.local_addr()?;
     tracing::info!(listen = %local, data = %state.store.describe(), "skinwire listening on http://{local}");
+    if let Some(w) = exposure_warning(local, state.config.token.is_some()) {
+        tracing::warn!("{w}");
+    }
     state.load_in_background();
     let shutdown = state.shutdown.clone();
     let state_sessions = state.sessions.clone();
