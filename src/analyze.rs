@@ -14,7 +14,9 @@ use crate::rig::Rig;
 use crate::rig::subdivide::surface;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::quality::{self, JointFrame, Stats};
-use crate::skin::subdivision::{bound_joints, connected_joints, weld_by_position};
+use crate::skin::subdivision::{
+    bound_joints, connected_joints, weld_by_position, welded_triangles,
+};
 use crate::skin::{
     Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform, subdivision::Surface,
 };
@@ -107,17 +109,19 @@ pub struct Analysis {
     pub methods: Vec<MethodAnalysis>,
 }
 
-/// Most methods and joints one analysis measures.
-pub const MAX_JOINTS: usize = 256;
+/// Radians to degrees, for the curvature figures.
+const DEGREES: f32 = 180.0 / std::f32::consts::PI;
 
 /// What the rig looks like to the metrics, computed once per analysis.
 struct Prepared {
     welded: Vec<[u32; 3]>,
     closed: bool,
     rest_volume: f64,
-    rest_curvature: Vec<f32>,
     /// Per joint asked: its bound vertices and connected triangles.
     members: Vec<(Vec<u32>, Vec<usize>)>,
+    /// Per joint asked: the rest curvature of its triangles, degrees (the
+    /// same for every method).
+    rest_curvature: Vec<Option<StatsJson>>,
     rest_joints: Vec<Vec3>,
 }
 
@@ -128,14 +132,10 @@ fn prepare(
     joints: &[JointIndex],
 ) -> Prepared {
     let mesh = &rig.mesh;
-    let weld = weld_by_position(mesh.positions());
-    let welded: Vec<[u32; 3]> = surface
-        .triangles()
-        .map(|t| t.map(|v| weld[v as usize]))
-        .collect();
+    let welded = welded_triangles(&weld_by_position(mesh.positions()), surface);
     let bound = bound_joints(mesh, selection);
     let owner = connected_joints(surface, &bound, joints);
-    let members = joints
+    let members: Vec<(Vec<u32>, Vec<usize>)> = joints
         .iter()
         .map(|&j| {
             let verts = (0..mesh.vertex_count() as u32)
@@ -150,13 +150,20 @@ fn prepare(
             (verts, tris)
         })
         .collect();
+    let rest = crate::skin::curvature::triangle_curvatures(mesh.positions(), &welded);
+    let rest_curvature = members
+        .iter()
+        .map(|(_, tris)| {
+            Stats::of(tris.iter().map(|&t| rest[t])).map(|s| StatsJson::of(s, DEGREES))
+        })
+        .collect();
     let skel = mesh.skeleton();
     Prepared {
         closed: quality::is_closed(&welded),
         rest_volume: quality::signed_volume(mesh.positions(), &welded),
-        rest_curvature: crate::skin::curvature::triangle_curvatures(mesh.positions(), &welded),
         welded,
         members,
+        rest_curvature,
         rest_joints: skel.joints().map(|j| skel.bind_position(j)).collect(),
     }
 }
@@ -215,7 +222,8 @@ pub fn analyze(
         let per_joint = joints
             .iter()
             .zip(&prep.members)
-            .map(|(&j, (verts, tris))| {
+            .zip(&prep.rest_curvature)
+            .map(|((&j, (verts, tris)), rest_curvature)| {
                 let rest_frame = JointFrame::of(skel, j, child_of(j), &prep.rest_joints);
                 let posed_frame = JointFrame::of(skel, j, child_of(j), &posed_joints);
                 let q = quality::joint_quality(
@@ -226,15 +234,13 @@ pub fn analyze(
                     (mesh.positions(), &rest_frame),
                     (posed, &posed_frame),
                 );
-                let deg = 180.0 / std::f32::consts::PI;
                 JointAnalysis {
                     joint: skel.name(j).to_owned(),
                     index: j.get(),
                     vertices: q.vertices,
                     triangles: q.triangles,
-                    curvature_deg: q.curvature.map(|s| StatsJson::of(s, deg)),
-                    rest_curvature_deg: Stats::of(tris.iter().map(|&t| prep.rest_curvature[t]))
-                        .map(|s| StatsJson::of(s, deg)),
+                    curvature_deg: q.curvature.map(|s| StatsJson::of(s, DEGREES)),
+                    rest_curvature_deg: *rest_curvature,
                     distance_change: q.distance_change.map(|s| StatsJson::of(s, 1.0)),
                     axis_ratio: q.axis_ratio.map(|a| AxisJson {
                         min: a.min,

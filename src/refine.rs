@@ -105,6 +105,23 @@ pub struct Derivation {
     pub per_level: Vec<LevelJson>,
 }
 
+/// Joint names or decimal indices resolved against `skel`, each at most
+/// once (subdivide and analyze, over the API and the CLI).
+pub fn resolve_joints(
+    skel: &crate::skin::Skeleton,
+    keys: &[String],
+) -> Result<Vec<JointIndex>, WireError> {
+    let mut joints: Vec<JointIndex> = Vec::with_capacity(keys.len());
+    for key in keys {
+        let j = skel.resolve(key)?;
+        if joints.contains(&j) {
+            return Err(WireError::Invalid(format!("joint {key:?} is listed twice")));
+        }
+        joints.push(j);
+    }
+    Ok(joints)
+}
+
 /// Whether a stored configuration counts as "none": the default, which
 /// binds every weighted parent–child pair but was never chosen.
 pub fn has_configuration(config: &BonesBlendingJson) -> bool {
@@ -120,14 +137,7 @@ pub fn refine(
     req: &Request,
 ) -> Result<(Rig, Derivation), RefineError> {
     let skel = rig.mesh.skeleton();
-    let mut joints: Vec<JointIndex> = Vec::with_capacity(req.joints.len());
-    for key in &req.joints {
-        let j = skel.resolve(key)?;
-        if joints.contains(&j) {
-            return Err(WireError::Invalid(format!("joint {key:?} is listed twice")).into());
-        }
-        joints.push(j);
-    }
+    let joints = resolve_joints(skel, &req.joints)?;
     let resolved = config.resolve(skel)?;
     let selection = has_configuration(config).then_some(&resolved);
     let deform_at = |m: &crate::skin::SkinnedMesh,

@@ -184,14 +184,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<(), String> {
         }
         methods.push(k);
     }
-    let mut joints = Vec::new();
-    for j in &a.joints {
-        let k = skel.resolve(j).map_err(|e| e.to_string())?;
-        if joints.contains(&k) {
-            return Err(format!("joint {j:?} is listed twice"));
-        }
-        joints.push(k);
-    }
+    let joints = refine::resolve_joints(skel, &a.joints).map_err(|e| e.to_string())?;
     let analysis = skinwire::analyze::analyze(
         &rig,
         &binding,

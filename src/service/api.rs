@@ -34,32 +34,32 @@ pub const GLTF_JSON: &str = "model/gltf+json";
 /// Reads a body up to `limit` bytes, answering 413 past it.
 pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Problem> {
     axum::body::to_bytes(body, limit).await.map_err(|e| {
-        let too_large = std::error::Error::source(&e)
+        let over_limit = std::error::Error::source(&e)
             .is_some_and(|s| s.is::<http_body_util::LengthLimitError>())
             || e.to_string().contains("length limit");
-        if too_large {
-            too_large_problem(what, limit)
+        if over_limit {
+            too_large(what, limit, None)
         } else {
             Problem::bad_request(format!("could not read the request body: {e}"))
         }
     })
 }
 
-fn too_large_problem(what: &str, limit: usize) -> Problem {
-    too_large(what, limit, None)
-}
-
 /// 413 at once when `Content-Length` announces more than `limit`: the body
 /// is never read (a 300 MiB upload was read up to the limit before).
 pub fn check_declared_length(headers: &HeaderMap, limit: usize, what: &str) -> Result<(), Problem> {
-    let declared = headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok());
-    match declared {
+    match declared_length(headers) {
         Some(n) if n > limit as u64 => Err(too_large(what, limit, Some(n))),
         _ => Ok(()),
     }
+}
+
+/// The body length `Content-Length` announces, if it does.
+pub fn declared_length(headers: &HeaderMap) -> Option<u64> {
+    headers
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok())
 }
 
 fn too_large(what: &str, limit: usize, declared: Option<u64>) -> Problem {
@@ -220,7 +220,7 @@ pub async fn create_rig(
     check_declared_length(&headers, s.config.max_upload, "upload")?;
     // Every upload in flight holds its announced size (or the upload limit
     // when unannounced) of the in-flight budget while its body is read.
-    let (_budget, allowed) = s.upload_budget(&headers)?;
+    let (_budget, allowed) = s.upload_budget(declared_length(&headers))?;
     let body = read_body(request.into_body(), allowed, "upload").await?;
     let digest = hex::encode(Sha256::digest(&body));
     if let Some(claimed) = headers.get("content-sha256") {

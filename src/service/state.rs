@@ -280,21 +280,17 @@ impl AppState {
     }
 
     /// A share of the upload budget for one upload, and the bytes it may
-    /// then read: its `Content-Length`, or when it announces none, the
+    /// then read: its announced `Content-Length`, or when it announces none, the
     /// upload limit (at most the whole budget). 503 with `Retry-After` when
     /// the uploads in flight hold the rest; 413 when one announced upload
     /// alone is larger than the whole budget.
     pub fn upload_budget(
         &self,
-        headers: &axum::http::HeaderMap,
+        announced: Option<u64>,
     ) -> Result<(tokio::sync::OwnedSemaphorePermit, usize), Problem> {
         let budget = self.config.max_upload_in_flight;
-        let announced = headers
-            .get(axum::http::header::CONTENT_LENGTH)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.trim().parse::<usize>().ok());
         let allowed = match announced {
-            Some(n) if n > budget => {
+            Some(n) if n > budget as u64 => {
                 return Err(Problem::new(
                     axum::http::StatusCode::PAYLOAD_TOO_LARGE,
                     "payload-too-large",
@@ -304,7 +300,8 @@ impl AppState {
                     ),
                 ));
             }
-            Some(n) => n.min(self.config.max_upload),
+            // Within the budget, so within usize.
+            Some(n) => (n as usize).min(self.config.max_upload),
             None => self.config.max_upload.min(budget),
         };
         let permit = Arc::clone(&self.uploads)

@@ -300,18 +300,8 @@ pub async fn analyze(
             work.max(super::state::INLINE_VERTICES),
             move || -> Result<_, Problem> {
                 let skel = l.rig.mesh.skeleton();
-                let mut joints = Vec::with_capacity(keys.len());
-                for k in &keys {
-                    let j = skel.resolve(k).map_err(joint_problem)?;
-                    if joints.contains(&j) {
-                        return Err(Problem::unprocessable(
-                            "invalid-joints",
-                            "Invalid joints",
-                            format!("joint {k:?} is listed twice"),
-                        ));
-                    }
-                    joints.push(j);
-                }
+                let joints =
+                    refine::resolve_joints(skel, &keys).map_err(|e| refine_problem(e.into()))?;
                 let mut pose = Pose::for_skeleton(skel);
                 let src = source_of(&req.pose, &req.clip, &clip_key)?;
                 fill_pose(&l.rig, src, &mut pose).map_err(request_problem)?;

@@ -196,13 +196,16 @@ pub fn is_closed(triangles: &[[u32; 3]]) -> bool {
     !triangles.is_empty() && count.values().all(|&c| c == 2)
 }
 
+/// Vertex `v` in f64, so that sums over many triangles keep their digits.
+fn f64_at(positions: &[[f32; 3]], v: u32) -> DVec3 {
+    let [x, y, z] = positions[v as usize];
+    DVec3::new(f64::from(x), f64::from(y), f64::from(z))
+}
+
 /// The signed volume enclosed by `triangles` (positive when they wind
 /// counter-clockwise seen from outside), in f64: `Σ a·(b×c) / 6`.
 pub fn signed_volume(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> f64 {
-    let p = |v: u32| {
-        let [x, y, z] = positions[v as usize];
-        DVec3::new(f64::from(x), f64::from(y), f64::from(z))
-    };
+    let p = |v: u32| f64_at(positions, v);
     triangles
         .iter()
         .map(|t| p(t[0]).dot(p(t[1]).cross(p(t[2]))))
@@ -212,10 +215,7 @@ pub fn signed_volume(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> f64 {
 
 /// The total area of `triangles`, in f64.
 pub fn area(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> f64 {
-    let p = |v: u32| {
-        let [x, y, z] = positions[v as usize];
-        DVec3::new(f64::from(x), f64::from(y), f64::from(z))
-    };
+    let p = |v: u32| f64_at(positions, v);
     triangles
         .iter()
         .map(|t| 0.5 * (p(t[1]) - p(t[0])).cross(p(t[2]) - p(t[0])).length())

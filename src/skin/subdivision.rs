@@ -41,7 +41,7 @@
 //! closed; every triangle keeps its parent's orientation; the bind-pose
 //! area is unchanged (to rounding).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use glam::Vec3;
 use thiserror::Error;
@@ -396,6 +396,7 @@ pub fn subdivide(
             .map(|c| BonesBlendingBinding::build(&cur_mesh, c))
             .transpose()?;
         let bound = bound_joints(&cur_mesh, binding.as_ref());
+        let weld = weld_by_position(cur_mesh.positions());
         let owner = connected_joints(&cur_surface, &bound, plan.joints);
         let mut selected: Vec<bool> = owner.iter().map(Option::is_some).collect();
         if level == 1 && !selected.iter().any(|&s| s) {
@@ -416,8 +417,9 @@ pub fn subdivide(
                 None => BonesBlendingBinding::build(&cur_mesh, &BonesBlendingConfig::default())?,
             };
             let posed = frame(&cur_mesh, &binding)?;
-            let rest = welded_curvatures(&cur_mesh, &cur_surface, cur_mesh.positions());
-            let curv = welded_curvatures(&cur_mesh, &cur_surface, &posed);
+            let tris = welded_triangles(&weld, &cur_surface);
+            let rest = super::curvature::triangle_curvatures(cur_mesh.positions(), &tris);
+            let curv = super::curvature::triangle_curvatures(&posed, &tris);
             // The paper's curvature relative to each joint, less its rest value.
             let mut worst = vec![0.0f32; cur_mesh.skeleton().len()];
             for ((o, p), r) in owner.iter().zip(&curv).zip(&rest) {
@@ -438,7 +440,7 @@ pub fn subdivide(
                 break Stop::MaxLevels;
             }
         }
-        let step = Step::plan(&cur_mesh, &cur_surface, &selected, plan.scheme);
+        let step = Step::plan(&cur_mesh, &cur_surface, weld, &selected, plan.scheme);
         if step.triangles > plan.max_triangles || step.vertices > plan.max_vertices {
             if threshold.is_some() {
                 break Stop::Budget;
@@ -471,15 +473,14 @@ pub fn subdivide(
     })
 }
 
-/// The paper's curvature of every triangle at `posed`, with neighbours
-/// found across welded seams (where the vertex indices differ).
-pub fn welded_curvatures(mesh: &SkinnedMesh, surface: &Surface, posed: &[[f32; 3]]) -> Vec<f32> {
-    let weld = weld_by_position(mesh.positions());
-    let tris: Vec<[u32; 3]> = surface
+/// Every triangle of `surface` with welded vertex indices (`weld` from
+/// [`weld_by_position`]), so that neighbours, closedness and curvature are
+/// found across seams.
+pub fn welded_triangles(weld: &[u32], surface: &Surface) -> Vec<[u32; 3]> {
+    surface
         .triangles()
         .map(|t| t.map(|v| weld[v as usize]))
-        .collect();
-    super::curvature::triangle_curvatures(posed, &tris)
+        .collect()
 }
 
 fn check_surface(mesh: &SkinnedMesh, surface: &Surface) -> Result<(), SubdivisionError> {
@@ -537,7 +538,7 @@ enum Parents {
 struct Step {
     scheme: Scheme,
     /// Welded edges that split (1:4).
-    split: HashMap<(u32, u32), ()>,
+    split: HashSet<(u32, u32)>,
     /// Selected triangles, in surface order (1:3 refines these).
     selected_flags: Vec<bool>,
     weld: Vec<u32>,
@@ -552,9 +553,14 @@ fn key(a: u32, b: u32) -> (u32, u32) {
 }
 
 impl Step {
-    fn plan(mesh: &SkinnedMesh, surface: &Surface, selected: &[bool], scheme: Scheme) -> Self {
-        let weld = weld_by_position(mesh.positions());
-        let mut split = HashMap::new();
+    fn plan(
+        mesh: &SkinnedMesh,
+        surface: &Surface,
+        weld: Vec<u32>,
+        selected: &[bool],
+        scheme: Scheme,
+    ) -> Self {
+        let mut split = HashSet::new();
         let n_sel = selected.iter().filter(|&&s| s).count();
         let (mut triangles, mut new_vertices, mut repaired) = (0usize, 0usize, 0usize);
         match scheme {
@@ -565,17 +571,17 @@ impl Step {
             Scheme::Midpoint => {
                 for (t, _) in surface.triangles().zip(selected).filter(|(_, s)| **s) {
                     for k in 0..3 {
-                        split.insert(key(weld[t[k] as usize], weld[t[(k + 1) % 3] as usize]), ());
+                        split.insert(key(weld[t[k] as usize], weld[t[(k + 1) % 3] as usize]));
                     }
                 }
-                let mut made: HashMap<(u32, u32), ()> = HashMap::new();
+                let mut made: HashSet<(u32, u32)> = HashSet::new();
                 for (t, &sel) in surface.triangles().zip(selected) {
                     let mut count = 0;
                     for k in 0..3 {
                         let (a, b) = (t[k], t[(k + 1) % 3]);
-                        if split.contains_key(&key(weld[a as usize], weld[b as usize])) {
+                        if split.contains(&key(weld[a as usize], weld[b as usize])) {
                             count += 1;
-                            if made.insert(key(a, b), ()).is_none() {
+                            if made.insert(key(a, b)) {
                                 new_vertices += 1;
                             }
                         }
@@ -601,7 +607,7 @@ impl Step {
 
     fn is_split(&self, a: u32, b: u32) -> bool {
         self.split
-            .contains_key(&key(self.weld[a as usize], self.weld[b as usize]))
+            .contains(&key(self.weld[a as usize], self.weld[b as usize]))
     }
 
     fn apply(
