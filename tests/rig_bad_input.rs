@@ -433,3 +433,26 @@ fn channels_repeating_one_key_accessor_are_bounded() {
         "{e:?}"
     );
 }
+
+/// Every input the fuzzers found (`fuzz/README.md`) is refused with a
+/// typed error: none reaches the `catch_unwind` backstop (`Internal`).
+#[test]
+fn fuzz_findings_are_refused_without_a_panic() {
+    let dir = format!(
+        "{}/tests/fixtures/fuzz/import_rig",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut seen = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let bytes = std::fs::read(&path).unwrap();
+        match import(&bytes, &ImportLimits::default()) {
+            Err(skinwire::rig::import::ImportError::Internal(m)) => {
+                panic!("{}: reached the panic backstop: {m}", path.display())
+            }
+            Err(_) => seen += 1,
+            Ok(_) => panic!("{}: a fuzz finding imported", path.display()),
+        }
+    }
+    assert!(seen >= 1, "no findings in {dir}");
+}

@@ -190,6 +190,28 @@ pub fn import(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportError> {
     }
 }
 
+/// gltf-json's validation indexes `accessors` by a primitive's POSITION
+/// before it checks that index (gltf-json 1.4 `primitive_validate_hook`),
+/// so an index past the end panics inside the crate; refuse it first.
+/// (The `catch_unwind` in [`import`] stays as the backstop for others.)
+fn check_position_indices(root: &json::Root) -> Result<(), ImportError> {
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let pos = json::validation::Checked::Valid(json::mesh::Semantic::Positions);
+            if let Some(a) = prim.attributes.get(&pos)
+                && a.value() >= root.accessors.len()
+            {
+                return Err(ImportError::Invalid(format!(
+                    "meshes[{m}].primitives[{p}].attributes.POSITION: accessor {} does not exist ({} accessors)",
+                    a.value(),
+                    root.accessors.len()
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn layout(what: &'static str, index: usize, reason: impl Into<String>) -> ImportError {
     ImportError::Layout {
         what,
@@ -225,6 +247,7 @@ fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportErro
             return Err(ImportError::UnsupportedExtension(ext.clone()));
         }
     }
+    check_position_indices(&root)?;
     let doc = gltf::Document::from_json(root).map_err(|e| ImportError::Invalid(e.to_string()))?;
     let buffers = load_buffers(&doc, bin)?;
     check_views(&doc, &buffers)?;

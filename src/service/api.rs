@@ -16,9 +16,8 @@ use super::problem::Problem;
 use super::state::{AppState, LoadedRig, RigMeta};
 use crate::request::{self, PoseSource, RequestError};
 use crate::rig::{ImportError, export, import};
+use crate::skin::SkinError;
 use crate::skin::bones_blending::BonesBlendingBinding;
-use crate::skin::clip::Wrap;
-use crate::skin::{MethodKind, SkinError};
 use crate::wire::WireError;
 use crate::wire::bones_blending::BonesBlendingJson;
 use crate::wire::frame::{self, JsonFrame};
@@ -145,12 +144,19 @@ pub fn import_problem(e: ImportError) -> Problem {
     Problem::unprocessable(slug, "Invalid glTF", e.to_string())
 }
 
+impl From<WireError> for Problem {
+    fn from(e: WireError) -> Self {
+        request_problem(RequestError::Wire(e))
+    }
+}
+
 /// Maps a request error to 400 or 422.
 pub fn request_problem(e: RequestError) -> Problem {
     match e {
         RequestError::Wire(WireError::Json(j)) => {
             Problem::bad_request(format!("invalid JSON: {j}"))
         }
+        RequestError::Wire(WireError::Shape(m)) => Problem::bad_request(m),
         RequestError::UnknownClip(_) => {
             Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
         }
@@ -439,88 +445,7 @@ pub async fn put_bones_blending(
     Ok(json_response(StatusCode::OK, &summary))
 }
 
-/// The method names of the API.
-#[derive(Debug, Clone, Copy, Deserialize, Default, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum MethodName {
-    /// Linear blend skinning.
-    #[default]
-    Lbs,
-    /// Bones blending (paper §3).
-    BonesBlending,
-    /// Dual quaternion skinning.
-    Dqs,
-    /// Rigid skinning.
-    Rigid,
-}
-
-impl MethodName {
-    /// The core's method kind.
-    pub fn kind(self) -> MethodKind {
-        match self {
-            MethodName::Lbs => MethodKind::Lbs,
-            MethodName::BonesBlending => MethodKind::BonesBlending,
-            MethodName::Dqs => MethodKind::Dqs,
-            MethodName::Rigid => MethodKind::Rigid,
-        }
-    }
-}
-
-/// A clip reference: by name or index, at a time.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ClipRef {
-    /// Clip name.
-    pub name: Option<String>,
-    /// Clip index.
-    pub index: Option<usize>,
-    /// Seconds.
-    pub time: f32,
-    /// Wrap around instead of clamping.
-    #[serde(default, rename = "loop")]
-    pub looping: bool,
-}
-
-/// A clip named by a request: a name or an index, never one for the other.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum ClipKey {
-    /// By name.
-    Name(String),
-    /// By index.
-    Index(usize),
-}
-
-impl ClipKey {
-    /// The selector [`crate::rig::Rig::select_clip`] takes.
-    pub fn sel(&self) -> crate::rig::ClipSel<'_> {
-        match self {
-            ClipKey::Name(n) => crate::rig::ClipSel::Name(n),
-            ClipKey::Index(i) => crate::rig::ClipSel::Index(*i),
-        }
-    }
-}
-
-impl ClipRef {
-    /// Which clip: exactly one of `name` or `index`.
-    pub fn key(&self) -> Result<ClipKey, Problem> {
-        match (&self.name, self.index) {
-            (Some(n), None) => Ok(ClipKey::Name(n.clone())),
-            (None, Some(i)) => Ok(ClipKey::Index(i)),
-            _ => Err(Problem::bad_request(
-                "a clip is given by exactly one of \"name\" or \"index\"",
-            )),
-        }
-    }
-
-    /// The wrap mode.
-    pub fn wrap(&self) -> Wrap {
-        if self.looping {
-            Wrap::Loop
-        } else {
-            Wrap::Clamp
-        }
-    }
-}
+pub use crate::wire::select::{ClipKey, ClipRef, MethodName};
 
 /// Body of `POST /v1/rigs/{id}/deform`.
 #[derive(Debug, Deserialize)]

@@ -43,10 +43,9 @@ use axum::extract::{Path, Query, State};
 use axum::response::Response;
 use bytes::{Bytes, BytesMut};
 use futures_util::FutureExt;
-use serde::Deserialize;
 use tokio::time::{MissedTickBehavior, interval};
 
-use super::api::{ChannelQuery, ClipRef, MethodName, check_id, request_problem};
+use super::api::{ChannelQuery, check_id, request_problem};
 use super::problem::Problem;
 use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
@@ -54,8 +53,10 @@ use crate::request::{self, PoseSource};
 use crate::skin::clip::Wrap;
 use crate::skin::{MethodKind, Pose};
 use crate::streams::{ChannelKey, valid_channel_name};
+use crate::wire::WireError;
 use crate::wire::frame::{self, Encoding};
 use crate::wire::pose::PoseJson;
+use crate::wire::stream::{DirectPose, MessageLimits, StreamMessage};
 
 /// A viewer that accepts nothing for this long is closed.
 pub const VIEWER_SEND_TIMEOUT: Duration = Duration::from_secs(30);
@@ -162,13 +163,6 @@ impl Drop for GaugeGuard {
     }
 }
 
-/// Keyframe times the stream accepts, seconds either side of zero: a day
-/// of stream time, far inside what `Instant` arithmetic can hold.
-pub const MAX_KEYFRAME_TIME: f64 = 86_400.0;
-
-/// The lowest output rate: one frame every ten seconds.
-pub const MIN_FPS: f32 = 0.1;
-
 fn error_message(p: &Problem) -> Out {
     Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
 }
@@ -266,57 +260,6 @@ async fn view(s: AppState, mut member: Member, reader: Reader, mut w: Writer, he
 
 fn frame_seq(f: &[u8]) -> Option<u32> {
     (f.len() >= 8).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
-}
-
-/// A message from the poster.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ClientMessage {
-    seq: Option<u32>,
-    method: Option<MethodName>,
-    normals: Option<bool>,
-    pose: Option<PoseJson>,
-    clip: Option<ClipRef>,
-    keyframe: Option<KeyframeMsg>,
-    configure: Option<ConfigureMsg>,
-    play: Option<PlayMsg>,
-    stop: Option<serde_json::Value>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct KeyframeMsg {
-    time: f64,
-    pose: PoseJson,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ConfigureMsg {
-    fps: Option<f32>,
-    delay_ms: Option<f64>,
-    method: Option<MethodName>,
-    normals: Option<bool>,
-    timestamps: Option<bool>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-enum ClipKey {
-    Index(usize),
-    Name(String),
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PlayMsg {
-    clip: ClipKey,
-    speed: Option<f32>,
-    #[serde(rename = "loop")]
-    looping: Option<bool>,
-    fps: Option<f32>,
-    method: Option<MethodName>,
-    normals: Option<bool>,
 }
 
 /// What the output clock produces.
@@ -631,13 +574,17 @@ impl Stream {
     }
 
     async fn handle(&mut self, text: &str) -> Vec<Out> {
-        let msg: ClientMessage = match serde_json::from_str(text) {
+        let limits = MessageLimits {
+            max_fps: self.s.config.max_fps,
+        };
+        let msg = match StreamMessage::parse(text, &limits) {
             Ok(m) => m,
-            Err(e) => {
+            Err(WireError::Json(e)) => {
                 return vec![error_message(&Problem::bad_request(format!(
                     "invalid message: {e}"
                 )))];
             }
+            Err(e) => return vec![error_message(&Problem::bad_request(e.to_string()))],
         };
         match self.dispatch(msg).await {
             Ok(out) => out,
@@ -645,141 +592,101 @@ impl Stream {
         }
     }
 
-    async fn dispatch(&mut self, msg: ClientMessage) -> Result<Vec<Out>, Problem> {
-        let kinds = [
-            msg.pose.is_some() || msg.clip.is_some(),
-            msg.keyframe.is_some(),
-            msg.configure.is_some(),
-            msg.play.is_some(),
-            msg.stop.is_some(),
-        ];
-        if kinds.iter().filter(|k| **k).count() != 1 {
-            return Err(Problem::bad_request(
-                "a message is exactly one of: a direct pose or clip (with seq), keyframe, configure, play, stop",
-            ));
-        }
-        if let Some(k) = msg.keyframe {
-            if !(k.time.is_finite() && k.time.abs() <= MAX_KEYFRAME_TIME) {
-                return Err(Problem::bad_request(format!(
-                    "keyframe time must be a finite number of seconds within ±{MAX_KEYFRAME_TIME}, not {}",
-                    k.time
-                )));
-            }
-            let pose = k
-                .pose
-                .to_pose(self.rig.rig.mesh.skeleton())
-                .map_err(|e| request_problem(e.into()))?;
-            if self.t0.is_none() {
-                // Within MAX_KEYFRAME_TIME; an uptime shorter than the time
-                // starts the clock now rather than before the epoch.
-                let back = Duration::from_secs_f64(k.time.max(0.0));
-                self.t0 = Some(
-                    Instant::now()
-                        .checked_sub(back)
-                        .unwrap_or_else(Instant::now),
-                );
-            }
-            self.keyframes.insert(TimeKey(k.time), pose);
-            while self.keyframes.len() > self.s.config.max_keyframes {
-                self.keyframes.pop_first();
-            }
-            return Ok(Vec::new());
-        }
-        if let Some(c) = msg.configure {
-            let fps = self.fps(c.fps.unwrap_or(60.0))?;
-            let delay = c.delay_ms.unwrap_or(100.0);
-            if !(0.0..=60_000.0).contains(&delay) {
-                return Err(Problem::bad_request("delay_ms must be between 0 and 60000"));
-            }
-            self.output = Some(Output {
-                clock: Clock::Keyframes {
-                    delay: Duration::from_secs_f64(delay / 1000.0),
-                },
-                method: c.method.unwrap_or_default().kind(),
-                normals: c.normals.unwrap_or(false),
-                timestamps: c.timestamps.unwrap_or(false),
-                ticker: ticker(fps),
-            });
-            return Ok(Vec::new());
-        }
-        if let Some(p) = msg.play {
-            let sel = match &p.clip {
-                ClipKey::Index(i) => crate::rig::ClipSel::Index(*i),
-                ClipKey::Name(n) => crate::rig::ClipSel::Name(n),
-            };
-            let Some((index, _)) = self.rig.rig.select_clip(sel) else {
-                return Err(Problem::unprocessable(
-                    "unknown-clip",
-                    "Unknown clip",
-                    format!("the rig has no clip {sel}"),
-                ));
-            };
-            let speed = p.speed.unwrap_or(1.0);
-            if !speed.is_finite() || speed.abs() > 1000.0 {
-                return Err(Problem::bad_request(
-                    "speed must be a finite number within ±1000",
-                ));
-            }
-            let fps = self.fps(p.fps.unwrap_or(60.0))?;
-            self.output = Some(Output {
-                clock: Clock::Playback {
-                    clip: index,
-                    speed,
-                    wrap: if p.looping.unwrap_or(true) {
-                        Wrap::Loop
-                    } else {
-                        Wrap::Clamp
-                    },
-                    started: Instant::now(),
-                },
-                method: p.method.unwrap_or_default().kind(),
-                normals: p.normals.unwrap_or(false),
-                timestamps: false,
-                ticker: ticker(fps),
-            });
-            return Ok(Vec::new());
-        }
-        if msg.stop.is_some() {
-            self.output = None;
-            return Ok(Vec::new());
-        }
-        // Direct mode.
-        let seq = msg
-            .seq
-            .ok_or_else(|| Problem::bad_request("a direct pose or clip needs \"seq\""))?;
-        let key = msg.clip.as_ref().map(ClipRef::key).transpose()?;
-        let what = match (&msg.pose, &msg.clip, &key) {
-            (Some(p), None, _) => Produce::Json(p),
-            (None, Some(c), Some(k)) => {
-                let (index, _) = self.rig.rig.select_clip(k.sel()).ok_or_else(|| {
-                    request_problem(request::RequestError::UnknownClip(k.sel().to_string()))
-                })?;
-                Produce::Clip {
-                    index,
-                    time: c.time,
-                    wrap: c.wrap(),
+    async fn dispatch(&mut self, msg: StreamMessage) -> Result<Vec<Out>, Problem> {
+        match msg {
+            StreamMessage::Keyframe { time, pose } => {
+                let pose = pose
+                    .to_pose(self.rig.rig.mesh.skeleton())
+                    .map_err(|e| request_problem(e.into()))?;
+                if self.t0.is_none() {
+                    // Within MAX_KEYFRAME_TIME; an uptime shorter than the
+                    // time starts the clock now rather than before the epoch.
+                    let back = Duration::from_secs_f64(time.max(0.0));
+                    self.t0 = Some(
+                        Instant::now()
+                            .checked_sub(back)
+                            .unwrap_or_else(Instant::now),
+                    );
                 }
+                self.keyframes.insert(TimeKey(time), pose);
+                while self.keyframes.len() > self.s.config.max_keyframes {
+                    self.keyframes.pop_first();
+                }
+                Ok(Vec::new())
             }
-            _ => {
-                return Err(Problem::bad_request(
-                    "give exactly one of \"pose\" or \"clip\"",
-                ));
+            StreamMessage::Configure {
+                fps,
+                delay,
+                method,
+                normals,
+                timestamps,
+            } => {
+                self.output = Some(Output {
+                    clock: Clock::Keyframes { delay },
+                    method,
+                    normals,
+                    timestamps,
+                    ticker: ticker(fps),
+                });
+                Ok(Vec::new())
             }
-        };
-        let method = msg.method.unwrap_or_default().kind();
-        let normals = msg.normals.unwrap_or(false);
-        let bytes = self.produce(what, method, normals, seq, "stream").await?;
-        Ok(vec![Out::Binary(bytes)])
-    }
-
-    fn fps(&self, fps: f32) -> Result<f32, Problem> {
-        if fps.is_finite() && (MIN_FPS..=self.s.config.max_fps).contains(&fps) {
-            Ok(fps)
-        } else {
-            Err(Problem::bad_request(format!(
-                "fps must be between {MIN_FPS} and {}, not {fps}",
-                self.s.config.max_fps
-            )))
+            StreamMessage::Play {
+                clip,
+                speed,
+                wrap,
+                fps,
+                method,
+                normals,
+            } => {
+                let Some((index, _)) = self.rig.rig.select_clip(clip.sel()) else {
+                    return Err(Problem::unprocessable(
+                        "unknown-clip",
+                        "Unknown clip",
+                        format!("the rig has no clip {}", clip.sel()),
+                    ));
+                };
+                self.output = Some(Output {
+                    clock: Clock::Playback {
+                        clip: index,
+                        speed,
+                        wrap,
+                        started: Instant::now(),
+                    },
+                    method,
+                    normals,
+                    timestamps: false,
+                    ticker: ticker(fps),
+                });
+                Ok(Vec::new())
+            }
+            StreamMessage::Stop => {
+                self.output = None;
+                Ok(Vec::new())
+            }
+            StreamMessage::Direct {
+                seq,
+                method,
+                normals,
+                what,
+            } => {
+                let what = match &what {
+                    DirectPose::Pose(p) => Produce::Json(p),
+                    DirectPose::Clip { key, time, wrap } => {
+                        let (index, _) = self.rig.rig.select_clip(key.sel()).ok_or_else(|| {
+                            request_problem(request::RequestError::UnknownClip(
+                                key.sel().to_string(),
+                            ))
+                        })?;
+                        Produce::Clip {
+                            index,
+                            time: *time,
+                            wrap: *wrap,
+                        }
+                    }
+                };
+                let bytes = self.produce(what, method, normals, seq, "stream").await?;
+                Ok(vec![Out::Binary(bytes)])
+            }
         }
     }
 

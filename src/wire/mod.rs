@@ -10,6 +10,8 @@
 pub mod bones_blending;
 pub mod frame;
 pub mod pose;
+pub mod select;
+pub mod stream;
 
 use thiserror::Error;
 
@@ -28,4 +30,8 @@ pub enum WireError {
     /// A field holds a value outside its documented range.
     #[error("{0}")]
     Invalid(String),
+    /// Valid JSON in a combination the protocol does not allow (two of
+    /// a one-of, a missing companion field, a number out of range).
+    #[error("{0}")]
+    Shape(String),
 }

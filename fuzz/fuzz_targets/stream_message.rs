@@ -1,0 +1,67 @@
+//! The stream message parser on arbitrary text: it never panics, and
+//! every message it accepts has its numbers in the documented ranges; a
+//! pose it accepts resolves against a real skeleton or is refused with
+//! an error, never a panic.
+#![no_main]
+
+use std::sync::OnceLock;
+
+use libfuzzer_sys::fuzz_target;
+use skinwire::rig::Rig;
+use skinwire::rig::import::{ImportLimits, import};
+use skinwire::wire::stream::{
+    DirectPose, MAX_DELAY_MS, MAX_KEYFRAME_TIME, MAX_SPEED, MIN_FPS, MessageLimits, StreamMessage,
+};
+
+const LIMITS: MessageLimits = MessageLimits { max_fps: 240.0 };
+
+fn rig() -> &'static Rig {
+    static RIG: OnceLock<Rig> = OnceLock::new();
+    RIG.get_or_init(|| {
+        import(
+            include_bytes!("../../tests/fixtures/RiggedSimple.glb"),
+            &ImportLimits::default(),
+        )
+        .expect("the fixture imports")
+    })
+}
+
+fn fps_ok(fps: f32) -> bool {
+    (MIN_FPS..=LIMITS.max_fps).contains(&fps)
+}
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let Ok(msg) = StreamMessage::parse(text, &LIMITS) else {
+        return;
+    };
+    let skeleton = rig().mesh.skeleton();
+    match msg {
+        StreamMessage::Keyframe { time, pose } => {
+            assert!(time.is_finite() && time.abs() <= MAX_KEYFRAME_TIME);
+            let _ = pose.to_pose(skeleton);
+        }
+        StreamMessage::Configure { fps, delay, .. } => {
+            assert!(fps_ok(fps));
+            assert!(delay.as_secs_f64() * 1000.0 <= MAX_DELAY_MS + 1e-6);
+        }
+        StreamMessage::Play {
+            fps, speed, clip, ..
+        } => {
+            assert!(fps_ok(fps));
+            assert!(speed.is_finite() && speed.abs() <= MAX_SPEED);
+            let _ = rig().select_clip(clip.sel());
+        }
+        StreamMessage::Direct { what, .. } => match what {
+            DirectPose::Pose(p) => {
+                let _ = p.to_pose(skeleton);
+            }
+            DirectPose::Clip { key, .. } => {
+                let _ = rig().select_clip(key.sel());
+            }
+        },
+        StreamMessage::Stop => {}
+    }
+});
