@@ -75,6 +75,16 @@ struct ServeArgs {
     /// Channels the server may have open in all; past it, 503.
     #[arg(long, env = "SKINWIRE_MAX_CHANNELS", default_value_t = skinwire::streams::ChannelLimits::default().total)]
     max_channels: usize,
+    /// HTTP connections open at once; past it, 503 and close.
+    #[arg(long, env = "SKINWIRE_MAX_CONNECTIONS", default_value_t = skinwire::service::listener::ConnLimits::default().max_connections)]
+    max_connections: usize,
+    /// Time to send a complete request head, and to sit idle between
+    /// keep-alive requests, before the connection is closed.
+    #[arg(long, env = "SKINWIRE_HEADER_TIMEOUT", default_value = "10s", value_parser = humantime::parse_duration)]
+    header_timeout: std::time::Duration,
+    /// WebSocket sessions (streams and viewers) open at once; past it, 503.
+    #[arg(long, env = "SKINWIRE_MAX_WEBSOCKETS", default_value_t = ServiceConfig::default().max_websockets)]
+    max_websockets: usize,
     /// Most bytes one `deform/batch` answers with; larger batches are 422.
     #[arg(long, env = "SKINWIRE_MAX_BATCH_BYTES", default_value = "16MiB", value_parser = parse_size)]
     max_batch_bytes: usize,
@@ -460,6 +470,11 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         max_subdivide_triangles: a.max_subdivide_triangles.max(1),
         max_upload_in_flight: a.max_upload_in_flight.max(1),
         max_batch_bytes: a.max_batch_bytes.max(1),
+        connections: skinwire::service::listener::ConnLimits {
+            max_connections: a.max_connections.max(1),
+            header_timeout: a.header_timeout.max(std::time::Duration::from_millis(100)),
+        },
+        max_websockets: a.max_websockets.max(1),
         ..defaults
     };
     let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));

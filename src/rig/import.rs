@@ -190,14 +190,17 @@ pub fn import(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportError> {
     }
 }
 
-/// gltf-json's validation indexes `accessors` by a primitive's POSITION
-/// before it checks that index (gltf-json 1.4 `primitive_validate_hook`),
-/// so an index past the end panics inside the crate; refuse it first.
-/// (The `catch_unwind` in [`import`] stays as the backstop for others.)
-fn check_position_indices(root: &json::Root) -> Result<(), ImportError> {
+/// What gltf-json 1.4's validation misses or trips on, refused before it
+/// runs: it indexes `accessors` by a primitive's POSITION before checking
+/// that index (a panic inside the crate), and it never validates animation
+/// channel targets, whose node index and path the `gltf` wrapper then
+/// unwraps. Both were found by `fuzz/` (`tests/fixtures/fuzz/`); the
+/// `catch_unwind` in [`import`] stays as the backstop for others.
+fn check_before_validation(root: &json::Root) -> Result<(), ImportError> {
+    use json::validation::Checked;
     for (m, mesh) in root.meshes.iter().enumerate() {
         for (p, prim) in mesh.primitives.iter().enumerate() {
-            let pos = json::validation::Checked::Valid(json::mesh::Semantic::Positions);
+            let pos = Checked::Valid(json::mesh::Semantic::Positions);
             if let Some(a) = prim.attributes.get(&pos)
                 && a.value() >= root.accessors.len()
             {
@@ -205,6 +208,22 @@ fn check_position_indices(root: &json::Root) -> Result<(), ImportError> {
                     "meshes[{m}].primitives[{p}].attributes.POSITION: accessor {} does not exist ({} accessors)",
                     a.value(),
                     root.accessors.len()
+                )));
+            }
+        }
+    }
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, ch) in anim.channels.iter().enumerate() {
+            if ch.target.node.value() >= root.nodes.len() {
+                return Err(ImportError::Invalid(format!(
+                    "animations[{a}].channels[{c}].target.node: node {} does not exist ({} nodes)",
+                    ch.target.node.value(),
+                    root.nodes.len()
+                )));
+            }
+            if matches!(ch.target.path, Checked::Invalid) {
+                return Err(ImportError::Invalid(format!(
+                    "animations[{a}].channels[{c}].target.path: not one of translation, rotation, scale, weights"
                 )));
             }
         }
@@ -247,7 +266,7 @@ fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportErro
             return Err(ImportError::UnsupportedExtension(ext.clone()));
         }
     }
-    check_position_indices(&root)?;
+    check_before_validation(&root)?;
     let doc = gltf::Document::from_json(root).map_err(|e| ImportError::Invalid(e.to_string()))?;
     let buffers = load_buffers(&doc, bin)?;
     check_views(&doc, &buffers)?;

@@ -19,6 +19,12 @@ pub struct Metrics {
     pub frame_bytes: IntCounterVec,
     /// `q16` stream frames by how they were quantised.
     pub q16_frames: IntCounterVec,
+    /// Open HTTP connections.
+    pub connections_open: IntGauge,
+    /// Connections refused past `max_connections`.
+    pub connections_refused: IntCounter,
+    /// WebSocket upgrades refused past `max_websockets`.
+    pub websockets_refused: IntCounter,
     /// Open pose streams.
     pub streams_open: IntGauge,
     /// Connected viewers.
@@ -113,6 +119,15 @@ impl Metrics {
                 "q16_frames_total",
                 "q16 stream frames by path: kernel (straight from the LBS kernel) or floats (deformed, then quantised)",
                 &["path"],
+            ),
+            connections_open: gauge("connections_open", "Open HTTP connections"),
+            connections_refused: counter(
+                "connections_refused_total",
+                "Connections refused with 503: connection limit reached",
+            ),
+            websockets_refused: counter(
+                "websockets_refused_total",
+                "WebSocket upgrades refused with 503: WebSocket limit reached",
             ),
             streams_open: gauge("streams_open", "Open pose streams"),
             viewers: gauge("viewers", "Connected viewers"),

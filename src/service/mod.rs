@@ -4,6 +4,7 @@
 //! `serve` binds, loads the store and runs until SIGTERM or Ctrl-C.
 
 pub mod api;
+pub mod listener;
 pub mod metrics;
 pub mod pool;
 pub mod problem;
@@ -13,6 +14,7 @@ pub mod subdivide;
 pub mod ws;
 
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::Router;
@@ -258,7 +260,9 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
     state.load_in_background();
     let shutdown = state.shutdown.clone();
     let state_sessions = state.sessions.clone();
-    let server = axum::serve(listener, app(state)).with_graceful_shutdown({
+    let limits = state.config.connections;
+    let metrics = Arc::clone(&state.metrics);
+    tokio::spawn({
         let shutdown = shutdown.clone();
         async move {
             wait_for_signal().await;
@@ -266,7 +270,13 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
             shutdown.cancel();
         }
     });
-    let handle = tokio::spawn(async move { server.await });
+    let handle = tokio::spawn(listener::run(
+        listener,
+        app(state),
+        limits,
+        metrics,
+        shutdown.clone(),
+    ));
     shutdown.cancelled().await;
     let sessions = state_sessions;
     sessions.close();
@@ -277,7 +287,7 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
         served
     };
     match tokio::time::timeout(grace, drained).await {
-        Ok(Ok(r)) => r,
+        Ok(Ok(())) => Ok(()),
         Ok(Err(e)) => Err(std::io::Error::other(e)),
         Err(_) => {
             tracing::warn!(

@@ -73,6 +73,11 @@ pub struct ServiceConfig {
     pub max_subdivide_triangles: usize,
     /// Bytes of all upload bodies being read at once; past it, 503.
     pub max_upload_in_flight: usize,
+    /// Connection cap and header timeout (`serve` only; in-process tests
+    /// have no listener).
+    pub connections: super::listener::ConnLimits,
+    /// WebSocket sessions (streams and viewers) open at once; past it, 503.
+    pub max_websockets: usize,
     /// Split one frame across threads (large rigs). Off by default: the
     /// service already runs requests and streams side by side, and on a
     /// few cores splitting frames as well makes threads wait for each other.
@@ -100,6 +105,8 @@ impl Default for ServiceConfig {
             max_fps: 240.0,
             max_subdivide_triangles: 2_000_000,
             max_upload_in_flight: 1 << 30,
+            connections: super::listener::ConnLimits::default(),
+            max_websockets: 1024,
             parallel_frames: false,
         }
     }
@@ -239,6 +246,8 @@ pub struct Inner {
     /// The rigs.
     pub rigs: RigRegistry,
     compute: Arc<Semaphore>,
+    /// One permit per WebSocket session (`max_websockets`).
+    websockets: Arc<Semaphore>,
     /// The upload budget in KiB permits (`max_upload_in_flight`).
     uploads: Arc<Semaphore>,
     /// The last error listing the store, while it cannot be listed.
@@ -264,6 +273,7 @@ impl AppState {
     pub fn new(config: ServiceConfig, store: Arc<dyn RigStore>, fanout: Arc<dyn FanOut>) -> Self {
         let inflight = config.max_inflight.max(1);
         let config_upload_budget = config.max_upload_in_flight;
+        let websockets = config.max_websockets.max(1);
         Self(Arc::new(Inner {
             config,
             store,
@@ -271,6 +281,7 @@ impl AppState {
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
+            websockets: Arc::new(Semaphore::new(websockets)),
             uploads: Arc::new(Semaphore::new(kib(config_upload_budget))),
             store_error: Mutex::new(None),
             ready: watch::channel(false).0,
@@ -591,6 +602,23 @@ impl AppState {
     ) -> Result<T, Problem> {
         let permit = self.admit()?;
         self.compute_admitted(permit, vertices, job).await
+    }
+
+    /// A place for one WebSocket session, held for its life; 503 with
+    /// `Retry-After` past `max_websockets` (checked before the upgrade).
+    pub fn websocket_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, Problem> {
+        Arc::clone(&self.websockets).try_acquire_owned().map_err(|_| {
+            self.metrics.websockets_refused.inc();
+            Problem::unavailable(
+                "too-many-websockets",
+                "Too many WebSockets",
+                format!(
+                    "the server has its {} WebSocket sessions open; retry later",
+                    self.config.max_websockets
+                ),
+                1,
+            )
+        })
     }
 
     /// A place behind the compute gate, or 503 with `Retry-After`. Handlers

@@ -100,6 +100,7 @@ pub async fn stream(
     };
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
+    let slot = s.websocket_slot()?;
     let (entry, loaded) = s.loaded(&id).await?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     // Joined before the upgrade, so that a full server refuses it with 503.
@@ -107,6 +108,7 @@ pub async fn stream(
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
+            let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.streams_open);
             Stream::new(s.clone(), loaded, member, encoding)
                 .run(reader, writer, hello)
@@ -132,6 +134,7 @@ pub async fn watch(
         ));
     }
     let ws = ws?;
+    let slot = s.websocket_slot()?;
     let entry = s.entry(&id).await?;
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
@@ -140,6 +143,7 @@ pub async fn watch(
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
+            let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.viewers);
             view(s.clone(), member, reader, writer, hello).await;
         })

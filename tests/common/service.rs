@@ -150,12 +150,12 @@ pub async fn spawn_server(state: AppState) -> Server {
     let addr = listener.local_addr().unwrap();
     let router = app(state.clone());
     let shutdown = state.shutdown.clone();
-    let task = tokio::spawn(async move {
-        axum::serve(listener, router)
-            .with_graceful_shutdown(async move { shutdown.cancelled().await })
-            .await
-            .unwrap();
-    });
+    // The product's accept loop, with its connection cap and header timeout.
+    let limits = state.config.connections;
+    let metrics = std::sync::Arc::clone(&state.metrics);
+    let task = tokio::spawn(skinwire::service::listener::run(
+        listener, router, limits, metrics, shutdown,
+    ));
     Server { addr, state, task }
 }
 

@@ -1,0 +1,121 @@
+//! Connections: the accept loop, its cap and its timeouts.
+//!
+//! `axum::serve` has neither a header read timeout nor a connection cap,
+//! so a client that sends half a request head holds a connection for
+//! ever, and enough of them exhaust file descriptors. This loop serves
+//! each connection with hyper's HTTP/1 builder, whose header timer runs
+//! from the moment the connection waits for a request head until the
+//! head is complete: it bounds a slow-loris head and an idle keep-alive
+//! connection alike. Connections past `max_connections` get a short 503
+//! and are closed, before hyper sees them.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Router;
+use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::server::conn::auto;
+use hyper_util::server::graceful::GracefulShutdown;
+use hyper_util::service::TowerToHyperService;
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::Semaphore;
+use tokio_util::sync::CancellationToken;
+
+use super::metrics::Metrics;
+
+/// Limits on connections, before any request is parsed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConnLimits {
+    /// HTTP connections open at once. A connection that upgrades to a
+    /// WebSocket leaves this count and holds one of `max_websockets`.
+    pub max_connections: usize,
+    /// Time a connection may take to send a complete request head, and
+    /// may sit idle between keep-alive requests.
+    pub header_timeout: Duration,
+}
+
+impl Default for ConnLimits {
+    /// 4,096 connections (below the usual 65,536 descriptor limit, with
+    /// room for data files); 10 s for a request head: a real client sends
+    /// one in a round trip.
+    fn default() -> Self {
+        Self {
+            max_connections: 4096,
+            header_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// The body of the answer to a connection past the cap.
+const REFUSED_BODY: &str = r#"{"type":"about:blank","title":"Too many connections","status":503,"detail":"the server's connection limit is reached; retry later"}"#;
+
+/// Accepts until `shutdown`, then lets open HTTP connections finish (idle
+/// keep-alive ones close at once) and returns. Upgraded WebSockets are
+/// not waited for here: their sessions are tracked by the caller.
+pub async fn run(
+    listener: TcpListener,
+    router: Router,
+    limits: ConnLimits,
+    metrics: Arc<Metrics>,
+    shutdown: CancellationToken,
+) {
+    let slots = Arc::new(Semaphore::new(limits.max_connections.max(1)));
+    let graceful = GracefulShutdown::new();
+    let mut builder = auto::Builder::new(TokioExecutor::new()).http1_only();
+    builder
+        .http1()
+        .timer(TokioTimer::new())
+        .header_read_timeout(limits.header_timeout)
+        .keep_alive(true);
+    let builder = Arc::new(builder);
+    loop {
+        let accepted = tokio::select! {
+            r = listener.accept() => r,
+            () = shutdown.cancelled() => break,
+        };
+        let stream = match accepted {
+            Ok((stream, _peer)) => stream,
+            Err(e) => {
+                // EMFILE and the like: back off instead of spinning.
+                tracing::warn!(error = %e, "accept failed");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            }
+        };
+        let Ok(slot) = Arc::clone(&slots).try_acquire_owned() else {
+            metrics.connections_refused.inc();
+            tokio::spawn(refuse(stream));
+            continue;
+        };
+        let _ = stream.set_nodelay(true);
+        let service = TowerToHyperService::new(router.clone());
+        let watcher = graceful.watcher();
+        let builder = Arc::clone(&builder);
+        let open = metrics.connections_open.clone();
+        open.inc();
+        tokio::spawn(async move {
+            let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+            if let Err(e) = watcher.watch(conn).await {
+                tracing::debug!(error = %e, "connection ended with an error");
+            }
+            open.dec();
+            drop(slot);
+        });
+    }
+    graceful.shutdown().await;
+}
+
+/// Answers 503 raw, since hyper never sees the connection, and closes.
+async fn refuse(mut stream: TcpStream) {
+    let answer = format!(
+        "HTTP/1.1 503 Service Unavailable\r\ncontent-type: application/problem+json\r\n\
+         retry-after: 1\r\nconnection: close\r\ncontent-length: {}\r\n\r\n{REFUSED_BODY}",
+        REFUSED_BODY.len()
+    );
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        stream.write_all(answer.as_bytes()).await?;
+        stream.shutdown().await
+    })
+    .await;
+}
