@@ -13,7 +13,9 @@ info:
     ## Errors
     Every error, unknown routes (404) and wrong methods (405) included, is an
     RFC 9457 problem document (`application/problem+json`) with `type`,
-    `title`, `status` and `detail`. `type` is `/problems/<slug>`:
+    `title`, `status` and `detail`, and `request_id`: the answer's
+    `X-Request-Id`, which names the request in the server's log (quote it
+    when reporting a 5xx). `type` is `/problems/<slug>`:
 
     | slug | status | meaning |
     |---|---|---|
@@ -36,7 +38,11 @@ info:
     | `not-deformable` | 422 | the method needs rotations the pose does not give |
     | `batch-too-large` | 422 | too many poses, or too many bytes, in a batch |
     | `overloaded` | 503 | compute queue full; retry after `Retry-After` seconds |
-    | `not-ready` | 503 | the store is still loading |
+    | `not-ready` | 503 | the store is still loading, or cannot be listed |
+    | `too-many-connections` | 503 | the connection cap is reached (sent raw, then the connection is closed) |
+    | `too-many-websockets` | 503 | the WebSocket session cap is reached (before the upgrade) |
+    | `store-read-only` | 503 | the data folder cannot be written; nothing was stored |
+    | `insufficient-storage` | 507 | the data folder is full; nothing was stored |
     | `internal` | 500 | logged on the server; never detailed to clients |
 
     ## The `SKW1` frame
@@ -573,6 +579,7 @@ components:
         status: { type: integer }
         detail: { type: string }
         retry_after: { type: integer, description: Same as the Retry-After header. }
+        request_id: { type: string, description: "The answer's X-Request-Id: the client's, or one the server made." }
     Joint:
       type: object
       required: [index, name, node, parent]

@@ -63,9 +63,19 @@ struct ServeArgs {
     /// Data folder: one sub-folder per rig under rigs/.
     #[arg(long, env = "SKINWIRE_DATA", default_value = "./data")]
     data: PathBuf,
-    /// Require `Authorization: Bearer <TOKEN>` on /v1 routes.
-    #[arg(long, env = "SKINWIRE_TOKEN", hide_env_values = true)]
-    token: Option<String>,
+    /// Require `Authorization: Bearer <TOKEN>` on /v1 routes. Repeat (or
+    /// separate with commas) to accept several while rotating.
+    #[arg(
+        long,
+        env = "SKINWIRE_TOKEN",
+        hide_env_values = true,
+        value_delimiter = ','
+    )]
+    token: Vec<String>,
+    /// A file of tokens, one per line (`#` starts a comment), accepted
+    /// with those of --token; keeps tokens out of the process list.
+    #[arg(long, env = "SKINWIRE_TOKEN_FILE")]
+    token_file: Option<PathBuf>,
     /// Largest upload (e.g. 256MiB).
     #[arg(long, env = "SKINWIRE_MAX_UPLOAD", default_value = "256MiB", value_parser = parse_size)]
     max_upload: usize,
@@ -440,6 +450,37 @@ fn deform(a: DeformArgs) -> Result<(), String> {
     std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))
 }
 
+/// The tokens of `--token` and `--token-file`, without blanks. A token a
+/// browser cannot send as a WebSocket subprotocol (RFC 6455 §4.1: an
+/// RFC 7230 token) is refused, so every client can use every token.
+fn read_tokens(given: &[String], file: Option<&std::path::Path>) -> Result<Vec<String>, String> {
+    let mut tokens: Vec<String> = given
+        .iter()
+        .map(|t| t.trim().to_owned())
+        .filter(|t| !t.is_empty())
+        .collect();
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("--token-file {}: {e}", path.display()))?;
+        tokens.extend(
+            text.lines()
+                .map(|l| l.split('#').next().unwrap_or("").trim())
+                .filter(|l| !l.is_empty())
+                .map(str::to_owned),
+        );
+    }
+    let tchar = |c: char| c.is_ascii_alphanumeric() || "!#$%&'*+-.^_`|~".contains(c);
+    if let Some(bad) = tokens.iter().position(|t| !t.chars().all(tchar)) {
+        return Err(format!(
+            "token {} of {} has characters a browser cannot send in Sec-WebSocket-Protocol; \
+             use letters, digits and !#$%&'*+-.^_`|~ (base64url without padding works)",
+            bad + 1,
+            tokens.len()
+        ));
+    }
+    Ok(tokens)
+}
+
 fn serve(a: ServeArgs) -> Result<(), String> {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tower_http=warn"));
@@ -452,7 +493,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
     let config = ServiceConfig {
         max_upload: a.max_upload,
         max_body: a.max_body,
-        token: a.token.filter(|t| !t.is_empty()),
+        tokens: read_tokens(&a.token, a.token_file.as_deref())?,
         request_timeout: a.request_timeout,
         rig_memory_budget: a.rig_memory,
         pool_size: a.pool_size.unwrap_or(defaults.pool_size).max(1),

@@ -519,7 +519,7 @@ async fn every_error_status_is_problem_json() {
 async fn bearer_token_guards_v1_and_leaves_operations_open() {
     let dir = TempDir::new("auth");
     let config = ServiceConfig {
-        token: Some("s3cret".into()),
+        tokens: vec!["s3cret".into()],
         ..ServiceConfig::default()
     };
     let app = app(state_in(&dir, config).await);
@@ -982,7 +982,7 @@ async fn evicted_rigs_leave_no_metrics_series() {
 async fn bearer_scheme_in_any_case_and_only_the_exact_token() {
     let dir = TempDir::new("auth-case");
     let config = ServiceConfig {
-        token: Some("s3cret".into()),
+        tokens: vec!["s3cret".into()],
         ..ServiceConfig::default()
     };
     let app = app(state_in(&dir, config).await);
@@ -1169,6 +1169,46 @@ async fn every_answer_carries_a_request_id() {
     )
     .await;
     assert_eq!(r.headers["x-request-id"], "client-42");
+    // Problem documents carry it in the body too (issue 10, finding 12),
+    // so a client reporting a 5xx can quote the id of its log lines.
+    let r = call(
+        &app,
+        Request::get("/v1/rigs/nope")
+            .header("x-request-id", "client-43")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(
+        r.assert_problem(404, "not-found")["request_id"],
+        "client-43"
+    );
+}
+
+/// Issue 10, finding 12: a 5xx problem names its request. A handler that
+/// panics answers 500 whose body carries the request id its log lines do.
+#[tokio::test]
+async fn a_5xx_problem_names_its_request() {
+    let dir = TempDir::new("request-id-5xx");
+    let store = skinwire::store::FsStore::open(&dir.0).unwrap();
+    // Never loaded: /readyz answers 503 not-ready.
+    let state = skinwire::service::AppState::new(
+        ServiceConfig::default(),
+        std::sync::Arc::new(store),
+        std::sync::Arc::new(skinwire::streams::InProcess::default()),
+    );
+    let app = app(state);
+    let r = call(
+        &app,
+        Request::get("/readyz")
+            .header("x-request-id", "client-500")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    let p = r.assert_problem(503, "not-ready");
+    assert_eq!(p["request_id"], "client-500", "{p}");
+    assert_eq!(r.headers["x-request-id"], "client-500");
 }
 
 /// Issue 10, finding 10: a server listening beyond loopback without a

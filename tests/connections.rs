@@ -54,7 +54,10 @@ async fn header_slow_loris_is_closed_after_the_header_timeout() {
     let (_, closed) = read_until_closed(&mut loris, Duration::from_secs(5)).await;
     let closed = closed.expect("the half-sent head was still open after 5 s");
     println!("half a head: closed after {closed:?} (timeout 500 ms)");
-    assert!(closed >= Duration::from_millis(450) && closed < Duration::from_secs(2), "{closed:?}");
+    assert!(
+        closed >= Duration::from_millis(450) && closed < Duration::from_secs(2),
+        "{closed:?}"
+    );
 
     // An idle keep-alive connection after a complete request is closed too.
     let mut idle = TcpStream::connect(server.addr).await.unwrap();
@@ -69,7 +72,11 @@ async fn header_slow_loris_is_closed_after_the_header_timeout() {
 
     // A request that arrives in pieces within the timeout is served.
     let mut slow = TcpStream::connect(server.addr).await.unwrap();
-    for part in [&b"GET /healthz HT"[..], b"TP/1.1\r\nHost: x\r\n", b"Connection: close\r\n\r\n"] {
+    for part in [
+        &b"GET /healthz HT"[..],
+        b"TP/1.1\r\nHost: x\r\n",
+        b"Connection: close\r\n\r\n",
+    ] {
         slow.write_all(part).await.unwrap();
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
@@ -101,14 +108,21 @@ async fn connections_past_the_cap_get_503_and_are_closed() {
     let (answer, closed) = read_until_closed(&mut fifth, Duration::from_secs(5)).await;
     println!("fifth connection: {}", answer.lines().next().unwrap_or(""));
     assert!(answer.starts_with("HTTP/1.1 503"), "{answer}");
-    assert!(answer.to_ascii_lowercase().contains("retry-after: 1"), "{answer}");
+    assert!(
+        answer.to_ascii_lowercase().contains("retry-after: 1"),
+        "{answer}"
+    );
     assert!(answer.contains("application/problem+json"), "{answer}");
     let body = answer.split("\r\n\r\n").nth(1).unwrap();
     let problem: serde_json::Value = serde_json::from_str(body).unwrap();
     assert_eq!(problem["status"], 503);
     assert!(closed.is_some(), "the refused connection was left open");
-    let refused = common::service::metrics_text(&skinwire::service::app(server.state.clone())).await;
-    assert!(refused.contains("skinwire_connections_refused_total 1"), "{refused}");
+    let refused =
+        common::service::metrics_text(&skinwire::service::app(server.state.clone())).await;
+    assert!(
+        refused.contains("skinwire_connections_refused_total 1"),
+        "{refused}"
+    );
     assert!(refused.contains("skinwire_connections_open 4"), "{refused}");
 
     // One closes: a new connection is served again.
@@ -123,7 +137,10 @@ async fn connections_past_the_cap_get_503_and_are_closed() {
         if answer.starts_with("HTTP/1.1 200") {
             break;
         }
-        assert!(start.elapsed() < Duration::from_secs(3), "no slot came back: {answer}");
+        assert!(
+            start.elapsed() < Duration::from_secs(3),
+            "no slot came back: {answer}"
+        );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
@@ -143,7 +160,9 @@ async fn websockets_past_the_cap_are_refused_before_the_upgrade() {
     let router = skinwire::service::app(server.state.clone());
     let id = common::service::upload(&router, "RiggedSimple.glb").await;
     let url = |path: &str| format!("ws://{}/v1/rigs/{id}/{path}", server.addr);
-    let (a, _) = tokio_tungstenite::connect_async(url("stream")).await.unwrap();
+    let (a, _) = tokio_tungstenite::connect_async(url("stream"))
+        .await
+        .unwrap();
     let (b, _) = tokio_tungstenite::connect_async(url("watch?channel=c"))
         .await
         .unwrap();
@@ -163,7 +182,10 @@ async fn websockets_past_the_cap_are_refused_before_the_upgrade() {
         match tokio_tungstenite::connect_async(url("stream")).await {
             Ok(_) => break,
             Err(e) => {
-                assert!(start.elapsed() < Duration::from_secs(3), "no place came back: {e}");
+                assert!(
+                    start.elapsed() < Duration::from_secs(3),
+                    "no place came back: {e}"
+                );
                 tokio::time::sleep(Duration::from_millis(20)).await;
             }
         }

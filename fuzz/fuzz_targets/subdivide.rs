@@ -42,7 +42,9 @@ fuzz_target!(|data: &[u8]| {
         Scheme::Midpoint
     };
     let levels = usize::from(data[2] % 6);
-    let max_triangles = usize::from(u16::from_le_bytes([data[3], data[4]])) * 4;
+    // Up to 16,320 triangles: enough for four levels near one joint of
+    // the fixture, small enough for thousands of executions a minute.
+    let max_triangles = usize::from(data[3]) * 64 + usize::from(data[4] & 63);
     let max_vertices = max_triangles;
     // The rest of the input rewrites positions: 13 bytes each (a vertex
     // index and three floats), so duplicates, NaN and huge values occur.

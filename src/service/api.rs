@@ -88,14 +88,50 @@ pub async fn json_body<T: serde::de::DeserializeOwned>(
 }
 
 /// Runs a store operation on the blocking pool; a failure is a logged 500.
-async fn store_op<T: Send + 'static>(
+pub(crate) async fn store_op<T: Send + 'static>(
     what: &'static str,
     op: impl FnOnce() -> Result<T, crate::store::StoreError> + Send + 'static,
 ) -> Result<T, Problem> {
     tokio::task::spawn_blocking(op)
         .await
         .map_err(|e| Problem::internal(what, e))?
-        .map_err(|e| Problem::internal(what, e))
+        .map_err(|e| store_problem(what, e))
+}
+
+/// A store failure as an answer: 507 when the disk or quota is full, 503
+/// when the data folder is read-only (an operator must act; the client may
+/// retry later), 500 otherwise. The detail names the operation, not paths.
+pub fn store_problem(what: &'static str, e: crate::store::StoreError) -> Problem {
+    use crate::store::StoreFault;
+    match e.fault() {
+        StoreFault::Full => Problem::new(
+            StatusCode::INSUFFICIENT_STORAGE,
+            "insufficient-storage",
+            "Insufficient storage",
+            format!("{what}: the data folder is full; nothing was stored"),
+        ),
+        StoreFault::ReadOnly => Problem::unavailable(
+            "store-read-only",
+            "Store read-only",
+            format!(
+                "{what}: the data folder cannot be written (read-only or no permission); nothing was stored"
+            ),
+            30,
+        ),
+        StoreFault::Other => Problem::internal(what, e),
+    }
+}
+
+/// Runs a change to the store and the registry to its end even when the
+/// request that started it is cut (the deadline, a client that goes away):
+/// dropping the handler then drops only this wait, never a half-done
+/// change, so disk and memory agree whatever the client does.
+pub(crate) async fn committed<T: Send + 'static>(
+    change: impl std::future::Future<Output = Result<T, Problem>> + Send + 'static,
+) -> Result<T, Problem> {
+    tokio::spawn(change)
+        .await
+        .map_err(|e| Problem::internal("a store change", e))?
 }
 
 /// Rig ids are 32 lowercase hex digits; anything else cannot name a rig.
@@ -312,20 +348,33 @@ pub async fn store_new_rig(
     };
     let meta_json =
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
-    let store = Arc::clone(&s.store);
-    let rid = id.clone();
     let (source, glb) = (new.source, new.glb);
-    store_op("storing a rig", move || {
-        store.put(&rid, "source", &source)?;
-        store.put(&rid, "rig.glb", &glb)?;
-        // Written last: a rig exists once its meta.json does.
-        store.put(&rid, "meta.json", &meta_json)
+    let state = s.clone();
+    let rid = id.clone();
+    let summary = committed(async move {
+        let store = Arc::clone(&state.store);
+        let written = store_op("storing a rig", {
+            let (store, rid) = (Arc::clone(&store), rid.clone());
+            move || {
+                store.put(&rid, "source", &source)?;
+                store.put(&rid, "rig.glb", &glb)?;
+                // Written last: a rig exists once its meta.json does.
+                store.put(&rid, "meta.json", &meta_json)
+            }
+        })
+        .await;
+        if let Err(p) = written {
+            // Nothing half-written stays behind (a full disk, say).
+            let _ = store_op("cleaning a failed upload", move || store.delete(&rid)).await;
+            return Err(p);
+        }
+        let loaded = state.assemble(&rid, rig, binding);
+        let summary = meta.to_json();
+        state.register(meta, loaded);
+        tracing::info!(rig = %rid, "rig stored");
+        Ok(summary)
     })
     .await?;
-    let loaded = s.assemble(&id, rig, binding);
-    let summary = meta.to_json();
-    s.register(meta, loaded);
-    tracing::info!(rig = %id, "rig stored");
     let mut res = json_response(StatusCode::CREATED, &summary);
     res.headers_mut().insert(
         header::LOCATION,
@@ -360,13 +409,23 @@ pub async fn delete_rig(
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
     check_id(&id)?;
-    s.entry(&id).await?;
-    let store = Arc::clone(&s.store);
-    let rid = id.clone();
-    store_op("deleting a rig", move || store.delete(&rid)).await?;
-    s.unregister(&id);
-    s.fanout.drop_rig(&id);
-    tracing::info!(rig = %id, "rig deleted");
+    let entry = s.entry(&id).await?;
+    let state = s.clone();
+    committed(async move {
+        let _writing = entry.write_lock.lock().await;
+        if entry.is_deleted() {
+            return Err(Problem::not_found(format!("no rig with id {id:?}")));
+        }
+        let store = Arc::clone(&state.store);
+        let rid = id.clone();
+        store_op("deleting a rig", move || store.delete(&rid)).await?;
+        entry.mark_deleted();
+        state.unregister(&id);
+        state.fanout.drop_rig(&id);
+        tracing::info!(rig = %id, "rig deleted");
+        Ok(())
+    })
+    .await?;
     Ok(StatusCode::NO_CONTENT.into_response())
 }
 
@@ -427,21 +486,30 @@ pub async fn put_bones_blending(
             Ok((binding, described))
         })
         .await??;
-    let mut meta = entry.meta();
-    meta.bones_blending_config = config;
-    meta.bones_blending = described;
-    let meta_json =
-        serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
-    let store = Arc::clone(&s.store);
-    let rid = id.clone();
-    store_op("storing a configuration", move || {
-        store.put(&rid, "meta.json", &meta_json)
+    let state = s.clone();
+    let summary = committed(async move {
+        let _writing = entry.write_lock.lock().await;
+        if entry.is_deleted() {
+            return Err(Problem::not_found(format!("no rig with id {id:?}")));
+        }
+        let mut meta = entry.meta();
+        meta.bones_blending_config = config;
+        meta.bones_blending = described;
+        let meta_json = serde_json::to_vec_pretty(&meta)
+            .map_err(|e| Problem::internal("encoding meta.json", e))?;
+        let store = Arc::clone(&state.store);
+        let rid = id.clone();
+        store_op("storing a configuration", move || {
+            store.put(&rid, "meta.json", &meta_json)
+        })
+        .await?;
+        *loaded.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(binding);
+        let summary = meta.to_json();
+        *entry.meta.write().unwrap_or_else(|e| e.into_inner()) = meta;
+        state.keep_loaded(&entry, loaded);
+        Ok(summary)
     })
     .await?;
-    *loaded.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(binding);
-    let summary = meta.to_json();
-    *entry.meta.write().unwrap_or_else(|e| e.into_inner()) = meta;
-    s.keep_loaded(&entry, loaded);
     Ok(json_response(StatusCode::OK, &summary))
 }
 

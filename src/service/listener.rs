@@ -48,7 +48,7 @@ impl Default for ConnLimits {
 }
 
 /// The body of the answer to a connection past the cap.
-const REFUSED_BODY: &str = r#"{"type":"about:blank","title":"Too many connections","status":503,"detail":"the server's connection limit is reached; retry later"}"#;
+const REFUSED_BODY: &str = r#"{"type":"/problems/too-many-connections","title":"Too many connections","status":503,"detail":"the server's connection limit is reached; retry later","retry_after":1}"#;
 
 /// Accepts until `shutdown`, then lets open HTTP connections finish (idle
 /// keep-alive ones close at once) and returns. Upgraded WebSockets are

@@ -81,6 +81,7 @@ pub fn app(state: AppState) -> Router {
             panic_response,
         ))
         .layer(middleware::from_fn_with_state(state.clone(), observe))
+        .layer(middleware::from_fn(problem_request_id))
         // No response is sniffed into another type (frames, GLBs, JSON).
         .layer(
             tower_http::set_header::SetResponseHeaderLayer::if_not_present(
@@ -136,28 +137,110 @@ fn cors(origins: &[String]) -> Option<CorsLayer> {
     })
 }
 
-/// `Authorization: Bearer <token>` on `/v1` when a token is configured,
-/// compared in constant time.
+/// The subprotocol a WebSocket client offers to say it speaks this API;
+/// the server echoes it, as RFC 6455 §4.2.2 requires of a chosen one.
+pub const WS_PROTOCOL: &str = "skinwire.v1";
+/// A WebSocket client that cannot set `Authorization` (every browser)
+/// offers its token as the subprotocol `bearer.<token>`, next to
+/// [`WS_PROTOCOL`]; the server never echoes it.
+pub const WS_TOKEN_PREFIX: &str = "bearer.";
+
+/// On `/v1`: the bearer token when tokens are configured (from
+/// `Authorization`, or on a WebSocket upgrade from the subprotocol
+/// `bearer.<token>`), and on every WebSocket upgrade the `Origin`
+/// allow-list, so that a page on another site cannot open a stream with a
+/// visitor's network position (cross-site WebSocket hijacking).
 async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Response {
-    if let Some(token) = &s.config.token {
-        let given = req
+    let upgrade = is_websocket_upgrade(req.headers());
+    if upgrade && let Err(p) = check_origin(req.headers(), &s.config.cors_origins) {
+        return p.into_response();
+    }
+    if !s.config.tokens.is_empty() {
+        let header_token = req
             .headers()
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(bearer_token)
-            .unwrap_or("");
-        let ok = tokens_match(given, token);
+            .and_then(bearer_token);
+        let protocol_token = upgrade.then(|| subprotocol_token(req.headers())).flatten();
+        let ok = match header_token.or(protocol_token.as_deref()) {
+            Some(given) => any_token_matches(given, &s.config.tokens),
+            None => false,
+        };
         if !ok {
             return Problem::new(
                 StatusCode::UNAUTHORIZED,
                 "unauthorized",
                 "Unauthorized",
-                "this route needs Authorization: Bearer <token>",
+                "this route needs Authorization: Bearer <token> (a browser's WebSocket: \
+                 the subprotocols skinwire.v1 and bearer.<token>)",
             )
             .into_response();
         }
     }
     next.run(req).await
+}
+
+fn is_websocket_upgrade(headers: &axum::http::HeaderMap) -> bool {
+    headers
+        .get(header::UPGRADE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| {
+            v.split(',')
+                .any(|t| t.trim().eq_ignore_ascii_case("websocket"))
+        })
+}
+
+/// The token a WebSocket client offers as the subprotocol `bearer.<token>`.
+fn subprotocol_token(headers: &axum::http::HeaderMap) -> Option<String> {
+    headers
+        .get_all(header::SEC_WEBSOCKET_PROTOCOL)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .find_map(|p| p.trim().strip_prefix(WS_TOKEN_PREFIX).map(str::to_owned))
+}
+
+/// A WebSocket upgrade's `Origin` is allowed when it is absent (not a
+/// browser), the page's own origin (its host is the request's `Host`), or
+/// on the allow-list (`*` allows any).
+fn check_origin(headers: &axum::http::HeaderMap, allowed: &[String]) -> Result<(), Problem> {
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return Ok(());
+    };
+    let origin = origin.to_str().unwrap_or("");
+    if allowed
+        .iter()
+        .any(|o| o == "*" || o.eq_ignore_ascii_case(origin))
+    {
+        return Ok(());
+    }
+    let host = headers
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let origin_host = origin
+        .split_once("://")
+        .map_or("", |(_, rest)| rest.trim_end_matches('/'));
+    if !host.is_empty() && origin_host.eq_ignore_ascii_case(host) {
+        return Ok(());
+    }
+    Err(Problem::new(
+        StatusCode::FORBIDDEN,
+        "origin-not-allowed",
+        "Origin not allowed",
+        format!(
+            "a page from {origin:?} may not open this WebSocket; the server allows its own \
+             origin and those given to --cors-origins"
+        ),
+    ))
+}
+
+/// Whether `given` is one of `tokens`, comparing with every one of them
+/// (no early exit), each in constant time.
+fn any_token_matches(given: &str, tokens: &[String]) -> bool {
+    tokens
+        .iter()
+        .fold(false, |found, t| found | tokens_match(given, t))
 }
 
 /// The token of an `Authorization` value whose scheme is `Bearer`, in any
@@ -211,6 +294,39 @@ async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Respons
     res
 }
 
+/// Puts the request id into every problem document, so a client that
+/// reports a 5xx can quote the id its log lines carry. Problem documents
+/// are small and made by this service, so reading one whole is bounded.
+async fn problem_request_id(req: Request, next: Next) -> Response {
+    let id = req
+        .headers()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_owned);
+    let res = next.run(req).await;
+    let is_problem = res
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(problem::PROBLEM_JSON.as_bytes()));
+    let Some(id) = id.filter(|_| is_problem) else {
+        return res;
+    };
+    let (mut parts, body) = res.into_parts();
+    let bytes = match axum::body::to_bytes(body, 64 * 1024).await {
+        Ok(b) => b,
+        Err(_) => return Response::from_parts(parts, axum::body::Body::empty()),
+    };
+    let body = match serde_json::from_slice::<serde_json::Map<String, serde_json::Value>>(&bytes) {
+        Ok(mut doc) => {
+            doc.insert("request_id".into(), id.into());
+            serde_json::to_vec(&doc).map_or(bytes, Into::into)
+        }
+        Err(_) => bytes,
+    };
+    parts.headers.remove(header::CONTENT_LENGTH);
+    Response::from_parts(parts, axum::body::Body::from(body))
+}
+
 /// The access log's span: method, path and the request id.
 fn access_span(req: &Request) -> tracing::Span {
     let id = req
@@ -254,7 +370,7 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
     let listener = tokio::net::TcpListener::bind(addr).await?;
     let local = listener.local_addr()?;
     tracing::info!(listen = %local, data = %state.store.describe(), "skinwire listening on http://{local}");
-    if let Some(w) = exposure_warning(local, state.config.token.is_some()) {
+    if let Some(w) = exposure_warning(local, !state.config.tokens.is_empty()) {
         tracing::warn!("{w}");
     }
     state.load_in_background();

@@ -90,7 +90,11 @@ pub struct Limits {
 
 /// A checked WebSocket upgrade request. Anything else on a WebSocket route
 /// is 426 with problem+json.
-pub struct WsUpgrade(IncomingUpgrade);
+pub struct WsUpgrade {
+    upgrade: IncomingUpgrade,
+    /// Whether the client offered [`super::WS_PROTOCOL`], to be echoed.
+    offers_protocol: bool,
+}
 
 fn has_token(parts: &Parts, name: axum::http::HeaderName, token: &str) -> bool {
     parts.headers.get_all(name).iter().any(|v| {
@@ -116,9 +120,17 @@ impl<S: Send + Sync> FromRequestParts<S> for WsUpgrade {
         {
             return Err(required("send Connection: upgrade and Upgrade: websocket"));
         }
+        let offers_protocol = has_token(
+            parts,
+            axum::http::header::SEC_WEBSOCKET_PROTOCOL,
+            super::WS_PROTOCOL,
+        );
         IncomingUpgrade::from_request_parts(parts, state)
             .await
-            .map(Self)
+            .map(|upgrade| Self {
+                upgrade,
+                offers_protocol,
+            })
             .map_err(|_| required("Sec-WebSocket-Key and Sec-WebSocket-Version: 13 are required"))
     }
 }
@@ -130,7 +142,7 @@ impl WsUpgrade {
         F: FnOnce(Reader, Writer) -> Fut + Send + 'static,
         Fut: std::future::Future<Output = ()> + Send + 'static,
     {
-        let (response, upgrade) = match self.0.upgrade() {
+        let (mut response, upgrade) = match self.upgrade.upgrade() {
             Ok(r) => r,
             Err(e) => {
                 return Problem::bad_request(format!("WebSocket upgrade: {e}")).into_response();
@@ -160,6 +172,12 @@ impl WsUpgrade {
             )
             .await;
         });
+        if self.offers_protocol {
+            response.headers_mut().insert(
+                axum::http::header::SEC_WEBSOCKET_PROTOCOL,
+                axum::http::HeaderValue::from_static(super::WS_PROTOCOL),
+            );
+        }
         response.map(Body::new)
     }
 }

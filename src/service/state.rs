@@ -43,8 +43,9 @@ pub struct ServiceConfig {
     pub max_upload: usize,
     /// Largest body of every other route.
     pub max_body: usize,
-    /// Bearer token for `/v1`; `None` leaves it open.
-    pub token: Option<String>,
+    /// Bearer tokens for `/v1`, any of which is accepted (several, so a
+    /// token can be rotated without downtime); empty leaves `/v1` open.
+    pub tokens: Vec<String>,
     /// Deadline for a whole request, body included.
     pub request_timeout: Duration,
     /// Bytes of decoded rigs kept in memory.
@@ -57,7 +58,9 @@ pub struct ServiceConfig {
     pub ws_max_message: usize,
     /// Largest client WebSocket frame.
     pub ws_max_frame: usize,
-    /// Origins allowed by CORS (`*` for any); empty disables CORS.
+    /// Origins allowed by CORS and for WebSocket upgrades (`*` for any);
+    /// empty disables CORS and lets only same-origin pages (and clients
+    /// that send no `Origin`) open WebSockets.
     pub cors_origins: Vec<String>,
     /// Import limits.
     pub import_limits: ImportLimits,
@@ -90,7 +93,7 @@ impl Default for ServiceConfig {
         Self {
             max_upload: 256 << 20,
             max_body: 1 << 20,
-            token: None,
+            tokens: Vec::new(),
             request_timeout: Duration::from_secs(30),
             rig_memory_budget: 1 << 30,
             pool_size: threads,
@@ -211,10 +214,26 @@ pub struct RigEntry {
     pub meta: RwLock<RigMeta>,
     loaded: Mutex<Option<(Arc<LoadedRig>, usize)>>,
     load_lock: tokio::sync::Mutex<()>,
+    /// Held by every change to the rig's stored blobs (a configuration
+    /// PUT, the DELETE), so that they happen one after the other and none
+    /// writes into a rig another has deleted.
+    pub write_lock: tokio::sync::Mutex<()>,
+    /// Set, under `write_lock`, once the rig is deleted from the store.
+    deleted: std::sync::atomic::AtomicBool,
     last_used: AtomicU64,
 }
 
 impl RigEntry {
+    /// Whether the rig was deleted (check under `write_lock`).
+    pub fn is_deleted(&self) -> bool {
+        self.deleted.load(Ordering::Acquire)
+    }
+
+    /// Marks the rig deleted (call under `write_lock`).
+    pub fn mark_deleted(&self) {
+        self.deleted.store(true, Ordering::Release);
+    }
+
     /// A snapshot of the metadata.
     pub fn meta(&self) -> RigMeta {
         self.meta.read().unwrap_or_else(|e| e.into_inner()).clone()
@@ -569,12 +588,18 @@ impl AppState {
             match entry.cached(&self.rigs) {
                 Some(l) => l,
                 None => {
+                    // Decoding is CPU work like any other: it passes the
+                    // compute gate, so reloads under load answer 503.
+                    let permit = self.admit()?;
                     let meta = entry.meta();
                     let this = self.clone();
-                    let loaded = tokio::task::spawn_blocking(move || this.decode(&meta))
-                        .await
-                        .map_err(|e| Problem::internal("reloading a rig", e))?
-                        .map_err(|e| Problem::internal("reloading a rig", e))?;
+                    let loaded = tokio::task::spawn_blocking(move || {
+                        let _permit = permit;
+                        this.decode(&meta)
+                    })
+                    .await
+                    .map_err(|e| Problem::internal("reloading a rig", e))?
+                    .map_err(|e| Problem::internal("reloading a rig", e))?;
                     self.keep_loaded(&entry, Arc::clone(&loaded));
                     loaded
                 }
@@ -607,18 +632,20 @@ impl AppState {
     /// A place for one WebSocket session, held for its life; 503 with
     /// `Retry-After` past `max_websockets` (checked before the upgrade).
     pub fn websocket_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, Problem> {
-        Arc::clone(&self.websockets).try_acquire_owned().map_err(|_| {
-            self.metrics.websockets_refused.inc();
-            Problem::unavailable(
-                "too-many-websockets",
-                "Too many WebSockets",
-                format!(
-                    "the server has its {} WebSocket sessions open; retry later",
-                    self.config.max_websockets
-                ),
-                1,
-            )
-        })
+        Arc::clone(&self.websockets)
+            .try_acquire_owned()
+            .map_err(|_| {
+                self.metrics.websockets_refused.inc();
+                Problem::unavailable(
+                    "too-many-websockets",
+                    "Too many WebSockets",
+                    format!(
+                        "the server has its {} WebSocket sessions open; retry later",
+                        self.config.max_websockets
+                    ),
+                    1,
+                )
+            })
     }
 
     /// A place behind the compute gate, or 503 with `Retry-After`. Handlers
@@ -714,6 +741,8 @@ impl RigRegistry {
             meta: RwLock::new(meta),
             loaded: Mutex::new(None),
             load_lock: tokio::sync::Mutex::new(()),
+            write_lock: tokio::sync::Mutex::new(()),
+            deleted: std::sync::atomic::AtomicBool::new(false),
             last_used: AtomicU64::new(0),
         });
         self.entries

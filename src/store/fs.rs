@@ -14,6 +14,10 @@ use super::{RigStore, StoreError, valid_key};
 #[derive(Debug, Clone)]
 pub struct FsStore {
     root: PathBuf,
+    /// The data folder's lock file, locked exclusively for as long as the
+    /// store lives: a second server on the same folder would delete this
+    /// one's temporaries at start and race its writes.
+    _lock: std::sync::Arc<File>,
 }
 
 fn io(op: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> StoreError {
@@ -28,12 +32,36 @@ fn sync_dir(dir: &Path) -> Result<(), StoreError> {
 }
 
 impl FsStore {
-    /// Opens (creating) `<root>/rigs`, removing temporaries of writes that
-    /// never completed.
+    /// Opens (creating) `<root>/rigs`, locks the folder, and removes
+    /// temporaries of writes that never completed.
     pub fn open(root: impl Into<PathBuf>) -> Result<Self, StoreError> {
         let root = root.into();
         let rigs = root.join("rigs");
         fs::create_dir_all(&rigs).map_err(io("create", &rigs))?;
+        let lock_path = root.join("lock");
+        let mut lock = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&lock_path)
+            .map_err(io("open", &lock_path))?;
+        match lock.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let holder = fs::read_to_string(&lock_path).unwrap_or_default();
+                return Err(StoreError::InUse {
+                    path: root.display().to_string(),
+                    holder: holder.trim().to_owned(),
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(io("lock", &lock_path)(e)),
+        }
+        // Who holds it, for the error a second server prints.
+        let _ = lock.set_len(0).and_then(|()| {
+            write!(lock, "pid {}", std::process::id())?;
+            lock.sync_all()
+        });
         let trash = root.join("trash");
         if trash.exists() {
             fs::remove_dir_all(&trash).map_err(io("remove", &trash))?;
@@ -47,7 +75,10 @@ impl FsStore {
                 }
             }
         }
-        Ok(Self { root })
+        Ok(Self {
+            root,
+            _lock: std::sync::Arc::new(lock),
+        })
     }
 
     fn rig_dir(&self, rig: &str) -> Result<PathBuf, StoreError> {
@@ -69,21 +100,36 @@ impl RigStore for FsStore {
     fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError> {
         let dir = self.rig_dir(rig)?;
         let target = self.blob(rig, key)?;
-        if !dir.exists() {
+        let created = !dir.exists();
+        if created {
             fs::create_dir_all(&dir).map_err(io("create", &dir))?;
-            sync_dir(&self.root.join("rigs"))?;
         }
         let tmp = dir.join(format!(".tmp-{key}-{}", uuid::Uuid::new_v4().simple()));
-        let mut f = OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)
-            .map_err(io("create", &tmp))?;
-        f.write_all(bytes).map_err(io("write", &tmp))?;
-        f.sync_all().map_err(io("fsync", &tmp))?;
-        drop(f);
-        fs::rename(&tmp, &target).map_err(io("rename", &target))?;
-        sync_dir(&dir)
+        let written = (|| {
+            if created {
+                sync_dir(&self.root.join("rigs"))?;
+            }
+            let mut f = OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&tmp)
+                .map_err(io("create", &tmp))?;
+            f.write_all(bytes).map_err(io("write", &tmp))?;
+            f.sync_all().map_err(io("fsync", &tmp))?;
+            drop(f);
+            fs::rename(&tmp, &target).map_err(io("rename", &target))?;
+            sync_dir(&dir)
+        })();
+        if written.is_err() {
+            // A failed write (a full disk, say) leaves nothing behind: not
+            // its temporary, nor a folder it made (remove_dir refuses a
+            // folder that holds anything).
+            let _ = fs::remove_file(&tmp);
+            if created {
+                let _ = fs::remove_dir(&dir);
+            }
+        }
+        written
     }
 
     fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError> {

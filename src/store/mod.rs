@@ -25,9 +25,45 @@ pub enum StoreError {
         /// The I/O error.
         source: std::io::Error,
     },
+    /// Another process holds the data folder's lock.
+    #[error(
+        "the data folder {path} is in use by another skinwire ({holder}); give each server its own --data"
+    )]
+    InUse {
+        /// The data folder.
+        path: String,
+        /// What the lock file says of its holder.
+        holder: String,
+    },
     /// A rig id or blob key that is not of the documented form.
     #[error("invalid store key {0:?}")]
     BadKey(String),
+}
+
+/// What kind of fault a store error is, for the answer a client gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StoreFault {
+    /// No space or quota left.
+    Full,
+    /// The store cannot be written: a read-only file system, or no permission.
+    ReadOnly,
+    /// Anything else.
+    Other,
+}
+
+impl StoreError {
+    /// The kind of fault.
+    pub fn fault(&self) -> StoreFault {
+        use std::io::ErrorKind;
+        match self {
+            StoreError::Io { source, .. } => match source.kind() {
+                ErrorKind::StorageFull | ErrorKind::QuotaExceeded => StoreFault::Full,
+                ErrorKind::ReadOnlyFilesystem | ErrorKind::PermissionDenied => StoreFault::ReadOnly,
+                _ => StoreFault::Other,
+            },
+            StoreError::BadKey(_) | StoreError::InUse { .. } => StoreFault::Other,
+        }
+    }
 }
 
 /// Durable storage of rigs as named blobs.
