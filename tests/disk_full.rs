@@ -12,29 +12,15 @@
 //! namespaces. CI runs as root; the test fails (it does not skip) where
 //! neither is available.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+mod common;
 
-fn http(addr: &str, method: &str, path: &str, content_type: &str, body: &[u8]) -> (u16, String) {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    let head = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-        body.len()
-    );
-    s.write_all(head.as_bytes()).unwrap();
-    s.write_all(body).unwrap();
-    let mut raw = Vec::new();
-    s.read_to_end(&mut raw).unwrap();
-    let out = String::from_utf8_lossy(&raw).into_owned();
-    let status = out[9..12].parse().unwrap();
-    let body = out.split("\r\n\r\n").nth(1).unwrap_or("").to_owned();
-    (status, body)
-}
+use std::path::PathBuf;
+use std::process::Command;
+
+use common::process::{Process, http, listed, rigs_on_disk, start};
 
 struct Server {
-    child: Child,
-    addr: String,
+    process: Process,
     /// The data folder as this process sees it, through the server's root.
     data: PathBuf,
     mount: String,
@@ -42,8 +28,8 @@ struct Server {
 
 impl Drop for Server {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let _ = self.process.child.kill();
+        let _ = self.process.child.wait();
         let _ = std::fs::remove_dir_all(&self.mount);
     }
 }
@@ -67,33 +53,10 @@ fn start_on_tmpfs(size: &str) -> Server {
         "mount -t tmpfs -o size={size} skinwire-test \"$0\" && exec \"$1\" serve --addr 127.0.0.1:0 --log-format text --data \"$0\""
     ));
     cmd.arg(&mount).arg(env!("CARGO_BIN_EXE_skinwire"));
-    let mut child = cmd
-        .env("NO_COLOR", "1")
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("unshare (util-linux) is needed for the disk-full test");
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let line = lines
-        .next()
-        .expect(
-            "the server printed nothing: could it mount a tmpfs? (needs root or user namespaces)",
-        )
-        .unwrap();
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .unwrap_or_else(|| panic!("{line}"))
-        .split_whitespace()
-        .next()
-        .unwrap()
-        .to_owned();
-    std::thread::spawn(move || for _ in lines {});
-    let data = PathBuf::from(format!("/proc/{}/root{mount}", child.id()));
+    let process = start(cmd);
+    let data = PathBuf::from(format!("/proc/{}/root{mount}", process.child.id()));
     Server {
-        child,
-        addr,
+        process,
         data,
         mount,
     }
@@ -107,43 +70,6 @@ fn fixture(name: &str) -> Vec<u8> {
     .unwrap()
 }
 
-fn listed(addr: &str) -> Vec<String> {
-    let (status, body) = http(addr, "GET", "/v1/rigs", "application/json", b"");
-    assert_eq!(status, 200, "{body}");
-    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
-    let mut ids: Vec<String> = v["rigs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["id"].as_str().unwrap().to_owned())
-        .collect();
-    ids.sort();
-    ids
-}
-
-/// Rig folders on the disk, and anything half-written in them.
-fn on_disk(data: &std::path::Path) -> (Vec<String>, Vec<String>) {
-    let mut ids = Vec::new();
-    let mut debris = Vec::new();
-    for rig in std::fs::read_dir(data.join("rigs")).unwrap().flatten() {
-        let id = rig.file_name().to_string_lossy().into_owned();
-        let mut has_meta = false;
-        for f in std::fs::read_dir(rig.path()).unwrap().flatten() {
-            let name = f.file_name().to_string_lossy().into_owned();
-            has_meta |= name == "meta.json";
-            if name.starts_with(".tmp-") {
-                debris.push(format!("{id}/{name}"));
-            }
-        }
-        if !has_meta {
-            debris.push(format!("{id}/ without meta.json"));
-        }
-        ids.push(id);
-    }
-    ids.sort();
-    (ids, debris)
-}
-
 #[test]
 fn a_full_disk_answers_507_and_leaves_nothing_behind() {
     let server = start_on_tmpfs("2m");
@@ -151,7 +77,14 @@ fn a_full_disk_answers_507_and_leaves_nothing_behind() {
     let mut stored = Vec::new();
     let mut full = None;
     for _ in 0..64 {
-        let (status, body) = http(&server.addr, "POST", "/v1/rigs", "model/gltf+json", &glb);
+        let (status, body) = http(
+            &server.process.addr,
+            "POST",
+            "/v1/rigs",
+            "model/gltf+json",
+            &glb,
+        )
+        .unwrap();
         match status {
             201 => {
                 let v: serde_json::Value = serde_json::from_str(&body).unwrap();
@@ -179,48 +112,70 @@ fn a_full_disk_answers_507_and_leaves_nothing_behind() {
     );
     assert!(!stored.is_empty());
     stored.sort();
-    let (ids, debris) = on_disk(&server.data);
+    let (ids, debris) = rigs_on_disk(&server.data);
     assert!(debris.is_empty(), "half-written: {debris:?}");
     assert_eq!(ids, stored, "on disk: exactly the acknowledged uploads");
-    assert_eq!(listed(&server.addr), stored);
+    assert_eq!(listed(&server.process.addr), stored);
     // Every stored rig still deforms.
     for id in &stored {
         let (status, body) = http(
-            &server.addr,
+            &server.process.addr,
             "POST",
             &format!("/v1/rigs/{id}/deform"),
             "application/json",
             br#"{"pose": {"joints": {}}}"#,
-        );
+        )
+        .unwrap();
         assert_eq!(status, 200, "{id}: {body}");
     }
     // Room again after a delete.
     let (status, _) = http(
-        &server.addr,
+        &server.process.addr,
         "DELETE",
         &format!("/v1/rigs/{}", stored[0]),
         "application/json",
         b"",
-    );
+    )
+    .unwrap();
     assert_eq!(status, 204);
-    let (status, body) = http(&server.addr, "POST", "/v1/rigs", "model/gltf+json", &glb);
+    let (status, body) = http(
+        &server.process.addr,
+        "POST",
+        "/v1/rigs",
+        "model/gltf+json",
+        &glb,
+    )
+    .unwrap();
     assert_eq!(status, 201, "{body}");
 
     // Read-only: a specific answer, nothing changes. The rigs folder is
     // bound over itself read-only (the whole tmpfs cannot be remounted
     // read-only while the server holds its lock file open for writing).
     let remount = Command::new("nsenter")
-        .args(["-t", &server.child.id().to_string(), "-m", "sh", "-c"])
+        .args([
+            "-t",
+            &server.process.child.id().to_string(),
+            "-m",
+            "sh",
+            "-c",
+        ])
         .arg("mount --bind \"$0/rigs\" \"$0/rigs\" && mount -o remount,bind,ro \"$0/rigs\"")
         .arg(&server.mount)
         .status()
         .unwrap();
     assert!(remount.success(), "remount read-only failed");
-    let before = on_disk(&server.data).0;
-    let (status, body) = http(&server.addr, "POST", "/v1/rigs", "model/gltf+json", &glb);
+    let before = rigs_on_disk(&server.data).0;
+    let (status, body) = http(
+        &server.process.addr,
+        "POST",
+        "/v1/rigs",
+        "model/gltf+json",
+        &glb,
+    )
+    .unwrap();
     println!("read-only: {status}: {body}");
     assert_eq!(status, 503, "{body}");
     let problem: serde_json::Value = serde_json::from_str(&body).unwrap();
     assert_eq!(problem["type"], "/problems/store-read-only", "{problem}");
-    assert_eq!(on_disk(&server.data).0, before);
+    assert_eq!(rigs_on_disk(&server.data).0, before);
 }

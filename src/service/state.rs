@@ -404,6 +404,17 @@ impl AppState {
             };
             let (mut ok, mut bad) = (0, 0);
             for id in ids {
+                // meta.json is written last, just before the 201: a rig
+                // without one was never acknowledged (the server stopped
+                // mid-upload), so removing it loses nothing anyone was told
+                // is stored.
+                if matches!(this.store.get(&id, "meta.json"), Ok(None)) {
+                    match this.store.delete(&id) {
+                        Ok(()) => tracing::warn!(rig = %id, "removed an upload that never completed"),
+                        Err(e) => tracing::error!(rig = %id, error = %e, "cannot remove an upload that never completed"),
+                    }
+                    continue;
+                }
                 match this.load_entry(&id) {
                     Ok(()) => ok += 1,
                     Err(e) => {

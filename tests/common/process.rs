@@ -1,0 +1,127 @@
+//! `skinwire serve` as a child process, and a plain HTTP/1.1 client for it.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// A running server process; killed when dropped.
+pub struct Process {
+    pub child: Child,
+    pub addr: String,
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Spawns `cmd` (which must end by exec'ing `skinwire serve --addr
+/// 127.0.0.1:0 --log-format text`) and waits for its "listening" line.
+pub fn start(mut cmd: Command) -> Process {
+    let mut child = cmd
+        .env("NO_COLOR", "1")
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawn the server");
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let line = lines
+        .next()
+        .expect("the server printed nothing before exiting")
+        .unwrap();
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .unwrap_or_else(|| panic!("not a listening line: {line}"))
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .to_owned();
+    std::thread::spawn(move || for _ in lines {});
+    Process { child, addr }
+}
+
+/// The server binary serving `data` on a free port.
+pub fn serve_command(data: &std::path::Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_skinwire"));
+    cmd.args([
+        "serve",
+        "--addr",
+        "127.0.0.1:0",
+        "--log-format",
+        "text",
+        "--data",
+    ])
+    .arg(data);
+    cmd
+}
+
+/// One request on a fresh connection: the status and the body (lossy
+/// UTF-8), or the I/O error (a server that died mid-request).
+pub fn http(
+    addr: &str,
+    method: &str,
+    path: &str,
+    content_type: &str,
+    body: &[u8],
+) -> std::io::Result<(u16, String)> {
+    let mut s = std::net::TcpStream::connect(addr)?;
+    s.set_read_timeout(Some(Duration::from_secs(10)))?;
+    let head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        body.len()
+    );
+    s.write_all(head.as_bytes())?;
+    s.write_all(body)?;
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw)?;
+    let out = String::from_utf8_lossy(&raw).into_owned();
+    let status = out
+        .get(9..12)
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| std::io::Error::other(format!("no status line in {out:?}")))?;
+    let body = out.split("\r\n\r\n").nth(1).unwrap_or("").to_owned();
+    Ok((status, body))
+}
+
+/// The ids `GET /v1/rigs` lists, sorted.
+pub fn listed(addr: &str) -> Vec<String> {
+    let (status, body) = http(addr, "GET", "/v1/rigs", "application/json", b"").unwrap();
+    assert_eq!(status, 200, "{body}");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    let mut ids: Vec<String> = v["rigs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["id"].as_str().unwrap().to_owned())
+        .collect();
+    ids.sort();
+    ids
+}
+
+/// Rig folders in `data/rigs`, and anything half-written in them
+/// (temporaries, folders without `meta.json`).
+pub fn rigs_on_disk(data: &std::path::Path) -> (Vec<String>, Vec<String>) {
+    let mut ids = Vec::new();
+    let mut debris = Vec::new();
+    for rig in std::fs::read_dir(data.join("rigs")).unwrap().flatten() {
+        let id = rig.file_name().to_string_lossy().into_owned();
+        let mut has_meta = false;
+        for f in std::fs::read_dir(rig.path()).unwrap().flatten() {
+            let name = f.file_name().to_string_lossy().into_owned();
+            has_meta |= name == "meta.json";
+            if name.starts_with(".tmp-") {
+                debris.push(format!("{id}/{name}"));
+            }
+        }
+        if !has_meta {
+            debris.push(format!("{id}/ without meta.json"));
+        }
+        ids.push(id);
+    }
+    ids.sort();
+    (ids, debris)
+}
