@@ -485,10 +485,10 @@ paths:
       security: [{}]
       responses:
         "200":
-          description: OpenAPI 3.1 YAML.
+          description: OpenAPI 3.1 YAML (this document).
           content:
             application/yaml:
-              schema: { type: string }
+              schema: { type: object, description: "This OpenAPI document." }
   /healthz:
     get:
       tags: [operations]
@@ -538,14 +538,20 @@ paths:
         `skinwire_overload_rejections_total`, `skinwire_rigs_stored`,
         `skinwire_rigs_loaded`, `skinwire_rig_memory_bytes`,
         `skinwire_rig_resident_bytes{rig}`, `skinwire_rig_array_bytes{rig}`,
-        `skinwire_pool_workspace_bytes{rig}`.
-      security: [{}]
+        `skinwire_pool_workspace_bytes{rig}`, `skinwire_connections_open`,
+        `skinwire_connections_refused_total`, `skinwire_websockets_refused_total`.
+        Every label set is bounded: `method` is a standard method or `other`,
+        `route` a route template or `unmatched`, `rig` a stored rig (its
+        series go when it is deleted or evicted). Because `rig` names rig ids,
+        `/metrics` needs the bearer token whenever `/v1` does.
+      security: [{}, { bearer: [] }]
       responses:
         "200":
           description: Metrics.
           content:
             text/plain:
               schema: { type: string }
+        "401": { $ref: "#/components/responses/Problem" }
 components:
   securitySchemes:
     bearer:
@@ -705,11 +711,11 @@ components:
     DeformRequest:
       type: object
       additionalProperties: false
-      description: Exactly one of pose or clip.
+      description: Exactly one of pose or clip (`null` counts as absent).
       properties:
         method: { $ref: "#/components/schemas/Method" }
-        pose: { $ref: "#/components/schemas/Pose" }
-        clip: { $ref: "#/components/schemas/ClipRef" }
+        pose: { anyOf: [{ $ref: "#/components/schemas/Pose" }, { type: "null" }] }
+        clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
         normals: { type: boolean, default: false }
     SubdivideRequest:
       type: object

@@ -546,10 +546,24 @@ async fn bearer_token_guards_v1_and_leaves_operations_open() {
     )
     .await;
     assert_eq!(r.status, StatusCode::OK);
-    for open in ["/healthz", "/readyz", "/metrics", "/openapi.yaml"] {
+    for open in ["/healthz", "/readyz", "/openapi.yaml"] {
         let r = call(&app, Request::get(open).body(Body::empty()).unwrap()).await;
         assert_eq!(r.status, StatusCode::OK, "{open}");
     }
+    // Issue 10, finding 11: /metrics names rig ids in its per-rig series,
+    // so where /v1 needs the token, /metrics does too.
+    call(&app, Request::get("/metrics").body(Body::empty()).unwrap())
+        .await
+        .assert_problem(401, "unauthorized");
+    let r = call(
+        &app,
+        Request::get("/metrics")
+            .header("authorization", "Bearer s3cret")
+            .body(Body::empty())
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
     // Without a token the same routes are open.
     let dir2 = TempDir::new("noauth");
     let open = skinwire::service::app(state_in(&dir2, ServiceConfig::default()).await);
@@ -1226,4 +1240,47 @@ fn listening_beyond_loopback_without_a_token_is_warned_about() {
     assert!(exposure_warning(any, true).is_none());
     assert!(exposure_warning(local, false).is_none());
     assert!(exposure_warning(local6, false).is_none());
+}
+
+/// Issue 10, finding 5: `/gltf` read the whole stored file per request. It
+/// now streams it in 64 KiB chunks read as the connection takes them, with
+/// its `Content-Length`, so a client that never reads holds one chunk.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_stored_glb_is_streamed_in_chunks() {
+    use http_body_util::BodyExt;
+    use tower::ServiceExt;
+    let dir = TempDir::new("gltf-stream");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let id = upload(&app, "CesiumMan.gltf").await;
+    let stored = std::fs::read(dir.0.join("rigs").join(&id).join("rig.glb")).unwrap();
+    let res = app
+        .clone()
+        .oneshot(
+            Request::get(format!("/v1/rigs/{id}/gltf"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await
+        .unwrap();
+    assert_eq!(res.status(), StatusCode::OK);
+    assert_eq!(res.headers()["content-type"], "model/gltf-binary");
+    assert_eq!(
+        res.headers()["content-length"],
+        stored.len().to_string().as_str()
+    );
+    let mut body = res.into_body();
+    let (mut got, mut chunks, mut largest) = (Vec::new(), 0, 0);
+    while let Some(frame) = body.frame().await {
+        let data = frame.unwrap().into_data().unwrap();
+        largest = largest.max(data.len());
+        got.extend_from_slice(&data);
+        chunks += 1;
+    }
+    println!(
+        "{} bytes in {chunks} chunks of at most {largest}",
+        got.len()
+    );
+    assert_eq!(got, stored);
+    assert!(largest <= 64 * 1024, "{largest}");
+    assert_eq!(chunks, stored.len().div_ceil(64 * 1024));
 }

@@ -438,10 +438,47 @@ pub async fn get_gltf(
     s.entry(&id).await?;
     let store = Arc::clone(&s.store);
     let rid = id.clone();
-    let glb = store_op("reading a rig", move || store.get(&rid, "rig.glb"))
+    let blob = store_op("reading a rig", move || store.open(&rid, "rig.glb"))
         .await?
         .ok_or_else(|| Problem::not_found(format!("rig {id} has no stored GLB")))?;
-    Ok(([(header::CONTENT_TYPE, GLB)], glb).into_response())
+    let len = blob.len;
+    Ok((
+        [
+            (header::CONTENT_TYPE, HeaderValue::from_static(GLB)),
+            (header::CONTENT_LENGTH, HeaderValue::from(len)),
+        ],
+        axum::body::Body::from_stream(blob_chunks(blob.reader)),
+    )
+        .into_response())
+}
+
+/// Bytes of a stored blob sent per chunk.
+const BLOB_CHUNK: usize = 64 * 1024;
+
+/// A blob as a body stream, one chunk read (off the reactor) each time
+/// the connection can take one: a client that reads slowly, or never,
+/// holds one chunk, not the file, and no thread while it waits.
+fn blob_chunks(
+    reader: Box<dyn std::io::Read + Send>,
+) -> impl futures_util::Stream<Item = Result<bytes::Bytes, std::io::Error>> + Send {
+    futures_util::stream::unfold(Some(reader), |state| async move {
+        let mut reader = state?;
+        let read = tokio::task::spawn_blocking(move || {
+            let mut buf = vec![0u8; BLOB_CHUNK];
+            let n = reader.read(&mut buf);
+            (reader, buf, n)
+        })
+        .await;
+        match read {
+            Ok((reader, mut buf, Ok(n))) if n > 0 => {
+                buf.truncate(n);
+                Some((Ok(bytes::Bytes::from(buf)), Some(reader)))
+            }
+            Ok((_, _, Ok(_))) => None,
+            Ok((_, _, Err(e))) => Some((Err(e), None)),
+            Err(e) => Some((Err(std::io::Error::other(e)), None)),
+        }
+    })
 }
 
 /// `GET /v1/rigs/{id}/bones-blending`.

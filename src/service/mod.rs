@@ -69,7 +69,12 @@ pub fn app(state: AppState) -> Router {
         .route("/openapi.yaml", get(api::openapi))
         .route("/healthz", get(api::healthz))
         .route("/readyz", get(api::readyz))
-        .route("/metrics", get(api::metrics));
+        // Per-rig series name rig ids: where /v1 needs a token, so does
+        // /metrics (scrapers send it as a bearer token).
+        .route(
+            "/metrics",
+            get(api::metrics).route_layer(middleware::from_fn_with_state(state.clone(), authorize)),
+        );
     let mut router = Router::new()
         .merge(v1)
         .merge(ops)

@@ -141,6 +141,21 @@ impl RigStore for FsStore {
         }
     }
 
+    fn open(&self, rig: &str, key: &str) -> Result<Option<super::Blob>, StoreError> {
+        let path = self.blob(rig, key)?;
+        match File::open(&path) {
+            Ok(f) => {
+                let len = f.metadata().map_err(io("stat", &path))?.len();
+                Ok(Some(super::Blob {
+                    len,
+                    reader: Box::new(f),
+                }))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(io("open", &path)(e)),
+        }
+    }
+
     fn list(&self) -> Result<Vec<String>, StoreError> {
         let rigs = self.root.join("rigs");
         let mut out: Vec<String> = fs::read_dir(&rigs)

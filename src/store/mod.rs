@@ -40,6 +40,14 @@ pub enum StoreError {
     BadKey(String),
 }
 
+/// A blob opened for reading.
+pub struct Blob {
+    /// Its length in bytes.
+    pub len: u64,
+    /// Its bytes.
+    pub reader: Box<dyn std::io::Read + Send>,
+}
+
 /// What kind of fault a store error is, for the answer a client gets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StoreFault {
@@ -76,6 +84,15 @@ pub trait RigStore: Send + Sync + 'static {
     fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError>;
     /// Reads a blob, `None` if absent.
     fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError>;
+    /// A blob to read in pieces, and its length: large answers stream from
+    /// it instead of being read whole per request. The default reads the
+    /// blob whole; a backend that can do better (a file) overrides it.
+    fn open(&self, rig: &str, key: &str) -> Result<Option<Blob>, StoreError> {
+        Ok(self.get(rig, key)?.map(|bytes| Blob {
+            len: bytes.len() as u64,
+            reader: Box::new(std::io::Cursor::new(bytes)),
+        }))
+    }
     /// Every rig id with any blob.
     fn list(&self) -> Result<Vec<String>, StoreError>;
     /// Removes a rig and all its blobs.
