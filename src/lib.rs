@@ -15,6 +15,7 @@ pub mod request;
 pub mod rig;
 pub mod service;
 pub mod skin;
+pub mod soak;
 pub mod store;
 pub mod streams;
 pub mod wire;

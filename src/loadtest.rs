@@ -30,7 +30,7 @@ use crate::skin::clip::Wrap;
 use crate::skin::{DeformOptions, Frame, JointCache, Method, Pose, Threads, deform_with};
 
 /// The CesiumMan fixture, embedded so the load test needs no files.
-const CESIUM_MAN: &[u8] = include_bytes!("../tests/fixtures/CesiumMan.gltf");
+pub(crate) const CESIUM_MAN: &[u8] = include_bytes!("../tests/fixtures/CesiumMan.gltf");
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -265,7 +265,7 @@ async fn rest(
     })
 }
 
-async fn ws_connect(
+pub(crate) async fn ws_connect(
     cfg: &LoadConfig,
     path: &str,
 ) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<TcpStream>>, String>
@@ -297,7 +297,7 @@ async fn ws_connect(
     Ok(ws)
 }
 
-fn pose_message(seq: u64, clip_len: f32) -> Message {
+pub(crate) fn pose_message(seq: u64, clip_len: f32) -> Message {
     let t = (seq % 97) as f32 / 97.0 * clip_len.max(1e-3);
     Message::Text(format!("{{\"seq\":{seq},\"clip\":{{\"index\":0,\"time\":{t}}}}}").into())
 }
@@ -449,6 +449,20 @@ async fn core(cfg: &LoadConfig, rig: &str, clip_len: f32) -> Result<(f64, usize)
     .map_err(|e| e.to_string())?
 }
 
+/// `GET path` as JSON (2xx only).
+pub(crate) async fn get_json(cfg: &LoadConfig, path: &str) -> Result<serde_json::Value, String> {
+    let host = host_port(&cfg.url)?;
+    let mut conn = Conn::open(&host, cfg.token.clone()).await?;
+    let (status, body) = conn.send("GET", path, None, None, Bytes::new()).await?;
+    if !(200..300).contains(&status) {
+        return Err(format!(
+            "GET {path}: {status} {}",
+            String::from_utf8_lossy(&body)
+        ));
+    }
+    serde_json::from_slice(&body).map_err(|e| e.to_string())
+}
+
 /// The status of `GET url` (for `skinwire probe`).
 pub async fn get_status(url: &str) -> Result<u16, String> {
     let rest = url
@@ -477,7 +491,12 @@ async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> 
         .unwrap_or(0.0))
 }
 
-async fn upload(cfg: &LoadConfig, bytes: Vec<u8>, ct: &str, name: &str) -> Result<String, String> {
+pub(crate) async fn upload(
+    cfg: &LoadConfig,
+    bytes: Vec<u8>,
+    ct: &str,
+    name: &str,
+) -> Result<String, String> {
     let host = host_port(&cfg.url)?;
     let mut conn = Conn::open(&host, cfg.token.clone()).await?;
     let (status, body) = conn

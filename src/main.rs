@@ -245,6 +245,52 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Posters and viewers on one rig for a long time, some viewers never
+    /// reading: delivered frames, errors, latency, the others' rate with
+    /// and without the stuck viewers, the server's peak RSS. Exits 1 when a
+    /// figure misses its bound.
+    Soak {
+        /// The server.
+        #[arg(long, default_value = "http://127.0.0.1:8080")]
+        url: String,
+        /// Bearer token.
+        #[arg(long, env = "SKINWIRE_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// The rig; default uploads CesiumMan.
+        #[arg(long)]
+        rig: Option<String>,
+        /// Posting streams (one channel each).
+        #[arg(long, default_value_t = 32)]
+        posters: usize,
+        /// Viewers in all, the stuck ones included.
+        #[arg(long, default_value_t = 64)]
+        viewers: usize,
+        /// Viewers that connect and never read.
+        #[arg(long, default_value_t = 16)]
+        stuck: usize,
+        /// Each poster's frame rate.
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+        /// The phase without stuck viewers.
+        #[arg(long, default_value = "20s", value_parser = humantime::parse_duration)]
+        baseline: std::time::Duration,
+        /// The phase with them.
+        #[arg(long, default_value = "60s", value_parser = humantime::parse_duration)]
+        duration: std::time::Duration,
+        /// The server's pid, to check its peak RSS.
+        #[arg(long)]
+        server_pid: Option<u32>,
+        /// Largest server peak RSS that passes (measured: 15–20 MiB on
+        /// CesiumMan; the bound leaves room for allocator growth).
+        #[arg(long, default_value = "128MiB", value_parser = parse_size)]
+        max_rss: usize,
+        /// Smallest ratio of the readers' rate with stuck viewers to without.
+        #[arg(long, default_value_t = 0.8)]
+        min_ratio: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time every skinning method on synthetic meshes (one run, ratios within it).
     Bench {
         /// Mesh size; default runs 10k, 100k and 1M.
@@ -296,6 +342,37 @@ fn main() -> ExitCode {
                 synthetic_vertices,
                 viewers,
                 fanout_fps,
+            },
+            json,
+        ),
+        Command::Soak {
+            url,
+            token,
+            rig,
+            posters,
+            viewers,
+            stuck,
+            fps,
+            baseline,
+            duration,
+            server_pid,
+            max_rss,
+            min_ratio,
+            json,
+        } => soak(
+            skinwire::soak::SoakConfig {
+                url,
+                token,
+                rig,
+                posters,
+                viewers,
+                stuck,
+                fps,
+                baseline,
+                duration,
+                server_pid,
+                max_rss: max_rss as u64,
+                min_ratio,
             },
             json,
         ),
@@ -561,6 +638,27 @@ fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), St
         print!("{}", skinwire::loadtest::table(&reports));
     }
     Ok(())
+}
+
+fn soak(config: skinwire::soak::SoakConfig, json: bool) -> Result<(), String> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let report = runtime.block_on(skinwire::soak::run(&config, |m| eprintln!("soak: {m}")))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", skinwire::soak::table(&report));
+    }
+    if report.passed {
+        Ok(())
+    } else {
+        Err(format!("soak failed: {}", report.failures.join("; ")))
+    }
 }
 
 fn probe(url: &str) -> Result<(), String> {
