@@ -1284,3 +1284,49 @@ async fn the_stored_glb_is_streamed_in_chunks() {
     assert!(largest <= 64 * 1024, "{largest}");
     assert_eq!(chunks, stored.len().div_ceil(64 * 1024));
 }
+
+/// Issue 10, finding 7: decoding a rig on reload bypassed the compute gate,
+/// so under load an evicted rig was still decoded (a whole import) before
+/// the request was refused. With the gate full, a request for an evicted
+/// rig is now 503 before any decode: the rig stays evicted.
+#[tokio::test]
+async fn reloading_an_evicted_rig_waits_for_the_compute_gate() {
+    let dir = TempDir::new("reload-gate");
+    let config = ServiceConfig {
+        rig_memory_budget: 1,
+        max_inflight: 1,
+        ..ServiceConfig::default()
+    };
+    let state = state_in(&dir, config).await;
+    let app = app(state.clone());
+    let a = upload(&app, "CesiumMan.gltf").await;
+    let _b = upload(&app, "RiggedFigure.gltf").await;
+    let resident = |m: &str| {
+        m.lines()
+            .any(|l| l.starts_with("skinwire_rig_resident_bytes") && l.contains(&a))
+    };
+    assert!(!resident(&metrics_text(&app).await), "A is evicted");
+    // The gate's only place is taken; a configuration PUT on A needs A
+    // decoded first.
+    let held = state.admit().unwrap();
+    let mut put = post_json(
+        &format!("/v1/rigs/{a}/bones-blending"),
+        json!({"binding": "weights"}),
+    );
+    *put.method_mut() = axum::http::Method::PUT;
+    let r = call(&app, put).await;
+    r.assert_problem(503, "overloaded");
+    assert!(r.headers.contains_key("retry-after"));
+    assert!(
+        !resident(&metrics_text(&app).await),
+        "A was decoded although the gate was full"
+    );
+    drop(held);
+    let mut put = post_json(
+        &format!("/v1/rigs/{a}/bones-blending"),
+        json!({"binding": "weights"}),
+    );
+    *put.method_mut() = axum::http::Method::PUT;
+    assert_eq!(call(&app, put).await.status, StatusCode::OK);
+    assert!(resident(&metrics_text(&app).await));
+}
