@@ -49,6 +49,8 @@ pub struct BenchConfig {
     pub reference: bool,
     /// Also run the paper's rows: subdivision and the Tables 1–2 arms.
     pub paper: bool,
+    /// Mesh kinds for the path rows (`bench_meshes`); empty skips them.
+    pub mesh_kinds: Vec<crate::procedural::MeshKind>,
 }
 
 impl BenchConfig {
@@ -66,6 +68,7 @@ impl BenchConfig {
             min_time: Duration::from_millis(300),
             reference: true,
             paper: true,
+            mesh_kinds: crate::procedural::MeshKind::ALL.to_vec(),
         }
     }
 }
@@ -110,6 +113,8 @@ pub struct BenchReport {
     pub cpu: String,
     /// The rows.
     pub rows: Vec<BenchRow>,
+    /// LBS and DQS on each mesh kind through each path.
+    pub meshes: Vec<crate::bench_meshes::MeshRow>,
 }
 
 struct Case {
@@ -149,6 +154,9 @@ const ROUNDS: u32 = 3;
 
 /// Agreement bound between fast and reference, relative to the bbox diagonal.
 pub const AGREEMENT: f64 = 1e-5;
+/// The bound on the mesh-kind rows' positions (they include DQS on random
+/// weights, whose blends are far from rigid).
+pub const AGREEMENT_MESH_KINDS: f64 = 1e-4;
 
 fn bench_pose(mesh: &SkinnedMesh) -> Pose {
     let skel = mesh.skeleton();
@@ -223,7 +231,7 @@ fn median(samples: &mut [f64]) -> f64 {
     samples[samples.len() / 2]
 }
 
-fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+pub(crate) fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     let diag = crate::skin::reference::bbox_diagonal(b).max(1e-12) as f64;
     a.iter()
         .zip(b)
@@ -284,6 +292,9 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     Threads::Auto
                 },
                 backend,
+                // The chain's own choice (grouped): these rows are the
+                // chain's; `bench_meshes` compares the paths.
+                path: None,
             };
             // memcpy baseline: 24 bytes per vertex copied.
             let src = vec![1u8; n * 24];
@@ -506,10 +517,26 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
         progress("paper: subdivision and the Tables 1-2 arms");
         rows.extend(paper_rows(config.min_time)?);
     }
+    let meshes = if config.mesh_kinds.is_empty() {
+        Vec::new()
+    } else {
+        crate::bench_meshes::run(
+            &crate::bench_meshes::MeshBench {
+                sizes: config.sizes.clone(),
+                threads: config.threads.clone(),
+                kinds: config.mesh_kinds.clone(),
+                min_time: config.min_time,
+            },
+            bench_pose,
+            AGREEMENT_MESH_KINDS,
+            &mut progress,
+        )?
+    };
     Ok(BenchReport {
         backend: backend.as_str().into(),
         cpu: cpu_model(),
         rows,
+        meshes,
     })
 }
 
@@ -704,6 +731,10 @@ impl BenchReport {
                 opt(r.mtri_per_s, 2),
                 opt(r.vs_lbs, 2),
             );
+        }
+        if !self.meshes.is_empty() {
+            s += "\nLBS paths by mesh kind (* the mesh's own choice)\n";
+            s += &crate::bench_meshes::table(&self.meshes);
         }
         s
     }

@@ -306,3 +306,330 @@ pub fn paper_arm(spec: ArmSpec) -> Result<crate::rig::Rig, SkinError> {
         mesh,
     })
 }
+
+/// The bench's three kinds of input mesh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshKind {
+    /// [`bench_mesh`]: a 64-joint chain, vertices in runs of one bone, so
+    /// one joint set per bone: the grouped path's best case.
+    Chain,
+    /// [`random_mesh`]: uniform random joint indices and weights, the
+    /// input ozz-animation benchmarks on: nearly every vertex its own set.
+    Random,
+    /// [`realistic_mesh`]: a humanoid skeleton, vertices in rings along
+    /// each limb reordered locally as a vertex-cache optimiser does, smooth
+    /// weights over up to four nearby bones.
+    Realistic,
+}
+
+impl MeshKind {
+    /// Every kind.
+    pub const ALL: [MeshKind; 3] = [MeshKind::Chain, MeshKind::Random, MeshKind::Realistic];
+
+    /// The bench's name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MeshKind::Chain => "chain",
+            MeshKind::Random => "random",
+            MeshKind::Realistic => "realistic",
+        }
+    }
+
+    /// Parses a name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
+    /// A mesh of this kind.
+    pub fn build(
+        self,
+        vertices: usize,
+        joints: usize,
+        influences: usize,
+    ) -> Result<SkinnedMesh, SkinError> {
+        match self {
+            MeshKind::Chain => bench_mesh(vertices, joints, influences),
+            MeshKind::Random => random_mesh(vertices, joints, influences),
+            MeshKind::Realistic => realistic_mesh(vertices, influences),
+        }
+    }
+}
+
+/// The chain skeleton of [`bench_mesh`].
+fn chain_skeleton(joints: usize) -> Result<Skeleton, SkinError> {
+    let descs = (0..joints.max(2))
+        .map(|j| JointDesc {
+            name: format!("j{j}"),
+            parent: j.checked_sub(1),
+            rest: Transform {
+                translation: if j == 0 { Vec3::ZERO } else { Vec3::X },
+                rotation: Quat::from_rotation_z(0.05 * ((j % 7) as f32 - 3.0)),
+                scale: Vec3::ONE,
+            },
+            inverse_bind: None,
+        })
+        .collect();
+    Skeleton::new(descs)
+}
+
+/// `vertices` vertices on [`bench_mesh`]'s chain with `influences`
+/// distinct joints each, drawn uniformly at random, and random weights:
+/// the worst case for grouping by joint set (at 100k vertices and four
+/// influences, about 93,000 sets).
+pub fn random_mesh(
+    vertices: usize,
+    joints: usize,
+    influences: usize,
+) -> Result<SkinnedMesh, SkinError> {
+    let skeleton = chain_skeleton(joints)?;
+    let joints = skeleton.len();
+    let influences = influences.clamp(1, 4).min(joints);
+    let mut rng = SplitMix(0xD1CE_D1CE);
+    let mut positions = Vec::with_capacity(vertices);
+    let mut normals = Vec::with_capacity(vertices);
+    let mut b = InfluencesBuilder::new(joints);
+    let mut list: Vec<(usize, f32)> = Vec::with_capacity(influences);
+    for _ in 0..vertices {
+        list.clear();
+        while list.len() < influences {
+            let j = (rng.next_u64() % joints as u64) as usize;
+            if list.iter().all(|&(k, _)| k != j) {
+                list.push((j, 0.05 + rng.unit()));
+            }
+        }
+        let at = skeleton.bind_position(skeleton.index(list[0].0)?);
+        let dir = Vec3::new(rng.signed(), rng.signed(), rng.signed()).normalize_or(Vec3::Y);
+        positions.push((at + dir * 0.3).to_array());
+        normals.push(dir.to_array());
+        b.push(&list)?;
+    }
+    SkinnedMesh::new(skeleton, positions, Some(normals), b.finish())
+}
+
+/// The humanoid skeleton of [`realistic_mesh`]: hips, a 3-joint spine,
+/// neck and head; per side a shoulder, arm, forearm, hand and three
+/// two-joint fingers; a thigh, shin, foot and toe. 39 joints. Returns the
+/// skeleton and each bone as (joint, child) for the limbs vertices wrap.
+fn humanoid() -> Result<(Skeleton, Vec<(usize, usize)>), SkinError> {
+    let mut descs: Vec<JointDesc> = Vec::new();
+    let mut add = |name: String, parent: Option<usize>, t: Vec3| {
+        descs.push(JointDesc {
+            name,
+            parent,
+            rest: Transform {
+                translation: t,
+                rotation: Quat::IDENTITY,
+                scale: Vec3::ONE,
+            },
+            inverse_bind: None,
+        });
+        descs.len() - 1
+    };
+    let hips = add("hips".into(), None, Vec3::new(0.0, 1.0, 0.0));
+    let s1 = add("spine1".into(), Some(hips), Vec3::new(0.0, 0.12, 0.0));
+    let s2 = add("spine2".into(), Some(s1), Vec3::new(0.0, 0.15, 0.0));
+    let s3 = add("spine3".into(), Some(s2), Vec3::new(0.0, 0.15, 0.0));
+    let neck = add("neck".into(), Some(s3), Vec3::new(0.0, 0.12, 0.0));
+    let head = add("head".into(), Some(neck), Vec3::new(0.0, 0.1, 0.0));
+    let head_top = add("head_top".into(), Some(head), Vec3::new(0.0, 0.2, 0.0));
+    let mut bones = vec![
+        (hips, s1),
+        (s1, s2),
+        (s2, s3),
+        (s3, neck),
+        (neck, head),
+        (head, head_top),
+    ];
+    for side in [-1.0f32, 1.0] {
+        let tag = if side < 0.0 { "l" } else { "r" };
+        let shoulder = add(
+            format!("{tag}_shoulder"),
+            Some(s3),
+            Vec3::new(0.08 * side, 0.1, 0.0),
+        );
+        let arm = add(
+            format!("{tag}_arm"),
+            Some(shoulder),
+            Vec3::new(0.12 * side, 0.0, 0.0),
+        );
+        let fore = add(
+            format!("{tag}_forearm"),
+            Some(arm),
+            Vec3::new(0.28 * side, 0.0, 0.0),
+        );
+        let hand = add(
+            format!("{tag}_hand"),
+            Some(fore),
+            Vec3::new(0.25 * side, 0.0, 0.0),
+        );
+        bones.extend([(shoulder, arm), (arm, fore), (fore, hand)]);
+        for f in 0..3 {
+            let z = 0.025 * (f as f32 - 1.0);
+            let base = add(
+                format!("{tag}_finger{f}_1"),
+                Some(hand),
+                Vec3::new(0.08 * side, 0.0, z),
+            );
+            let mid = add(
+                format!("{tag}_finger{f}_2"),
+                Some(base),
+                Vec3::new(0.04 * side, 0.0, 0.0),
+            );
+            let tip = add(
+                format!("{tag}_finger{f}_3"),
+                Some(mid),
+                Vec3::new(0.03 * side, 0.0, 0.0),
+            );
+            bones.extend([(hand, base), (base, mid), (mid, tip)]);
+        }
+        let thigh = add(
+            format!("{tag}_thigh"),
+            Some(hips),
+            Vec3::new(0.1 * side, -0.05, 0.0),
+        );
+        let shin = add(
+            format!("{tag}_shin"),
+            Some(thigh),
+            Vec3::new(0.0, -0.45, 0.0),
+        );
+        let foot = add(
+            format!("{tag}_foot"),
+            Some(shin),
+            Vec3::new(0.0, -0.45, 0.0),
+        );
+        let toe = add(
+            format!("{tag}_toe"),
+            Some(foot),
+            Vec3::new(0.0, -0.05, 0.15),
+        );
+        bones.extend([(thigh, shin), (shin, foot), (foot, toe)]);
+    }
+    Ok((Skeleton::new(descs)?, bones))
+}
+
+/// A humanoid-like skinned mesh of about `vertices` vertices: every bone
+/// of [`humanoid`] wrapped in rings of 24 vertices (more rings on longer
+/// bones), weights from the distance to the four nearest bones
+/// (`exp(−(d/0.06)²)`, the automatic-weights look), and the vertex order a
+/// vertex-cache optimiser leaves: rings in order along each limb, shuffled
+/// within windows of 48 vertices (two rings), so the same joint set comes
+/// in short runs, as in real rigs (CesiumMan: mean run 3.1).
+pub fn realistic_mesh(vertices: usize, influences: usize) -> Result<SkinnedMesh, SkinError> {
+    const RING: usize = 24;
+    const WINDOW: usize = 48;
+    let (skeleton, bones) = humanoid()?;
+    let influences = influences.clamp(1, 4);
+    let bind: Vec<Vec3> = skeleton
+        .joints()
+        .map(|j| skeleton.bind_position(j))
+        .collect();
+    let lengths: Vec<f32> = bones
+        .iter()
+        .map(|&(a, c)| (bind[c] - bind[a]).length())
+        .collect();
+    let total: f32 = lengths.iter().sum();
+    let rings_total = vertices.div_ceil(RING).max(bones.len());
+    let mut rng = SplitMix(0x4EA1_15EC);
+    let mut positions = Vec::with_capacity(vertices);
+    let mut normals = Vec::with_capacity(vertices);
+    'limbs: for (bi, &(a, c)) in bones.iter().enumerate() {
+        let rings = ((lengths[bi] / total) * rings_total as f32).ceil().max(1.0) as usize;
+        let axis = (bind[c] - bind[a]).normalize_or(Vec3::Y);
+        let side = axis.any_orthonormal_vector();
+        let up = axis.cross(side);
+        let radius = 0.02 + 0.05 * lengths[bi].min(0.4);
+        for r in 0..rings {
+            let along = (r as f32 + 0.5) / rings as f32;
+            let centre = bind[a].lerp(bind[c], along);
+            for k in 0..RING {
+                if positions.len() == vertices {
+                    break 'limbs;
+                }
+                let phi = std::f32::consts::TAU * (k as f32 + 0.3 * rng.unit()) / RING as f32;
+                let dir = side * phi.cos() + up * phi.sin();
+                positions.push((centre + dir * radius).to_array());
+                normals.push(dir.to_array());
+            }
+        }
+    }
+    // Short of the target (rounding): more rings on the torso.
+    while positions.len() < vertices {
+        let phi = std::f32::consts::TAU * rng.unit();
+        let centre = bind[1].lerp(bind[3], rng.unit());
+        let dir = Vec3::new(phi.cos(), 0.0, phi.sin());
+        positions.push((centre + dir * 0.12).to_array());
+        normals.push(dir.to_array());
+    }
+    // The cache optimiser's local reordering.
+    let mut order: Vec<usize> = (0..vertices).collect();
+    for w in order.chunks_mut(WINDOW) {
+        for i in (1..w.len()).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            w.swap(i, j);
+        }
+    }
+    let mut b = InfluencesBuilder::new(skeleton.len());
+    let mut near: Vec<(f32, usize)> = Vec::with_capacity(bones.len());
+    let mut list: Vec<(usize, f32)> = Vec::with_capacity(influences);
+    let (mut out_p, mut out_n) = (Vec::with_capacity(vertices), Vec::with_capacity(vertices));
+    for &v in &order {
+        let p = Vec3::from(positions[v]);
+        near.clear();
+        for &(a, c) in &bones {
+            let seg = bind[c] - bind[a];
+            let t = ((p - bind[a]).dot(seg) / seg.length_squared().max(1e-12)).clamp(0.0, 1.0);
+            near.push(((p - (bind[a] + seg * t)).length(), a));
+        }
+        near.sort_by(|x, y| x.0.total_cmp(&y.0));
+        list.clear();
+        for &(d, j) in &near {
+            if list.len() == influences {
+                break;
+            }
+            if list.iter().all(|&(k, _)| k != j) {
+                list.push((j, (-(d / 0.06).powi(2)).exp().max(1e-4)));
+            }
+        }
+        b.push(&list)?;
+        out_p.push(positions[v]);
+        out_n.push(normals[v]);
+    }
+    SkinnedMesh::new(skeleton, out_p, Some(out_n), b.finish())
+}
+
+/// How a mesh's vertices fall into joint sets: what decides whether the
+/// grouped LBS path pays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetStats {
+    /// Distinct joint sets.
+    pub sets: usize,
+    /// Mean length of a run of consecutive vertices with the same set.
+    pub mean_run: f64,
+}
+
+/// [`SetStats`] of `mesh`, from its influence rows (joints with non-zero
+/// weight, in canonical order).
+pub fn set_stats(mesh: &SkinnedMesh) -> SetStats {
+    let infl = mesh.influences();
+    let n = mesh.vertex_count();
+    let key = |v: usize| {
+        let mut k: Vec<usize> = infl.vertex(v).map(|(j, _)| j).collect();
+        k.sort_unstable();
+        k
+    };
+    let mut sets = std::collections::HashSet::new();
+    let mut runs = 0usize;
+    let mut last: Option<Vec<usize>> = None;
+    for v in 0..n {
+        let k = key(v);
+        if last.as_ref() != Some(&k) {
+            runs += 1;
+        }
+        sets.insert(k.clone());
+        last = Some(k);
+    }
+    SetStats {
+        sets: sets.len(),
+        mean_run: n as f64 / runs.max(1) as f64,
+    }
+}

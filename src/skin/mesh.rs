@@ -4,19 +4,38 @@ use glam::Vec3;
 
 use super::bindings::Influences;
 use super::error::SkinError;
+use std::sync::OnceLock;
+
 use super::lbs_groups::LbsGroups;
+use super::path::{LbsPath, SetLayout};
 use super::skeleton::Skeleton;
 
 /// A validated skinned mesh. Positions and normals are in bind space (the
 /// space the inverse bind matrices map from), as `[f32; 3]` so they can be
 /// copied to the wire unchanged.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct SkinnedMesh {
     skeleton: Skeleton,
     positions: Vec<[f32; 3]>,
     normals: Option<Vec<[f32; 3]>>,
     influences: Influences,
-    groups: LbsGroups,
+    /// How its vertices fall into joint sets, and the LBS path that gives.
+    layout: SetLayout,
+    path: LbsPath,
+    /// The grouped layout: built with the mesh when the mesh takes the
+    /// grouped path, otherwise only if a caller forces that path (a random
+    /// 1M-vertex mesh's blocks would hold 256 MB of padding).
+    groups: OnceLock<LbsGroups>,
+}
+
+/// Meshes are equal when their data are; the derived layouts follow.
+impl PartialEq for SkinnedMesh {
+    fn eq(&self, o: &Self) -> bool {
+        self.skeleton == o.skeleton
+            && self.positions == o.positions
+            && self.normals == o.normals
+            && self.influences == o.influences
+    }
 }
 
 impl SkinnedMesh {
@@ -68,12 +87,23 @@ impl SkinnedMesh {
                 Some(ns)
             }
         };
-        let groups = LbsGroups::build(&influences, &positions, normals.as_deref());
+        let layout = SetLayout::of(&influences);
+        let (path, _) = layout.choose();
+        let groups = OnceLock::new();
+        if path == LbsPath::Grouped {
+            let _ = groups.set(LbsGroups::build(
+                &influences,
+                &positions,
+                normals.as_deref(),
+            ));
+        }
         Ok(Self {
             skeleton,
             positions,
             normals,
             influences,
+            layout,
+            path,
             groups,
         })
     }
@@ -103,9 +133,22 @@ impl SkinnedMesh {
         &self.influences
     }
 
-    /// Vertices grouped by joint set, for the SIMD LBS kernel.
+    /// Vertices grouped by joint set, for the grouped LBS kernel (built on
+    /// first use when the mesh takes the per-vertex path).
     pub fn lbs_groups(&self) -> &LbsGroups {
-        &self.groups
+        self.groups.get_or_init(|| {
+            LbsGroups::build(&self.influences, &self.positions, self.normals.as_deref())
+        })
+    }
+
+    /// The LBS path chosen for this mesh from its layout.
+    pub fn lbs_path(&self) -> LbsPath {
+        self.path
+    }
+
+    /// How the vertices fall into joint sets.
+    pub fn set_layout(&self) -> SetLayout {
+        self.layout
     }
 
     /// Bytes held by the vertex and binding arrays, for memory accounting.
@@ -113,6 +156,6 @@ impl SkinnedMesh {
         self.positions.capacity() * 12
             + self.normals.as_ref().map_or(0, |n| n.capacity() * 12)
             + self.influences.heap_bytes()
-            + self.groups.heap_bytes()
+            + self.groups.get().map_or(0, LbsGroups::heap_bytes)
     }
 }

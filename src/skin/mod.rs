@@ -44,6 +44,7 @@ pub mod error;
 pub mod kernels;
 pub mod lbs_groups;
 pub mod mesh;
+pub mod path;
 pub mod pose;
 pub mod quality;
 pub mod reference;
@@ -62,6 +63,7 @@ pub use cache::JointCache;
 pub use error::{QuatError, SkinError};
 pub use kernels::Backend;
 pub use mesh::SkinnedMesh;
+pub use path::{LbsPath, SetLayout};
 pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
 
@@ -219,13 +221,16 @@ pub enum Threads {
     Single,
 }
 
-/// How [`deform_with`] runs: threads and kernel set.
+/// How [`deform_with`] runs: threads, kernel set and LBS path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DeformOptions {
     /// Threading.
     pub threads: Threads,
     /// Kernel set; must be supported by the CPU.
     pub backend: Backend,
+    /// The LBS path; `None` takes the mesh's own choice
+    /// ([`SkinnedMesh::lbs_path`]). For tests and measurements.
+    pub path: Option<LbsPath>,
 }
 
 impl Default for DeformOptions {
@@ -233,6 +238,7 @@ impl Default for DeformOptions {
         Self {
             threads: Threads::Auto,
             backend: Backend::detect(),
+            path: None,
         }
     }
 }
@@ -374,6 +380,7 @@ pub fn deform_into(
         #[cfg(target_arch = "x86_64")]
         Method::Lbs | Method::Dqs
             if matches!(backend, Backend::Avx2 | Backend::Avx512)
+                && options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped
                 && (kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free)) =>
         {
             let groups = mesh.lbs_groups();
@@ -532,9 +539,12 @@ pub fn deform_lbs_quantised(
             return Err(SkinError::NoNormals);
         }
     }
+    // It is the grouped path's kernel: a mesh that takes the per-vertex
+    // path deforms into floats and is quantised from those instead.
     #[cfg(target_arch = "x86_64")]
     if matches!(backend, Backend::Avx2 | Backend::Avx512)
         && backend.is_supported()
+        && mesh.lbs_path() == LbsPath::Grouped
         && mesh.influences().wide_vertices().is_empty()
         && n > 0
     {

@@ -35,7 +35,11 @@ pub fn fast(
         method,
         &mut cache,
         &mut frame,
-        DeformOptions { threads, backend },
+        DeformOptions {
+            threads,
+            backend,
+            path: None,
+        },
     )?;
     Ok((
         frame.positions().to_vec(),

@@ -1,0 +1,281 @@
+//! The bench's mesh-kind rows: LBS and DQS on the three kinds of input
+//! (`procedural::MeshKind`: chain, random, realistic), through each LBS
+//! path and the portable kernels, against memcpy of the same bytes, in
+//! interleaved bursts. Each row names its mesh, its joint-set count and
+//! mean run, and the path it took; the row of the mesh's own choice is
+//! marked, so a wrong choice shows as a faster unmarked row beside it.
+
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::procedural::MeshKind;
+use crate::skin::{
+    Backend, DeformOptions, Frame, JointCache, LbsPath, Method, MethodKind, Pose, SkinnedMesh,
+    Threads, deform_with, reference,
+};
+
+/// One row.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshRow {
+    /// `chain`, `random` or `realistic`.
+    pub mesh: String,
+    /// Distinct joint sets.
+    pub sets: usize,
+    /// Mean run of consecutive vertices with the same set.
+    pub mean_run: f32,
+    /// `lbs` or `dqs`.
+    pub method: String,
+    /// Influences per vertex.
+    pub influences: usize,
+    /// Vertices.
+    pub vertices: usize,
+    /// Threads.
+    pub threads: usize,
+    /// Whether normals were computed.
+    pub normals: bool,
+    /// `grouped`, `per_vertex`, or `portable` (the portable kernels, per vertex).
+    pub path: String,
+    /// Whether this is the path the mesh chooses itself.
+    pub chosen: bool,
+    /// Millions of vertices per second (median frame).
+    pub mvert_per_s: f64,
+    /// Over memcpy of 24 bytes per vertex, same size and threads.
+    pub vs_memcpy: f64,
+    /// Largest distance from the scalar reference, over the bbox diagonal.
+    pub max_rel_error: f64,
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct MeshBench {
+    /// Vertex counts.
+    pub sizes: Vec<usize>,
+    /// Thread counts.
+    pub threads: Vec<usize>,
+    /// Kinds of mesh.
+    pub kinds: Vec<MeshKind>,
+    /// Time per row, over all bursts.
+    pub min_time: Duration,
+}
+
+const ROUNDS: u32 = 3;
+
+struct Row<'m> {
+    method: MethodKind,
+    influences: usize,
+    normals: bool,
+    mesh: &'m SkinnedMesh,
+    /// `None`: the portable kernels.
+    path: Option<LbsPath>,
+    cache: JointCache,
+    frame: Frame,
+    samples: Vec<f64>,
+}
+
+fn median(s: &mut [f64]) -> f64 {
+    s.sort_by(f64::total_cmp);
+    s[s.len() / 2]
+}
+
+/// Runs the rows. Fails if a row disagrees with the reference by more
+/// than `agreement` of the bbox diagonal.
+pub fn run(
+    cfg: &MeshBench,
+    pose_for: impl Fn(&SkinnedMesh) -> Pose,
+    agreement: f64,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<MeshRow>, String> {
+    let backend = Backend::detect();
+    let mut out = Vec::new();
+    for &n in &cfg.sizes {
+        for &kind in &cfg.kinds {
+            let meshes: Vec<(usize, SkinnedMesh)> = [1usize, 2, 4]
+                .into_iter()
+                .map(|k| {
+                    kind.build(n, 64, k)
+                        .map(|m| (k, m))
+                        .map_err(|e| e.to_string())
+                })
+                .collect::<Result<_, _>>()?;
+            // One pose per kind (same skeleton for every K).
+            let pose = pose_for(&meshes[0].1);
+            let mut refs = Vec::new();
+            for (k, mesh) in &meshes {
+                for method in [MethodKind::Lbs, MethodKind::Dqs] {
+                    for normals in [false, true] {
+                        let m = if method == MethodKind::Lbs {
+                            Method::Lbs
+                        } else {
+                            Method::Dqs
+                        };
+                        let r = reference::deform(mesh, &pose, m, normals)
+                            .map_err(|e| e.to_string())?;
+                        refs.push(((*k, method, normals), r.positions));
+                    }
+                }
+            }
+            for &threads in &cfg.threads {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| e.to_string())?;
+                let mut rows: Vec<Row> = Vec::new();
+                for (k, mesh) in &meshes {
+                    for method in [MethodKind::Lbs, MethodKind::Dqs] {
+                        for normals in [false, true] {
+                            for path in [Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None] {
+                                rows.push(Row {
+                                    method,
+                                    influences: *k,
+                                    normals,
+                                    mesh,
+                                    path,
+                                    cache: JointCache::new(mesh.skeleton()),
+                                    frame: Frame::new(n, normals),
+                                    samples: Vec::new(),
+                                });
+                            }
+                        }
+                    }
+                }
+                progress(&format!(
+                    "{} n={n} threads={threads}: {} rows, interleaved",
+                    kind.as_str(),
+                    rows.len() + 1
+                ));
+                let src = vec![1u8; n * 24];
+                let mut dst = vec![0u8; n * 24];
+                let mut memcpy_samples = Vec::new();
+                let burst = cfg.min_time / ROUNDS;
+                let opts_of = |path: Option<LbsPath>| DeformOptions {
+                    threads: if threads == 1 {
+                        Threads::Single
+                    } else {
+                        Threads::Auto
+                    },
+                    backend: if path.is_some() {
+                        backend
+                    } else {
+                        Backend::Portable
+                    },
+                    path: path.or(Some(LbsPath::PerVertex)),
+                };
+                pool.install(|| -> Result<(), String> {
+                    for _ in 0..ROUNDS {
+                        let start = Instant::now();
+                        while memcpy_samples.len() < 3 || start.elapsed() < burst {
+                            let t = Instant::now();
+                            if threads == 1 {
+                                dst.copy_from_slice(&src);
+                            } else {
+                                dst.par_chunks_mut(1 << 20)
+                                    .zip(src.par_chunks(1 << 20))
+                                    .for_each(|(d, s)| d.copy_from_slice(s));
+                            }
+                            std::hint::black_box(&mut dst);
+                            memcpy_samples.push(t.elapsed().as_secs_f64());
+                        }
+                        for r in rows.iter_mut() {
+                            let m = if r.method == MethodKind::Lbs {
+                                Method::Lbs
+                            } else {
+                                Method::Dqs
+                            };
+                            let opts = opts_of(r.path);
+                            let once = |r: &mut Row| {
+                                deform_with(r.mesh, &pose, m, &mut r.cache, &mut r.frame, opts)
+                                    .map_err(|e| e.to_string())
+                            };
+                            once(r)?;
+                            let start = Instant::now();
+                            let mut i = 0;
+                            while i < 3 || start.elapsed() < burst {
+                                let t = Instant::now();
+                                once(r)?;
+                                r.samples.push(t.elapsed().as_secs_f64());
+                                i += 1;
+                            }
+                        }
+                    }
+                    Ok(())
+                })?;
+                let memcpy = n as f64 / median(&mut memcpy_samples) / 1e6;
+                for r in rows.iter_mut() {
+                    let want = &refs
+                        .iter()
+                        .find(|(key, _)| *key == (r.influences, r.method, r.normals))
+                        .expect("computed above")
+                        .1;
+                    let err = crate::bench::max_rel_error(r.frame.positions(), want);
+                    if err > agreement {
+                        return Err(format!(
+                            "{} {} k={} n={n} normals={} path={:?}: {err:e} of the bbox diagonal from the reference",
+                            kind.as_str(),
+                            r.method.as_str(),
+                            r.influences,
+                            r.normals,
+                            r.path
+                        ));
+                    }
+                    let layout = r.mesh.set_layout();
+                    let mvps = n as f64 / median(&mut r.samples) / 1e6;
+                    out.push(MeshRow {
+                        mesh: kind.as_str().into(),
+                        sets: layout.sets,
+                        mean_run: layout.mean_run,
+                        method: r.method.as_str().into(),
+                        influences: r.influences,
+                        vertices: n,
+                        threads,
+                        normals: r.normals,
+                        path: r.path.map_or("portable", LbsPath::as_str).into(),
+                        chosen: r.path == Some(r.mesh.lbs_path()),
+                        mvert_per_s: mvps,
+                        vs_memcpy: mvps / memcpy,
+                        max_rel_error: err,
+                    });
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The rows as a table.
+pub fn table(rows: &[MeshRow]) -> String {
+    let mut s = format!(
+        "{:<10} {:>7} {:>6} {:<4} {:>4} {:>8} {:>3} {:>7} {:<11} {:>10} {:>8} {:>8}\n",
+        "mesh",
+        "sets",
+        "run",
+        "meth",
+        "infl",
+        "vertices",
+        "thr",
+        "normals",
+        "path",
+        "Mvert/s",
+        "/memcpy",
+        "rel.err"
+    );
+    for r in rows {
+        s += &format!(
+            "{:<10} {:>7} {:>6.1} {:<4} {:>4} {:>8} {:>3} {:>7} {:<11} {:>10.1} {:>8.2} {:>8.1e}\n",
+            r.mesh,
+            r.sets,
+            r.mean_run,
+            r.method,
+            r.influences,
+            r.vertices,
+            r.threads,
+            r.normals,
+            format!("{}{}", r.path, if r.chosen { "*" } else { "" }),
+            r.mvert_per_s,
+            r.vs_memcpy,
+            r.max_rel_error
+        );
+    }
+    s
+}

@@ -1,0 +1,141 @@
+//! Which LBS path a mesh takes, chosen once from its layout.
+//!
+//! The grouped path (`lbs_groups`) blends eight vertices of one joint set
+//! at a time with the set's matrices broadcast: on a mesh whose vertices
+//! come in long runs of few sets (a chain, a mesh sorted by bone) it is the
+//! fastest there is. On a mesh where sets are many and small it pads every
+//! block with empty lanes and scatters its stores: uniform random weights
+//! make nearly every vertex its own set, a 1-in-8 fill, several times
+//! slower than blending each vertex with its own gathered matrices in
+//! vertex order (the per-vertex kernels of `kernels`), which is what ozz
+//! and the GPU do. The choice is made from the fill of the grouped blocks,
+//! which is what that path's cost follows; `skinwire inspect` and the
+//! bench print it, and [`super::DeformOptions::path`] forces either path
+//! for tests and measurements.
+
+use super::bindings::Influences;
+use super::bones_blending::LANES;
+
+/// The two LBS (and sign-free DQS) paths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum LbsPath {
+    /// Blocks of eight vertices sharing a joint set (`lbs_groups`).
+    Grouped,
+    /// Each vertex with its own joints, in vertex order.
+    PerVertex,
+}
+
+impl LbsPath {
+    /// The name printed by `inspect` and the bench.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LbsPath::Grouped => "grouped",
+            LbsPath::PerVertex => "per_vertex",
+        }
+    }
+
+    /// Parses a name.
+    pub fn parse(s: &str) -> Option<Self> {
+        [LbsPath::Grouped, LbsPath::PerVertex]
+            .into_iter()
+            .find(|p| p.as_str() == s)
+    }
+}
+
+/// The grouped blocks must be at least this full for the grouped path.
+/// Measured (docs/benchmarks.md, "Path choice"): the grouped path wins on
+/// the chain (fill ≈ 1.0) and loses on meshes of small sets; the crossover
+/// lies between.
+pub const GROUPED_MIN_FILL: f32 = 0.75;
+
+/// How a mesh's vertices fall into joint sets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetLayout {
+    /// Vertices.
+    pub vertices: usize,
+    /// Distinct joint sets (of the fixed rows' non-zero joints).
+    pub sets: usize,
+    /// Mean length of a run of consecutive vertices with the same set.
+    pub mean_run: f32,
+    /// Vertices over the lanes of the grouped blocks (1: no padding).
+    pub fill: f32,
+}
+
+impl SetLayout {
+    /// The layout of `influences`' fixed rows.
+    pub fn of(influences: &Influences) -> Self {
+        let stride = influences.stride();
+        let (joints, weights) = influences.rows();
+        let n = influences.vertex_count();
+        let mut counts: std::collections::HashMap<[u16; 4], usize> = Default::default();
+        let mut runs = 0usize;
+        let mut last = None;
+        for v in 0..n {
+            let key = set_key(
+                &joints[v * stride..(v + 1) * stride],
+                &weights[v * stride..(v + 1) * stride],
+            );
+            *counts.entry(key).or_default() += 1;
+            if last != Some(key) {
+                runs += 1;
+            }
+            last = Some(key);
+        }
+        let lanes: usize = counts.values().map(|c| c.div_ceil(LANES) * LANES).sum();
+        Self {
+            vertices: n,
+            sets: counts.len(),
+            mean_run: n as f32 / runs.max(1) as f32,
+            fill: if lanes == 0 {
+                1.0
+            } else {
+                n as f32 / lanes as f32
+            },
+        }
+    }
+
+    /// The path this layout takes, and why, in a sentence.
+    pub fn choose(&self) -> (LbsPath, String) {
+        let path = if self.fill >= GROUPED_MIN_FILL {
+            LbsPath::Grouped
+        } else {
+            LbsPath::PerVertex
+        };
+        let why = format!(
+            "{} joint sets over {} vertices fill the grouped blocks to {:.0}% ({} {:.0}%); mean run {:.1}",
+            self.sets,
+            self.vertices,
+            self.fill * 100.0,
+            if path == LbsPath::Grouped {
+                "at least"
+            } else {
+                "below"
+            },
+            GROUPED_MIN_FILL * 100.0,
+            self.mean_run
+        );
+        (path, why)
+    }
+}
+
+/// A vertex's joint set: its joints with non-zero weight, ascending, the
+/// unused slots repeating the first (as `lbs_groups` keys them).
+pub(crate) fn set_key(joints: &[u16], weights: &[f32]) -> [u16; 4] {
+    let mut js = [u16::MAX; 4];
+    let mut n = 0;
+    for (&j, &w) in joints.iter().zip(weights) {
+        if w > 0.0 && n < 4 {
+            js[n] = j;
+            n += 1;
+        }
+    }
+    js[..n].sort_unstable();
+    let first = if n > 0 {
+        js[0]
+    } else {
+        joints.first().copied().unwrap_or(0)
+    };
+    let mut key = [first; 4];
+    key[..n].copy_from_slice(&js[..n]);
+    key
+}

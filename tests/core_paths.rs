@@ -1,0 +1,112 @@
+//! Issue 11: the LBS path is chosen per mesh from its layout, and every
+//! path gives the reference's result on every kind of mesh: the chain
+//! (long runs of few joint sets), uniform random weights (a set per
+//! vertex) and the realistic humanoid (short runs of many sets).
+
+mod common;
+
+use common::{backends, max_dist};
+use skinwire::procedural::MeshKind;
+use skinwire::skin::{
+    DeformOptions, Frame, JointCache, LbsPath, Method, Pose, SkinnedMesh, Threads, deform_with,
+    reference,
+};
+
+fn pose(mesh: &SkinnedMesh) -> Pose {
+    let skel = mesh.skeleton();
+    let mut pose = Pose::for_skeleton(skel);
+    for j in skel.joints() {
+        let a = 0.2 + 0.05 * (j.get() % 9) as f32;
+        let raw = skinwire::skin::pose::RawJointPose {
+            delta_rotation: Some(
+                glam::Quat::from_rotation_z(a)
+                    .mul_quat(glam::Quat::from_rotation_x(0.5 * a))
+                    .to_array(),
+            ),
+            ..Default::default()
+        };
+        pose.set_raw(skel, &j.get().to_string(), &raw).unwrap();
+    }
+    pose
+}
+
+fn run(
+    mesh: &SkinnedMesh,
+    pose: &Pose,
+    method: Method<'_>,
+    normals: bool,
+    options: DeformOptions,
+) -> (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>) {
+    let mut cache = JointCache::new(mesh.skeleton());
+    let mut frame = Frame::new(mesh.vertex_count(), normals);
+    deform_with(mesh, pose, method, &mut cache, &mut frame, options).unwrap();
+    (
+        frame.positions().to_vec(),
+        frame.normals().map(<[_]>::to_vec),
+    )
+}
+
+#[test]
+fn random_meshes_take_the_per_vertex_path_and_chains_the_grouped_one() {
+    for k in [1, 2, 4] {
+        let chain = MeshKind::Chain.build(20_000, 64, k).unwrap();
+        let random = MeshKind::Random.build(20_000, 64, k).unwrap();
+        let (cp, cwhy) = chain.set_layout().choose();
+        let (rp, rwhy) = random.set_layout().choose();
+        println!("k={k} chain: {} ({cwhy})", cp.as_str());
+        println!("k={k} random: {} ({rwhy})", rp.as_str());
+        assert_eq!(chain.lbs_path(), LbsPath::Grouped, "{cwhy}");
+        assert!(chain.set_layout().sets <= 64, "{cwhy}");
+        if k > 1 {
+            assert_eq!(random.lbs_path(), LbsPath::PerVertex, "{rwhy}");
+        }
+    }
+    let realistic = MeshKind::Realistic.build(20_000, 64, 4).unwrap();
+    let l = realistic.set_layout();
+    println!("realistic: {:?} -> {}", l, realistic.lbs_path().as_str());
+    assert!(
+        l.sets > 39 && l.mean_run < 8.0,
+        "{l:?}: not like a real rig"
+    );
+}
+
+/// Every path and kernel set against the scalar reference, LBS and DQS,
+/// with normals, on the three kinds; and each bit-identical on one thread
+/// and many (meshes above the parallel threshold).
+#[test]
+fn every_path_equals_the_reference_on_every_mesh_kind() {
+    for kind in MeshKind::ALL {
+        for k in [1, 2, 4] {
+            let mesh = kind.build(40_000, 64, k).unwrap();
+            let pose = pose(&mesh);
+            let diag = reference::bbox_diagonal(mesh.positions());
+            for method in [Method::Lbs, Method::Dqs] {
+                let want = reference::deform(&mesh, &pose, method, true).unwrap();
+                for backend in backends() {
+                    for path in [LbsPath::Grouped, LbsPath::PerVertex] {
+                        let opts = |threads| DeformOptions {
+                            threads,
+                            backend,
+                            path: Some(path),
+                        };
+                        let (p1, n1) = run(&mesh, &pose, method, true, opts(Threads::Single));
+                        let (pn, nn) = run(&mesh, &pose, method, true, opts(Threads::Auto));
+                        let label = format!(
+                            "{} k={k} {} {} {}",
+                            kind.as_str(),
+                            method.kind().as_str(),
+                            backend.as_str(),
+                            path.as_str()
+                        );
+                        assert_eq!(p1, pn, "{label}: threads change the positions");
+                        assert_eq!(n1, nn, "{label}: threads change the normals");
+                        let dp = max_dist(&p1, &want.positions) / diag;
+                        let dn = max_dist(n1.as_ref().unwrap(), want.normals.as_ref().unwrap());
+                        assert!(dp < 1e-5, "{label}: positions {dp:e} of the diagonal");
+                        assert!(dn < 1e-4, "{label}: normals {dn:e}");
+                    }
+                }
+            }
+        }
+    }
+}
