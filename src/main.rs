@@ -426,8 +426,20 @@ fn load_rig(path: &Path) -> Result<rig::Rig, String> {
 
 fn inspect(file: &Path) -> Result<(), String> {
     let rig = load_rig(file)?;
-    let summary = serde_json::to_string_pretty(&rig.summary()).map_err(|e| e.to_string())?;
-    println!("{summary}");
+    let mut summary = serde_json::to_value(rig.summary()).map_err(|e| e.to_string())?;
+    // Which LBS path the mesh takes, and why (issue 11): the service makes
+    // the same choice when it loads the rig.
+    let layout = rig.mesh.set_layout();
+    let (path, why) = layout.choose();
+    summary["lbs_path"] = serde_json::json!({
+        "path": path.as_str(),
+        "why": why,
+        "joint_sets": layout.sets,
+        "mean_run": layout.mean_run,
+        "fill": layout.fill,
+    });
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    println!("{text}");
     Ok(())
 }
 

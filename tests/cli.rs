@@ -33,6 +33,15 @@ fn inspect_prints_the_summary_as_json() {
     assert_eq!(v["vertex_count"], 3273);
     assert_eq!(v["triangle_count"], 4672);
     assert_eq!(v["clips"][0]["duration"], 2.0);
+    // The LBS path and why (issue 11). CesiumMan's 54 sets fill the
+    // grouped blocks (3,273 vertices in blocks of 8) and come in runs of
+    // about 3, so it takes the grouped path.
+    let p = &v["lbs_path"];
+    println!("{p}");
+    assert_eq!(p["joint_sets"], 54, "{p}");
+    assert!(p["mean_run"].as_f64().unwrap() > 2.0, "{p}");
+    assert_eq!(p["path"], "grouped", "{p}");
+    assert!(p["why"].as_str().unwrap().contains("54 joint sets"), "{p}");
     assert!(
         v["joints"]
             .as_array()

@@ -57,9 +57,7 @@ fn random_meshes_take_the_per_vertex_path_and_chains_the_grouped_one() {
         println!("k={k} random: {} ({rwhy})", rp.as_str());
         assert_eq!(chain.lbs_path(), LbsPath::Grouped, "{cwhy}");
         assert!(chain.set_layout().sets <= 64, "{cwhy}");
-        if k > 1 {
-            assert_eq!(random.lbs_path(), LbsPath::PerVertex, "{rwhy}");
-        }
+        assert_eq!(random.lbs_path(), LbsPath::PerVertex, "{rwhy}");
     }
     let realistic = MeshKind::Realistic.build(20_000, 64, 4).unwrap();
     let l = realistic.set_layout();

@@ -630,7 +630,13 @@ fn run_range(
             unsafe {
                 match kind {
                     MethodKind::Rigid => kernels::avx2::rigid(cache, rows, start, end, out),
-                    MethodKind::Lbs | MethodKind::BonesBlending if backend == Backend::Avx512 => {
+                    // AVX-512 only for positions: with normals, splitting
+                    // the 512-bit blend into the AVX2 normal code cost more
+                    // than it saved (random K=1, 100k: 100 against 178
+                    // Mvert/s; docs/benchmarks.md).
+                    MethodKind::Lbs | MethodKind::BonesBlending
+                        if backend == Backend::Avx512 && rows.normals.is_none() =>
+                    {
                         kernels::avx512::lbs(&cache.skin, rows, start, end, out)
                     }
                     MethodKind::Lbs | MethodKind::BonesBlending => {

@@ -42,11 +42,19 @@ impl LbsPath {
     }
 }
 
-/// The grouped blocks must be at least this full for the grouped path.
-/// Measured (docs/benchmarks.md, "Path choice"): the grouped path wins on
-/// the chain (fill ≈ 1.0) and loses on meshes of small sets; the crossover
-/// lies between.
+/// The grouped blocks must be at least this full for the grouped path:
+/// padding lanes cost as much as vertices (uniform random K=4 weights at
+/// 100k vertices fill 13%, and the grouped path runs at a tenth of the
+/// per-vertex one).
 pub const GROUPED_MIN_FILL: f32 = 0.75;
+/// And a set's vertices must come in runs at least this long on average:
+/// the grouped path stores each block's eight vertices where they belong,
+/// so runs of one scatter every store (uniform random K=1 weights fill the
+/// blocks to 99% with a mean run of 1.0, and the grouped path ran at 0.45×
+/// the per-vertex one). Measured on the bench's meshes (docs/benchmarks.md):
+/// the realistic humanoid's runs of 4.3 (K=4) to 17.7 (K=1) take the
+/// grouped path faster, by 1.4× to 3.4× with normals.
+pub const GROUPED_MIN_RUN: f32 = 2.0;
 
 /// How a mesh's vertices fall into joint sets.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,21 +104,19 @@ impl SetLayout {
 
     /// The path this layout takes, and why, in a sentence.
     pub fn choose(&self) -> (LbsPath, String) {
-        let path = if self.fill >= GROUPED_MIN_FILL {
+        let full = self.fill >= GROUPED_MIN_FILL;
+        let runs = self.mean_run >= GROUPED_MIN_RUN;
+        let path = if full && runs {
             LbsPath::Grouped
         } else {
             LbsPath::PerVertex
         };
         let why = format!(
-            "{} joint sets over {} vertices fill the grouped blocks to {:.0}% ({} {:.0}%); mean run {:.1}",
+            "{} joint sets over {} vertices fill the grouped blocks to {:.0}% (grouped needs {:.0}%) \
+             in runs of {:.1} on average (grouped needs {GROUPED_MIN_RUN})",
             self.sets,
             self.vertices,
             self.fill * 100.0,
-            if path == LbsPath::Grouped {
-                "at least"
-            } else {
-                "below"
-            },
             GROUPED_MIN_FILL * 100.0,
             self.mean_run
         );

@@ -131,6 +131,11 @@ unsafe fn lbs_k<const K: usize>(
     out: &Out,
 ) {
     assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
+    if rows.normals.is_some() {
+        // SAFETY: forwarded contract.
+        unsafe { lbs_normals_k::<K>(skin, rows, start, end, out) };
+        return;
+    }
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
@@ -139,18 +144,144 @@ unsafe fn lbs_k<const K: usize>(
         // index was checked against the skeleton when the influences were
         // built, and `skin` has one matrix per joint.
         unsafe {
-            let mut a01 = _mm256_setzero_ps();
-            let mut a23 = _mm256_setzero_ps();
-            for k in 0..K {
-                let j = *jrow.add(v * K + k) as usize;
-                debug_assert!(j < skin.len());
-                let w = _mm256_broadcast_ss(&*wrow.add(v * K + k));
-                let m = mats.add(j * 16);
-                a01 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m), a01);
-                a23 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m.add(8)), a23);
-            }
+            let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v, skin.len());
             apply_columns(a01, a23, rows, v, end, out);
         }
+    }
+}
+
+/// The blended matrix of vertex `v` as columns `[c0|c1]`, `[c2|c3]`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn blend_k<const K: usize>(
+    mats: *const f32,
+    jrow: *const u16,
+    wrow: *const f32,
+    v: usize,
+    joints: usize,
+) -> (__m256, __m256) {
+    // SAFETY: the caller's: `K` rows per vertex, joint indices below
+    // `joints`, one 16-float matrix per joint at `mats`.
+    unsafe {
+        let mut a01 = _mm256_setzero_ps();
+        let mut a23 = _mm256_setzero_ps();
+        for k in 0..K {
+            let j = *jrow.add(v * K + k) as usize;
+            debug_assert!(j < joints);
+            let w = _mm256_broadcast_ss(&*wrow.add(v * K + k));
+            let m = mats.add(j * 16);
+            a01 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m), a01);
+            a23 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m.add(8)), a23);
+        }
+        (a01, a23)
+    }
+}
+
+/// LBS with normals, eight vertices at a time: positions per vertex as in
+/// [`lbs_k`], and the normals structure-of-arrays: the eight blended
+/// columns are gathered into lanes, so the cofactors (three cross
+/// products), the determinant's sign and the normalisation are plain
+/// 8-wide multiplies instead of per-vertex shuffles and dot products, which
+/// bound the one-at-a-time version. Each lane does the same operations as
+/// every other, so a vertex's bits do not depend on where a task starts.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lbs_normals_k<const K: usize>(
+    skin: &[LineMat4],
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    #[repr(C, align(32))]
+    struct Cols([[f32; 16]; LANES]);
+    let Some(ns) = rows.normals else { return };
+    assert!(ns.len() >= end);
+    let mats = skin.as_ptr() as *const f32;
+    let jrow = rows.joints.as_ptr();
+    let wrow = rows.weights.as_ptr();
+    let mut cols = Cols([[0.0; 16]; LANES]);
+    let mut nin = [[0.0f32; 3]; LANES];
+    let mut v = start;
+    while v < end {
+        let count = (end - v).min(LANES);
+        // SAFETY: `v + i < end` for every vertex touched; rows, joints and
+        // matrices as in `lbs_k`; `cols` and `nin` are this call's own.
+        unsafe {
+            for i in 0..LANES {
+                if i < count {
+                    let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v + i, skin.len());
+                    let pp = rows.positions.as_ptr().add(v + i) as *const f32;
+                    let xy = _mm256_blend_ps::<0xF0>(
+                        _mm256_broadcast_ss(&*pp),
+                        _mm256_broadcast_ss(&*pp.add(1)),
+                    );
+                    let z1 = _mm256_blend_ps::<0xF0>(
+                        _mm256_broadcast_ss(&*pp.add(2)),
+                        _mm256_set1_ps(1.0),
+                    );
+                    let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
+                    let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
+                    store3(out.pos_ptr().add(v + i), pos, v + i + 1 < end);
+                    _mm256_store_ps(cols.0[i].as_mut_ptr(), a01);
+                    _mm256_store_ps(cols.0[i].as_mut_ptr().add(8), a23);
+                    nin[i] = ns[v + i];
+                } else {
+                    // Lanes past the end: a zero normal, masked out below.
+                    cols.0[i] = [0.0; 16];
+                    nin[i] = [0.0; 3];
+                }
+            }
+            let base = cols.0.as_ptr() as *const f32;
+            let idx = _mm256_setr_epi32(0, 16, 32, 48, 64, 80, 96, 112);
+            let g = |o: usize| _mm256_i32gather_ps::<4>(base.add(o), idx);
+            let (c0x, c0y, c0z) = (g(0), g(1), g(2));
+            let (c1x, c1y, c1z) = (g(4), g(5), g(6));
+            let (c2x, c2y, c2z) = (g(8), g(9), g(10));
+            let nbase = nin.as_ptr() as *const f32;
+            let nidx = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
+            let gn = |o: usize| _mm256_i32gather_ps::<4>(nbase.add(o), nidx);
+            let (nx, ny, nz) = (gn(0), gn(1), gn(2));
+            let crs = |ay, az, by, bz| _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by));
+            // X = c1 × c2, Y = c2 × c0, Z = c0 × c1 (the cofactor columns).
+            let (xx, xy, xz) = (
+                crs(c1y, c1z, c2y, c2z),
+                crs(c1z, c1x, c2z, c2x),
+                crs(c1x, c1y, c2x, c2y),
+            );
+            let (yx, yy, yz) = (
+                crs(c2y, c2z, c0y, c0z),
+                crs(c2z, c2x, c0z, c0x),
+                crs(c2x, c2y, c0x, c0y),
+            );
+            let (zx, zy, zz) = (
+                crs(c0y, c0z, c1y, c1z),
+                crs(c0z, c0x, c1z, c1x),
+                crs(c0x, c0y, c1x, c1y),
+            );
+            let det = _mm256_fmadd_ps(c0x, xx, _mm256_fmadd_ps(c0y, xy, _mm256_mul_ps(c0z, xz)));
+            let flip = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
+            let comb = |a, b, c| {
+                _mm256_xor_ps(
+                    _mm256_fmadd_ps(a, nx, _mm256_fmadd_ps(b, ny, _mm256_mul_ps(c, nz))),
+                    flip,
+                )
+            };
+            let (ox, oy, oz) = (comb(xx, yx, zx), comb(xy, yy, zy), comb(xz, yz, zz));
+            let l2 = _mm256_fmadd_ps(ox, ox, _mm256_fmadd_ps(oy, oy, _mm256_mul_ps(oz, oz)));
+            let nz_mask = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
+            let len = _mm256_sqrt_ps(l2);
+            let norm = |c| _mm256_and_ps(_mm256_div_ps(c, len), nz_mask);
+            let (mut rx, mut ry, mut rz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
+            _mm256_storeu_ps(rx.as_mut_ptr(), norm(ox));
+            _mm256_storeu_ps(ry.as_mut_ptr(), norm(oy));
+            _mm256_storeu_ps(rz.as_mut_ptr(), norm(oz));
+            let np = out.nrm_ptr();
+            for i in 0..count {
+                *np.add(v + i) = [rx[i], ry[i], rz[i]];
+            }
+        }
+        v += LANES;
     }
 }
 

@@ -1,6 +1,8 @@
 //! AVX-512 kernels, where they beat AVX2.
 //!
-//! Only LBS gains: a whole skinning matrix (16 floats) fits one 512-bit
+//! Only LBS positions gain (with normals the AVX2 kernel runs: splitting
+//! the 512-bit blend for the normal code cost more than it saved): a whole
+//! skinning matrix (16 floats) fits one 512-bit
 //! register, so each influence is one FMA instead of two, and applying the
 //! blend to `(x, y, z, 1)` is one multiply of the four columns by the
 //! spread point plus a sum of quarters, with masked loads and stores that
