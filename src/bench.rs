@@ -240,6 +240,19 @@ pub(crate) fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
         / diag
 }
 
+/// The memcpy baseline: `src` into `dst`, on one thread or in 1 MiB
+/// chunks across the pool.
+pub(crate) fn copy_bytes(threads: usize, src: &[u8], dst: &mut [u8]) {
+    if threads == 1 {
+        dst.copy_from_slice(src);
+    } else {
+        dst.par_chunks_mut(1 << 20)
+            .zip(src.par_chunks(1 << 20))
+            .for_each(|(d, s)| d.copy_from_slice(s));
+    }
+    std::hint::black_box(dst);
+}
+
 /// Runs the benchmark. Fails if any fast path disagrees with the reference.
 pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<BenchReport, String> {
     let backend = Backend::detect();
@@ -299,16 +312,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
             // memcpy baseline: 24 bytes per vertex copied.
             let src = vec![1u8; n * 24];
             let mut dst = vec![0u8; n * 24];
-            let mut memcpy = || {
-                if threads == 1 {
-                    dst.copy_from_slice(&src);
-                } else {
-                    dst.par_chunks_mut(1 << 20)
-                        .zip(src.par_chunks(1 << 20))
-                        .for_each(|(d, s)| d.copy_from_slice(s));
-                }
-                std::hint::black_box(&mut dst);
-            };
+            let mut memcpy = || copy_bytes(threads, &src, &mut dst);
             // The wire encoding of one LBS frame, timed on one thread only.
             let wire_frame = {
                 let mesh = mesh_for(4);

@@ -7,7 +7,6 @@
 
 use std::time::{Duration, Instant};
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::procedural::MeshKind;
@@ -167,14 +166,7 @@ pub fn run(
                         let start = Instant::now();
                         while memcpy_samples.len() < 3 || start.elapsed() < burst {
                             let t = Instant::now();
-                            if threads == 1 {
-                                dst.copy_from_slice(&src);
-                            } else {
-                                dst.par_chunks_mut(1 << 20)
-                                    .zip(src.par_chunks(1 << 20))
-                                    .for_each(|(d, s)| d.copy_from_slice(s));
-                            }
-                            std::hint::black_box(&mut dst);
+                            crate::bench::copy_bytes(threads, &src, &mut dst);
                             memcpy_samples.push(t.elapsed().as_secs_f64());
                         }
                         for r in rows.iter_mut() {

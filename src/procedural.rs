@@ -113,20 +113,8 @@ pub fn bench_mesh(
     joints: usize,
     influences: usize,
 ) -> Result<SkinnedMesh, SkinError> {
-    let joints = joints.max(2);
-    let descs = (0..joints)
-        .map(|j| JointDesc {
-            name: format!("j{j}"),
-            parent: j.checked_sub(1),
-            rest: Transform {
-                translation: if j == 0 { Vec3::ZERO } else { Vec3::X },
-                rotation: Quat::from_rotation_z(0.05 * ((j % 7) as f32 - 3.0)),
-                scale: Vec3::ONE,
-            },
-            inverse_bind: None,
-        })
-        .collect();
-    let skeleton = Skeleton::new(descs)?;
+    let skeleton = chain_skeleton(joints)?;
+    let joints = skeleton.len();
     let mut rng = SplitMix(0x5EED_5EED);
     let mut positions = Vec::with_capacity(vertices);
     let mut normals = Vec::with_capacity(vertices);
