@@ -299,12 +299,15 @@ enum Command {
         /// Threads; default runs 1 and all.
         #[arg(long)]
         threads: Option<usize>,
-        /// Print a JSON array, one object per row.
+        /// Print JSON: `{backend, cpu, rows, meshes}`, one object per row.
         #[arg(long)]
         json: bool,
         /// Minimum milliseconds per row.
         #[arg(long, default_value_t = 300)]
         min_ms: u64,
+        /// Mesh kinds for the path rows (chain, random, realistic), or `none`.
+        #[arg(long, value_delimiter = ',', default_value = "chain,random,realistic")]
+        meshes: Vec<String>,
     },
 }
 
@@ -381,7 +384,8 @@ fn main() -> ExitCode {
             threads,
             json,
             min_ms,
-        } => bench(vertices, threads, json, min_ms),
+            meshes,
+        } => bench(vertices, threads, json, min_ms, &meshes),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -397,17 +401,27 @@ fn bench(
     threads: Option<usize>,
     json: bool,
     min_ms: u64,
+    meshes: &[String],
 ) -> Result<(), String> {
     let mut config = skinwire::bench::BenchConfig::standard(threads);
     if let Some(n) = vertices {
         config.sizes = vec![n];
     }
     config.min_time = std::time::Duration::from_millis(min_ms);
+    config.mesh_kinds = meshes
+        .iter()
+        .filter(|m| m.as_str() != "none")
+        .map(|m| {
+            skinwire::procedural::MeshKind::parse(m).ok_or_else(|| {
+                format!("--meshes: {m:?} is not one of chain, random, realistic, none")
+            })
+        })
+        .collect::<Result<_, _>>()?;
     let report = skinwire::bench::run(&config, |msg| eprintln!("bench: {msg}"))?;
     if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&report.rows).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
         );
     } else {
         print!("{}", report.table());

@@ -350,3 +350,53 @@ fn analyze_prints_the_metrics_the_api_answers() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--pose"));
 }
+
+/// Issue 11: the bench reports, per mesh, the path it takes: per-vertex on
+/// uniform random weights with four influences, grouped on the chain;
+/// every row agrees with the reference (the bench fails otherwise). How
+/// fast each is, is the bench's to say (docs/benchmarks.md), not a test's.
+#[test]
+fn bench_reports_the_path_each_mesh_takes() {
+    let out = bin()
+        .args([
+            "bench",
+            "--vertices",
+            "20000",
+            "--threads",
+            "1",
+            "--min-ms",
+            "30",
+            "--meshes",
+            "random,chain",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = v["meshes"].as_array().unwrap();
+    let find = |mesh: &str, path: &str| {
+        rows.iter()
+            .find(|r| {
+                r["mesh"] == mesh
+                    && r["method"] == "lbs"
+                    && r["influences"] == 4
+                    && r["normals"] == false
+                    && r["path"] == path
+            })
+            .unwrap_or_else(|| panic!("no {mesh} {path} row"))
+    };
+    let (grouped, per_vertex) = (find("random", "grouped"), find("random", "per_vertex"));
+    println!("random K=4: grouped {grouped}\nper-vertex {per_vertex}");
+    assert_eq!(per_vertex["chosen"], true);
+    assert_eq!(grouped["chosen"], false);
+    assert_eq!(find("chain", "grouped")["chosen"], true);
+    assert!(
+        rows.iter()
+            .all(|r| r["max_rel_error"].as_f64().unwrap() < 1e-4)
+    );
+}
