@@ -395,8 +395,8 @@ pub fn random_mesh(
 }
 
 /// The humanoid skeleton of [`realistic_mesh`]: hips, a 3-joint spine,
-/// neck and head; per side a shoulder, arm, forearm, hand and three
-/// two-joint fingers; a thigh, shin, foot and toe. 39 joints. Returns the
+/// neck, head and head top; per side a shoulder, arm, forearm, hand and three
+/// three-joint fingers; a thigh, shin, foot and toe: 41 joints. Returns the
 /// skeleton and each bone as (joint, child) for the limbs vertices wrap.
 fn humanoid() -> Result<(Skeleton, Vec<(usize, usize)>), SkinError> {
     let mut descs: Vec<JointDesc> = Vec::new();

@@ -60,6 +60,7 @@ fn random_meshes_take_the_per_vertex_path_and_chains_the_grouped_one() {
         assert_eq!(random.lbs_path(), LbsPath::PerVertex, "{rwhy}");
     }
     let realistic = MeshKind::Realistic.build(20_000, 64, 4).unwrap();
+    assert_eq!(realistic.skeleton().len(), 41, "the humanoid's joints");
     let l = realistic.set_layout();
     println!("realistic: {:?} -> {}", l, realistic.lbs_path().as_str());
     assert!(
