@@ -86,24 +86,16 @@ impl LbsGroups {
     ) -> Self {
         let stride = influences.stride();
         let (joints, weights) = influences.rows();
-        // Canonical joint set per vertex: joints ascending, padding repeats
-        // the first joint at weight 0.
+        // Canonical joint set per vertex (`path::joint_set`, the key the
+        // path choice counts by).
         let mut order: HashMap<[u16; 4], u32> = HashMap::new();
         let mut keys: Vec<[u16; 4]> = Vec::new();
         let mut members: Vec<Vec<(u32, [f32; 4])>> = Vec::new();
         for v in 0..positions.len() {
-            let mut pairs: Vec<(u16, f32)> = (0..stride)
-                .map(|k| (joints[v * stride + k], weights[v * stride + k]))
-                .filter(|(_, w)| *w > 0.0)
-                .collect();
-            pairs.sort_by_key(|p| p.0);
-            let first = pairs.first().map_or(joints[v * stride], |p| p.0);
-            let mut key = [first; 4];
-            let mut w = [0f32; 4];
-            for (k, &(j, wt)) in pairs.iter().enumerate() {
-                key[k] = j;
-                w[k] = wt;
-            }
+            let (key, w) = super::path::joint_set(
+                &joints[v * stride..(v + 1) * stride],
+                &weights[v * stride..(v + 1) * stride],
+            );
             let g = *order.entry(key).or_insert_with(|| {
                 keys.push(key);
                 members.push(Vec::new());

@@ -79,7 +79,7 @@ impl SetLayout {
         let mut runs = 0usize;
         let mut last = None;
         for v in 0..n {
-            let key = set_key(
+            let (key, _) = joint_set(
                 &joints[v * stride..(v + 1) * stride],
                 &weights[v * stride..(v + 1) * stride],
             );
@@ -124,24 +124,30 @@ impl SetLayout {
     }
 }
 
-/// A vertex's joint set: its joints with non-zero weight, ascending, the
-/// unused slots repeating the first (as `lbs_groups` keys them).
-pub(crate) fn set_key(joints: &[u16], weights: &[f32]) -> [u16; 4] {
-    let mut js = [u16::MAX; 4];
+/// A vertex's joint set and its weights in that order: its joints with
+/// non-zero weight, ascending, the unused slots repeating the first at
+/// weight 0. `SetLayout` counts sets by it and `lbs_groups` groups by it,
+/// so the path choice measures exactly the blocks the grouped path builds.
+pub(crate) fn joint_set(joints: &[u16], weights: &[f32]) -> ([u16; 4], [f32; 4]) {
+    let mut pairs = [(u16::MAX, 0f32); 4];
     let mut n = 0;
     for (&j, &w) in joints.iter().zip(weights) {
         if w > 0.0 && n < 4 {
-            js[n] = j;
+            pairs[n] = (j, w);
             n += 1;
         }
     }
-    js[..n].sort_unstable();
+    pairs[..n].sort_by_key(|p| p.0);
     let first = if n > 0 {
-        js[0]
+        pairs[0].0
     } else {
         joints.first().copied().unwrap_or(0)
     };
     let mut key = [first; 4];
-    key[..n].copy_from_slice(&js[..n]);
-    key
+    let mut w = [0f32; 4];
+    for (k, &(j, wt)) in pairs[..n].iter().enumerate() {
+        key[k] = j;
+        w[k] = wt;
+    }
+    (key, w)
 }
