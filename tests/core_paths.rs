@@ -9,7 +9,7 @@ use common::{backends, max_dist};
 use skinwire::procedural::MeshKind;
 use skinwire::skin::{
     DeformOptions, Frame, JointCache, LbsPath, Method, Pose, SkinnedMesh, Threads, deform_with,
-    reference,
+    kernel_name, reference,
 };
 
 fn pose(mesh: &SkinnedMesh) -> Pose {
@@ -69,40 +69,49 @@ fn random_meshes_take_the_per_vertex_path_and_chains_the_grouped_one() {
     );
 }
 
-/// Every path and kernel set against the scalar reference, LBS and DQS,
-/// with normals, on the three kinds; and each bit-identical on one thread
-/// and many (meshes above the parallel threshold).
+/// Every path and kernel set against the scalar reference, rigid, LBS and
+/// DQS, with and without normals, on the three kinds; and each
+/// bit-identical on one thread and many (meshes above the parallel
+/// threshold). The vertex count is odd so that the batch kernels end on a
+/// partial batch.
 #[test]
 fn every_path_equals_the_reference_on_every_mesh_kind() {
     for kind in MeshKind::ALL {
         for k in [1, 2, 4] {
-            let mesh = kind.build(40_000, 64, k).unwrap();
+            let mesh = kind.build(40_003, 64, k).unwrap();
             let pose = pose(&mesh);
             let diag = reference::bbox_diagonal(mesh.positions());
-            for method in [Method::Lbs, Method::Dqs] {
+            for method in [Method::Rigid, Method::Lbs, Method::Dqs] {
                 let want = reference::deform(&mesh, &pose, method, true).unwrap();
                 for backend in backends() {
                     for path in [LbsPath::Grouped, LbsPath::PerVertex] {
-                        let opts = |threads| DeformOptions {
-                            threads,
-                            backend,
-                            path: Some(path),
-                        };
-                        let (p1, n1) = run(&mesh, &pose, method, true, opts(Threads::Single));
-                        let (pn, nn) = run(&mesh, &pose, method, true, opts(Threads::Auto));
-                        let label = format!(
-                            "{} k={k} {} {} {}",
-                            kind.as_str(),
-                            method.kind().as_str(),
-                            backend.as_str(),
-                            path.as_str()
-                        );
-                        assert_eq!(p1, pn, "{label}: threads change the positions");
-                        assert_eq!(n1, nn, "{label}: threads change the normals");
-                        let dp = max_dist(&p1, &want.positions) / diag;
-                        let dn = max_dist(n1.as_ref().unwrap(), want.normals.as_ref().unwrap());
-                        assert!(dp < 1e-5, "{label}: positions {dp:e} of the diagonal");
-                        assert!(dn < 1e-4, "{label}: normals {dn:e}");
+                        for normals in [false, true] {
+                            let opts = |threads| DeformOptions {
+                                threads,
+                                backend,
+                                path: Some(path),
+                            };
+                            let label = format!(
+                                "{} k={k} {} {} {} normals={normals} ({})",
+                                kind.as_str(),
+                                method.kind().as_str(),
+                                backend.as_str(),
+                                path.as_str(),
+                                kernel_name(&mesh, method.kind(), normals, opts(Threads::Single)),
+                            );
+                            let (p1, n1) =
+                                run(&mesh, &pose, method, normals, opts(Threads::Single));
+                            let (pn, nn) = run(&mesh, &pose, method, normals, opts(Threads::Auto));
+                            assert_eq!(p1, pn, "{label}: threads change the positions");
+                            assert_eq!(n1, nn, "{label}: threads change the normals");
+                            let dp = max_dist(&p1, &want.positions) / diag;
+                            assert!(dp < 1e-5, "{label}: positions {dp:e} of the diagonal");
+                            if normals {
+                                let dn =
+                                    max_dist(n1.as_ref().unwrap(), want.normals.as_ref().unwrap());
+                                assert!(dn < 1e-4, "{label}: normals {dn:e}");
+                            }
+                        }
                     }
                 }
             }

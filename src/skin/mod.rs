@@ -68,6 +68,7 @@ pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
 
 use bones_blending::{LANES, VERTICES_PER_TASK};
+use kernels::table::{KernelSet, Prep};
 use kernels::{Out, Rows, portable};
 
 /// Meshes with at least this many vertices are deformed on all threads.
@@ -279,6 +280,20 @@ pub fn deform_with(
     )
 }
 
+/// The kernel [`deform_with`] runs for `kind` on `mesh` with or without
+/// normals, as `backend/kernel` (for the bench and `skinwire inspect`).
+/// DQS runs grouped only on frames whose dual quaternions need no sign
+/// test; this names the kernel of such a frame.
+pub fn kernel_name(
+    mesh: &SkinnedMesh,
+    kind: MethodKind,
+    normals: bool,
+    options: DeformOptions,
+) -> &'static str {
+    let grouped = options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped;
+    KernelSet::of(options.backend).name(kind, mesh.influences().stride(), normals, grouped)
+}
+
 /// Deforms into caller-provided arrays: `positions`, and `normals` when
 /// given, one entry per vertex. This lets an encoder hand out the arrays of
 /// its own output buffer (the service writes frames straight into the
@@ -315,19 +330,22 @@ pub fn deform_into(
         weights,
         dominant: infl.dominant_slice(),
     };
-    let backend = if options.backend.is_supported() {
-        options.backend
-    } else {
-        Backend::Portable
-    };
+    let table = KernelSet::of(options.backend);
     let parallel = options.threads == Threads::Auto
         && n >= PARALLEL_THRESHOLD
         && rayon::current_num_threads() > 1;
+    let kind = method.kind();
+    let per_vertex = table.range(kind, infl.stride(), want_normals);
+    // The grouped path where the mesh's layout chose it (`path`) and the
+    // backend has it; DQS takes it on sign-free frames only (decided below,
+    // once the cache has the frame's dual quaternions).
+    let grouped = (options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped)
+        .then(|| table.group(kind))
+        .flatten();
     let mut no_normals: [[f32; 3]; 0] = [];
     let out = Out::new(positions, out_normals.unwrap_or(&mut no_normals));
     let cache = &*{
         match method {
-            Method::Rigid if want_normals => cache.prepare_normals(),
             Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
             Method::BonesBlending(b) => {
                 if b.vertex_count() != n || b.joint_count() != skel.len() {
@@ -342,19 +360,39 @@ pub fn deform_into(
             }
             _ => {}
         }
+        if per_vertex.prep == Prep::NormalMatrices {
+            cache.prepare_normals();
+        }
         cache
     };
-    let kind = method.kind();
-    let range = |start: usize, end: usize| run_range(backend, kind, cache, &rows, start, end, &out);
-    match method {
-        Method::BonesBlending(binding) => {
+    let grouped =
+        grouped.filter(|_| kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free));
+    // SAFETY (every kernel call below): `table` came from `KernelSet::of`,
+    // so the CPU runs its instructions; the cache was prepared as the
+    // kernel's `prep` says; each task's range or blocks are vertices of
+    // this mesh written by that task alone; joints were validated when the
+    // influences were built.
+    let range =
+        |start: usize, end: usize| unsafe { (per_vertex.run)(cache, &rows, start, end, &out) };
+    let all_vertices = || {
+        if parallel {
+            (0..n.div_ceil(VERTICES_PER_TASK))
+                .into_par_iter()
+                .for_each(|t| range(t * VERTICES_PER_TASK, ((t + 1) * VERTICES_PER_TASK).min(n)));
+        } else {
+            range(0, n);
+        }
+    };
+    match (method, grouped) {
+        (Method::BonesBlending(binding), _) => {
             let runs = binding.lbs_runs();
             let tasks = binding.tasks();
             let block_task = |&(g, s, e): &(u32, u32, u32)| {
                 let bj = &cache.blend[g as usize];
                 let blocks = &binding.blocks()[s as usize..e as usize];
                 let nblocks = normals.map(|_| &binding.normal_blocks()[s as usize..e as usize]);
-                run_blocks(backend, bj, blocks, nblocks, &out);
+                // SAFETY: as above; a joint's blocks are distinct vertices.
+                unsafe { (table.blocks)(bj, blocks, nblocks, &out) };
             };
             if parallel {
                 runs.par_iter()
@@ -375,30 +413,12 @@ pub fn deform_into(
             );
         }
         // Grouped by joint set: eight vertices per step with the group's
-        // matrices (or dual quaternions) broadcast (see `lbs_groups`). DQS
-        // takes this path on sign-free frames only.
-        #[cfg(target_arch = "x86_64")]
-        Method::Lbs | Method::Dqs
-            if matches!(backend, Backend::Avx2 | Backend::Avx512)
-                && options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped
-                && (kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free)) =>
-        {
+        // matrices (or dual quaternions) broadcast (see `lbs_groups`).
+        (_, Some(group)) => {
             let groups = mesh.lbs_groups();
-            let task = |&(g, s, e): &(u32, u32, u32)| {
-                let joints = &groups.groups()[g as usize].joints;
-                let blocks = groups.block_rows(s as usize, e as usize);
-                let nblocks = normals.map(|_| &groups.normal_blocks()[s as usize..e as usize]);
-                let stride = groups.stride();
-                // SAFETY: AVX2+FMA support was checked; every block index is
-                // a distinct vertex of this mesh; joints were validated.
-                unsafe {
-                    if kind == MethodKind::Lbs {
-                        kernels::avx2::lbs_group(&cache.skin, stride, joints, blocks, nblocks, &out)
-                    } else {
-                        kernels::avx2::dqs_group(cache, stride, joints, blocks, nblocks, &out)
-                    }
-                }
-            };
+            // SAFETY: as above; a task's blocks are distinct vertices.
+            let task =
+                |&t: &(u32, u32, u32)| unsafe { group(cache, groups, t, want_normals, &out) };
             if parallel {
                 groups.tasks().par_iter().for_each(task);
             } else {
@@ -413,16 +433,8 @@ pub fn deform_into(
                 &out,
             );
         }
-        _ => {
-            if parallel {
-                (0..n.div_ceil(VERTICES_PER_TASK))
-                    .into_par_iter()
-                    .for_each(|t| {
-                        range(t * VERTICES_PER_TASK, ((t + 1) * VERTICES_PER_TASK).min(n))
-                    });
-            } else {
-                range(0, n);
-            }
+        (_, None) => {
+            all_vertices();
             if kind != MethodKind::Rigid {
                 fix_wide(
                     kind,
@@ -542,8 +554,7 @@ pub fn deform_lbs_quantised(
     // It is the grouped path's kernel: a mesh that takes the per-vertex
     // path deforms into floats and is quantised from those instead.
     #[cfg(target_arch = "x86_64")]
-    if matches!(backend, Backend::Avx2 | Backend::Avx512)
-        && backend.is_supported()
+    if let Some(kernel) = KernelSet::of(backend).quantised
         && mesh.lbs_path() == LbsPath::Grouped
         && mesh.influences().wide_vertices().is_empty()
         && n > 0
@@ -578,23 +589,12 @@ pub fn deform_lbs_quantised(
             scale: step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 }),
         };
         let with_normals = normals.is_some();
-        for &(g, s, e) in groups.tasks() {
-            let joints = &groups.groups()[g as usize].joints;
-            let blocks = groups.block_rows(s as usize, e as usize);
-            let nblocks = with_normals.then(|| &groups.normal_blocks()[s as usize..e as usize]);
-            // SAFETY: AVX2+FMA support was checked; every block index is a
-            // distinct vertex of this mesh (below `n`); joints were validated;
-            // `q.nrm` has `n` records when normals were asked for.
-            unsafe {
-                kernels::avx2::lbs_group_quantised(
-                    &cache.skin,
-                    groups.stride(),
-                    joints,
-                    blocks,
-                    nblocks,
-                    &q,
-                );
-            }
+        for &task in groups.tasks() {
+            // SAFETY: the table came from `KernelSet::of`, so the CPU runs
+            // it; every block index is a distinct vertex of this mesh (below
+            // `n`); joints were validated; `q.nrm` has `n` records when
+            // normals were asked for.
+            unsafe { kernel(cache, groups, task, with_normals, &q) };
         }
         let mut range = ([u16::MAX; 3], [0u16; 3]);
         for &w in groups.witnesses() {
@@ -610,67 +610,6 @@ pub fn deform_lbs_quantised(
     }
     let _ = (pose, cache, backend, normals);
     Ok(None)
-}
-
-fn run_range(
-    backend: Backend,
-    kind: MethodKind,
-    cache: &JointCache,
-    rows: &Rows,
-    start: usize,
-    end: usize,
-    out: &Out,
-) {
-    match backend {
-        #[cfg(target_arch = "x86_64")]
-        Backend::Avx2 | Backend::Avx512 => {
-            // SAFETY: `backend` is only Avx2/Avx512 when the CPU supports the
-            // features (checked in `deform_with`); the range is within the
-            // mesh and owned by this task.
-            unsafe {
-                match kind {
-                    MethodKind::Rigid => kernels::avx2::rigid(cache, rows, start, end, out),
-                    // AVX-512 only for positions: with normals, splitting
-                    // the 512-bit blend into the AVX2 normal code cost more
-                    // than it saved (random K=1, 100k: 100 against 178
-                    // Mvert/s; docs/benchmarks.md).
-                    MethodKind::Lbs | MethodKind::BonesBlending
-                        if backend == Backend::Avx512 && rows.normals.is_none() =>
-                    {
-                        kernels::avx512::lbs(&cache.skin, rows, start, end, out)
-                    }
-                    MethodKind::Lbs | MethodKind::BonesBlending => {
-                        kernels::avx2::lbs(&cache.skin, rows, start, end, out)
-                    }
-                    MethodKind::Dqs => kernels::avx2::dqs(cache, rows, start, end, out),
-                }
-            }
-        }
-        _ => match kind {
-            MethodKind::Rigid => portable::rigid(cache, rows, start, end, out),
-            MethodKind::Lbs | MethodKind::BonesBlending => {
-                portable::lbs(&cache.skin, rows, start, end, out)
-            }
-            MethodKind::Dqs => portable::dqs(cache, rows, start, end, out),
-        },
-    }
-}
-
-fn run_blocks(
-    backend: Backend,
-    bj: &cache::BlendJoint,
-    blocks: &[bones_blending::Block],
-    normals: Option<&[bones_blending::NormalBlock]>,
-    out: &Out,
-) {
-    match backend {
-        #[cfg(target_arch = "x86_64")]
-        Backend::Avx2 | Backend::Avx512 if bj.stretch.is_none() => {
-            // SAFETY: AVX2+FMA support was checked; block indices are unique.
-            unsafe { kernels::avx2::blend(bj, blocks, normals, out) }
-        }
-        _ => portable::blend(bj, blocks, normals, out),
-    }
 }
 
 /// Recomputes the vertices with more influences than the fixed row holds.

@@ -33,7 +33,7 @@
 
 use serde::Serialize;
 
-use crate::skin::{Frame, QuantisedFrame};
+use crate::skin::{Backend, Frame, QuantisedFrame};
 
 /// The frame magic.
 pub const MAGIC: &[u8; 4] = b"SKW1";
@@ -306,8 +306,8 @@ impl Extent {
 /// finite.
 fn bounds(points: &[[f32; 3]]) -> Option<Bounds> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2.
+    if Backend::detect().has_avx2() {
+        // SAFETY: the CPU has AVX2 (`has_avx2` holds only for sets it runs).
         return unsafe { bounds_avx2(points) };
     }
     bounds_body(points)
@@ -349,8 +349,8 @@ fn quantise<const SNORM: bool>(
     out: &mut [u8],
 ) -> Option<Bounds> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2.
+    if Backend::detect().has_avx2() {
+        // SAFETY: the CPU has AVX2 (`has_avx2` holds only for sets it runs).
         return unsafe { quantise_avx2::<SNORM>(src, origin, scale, out) };
     }
     quantise_body::<SNORM>(src, origin, scale, out)

@@ -31,16 +31,6 @@ use crate::skin::lbs_groups::Lanes;
 /// The sign bit of an f32 lane.
 const SIGN: f32 = -0.0;
 
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn cross(a: __m128, b: __m128) -> __m128 {
-    // (a × b) = (a · b.yzx − a.yzx · b).yzx; lane 3 stays a.w·b.w − a.w·b.w = 0.
-    let a_yzx = _mm_shuffle_ps::<0b11_00_10_01>(a, a);
-    let b_yzx = _mm_shuffle_ps::<0b11_00_10_01>(b, b);
-    let c = _mm_fmsub_ps(a, b_yzx, _mm_mul_ps(a_yzx, b));
-    _mm_shuffle_ps::<0b11_00_10_01>(c, c)
-}
-
 /// Stores lanes 0..3 of `v` at `p`. When `spill` is true the fourth lane is
 /// written too, into the next record, which the caller overwrites later.
 #[inline]
@@ -59,26 +49,10 @@ unsafe fn store3(p: *mut [f32; 3], v: __m128, spill: bool) {
     }
 }
 
-/// `v / |v|`, or zero for a zero vector (lane 3 of `v` must be 0).
+/// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn normalize3(v: __m128) -> __m128 {
-    let l2 = _mm_dp_ps::<0x7F>(v, v);
-    let nz = _mm_cmpgt_ps(l2, _mm_setzero_ps());
-    _mm_and_ps(_mm_div_ps(v, _mm_sqrt_ps(l2)), nz)
-}
-
-/// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v` and its normal.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn apply_columns(
-    a01: __m256,
-    a23: __m256,
-    rows: &Rows,
-    v: usize,
-    end: usize,
-    out: &Out,
-) {
+unsafe fn apply_columns(a01: __m256, a23: __m256, rows: &Rows, v: usize, end: usize, out: &Out) {
     // SAFETY: `v < end <= vertex count`; the output records from `v` to
     // `end` belong to this task.
     unsafe {
@@ -88,42 +62,16 @@ pub(crate) unsafe fn apply_columns(
         let z1 = _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp.add(2)), _mm256_set1_ps(1.0));
         let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
         let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
-        let spill = v + 1 < end;
-        store3(out.pos_ptr().add(v), pos, spill);
-        if let Some(ns) = rows.normals {
-            let c0 = _mm256_castps256_ps128(a01);
-            let c1 = _mm256_extractf128_ps::<1>(a01);
-            let c2 = _mm256_castps256_ps128(a23);
-            let x = cross(c1, c2);
-            let y = cross(c2, c0);
-            let z = cross(c0, c1);
-            let det = _mm_dp_ps::<0x7F>(c0, x);
-            let np = ns.as_ptr().add(v) as *const f32;
-            let n = _mm_fmadd_ps(
-                x,
-                _mm_broadcast_ss(&*np),
-                _mm_fmadd_ps(
-                    y,
-                    _mm_broadcast_ss(&*np.add(1)),
-                    _mm_mul_ps(z, _mm_broadcast_ss(&*np.add(2))),
-                ),
-            );
-            let n = _mm_xor_ps(n, _mm_and_ps(det, _mm_set1_ps(SIGN)));
-            store3(out.nrm_ptr().add(v), normalize3(n), spill);
-        }
+        store3(out.pos_ptr().add(v), pos, v + 1 < end);
     }
 }
 
-/// LBS over `start..end`, specialised on the row width.
-#[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
-    // SAFETY: forwarded contract.
-    unsafe { by_stride!(rows.stride, lbs_k(skin, rows, start, end, out)) }
-}
-
+/// LBS over `start..end` with rows of `K` influences: positions one
+/// vertex at a time on whole matrices, normals in batches
+/// ([`lbs_normals_k`]).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn lbs_k<const K: usize>(
+pub(crate) unsafe fn lbs_k<const K: usize>(
     skin: &[LineMat4],
     rows: &Rows,
     start: usize,
@@ -144,9 +92,40 @@ unsafe fn lbs_k<const K: usize>(
         // index was checked against the skeleton when the influences were
         // built, and `skin` has one matrix per joint.
         unsafe {
+            if (v - start).is_multiple_of(16) {
+                prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
+            }
             let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v, skin.len());
             apply_columns(a01, a23, rows, v, end, out);
         }
+    }
+}
+
+/// How many vertices ahead the per-vertex kernels prefetch their inputs.
+pub(crate) const PREFETCH_AHEAD: usize = 256;
+
+/// Prefetches `lines` cache lines from `p`. A prefetch never faults, so
+/// `p` may point past the end of its array.
+#[inline(always)]
+fn prefetch_lines<T>(p: *const T, lines: usize) {
+    let p = p as *const i8;
+    for l in 0..lines {
+        // SAFETY: a prefetch is a hint; it never faults, wherever it points.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(64 * l)) };
+    }
+}
+
+/// Prefetches the influence rows and bind position (and normal) of the 16
+/// vertices from `v`: the per-vertex kernels stream three to five arrays,
+/// and without this the four-influence rows stall on memory at 1M vertices
+/// (0.38 of memcpy against 0.56 with it; docs/benchmarks.md).
+#[inline(always)]
+pub(crate) fn prefetch_rows<const K: usize>(rows: &Rows, v: usize) {
+    prefetch_lines(rows.weights.as_ptr().wrapping_add(v * K), K);
+    prefetch_lines(rows.joints.as_ptr().wrapping_add(v * K), K.div_ceil(2));
+    prefetch_lines(rows.positions.as_ptr().wrapping_add(v), 3);
+    if let Some(ns) = rows.normals {
+        prefetch_lines(ns.as_ptr().wrapping_add(v), 3);
     }
 }
 
@@ -178,12 +157,15 @@ unsafe fn blend_k<const K: usize>(
 }
 
 /// LBS with normals, eight vertices at a time: positions per vertex as in
-/// [`lbs_k`], and the normals structure-of-arrays: the eight blended
-/// columns are gathered into lanes, so the cofactors (three cross
-/// products), the determinant's sign and the normalisation are plain
-/// 8-wide multiplies instead of per-vertex shuffles and dot products, which
-/// bound the one-at-a-time version. Each lane does the same operations as
-/// every other, so a vertex's bits do not depend on where a task starts.
+/// [`lbs_k`], and the normals structure-of-arrays. Each vertex's blended
+/// columns go to a small aligned buffer; 128-bit reloads of it and one 4×4
+/// transpose per column bring them into lanes (plain loads and in-lane
+/// shuffles, where the first version's twelve gathers per batch bounded
+/// it), the bind normals come in and go out as three 256-bit moves
+/// ([`load_soa8`], [`store_soa8`]), and the cofactors (three cross
+/// products), the determinant's sign and the normalisation are 8-wide
+/// arithmetic. Each lane does the same operations as every other, so a
+/// vertex's bits do not depend on where a task starts.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn lbs_normals_k<const K: usize>(
@@ -200,48 +182,40 @@ unsafe fn lbs_normals_k<const K: usize>(
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
+    // Lanes past the end of a partial batch keep earlier (finite) columns
+    // and a zero normal; they are computed and dropped.
     let mut cols = Cols([[0.0; 16]; LANES]);
-    let mut nin = [[0.0f32; 3]; LANES];
+    let mut scratch = Rows8([[0.0; 8]; 8]);
     let mut v = start;
     while v < end {
         let count = (end - v).min(LANES);
         // SAFETY: `v + i < end` for every vertex touched; rows, joints and
-        // matrices as in `lbs_k`; `cols` and `nin` are this call's own.
+        // matrices as in `lbs_k`; `cols` and `scratch` are this call's own;
+        // the output records `v..v + count` belong to this task.
         unsafe {
-            for i in 0..LANES {
-                if i < count {
-                    let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v + i, skin.len());
-                    let pp = rows.positions.as_ptr().add(v + i) as *const f32;
-                    let xy = _mm256_blend_ps::<0xF0>(
-                        _mm256_broadcast_ss(&*pp),
-                        _mm256_broadcast_ss(&*pp.add(1)),
-                    );
-                    let z1 = _mm256_blend_ps::<0xF0>(
-                        _mm256_broadcast_ss(&*pp.add(2)),
-                        _mm256_set1_ps(1.0),
-                    );
-                    let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
-                    let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
-                    store3(out.pos_ptr().add(v + i), pos, v + i + 1 < end);
-                    _mm256_store_ps(cols.0[i].as_mut_ptr(), a01);
-                    _mm256_store_ps(cols.0[i].as_mut_ptr().add(8), a23);
-                    nin[i] = ns[v + i];
-                } else {
-                    // Lanes past the end: a zero normal, masked out below.
-                    cols.0[i] = [0.0; 16];
-                    nin[i] = [0.0; 3];
-                }
+            if (v - start).is_multiple_of(16) {
+                prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
+            }
+            for i in 0..count {
+                let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v + i, skin.len());
+                let pp = rows.positions.as_ptr().add(v + i) as *const f32;
+                let xy = _mm256_blend_ps::<0xF0>(
+                    _mm256_broadcast_ss(&*pp),
+                    _mm256_broadcast_ss(&*pp.add(1)),
+                );
+                let z1 =
+                    _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp.add(2)), _mm256_set1_ps(1.0));
+                let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
+                let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
+                store3(out.pos_ptr().add(v + i), pos, v + i + 1 < end);
+                _mm256_store_ps(cols.0[i].as_mut_ptr(), a01);
+                _mm256_store_ps(cols.0[i].as_mut_ptr().add(8), a23);
             }
             let base = cols.0.as_ptr() as *const f32;
-            let idx = _mm256_setr_epi32(0, 16, 32, 48, 64, 80, 96, 112);
-            let g = |o: usize| _mm256_i32gather_ps::<4>(base.add(o), idx);
-            let (c0x, c0y, c0z) = (g(0), g(1), g(2));
-            let (c1x, c1y, c1z) = (g(4), g(5), g(6));
-            let (c2x, c2y, c2z) = (g(8), g(9), g(10));
-            let nbase = nin.as_ptr() as *const f32;
-            let nidx = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
-            let gn = |o: usize| _mm256_i32gather_ps::<4>(nbase.add(o), nidx);
-            let (nx, ny, nz) = (gn(0), gn(1), gn(2));
+            let [c0x, c0y, c0z] = records_soa::<16>(base);
+            let [c1x, c1y, c1z] = records_soa::<16>(base.add(4));
+            let [c2x, c2y, c2z] = records_soa::<16>(base.add(8));
+            let [nx, ny, nz] = load_batch(ns, v, count, &mut scratch);
             let crs = |ay, az, by, bz| _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by));
             // X = c1 × c2, Y = c2 × c0, Z = c0 × c1 (the cofactor columns).
             let (xx, xy, xz) = (
@@ -267,89 +241,227 @@ unsafe fn lbs_normals_k<const K: usize>(
                     flip,
                 )
             };
-            let (ox, oy, oz) = (comb(xx, yx, zx), comb(xy, yy, zy), comb(xz, yz, zz));
-            let l2 = _mm256_fmadd_ps(ox, ox, _mm256_fmadd_ps(oy, oy, _mm256_mul_ps(oz, oz)));
-            let nz_mask = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
-            let len = _mm256_sqrt_ps(l2);
-            let norm = |c| _mm256_and_ps(_mm256_div_ps(c, len), nz_mask);
-            let (mut rx, mut ry, mut rz) = ([0f32; LANES], [0f32; LANES], [0f32; LANES]);
-            _mm256_storeu_ps(rx.as_mut_ptr(), norm(ox));
-            _mm256_storeu_ps(ry.as_mut_ptr(), norm(oy));
-            _mm256_storeu_ps(rz.as_mut_ptr(), norm(oz));
-            let np = out.nrm_ptr();
-            for i in 0..count {
-                *np.add(v + i) = [rx[i], ry[i], rz[i]];
-            }
+            let n = normalize_soa([comb(xx, yx, zx), comb(xy, yy, zy), comb(xz, yz, zz)]);
+            store_batch(out.nrm_ptr(), v, count, n, &mut scratch);
         }
         v += LANES;
     }
 }
 
-/// Rigid skinning over `start..end`.
+/// Lanes `[x…], [y…], [z…]` of eight records of `R` floats at `base`,
+/// each starting with its x, y, z: records `i` and `i + 4` share one
+/// 256-bit register, and a 4×4 transpose within the 128-bit halves does
+/// the rest (loads and in-lane shuffles; gathers were slower).
+///
+/// # Safety
+/// Eight records of `R ≥ 4` floats are readable from `base`.
+#[inline]
 #[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
-    assert!(end <= rows.positions.len() && end <= rows.dominant.len());
-    let mats = cache.skin.as_ptr() as *const f32;
-    let nmats = cache.normal.as_ptr() as *const f32;
-    for v in start..end {
-        // SAFETY: as in `lbs_k`; `normal` is sized like `skin`.
-        unsafe {
-            let j = *rows.dominant.as_ptr().add(v) as usize;
-            debug_assert!(j < cache.skin.len());
-            let m = mats.add(j * 16);
-            let pp = rows.positions.as_ptr().add(v) as *const f32;
-            let c0 = _mm_loadu_ps(m);
-            let c1 = _mm_loadu_ps(m.add(4));
-            let c2 = _mm_loadu_ps(m.add(8));
-            let c3 = _mm_loadu_ps(m.add(12));
-            let pos = _mm_fmadd_ps(
-                c0,
-                _mm_broadcast_ss(&*pp),
-                _mm_fmadd_ps(
-                    c1,
-                    _mm_broadcast_ss(&*pp.add(1)),
-                    _mm_fmadd_ps(c2, _mm_broadcast_ss(&*pp.add(2)), c3),
-                ),
-            );
-            let spill = v + 1 < end;
-            store3(out.pos_ptr().add(v), pos, spill);
-            if let Some(ns) = rows.normals {
-                // Mat3A: three 16-byte columns, lane 3 zero.
-                let nm = nmats.add(j * 12);
-                let np = ns.as_ptr().add(v) as *const f32;
-                let n = _mm_fmadd_ps(
-                    _mm_loadu_ps(nm),
-                    _mm_broadcast_ss(&*np),
-                    _mm_fmadd_ps(
-                        _mm_loadu_ps(nm.add(4)),
-                        _mm_broadcast_ss(&*np.add(1)),
-                        _mm_mul_ps(_mm_loadu_ps(nm.add(8)), _mm_broadcast_ss(&*np.add(2))),
-                    ),
-                );
-                store3(out.nrm_ptr().add(v), normalize3(n), spill);
-            }
+unsafe fn records_soa<const R: usize>(base: *const f32) -> [__m256; 3] {
+    // SAFETY: every load is four floats at the start of a record.
+    unsafe {
+        let q = |i: usize| {
+            _mm256_insertf128_ps::<1>(
+                _mm256_castps128_ps256(_mm_loadu_ps(base.add(i * R))),
+                _mm_loadu_ps(base.add((i + 4) * R)),
+            )
+        };
+        let (r0, r1, r2, r3) = (q(0), q(1), q(2), q(3));
+        let t0 = _mm256_unpacklo_ps(r0, r1);
+        let t1 = _mm256_unpackhi_ps(r0, r1);
+        let t2 = _mm256_unpacklo_ps(r2, r3);
+        let t3 = _mm256_unpackhi_ps(r2, r3);
+        [
+            _mm256_shuffle_ps::<0x44>(t0, t2),
+            _mm256_shuffle_ps::<0xEE>(t0, t2),
+            _mm256_shuffle_ps::<0x44>(t1, t3),
+        ]
+    }
+}
+
+/// Records `v..v + count` of `src` as lanes (zero past `count`): a full
+/// batch with three 256-bit loads, a partial one through `scratch` rows
+/// 0–2. The lanes are the same either way.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Rows8) -> [__m256; 3] {
+    if count == LANES {
+        assert!(v + LANES <= src.len());
+        // SAFETY: eight records from `v` are in `src` (asserted).
+        return unsafe { load_soa8(src.as_ptr().add(v)) };
+    }
+    for i in 0..LANES {
+        let n = if i < count { src[v + i] } else { [0.0; 3] };
+        (scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]) = (n[0], n[1], n[2]);
+    }
+    // SAFETY: aligned loads of the 32-byte aligned scratch rows.
+    std::array::from_fn(|c| unsafe { _mm256_load_ps(scratch.0[c].as_ptr()) })
+}
+
+/// Writes lanes `0..count` of `n` to records `v..` at `dst`: a full batch
+/// with three 256-bit stores, a partial one through `scratch`.
+///
+/// # Safety
+/// Records `v..v + count` at `dst` are writable and this task's own.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store_batch(
+    dst: *mut [f32; 3],
+    v: usize,
+    count: usize,
+    n: [__m256; 3],
+    scratch: &mut Rows8,
+) {
+    // SAFETY: the caller's contract; scratch rows are aligned.
+    unsafe {
+        if count == LANES {
+            store_soa8(dst.add(v), n);
+            return;
+        }
+        for (c, &nc) in n.iter().enumerate() {
+            _mm256_store_ps(scratch.0[c].as_mut_ptr(), nc);
+        }
+        for i in 0..count {
+            *dst.add(v + i) = [scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]];
         }
     }
 }
 
-/// DQS over `start..end`. Rigs with stretch (non-rigid skinning matrices)
-/// take the portable two-phase path.
+/// Rigid skinning over `start..end`; with normals, [`rigid_normals`].
 #[target_feature(enable = "avx2,fma")]
-pub(crate) unsafe fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+    if rows.normals.is_some() {
+        // SAFETY: forwarded contract.
+        unsafe { rigid_normals(cache, rows, rows.dominant, start, end, out) };
+        return;
+    }
+    assert!(end <= rows.positions.len() && end <= rows.dominant.len());
+    for v in start..end {
+        // SAFETY: as in `lbs_k`: `v < end`, joint indices validated.
+        unsafe {
+            let j = *rows.dominant.as_ptr().add(v) as usize;
+            debug_assert!(j < cache.skin.len());
+            let pos = rigid_position(cache, rows, j, v);
+            store3(out.pos_ptr().add(v), pos, v + 1 < end);
+        }
+    }
+}
+
+/// Rigid skinning with normals, and LBS with one influence (the same
+/// motion: a lone weight is exactly 1, and a normal's direction does not
+/// depend on the scale of its matrix), one vertex at a time: the position,
+/// and the normal `N(j)·n` from the joint's normal matrix
+/// (`JointCache::prepare_normals`, once per frame) instead of the blended
+/// matrix's cofactors, renormalised. With the prefetch this ran at 0.47–0.76
+/// of memcpy at 1M against 0.31–0.36 for the same work in batches of eight
+/// lanes and 0.18–0.27 through the cofactors (docs/benchmarks.md).
+///
+/// `joint_of` holds one joint per vertex: the dominant joints for rigid,
+/// the influence row for LBS with one influence.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn rigid_normals(
+    cache: &JointCache,
+    rows: &Rows,
+    joint_of: &[u16],
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    let Some(ns) = rows.normals else { return };
+    assert!(end <= rows.positions.len() && end <= joint_of.len() && end <= ns.len());
+    assert!(out.has_normals() && cache.normal.len() == cache.skin.len());
+    let nmats = cache.normal.as_ptr() as *const f32;
+    for v in start..end {
+        // SAFETY: `v < end`, inside every array (asserted); joint indices
+        // were validated against the skeleton, and `skin` and `normal` hold
+        // one matrix per joint (Mat4 and Mat3A: 16 and 12 floats); the
+        // output records from `v` to `end` belong to this task.
+        unsafe {
+            if (v - start).is_multiple_of(16) {
+                let ahead = v + PREFETCH_AHEAD;
+                prefetch_lines(joint_of.as_ptr().wrapping_add(ahead), 1);
+                prefetch_lines(rows.positions.as_ptr().wrapping_add(ahead), 3);
+                prefetch_lines(ns.as_ptr().wrapping_add(ahead), 3);
+            }
+            let j = *joint_of.as_ptr().add(v) as usize;
+            debug_assert!(j < cache.skin.len());
+            let pos = rigid_position(cache, rows, j, v);
+            let spill = v + 1 < end;
+            store3(out.pos_ptr().add(v), pos, spill);
+            let nm = nmats.add(j * 12);
+            let np = ns.as_ptr().add(v) as *const f32;
+            let n = _mm_fmadd_ps(
+                _mm_loadu_ps(nm),
+                _mm_broadcast_ss(&*np),
+                _mm_fmadd_ps(
+                    _mm_loadu_ps(nm.add(4)),
+                    _mm_broadcast_ss(&*np.add(1)),
+                    _mm_mul_ps(_mm_loadu_ps(nm.add(8)), _mm_broadcast_ss(&*np.add(2))),
+                ),
+            );
+            store3(out.nrm_ptr().add(v), normalize3(n), spill);
+        }
+    }
+}
+
+/// `v / |v|`, or zero for a zero vector (lane 3 of `v` must be 0).
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize3(v: __m128) -> __m128 {
+    let l2 = _mm_dp_ps::<0x7F>(v, v);
+    let nz = _mm_cmpgt_ps(l2, _mm_setzero_ps());
+    _mm_and_ps(_mm_div_ps(v, _mm_sqrt_ps(l2)), nz)
+}
+
+/// `S(j)·p` for vertex `v`'s bind position (lane 3 is 1).
+///
+/// # Safety
+/// `j` is a joint of the cache and `v` a vertex of `rows`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rigid_position(cache: &JointCache, rows: &Rows, j: usize, v: usize) -> __m128 {
+    // SAFETY: the caller's contract; a matrix is 16 floats.
+    unsafe {
+        let m = (cache.skin.as_ptr() as *const f32).add(j * 16);
+        let pp = rows.positions.as_ptr().add(v) as *const f32;
+        _mm_fmadd_ps(
+            _mm_loadu_ps(m),
+            _mm_broadcast_ss(&*pp),
+            _mm_fmadd_ps(
+                _mm_loadu_ps(m.add(4)),
+                _mm_broadcast_ss(&*pp.add(1)),
+                _mm_fmadd_ps(
+                    _mm_loadu_ps(m.add(8)),
+                    _mm_broadcast_ss(&*pp.add(2)),
+                    _mm_loadu_ps(m.add(12)),
+                ),
+            ),
+        )
+    }
+}
+
+/// DQS over `start..end` with rows of `K` influences. Rigs with stretch
+/// (non-rigid skinning matrices) take the portable two-phase path; a frame
+/// whose dual quaternions need no sign test (`JointCache::dq_sign_free`)
+/// skips it.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn dqs_k_for<const K: usize>(
+    cache: &JointCache,
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
     if cache.any_stretch {
         super::portable::dqs(cache, rows, start, end, out);
         return;
     }
     // SAFETY: forwarded contract.
     unsafe {
-        match (rows.stride, cache.dq_sign_free) {
-            (1, _) => dqs_k::<1, false>(cache, rows, start, end, out),
-            (2, true) => dqs_k::<2, false>(cache, rows, start, end, out),
-            (2, false) => dqs_k::<2, true>(cache, rows, start, end, out),
-            (3, true) => dqs_k::<3, false>(cache, rows, start, end, out),
-            (3, false) => dqs_k::<3, true>(cache, rows, start, end, out),
-            (_, true) => dqs_k::<4, false>(cache, rows, start, end, out),
-            (_, false) => dqs_k::<4, true>(cache, rows, start, end, out),
+        if K == 1 || cache.dq_sign_free {
+            dqs_k::<K, false>(cache, rows, start, end, out)
+        } else {
+            dqs_k::<K, true>(cache, rows, start, end, out)
         }
     }
 }
@@ -441,7 +553,10 @@ pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
     }
 }
 
-/// Normalises SoA vectors; zero vectors stay zero.
+/// Normalises SoA vectors; zero vectors stay zero. One square root and
+/// one division per eight lanes, then three multiplies: the divider is the
+/// slowest unit the normal kernels use (three divisions cost 0.28 of
+/// memcpy against 0.33 for LBS-1 normals at 1M; docs/benchmarks.md).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
@@ -451,8 +566,8 @@ unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
         _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
     );
     let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
-    let len = _mm256_sqrt_ps(l2);
-    n.map(|c| _mm256_and_ps(_mm256_div_ps(c, len), nz))
+    let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
+    n.map(|c| _mm256_mul_ps(c, inv))
 }
 
 /// Eight-float rows in 32-byte alignment, for transposing.

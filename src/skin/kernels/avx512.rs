@@ -13,19 +13,13 @@ use std::arch::x86_64::*;
 
 use crate::skin::cache::LineMat4;
 
-use super::avx2::apply_columns;
 use super::{Out, Rows};
 
-/// LBS over `start..end`, specialised on the row width.
-#[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
-    // SAFETY: forwarded contract.
-    unsafe { by_stride!(rows.stride, lbs_k(skin, rows, start, end, out)) }
-}
-
+/// LBS positions over `start..end` with rows of `K` influences (with
+/// normals the AVX2 kernel runs; see the module docs).
 #[inline]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-unsafe fn lbs_k<const K: usize>(
+pub(crate) unsafe fn lbs_k<const K: usize>(
     skin: &[LineMat4],
     rows: &Rows,
     start: usize,
@@ -33,6 +27,10 @@ unsafe fn lbs_k<const K: usize>(
     out: &Out,
 ) {
     assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
+    assert!(
+        rows.normals.is_none(),
+        "the AVX-512 kernel writes positions only"
+    );
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
@@ -41,6 +39,9 @@ unsafe fn lbs_k<const K: usize>(
         // joint indices were validated against the skeleton, `skin` has one
         // matrix per joint.
         unsafe {
+            if (v - start).is_multiple_of(16) {
+                super::avx2::prefetch_rows::<K>(rows, v + super::avx2::PREFETCH_AHEAD);
+            }
             let mut acc = _mm512_setzero_ps();
             for k in 0..K {
                 let j = *jrow.add(v * K + k) as usize;
@@ -48,11 +49,7 @@ unsafe fn lbs_k<const K: usize>(
                 let w = _mm512_set1_ps(*wrow.add(v * K + k));
                 acc = _mm512_fmadd_ps(w, _mm512_loadu_ps(mats.add(j * 16)), acc);
             }
-            if rows.normals.is_some() {
-                let a01 = _mm512_castps512_ps256(acc);
-                let a23 = _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc)));
-                apply_columns(a01, a23, rows, v, end, out);
-            } else {
+            {
                 // [c0|c1|c2|c3] · [x…|y…|z…|1…] in one multiply, then the
                 // four 128-bit quarters summed; masked load and store keep
                 // to the vertex's own 12 bytes.

@@ -24,6 +24,7 @@ pub(crate) mod avx2;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx512;
 pub(crate) mod portable;
+pub(crate) mod table;
 
 use std::sync::OnceLock;
 
@@ -85,6 +86,13 @@ impl Backend {
             .rev()
             .find(|b| b.is_supported())
             .unwrap_or(Backend::Portable)
+    }
+
+    /// Whether the set includes AVX2 (and this CPU runs it): for code
+    /// outside the skinning kernels, such as the wire encoder, that has an
+    /// AVX2 build of its own and follows the same choice.
+    pub fn has_avx2(self) -> bool {
+        self != Backend::Portable && self.is_supported()
     }
 
     /// Whether this CPU can run the set.
