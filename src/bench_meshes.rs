@@ -223,7 +223,7 @@ pub fn run(
                         threads,
                         normals: r.normals,
                         path: r.path.map_or("portable", LbsPath::as_str).into(),
-                        chosen: r.path == Some(r.mesh.lbs_path()),
+                        chosen: r.path == Some(r.mesh.lbs_path_for(r.normals)),
                         mvert_per_s: mvps,
                         vs_memcpy: mvps / memcpy,
                         max_rel_error: err,

@@ -445,9 +445,11 @@ fn inspect(file: &Path) -> Result<(), String> {
     // the same choice when it loads the rig.
     let layout = rig.mesh.set_layout();
     let (path, why) = layout.choose();
+    let (positions_path, positions_why) = layout.choose_for(false);
     summary["lbs_path"] = serde_json::json!({
         "path": path.as_str(),
         "why": why,
+        "positions_only": { "path": positions_path.as_str(), "why": positions_why },
         "joint_sets": layout.sets,
         "mean_run": layout.mean_run,
         "fill": layout.fill,

@@ -69,6 +69,45 @@ fn random_meshes_take_the_per_vertex_path_and_chains_the_grouped_one() {
     );
 }
 
+/// The size rule of `skin::path`: positions only, a frame over
+/// `LARGE_FRAME_BYTES` needs runs of `LARGE_FRAME_MIN_RUN` for the grouped
+/// path; with normals, and for smaller frames, the runs of 2 suffice.
+#[test]
+fn large_positions_only_frames_need_long_runs_for_the_grouped_path() {
+    use skinwire::skin::SetLayout;
+    use skinwire::skin::path::{LARGE_FRAME_BYTES, LARGE_FRAME_MIN_RUN};
+    let large = LARGE_FRAME_BYTES / 12 + 1;
+    let layout = |vertices, mean_run| SetLayout {
+        vertices,
+        sets: 58,
+        mean_run,
+        fill: 0.95,
+    };
+    let short = LARGE_FRAME_MIN_RUN / 2.0;
+    for (l, without, with) in [
+        (layout(large, short), LbsPath::PerVertex, LbsPath::Grouped),
+        (
+            layout(large, LARGE_FRAME_MIN_RUN),
+            LbsPath::Grouped,
+            LbsPath::Grouped,
+        ),
+        (layout(large - 1, short), LbsPath::Grouped, LbsPath::Grouped),
+        (layout(large, 1.5), LbsPath::PerVertex, LbsPath::PerVertex),
+    ] {
+        let (p0, why0) = l.choose_for(false);
+        let (p1, why1) = l.choose_for(true);
+        assert_eq!(p0, without, "{l:?} positions only: {why0}");
+        assert_eq!(p1, with, "{l:?} with normals: {why1}");
+    }
+    // A mesh stores both choices, and builds the grouped layout if either
+    // is grouped.
+    let mesh = MeshKind::Realistic.build(large, 64, 4).unwrap();
+    let l = mesh.set_layout();
+    assert!(l.mean_run < LARGE_FRAME_MIN_RUN, "{l:?}");
+    assert_eq!(mesh.lbs_path_for(false), LbsPath::PerVertex, "{l:?}");
+    assert_eq!(mesh.lbs_path_for(true), LbsPath::Grouped, "{l:?}");
+}
+
 /// Every path and kernel set against the scalar reference, rigid, LBS and
 /// DQS, with and without normals, on the three kinds; and each
 /// bit-identical on one thread and many (meshes above the parallel

@@ -21,7 +21,8 @@ pub struct SkinnedMesh {
     influences: Influences,
     /// How its vertices fall into joint sets, and the LBS path that gives.
     layout: SetLayout,
-    path: LbsPath,
+    /// The path without and with normals.
+    path: [LbsPath; 2],
     /// The grouped layout: built with the mesh when the mesh takes the
     /// grouped path, otherwise only if a caller forces that path (a random
     /// 1M-vertex mesh's blocks would hold 256 MB of padding).
@@ -88,9 +89,9 @@ impl SkinnedMesh {
             }
         };
         let layout = SetLayout::of(&influences);
-        let (path, _) = layout.choose();
+        let path = [layout.choose_for(false).0, layout.choose_for(true).0];
         let groups = OnceLock::new();
-        if path == LbsPath::Grouped {
+        if path.contains(&LbsPath::Grouped) {
             let _ = groups.set(LbsGroups::build(
                 &influences,
                 &positions,
@@ -141,9 +142,16 @@ impl SkinnedMesh {
         })
     }
 
-    /// The LBS path chosen for this mesh from its layout.
+    /// The LBS path chosen for this mesh from its layout, for frames with
+    /// normals (see [`Self::lbs_path_for`]).
     pub fn lbs_path(&self) -> LbsPath {
-        self.path
+        self.path[1]
+    }
+
+    /// The LBS path chosen for this mesh from its layout, for frames with
+    /// or without normals (`SetLayout::choose_for`).
+    pub fn lbs_path_for(&self, normals: bool) -> LbsPath {
+        self.path[usize::from(normals)]
     }
 
     /// How the vertices fall into joint sets.

@@ -230,7 +230,7 @@ pub struct DeformOptions {
     /// Kernel set; must be supported by the CPU.
     pub backend: Backend,
     /// The LBS path; `None` takes the mesh's own choice
-    /// ([`SkinnedMesh::lbs_path`]). For tests and measurements.
+    /// ([`SkinnedMesh::lbs_path_for`]). For tests and measurements.
     pub path: Option<LbsPath>,
 }
 
@@ -290,7 +290,7 @@ pub fn kernel_name(
     normals: bool,
     options: DeformOptions,
 ) -> &'static str {
-    let grouped = options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped;
+    let grouped = options.path.unwrap_or(mesh.lbs_path_for(normals)) == LbsPath::Grouped;
     KernelSet::of(options.backend).name(kind, mesh.influences().stride(), normals, grouped)
 }
 
@@ -339,7 +339,7 @@ pub fn deform_into(
     // The grouped path where the mesh's layout chose it (`path`) and the
     // backend has it; DQS takes it on sign-free frames only (decided below,
     // once the cache has the frame's dual quaternions).
-    let grouped = (options.path.unwrap_or(mesh.lbs_path()) == LbsPath::Grouped)
+    let grouped = (options.path.unwrap_or(mesh.lbs_path_for(want_normals)) == LbsPath::Grouped)
         .then(|| table.group(kind))
         .flatten();
     let mut no_normals: [[f32; 3]; 0] = [];
@@ -555,7 +555,7 @@ pub fn deform_lbs_quantised(
     // path deforms into floats and is quantised from those instead.
     #[cfg(target_arch = "x86_64")]
     if let Some(kernel) = KernelSet::of(backend).quantised
-        && mesh.lbs_path() == LbsPath::Grouped
+        && mesh.lbs_path_for(normals.is_some()) == LbsPath::Grouped
         && mesh.influences().wide_vertices().is_empty()
         && n > 0
     {

@@ -55,6 +55,21 @@ pub const GROUPED_MIN_FILL: f32 = 0.75;
 /// the realistic humanoid's runs of 4.3 (K=4) to 17.7 (K=1) take the
 /// grouped path faster, by 1.4× to 3.4× with normals.
 pub const GROUPED_MIN_RUN: f32 = 2.0;
+/// Positions only, a frame larger than this (12 bytes a vertex) takes the
+/// grouped path only if its runs are at least [`LARGE_FRAME_MIN_RUN`]: the
+/// grouped kernel writes a cache line in as many passes as there are sets
+/// among its vertices, and once the frame no longer stays in cache between
+/// passes each pass fetches the line again. Measured on the realistic
+/// humanoid, one thread (docs/benchmarks.md): K=4 (runs of 4.3) grouped ran
+/// at 0.83, 0.63, 0.58 and 0.38 of memcpy at 300k, 500k, 700k and 1M
+/// vertices against a flat 0.53–0.55 per vertex; with normals the grouped
+/// path stays ahead at 1M (its SoA normals cost less than the per-vertex
+/// kernels' cofactors), so normals keep the grouped choice.
+pub const LARGE_FRAME_BYTES: usize = 10 << 20;
+/// See [`LARGE_FRAME_BYTES`]: runs long enough that most cache lines (5⅓
+/// vertices) hold one set, so are written once (the humanoid's K=1 runs of
+/// 17.7 stay faster grouped at 1M: 1.31 against 1.2 of memcpy).
+pub const LARGE_FRAME_MIN_RUN: f32 = 8.0;
 
 /// How a mesh's vertices fall into joint sets.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,16 +117,25 @@ impl SetLayout {
         }
     }
 
-    /// The path this layout takes, and why, in a sentence.
+    /// The path this layout takes for frames with normals, and why, in a
+    /// sentence: the grouped layout is built if this is grouped.
     pub fn choose(&self) -> (LbsPath, String) {
+        self.choose_for(true)
+    }
+
+    /// The path this layout takes for frames with or without normals, and
+    /// why, in a sentence.
+    pub fn choose_for(&self, normals: bool) -> (LbsPath, String) {
         let full = self.fill >= GROUPED_MIN_FILL;
         let runs = self.mean_run >= GROUPED_MIN_RUN;
-        let path = if full && runs {
+        let large = !normals && self.vertices.saturating_mul(12) > LARGE_FRAME_BYTES;
+        let cached = !large || self.mean_run >= LARGE_FRAME_MIN_RUN;
+        let path = if full && runs && cached {
             LbsPath::Grouped
         } else {
             LbsPath::PerVertex
         };
-        let why = format!(
+        let mut why = format!(
             "{} joint sets over {} vertices fill the grouped blocks to {:.0}% (grouped needs {:.0}%) \
              in runs of {:.1} on average (grouped needs {GROUPED_MIN_RUN})",
             self.sets,
@@ -120,6 +144,12 @@ impl SetLayout {
             GROUPED_MIN_FILL * 100.0,
             self.mean_run
         );
+        if large {
+            why += &format!(
+                "; positions only, a frame over {} MiB needs runs of {LARGE_FRAME_MIN_RUN}",
+                LARGE_FRAME_BYTES >> 20
+            );
+        }
         (path, why)
     }
 }

@@ -1034,6 +1034,9 @@ trait LaneSink {
     /// Called from AVX2+FMA code only; every real index is a distinct
     /// vertex owned by the caller.
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>);
+
+    /// Hints that vertex `index`'s records will be written soon.
+    fn prefetch(&self, index: u32);
 }
 
 /// Floats into the frame's arrays.
@@ -1045,7 +1048,19 @@ impl LaneSink for OutSink<'_> {
         // SAFETY: forwarded contract.
         unsafe { store_lanes(index, pos, nrm, self.0) }
     }
+
+    #[inline(always)]
+    fn prefetch(&self, index: u32) {
+        let v = index as usize;
+        prefetch_lines(self.0.pos_ptr().wrapping_add(v), 1);
+        if self.0.has_normals() {
+            prefetch_lines(self.0.nrm_ptr().wrapping_add(v), 1);
+        }
+    }
 }
+
+/// How many blocks ahead the grouped kernels prefetch.
+const BLOCKS_AHEAD: usize = 16;
 
 /// The LBS loop over one group's blocks, into any sink.
 #[inline]
@@ -1068,7 +1083,21 @@ unsafe fn lbs_blocks<const K: usize>(
         }
     }
     let with_normals = normals.is_some();
-    for (i, block) in blocks.chunks_exact(4 + K).enumerate() {
+    let per = 4 + K;
+    for (i, block) in blocks.chunks_exact(per).enumerate() {
+        // Blocks stream from memory, and their outputs scatter as far as
+        // the group's vertices do: ask for both a few blocks ahead.
+        if let Some(next) = blocks.get((i + BLOCKS_AHEAD) * per..(i + BLOCKS_AHEAD + 1) * per) {
+            prefetch_lines(next.as_ptr(), (per * 32).div_ceil(64));
+            if let Some(nb) = normals {
+                prefetch_lines(nb.as_ptr().wrapping_add(i + BLOCKS_AHEAD), 2);
+            }
+            let index: &[u32; LANES] = bytemuck::cast_ref(&next[3 + K].0);
+            sink.prefetch(index[0]);
+            if index[LANES - 1] != u32::MAX {
+                sink.prefetch(index[LANES - 1]);
+            }
+        }
         // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
         unsafe {
             let acc = blend_block(block, &bc);
@@ -1175,6 +1204,15 @@ impl LaneSink for QuantSink<'_> {
             if let Some(n) = nrm {
                 quant_put_normals(self, index, n);
             }
+        }
+    }
+
+    #[inline(always)]
+    fn prefetch(&self, index: u32) {
+        let v = index as usize;
+        prefetch_lines(self.out.ptr.wrapping_add(v), 1);
+        if !self.out.nrm.is_null() {
+            prefetch_lines(self.out.nrm.wrapping_add(v), 1);
         }
     }
 }
