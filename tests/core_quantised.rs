@@ -223,3 +223,47 @@ fn quantised_normals_decline_matrices_whose_cofactors_could_overflow() {
         );
     }
 }
+
+/// The fused `q16` kernel is the grouped path's: it runs on a mesh whose
+/// layout chose that path (for the attributes asked) and declines one that
+/// chose the per-vertex path, which is then deformed into floats and
+/// quantised from them (issue 11: the quantised path follows the choice).
+#[test]
+fn quantised_lbs_follows_the_meshes_path_choice() {
+    use skinwire::procedural::MeshKind;
+    use skinwire::skin::LbsPath;
+    let n = 4099;
+    for backend in backends() {
+        if backend == Backend::Portable {
+            continue;
+        }
+        for kind in [MeshKind::Chain, MeshKind::Random] {
+            let mesh = kind.build(n, 64, 4).unwrap();
+            let pose = bent(&mesh, 0.4);
+            for normals in [false, true] {
+                let (mut q, mut qn) = (vec![[0u16; 3]; n], vec![[0u16; 3]; n]);
+                let mut cache = JointCache::new(mesh.skeleton());
+                let got = deform_lbs_quantised(
+                    &mesh,
+                    &pose,
+                    &mut cache,
+                    backend,
+                    &mut q,
+                    normals.then_some(&mut qn[..]),
+                )
+                .unwrap();
+                let label = format!("{} normals={normals} {}", kind.as_str(), backend.as_str());
+                match mesh.lbs_path_for(normals) {
+                    LbsPath::Grouped => assert!(got.is_some(), "{label}: grouped, yet declined"),
+                    LbsPath::PerVertex => assert!(got.is_none(), "{label}: per-vertex, yet fused"),
+                }
+            }
+            let expected = if kind == MeshKind::Chain {
+                LbsPath::Grouped
+            } else {
+                LbsPath::PerVertex
+            };
+            assert_eq!(mesh.lbs_path_for(false), expected, "{}", kind.as_str());
+        }
+    }
+}

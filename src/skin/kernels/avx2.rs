@@ -1087,15 +1087,19 @@ unsafe fn lbs_blocks<const K: usize>(
     for (i, block) in blocks.chunks_exact(per).enumerate() {
         // Blocks stream from memory, and their outputs scatter as far as
         // the group's vertices do: ask for both a few blocks ahead.
+        // A block of eight consecutive vertices stores sequentially, which
+        // the hardware prefetcher follows by itself.
         if let Some(next) = blocks.get((i + BLOCKS_AHEAD) * per..(i + BLOCKS_AHEAD + 1) * per) {
             prefetch_lines(next.as_ptr(), (per * 32).div_ceil(64));
             if let Some(nb) = normals {
                 prefetch_lines(nb.as_ptr().wrapping_add(i + BLOCKS_AHEAD), 2);
             }
             let index: &[u32; LANES] = bytemuck::cast_ref(&next[3 + K].0);
-            sink.prefetch(index[0]);
-            if index[LANES - 1] != u32::MAX {
-                sink.prefetch(index[LANES - 1]);
+            if index[LANES - 1] != index[0].wrapping_add(LANES as u32 - 1) {
+                sink.prefetch(index[0]);
+                if index[LANES - 1] != u32::MAX {
+                    sink.prefetch(index[LANES - 1]);
+                }
             }
         }
         // SAFETY: lane rows are 32-byte aligned; stores go through `store_lanes`.
