@@ -1,0 +1,566 @@
+//! `mq16`: `q16` frames compressed with meshoptimizer's vertex codec, as
+//! key frames or as residuals against the frames a viewer already has.
+//!
+//! A frame's 16-bit integers (positions, and normals if present) are the
+//! `q16` frame's; `mq16` only changes how they travel, so decoding gives
+//! back the `q16` frame **byte for byte** (flag bit 3 cleared) and the
+//! precision is the `q16` box's and nothing else.
+//!
+//! ## Layout (little-endian)
+//! | bytes | field |
+//! |---|---|
+//! | 0–15 | the `SKW1` header, flags with bit 2 (`q16`) and bit 3 (`mq16`) set |
+//! | 16–39 | the `q16` box: f32×3 `origin`, f32×3 `step` |
+//! | 40 | u8 prediction: 0 key, 1 previous frame, 2 linear from the two previous |
+//! | 41 | u8 bits: 16 |
+//! | 42–43 | u16 reserved, 0 |
+//! | 44–47 | u32 the sequence number predicted from: the previous frame's (`seq − 1`), or `seq` for a key frame |
+//! | 48–51 | u32 P: bytes of the position stream |
+//! | 52–55 | u32 M: bytes of the normal stream (0 without normals) |
+//! | 56–59 | u32 CRC-32 (IEEE) of the whole decoded `q16` frame |
+//! | 60… | P bytes, then M bytes: meshoptimizer vertex streams (codec version 1) of 8-byte vertices `[x, y, z, 0]` as u16 |
+//!
+//! In a key frame the vertices are the `q16` integers. In a predicted
+//! frame they are residuals `r = q − prediction` (wrapping u16), the
+//! prediction being the previous frame's integers (1) or
+//! `2·previous − the one before` (2, a linear motion model), each residual
+//! zigzag-mapped (`(r << 1) ^ (r >> 15)` as i16) so small motions in either
+//! direction become small numbers, which the codec packs in few bits.
+//!
+//! A decoder keeps the last two frames it decoded; a predicted frame names
+//! the sequence number it needs, and a decoder that does not have it (a
+//! viewer that skipped or just joined) refuses it with
+//! [`Mq16Error::MissingReference`] instead of drawing a wrong mesh. The
+//! server therefore sends a predicted frame only to a viewer that received
+//! the frames it references, and a key frame otherwise. The codec's
+//! decoder is safe on any input but may return garbage for a corrupt
+//! stream; the CRC of the result catches that, so a corrupt frame is an
+//! error, never a wrong mesh.
+
+use meshopt::ffi;
+
+use super::frame::{FLAG_NORMALS, FLAG_Q16, HEADER_LEN, MAGIC, Q16_RANGE_LEN};
+
+/// Flag bit 3: the frame is `mq16`.
+pub const FLAG_MQ16: u32 = 8;
+/// Bytes before the codec streams.
+pub const MQ16_HEADER_LEN: usize = HEADER_LEN + Q16_RANGE_LEN + 20;
+/// The meshoptimizer vertex codec version written (decodable by
+/// meshoptimizer 0.23 and later, including three.js's bundled decoder).
+pub const CODEC_VERSION: i32 = 1;
+/// Bytes per codec vertex: three u16 and one of padding (the codec needs a
+/// multiple of four).
+const VERTEX_BYTES: usize = 8;
+
+/// What a frame is predicted from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Prediction {
+    /// Nothing: the frame decodes on its own.
+    Key,
+    /// The previous frame.
+    Previous,
+    /// The two previous frames, extrapolated linearly.
+    Linear,
+}
+
+impl Prediction {
+    fn byte(self) -> u8 {
+        match self {
+            Prediction::Key => 0,
+            Prediction::Previous => 1,
+            Prediction::Linear => 2,
+        }
+    }
+
+    fn from_byte(b: u8) -> Option<Self> {
+        match b {
+            0 => Some(Prediction::Key),
+            1 => Some(Prediction::Previous),
+            2 => Some(Prediction::Linear),
+            _ => None,
+        }
+    }
+
+    /// Frames of history this prediction needs.
+    pub fn history(self) -> usize {
+        match self {
+            Prediction::Key => 0,
+            Prediction::Previous => 1,
+            Prediction::Linear => 2,
+        }
+    }
+}
+
+/// Why a frame cannot be encoded or decoded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Mq16Error {
+    /// The input is shorter than its header or its lengths say.
+    #[error("mq16 frame truncated: {got} bytes, {need} needed")]
+    Truncated {
+        /// Bytes given.
+        got: usize,
+        /// Bytes the header implies.
+        need: usize,
+    },
+    /// Not a frame of this layout.
+    #[error("not an mq16 frame: {0}")]
+    Layout(&'static str),
+    /// A predicted frame whose reference frames the decoder does not hold.
+    #[error(
+        "frame {seq} is predicted from frame {reference} and the {history} before it, \
+         which this decoder has not decoded; wait for the next key frame"
+    )]
+    MissingReference {
+        /// The frame's sequence number.
+        seq: u32,
+        /// The newest frame it needs.
+        reference: u32,
+        /// How many frames it needs.
+        history: usize,
+    },
+    /// The codec stream is corrupt.
+    #[error("mq16 {what} stream corrupt (meshoptimizer error {code})")]
+    Codec {
+        /// Which stream.
+        what: &'static str,
+        /// The codec's error code.
+        code: i32,
+    },
+    /// The decoded integers do not match the frame's checksum: the frame
+    /// was corrupted on the way.
+    #[error("mq16 frame {seq} fails its checksum: corrupt")]
+    Checksum {
+        /// The frame's sequence number.
+        seq: u32,
+    },
+    /// The frame to encode is not a `q16` frame or does not match the
+    /// history's vertex count or attributes.
+    #[error("cannot encode: {0}")]
+    Input(&'static str),
+}
+
+/// The integers of one `q16` frame, as the codec sees them.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Integers {
+    seq: u32,
+    vertices: usize,
+    normals: bool,
+    /// `[x, y, z, 0]` per vertex.
+    positions: Vec<[u16; 4]>,
+    /// `[x, y, z, 0]` per vertex, empty without normals.
+    normal_values: Vec<[u16; 4]>,
+}
+
+impl Integers {
+    /// Reads the integers of a `q16` frame into `self`, reusing memory.
+    fn read_q16(&mut self, q16: &[u8]) -> Result<(), Mq16Error> {
+        let (seq, n, flags) = header(q16).ok_or(Mq16Error::Input("not an SKW1 frame"))?;
+        if flags & FLAG_Q16 == 0 || flags & FLAG_MQ16 != 0 {
+            return Err(Mq16Error::Input("not a q16 frame"));
+        }
+        let normals = flags & FLAG_NORMALS != 0;
+        let body = HEADER_LEN + Q16_RANGE_LEN;
+        let need = body + n * 6 * (1 + usize::from(normals));
+        if q16.len() != need {
+            return Err(Mq16Error::Input(
+                "q16 frame length does not match its header",
+            ));
+        }
+        self.seq = seq;
+        self.vertices = n;
+        self.normals = normals;
+        read_u16x3(&q16[body..body + n * 6], &mut self.positions);
+        if normals {
+            read_u16x3(&q16[body + n * 6..], &mut self.normal_values);
+        } else {
+            self.normal_values.clear();
+        }
+        Ok(())
+    }
+}
+
+fn read_u16x3(bytes: &[u8], out: &mut Vec<[u16; 4]>) {
+    out.clear();
+    out.extend(bytes.chunks_exact(6).map(|c| {
+        [
+            u16::from_le_bytes([c[0], c[1]]),
+            u16::from_le_bytes([c[2], c[3]]),
+            u16::from_le_bytes([c[4], c[5]]),
+            0,
+        ]
+    }));
+}
+
+/// `(seq, vertex count, flags)` of an `SKW1` header.
+fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
+    if bytes.len() < HEADER_LEN || &bytes[0..4] != MAGIC {
+        return None;
+    }
+    let u = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+    Some((u(4), u(8) as usize, u(12)))
+}
+
+fn zigzag(r: u16) -> u16 {
+    let s = r as i16;
+    ((s << 1) ^ (s >> 15)) as u16
+}
+
+fn unzigzag(z: u16) -> u16 {
+    (z >> 1) ^ (z & 1).wrapping_neg()
+}
+
+/// The prediction of each value from the history (`[newest, older]`).
+#[inline]
+fn predict(p: Prediction, h: [&[[u16; 4]]; 2], v: usize, c: usize) -> u16 {
+    match p {
+        Prediction::Key => 0,
+        Prediction::Previous => h[0][v][c],
+        Prediction::Linear => h[0][v][c].wrapping_mul(2).wrapping_sub(h[1][v][c]),
+    }
+}
+
+/// Residuals (or, for a key frame, the values) of `values` into `out`.
+fn residuals(p: Prediction, values: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
+    out.clear();
+    out.extend(values.iter().enumerate().map(|(v, q)| {
+        if p == Prediction::Key {
+            *q
+        } else {
+            let r = |c: usize| zigzag(q[c].wrapping_sub(predict(p, h, v, c)));
+            [r(0), r(1), r(2), 0]
+        }
+    }));
+}
+
+/// Appends the codec stream of `vertices` to `out`; returns its length.
+fn encode_stream(vertices: &[[u16; 4]], out: &mut Vec<u8>) -> usize {
+    // SAFETY: plain arithmetic on sizes.
+    let bound = unsafe { ffi::meshopt_encodeVertexBufferBound(vertices.len(), VERTEX_BYTES) };
+    let start = out.len();
+    out.resize(start + bound, 0);
+    // SAFETY: `out[start..]` has `bound` writable bytes, the codec's worst
+    // case for this count and size; `vertices` holds `len` records of
+    // `VERTEX_BYTES` bytes (`[u16; 4]`), padding included and zeroed.
+    let written = unsafe {
+        ffi::meshopt_encodeVertexBufferLevel(
+            out.as_mut_ptr().add(start),
+            bound,
+            vertices.as_ptr().cast(),
+            vertices.len(),
+            VERTEX_BYTES,
+            2,
+            CODEC_VERSION,
+        )
+    };
+    // The codec fails only if the buffer is too small, and it has its bound.
+    assert!(written > 0 || vertices.is_empty(), "meshopt encode failed");
+    out.truncate(start + written);
+    written
+}
+
+/// Decodes a codec stream of `n` vertices into `out`.
+fn decode_stream(
+    stream: &[u8],
+    n: usize,
+    what: &'static str,
+    out: &mut Vec<[u16; 4]>,
+) -> Result<(), Mq16Error> {
+    out.clear();
+    out.resize(n, [0; 4]);
+    // SAFETY: `out` has `n` records of `VERTEX_BYTES` bytes; the decoder
+    // reads at most `stream.len()` bytes and is documented safe for
+    // untrusted input.
+    let code = unsafe {
+        ffi::meshopt_decodeVertexBuffer(
+            out.as_mut_ptr().cast(),
+            n,
+            VERTEX_BYTES,
+            stream.as_ptr(),
+            stream.len(),
+        )
+    };
+    if code != 0 {
+        return Err(Mq16Error::Codec { what, code });
+    }
+    Ok(())
+}
+
+/// Encodes a stream's `q16` frames as `mq16`, keeping the last two as
+/// history. One per channel: each frame is encoded at most once per form
+/// whatever the number of viewers.
+#[derive(Debug, Default)]
+pub struct Mq16Encoder {
+    /// `[newest, older]`, valid per `held`.
+    history: [Integers; 2],
+    held: usize,
+    current: Integers,
+    scratch: Vec<[u16; 4]>,
+}
+
+impl Mq16Encoder {
+    /// An encoder with no history.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The predictions available for a frame following the last pushed one.
+    pub fn can_predict(&self, p: Prediction) -> bool {
+        self.held >= p.history()
+    }
+
+    /// Encodes the `q16` frame `q16` into `out` (cleared first) with
+    /// prediction `p` from the frames pushed before it. A predicted frame
+    /// must follow them: its sequence number is the newest's plus one, and
+    /// its vertex count and attributes are theirs.
+    pub fn encode(
+        &mut self,
+        q16: &[u8],
+        p: Prediction,
+        out: &mut Vec<u8>,
+    ) -> Result<(), Mq16Error> {
+        let mut cur = std::mem::take(&mut self.current);
+        let result = cur.read_q16(q16).and_then(|()| {
+            if p != Prediction::Key {
+                if self.held < p.history() {
+                    return Err(Mq16Error::Input("not enough history for this prediction"));
+                }
+                let h = &self.history[0];
+                if h.seq.wrapping_add(1) != cur.seq {
+                    return Err(Mq16Error::Input(
+                        "a predicted frame must follow the last pushed one",
+                    ));
+                }
+                if self.history[..p.history()]
+                    .iter()
+                    .any(|h| h.vertices != cur.vertices || h.normals != cur.normals)
+                {
+                    return Err(Mq16Error::Input(
+                        "the history has another vertex count or attributes",
+                    ));
+                }
+            }
+            self.write(&cur, q16, p, out);
+            Ok(())
+        });
+        self.current = cur;
+        result
+    }
+
+    fn write(&mut self, cur: &Integers, q16: &[u8], p: Prediction, out: &mut Vec<u8>) {
+        out.clear();
+        out.extend_from_slice(&q16[..HEADER_LEN + Q16_RANGE_LEN]);
+        let flags = u32::from_le_bytes(out[12..16].try_into().expect("4 bytes")) | FLAG_MQ16;
+        out[12..16].copy_from_slice(&flags.to_le_bytes());
+        out.push(p.byte());
+        out.push(16);
+        out.extend_from_slice(&[0, 0]);
+        let reference = if p == Prediction::Key {
+            cur.seq
+        } else {
+            cur.seq.wrapping_sub(1)
+        };
+        out.extend_from_slice(&reference.to_le_bytes());
+        let lengths = out.len();
+        out.extend_from_slice(&[0; 8]);
+        out.extend_from_slice(&crc32fast::hash(q16).to_le_bytes());
+        let hp = [
+            &self.history[0].positions[..],
+            &self.history[1].positions[..],
+        ];
+        residuals(p, &cur.positions, hp, &mut self.scratch);
+        let plen = encode_stream(&self.scratch, out);
+        let mut nlen = 0;
+        if cur.normals {
+            let hn = [
+                &self.history[0].normal_values[..],
+                &self.history[1].normal_values[..],
+            ];
+            residuals(p, &cur.normal_values, hn, &mut self.scratch);
+            nlen = encode_stream(&self.scratch, out);
+        }
+        out[lengths..lengths + 4].copy_from_slice(&(plen as u32).to_le_bytes());
+        out[lengths + 4..lengths + 8].copy_from_slice(&(nlen as u32).to_le_bytes());
+    }
+
+    /// Records the `q16` frame `q16` as the newest history (after encoding
+    /// it in every form wanted).
+    pub fn push(&mut self, q16: &[u8]) -> Result<(), Mq16Error> {
+        self.history.swap(0, 1);
+        if let Err(e) = self.history[0].read_q16(q16) {
+            self.held = 0;
+            return Err(e);
+        }
+        self.held = (self.held + 1).min(2);
+        Ok(())
+    }
+}
+
+/// Decodes `mq16` frames back into `q16` frames, keeping the last two.
+#[derive(Debug, Default)]
+pub struct Mq16Decoder {
+    history: [Integers; 2],
+    held: usize,
+    current: Integers,
+    scratch: Vec<[u16; 4]>,
+}
+
+impl Mq16Decoder {
+    /// A decoder with no history: it decodes key frames until it has some.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Decodes `bytes` into the `q16` frame it stands for (`out`, cleared
+    /// first), and keeps it as history. On an error the history is kept
+    /// as it was, so a later frame that needs it still decodes.
+    pub fn decode(&mut self, bytes: &[u8], out: &mut Vec<u8>) -> Result<(), Mq16Error> {
+        let short = |need: usize| Mq16Error::Truncated {
+            got: bytes.len(),
+            need,
+        };
+        if bytes.len() < MQ16_HEADER_LEN {
+            return Err(short(MQ16_HEADER_LEN));
+        }
+        let (seq, n, flags) = header(bytes).ok_or(Mq16Error::Layout("bad magic"))?;
+        if flags & (FLAG_Q16 | FLAG_MQ16) != FLAG_Q16 | FLAG_MQ16 {
+            return Err(Mq16Error::Layout("flags lack q16 and mq16"));
+        }
+        let normals = flags & FLAG_NORMALS != 0;
+        let at = HEADER_LEN + Q16_RANGE_LEN;
+        let p = Prediction::from_byte(bytes[at]).ok_or(Mq16Error::Layout("unknown prediction"))?;
+        if bytes[at + 1] != 16 {
+            return Err(Mq16Error::Layout("only 16-bit frames are defined"));
+        }
+        if bytes[at + 2..at + 4] != [0, 0] {
+            return Err(Mq16Error::Layout("reserved bytes are not zero"));
+        }
+        let u = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+        let reference = u(at + 4);
+        let (plen, nlen) = (u(at + 8) as usize, u(at + 12) as usize);
+        let crc = u(at + 16);
+        let need = MQ16_HEADER_LEN
+            .checked_add(plen)
+            .and_then(|x| x.checked_add(nlen))
+            .ok_or(Mq16Error::Layout("stream lengths overflow"))?;
+        if bytes.len() != need {
+            return Err(if bytes.len() < need {
+                short(need)
+            } else {
+                Mq16Error::Layout("bytes after the streams")
+            });
+        }
+        if normals != (nlen > 0) {
+            return Err(Mq16Error::Layout("normal stream does not match the flags"));
+        }
+        // Every vertex costs the codec at least one bit: a frame claiming
+        // more vertices than its bytes can hold is refused before any
+        // memory is sized by the claim.
+        if n > plen.saturating_mul(8) {
+            return Err(Mq16Error::Layout("more vertices than the stream can hold"));
+        }
+        if p == Prediction::Key {
+            if reference != seq {
+                return Err(Mq16Error::Layout("a key frame references itself"));
+            }
+        } else {
+            let have = self.held >= p.history()
+                && self.history[0].seq == reference
+                && reference.wrapping_add(1) == seq
+                && (p == Prediction::Previous || self.history[1].seq.wrapping_add(1) == reference)
+                && self.history[..p.history()]
+                    .iter()
+                    .all(|h| h.vertices == n && h.normals == normals);
+            if !have {
+                return Err(Mq16Error::MissingReference {
+                    seq,
+                    reference,
+                    history: p.history(),
+                });
+            }
+        }
+        let streams = &bytes[MQ16_HEADER_LEN..];
+        let mut cur = std::mem::take(&mut self.current);
+        let result = (|| {
+            decode_stream(&streams[..plen], n, "position", &mut self.scratch)?;
+            let hp = [
+                &self.history[0].positions[..],
+                &self.history[1].positions[..],
+            ];
+            restore(p, &self.scratch, hp, &mut cur.positions);
+            if normals {
+                decode_stream(&streams[plen..], n, "normal", &mut self.scratch)?;
+                let hn = [
+                    &self.history[0].normal_values[..],
+                    &self.history[1].normal_values[..],
+                ];
+                restore(p, &self.scratch, hn, &mut cur.normal_values);
+            } else {
+                cur.normal_values.clear();
+            }
+            if cur
+                .positions
+                .iter()
+                .chain(&cur.normal_values)
+                .any(|v| v[3] != 0)
+            {
+                return Err(Mq16Error::Layout("non-zero padding"));
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            self.current = cur;
+            return Err(e);
+        }
+        cur.seq = seq;
+        cur.vertices = n;
+        cur.normals = normals;
+        out.clear();
+        out.extend_from_slice(&bytes[..at]);
+        let flags = flags & !FLAG_MQ16;
+        out[12..16].copy_from_slice(&flags.to_le_bytes());
+        for v in cur.positions.iter().chain(&cur.normal_values) {
+            for c in &v[..3] {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        if crc32fast::hash(out) != crc {
+            out.clear();
+            self.current = cur;
+            return Err(Mq16Error::Checksum { seq });
+        }
+        // The decoded frame becomes the newest history.
+        self.history.swap(0, 1);
+        self.current = std::mem::replace(&mut self.history[0], cur);
+        self.held = (self.held + 1).min(2);
+        Ok(())
+    }
+}
+
+/// Values from residuals (or a key frame's values) into `out`.
+fn restore(p: Prediction, res: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
+    out.clear();
+    out.extend(res.iter().enumerate().map(|(v, r)| {
+        if p == Prediction::Key {
+            *r
+        } else {
+            let q = |c: usize| unzigzag(r[c]).wrapping_add(predict(p, h, v, c));
+            // Padding stays as sent, so corrupt padding is caught above.
+            [q(0), q(1), q(2), r[3]]
+        }
+    }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zigzag_is_a_bijection_that_keeps_small_moves_small() {
+        for r in 0..=u16::MAX {
+            assert_eq!(unzigzag(zigzag(r)), r);
+        }
+        assert_eq!(zigzag(0), 0);
+        assert_eq!(zigzag(1), 2);
+        assert_eq!(zigzag(u16::MAX), 1, "-1 maps to 1");
+    }
+}

@@ -1,0 +1,264 @@
+//! `mq16` (issue 12): key and predicted frames decode to the `q16` frame
+//! byte for byte, over clips on every fixture and a procedural mesh in
+//! motion, with and without normals; viewers that skip frames or join late
+//! decode every frame they are sent; corrupt or truncated frames are
+//! errors, never a crash or a wrong mesh.
+
+mod common;
+
+use common::{busiest_joint, load_fixture, rotation_clip};
+use skinwire::procedural::MeshKind;
+use skinwire::skin::clip::{Clip, Wrap};
+use skinwire::skin::{Frame, JointCache, Method, Pose, SkinnedMesh, deform};
+use skinwire::wire::frame::{Encoding, Q16Hint, encode_q16_hinted};
+use skinwire::wire::mq16::{Mq16Decoder, Mq16Encoder, Mq16Error, Prediction};
+
+const FPS: f32 = 30.0;
+
+/// `frames` q16 frames of `clip` on `mesh`, as a stream encodes them
+/// (one box hint carried from frame to frame), sequence numbers from 0.
+fn q16_stream(mesh: &SkinnedMesh, clip: &Clip, frames: usize, normals: bool) -> Vec<Vec<u8>> {
+    let n = mesh.vertex_count();
+    let mut pose = Pose::for_skeleton(mesh.skeleton());
+    let mut cache = JointCache::new(mesh.skeleton());
+    let mut frame = Frame::new(n, normals);
+    let mut hint = Q16Hint::default();
+    (0..frames)
+        .map(|i| {
+            clip.sample_into(i as f32 / FPS, Wrap::Loop, &mut pose);
+            deform(mesh, &pose, Method::Lbs, &mut cache, &mut frame).unwrap();
+            let mut out = vec![0u8; Encoding::Q16.frame_len(n, normals)];
+            encode_q16_hinted(i as u32, &frame, &mut out, &mut hint).unwrap();
+            out
+        })
+        .collect()
+}
+
+/// Every fixture with its own first clip (or, lacking one, a turn of its
+/// busiest joint), and the procedural humanoid turning a joint.
+fn streams(normals: bool) -> Vec<(String, Vec<Vec<u8>>)> {
+    let mut out = Vec::new();
+    for name in [
+        "CesiumMan.gltf",
+        "RiggedFigure.gltf",
+        "RiggedSimple.gltf",
+        "SimpleSkin.gltf",
+    ] {
+        let rig = load_fixture(name);
+        if normals && rig.mesh.normals().is_none() {
+            continue;
+        }
+        let clip = rig.clips.first().cloned().unwrap_or_else(|| {
+            rotation_clip(
+                "turn",
+                busiest_joint(&rig),
+                glam::Quat::from_rotation_z(1.2),
+            )
+        });
+        out.push((name.to_string(), q16_stream(&rig.mesh, &clip, 40, normals)));
+    }
+    let mesh = MeshKind::Realistic.build(20_003, 64, 4).unwrap();
+    let joint = mesh.skeleton().index(5).unwrap();
+    let clip = rotation_clip("turn", joint, glam::Quat::from_rotation_x(0.9));
+    out.push(("realistic".into(), q16_stream(&mesh, &clip, 40, normals)));
+    out
+}
+
+#[test]
+fn key_and_predicted_frames_decode_to_the_q16_frame_byte_for_byte() {
+    for normals in [false, true] {
+        for (name, frames) in streams(normals) {
+            let mut enc = Mq16Encoder::new();
+            // One viewer per prediction, each sent that form whenever the
+            // encoder can make it (a key frame until then).
+            let mut decoders: Vec<Mq16Decoder> = (0..3).map(|_| Mq16Decoder::new()).collect();
+            let mut sizes = [0usize; 3];
+            let mut buf = Vec::new();
+            let mut got = Vec::new();
+            for (i, q16) in frames.iter().enumerate() {
+                for (d, p) in [Prediction::Key, Prediction::Previous, Prediction::Linear]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let p = if enc.can_predict(p) {
+                        p
+                    } else {
+                        Prediction::Key
+                    };
+                    enc.encode(q16, p, &mut buf).unwrap();
+                    if i >= 2 {
+                        sizes[d] += buf.len();
+                    }
+                    decoders[d].decode(&buf, &mut got).unwrap_or_else(|e| {
+                        panic!("{name} normals={normals} frame {i} {p:?}: {e}")
+                    });
+                    assert!(
+                        got == *q16,
+                        "{name} normals={normals} frame {i} {p:?}: not the q16 frame"
+                    );
+                }
+                enc.push(q16).unwrap();
+            }
+            let q16_bytes: usize = frames[2..].iter().map(Vec::len).sum();
+            println!(
+                "{name} normals={normals}: key {:.3}, previous {:.3}, linear {:.3} of q16",
+                sizes[0] as f64 / q16_bytes as f64,
+                sizes[1] as f64 / q16_bytes as f64,
+                sizes[2] as f64 / q16_bytes as f64
+            );
+            // Prediction must pay for itself on a moving mesh.
+            assert!(sizes[2] < sizes[0], "{name}: linear not smaller than key");
+            assert!(sizes[1] < sizes[0], "{name}: previous not smaller than key");
+        }
+    }
+}
+
+/// The form a channel sends a viewer whose newest frames are `last`:
+/// linear if it holds the two before this one, previous if it holds the
+/// one before, else a key frame.
+fn form_for(seq: u32, last: &[u32]) -> Prediction {
+    let has = |s: u32| last.contains(&s);
+    match (
+        seq.checked_sub(1).is_some_and(has),
+        seq.checked_sub(2).is_some_and(has),
+    ) {
+        (true, true) => Prediction::Linear,
+        (true, false) => Prediction::Previous,
+        _ => Prediction::Key,
+    }
+}
+
+#[test]
+fn viewers_that_skip_frames_or_join_late_decode_every_frame_they_are_sent() {
+    let (name, frames) = streams(true).remove(0);
+    let mut enc = Mq16Encoder::new();
+    // Which frames a viewer reads (every one, every fifth, from the 17th
+    // on, all but one in seven), its decoder, the sequence numbers it holds.
+    type Reads = fn(usize) -> bool;
+    let reads: [Reads; 4] = [|_| true, |i| i % 5 == 0, |i| i >= 17, |i| i % 7 != 3];
+    let mut viewers: Vec<(Reads, Mq16Decoder, Vec<u32>)> = reads
+        .into_iter()
+        .map(|r| (r, Mq16Decoder::new(), Vec::new()))
+        .collect();
+    let (mut buf, mut got) = (Vec::new(), Vec::new());
+    let mut forms = [0usize; 3];
+    for (i, q16) in frames.iter().enumerate() {
+        let seq = i as u32;
+        for (reads, dec, held) in &mut viewers {
+            if !reads(i) {
+                continue;
+            }
+            let p = form_for(seq, held);
+            forms[p.history()] += 1;
+            enc.encode(q16, p, &mut buf).unwrap();
+            dec.decode(&buf, &mut got)
+                .unwrap_or_else(|e| panic!("{name} frame {i} {p:?}: {e}"));
+            assert!(got == *q16, "{name} frame {i} {p:?}: not the q16 frame");
+            held.push(seq);
+            if held.len() > 2 {
+                held.remove(0);
+            }
+        }
+        enc.push(q16).unwrap();
+    }
+    // Each form was exercised; the every-fifth viewer only ever took keys.
+    assert!(forms.iter().all(|&f| f > 0), "{forms:?}");
+    // A predicted frame sent to a viewer lacking its reference is refused.
+    let mut late = Mq16Decoder::new();
+    let mut enc = Mq16Encoder::new();
+    enc.push(&frames[10]).unwrap();
+    enc.encode(&frames[11], Prediction::Previous, &mut buf)
+        .unwrap();
+    let err = late.decode(&buf, &mut got).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Mq16Error::MissingReference {
+                seq: 11,
+                reference: 10,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // Given the reference, it decodes.
+    let predicted = buf.clone();
+    let mut fresh = Mq16Encoder::new();
+    fresh
+        .encode(&frames[10], Prediction::Key, &mut buf)
+        .unwrap();
+    late.decode(&buf, &mut got).unwrap();
+    late.decode(&predicted, &mut got).unwrap();
+    assert!(got == frames[11]);
+}
+
+#[test]
+fn corrupt_or_truncated_frames_are_errors_never_a_wrong_mesh() {
+    let (_, frames) = streams(true).remove(0);
+    let mut enc = Mq16Encoder::new();
+    enc.push(&frames[0]).unwrap();
+    enc.push(&frames[1]).unwrap();
+    let mut key = Vec::new();
+    let mut linear = Vec::new();
+    enc.encode(&frames[2], Prediction::Key, &mut key).unwrap();
+    enc.encode(&frames[2], Prediction::Linear, &mut linear)
+        .unwrap();
+    let primed = || {
+        let mut d = Mq16Decoder::new();
+        let mut scratch = Vec::new();
+        let mut e = Mq16Encoder::new();
+        for f in &frames[..2] {
+            let mut b = Vec::new();
+            e.encode(f, Prediction::Key, &mut b).unwrap();
+            d.decode(&b, &mut scratch).unwrap();
+            e.push(f).unwrap();
+        }
+        d
+    };
+    let mut got = Vec::new();
+    for bytes in [&key, &linear] {
+        // Every truncation.
+        for len in 0..bytes.len() {
+            let mut d = primed();
+            assert!(
+                d.decode(&bytes[..len], &mut got).is_err(),
+                "truncated to {len} decoded"
+            );
+        }
+        // Flipped bits across the whole frame: an error, or (where the bit
+        // does not matter) exactly the q16 frame; never anything else.
+        let step = (bytes.len() / 997).max(1);
+        let (mut refused, mut same) = (0, 0);
+        for at in (0..bytes.len()).step_by(step) {
+            for bit in [0, 3, 7] {
+                let mut bad = bytes.clone();
+                bad[at] ^= 1 << bit;
+                let mut d = primed();
+                match d.decode(&bad, &mut got) {
+                    Err(_) => refused += 1,
+                    Ok(()) => {
+                        assert!(
+                            got == frames[2],
+                            "byte {at} bit {bit}: a wrong mesh decoded"
+                        );
+                        same += 1;
+                    }
+                }
+            }
+        }
+        println!("flips: {refused} refused, {same} harmless");
+        assert!(refused > 0);
+        // Garbage of every small length, and a header claiming a huge mesh.
+        let mut d = primed();
+        for len in 0..128 {
+            assert!(d.decode(&vec![0xA5; len], &mut got).is_err());
+        }
+        let mut huge = bytes.clone();
+        huge[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(d.decode(&huge, &mut got).is_err());
+    }
+    // The intact frames still decode after all that.
+    let mut d = primed();
+    d.decode(&linear, &mut got).unwrap();
+    assert!(got == frames[2]);
+}
