@@ -15,14 +15,14 @@ use skinwire::wire::mq16::{Mq16Decoder, Mq16Encoder, Mq16Error, Prediction};
 
 const FPS: f32 = 30.0;
 
-/// `frames` q16 frames of `clip` on `mesh`, as a stream encodes them
-/// (one box hint carried from frame to frame), sequence numbers from 0.
+/// `frames` q16 frames of `clip` on `mesh`, as an `mq16` stream encodes
+/// them (a sticky box carried from frame to frame), sequence numbers from 0.
 fn q16_stream(mesh: &SkinnedMesh, clip: &Clip, frames: usize, normals: bool) -> Vec<Vec<u8>> {
     let n = mesh.vertex_count();
     let mut pose = Pose::for_skeleton(mesh.skeleton());
     let mut cache = JointCache::new(mesh.skeleton());
     let mut frame = Frame::new(n, normals);
-    let mut hint = Q16Hint::default();
+    let mut hint = Q16Hint::sticky();
     (0..frames)
         .map(|i| {
             clip.sample_into(i as f32 / FPS, Wrap::Loop, &mut pose);

@@ -440,9 +440,35 @@ fn quantise_body<const SNORM: bool>(
 /// instead of one pass for the bounds and one to quantise (on a 100k-vertex
 /// stream each pass was as slow as a fifth of the skinning: both are
 /// memory-bound).
+///
+/// A [`Q16Hint::sticky`] hint keeps the box itself instead: frames are
+/// quantised over the same `origin` and `step` while they fit in it and
+/// span at least 3/4 of it, so that the integers of consecutive frames
+/// differ only by the motion, which is what `mq16`'s predicted frames
+/// encode. When a frame leaves the box, a new one is taken: its bounds
+/// grown by 1/16 a side. The precision is the same as the default's (a
+/// box at most 4/3 of the frame per axis).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Q16Hint {
     last: Option<Bounds>,
+    sticky: bool,
+    kept: Option<Bounds>,
+}
+
+impl Q16Hint {
+    /// A hint that keeps the quantisation box from frame to frame (above).
+    pub fn sticky() -> Self {
+        Self {
+            sticky: true,
+            ..Self::default()
+        }
+    }
+
+    /// Whether the hint keeps its box (the fused kernel path, whose box is
+    /// the joints', cannot).
+    pub fn is_sticky(&self) -> bool {
+        self.sticky
+    }
 }
 
 /// The box a frame is quantised over when the last one had `last`: grown
@@ -519,8 +545,31 @@ pub fn encode_q16_hinted(
         let inv = step.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
         quantise::<false>(positions, origin, inv, pos_out).ok_or(NotFinite)
     };
-    let tight = match hint.last {
-        Some(last) if n > 0 => {
+    let tight = match (hint.sticky, hint.kept, hint.last) {
+        (true, kept, _) if n > 0 => {
+            let got = match kept {
+                Some(used) => {
+                    let got = over(used, range, pos_out)?;
+                    if fits(got, used, 0.0, (4.0, 3.0)) {
+                        got
+                    } else {
+                        let fresh = grown(got);
+                        over(fresh, range, pos_out)?;
+                        hint.kept = Some(fresh);
+                        got
+                    }
+                }
+                None => {
+                    let got = bounds(frame.positions()).ok_or(NotFinite)?;
+                    let fresh = grown(got);
+                    over(fresh, range, pos_out)?;
+                    hint.kept = Some(fresh);
+                    got
+                }
+            };
+            got
+        }
+        (false, _, Some(last)) if n > 0 => {
             let used = grown(last);
             let got = over(used, range, pos_out)?;
             if !fits(got, used, 0.0, (4.0, 3.0)) {

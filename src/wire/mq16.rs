@@ -23,9 +23,10 @@
 //! In a key frame the vertices are the `q16` integers. In a predicted
 //! frame they are residuals `r = q − prediction` (wrapping u16), the
 //! prediction being the previous frame's integers (1) or
-//! `2·previous − the one before` (2, a linear motion model), each residual
-//! zigzag-mapped (`(r << 1) ^ (r >> 15)` as i16) so small motions in either
-//! direction become small numbers, which the codec packs in few bits.
+//! `2·previous − the one before` (2, a linear motion model). The codec
+//! itself codes each byte as a zigzagged difference from the previous
+//! vertex's, so the residuals go in as they are (zigzagging them first
+//! measured 3–9% larger: CesiumMan linear 0.64 of `q16` against 0.59).
 //!
 //! A decoder keeps the last two frames it decoded; a predicted frame names
 //! the sequence number it needs, and a decoder that does not have it (a
@@ -200,15 +201,6 @@ fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
     Some((u(4), u(8) as usize, u(12)))
 }
 
-fn zigzag(r: u16) -> u16 {
-    let s = r as i16;
-    ((s << 1) ^ (s >> 15)) as u16
-}
-
-fn unzigzag(z: u16) -> u16 {
-    (z >> 1) ^ (z & 1).wrapping_neg()
-}
-
 /// The prediction of each value from the history (`[newest, older]`).
 #[inline]
 fn predict(p: Prediction, h: [&[[u16; 4]]; 2], v: usize, c: usize) -> u16 {
@@ -226,7 +218,7 @@ fn residuals(p: Prediction, values: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut 
         if p == Prediction::Key {
             *q
         } else {
-            let r = |c: usize| zigzag(q[c].wrapping_sub(predict(p, h, v, c)));
+            let r = |c: usize| q[c].wrapping_sub(predict(p, h, v, c));
             [r(0), r(1), r(2), 0]
         }
     }));
@@ -402,12 +394,30 @@ pub struct Mq16Decoder {
     held: usize,
     current: Integers,
     scratch: Vec<[u16; 4]>,
+    /// `None`: [`DEFAULT_MAX_VERTICES`].
+    max_vertices: Option<usize>,
 }
+
+/// The most vertices a decoder accepts unless told otherwise (16M: the
+/// arrays it sizes for a frame then stay under 400 MB).
+pub const DEFAULT_MAX_VERTICES: usize = 1 << 24;
 
 impl Mq16Decoder {
     /// A decoder with no history: it decodes key frames until it has some.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A decoder that refuses frames of more than `max` vertices.
+    pub fn with_max_vertices(max: usize) -> Self {
+        Self {
+            max_vertices: Some(max),
+            ..Self::default()
+        }
+    }
+
+    fn max_vertices(&self) -> usize {
+        self.max_vertices.unwrap_or(DEFAULT_MAX_VERTICES)
     }
 
     /// Decodes `bytes` into the `q16` frame it stands for (`out`, cleared
@@ -452,11 +462,14 @@ impl Mq16Decoder {
         if normals != (nlen > 0) {
             return Err(Mq16Error::Layout("normal stream does not match the flags"));
         }
-        // Every vertex costs the codec at least one bit: a frame claiming
-        // more vertices than its bytes can hold is refused before any
-        // memory is sized by the claim.
-        if n > plen.saturating_mul(8) {
-            return Err(Mq16Error::Layout("more vertices than the stream can hold"));
+        // Memory is sized by the vertex count, so it is bounded before any
+        // is: by the decoder's limit, and by what the stream can hold (the
+        // codec spends at least a control byte per byte lane and block of
+        // at most 256 vertices, i.e. 8 bytes per 256 vertices here).
+        if n > self.max_vertices() || n > plen.saturating_mul(256 / VERTEX_BYTES) {
+            return Err(Mq16Error::Layout(
+                "more vertices than the stream can hold or the decoder allows",
+            ));
         }
         if p == Prediction::Key {
             if reference != seq {
@@ -543,24 +556,9 @@ fn restore(p: Prediction, res: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[
         if p == Prediction::Key {
             *r
         } else {
-            let q = |c: usize| unzigzag(r[c]).wrapping_add(predict(p, h, v, c));
+            let q = |c: usize| r[c].wrapping_add(predict(p, h, v, c));
             // Padding stays as sent, so corrupt padding is caught above.
             [q(0), q(1), q(2), r[3]]
         }
     }));
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn zigzag_is_a_bijection_that_keeps_small_moves_small() {
-        for r in 0..=u16::MAX {
-            assert_eq!(unzigzag(zigzag(r)), r);
-        }
-        assert_eq!(zigzag(0), 0);
-        assert_eq!(zigzag(1), 2);
-        assert_eq!(zigzag(u16::MAX), 1, "-1 maps to 1");
-    }
 }
