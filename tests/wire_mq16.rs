@@ -262,3 +262,52 @@ fn corrupt_or_truncated_frames_are_errors_never_a_wrong_mesh() {
     d.decode(&linear, &mut got).unwrap();
     assert!(got == frames[2]);
 }
+
+/// `Q16Hint::sticky`: consecutive frames share one box while they fit in
+/// it and span 3/4 of it; every frame lies in its box, within half a step
+/// of its floats, and its box is at most 4/3 of its bounds per axis.
+#[test]
+fn a_sticky_hint_keeps_the_box_while_frames_fit_and_keeps_the_precision() {
+    let rig = load_fixture("CesiumMan.gltf");
+    let clip = rig.clips[0].clone();
+    let n = rig.mesh.vertex_count();
+    let mut pose = Pose::for_skeleton(rig.mesh.skeleton());
+    let mut cache = JointCache::new(rig.mesh.skeleton());
+    let mut frame = Frame::new(n, false);
+    let mut hint = Q16Hint::sticky();
+    let mut boxes = std::collections::HashSet::new();
+    let frames = 60;
+    for i in 0..frames {
+        clip.sample_into(i as f32 / FPS, Wrap::Loop, &mut pose);
+        deform(&rig.mesh, &pose, Method::Lbs, &mut cache, &mut frame).unwrap();
+        let mut out = vec![0u8; Encoding::Q16.frame_len(n, false)];
+        encode_q16_hinted(i, &frame, &mut out, &mut hint).unwrap();
+        boxes.insert(out[16..40].to_vec());
+        let (origin, step) = common::q16_range(&out);
+        let (lo, hi) = common::bbox(frame.positions());
+        for a in 0..3 {
+            let span = hi[a] - lo[a];
+            assert!(
+                step[a] * 65535.0 <= span * 4.0 / 3.0 * 1.0001,
+                "frame {i} axis {a}: loose box"
+            );
+            assert!(
+                origin[a] <= lo[a] && origin[a] + 65535.0 * step[a] >= hi[a],
+                "frame {i}: outside"
+            );
+        }
+        let decoded = skinwire::wire::frame::decode(&out).unwrap();
+        let worst = common::max_dist(&decoded.positions, frame.positions());
+        let half_step = step.iter().fold(0f32, |m, s| m.max(*s)) * 0.5 * 3f32.sqrt();
+        assert!(
+            worst <= half_step * 1.01,
+            "frame {i}: {worst} over half a step {half_step}"
+        );
+    }
+    println!("{} boxes over {frames} frames", boxes.len());
+    assert!(
+        boxes.len() < frames as usize / 2,
+        "{} boxes over {frames} frames",
+        boxes.len()
+    );
+}

@@ -546,29 +546,26 @@ pub fn encode_q16_hinted(
         quantise::<false>(positions, origin, inv, pos_out).ok_or(NotFinite)
     };
     let tight = match (hint.sticky, hint.kept, hint.last) {
-        (true, kept, _) if n > 0 => {
-            let got = match kept {
-                Some(used) => {
-                    let got = over(used, range, pos_out)?;
-                    if fits(got, used, 0.0, (4.0, 3.0)) {
-                        got
-                    } else {
-                        let fresh = grown(got);
-                        over(fresh, range, pos_out)?;
-                        hint.kept = Some(fresh);
-                        got
-                    }
-                }
-                None => {
-                    let got = bounds(frame.positions()).ok_or(NotFinite)?;
+        (true, kept, _) if n > 0 => match kept {
+            Some(used) => {
+                let got = over(used, range, pos_out)?;
+                if fits(got, used, 0.0, (4.0, 3.0)) {
+                    got
+                } else {
                     let fresh = grown(got);
                     over(fresh, range, pos_out)?;
                     hint.kept = Some(fresh);
                     got
                 }
-            };
-            got
-        }
+            }
+            None => {
+                let got = bounds(frame.positions()).ok_or(NotFinite)?;
+                let fresh = grown(got);
+                over(fresh, range, pos_out)?;
+                hint.kept = Some(fresh);
+                got
+            }
+        },
         (false, _, Some(last)) if n > 0 => {
             let used = grown(last);
             let got = over(used, range, pos_out)?;

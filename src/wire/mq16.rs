@@ -23,7 +23,9 @@
 //! In a key frame the vertices are the `q16` integers. In a predicted
 //! frame they are residuals `r = q − prediction` (wrapping u16), the
 //! prediction being the previous frame's integers (1) or
-//! `2·previous − the one before` (2, a linear motion model). The codec
+//! `2·previous − the one before` (2, a linear motion model), the history
+//! first re-expressed over this frame's box if the box moved (see
+//! `rebox`: an exact f64 formula both ends compute alike). The codec
 //! itself codes each byte as a zigzagged difference from the previous
 //! vertex's, so the residuals go in as they are (zigzagging them first
 //! measured 3–9% larger: CesiumMan linear 0.64 of `q16` against 0.59).
@@ -146,6 +148,8 @@ struct Integers {
     seq: u32,
     vertices: usize,
     normals: bool,
+    /// The `q16` box: origin and step per axis.
+    range: [f32; 6],
     /// `[x, y, z, 0]` per vertex.
     positions: Vec<[u16; 4]>,
     /// `[x, y, z, 0]` per vertex, empty without normals.
@@ -170,6 +174,7 @@ impl Integers {
         self.seq = seq;
         self.vertices = n;
         self.normals = normals;
+        self.range = read_range(q16);
         read_u16x3(&q16[body..body + n * 6], &mut self.positions);
         if normals {
             read_u16x3(&q16[body + n * 6..], &mut self.normal_values);
@@ -190,6 +195,47 @@ fn read_u16x3(bytes: &[u8], out: &mut Vec<[u16; 4]>) {
             0,
         ]
     }));
+}
+
+/// The `q16` box (origin, step) of a frame at least 40 bytes long.
+fn read_range(bytes: &[u8]) -> [f32; 6] {
+    std::array::from_fn(|i| {
+        let at = HEADER_LEN + 4 * i;
+        f32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"))
+    })
+}
+
+/// History positions quantised over box `from`, re-expressed over box
+/// `to` (into `out`), so that a frame whose box moved is still predicted
+/// by the motion alone: per axis `q' = clamp(floor(q·k + b + 0.5), 0,
+/// 65535)` with `k = step_from / step_to` and `b = (origin_from −
+/// origin_to) / step_to`, all in f64 from the f32 header values, without
+/// fused operations, so a JavaScript decoder (whose numbers are f64)
+/// computes the same integers. Returns false (nothing written) when the
+/// boxes are equal and the values can be used as they are.
+fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16; 4]>) -> bool {
+    if from == to {
+        return false;
+    }
+    let map: [(f64, f64); 3] = std::array::from_fn(|a| {
+        let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
+        let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
+        if s1 > 0.0 {
+            (s0 / s1, (o0 - o1) / s1)
+        } else {
+            (0.0, 0.0)
+        }
+    });
+    out.clear();
+    out.extend(values.iter().map(|q| {
+        let m = |a: usize| {
+            let (k, b) = map[a];
+            // `as` saturates, and maps a NaN (a corrupt box) to 0.
+            (f64::from(q[a]) * k + b + 0.5).floor().clamp(0.0, 65535.0) as u16
+        };
+        [m(0), m(1), m(2), 0]
+    }));
+    true
 }
 
 /// `(seq, vertex count, flags)` of an `SKW1` header.
@@ -287,6 +333,8 @@ pub struct Mq16Encoder {
     held: usize,
     current: Integers,
     scratch: Vec<[u16; 4]>,
+    /// The history's positions over the current frame's box, when it moved.
+    reboxed: [Vec<[u16; 4]>; 2],
 }
 
 impl Mq16Encoder {
@@ -355,10 +403,22 @@ impl Mq16Encoder {
         let lengths = out.len();
         out.extend_from_slice(&[0; 8]);
         out.extend_from_slice(&crc32fast::hash(q16).to_le_bytes());
-        let hp = [
-            &self.history[0].positions[..],
-            &self.history[1].positions[..],
-        ];
+        let reboxed = [0, 1].map(|i| {
+            i < p.history()
+                && rebox(
+                    &self.history[i].range,
+                    &cur.range,
+                    &self.history[i].positions,
+                    &mut self.reboxed[i],
+                )
+        });
+        let hp = [0, 1].map(|i| {
+            if reboxed[i] {
+                &self.reboxed[i][..]
+            } else {
+                &self.history[i].positions[..]
+            }
+        });
         residuals(p, &cur.positions, hp, &mut self.scratch);
         let plen = encode_stream(&self.scratch, out);
         let mut nlen = 0;
@@ -394,6 +454,8 @@ pub struct Mq16Decoder {
     held: usize,
     current: Integers,
     scratch: Vec<[u16; 4]>,
+    /// The history's positions over the current frame's box, when it moved.
+    reboxed: [Vec<[u16; 4]>; 2],
     /// `None`: [`DEFAULT_MAX_VERTICES`].
     max_vertices: Option<usize>,
 }
@@ -495,10 +557,23 @@ impl Mq16Decoder {
         let mut cur = std::mem::take(&mut self.current);
         let result = (|| {
             decode_stream(&streams[..plen], n, "position", &mut self.scratch)?;
-            let hp = [
-                &self.history[0].positions[..],
-                &self.history[1].positions[..],
-            ];
+            let range = read_range(bytes);
+            let reboxed = [0, 1].map(|i| {
+                i < p.history()
+                    && rebox(
+                        &self.history[i].range,
+                        &range,
+                        &self.history[i].positions,
+                        &mut self.reboxed[i],
+                    )
+            });
+            let hp = [0, 1].map(|i| {
+                if reboxed[i] {
+                    &self.reboxed[i][..]
+                } else {
+                    &self.history[i].positions[..]
+                }
+            });
             restore(p, &self.scratch, hp, &mut cur.positions);
             if normals {
                 decode_stream(&streams[plen..], n, "normal", &mut self.scratch)?;
@@ -527,6 +602,7 @@ impl Mq16Decoder {
         cur.seq = seq;
         cur.vertices = n;
         cur.normals = normals;
+        cur.range = read_range(bytes);
         out.clear();
         out.extend_from_slice(&bytes[..at]);
         let flags = flags & !FLAG_MQ16;
