@@ -51,6 +51,8 @@ pub struct BenchConfig {
     pub paper: bool,
     /// Mesh kinds for the path rows (`bench_meshes`); empty skips them.
     pub mesh_kinds: Vec<crate::procedural::MeshKind>,
+    /// Also run the stream codec rows (`bench_codec`).
+    pub codec: bool,
 }
 
 impl BenchConfig {
@@ -69,6 +71,7 @@ impl BenchConfig {
             reference: true,
             paper: true,
             mesh_kinds: crate::procedural::MeshKind::ALL.to_vec(),
+            codec: true,
         }
     }
 }
@@ -115,6 +118,8 @@ pub struct BenchReport {
     pub rows: Vec<BenchRow>,
     /// LBS and DQS on each mesh kind through each path.
     pub meshes: Vec<crate::bench_meshes::MeshRow>,
+    /// Stream codecs over clips in motion.
+    pub codec: Vec<crate::bench_codec::CodecRow>,
 }
 
 struct Case {
@@ -536,11 +541,18 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
             &mut progress,
         )?
     };
+    let codec = if config.codec {
+        progress("codec: q16 and mq16 over clips in motion");
+        crate::bench_codec::run(config.min_time)?
+    } else {
+        Vec::new()
+    };
     Ok(BenchReport {
         backend: backend.as_str().into(),
         cpu: cpu_model(),
         rows,
         meshes,
+        codec,
     })
 }
 
@@ -739,6 +751,9 @@ impl BenchReport {
         if !self.meshes.is_empty() {
             s += "\nLBS paths by mesh kind (* the mesh's own choice)\n";
             s += &crate::bench_meshes::table(&self.meshes);
+        }
+        if !self.codec.is_empty() {
+            s += &crate::bench_codec::table(&self.codec);
         }
         s
     }

@@ -7,6 +7,7 @@
 
 pub mod analyze;
 pub mod bench;
+pub mod bench_codec;
 pub mod bench_meshes;
 pub mod loadtest;
 pub mod procedural;

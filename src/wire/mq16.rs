@@ -51,6 +51,11 @@ pub const MQ16_HEADER_LEN: usize = HEADER_LEN + Q16_RANGE_LEN + 20;
 /// The meshoptimizer vertex codec version written (decodable by
 /// meshoptimizer 0.23 and later, including three.js's bundled decoder).
 pub const CODEC_VERSION: i32 = 1;
+/// The codec's compression level (0–3). Measured on the bench's clips
+/// (docs/benchmarks.md): level 0 encodes a 100k-vertex key frame in 1.9 ms
+/// against 2.8 ms for level 2, but its linear frames are 19% larger on
+/// the humanoid and 11% on CesiumMan; the byte goal decides.
+const CODEC_LEVEL: i32 = 2;
 /// Bytes per codec vertex: three u16 and one of padding (the codec needs a
 /// multiple of four).
 const VERTEX_BYTES: usize = 8;
@@ -286,7 +291,7 @@ fn encode_stream(vertices: &[[u16; 4]], out: &mut Vec<u8>) -> usize {
             vertices.as_ptr().cast(),
             vertices.len(),
             VERTEX_BYTES,
-            2,
+            CODEC_LEVEL,
             CODEC_VERSION,
         )
     };
