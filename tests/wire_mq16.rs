@@ -311,3 +311,101 @@ fn a_sticky_hint_keeps_the_box_while_frames_fit_and_keeps_the_precision() {
         boxes.len()
     );
 }
+
+/// The JavaScript decoder (`clients/js/mq16.js`, on three.js's bundled
+/// meshopt decoder) decodes the frames these encoders write, for viewers
+/// that read every frame, every fifth, or join late, to the q16 frames
+/// byte for byte, and refuses corrupt, truncated and unreferenced frames
+/// (`node --test clients/js/mq16.test.mjs`).
+#[test]
+fn the_javascript_decoder_decodes_what_the_encoder_writes() {
+    common::ensure_peer_tools();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let mut viewers = Vec::new();
+    let (mut decoded, mut refused) = (0usize, 0usize);
+    for normals in [false, true] {
+        let streams = streams(normals);
+        for (mesh, frames) in streams.iter().filter(|(m, _)| m != "SimpleSkin.gltf") {
+            let reads: [(&str, fn(usize) -> bool); 3] = [
+                ("every", |_| true),
+                ("fifth", |i| i % 5 == 0),
+                ("late", |i| i >= 17),
+            ];
+            for (who, reads) in reads {
+                let mut enc = Mq16Encoder::new();
+                let mut held: Vec<u32> = Vec::new();
+                let mut list = Vec::new();
+                for (i, q16) in frames.iter().enumerate() {
+                    if reads(i) {
+                        let p = form_for(i as u32, &held);
+                        let mut buf = Vec::new();
+                        enc.encode(q16, p, &mut buf).unwrap();
+                        let stem = format!("{mesh}-{normals}-{who}-{i:03}");
+                        std::fs::write(dir.path().join(format!("{stem}.mq16")), &buf).unwrap();
+                        std::fs::write(dir.path().join(format!("{stem}.q16")), q16).unwrap();
+                        list.push(serde_json::json!({"mq16": format!("{stem}.mq16"), "q16": format!("{stem}.q16")}));
+                        decoded += 1;
+                        held.push(i as u32);
+                        if held.len() > 2 {
+                            held.remove(0);
+                        }
+                    }
+                    enc.push(q16).unwrap();
+                }
+                viewers.push(serde_json::json!({"name": format!("{mesh} normals={normals} {who}"), "frames": list}));
+            }
+        }
+    }
+    // Refusals, each for a fresh decoder: a predicted frame without its
+    // reference, a truncated frame, a flipped codec byte, a flipped box.
+    let (_, frames) = streams(true).remove(0);
+    let mut enc = Mq16Encoder::new();
+    enc.push(&frames[0]).unwrap();
+    let mut predicted = Vec::new();
+    enc.encode(&frames[1], Prediction::Previous, &mut predicted)
+        .unwrap();
+    let mut key = Vec::new();
+    enc.encode(&frames[1], Prediction::Key, &mut key).unwrap();
+    let mut flipped_stream = key.clone();
+    let mid = 60 + (key.len() - 60) / 2;
+    flipped_stream[mid] ^= 0x10;
+    let mut flipped_box = key.clone();
+    flipped_box[20] ^= 0x01;
+    let bad: [(&str, &[u8], Option<&str>); 4] = [
+        ("unreferenced", &predicted, Some("missing-reference")),
+        ("truncated", &key[..key.len() - 7], Some("truncated")),
+        ("flipped-stream", &flipped_stream, None),
+        ("flipped-box", &flipped_box, Some("checksum")),
+    ];
+    for (name, bytes, code) in bad {
+        // The Rust decoder refuses each too.
+        assert!(
+            Mq16Decoder::new().decode(bytes, &mut Vec::new()).is_err(),
+            "{name}"
+        );
+        std::fs::write(dir.path().join(format!("{name}.mq16")), bytes).unwrap();
+        viewers.push(serde_json::json!({"name": name, "frames": [{"mq16": format!("{name}.mq16"), "error": code}]}));
+        refused += 1;
+    }
+    let manifest = serde_json::json!({"viewers": viewers, "decoded": decoded, "refused": refused});
+    std::fs::write(dir.path().join("manifest.json"), manifest.to_string()).unwrap();
+    let out = std::process::Command::new("node")
+        .arg("--test")
+        .arg(root.join("clients/js/mq16.test.mjs"))
+        .env("MQ16_FRAMES", dir.path())
+        .env(
+            "MESHOPT_DECODER",
+            root.join("tools/peer/node_modules/three/examples/jsm/libs/meshopt_decoder.module.js"),
+        )
+        .output()
+        .expect("node must be installed");
+    let text = String::from_utf8_lossy(&out.stdout);
+    println!("{text}");
+    assert!(
+        out.status.success(),
+        "node --test failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("JavaScript decoder: {decoded} frames decoded, {refused} refused");
+}
