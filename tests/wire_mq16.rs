@@ -15,6 +15,9 @@ use skinwire::wire::mq16::{Mq16Decoder, Mq16Encoder, Mq16Error, Prediction};
 
 const FPS: f32 = 30.0;
 
+/// Which frames a viewer reads, by index.
+type Reads = fn(usize) -> bool;
+
 /// `frames` q16 frames of `clip` on `mesh`, as an `mq16` stream encodes
 /// them (a sticky box carried from frame to frame), sequence numbers from 0.
 fn q16_stream(mesh: &SkinnedMesh, clip: &Clip, frames: usize, normals: bool) -> Vec<Vec<u8>> {
@@ -134,7 +137,6 @@ fn viewers_that_skip_frames_or_join_late_decode_every_frame_they_are_sent() {
     let mut enc = Mq16Encoder::new();
     // Which frames a viewer reads (every one, every fifth, from the 17th
     // on, all but one in seven), its decoder, the sequence numbers it holds.
-    type Reads = fn(usize) -> bool;
     let reads: [Reads; 4] = [|_| true, |i| i % 5 == 0, |i| i >= 17, |i| i % 7 != 3];
     let mut viewers: Vec<(Reads, Mq16Decoder, Vec<u32>)> = reads
         .into_iter()
@@ -327,7 +329,7 @@ fn the_javascript_decoder_decodes_what_the_encoder_writes() {
     for normals in [false, true] {
         let streams = streams(normals);
         for (mesh, frames) in streams.iter().filter(|(m, _)| m != "SimpleSkin.gltf") {
-            let reads: [(&str, fn(usize) -> bool); 3] = [
+            let reads: [(&str, Reads); 3] = [
                 ("every", |_| true),
                 ("fifth", |i| i % 5 == 0),
                 ("late", |i| i >= 17),
