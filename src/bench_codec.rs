@@ -165,7 +165,7 @@ fn measure(
                 let t = Instant::now();
                 s.0.encode(&q16, p, &mut buf).map_err(|e| e.to_string())?;
                 let t_enc = t.elapsed();
-                s.0.push(&q16).map_err(|e| e.to_string())?;
+                s.0.commit();
                 let t = Instant::now();
                 s.1.decode(&buf, &mut back).map_err(|e| e.to_string())?;
                 let t_dec = t.elapsed();

@@ -232,15 +232,36 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
         }
     });
     out.clear();
-    out.extend(values.iter().map(|q| {
-        let m = |a: usize| {
+    out.resize(values.len(), [0; 4]);
+    #[cfg(target_arch = "x86_64")]
+    if crate::skin::Backend::detect().has_avx2() {
+        // SAFETY: the CPU has AVX2 (`has_avx2` holds only for sets it runs).
+        unsafe { rebox_avx2(&map, values, out) };
+        return true;
+    }
+    rebox_body(&map, values, out);
+    true
+}
+
+/// [`rebox_body`] compiled for AVX2, where `floor` is one instruction (the
+/// x86-64 baseline calls libm for it, and this loop is most of the cost of
+/// a predicted frame whose box moved).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn rebox_avx2(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
+    rebox_body(map, values, out)
+}
+
+#[inline(always)]
+fn rebox_body(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
+    for (o, q) in out.iter_mut().zip(values) {
+        for a in 0..3 {
             let (k, b) = map[a];
             // `as` saturates, and maps a NaN (a corrupt box) to 0.
-            (f64::from(q[a]) * k + b + 0.5).floor().clamp(0.0, 65535.0) as u16
-        };
-        [m(0), m(1), m(2), 0]
-    }));
-    true
+            o[a] = (f64::from(q[a]) * k + b + 0.5).floor().clamp(0.0, 65535.0) as u16;
+        }
+        o[3] = 0;
+    }
 }
 
 /// `(seq, vertex count, flags)` of an `SKW1` header.
@@ -252,27 +273,30 @@ fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
     Some((u(4), u(8) as usize, u(12)))
 }
 
-/// The prediction of each value from the history (`[newest, older]`).
-#[inline]
-fn predict(p: Prediction, h: [&[[u16; 4]]; 2], v: usize, c: usize) -> u16 {
-    match p {
-        Prediction::Key => 0,
-        Prediction::Previous => h[0][v][c],
-        Prediction::Linear => h[0][v][c].wrapping_mul(2).wrapping_sub(h[1][v][c]),
-    }
-}
-
-/// Residuals (or, for a key frame, the values) of `values` into `out`.
+/// Residuals (or, for a key frame, the values) of `values` into `out`:
+/// flat loops over the u16 lanes, padding included (it is 0 in values and
+/// history alike, so it stays 0), which the compiler vectorises.
 fn residuals(p: Prediction, values: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
     out.clear();
-    out.extend(values.iter().enumerate().map(|(v, q)| {
-        if p == Prediction::Key {
-            *q
-        } else {
-            let r = |c: usize| q[c].wrapping_sub(predict(p, h, v, c));
-            [r(0), r(1), r(2), 0]
+    out.resize(values.len(), [0; 4]);
+    let o: &mut [u16] = bytemuck::cast_slice_mut(out);
+    let q: &[u16] = bytemuck::cast_slice(values);
+    let (h0, h1): (&[u16], &[u16]) = (bytemuck::cast_slice(h[0]), bytemuck::cast_slice(h[1]));
+    match p {
+        Prediction::Key => o.copy_from_slice(q),
+        Prediction::Previous => {
+            assert_eq!(h0.len(), q.len());
+            for ((o, q), a) in o.iter_mut().zip(q).zip(h0) {
+                *o = q.wrapping_sub(*a);
+            }
         }
-    }));
+        Prediction::Linear => {
+            assert!(h0.len() == q.len() && h1.len() == q.len());
+            for (((o, q), a), b) in o.iter_mut().zip(q).zip(h0).zip(h1) {
+                *o = q.wrapping_sub(a.wrapping_mul(2).wrapping_sub(*b));
+            }
+        }
+    }
 }
 
 /// Appends the codec stream of `vertices` to `out`; returns its length.
@@ -340,6 +364,8 @@ pub struct Mq16Encoder {
     scratch: Vec<[u16; 4]>,
     /// The history's positions over the current frame's box, when it moved.
     reboxed: [Vec<[u16; 4]>; 2],
+    /// Whether `current` holds the last frame encoded, for `commit`.
+    encoded: bool,
 }
 
 impl Mq16Encoder {
@@ -388,6 +414,7 @@ impl Mq16Encoder {
             Ok(())
         });
         self.current = cur;
+        self.encoded = result.is_ok();
         result
     }
 
@@ -439,9 +466,24 @@ impl Mq16Encoder {
         out[lengths + 4..lengths + 8].copy_from_slice(&(nlen as u32).to_le_bytes());
     }
 
+    /// Records the frame last passed to [`Self::encode`] as the newest
+    /// history, without reading it again (what [`Self::push`] does for a
+    /// frame that was not encoded). Returns false if the last encode failed.
+    pub fn commit(&mut self) -> bool {
+        if !self.encoded {
+            return false;
+        }
+        self.encoded = false;
+        self.history.swap(0, 1);
+        std::mem::swap(&mut self.history[0], &mut self.current);
+        self.held = (self.held + 1).min(2);
+        true
+    }
+
     /// Records the `q16` frame `q16` as the newest history (after encoding
     /// it in every form wanted).
     pub fn push(&mut self, q16: &[u8]) -> Result<(), Mq16Error> {
+        self.encoded = false;
         self.history.swap(0, 1);
         if let Err(e) = self.history[0].read_q16(q16) {
             self.held = 0;
@@ -612,10 +654,15 @@ impl Mq16Decoder {
         out.extend_from_slice(&bytes[..at]);
         let flags = flags & !FLAG_MQ16;
         out[12..16].copy_from_slice(&flags.to_le_bytes());
-        for v in cur.positions.iter().chain(&cur.normal_values) {
-            for c in &v[..3] {
-                out.extend_from_slice(&c.to_le_bytes());
-            }
+        let records = n * (1 + usize::from(normals));
+        out.resize(at + records * 6, 0);
+        for (dst, v) in out[at..]
+            .chunks_exact_mut(6)
+            .zip(cur.positions.iter().chain(&cur.normal_values))
+        {
+            dst[0..2].copy_from_slice(&v[0].to_le_bytes());
+            dst[2..4].copy_from_slice(&v[1].to_le_bytes());
+            dst[4..6].copy_from_slice(&v[2].to_le_bytes());
         }
         if crc32fast::hash(out) != crc {
             out.clear();
@@ -630,16 +677,28 @@ impl Mq16Decoder {
     }
 }
 
-/// Values from residuals (or a key frame's values) into `out`.
+/// Values from residuals (or a key frame's values) into `out`, the
+/// inverse of [`residuals`]. Padding comes out as sent (plus the
+/// history's 0), so corrupt padding is caught by the caller.
 fn restore(p: Prediction, res: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
     out.clear();
-    out.extend(res.iter().enumerate().map(|(v, r)| {
-        if p == Prediction::Key {
-            *r
-        } else {
-            let q = |c: usize| r[c].wrapping_add(predict(p, h, v, c));
-            // Padding stays as sent, so corrupt padding is caught above.
-            [q(0), q(1), q(2), r[3]]
+    out.resize(res.len(), [0; 4]);
+    let o: &mut [u16] = bytemuck::cast_slice_mut(out);
+    let r: &[u16] = bytemuck::cast_slice(res);
+    let (h0, h1): (&[u16], &[u16]) = (bytemuck::cast_slice(h[0]), bytemuck::cast_slice(h[1]));
+    match p {
+        Prediction::Key => o.copy_from_slice(r),
+        Prediction::Previous => {
+            assert_eq!(h0.len(), r.len());
+            for ((o, r), a) in o.iter_mut().zip(r).zip(h0) {
+                *o = r.wrapping_add(*a);
+            }
         }
-    }));
+        Prediction::Linear => {
+            assert!(h0.len() == r.len() && h1.len() == r.len());
+            for (((o, r), a), b) in o.iter_mut().zip(r).zip(h0).zip(h1) {
+                *o = r.wrapping_add(a.wrapping_mul(2).wrapping_sub(*b));
+            }
+        }
+    }
 }
