@@ -77,6 +77,34 @@ info:
     2 m character at worst.
     A pose that deforms vertices beyond the f32 range gets an
     `invalid-pose` error message instead of a frame.
+
+    **The `mq16` layout** (flags bits 2 and 3; a viewer opts in with
+    `GET …/watch?encoding=mq16`): the `q16` frame's integers through
+    meshoptimizer's vertex codec (version 1, 8-byte vertices `[x, y, z,
+    0]` as u16), as a key frame or as residuals against the frames this
+    viewer was sent last. After the `SKW1` header and the `q16` box
+    (bytes 0–39, as above):
+
+    | bytes | field |
+    |---|---|
+    | 40 | u8 prediction: 0 key, 1 the previous frame, 2 linear (`2·previous − the one before`, wrapping u16) |
+    | 41 | u8 bits: 16 |
+    | 42–43 | reserved, 0 |
+    | 44–47 | u32 the sequence number predicted from (`seq − 1`), or `seq` for a key frame |
+    | 48–51 | u32 P: bytes of the position stream |
+    | 52–55 | u32 M: bytes of the normal stream (0 without normals) |
+    | 56–59 | u32 CRC-32 (IEEE) of the decoded `q16` frame |
+    | 60… | P bytes, then M bytes: the codec streams |
+
+    A predicted value is `residual + prediction` (wrapping u16), the
+    history positions first re-expressed over this frame's box if it
+    moved: per axis `clamp(floor(q·k + b + 0.5), 0, 65535)` with `k =
+    step_old / step` and `b = (origin_old − origin) / step`, computed in
+    f64 from the f32 box values. Decoding gives the `q16` frame byte for
+    byte (with bit 3 cleared), checked by the CRC. The server sends each
+    viewer a form its last frames allow (a key frame after a skip or on
+    joining), so every frame it receives decodes at once. A decoder is in
+    `clients/js/mq16.js`; the Rust one is `skinwire::wire::mq16`.
   license:
     name: MIT OR Apache-2.0
 servers:
@@ -452,6 +480,15 @@ paths:
         in: query
         required: true
         schema: { type: string, pattern: "^[A-Za-z0-9._-]{1,64}$" }
+      - name: encoding
+        in: query
+        required: false
+        description: |
+          Absent: frames come in the poster's encoding (each frame's
+          flags say which). `mq16`: compressed from it (see the `mq16`
+          layout above); `f32` and `q16` posters' channels alike. Any
+          other value is 400.
+        schema: { type: string, enum: [mq16] }
     get:
       tags: [streams]
       operationId: watch
@@ -463,7 +500,9 @@ paths:
         viewer keeps up with. Latest-value-wins: a slow viewer skips frames
         and slows neither the poster nor other viewers; one that accepts
         nothing for 30 s is closed. Frames come in the poster's encoding
-        (each frame's flags say which); `?encoding=` here is 400.
+        (each frame's flags say which), or with `?encoding=mq16`
+        compressed, each decodable on its own or against frames this viewer
+        received.
       responses:
         "101": { description: Switching to the WebSocket protocol. }
         "400": { $ref: "#/components/responses/Problem" }

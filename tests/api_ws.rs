@@ -265,6 +265,7 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
     for path in [
         format!("/v1/rigs/{id}/stream?encoding=f16"),
         format!("/v1/rigs/{id}/watch?channel=q&encoding=q16"),
+        format!("/v1/rigs/{id}/watch?channel=q&encoding=f32"),
     ] {
         match connect_async(format!("ws://{}{path}", server.addr)).await {
             Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
@@ -1031,4 +1032,135 @@ async fn overload_over_http_answers_503_not_a_queue() {
     // The load is gone: the next request is served.
     let (status, _) = raw_http(server.addr, "POST", &path, &body).await;
     assert_eq!(status, 200);
+}
+
+async fn next_bytes(ws: &mut Ws) -> Vec<u8> {
+    match next(ws).await {
+        Message::Binary(b) => b.to_vec(),
+        other => panic!("expected a frame, got {other:?}"),
+    }
+}
+
+/// `watch?encoding=mq16` (issue 12): a viewer gets the channel's frames
+/// compressed, and each decodes to the `q16` frame a plain viewer of the
+/// same channel gets, byte for byte; after its first frame the channel's
+/// shared encoder sends it predicted frames; a viewer joining late starts
+/// with a key frame. f32 posters' frames are quantised for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mq16_viewers_decode_the_channels_q16_frames_byte_for_byte() {
+    use skinwire::wire::mq16::Mq16Decoder;
+    let dir = TempDir::new("ws-mq16");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let mut plain = connect(&server, &format!("/v1/rigs/{id}/watch?channel=m")).await;
+    next_json(&mut plain).await;
+    let mut packed = connect(
+        &server,
+        &format!("/v1/rigs/{id}/watch?channel=m&encoding=mq16"),
+    )
+    .await;
+    next_json(&mut packed).await;
+    let mut poster = connect(
+        &server,
+        &format!("/v1/rigs/{id}/stream?channel=m&encoding=q16"),
+    )
+    .await;
+    next_json(&mut poster).await;
+    let mut dec = Mq16Decoder::new();
+    let mut late: Option<(Ws, Mq16Decoder)> = None;
+    let (mut packed_bytes, mut q16_bytes) = (0usize, 0usize);
+    let mut got = Vec::new();
+    for seq in 0..24u32 {
+        // One frame at a time, so that no viewer skips: each frame's
+        // q16 and mq16 forms are compared.
+        send(
+            &mut poster,
+            json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 30.0}, "normals": true}),
+        )
+        .await;
+        let q16 = next_bytes(&mut poster).await;
+        assert_eq!(
+            next_bytes(&mut plain).await,
+            q16,
+            "frame {seq}: the plain viewer"
+        );
+        let m = next_bytes(&mut packed).await;
+        dec.decode(&m, &mut got)
+            .unwrap_or_else(|e| panic!("frame {seq}: {e}"));
+        assert!(
+            got == q16,
+            "frame {seq}: mq16 does not decode to the q16 frame"
+        );
+        if seq >= 2 {
+            packed_bytes += m.len();
+            q16_bytes += q16.len();
+        }
+        if let Some((ws, d)) = &mut late {
+            let m = next_bytes(ws).await;
+            d.decode(&m, &mut got)
+                .unwrap_or_else(|e| panic!("late viewer, frame {seq}: {e}"));
+            assert!(got == q16, "late viewer, frame {seq}");
+        }
+        if seq == 11 {
+            let mut ws = connect(
+                &server,
+                &format!("/v1/rigs/{id}/watch?channel=m&encoding=mq16"),
+            )
+            .await;
+            next_json(&mut ws).await;
+            // It gets the current frame (11) at once, as a key frame.
+            let m = next_bytes(&mut ws).await;
+            let mut d = Mq16Decoder::new();
+            d.decode(&m, &mut got).unwrap();
+            assert!(got == q16, "late viewer's first frame");
+            assert_eq!(m[40], 0, "the late viewer's first frame is a key frame");
+            late = Some((ws, d));
+        }
+    }
+    println!(
+        "mq16 over the socket: {:.3} of the q16 bytes",
+        packed_bytes as f64 / q16_bytes as f64
+    );
+    assert!(
+        packed_bytes * 10 < q16_bytes * 8,
+        "predicted frames are not smaller"
+    );
+    let m = server.state.metrics.render();
+    let count = |form: &str| {
+        m.lines()
+            .find_map(|l| {
+                l.strip_prefix(&format!("skinwire_mq16_frames_total{{form=\"{form}\"}} "))
+            })
+            .map_or(0, |v| v.parse::<u64>().unwrap())
+    };
+    assert_eq!(count("key"), 2, "one key frame per viewer\n{m}");
+    assert!(count("linear") >= 30, "{m}");
+
+    // An f32 poster's channel: the mq16 viewer's frames decode to q16
+    // frames within half a step of the f32 frames.
+    let mut packed = connect(
+        &server,
+        &format!("/v1/rigs/{id}/watch?channel=f&encoding=mq16"),
+    )
+    .await;
+    next_json(&mut packed).await;
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=f")).await;
+    next_json(&mut poster).await;
+    let mut dec = Mq16Decoder::new();
+    for seq in 0..6u32 {
+        send(
+            &mut poster,
+            json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 30.0}}),
+        )
+        .await;
+        let f = frame::decode(&next_bytes(&mut poster).await).unwrap();
+        dec.decode(&next_bytes(&mut packed).await, &mut got)
+            .unwrap();
+        let q = frame::decode(&got).unwrap();
+        assert_eq!(q.seq, seq);
+        let (_, step) = q16_range(&got);
+        let tol = step.iter().fold(0f32, |a, s| a.max(*s)) * 0.5 * 3f32.sqrt() * 1.01;
+        let worst = common::max_dist(&q.positions, &f.positions);
+        assert!(worst <= tol, "frame {seq}: {worst} over half a step");
+    }
 }

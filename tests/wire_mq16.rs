@@ -411,3 +411,62 @@ fn the_javascript_decoder_decodes_what_the_encoder_writes() {
     );
     println!("JavaScript decoder: {decoded} frames decoded, {refused} refused");
 }
+
+/// The service's per-channel encoder (`service::channel_codec`): viewers
+/// that read every frame, every third, from the tenth, or read a frame
+/// older than one already encoded for another viewer, are each sent frames
+/// they decode to the channel's q16 frame; forms are encoded once per
+/// frame and shared.
+#[test]
+fn a_channel_codec_serves_every_viewer_a_frame_it_can_decode() {
+    use bytes::Bytes;
+    use skinwire::service::channel_codec::ChannelCodec;
+    let (_, frames) = streams(true).remove(0);
+    let frames: Vec<Bytes> = frames.into_iter().map(Bytes::from).collect();
+    let mut codec = ChannelCodec::default();
+    let reads: [Reads; 3] = [|_| true, |i| i % 3 == 0, |i| i >= 10];
+    let mut viewers: Vec<(Reads, Mq16Decoder, Vec<u32>)> = reads
+        .into_iter()
+        .map(|r| (r, Mq16Decoder::new(), Vec::new()))
+        .collect();
+    let mut got = Vec::new();
+    let mut forms = [0usize; 3];
+    let mut shared = 0;
+    for (i, f) in frames.iter().enumerate() {
+        let mut sent_this_frame: Vec<Bytes> = Vec::new();
+        for (reads, dec, held) in &mut viewers {
+            if !reads(i) {
+                continue;
+            }
+            let sent = codec.encode_for(f, held).unwrap();
+            assert!(!sent.stray);
+            forms[sent.form.history()] += 1;
+            if sent_this_frame
+                .iter()
+                .any(|b| b.as_ptr() == sent.bytes.as_ptr())
+            {
+                shared += 1;
+            }
+            sent_this_frame.push(sent.bytes.clone());
+            dec.decode(&sent.bytes, &mut got)
+                .unwrap_or_else(|e| panic!("frame {i} {:?}: {e}", sent.form));
+            assert!(got == f[..], "frame {i} {:?}", sent.form);
+            held.push(i as u32);
+            if held.len() > 2 {
+                held.remove(0);
+            }
+        }
+        // A viewer that reads frame i − 1 now, after frame i was encoded:
+        // a key frame of its own, which it decodes, and must not count.
+        if i == 20 {
+            let mut stray = Mq16Decoder::new();
+            let sent = codec.encode_for(&frames[19], &[17, 18]).unwrap();
+            assert!(sent.stray && sent.form == Prediction::Key);
+            stray.decode(&sent.bytes, &mut got).unwrap();
+            assert!(got == frames[19][..]);
+        }
+    }
+    println!("forms key/previous/linear {forms:?}, {shared} shared");
+    assert!(forms.iter().all(|&n| n > 0), "{forms:?}");
+    assert!(shared > 0, "no form was shared between viewers");
+}

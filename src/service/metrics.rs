@@ -31,6 +31,8 @@ pub struct Metrics {
     pub viewers: IntGauge,
     /// Frames a slow viewer never saw because a newer one replaced them.
     pub viewer_skipped: IntCounter,
+    /// `mq16` frames sent to viewers, by form (key, previous, linear).
+    pub mq16_frames: IntCounterVec,
     /// Workspace checkouts.
     pub pool_checkouts: IntCounter,
     /// Checkouts that reused a returned workspace.
@@ -134,6 +136,11 @@ impl Metrics {
             viewer_skipped: counter(
                 "viewer_frames_skipped_total",
                 "Frames a slow viewer skipped (latest-value-wins)",
+            ),
+            mq16_frames: counter_vec(
+                "mq16_frames_total",
+                "mq16 frames sent to viewers, by form: key, previous or linear",
+                &["form"],
             ),
             pool_checkouts: counter("pool_checkouts_total", "Workspace checkouts"),
             pool_hits: counter("pool_hits_total", "Checkouts that reused a workspace"),

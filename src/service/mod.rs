@@ -4,6 +4,7 @@
 //! `serve` binds, loads the store and runs until SIGTERM or Ctrl-C.
 
 pub mod api;
+pub mod channel_codec;
 pub mod listener;
 pub mod metrics;
 pub mod pool;

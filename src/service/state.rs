@@ -260,6 +260,8 @@ pub struct Inner {
     pub store: Arc<dyn RigStore>,
     /// Stream fan-out.
     pub fanout: Arc<dyn FanOut>,
+    /// The `mq16` encoders of channels with `mq16` viewers.
+    pub channel_codecs: super::channel_codec::ChannelCodecs,
     /// Metrics.
     pub metrics: Arc<Metrics>,
     /// The rigs.
@@ -297,6 +299,7 @@ impl AppState {
             config,
             store,
             fanout,
+            channel_codecs: Default::default(),
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),

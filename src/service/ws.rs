@@ -127,25 +127,31 @@ pub async fn watch(
     check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
     let key = channel(&q, &id, true)?.expect("required");
-    if q.contains_key("encoding") {
-        return Err(Problem::bad_request(
-            "viewers receive frames in the poster's encoding (GET …/stream?encoding=); \
-             the flags of each frame say which",
-        ));
-    }
+    let mq16 = match q.get("encoding").map(String::as_str) {
+        None => false,
+        Some("mq16") => true,
+        Some(e) => {
+            return Err(Problem::bad_request(format!(
+                "encoding {e:?}: viewers receive frames in the poster's encoding \
+                 (GET …/stream?encoding=), or \"mq16\" compressed from it; \
+                 the flags of each frame say which"
+            )));
+        }
+    };
     let ws = ws?;
     let slot = s.websocket_slot()?;
     let entry = s.entry(&id).await?;
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
+    let codec = mq16.then(|| s.channel_codecs.get(&key));
     let member = Member::viewer(&s, key)?;
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
             let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.viewers);
-            view(s.clone(), member, reader, writer, hello).await;
+            view(s.clone(), member, codec, reader, writer, hello).await;
         })
     }))
 }
@@ -210,7 +216,66 @@ fn channel_problem(e: crate::streams::FanOutError) -> Problem {
     Problem::unavailable("too-many-channels", "Too many channels", e.to_string(), 1)
 }
 
-async fn view(s: AppState, mut member: Member, reader: Reader, mut w: Writer, hello: String) {
+/// The channel's `mq16` encoder, shared by its `mq16` viewers.
+type SharedCodec = Arc<std::sync::Mutex<super::channel_codec::ChannelCodec>>;
+
+/// The `mq16` form of channel frame `f` for a viewer holding `held`, encoded
+/// off the runtime's threads (a 100k-vertex frame takes milliseconds).
+/// Updates `held`; `None` if the frame cannot be encoded (logged).
+async fn mq16_for(
+    s: &AppState,
+    codec: &SharedCodec,
+    f: Bytes,
+    held: &mut Vec<u32>,
+) -> Option<Bytes> {
+    let codec = codec.clone();
+    let have = held.clone();
+    let seq = frame_seq(&f);
+    let sent = tokio::task::spawn_blocking(move || {
+        codec
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .encode_for(&f, &have)
+    })
+    .await;
+    match sent {
+        Ok(Ok(sent)) => {
+            let form = match sent.form {
+                crate::wire::mq16::Prediction::Key => "key",
+                crate::wire::mq16::Prediction::Previous => "previous",
+                crate::wire::mq16::Prediction::Linear => "linear",
+            };
+            s.metrics.mq16_frames.with_label_values(&[form]).inc();
+            if sent.stray {
+                held.clear();
+            } else if let Some(seq) = seq {
+                held.push(seq);
+                if held.len() > 2 {
+                    held.remove(0);
+                }
+            }
+            Some(sent.bytes)
+        }
+        Ok(Err(e)) => {
+            tracing::warn!(error = %e, "mq16: a channel frame could not be encoded; skipped");
+            None
+        }
+        Err(e) => {
+            tracing::error!(error = %e, "mq16: the encoder task failed");
+            None
+        }
+    }
+}
+
+async fn view(
+    s: AppState,
+    mut member: Member,
+    codec: Option<SharedCodec>,
+    reader: Reader,
+    mut w: Writer,
+    hello: String,
+) {
+    let mut held: Vec<u32> = Vec::new();
     if w.send(&Out::Text(hello)).await.is_err() {
         return;
     }
@@ -231,6 +296,13 @@ async fn view(s: AppState, mut member: Member, reader: Reader, mut w: Writer, he
                     }
                     last_seq = Some(d);
                 }
+                let f = match &codec {
+                    None => f,
+                    Some(c) => match mq16_for(&s, c, f, &mut held).await {
+                        Some(b) => b,
+                        None => continue,
+                    },
+                };
                 let len = f.len();
                 let frame = Out::Binary(f);
                 tokio::select! {

@@ -374,9 +374,17 @@ impl Mq16Encoder {
         Self::default()
     }
 
-    /// The predictions available for a frame following the last pushed one.
+    /// The predictions available for a frame following the last pushed one:
+    /// enough history, and for the linear one two consecutive frames.
     pub fn can_predict(&self, p: Prediction) -> bool {
         self.held >= p.history()
+            && (p != Prediction::Linear
+                || self.history[1].seq.wrapping_add(1) == self.history[0].seq)
+    }
+
+    /// The sequence number of the newest frame in the history.
+    pub fn newest_seq(&self) -> Option<u32> {
+        (self.held > 0).then_some(self.history[0].seq)
     }
 
     /// Encodes the `q16` frame `q16` into `out` (cleared first) with
@@ -392,8 +400,10 @@ impl Mq16Encoder {
         let mut cur = std::mem::take(&mut self.current);
         let result = cur.read_q16(q16).and_then(|()| {
             if p != Prediction::Key {
-                if self.held < p.history() {
-                    return Err(Mq16Error::Input("not enough history for this prediction"));
+                if !self.can_predict(p) {
+                    return Err(Mq16Error::Input(
+                        "not enough consecutive history for this prediction",
+                    ));
                 }
                 let h = &self.history[0];
                 if h.seq.wrapping_add(1) != cur.seq {
