@@ -264,6 +264,34 @@ fn rebox_body(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) 
     }
 }
 
+/// The history's positions as prediction `p` sees them: each frame it
+/// uses over box `to`, re-expressed into `scratch` where its own box
+/// differs (`rebox`), else as stored.
+fn history_over<'a>(
+    p: Prediction,
+    history: &'a [Integers; 2],
+    to: &[f32; 6],
+    scratch: &'a mut [Vec<[u16; 4]>; 2],
+) -> [&'a [[u16; 4]]; 2] {
+    let moved = [0, 1].map(|i| {
+        i < p.history()
+            && rebox(
+                &history[i].range,
+                to,
+                &history[i].positions,
+                &mut scratch[i],
+            )
+    });
+    let scratch = &*scratch;
+    [0, 1].map(|i| {
+        if moved[i] {
+            &scratch[i][..]
+        } else {
+            &history[i].positions[..]
+        }
+    })
+}
+
 /// `(seq, vertex count, flags)` of an `SKW1` header.
 fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
     if bytes.len() < HEADER_LEN || &bytes[0..4] != MAGIC {
@@ -273,27 +301,38 @@ fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
     Some((u(4), u(8) as usize, u(12)))
 }
 
-/// Residuals (or, for a key frame, the values) of `values` into `out`:
-/// flat loops over the u16 lanes, padding included (it is 0 in values and
-/// history alike, so it stays 0), which the compiler vectorises.
-fn residuals(p: Prediction, values: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
+/// `out[i] = combine(input[i], prediction[i])` over the u16 lanes, the
+/// prediction from the history (`[newest, older]`): nothing for a key
+/// frame (the input is copied), the previous frame, or `2·previous −
+/// older`, all wrapping. Flat loops, padding included (0 in the history,
+/// so it passes through), which the compiler vectorises. The encoder's
+/// residuals combine with `wrapping_sub`, the decoder's values with
+/// `wrapping_add`.
+#[inline(always)]
+fn predicted(
+    p: Prediction,
+    input: &[[u16; 4]],
+    h: [&[[u16; 4]]; 2],
+    out: &mut Vec<[u16; 4]>,
+    combine: impl Fn(u16, u16) -> u16,
+) {
     out.clear();
-    out.resize(values.len(), [0; 4]);
+    out.resize(input.len(), [0; 4]);
     let o: &mut [u16] = bytemuck::cast_slice_mut(out);
-    let q: &[u16] = bytemuck::cast_slice(values);
+    let x: &[u16] = bytemuck::cast_slice(input);
     let (h0, h1): (&[u16], &[u16]) = (bytemuck::cast_slice(h[0]), bytemuck::cast_slice(h[1]));
     match p {
-        Prediction::Key => o.copy_from_slice(q),
+        Prediction::Key => o.copy_from_slice(x),
         Prediction::Previous => {
-            assert_eq!(h0.len(), q.len());
-            for ((o, q), a) in o.iter_mut().zip(q).zip(h0) {
-                *o = q.wrapping_sub(*a);
+            assert_eq!(h0.len(), x.len());
+            for ((o, x), a) in o.iter_mut().zip(x).zip(h0) {
+                *o = combine(*x, *a);
             }
         }
         Prediction::Linear => {
-            assert!(h0.len() == q.len() && h1.len() == q.len());
-            for (((o, q), a), b) in o.iter_mut().zip(q).zip(h0).zip(h1) {
-                *o = q.wrapping_sub(a.wrapping_mul(2).wrapping_sub(*b));
+            assert!(h0.len() == x.len() && h1.len() == x.len());
+            for (((o, x), a), b) in o.iter_mut().zip(x).zip(h0).zip(h1) {
+                *o = combine(*x, a.wrapping_mul(2).wrapping_sub(*b));
             }
         }
     }
@@ -445,23 +484,8 @@ impl Mq16Encoder {
         let lengths = out.len();
         out.extend_from_slice(&[0; 8]);
         out.extend_from_slice(&crc32fast::hash(q16).to_le_bytes());
-        let reboxed = [0, 1].map(|i| {
-            i < p.history()
-                && rebox(
-                    &self.history[i].range,
-                    &cur.range,
-                    &self.history[i].positions,
-                    &mut self.reboxed[i],
-                )
-        });
-        let hp = [0, 1].map(|i| {
-            if reboxed[i] {
-                &self.reboxed[i][..]
-            } else {
-                &self.history[i].positions[..]
-            }
-        });
-        residuals(p, &cur.positions, hp, &mut self.scratch);
+        let hp = history_over(p, &self.history, &cur.range, &mut self.reboxed);
+        predicted(p, &cur.positions, hp, &mut self.scratch, u16::wrapping_sub);
         let plen = encode_stream(&self.scratch, out);
         let mut nlen = 0;
         if cur.normals {
@@ -469,7 +493,13 @@ impl Mq16Encoder {
                 &self.history[0].normal_values[..],
                 &self.history[1].normal_values[..],
             ];
-            residuals(p, &cur.normal_values, hn, &mut self.scratch);
+            predicted(
+                p,
+                &cur.normal_values,
+                hn,
+                &mut self.scratch,
+                u16::wrapping_sub,
+            );
             nlen = encode_stream(&self.scratch, out);
         }
         out[lengths..lengths + 4].copy_from_slice(&(plen as u32).to_le_bytes());
@@ -615,30 +645,21 @@ impl Mq16Decoder {
         let result = (|| {
             decode_stream(&streams[..plen], n, "position", &mut self.scratch)?;
             let range = read_range(bytes);
-            let reboxed = [0, 1].map(|i| {
-                i < p.history()
-                    && rebox(
-                        &self.history[i].range,
-                        &range,
-                        &self.history[i].positions,
-                        &mut self.reboxed[i],
-                    )
-            });
-            let hp = [0, 1].map(|i| {
-                if reboxed[i] {
-                    &self.reboxed[i][..]
-                } else {
-                    &self.history[i].positions[..]
-                }
-            });
-            restore(p, &self.scratch, hp, &mut cur.positions);
+            let hp = history_over(p, &self.history, &range, &mut self.reboxed);
+            predicted(p, &self.scratch, hp, &mut cur.positions, u16::wrapping_add);
             if normals {
                 decode_stream(&streams[plen..], n, "normal", &mut self.scratch)?;
                 let hn = [
                     &self.history[0].normal_values[..],
                     &self.history[1].normal_values[..],
                 ];
-                restore(p, &self.scratch, hn, &mut cur.normal_values);
+                predicted(
+                    p,
+                    &self.scratch,
+                    hn,
+                    &mut cur.normal_values,
+                    u16::wrapping_add,
+                );
             } else {
                 cur.normal_values.clear();
             }
@@ -684,31 +705,5 @@ impl Mq16Decoder {
         self.current = std::mem::replace(&mut self.history[0], cur);
         self.held = (self.held + 1).min(2);
         Ok(())
-    }
-}
-
-/// Values from residuals (or a key frame's values) into `out`, the
-/// inverse of [`residuals`]. Padding comes out as sent (plus the
-/// history's 0), so corrupt padding is caught by the caller.
-fn restore(p: Prediction, res: &[[u16; 4]], h: [&[[u16; 4]]; 2], out: &mut Vec<[u16; 4]>) {
-    out.clear();
-    out.resize(res.len(), [0; 4]);
-    let o: &mut [u16] = bytemuck::cast_slice_mut(out);
-    let r: &[u16] = bytemuck::cast_slice(res);
-    let (h0, h1): (&[u16], &[u16]) = (bytemuck::cast_slice(h[0]), bytemuck::cast_slice(h[1]));
-    match p {
-        Prediction::Key => o.copy_from_slice(r),
-        Prediction::Previous => {
-            assert_eq!(h0.len(), r.len());
-            for ((o, r), a) in o.iter_mut().zip(r).zip(h0) {
-                *o = r.wrapping_add(*a);
-            }
-        }
-        Prediction::Linear => {
-            assert!(h0.len() == r.len() && h1.len() == r.len());
-            for (((o, r), a), b) in o.iter_mut().zip(r).zip(h0).zip(h1) {
-                *o = r.wrapping_add(a.wrapping_mul(2).wrapping_sub(*b));
-            }
-        }
     }
 }
