@@ -315,7 +315,8 @@ fn a_sticky_hint_keeps_the_box_while_frames_fit_and_keeps_the_precision() {
 }
 
 /// The JavaScript decoder (`clients/js/mq16.js`, on three.js's bundled
-/// meshopt decoder) decodes the frames these encoders write, for viewers
+/// meshopt decoder) and the Python one (`clients/python/mq16.py`, on PyPI's
+/// meshopt) decode the frames these encoders write, for viewers
 /// that read every frame, every fifth, or join late, to the q16 frames
 /// byte for byte, and refuses corrupt, truncated and unreferenced frames
 /// (`node --test clients/js/mq16.test.mjs`).
@@ -410,6 +411,48 @@ fn the_javascript_decoder_decodes_what_the_encoder_writes() {
         String::from_utf8_lossy(&out.stderr)
     );
     println!("JavaScript decoder: {decoded} frames decoded, {refused} refused");
+
+    // The README's Python decoder (PyPI meshopt and numpy), on the same frames.
+    ensure_python_meshopt();
+    let out = std::process::Command::new("python3")
+        .arg(root.join("clients/python/mq16.py"))
+        .arg(dir.path())
+        .output()
+        .expect("python3 must be installed");
+    let text = String::from_utf8_lossy(&out.stdout);
+    println!("{text}");
+    assert!(
+        out.status.success(),
+        "the Python decoder failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains(&format!("{decoded} frames decoded, {refused} refused")),
+        "{text}"
+    );
+}
+
+/// Installs PyPI's meshopt (and numpy) for the Python decoder if missing.
+fn ensure_python_meshopt() {
+    let has = std::process::Command::new("python3")
+        .args(["-c", "import meshopt, numpy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if has {
+        return;
+    }
+    let status = std::process::Command::new("python3")
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "meshopt==0.1.0",
+        ])
+        .status()
+        .expect("python3 with pip must be installed");
+    assert!(status.success(), "pip install meshopt==0.1.0 failed");
 }
 
 /// The service's per-channel encoder (`service::channel_codec`): viewers
