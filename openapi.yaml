@@ -429,9 +429,12 @@ paths:
         description: |
           The layout of this stream's frames (and of its channel's):
           `f32` (the default, the core's floats bit for bit) or `q16`
-          (16-bit, half the bytes; see the `SKW1` frame above). Another
-          value is 400.
-        schema: { type: string, enum: [f32, q16], default: f32 }
+          (16-bit, half the bytes; see the `SKW1` frame above); or `mq16`:
+          this socket gets the `q16` frames compressed (see the `mq16`
+          layout above; the stream's socket receives every frame, so
+          after the first each is predicted), its channel the `q16`
+          frames. Another value is 400.
+        schema: { type: string, enum: [f32, q16, mq16], default: f32 }
     get:
       tags: [streams]
       operationId: stream

@@ -47,6 +47,9 @@ pub enum RequestError {
     /// The frame cannot be quantised for the `q16` encoding.
     #[error(transparent)]
     NotFinite(#[from] crate::wire::frame::NotFinite),
+    /// The `mq16` encoder refused a `q16` frame of ours (a bug).
+    #[error(transparent)]
+    Mq16(#[from] crate::wire::mq16::Mq16Error),
 }
 
 /// Fills `pose` from `source`.

@@ -1136,6 +1136,34 @@ async fn mq16_viewers_decode_the_channels_q16_frames_byte_for_byte() {
     assert_eq!(count("key"), 2, "one key frame per viewer\n{m}");
     assert!(count("linear") >= 30, "{m}");
 
+    // A poster that streams mq16 itself: its frames decode to the q16
+    // frames its channel carries, predicted after the first two.
+    let mut plain = connect(&server, &format!("/v1/rigs/{id}/watch?channel=p")).await;
+    next_json(&mut plain).await;
+    let mut poster = connect(
+        &server,
+        &format!("/v1/rigs/{id}/stream?channel=p&encoding=mq16"),
+    )
+    .await;
+    next_json(&mut poster).await;
+    let mut dec = Mq16Decoder::new();
+    for seq in 0..8u32 {
+        send(
+            &mut poster,
+            json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 30.0}}),
+        )
+        .await;
+        let m = next_bytes(&mut poster).await;
+        dec.decode(&m, &mut got)
+            .unwrap_or_else(|e| panic!("poster frame {seq}: {e}"));
+        assert_eq!(got, next_bytes(&mut plain).await, "poster frame {seq}");
+        assert_eq!(
+            m[40],
+            seq.min(2) as u8,
+            "poster frame {seq}: its prediction"
+        );
+    }
+
     // An f32 poster's channel: the mq16 viewer's frames decode to q16
     // frames within half a step of the f32 frames.
     let mut packed = connect(

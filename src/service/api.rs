@@ -203,6 +203,7 @@ pub fn request_problem(e: RequestError) -> Problem {
         RequestError::Wire(WireError::Invalid(m)) => {
             Problem::unprocessable("invalid-pose", "Invalid pose", m)
         }
+        RequestError::Mq16(e) => Problem::internal("mq16 encoding", e),
     }
 }
 

@@ -1,6 +1,6 @@
 //! WebSocket pose streams and viewer channels.
 //!
-//! ## `GET /v1/rigs/{id}/stream[?channel=NAME][&encoding=f32|q16]`
+//! ## `GET /v1/rigs/{id}/stream[?channel=NAME][&encoding=f32|q16|mq16]`
 //! The server's first message is `{"type": "hello", "rig": summary}`. The
 //! client sends JSON text; the server answers with binary `SKW1` frames.
 //! - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": POSE}` or
@@ -27,6 +27,9 @@
 //! - With `?encoding=q16` frames use the quantised layout of
 //!   [`crate::wire::frame`]: half the bytes; the core writes into the
 //!   workspace and the frame is quantised from there.
+//! - With `?encoding=mq16` the stream's socket gets those `q16` frames
+//!   compressed ([`crate::wire::mq16`]), each predicted from the frames
+//!   before it; its channel carries the `q16` frames.
 //!
 //! ## `GET /v1/rigs/{id}/watch?channel=NAME`
 //! A viewer: `{"type": "hello", "rig": summary, "channel": NAME}`, then the
@@ -92,11 +95,19 @@ pub async fn stream(
     check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
     let key = channel(&q, &id, false)?;
-    let encoding = match q.get("encoding") {
-        None => Encoding::F32,
-        Some(e) => Encoding::parse(e).ok_or_else(|| {
-            Problem::bad_request(format!("encoding {e:?} is not one of \"f32\", \"q16\""))
-        })?,
+    // `mq16`: the stream quantises as `q16` (which its channel carries)
+    // and compresses that for its own socket.
+    let (encoding, mq16) = match q.get("encoding").map(String::as_str) {
+        None => (Encoding::F32, false),
+        Some("mq16") => (Encoding::Q16, true),
+        Some(e) => (
+            Encoding::parse(e).ok_or_else(|| {
+                Problem::bad_request(format!(
+                    "encoding {e:?} is not one of \"f32\", \"q16\", \"mq16\""
+                ))
+            })?,
+            false,
+        ),
     };
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
@@ -110,7 +121,7 @@ pub async fn stream(
         sessions.track_future(async move {
             let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.streams_open);
-            Stream::new(s.clone(), loaded, member, encoding)
+            Stream::new(s.clone(), loaded, member, encoding, mq16)
                 .run(reader, writer, hello)
                 .await;
         })
@@ -334,6 +345,27 @@ async fn view(
     }
 }
 
+/// The `mq16` form of a poster's `q16` frame `q16` (sequence `seq`): its
+/// socket has every earlier frame of the stream, so the frame is predicted
+/// from as many consecutive ones as the encoder holds (a gap in the
+/// client's sequence numbers starts again from a key frame).
+fn poster_mq16(
+    enc: &mut crate::wire::mq16::Mq16Encoder,
+    q16: &[u8],
+    seq: u32,
+) -> Result<Bytes, request::RequestError> {
+    use crate::wire::mq16::Prediction;
+    let follows = enc.newest_seq() == Some(seq.wrapping_sub(1));
+    let form = [Prediction::Linear, Prediction::Previous]
+        .into_iter()
+        .find(|p| follows && enc.can_predict(*p))
+        .unwrap_or(Prediction::Key);
+    let mut out = Vec::new();
+    enc.encode(q16, form, &mut out)?;
+    enc.commit();
+    Ok(Bytes::from(out))
+}
+
 fn frame_seq(f: &[u8]) -> Option<u32> {
     (f.len() >= 8).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
 }
@@ -365,6 +397,10 @@ struct Stream {
     member: Option<Member>,
     encoding: Encoding,
     q16_hint: frame::Q16Hint,
+    /// With `?encoding=mq16`: compresses this stream's `q16` frames for its
+    /// own socket, which receives every frame in order, so after the
+    /// first two each is predicted from the two before.
+    mq16: Option<crate::wire::mq16::Mq16Encoder>,
     buffers: FrameBuffers,
     keyframes: BTreeMap<TimeKey, Pose>,
     t0: Option<Instant>,
@@ -400,7 +436,13 @@ enum Produce<'a> {
 }
 
 impl Stream {
-    fn new(s: AppState, rig: Arc<LoadedRig>, member: Option<Member>, encoding: Encoding) -> Self {
+    fn new(
+        s: AppState,
+        rig: Arc<LoadedRig>,
+        member: Option<Member>,
+        encoding: Encoding,
+        mq16: bool,
+    ) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         Self {
             s,
@@ -408,6 +450,7 @@ impl Stream {
             member,
             encoding,
             q16_hint: frame::Q16Hint::default(),
+            mq16: mq16.then(crate::wire::mq16::Mq16Encoder::new),
             buffers: FrameBuffers::default(),
             keyframes: BTreeMap::new(),
             t0: None,
@@ -551,7 +594,8 @@ impl Stream {
         let cost = self.rig.rig.mesh.vertex_count();
         let encoding = self.encoding;
         let mut hint = self.q16_hint;
-        let (result, hint) = self
+        let mut mq16 = self.mq16.take();
+        let (result, hint, mq16) = self
             .s
             .compute_admitted(permit, cost, move || {
                 let ws = &mut *ws;
@@ -627,11 +671,22 @@ impl Stream {
                     .map(|()| None)
                     .map_err(Into::into),
                 });
-                (r.map(|fused| (buf.freeze(), fused)), hint)
+                let r = r.map(|fused| (buf.freeze(), fused));
+                // The poster's own compressed frame, from the q16 one; the
+                // channel carries the q16 frame.
+                let r = r.and_then(|(bytes, fused)| {
+                    let packed = match mq16.as_mut() {
+                        Some(enc) => Some(poster_mq16(enc, &bytes, seq)?),
+                        None => None,
+                    };
+                    Ok((bytes, fused, packed))
+                });
+                (r, hint, mq16)
             })
             .await?;
         self.q16_hint = hint;
-        let (bytes, fused) = result.map_err(request_problem)?;
+        self.mq16 = mq16;
+        let (bytes, fused, packed) = result.map_err(request_problem)?;
         if let Some(fused) = fused {
             let path = if fused { "kernel" } else { "floats" };
             self.s.metrics.q16_frames.with_label_values(&[path]).inc();
@@ -646,7 +701,7 @@ impl Stream {
         if let Some(k) = self.member.as_ref().map(|m| &m.key) {
             self.s.fanout.publish(k, bytes.clone());
         }
-        Ok(bytes)
+        Ok(packed.unwrap_or(bytes))
     }
 
     async fn handle(&mut self, text: &str) -> Vec<Out> {
