@@ -54,8 +54,9 @@ info:
     | 0–3 | magic `SKW1` |
     | 4–7 | u32 sequence number (0 outside streams; the index in a batch) |
     | 8–11 | u32 vertex count N |
-    | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present, bit 2 quantised (`q16`) |
+    | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present, bit 2 quantised (`q16`), bit 3 compressed (`mq16`), bit 4 bounds trailer |
     | 16… | N×3 f32 positions, then N×3 f32 normals when bit 1 is set |
+    | then, with bit 4 | f32×3 minimum and f32×3 maximum of the positions (asked for with `?bounds=true`) |
 
     Vertices are in the rig's vertex order: mesh nodes in ascending node
     index, then primitives in order, then vertices in accessor order.
@@ -435,6 +436,17 @@ paths:
           after the first each is predicted), its channel the `q16`
           frames. Another value is 400.
         schema: { type: string, enum: [f32, q16, mq16], default: f32 }
+      - name: bounds
+        in: query
+        required: false
+        description: |
+          `true`: every f32 frame ends with its positions' bounding box
+          (flag bit 4, 24 bytes), so a viewer culls and picks without a
+          pass over the vertices; absent or `false`: today's layout,
+          exactly `16 + 12·N` bytes per array. A `q16` or `mq16` frame's
+          box already bounds it, so `true` with those is 400, as is any
+          other value.
+        schema: { type: string, enum: ["true", "false"], default: "false" }
     get:
       tags: [streams]
       operationId: stream

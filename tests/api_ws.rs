@@ -1192,3 +1192,55 @@ async fn mq16_viewers_decode_the_channels_q16_frames_byte_for_byte() {
         assert!(worst <= tol, "frame {seq}: {worst} over half a step");
     }
 }
+
+/// `?bounds=true` (issue 12): f32 frames carry their positions' bounds in
+/// a 24-byte trailer with flag bit 4, equal to the bounding box of the
+/// frame's positions; without it the frame is exactly today's layout; a
+/// q16 stream (whose box is its bounds) or a bad value is 400.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn f32_frames_carry_bounds_when_asked_and_only_then() {
+    let dir = TempDir::new("ws-bounds");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let n = rig("CesiumMan.gltf").mesh.vertex_count();
+    for (query, trailer) in [
+        ("", false),
+        ("?bounds=true", true),
+        ("?bounds=false", false),
+    ] {
+        let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream{query}")).await;
+        next_json(&mut ws).await;
+        for normals in [false, true] {
+            send(
+                &mut ws,
+                json!({"seq": 1, "clip": {"index": 0, "time": 0.4}, "normals": normals}),
+            )
+            .await;
+            let bytes = next_bytes(&mut ws).await;
+            let arrays = n * 12 * if normals { 2 } else { 1 };
+            let flags = u32::from_le_bytes(bytes[12..16].try_into().unwrap());
+            assert_eq!(
+                bytes.len(),
+                16 + arrays + if trailer { 24 } else { 0 },
+                "{query}"
+            );
+            assert_eq!(flags & frame::FLAG_BOUNDS != 0, trailer, "{query}");
+            let d = frame::decode(&bytes).unwrap();
+            match d.bounds {
+                Some(b) => assert_eq!(b, bbox(&d.positions), "{query}: the trailer is the bbox"),
+                None => assert!(!trailer),
+            }
+        }
+    }
+    for path in [
+        format!("/v1/rigs/{id}/stream?encoding=q16&bounds=true"),
+        format!("/v1/rigs/{id}/stream?bounds=yes"),
+    ] {
+        match connect_async(format!("ws://{}{path}", server.addr)).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                assert_eq!(resp.status(), 400, "{path}")
+            }
+            other => panic!("{path}: expected 400, got {other:?}"),
+        }
+    }
+}

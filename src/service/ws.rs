@@ -109,6 +109,20 @@ pub async fn stream(
             false,
         ),
     };
+    let bounds = match q.get("bounds").map(String::as_str) {
+        None | Some("false") => false,
+        Some("true") if encoding == Encoding::F32 => true,
+        Some("true") => {
+            return Err(Problem::bad_request(
+                "bounds=true is for f32 frames: a q16 or mq16 frame's box is its bounds",
+            ));
+        }
+        Some(b) => {
+            return Err(Problem::bad_request(format!(
+                "bounds {b:?} is not one of \"true\", \"false\""
+            )));
+        }
+    };
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
     let slot = s.websocket_slot()?;
@@ -121,7 +135,7 @@ pub async fn stream(
         sessions.track_future(async move {
             let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.streams_open);
-            Stream::new(s.clone(), loaded, member, encoding, mq16)
+            Stream::new(s.clone(), loaded, member, encoding, mq16, bounds)
                 .run(reader, writer, hello)
                 .await;
         })
@@ -401,6 +415,8 @@ struct Stream {
     /// own socket, which receives every frame in order, so after the
     /// first two each is predicted from the two before.
     mq16: Option<crate::wire::mq16::Mq16Encoder>,
+    /// With `?bounds=true` (f32 only): each frame carries its bounds trailer.
+    bounds: bool,
     buffers: FrameBuffers,
     keyframes: BTreeMap<TimeKey, Pose>,
     t0: Option<Instant>,
@@ -442,6 +458,7 @@ impl Stream {
         member: Option<Member>,
         encoding: Encoding,
         mq16: bool,
+        bounds: bool,
     ) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         Self {
@@ -451,6 +468,7 @@ impl Stream {
             encoding,
             q16_hint: frame::Q16Hint::default(),
             mq16: mq16.then(crate::wire::mq16::Mq16Encoder::new),
+            bounds,
             buffers: FrameBuffers::default(),
             keyframes: BTreeMap::new(),
             t0: None,
@@ -593,6 +611,7 @@ impl Stream {
         };
         let cost = self.rig.rig.mesh.vertex_count();
         let encoding = self.encoding;
+        let with_bounds = self.bounds;
         let mut hint = self.q16_hint;
         let mut mq16 = self.mq16.take();
         let (result, hint, mq16) = self
@@ -668,8 +687,13 @@ impl Stream {
                             settings.options,
                         )
                     })
-                    .map(|()| None)
-                    .map_err(Into::into),
+                    .map_err(request::RequestError::from)
+                    .and_then(|()| {
+                        if with_bounds {
+                            frame::append_bounds(&mut buf)?;
+                        }
+                        Ok(None)
+                    }),
                 });
                 let r = r.map(|fused| (buf.freeze(), fused));
                 // The poster's own compressed frame, from the q16 one; the

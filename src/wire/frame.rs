@@ -6,8 +6,9 @@
 //! | 0–3 | magic `SKW1` |
 //! | 4–7 | u32 sequence number (0 outside streams) |
 //! | 8–11 | u32 vertex count N |
-//! | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present, bit 2 quantised |
+//! | 12–15 | u32 flags: bit 0 positions present, bit 1 normals present, bit 2 quantised, bit 3 `mq16` ([`super::mq16`]), bit 4 bounds trailer |
 //! | 16… | N×3 f32 positions, then N×3 f32 normals when bit 1 is set |
+//! | then, with bit 4 (f32 only, asked for) | f32×3 minimum, f32×3 maximum of the positions ([`append_bounds`]) |
 //!
 //! Vertices are in the rig's vertex order (see [`crate::rig::import`]).
 //!
@@ -47,6 +48,13 @@ pub const FLAG_NORMALS: u32 = 2;
 pub const FLAG_Q16: u32 = 4;
 /// Bytes of the `q16` range (origin and step) after the header.
 pub const Q16_RANGE_LEN: usize = 24;
+/// Flag (`f32` frames only): a 24-byte trailer after the arrays holds the
+/// positions' bounds, f32×3 minimum then f32×3 maximum. Clients ask for it
+/// (`?bounds=true`), so a client that expects exactly `16 + 12·N·arrays`
+/// bytes never sees it.
+pub const FLAG_BOUNDS: u32 = 16;
+/// Bytes of the bounds trailer.
+pub const BOUNDS_LEN: usize = 24;
 
 /// How a frame's arrays are laid out on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -155,6 +163,9 @@ pub struct Decoded {
     pub positions: Vec<[f32; 3]>,
     /// Normals, if present.
     pub normals: Option<Vec<[f32; 3]>>,
+    /// The bounds trailer of an `f32` frame that carries one
+    /// ([`FLAG_BOUNDS`]).
+    pub bounds: Option<Bounds>,
 }
 
 /// Decodes one `SKW1` frame; `None` if it is malformed.
@@ -174,9 +185,18 @@ pub fn decode(bytes: &[u8]) -> Option<Decoded> {
         Encoding::F32
     };
     n.checked_mul(24)?;
-    if bytes.len() != encoding.frame_len(n, with_normals) {
+    let with_bounds = flags & FLAG_BOUNDS != 0;
+    if with_bounds && encoding != Encoding::F32 {
         return None;
     }
+    let arrays_end = encoding.frame_len(n, with_normals);
+    if bytes.len() != arrays_end + if with_bounds { BOUNDS_LEN } else { 0 } {
+        return None;
+    }
+    let bounds = with_bounds.then(|| {
+        let b: [f32; 6] = std::array::from_fn(|i| f(arrays_end + 4 * i));
+        ([b[0], b[1], b[2]], [b[3], b[4], b[5]])
+    });
     let (positions, normals) = match encoding {
         Encoding::F32 => {
             let read = |start: usize| -> Vec<[f32; 3]> {
@@ -212,7 +232,44 @@ pub fn decode(bytes: &[u8]) -> Option<Decoded> {
         encoding,
         positions,
         normals,
+        bounds,
     })
+}
+
+/// Appends the bounds trailer ([`FLAG_BOUNDS`]) to the `f32` frame in
+/// `buf` and sets its flag: one pass over the positions (the same AVX2
+/// pass `q16` uses). `NotFinite` if a position is not finite, in which
+/// case the frame is left as it was.
+pub fn append_bounds(buf: &mut bytes::BytesMut) -> Result<(), NotFinite> {
+    let u = |b: &[u8], at: usize| u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]]);
+    assert!(buf.len() >= HEADER_LEN, "an SKW1 frame");
+    let (n, flags) = (u(buf, 8) as usize, u(buf, 12));
+    assert_eq!(
+        flags & (FLAG_Q16 | FLAG_BOUNDS),
+        0,
+        "an f32 frame without bounds"
+    );
+    let arrays = &buf[HEADER_LEN..HEADER_LEN + n * 12];
+    let b = match bytemuck::try_cast_slice::<u8, [f32; 3]>(arrays) {
+        Ok(points) if cfg!(target_endian = "little") => bounds(points),
+        _ => {
+            let points: Vec<[f32; 3]> = arrays
+                .chunks_exact(12)
+                .map(|c| std::array::from_fn(|a| f32::from_bits(u(c, a * 4))))
+                .collect();
+            bounds(&points)
+        }
+    };
+    let (lo, hi) = match b {
+        _ if n == 0 => ([0.0; 3], [0.0; 3]),
+        Some(b) => b,
+        None => return Err(NotFinite),
+    };
+    buf[12..16].copy_from_slice(&(flags | FLAG_BOUNDS).to_le_bytes());
+    for v in lo.iter().chain(&hi) {
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+    Ok(())
 }
 
 /// Whether every position and normal is finite (JSON has no infinities,
