@@ -264,32 +264,88 @@ fn rebox_body(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) 
     }
 }
 
-/// The history's positions as prediction `p` sees them: each frame it
-/// uses over box `to`, re-expressed into `scratch` where its own box
-/// differs (`rebox`), else as stored.
-fn history_over<'a>(
-    p: Prediction,
-    history: &'a [Integers; 2],
-    to: &[f32; 6],
-    scratch: &'a mut [Vec<[u16; 4]>; 2],
-) -> [&'a [[u16; 4]]; 2] {
-    let moved = [0, 1].map(|i| {
-        i < p.history()
-            && rebox(
-                &history[i].range,
-                to,
-                &history[i].positions,
-                &mut scratch[i],
-            )
-    });
-    let scratch = &*scratch;
-    [0, 1].map(|i| {
-        if moved[i] {
-            &scratch[i][..]
-        } else {
-            &history[i].positions[..]
+/// One array (positions or normals) of each history frame, `[newest, older]`.
+type Frames<'a> = [&'a [[u16; 4]]; 2];
+
+/// The last two frames an encoder pushed or a decoder decoded: what
+/// predictions read. Encoder and decoder keep the same one, so a frame is
+/// predicted from exactly what the viewer's decoder holds.
+#[derive(Debug, Default)]
+struct History {
+    /// `[newest, older]`, valid per `held`.
+    frames: [Integers; 2],
+    held: usize,
+    /// The frames' positions over the current frame's box, when it moved.
+    reboxed: [Vec<[u16; 4]>; 2],
+}
+
+impl History {
+    /// Whether it holds as many frames as `p` reads, consecutive for the
+    /// linear prediction.
+    fn consecutive(&self, p: Prediction) -> bool {
+        self.held >= p.history()
+            && (p != Prediction::Linear || self.frames[1].seq.wrapping_add(1) == self.frames[0].seq)
+    }
+
+    /// Whether frame `seq` (of `n` vertices, with or without normals) can
+    /// be predicted by `p` from it: the frames `p` reads end at `seq − 1`
+    /// and have the frame's shape.
+    fn supports(&self, p: Prediction, seq: u32, n: usize, normals: bool) -> bool {
+        p == Prediction::Key
+            || (self.consecutive(p)
+                && self.frames[0].seq.wrapping_add(1) == seq
+                && self.frames[..p.history()]
+                    .iter()
+                    .all(|h| h.vertices == n && h.normals == normals))
+    }
+
+    /// The newest frame's sequence number.
+    fn newest_seq(&self) -> Option<u32> {
+        (self.held > 0).then_some(self.frames[0].seq)
+    }
+
+    /// Makes `frame` the newest; `frame` gets the oldest's storage back.
+    fn push_swap(&mut self, frame: &mut Integers) {
+        self.frames.swap(0, 1);
+        std::mem::swap(&mut self.frames[0], frame);
+        self.held = (self.held + 1).min(2);
+    }
+
+    /// Makes the frame `fill` writes (into the oldest's storage) the
+    /// newest; if it fails, the history is emptied.
+    fn push_with<E>(&mut self, fill: impl FnOnce(&mut Integers) -> Result<(), E>) -> Result<(), E> {
+        self.frames.swap(0, 1);
+        if let Err(e) = fill(&mut self.frames[0]) {
+            self.held = 0;
+            return Err(e);
         }
-    })
+        self.held = (self.held + 1).min(2);
+        Ok(())
+    }
+
+    /// The positions and normals prediction `p` reads, for a frame over
+    /// box `to`: each position history re-expressed over `to` where its
+    /// own box differs (`rebox`), else as stored.
+    fn over(&mut self, p: Prediction, to: &[f32; 6]) -> (Frames<'_>, Frames<'_>) {
+        let moved = [0, 1].map(|i| {
+            i < p.history()
+                && rebox(
+                    &self.frames[i].range,
+                    to,
+                    &self.frames[i].positions,
+                    &mut self.reboxed[i],
+                )
+        });
+        let (frames, reboxed) = (&self.frames, &self.reboxed);
+        let positions = [0, 1].map(|i| {
+            if moved[i] {
+                &reboxed[i][..]
+            } else {
+                &frames[i].positions[..]
+            }
+        });
+        (positions, [0, 1].map(|i| &frames[i].normal_values[..]))
+    }
 }
 
 /// `(seq, vertex count, flags)` of an `SKW1` header.
@@ -312,7 +368,7 @@ fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
 fn predicted(
     p: Prediction,
     input: &[[u16; 4]],
-    h: [&[[u16; 4]]; 2],
+    h: Frames<'_>,
     out: &mut Vec<[u16; 4]>,
     combine: impl Fn(u16, u16) -> u16,
 ) {
@@ -396,13 +452,9 @@ fn decode_stream(
 /// whatever the number of viewers.
 #[derive(Debug, Default)]
 pub struct Mq16Encoder {
-    /// `[newest, older]`, valid per `held`.
-    history: [Integers; 2],
-    held: usize,
+    history: History,
     current: Integers,
     scratch: Vec<[u16; 4]>,
-    /// The history's positions over the current frame's box, when it moved.
-    reboxed: [Vec<[u16; 4]>; 2],
     /// Whether `current` holds the last frame encoded, for `commit`.
     encoded: bool,
 }
@@ -416,14 +468,12 @@ impl Mq16Encoder {
     /// The predictions available for a frame following the last pushed one:
     /// enough history, and for the linear one two consecutive frames.
     pub fn can_predict(&self, p: Prediction) -> bool {
-        self.held >= p.history()
-            && (p != Prediction::Linear
-                || self.history[1].seq.wrapping_add(1) == self.history[0].seq)
+        self.history.consecutive(p)
     }
 
     /// The sequence number of the newest frame in the history.
     pub fn newest_seq(&self) -> Option<u32> {
-        (self.held > 0).then_some(self.history[0].seq)
+        self.history.newest_seq()
     }
 
     /// Encodes the `q16` frame `q16` into `out` (cleared first) with
@@ -438,26 +488,11 @@ impl Mq16Encoder {
     ) -> Result<(), Mq16Error> {
         let mut cur = std::mem::take(&mut self.current);
         let result = cur.read_q16(q16).and_then(|()| {
-            if p != Prediction::Key {
-                if !self.can_predict(p) {
-                    return Err(Mq16Error::Input(
-                        "not enough consecutive history for this prediction",
-                    ));
-                }
-                let h = &self.history[0];
-                if h.seq.wrapping_add(1) != cur.seq {
-                    return Err(Mq16Error::Input(
-                        "a predicted frame must follow the last pushed one",
-                    ));
-                }
-                if self.history[..p.history()]
-                    .iter()
-                    .any(|h| h.vertices != cur.vertices || h.normals != cur.normals)
-                {
-                    return Err(Mq16Error::Input(
-                        "the history has another vertex count or attributes",
-                    ));
-                }
+            if !self.history.supports(p, cur.seq, cur.vertices, cur.normals) {
+                return Err(Mq16Error::Input(
+                    "a predicted frame must follow the frames pushed, of its shape, \
+                     consecutive for the linear prediction",
+                ));
             }
             self.write(&cur, q16, p, out);
             Ok(())
@@ -484,15 +519,11 @@ impl Mq16Encoder {
         let lengths = out.len();
         out.extend_from_slice(&[0; 8]);
         out.extend_from_slice(&crc32fast::hash(q16).to_le_bytes());
-        let hp = history_over(p, &self.history, &cur.range, &mut self.reboxed);
+        let (hp, hn) = self.history.over(p, &cur.range);
         predicted(p, &cur.positions, hp, &mut self.scratch, u16::wrapping_sub);
         let plen = encode_stream(&self.scratch, out);
         let mut nlen = 0;
         if cur.normals {
-            let hn = [
-                &self.history[0].normal_values[..],
-                &self.history[1].normal_values[..],
-            ];
             predicted(
                 p,
                 &cur.normal_values,
@@ -514,9 +545,7 @@ impl Mq16Encoder {
             return false;
         }
         self.encoded = false;
-        self.history.swap(0, 1);
-        std::mem::swap(&mut self.history[0], &mut self.current);
-        self.held = (self.held + 1).min(2);
+        self.history.push_swap(&mut self.current);
         true
     }
 
@@ -524,25 +553,16 @@ impl Mq16Encoder {
     /// it in every form wanted).
     pub fn push(&mut self, q16: &[u8]) -> Result<(), Mq16Error> {
         self.encoded = false;
-        self.history.swap(0, 1);
-        if let Err(e) = self.history[0].read_q16(q16) {
-            self.held = 0;
-            return Err(e);
-        }
-        self.held = (self.held + 1).min(2);
-        Ok(())
+        self.history.push_with(|f| f.read_q16(q16))
     }
 }
 
 /// Decodes `mq16` frames back into `q16` frames, keeping the last two.
 #[derive(Debug, Default)]
 pub struct Mq16Decoder {
-    history: [Integers; 2],
-    held: usize,
+    history: History,
     current: Integers,
     scratch: Vec<[u16; 4]>,
-    /// The history's positions over the current frame's box, when it moved.
-    reboxed: [Vec<[u16; 4]>; 2],
     /// `None`: [`DEFAULT_MAX_VERTICES`].
     max_vertices: Option<usize>,
 }
@@ -625,13 +645,8 @@ impl Mq16Decoder {
                 return Err(Mq16Error::Layout("a key frame references itself"));
             }
         } else {
-            let have = self.held >= p.history()
-                && self.history[0].seq == reference
-                && reference.wrapping_add(1) == seq
-                && (p == Prediction::Previous || self.history[1].seq.wrapping_add(1) == reference)
-                && self.history[..p.history()]
-                    .iter()
-                    .all(|h| h.vertices == n && h.normals == normals);
+            let have =
+                reference.wrapping_add(1) == seq && self.history.supports(p, seq, n, normals);
             if !have {
                 return Err(Mq16Error::MissingReference {
                     seq,
@@ -644,15 +659,10 @@ impl Mq16Decoder {
         let mut cur = std::mem::take(&mut self.current);
         let result = (|| {
             decode_stream(&streams[..plen], n, "position", &mut self.scratch)?;
-            let range = read_range(bytes);
-            let hp = history_over(p, &self.history, &range, &mut self.reboxed);
+            let (hp, hn) = self.history.over(p, &read_range(bytes));
             predicted(p, &self.scratch, hp, &mut cur.positions, u16::wrapping_add);
             if normals {
                 decode_stream(&streams[plen..], n, "normal", &mut self.scratch)?;
-                let hn = [
-                    &self.history[0].normal_values[..],
-                    &self.history[1].normal_values[..],
-                ];
                 predicted(
                     p,
                     &self.scratch,
@@ -701,9 +711,8 @@ impl Mq16Decoder {
             return Err(Mq16Error::Checksum { seq });
         }
         // The decoded frame becomes the newest history.
-        self.history.swap(0, 1);
-        self.current = std::mem::replace(&mut self.history[0], cur);
-        self.held = (self.held + 1).min(2);
+        self.history.push_swap(&mut cur);
+        self.current = cur;
         Ok(())
     }
 }
