@@ -100,8 +100,12 @@ impl ChannelCodec {
                 });
             }
             _ => {
-                // A newer frame: the current one joins the history.
-                if let Some(q16) = self.current.q16.take() {
+                // A newer frame: the current one joins the history. The
+                // encoder's last frame is it (strays have their own), so
+                // it is committed without unpacking it again.
+                if let Some(q16) = self.current.q16.take()
+                    && !self.encoder.commit()
+                {
                     self.encoder.push(&q16)?;
                 }
                 let q16 = self.q16_of(frame)?;

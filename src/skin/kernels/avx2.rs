@@ -594,8 +594,7 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
     let sign = _mm_set1_ps(SIGN);
     let identity = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
     let mut blended = Rows8([identity; 8]);
-    let mut pin = Rows8([[0.0; 8]; 8]);
-    let mut pout = Rows8([[0.0; 8]; 8]);
+    let mut scratch = Rows8([[0.0; 8]; 8]);
     let mut v0 = start;
     while v0 < end {
         let count = (end - v0).min(LANES);
@@ -631,59 +630,24 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
                 _mm256_store_ps(blended.0[i].as_mut_ptr(), acc);
             }
         }
-        let full = count == LANES;
-        if !full {
-            for i in 0..count {
-                let p = &rows.positions[v0 + i];
-                (pin.0[0][i], pin.0[1][i], pin.0[2][i]) = (p[0], p[1], p[2]);
-                if let Some(ns) = rows.normals {
-                    let n = &ns[v0 + i];
-                    (pin.0[3][i], pin.0[4][i], pin.0[5][i]) = (n[0], n[1], n[2]);
-                }
-            }
-        }
         // Lanes past `count` keep the identity from the previous fill or
         // the initial one; they are computed and dropped.
-        // SAFETY: aligned loads of the 32-byte aligned local rows.
+        // SAFETY: aligned loads of the 32-byte aligned local rows; the
+        // output records `v0..v0 + count` belong to this task.
         unsafe {
             let c = transpose8(std::array::from_fn(|i| {
                 _mm256_load_ps(blended.0[i].as_ptr())
             }));
             // A full batch moves its eight records with shuffles; a partial
             // one goes through the scratch rows. The lane arithmetic is the same.
-            let load = |r: usize| _mm256_load_ps(pin.0[r].as_ptr());
-            let p_in = if full {
-                load_soa8(rows.positions.as_ptr().add(v0))
-            } else {
-                [load(0), load(1), load(2)]
-            };
-            let n_in = rows.normals.map(|ns| {
-                if full {
-                    load_soa8(ns.as_ptr().add(v0))
-                } else {
-                    [load(3), load(4), load(5)]
-                }
-            });
+            let p_in = load_batch(rows.positions, v0, count, &mut scratch);
+            let n_in = rows
+                .normals
+                .map(|ns| load_batch(ns, v0, count, &mut scratch));
             let (p, n) = dq_apply_soa(c, p_in, n_in);
-            if full {
-                store_soa8(out.pos_ptr().add(v0), p);
-                if let Some(n) = n {
-                    store_soa8(out.nrm_ptr().add(v0), n);
-                }
-            } else {
-                for c in 0..3 {
-                    _mm256_store_ps(pout.0[c].as_mut_ptr(), p[c]);
-                    if let Some(n) = n {
-                        _mm256_store_ps(pout.0[3 + c].as_mut_ptr(), n[c]);
-                    }
-                }
-                for i in 0..count {
-                    let v = v0 + i;
-                    *out.pos_ptr().add(v) = [pout.0[0][i], pout.0[1][i], pout.0[2][i]];
-                    if n.is_some() {
-                        *out.nrm_ptr().add(v) = [pout.0[3][i], pout.0[4][i], pout.0[5][i]];
-                    }
-                }
+            store_batch(out.pos_ptr(), v0, count, p, &mut scratch);
+            if let Some(n) = n {
+                store_batch(out.nrm_ptr(), v0, count, n, &mut scratch);
             }
         }
         v0 += count;

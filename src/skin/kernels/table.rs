@@ -179,6 +179,7 @@ mod x86 {
 
     use super::*;
     use crate::skin::kernels::{avx2, avx512};
+    use crate::skin::lbs_groups::Lanes;
 
     unsafe fn rigid_n(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract; `dominant` has one joint per vertex.
@@ -206,36 +207,30 @@ mod x86 {
         unsafe { avx2::dqs_k_for::<K>(c, r, s, e, o) }
     }
 
-    unsafe fn lbs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
+    /// A grouped task's joints, blocks and (if `normals`) normal blocks.
+    fn task_parts(
+        g: &LbsGroups,
+        t: (u32, u32, u32),
+        normals: bool,
+    ) -> (&[u16; 4], &[Lanes], Option<&[NormalBlock]>) {
         let (group, s, e) = (t.0 as usize, t.1 as usize, t.2 as usize);
-        let nblocks = n.then(|| &g.normal_blocks()[s..e]);
+        (
+            &g.groups()[group].joints,
+            g.block_rows(s, e),
+            normals.then(|| &g.normal_blocks()[s..e]),
+        )
+    }
+
+    unsafe fn lbs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
+        let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
-        unsafe {
-            avx2::lbs_group(
-                &c.skin,
-                g.stride(),
-                &g.groups()[group].joints,
-                g.block_rows(s, e),
-                nblocks,
-                o,
-            )
-        }
+        unsafe { avx2::lbs_group(&c.skin, g.stride(), joints, blocks, nblocks, o) }
     }
 
     unsafe fn dqs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
-        let (group, s, e) = (t.0 as usize, t.1 as usize, t.2 as usize);
-        let nblocks = n.then(|| &g.normal_blocks()[s..e]);
+        let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
-        unsafe {
-            avx2::dqs_group(
-                c,
-                g.stride(),
-                &g.groups()[group].joints,
-                g.block_rows(s, e),
-                nblocks,
-                o,
-            )
-        }
+        unsafe { avx2::dqs_group(c, g.stride(), joints, blocks, nblocks, o) }
     }
 
     unsafe fn quantised(
@@ -245,19 +240,9 @@ mod x86 {
         n: bool,
         q: &avx2::QuantOut,
     ) {
-        let (group, s, e) = (t.0 as usize, t.1 as usize, t.2 as usize);
-        let nblocks = n.then(|| &g.normal_blocks()[s..e]);
+        let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract.
-        unsafe {
-            avx2::lbs_group_quantised(
-                &c.skin,
-                g.stride(),
-                &g.groups()[group].joints,
-                g.block_rows(s, e),
-                nblocks,
-                q,
-            )
-        }
+        unsafe { avx2::lbs_group_quantised(&c.skin, g.stride(), joints, blocks, nblocks, q) }
     }
 
     unsafe fn blocks(bj: &BlendJoint, b: &[Block], n: Option<&[NormalBlock]>, o: &Out) {
