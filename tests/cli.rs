@@ -12,6 +12,16 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_skinwire"))
 }
 
+/// The JSON a successful run printed; a failed run fails with its stderr.
+fn json_of(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn fixture(name: &str) -> String {
     format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
 }
@@ -238,12 +248,7 @@ fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
         .arg(&out_glb)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = json_of(&out);
     assert_eq!(d["levels"], 2);
     assert_eq!(d["triangles_before"], 216);
     let rig = import(&std::fs::read(&out_glb).unwrap(), &ImportLimits::default()).unwrap();
@@ -274,12 +279,7 @@ fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
         .arg(&out_glb)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let d: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let d = json_of(&out);
     assert_eq!(d["mode"], "adaptive");
     // Errors: one line, non-zero exit.
     for args in [
@@ -318,12 +318,7 @@ fn analyze_prints_the_metrics_the_api_answers() {
         .args(["--methods", "lbs,bones-blending", "--joints", "elbow"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let a: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let a = json_of(&out);
     assert_eq!(a["connected_by"], "dominant");
     assert_eq!(a["methods"][0]["method"], "lbs");
     assert_eq!(a["methods"][1]["method"], "bones_blending");
@@ -372,12 +367,7 @@ fn bench_reports_the_path_each_mesh_takes() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json_of(&out);
     let rows = v["meshes"].as_array().unwrap();
     let find = |mesh: &str, path: &str| {
         rows.iter()
