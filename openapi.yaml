@@ -447,6 +447,16 @@ paths:
           box already bounds it, so `true` with those is 400, as is any
           other value.
         schema: { type: string, enum: ["true", "false"], default: "false" }
+      - name: echo
+        in: query
+        required: false
+        description: |
+          `false` (with `channel` only, else 400): the poster's socket gets
+          no binary frames, only text messages (errors, `timestamps`); its
+          frames go to the channel alone, so a remote poster driving
+          viewers does not download every frame it publishes. Absent or
+          `true`: the poster gets its frames too. Another value is 400.
+        schema: { type: string, enum: ["true", "false"], default: "true" }
     get:
       tags: [streams]
       operationId: stream
@@ -587,6 +597,11 @@ paths:
         (`kernel`: quantised straight from the LBS kernel; `floats`: deformed,
         then quantised), `skinwire_streams_open`,
         `skinwire_viewers`, `skinwire_viewer_frames_skipped_total`,
+        `skinwire_mq16_frames_total{form}` (`key`, `previous`, `linear`),
+        `skinwire_viewer_frames_per_second{encoding}` and
+        `skinwire_viewer_bytes_per_second{encoding}` (histograms: one sample
+        per viewer per second in which its channel had frames, so a viewer
+        on a slow link shows as the frames it got, latest-value-wins),
         `skinwire_pool_checkouts_total`, `skinwire_pool_hits_total`,
         `skinwire_pool_misses_total`, `skinwire_pool_waits_total`,
         `skinwire_overload_rejections_total`, `skinwire_rigs_stored`,

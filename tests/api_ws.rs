@@ -1244,3 +1244,78 @@ async fn f32_frames_carry_bounds_when_asked_and_only_then() {
         }
     }
 }
+
+/// `?echo=false`: a poster's frames reach its channel's viewer and not its
+/// own socket, which still gets text (an error for a bad message); without
+/// a channel, or with another value, it is 400.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_poster_without_echo_publishes_to_its_channel_only() {
+    let dir = TempDir::new("ws-echo");
+    let server = server_with(&dir, ServiceConfig::default()).await;
+    let id = upload_to(&server, "CesiumMan.gltf").await;
+    let mut viewer = connect(&server, &format!("/v1/rigs/{id}/watch?channel=e")).await;
+    next_json(&mut viewer).await;
+    let mut poster = connect(
+        &server,
+        &format!("/v1/rigs/{id}/stream?channel=e&echo=false&encoding=q16"),
+    )
+    .await;
+    next_json(&mut poster).await;
+    for seq in 0..5u32 {
+        send(
+            &mut poster,
+            json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 30.0}}),
+        )
+        .await;
+        let f = next_bytes(&mut viewer).await;
+        assert_eq!(frame::decode(&f).unwrap().seq, seq, "the viewer's frame");
+    }
+    // A second later, one more frame closes the viewer's first delivery
+    // window: its bytes/s over its frames/s is the q16 frame's length.
+    tokio::time::sleep(Duration::from_millis(1100)).await;
+    send(
+        &mut poster,
+        json!({"seq": 5, "clip": {"index": 0, "time": 0.2}}),
+    )
+    .await;
+    let len = next_bytes(&mut viewer).await.len();
+    let m = server.state.metrics.render();
+    let sample = |name: &str| {
+        m.lines()
+            .find_map(|l| l.strip_prefix(&format!("skinwire_{name}{{encoding=\"q16\"}} ")))
+            .map_or(0.0, |v| v.parse::<f64>().unwrap())
+    };
+    assert!(sample("viewer_frames_per_second_count") >= 1.0, "{m}");
+    let fps = sample("viewer_frames_per_second_sum");
+    let bps = sample("viewer_bytes_per_second_sum");
+    assert!(
+        fps > 0.0 && fps <= 6.0,
+        "{fps} frames/s over a window of at least 1 s"
+    );
+    assert!(
+        (bps / fps - len as f64).abs() < 1e-6 * len as f64,
+        "bytes/s {bps} over frames/s {fps} is not the frame's {len} bytes"
+    );
+    // The next message the poster gets is the error for this one: none of
+    // the frames came before it.
+    send(
+        &mut poster,
+        json!({"seq": 9, "clip": {"index": 7, "time": 0}}),
+    )
+    .await;
+    match next(&mut poster).await {
+        Message::Text(t) => assert!(t.contains("\"error\""), "{t}"),
+        other => panic!("expected the error text, got {other:?}"),
+    }
+    for path in [
+        format!("/v1/rigs/{id}/stream?echo=false"),
+        format!("/v1/rigs/{id}/stream?channel=e&echo=no"),
+    ] {
+        match connect_async(format!("ws://{}{path}", server.addr)).await {
+            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                assert_eq!(resp.status(), 400, "{path}")
+            }
+            other => panic!("{path}: expected 400, got {other:?}"),
+        }
+    }
+}

@@ -33,6 +33,11 @@ pub struct Metrics {
     pub viewer_skipped: IntCounter,
     /// `mq16` frames sent to viewers, by form (key, previous, linear).
     pub mq16_frames: IntCounterVec,
+    /// Frames per second each viewer received, one sample per viewer per
+    /// second the channel was live, by encoding.
+    pub viewer_fps: HistogramVec,
+    /// Bytes per second each viewer received, sampled as `viewer_fps`.
+    pub viewer_bytes_per_s: HistogramVec,
     /// Workspace checkouts.
     pub pool_checkouts: IntCounter,
     /// Checkouts that reused a returned workspace.
@@ -89,6 +94,28 @@ impl Metrics {
                 .expect("unique metric");
             g
         };
+        let histogram_vec = |name: &str, help: &str, buckets: Vec<f64>, labels: &[&str]| {
+            let h = HistogramVec::new(HistogramOpts::new(name, help).buckets(buckets), labels)
+                .expect("valid metric");
+            registry
+                .register(Box::new(h.clone()))
+                .expect("unique metric");
+            h
+        };
+        let viewer_fps = histogram_vec(
+            "viewer_frames_per_second",
+            "Frames per second a viewer received (a sample per viewer per live second), by encoding",
+            vec![
+                1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 45.0, 60.0, 90.0, 120.0, 240.0,
+            ],
+            &["encoding"],
+        );
+        let viewer_bytes_per_s = histogram_vec(
+            "viewer_bytes_per_second",
+            "Bytes per second a viewer received (sampled as viewer_frames_per_second), by encoding",
+            vec![1e4, 1e5, 1e6, 3e6, 1e7, 3e7, 1e8, 3e8, 1e9],
+            &["encoding"],
+        );
         let latency = HistogramVec::new(
             HistogramOpts::new(
                 "http_request_duration_seconds",
@@ -142,6 +169,8 @@ impl Metrics {
                 "mq16 frames sent to viewers, by form: key, previous or linear",
                 &["form"],
             ),
+            viewer_fps,
+            viewer_bytes_per_s,
             pool_checkouts: counter("pool_checkouts_total", "Workspace checkouts"),
             pool_hits: counter("pool_hits_total", "Checkouts that reused a workspace"),
             pool_misses: counter("pool_misses_total", "Checkouts that created a workspace"),

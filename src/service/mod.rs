@@ -5,6 +5,7 @@
 
 pub mod api;
 pub mod channel_codec;
+pub mod delivery;
 pub mod listener;
 pub mod metrics;
 pub mod pool;

@@ -24,6 +24,9 @@
 //!   stays open. A binary message closes with 1003, an oversized one with
 //!   1009; shutdown closes with 1001.
 //! - With `?channel=NAME` every frame is also published to that channel.
+//!   With `&echo=false` too, the poster's socket gets no frames (text
+//!   messages, errors included, still come): a remote poster driving a
+//!   channel does not download what it publishes.
 //! - With `?encoding=q16` frames use the quantised layout of
 //!   [`crate::wire::frame`]: half the bytes; the core writes into the
 //!   workspace and the frame is quantised from there.
@@ -49,6 +52,7 @@ use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::api::{ChannelQuery, check_id, request_problem};
+use super::delivery::DeliveryWindow;
 use super::problem::Problem;
 use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
@@ -123,6 +127,20 @@ pub async fn stream(
             )));
         }
     };
+    let echo = match q.get("echo").map(String::as_str) {
+        None | Some("true") => true,
+        Some("false") if key.is_some() => false,
+        Some("false") => {
+            return Err(Problem::bad_request(
+                "echo=false is for posters: give ?channel=NAME, or the stream has nowhere to send its frames",
+            ));
+        }
+        Some(e) => {
+            return Err(Problem::bad_request(format!(
+                "echo {e:?} is not one of \"true\", \"false\""
+            )));
+        }
+    };
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
     let slot = s.websocket_slot()?;
@@ -135,7 +153,9 @@ pub async fn stream(
         sessions.track_future(async move {
             let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.streams_open);
-            Stream::new(s.clone(), loaded, member, encoding, mq16, bounds)
+            // Without echo nobody reads the poster's compressed frames.
+            Stream::new(s.clone(), loaded, member, encoding, mq16 && echo, bounds)
+                .echo(echo)
                 .run(reader, writer, hello)
                 .await;
         })
@@ -301,20 +321,42 @@ async fn view(
     hello: String,
 ) {
     let mut held: Vec<u32> = Vec::new();
+    let mut last_flags = 0u32;
     if w.send(&Out::Text(hello)).await.is_err() {
         return;
     }
     let mut incoming = reader.spawn();
     let rx = member.rx.as_mut().expect("a viewer has a receiver");
     let mut last_seq: Option<u32> = None;
+    let mut window = DeliveryWindow::new(Instant::now());
+    let mut window_tick = tokio::time::interval(super::delivery::WINDOW);
+    window_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let bye = loop {
+        if let Some(rate) = window.close(Instant::now()) {
+            let encoding = if codec.is_some() {
+                "mq16"
+            } else {
+                frame_encoding(last_flags)
+            };
+            s.metrics
+                .viewer_fps
+                .with_label_values(&[encoding])
+                .observe(rate.frames_per_s);
+            s.metrics
+                .viewer_bytes_per_s
+                .with_label_values(&[encoding])
+                .observe(rate.bytes_per_s);
+        }
         tokio::select! {
             _ = s.shutdown.cancelled() => break Some((close_code::AWAY, "server shutting down")),
+            _ = window_tick.tick() => {}
             changed = rx.changed() => {
                 if changed.is_err() {
                     break Some((close_code::AWAY, "channel closed"));
                 }
                 let Some(f) = rx.borrow_and_update().clone() else { continue };
+                window.offered();
+                last_flags = frame_flags(&f);
                 if let Some(d) = frame_seq(&f) {
                     if let Some(prev) = last_seq && d > prev.wrapping_add(1) {
                         s.metrics.viewer_skipped.inc_by(u64::from(d - prev - 1));
@@ -334,6 +376,7 @@ async fn view(
                     sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, w.send(&frame)) => match sent {
                         Ok(Ok(())) => {
                             s.metrics.frame_bytes.with_label_values(&["viewer"]).inc_by(len as u64);
+                            window.sent(len);
                         }
                         _ => return,
                     },
@@ -384,6 +427,20 @@ fn frame_seq(f: &[u8]) -> Option<u32> {
     (f.len() >= 8).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
 }
 
+fn frame_flags(f: &[u8]) -> u32 {
+    f.get(12..16)
+        .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+}
+
+/// The metric label of a channel frame's encoding, from its flags.
+fn frame_encoding(flags: u32) -> &'static str {
+    if flags & frame::FLAG_Q16 != 0 {
+        "q16"
+    } else {
+        "f32"
+    }
+}
+
 /// What the output clock produces.
 enum Clock {
     Keyframes {
@@ -417,6 +474,10 @@ struct Stream {
     mq16: Option<crate::wire::mq16::Mq16Encoder>,
     /// With `?bounds=true` (f32 only): each frame carries its bounds trailer.
     bounds: bool,
+    /// Without `?echo=false`: the poster's socket gets its frames too. A
+    /// remote poster that drives a channel need not download every frame it
+    /// publishes over its own link.
+    echo: bool,
     buffers: FrameBuffers,
     keyframes: BTreeMap<TimeKey, Pose>,
     t0: Option<Instant>,
@@ -469,6 +530,7 @@ impl Stream {
             q16_hint: frame::Q16Hint::default(),
             mq16: mq16.then(crate::wire::mq16::Mq16Encoder::new),
             bounds,
+            echo: true,
             buffers: FrameBuffers::default(),
             keyframes: BTreeMap::new(),
             t0: None,
@@ -476,6 +538,12 @@ impl Stream {
             out_seq: 0,
             scratch,
         }
+    }
+
+    /// Whether the poster's socket gets its frames (`?echo=`).
+    fn echo(mut self, echo: bool) -> Self {
+        self.echo = echo;
+        self
     }
 
     async fn run(mut self, reader: Reader, mut w: Writer, hello: String) {
@@ -566,7 +634,9 @@ impl Stream {
                 Replies::Tick(t) => (t, Vec::new()),
                 Replies::Many(m) => ([None, None], m),
             };
-            for m in tick.into_iter().flatten().chain(many) {
+            let echo = self.echo;
+            let sent = tick.into_iter().flatten().chain(many);
+            for m in sent.filter(|m| echo || !matches!(m, Out::Binary(_))) {
                 // The queue is full while the client does not read; shutdown
                 // must still get through.
                 tokio::select! {
