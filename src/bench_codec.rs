@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 
 use crate::procedural::MeshKind;
-use crate::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
+use crate::skin::clip::{Clip, Wrap};
 use crate::skin::{
     DeformOptions, Frame, JointCache, Method, Pose, SkinnedMesh, Threads, deform_with,
 };
-use crate::wire::frame::{Encoding, Q16Hint, encode_q16_hinted};
+use crate::wire::frame::{Encoding, HEADER_LEN, Q16_RANGE_LEN, Q16Hint, encode_q16_hinted};
 use crate::wire::mq16::{Mq16Decoder, Mq16Encoder, Prediction};
 
 /// Frames per second of the clips.
@@ -29,7 +29,9 @@ pub struct CodecRow {
     pub vertices: usize,
     /// Whether normals travel too.
     pub normals: bool,
-    /// `q16`, or `mq16_key`, `mq16_previous`, `mq16_linear`.
+    /// `q16`, or `mq16_key`, `mq16_previous`, `mq16_linear`; and
+    /// `mq16_linear_14bit`, `mq16_linear_12bit`: bytes only (times 0), what a
+    /// coarser step would give.
     pub encoding: String,
     /// Mean bytes per frame over the f32 frame's (frames 2 on).
     pub vs_f32: f64,
@@ -39,37 +41,6 @@ pub struct CodecRow {
     pub decode_us: f64,
     /// Mean LBS deform time per frame, µs, one thread.
     pub deform_us: f64,
-}
-
-/// The humanoid's clip: eight joints swinging through ±0.6 rad over 2 s.
-fn humanoid_clip(mesh: &SkinnedMesh) -> Result<Clip, String> {
-    let skel = mesh.skeleton();
-    let times = vec![0.0, 0.5, 1.0, 1.5, 2.0];
-    let channels = (1..=8.min(skel.len() - 1))
-        .map(|j| {
-            let joint = skel.index(j).map_err(|e| e.to_string())?;
-            let axis = if j % 2 == 0 {
-                glam::Vec3::X
-            } else {
-                glam::Vec3::Z
-            };
-            let values = [0.0f32, 0.6, 0.0, -0.6, 0.0]
-                .iter()
-                .flat_map(|&a| {
-                    glam::Quat::from_axis_angle(axis, a * (1.0 + j as f32 * 0.1)).to_array()
-                })
-                .collect();
-            Channel::new(
-                joint,
-                Property::Rotation,
-                Interpolation::Linear,
-                times.clone(),
-                values,
-            )
-            .map_err(|e| e.to_string())
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok(Clip::new("swing", channels))
 }
 
 /// The codec rows, each measured over passes of [`FRAMES`] frames until
@@ -85,7 +56,8 @@ pub fn run(min_time: Duration) -> Result<Vec<CodecRow>, String> {
     let humanoid = MeshKind::Realistic
         .build(100_000, 64, 4)
         .map_err(|e| e.to_string())?;
-    let humanoid_clip = humanoid_clip(&humanoid)?;
+    let humanoid_clip =
+        crate::procedural::swing_clip(humanoid.skeleton()).map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for (name, mesh, clip) in [
         ("CesiumMan", &cesium.mesh, &cesium_clip),
@@ -125,6 +97,13 @@ fn measure(
             )
         })
         .collect();
+    // What coarser steps would give (`bits` below 16 is not offered yet):
+    // linear prediction over the q16 integers shifted right by 16 − bits.
+    let mut coarse: Vec<(u32, Mq16Encoder, Mq16Decoder, f64)> = COARSE_BITS
+        .iter()
+        .map(|&b| (b, Mq16Encoder::new(), Mq16Decoder::new(), 0.0))
+        .collect();
+    let mut shifted = Vec::new();
     let (mut deform_t, mut q16_t, mut q16_bytes, mut counted) =
         (Duration::ZERO, Duration::ZERO, 0.0, 0usize);
     let (mut buf, mut back) = (Vec::new(), Vec::new());
@@ -134,6 +113,9 @@ fn measure(
         let mut hint = Q16Hint::sticky();
         for s in &mut state {
             (s.0, s.1) = (Mq16Encoder::new(), Mq16Decoder::new());
+        }
+        for c in &mut coarse {
+            (c.1, c.2) = (Mq16Encoder::new(), Mq16Decoder::new());
         }
         for i in 0..FRAMES {
             clip.sample_into(i as f32 / FPS, Wrap::Loop, &mut pose);
@@ -155,6 +137,24 @@ fn measure(
                 q16_t += t_q16;
                 q16_bytes += q16.len() as f64;
                 counted += 1;
+            }
+            for (bits, enc, dec, bytes) in &mut coarse {
+                coarsen(&q16, 16 - *bits, &mut shifted);
+                let p = if enc.can_predict(Prediction::Linear) {
+                    Prediction::Linear
+                } else {
+                    Prediction::Key
+                };
+                enc.encode(&shifted, p, &mut buf)
+                    .map_err(|e| e.to_string())?;
+                enc.commit();
+                dec.decode(&buf, &mut back).map_err(|e| e.to_string())?;
+                if back != shifted {
+                    return Err(format!("{name}: {bits}-bit frame {i} does not decode"));
+                }
+                if count {
+                    *bytes += buf.len() as f64;
+                }
             }
             for (form, s) in forms.iter().zip(&mut state) {
                 let p = if s.0.can_predict(*form) {
@@ -204,7 +204,33 @@ fn measure(
         };
         rows.push(row(label, s.2, s.3, s.4));
     }
+    for (bits, _, _, bytes) in &coarse {
+        let label = format!("mq16_linear_{bits}bit");
+        rows.push(row(&label, *bytes, Duration::ZERO, Duration::ZERO));
+    }
     Ok(rows)
+}
+
+/// The coarser steps measured (bytes only).
+const COARSE_BITS: [u32; 2] = [14, 12];
+
+/// `q16` with every integer shifted right by `shift` (normals
+/// arithmetically, as signed): the integers a `bits = 16 − shift` step
+/// would send. The box is left as it is; only sizes are read from this.
+fn coarsen(q16: &[u8], shift: u32, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(q16);
+    let n = u32::from_le_bytes([q16[8], q16[9], q16[10], q16[11]]) as usize;
+    let start = HEADER_LEN + Q16_RANGE_LEN;
+    for (i, v) in out[start..].chunks_exact_mut(2).enumerate() {
+        let x = u16::from_le_bytes([v[0], v[1]]);
+        let y = if i < 3 * n {
+            x >> shift
+        } else {
+            ((x as i16) >> shift) as u16
+        };
+        v.copy_from_slice(&y.to_le_bytes());
+    }
 }
 
 /// The codec rows as a table.
@@ -213,7 +239,7 @@ pub fn table(rows: &[CodecRow]) -> String {
         "\nStream codecs over a clip at 30 frames/s (bytes as a fraction of f32; µs per frame, one thread)\n",
     );
     s += &format!(
-        "{:<14} {:>8} {:>7} {:<14} {:>7} {:>10} {:>10} {:>10} {:>8}\n",
+        "{:<14} {:>8} {:>7} {:<18} {:>7} {:>10} {:>10} {:>10} {:>8}\n",
         "mesh",
         "vertices",
         "normals",
@@ -226,7 +252,7 @@ pub fn table(rows: &[CodecRow]) -> String {
     );
     for r in rows {
         s += &format!(
-            "{:<14} {:>8} {:>7} {:<14} {:>7.3} {:>10.1} {:>10.1} {:>10.1} {:>8.2}\n",
+            "{:<14} {:>8} {:>7} {:<18} {:>7.3} {:>10.1} {:>10.1} {:>10.1} {:>8.2}\n",
             r.mesh,
             r.vertices,
             r.normals,

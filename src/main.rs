@@ -92,6 +92,11 @@ struct ServeArgs {
     /// keep-alive requests, before the connection is closed.
     #[arg(long, env = "SKINWIRE_HEADER_TIMEOUT", default_value = "10s", value_parser = humantime::parse_duration)]
     header_timeout: std::time::Duration,
+    /// Most bytes a connection may have written and not yet sent
+    /// (TCP_NOTSENT_LOWAT): slow viewers then skip frames instead of
+    /// queueing them in the kernel; 0 leaves the kernel's default.
+    #[arg(long, env = "SKINWIRE_UNSENT_LIMIT", default_value = "256KiB", value_parser = parse_size)]
+    unsent_limit: usize,
     /// WebSocket sessions (streams and viewers) open at once; past it, 503.
     #[arg(long, env = "SKINWIRE_MAX_WEBSOCKETS", default_value_t = ServiceConfig::default().max_websockets)]
     max_websockets: usize,
@@ -241,6 +246,22 @@ enum Command {
         /// Frame rate of the fan-out poster.
         #[arg(long, default_value_t = 60.0)]
         fanout_fps: f64,
+        /// Instead of everything above: one viewer watching a poster that
+        /// plays a clip at --link-fps, per encoding (frames/s received,
+        /// pose-to-frame latency), for a server across a real or shaped
+        /// link (`tools/shaped-link.sh`). Uploads a humanoid of
+        /// --synthetic-vertices unless --rig names one.
+        #[arg(long)]
+        link: bool,
+        /// The link run's poster rate, poses per second.
+        #[arg(long, default_value_t = 30.0)]
+        link_fps: f64,
+        /// The link run's encodings.
+        #[arg(long, value_delimiter = ',', default_value = "f32,q16,mq16")]
+        encodings: Vec<String>,
+        /// The link run's frames carry normals.
+        #[arg(long)]
+        normals: bool,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -330,11 +351,39 @@ fn main() -> ExitCode {
             rig,
             token,
             duration,
+            synthetic_vertices,
+            link: true,
+            link_fps,
+            encodings,
+            normals,
+            json,
+            ..
+        } => link(
+            skinwire::loadtest::link::LinkConfig {
+                url,
+                token,
+                rig: rig.into_iter().next(),
+                vertices: synthetic_vertices,
+                fps: link_fps,
+                duration,
+                encodings: Vec::new(),
+                normals,
+            },
+            &encodings,
+            json,
+        ),
+        Command::Loadtest {
+            url,
+            rig,
+            token,
+            duration,
             clients,
             synthetic_vertices,
             viewers,
             fanout_fps,
+            link: false,
             json,
+            ..
         } => loadtest(
             skinwire::loadtest::LoadConfig {
                 url,
@@ -619,6 +668,8 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         connections: skinwire::service::listener::ConnLimits {
             max_connections: a.max_connections.max(1),
             header_timeout: a.header_timeout.max(std::time::Duration::from_millis(100)),
+            unsent_limit: u32::try_from(a.unsent_limit)
+                .map_err(|_| format!("--unsent-limit {} is over 4 GiB", a.unsent_limit))?,
         },
         max_websockets: a.max_websockets.max(1),
         ..defaults
@@ -664,6 +715,39 @@ fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), St
         );
     } else {
         print!("{}", skinwire::loadtest::table(&reports));
+    }
+    Ok(())
+}
+
+fn link(
+    mut config: skinwire::loadtest::link::LinkConfig,
+    encodings: &[String],
+    json: bool,
+) -> Result<(), String> {
+    config.encodings = encodings
+        .iter()
+        .map(|e| {
+            skinwire::loadtest::link::LinkEncoding::parse(e)
+                .ok_or_else(|| format!("--encodings: {e:?} is not f32, q16 or mq16"))
+        })
+        .collect::<Result<_, _>>()?;
+    if !(config.fps.is_finite() && (0.1..=1000.0).contains(&config.fps)) {
+        return Err(format!("--link-fps {} is not in 0.1..=1000", config.fps));
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| e.to_string())?;
+    let rows = runtime.block_on(skinwire::loadtest::link::run(&config, |m| {
+        eprintln!("loadtest --link: {m}")
+    }))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{}", skinwire::loadtest::link::table(&rows));
     }
     Ok(())
 }

@@ -205,9 +205,51 @@ pub fn synthetic_rig(
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
+    Ok(rig_of(mesh, Clip::new("bend", channels)))
+}
+
+/// [`realistic_mesh`] with [`swing_clip`]: a humanoid in motion, the
+/// shaped-link measurement's rig (and the bench's codec mesh).
+pub fn humanoid_rig(vertices: usize) -> Result<crate::rig::Rig, SkinError> {
+    let mesh = realistic_mesh(vertices, 4)?;
+    let clip = swing_clip(mesh.skeleton())?;
+    Ok(rig_of(mesh, clip))
+}
+
+/// Eight joints (1–8) swinging through ±0.6 rad (scaled up a little per
+/// joint) about X or Z over 2 s: a clip in motion whose frames differ as a
+/// walking character's do.
+pub fn swing_clip(skel: &Skeleton) -> Result<crate::skin::clip::Clip, SkinError> {
+    use crate::skin::clip::{Channel, Clip, Interpolation, Property};
+    let times = vec![0.0, 0.5, 1.0, 1.5, 2.0];
+    let channels = (1..=8.min(skel.len() - 1))
+        .map(|j| {
+            let joint = skel.index(j)?;
+            let axis = if j % 2 == 0 { Vec3::X } else { Vec3::Z };
+            let values = [0.0f32, 0.6, 0.0, -0.6, 0.0]
+                .iter()
+                .flat_map(|&a| Quat::from_axis_angle(axis, a * (1.0 + j as f32 * 0.1)).to_array())
+                .collect();
+            Channel::new(
+                joint,
+                Property::Rotation,
+                Interpolation::Linear,
+                times.clone(),
+                values,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Clip::new("swing", channels))
+}
+
+/// A one-primitive rig of `mesh` (triangles over consecutive vertices, no
+/// materials) with one clip.
+fn rig_of(mesh: SkinnedMesh, clip: crate::skin::clip::Clip) -> crate::rig::Rig {
+    let skel = mesh.skeleton();
+    let vertices = mesh.vertex_count();
     let indices = (0..(vertices / 3 * 3) as u32).collect();
     let joint_nodes = (0..skel.len()).collect();
-    Ok(crate::rig::Rig {
+    crate::rig::Rig {
         primitives: vec![crate::rig::Primitive {
             node: skel.len(),
             mesh: 0,
@@ -219,12 +261,12 @@ pub fn synthetic_rig(
             attributes: Vec::new(),
             material: None,
         }],
-        clips: vec![Clip::new("bend", channels)],
+        clips: vec![clip],
         joint_nodes,
         materials: Default::default(),
         warnings: Vec::new(),
         mesh,
-    })
+    }
 }
 
 /// The report's arm: the paper's coarse two-bone cylinder (Figs. 4, 8),

@@ -19,6 +19,7 @@ fn config(max_connections: usize, header_timeout: Duration) -> ServiceConfig {
         connections: ConnLimits {
             max_connections,
             header_timeout,
+            ..ConnLimits::default()
         },
         ..ServiceConfig::default()
     }

@@ -33,7 +33,18 @@ pub struct ConnLimits {
     /// Time a connection may take to send a complete request head, and
     /// may sit idle between keep-alive requests.
     pub header_timeout: Duration,
+    /// Most bytes a connection may have queued in the kernel and not yet
+    /// sent (`TCP_NOTSENT_LOWAT`); 0 leaves the kernel's default (no
+    /// limit). See [`DEFAULT_UNSENT_LIMIT`].
+    pub unsent_limit: u32,
 }
+
+/// 256 KiB of unsent bytes per connection: 20 ms at 100 Mbit/s. A viewer's
+/// frames wait in the channel (latest-value-wins) instead of in a socket
+/// buffer that the kernel grows to megabytes, where a slow link would see
+/// every frame seconds late; on the 100 Mbit/s shaped link, f32 frames of a
+/// 100k-vertex rig (docs/benchmarks.md) arrive about a frame sooner.
+pub const DEFAULT_UNSENT_LIMIT: u32 = 256 << 10;
 
 impl Default for ConnLimits {
     /// 4,096 connections (below the usual 65,536 descriptor limit, with
@@ -43,6 +54,7 @@ impl Default for ConnLimits {
         Self {
             max_connections: 4096,
             header_timeout: Duration::from_secs(10),
+            unsent_limit: DEFAULT_UNSENT_LIMIT,
         }
     }
 }
@@ -89,6 +101,9 @@ pub async fn run(
             continue;
         };
         let _ = stream.set_nodelay(true);
+        if limits.unsent_limit > 0 {
+            let _ = socket2::SockRef::from(&stream).set_tcp_notsent_lowat(limits.unsent_limit);
+        }
         let service = TowerToHyperService::new(router.clone());
         let watcher = graceful.watcher();
         let builder = Arc::clone(&builder);

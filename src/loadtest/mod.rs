@@ -26,11 +26,17 @@ use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::Message;
 
 use crate::rig::{ImportLimits, import};
+
+pub mod link;
+
+/// A client WebSocket.
+pub(crate) type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<TcpStream>>;
 use crate::skin::clip::Wrap;
 use crate::skin::{DeformOptions, Frame, JointCache, Method, Pose, Threads, deform_with};
 
 /// The CesiumMan fixture, embedded so the load test needs no files.
-pub(crate) const CESIUM_MAN: &[u8] = include_bytes!("../tests/fixtures/CesiumMan.gltf");
+pub(crate) const CESIUM_MAN: &[u8] = include_bytes!("../../tests/fixtures/CesiumMan.gltf");
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -51,6 +57,22 @@ pub struct LoadConfig {
     pub viewers: usize,
     /// Frame rate of the fan-out poster.
     pub fanout_fps: f64,
+}
+
+impl LoadConfig {
+    /// A server and token, every measurement setting at its CLI default.
+    pub fn endpoint(url: &str, token: Option<String>) -> Self {
+        Self {
+            url: url.to_owned(),
+            rigs: Vec::new(),
+            token,
+            duration: Duration::from_secs(3),
+            clients: vec![1, 8, 32],
+            synthetic_vertices: 100_000,
+            viewers: 16,
+            fanout_fps: 60.0,
+        }
+    }
 }
 
 /// One REST measurement.
@@ -265,11 +287,7 @@ async fn rest(
     })
 }
 
-pub(crate) async fn ws_connect(
-    cfg: &LoadConfig,
-    path: &str,
-) -> Result<tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<TcpStream>>, String>
-{
+pub(crate) async fn ws_connect(cfg: &LoadConfig, path: &str) -> Result<Ws, String> {
     let host = host_port(&cfg.url)?;
     let mut req = tokio_tungstenite::tungstenite::client::IntoClientRequest::into_client_request(
         format!("ws://{host}{path}"),
