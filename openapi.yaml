@@ -91,7 +91,7 @@ info:
     | 40 | u8 prediction: 0 key, 1 the previous frame, 2 linear (`2·previous − the one before`, wrapping u16) |
     | 41 | u8 bits: 16 |
     | 42–43 | reserved, 0 |
-    | 44–47 | u32 the sequence number predicted from (`seq − 1`), or `seq` for a key frame |
+    | 44–47 | u32 reference: the sequence number of the newest frame the prediction reads (`seq − 1`, or after frames the viewer skipped the last one it received; linear also reads `reference − 1`), or `seq` for a key frame |
     | 48–51 | u32 P: bytes of the position stream |
     | 52–55 | u32 M: bytes of the normal stream (0 without normals) |
     | 56–59 | u32 CRC-32 (IEEE) of the decoded `q16` frame |
@@ -103,9 +103,17 @@ info:
     step_old / step` and `b = (origin_old − origin) / step`, computed in
     f64 from the f32 box values. Decoding gives the `q16` frame byte for
     byte (with bit 3 cleared), checked by the CRC. The server sends each
-    viewer a form its last frames allow (a key frame after a skip or on
-    joining), so every frame it receives decodes at once. A decoder is in
-    `clients/js/mq16.js`; the Rust one is `skinwire::wire::mq16`.
+    viewer a form its last frames allow: linear when it has the two frames
+    before, else predicted from the last frame it received (a viewer on a
+    slow link skips frames and still gets predicted frames), else a key
+    frame (on joining), so every frame it receives decodes at once. A
+    decoder refuses a predicted frame whose reference is not the frame it
+    decoded last (`missing-reference`), and sizes nothing before checking
+    the vertex count against its limit and against what the stream can
+    hold (at most 128 vertices per byte of P: a block of 256 vertices
+    costs at least its 2 control bytes). Decoders are in
+    `clients/js/mq16.js` and `clients/python/mq16.py`; the Rust one is
+    `skinwire::wire::mq16`.
   license:
     name: MIT OR Apache-2.0
 servers:

@@ -38,7 +38,8 @@ fn q16_stream(mesh: &SkinnedMesh, clip: &Clip, frames: usize, normals: bool) -> 
 }
 
 /// Every fixture with its own first clip (or, lacking one, a turn of its
-/// busiest joint), and the procedural humanoid turning a joint.
+/// busiest joint), the procedural humanoid turning a joint, and the
+/// humanoid holding still.
 fn streams(normals: bool) -> Vec<(String, Vec<Vec<u8>>)> {
     let mut out = Vec::new();
     for name in [
@@ -64,6 +65,10 @@ fn streams(normals: bool) -> Vec<(String, Vec<Vec<u8>>)> {
     let joint = mesh.skeleton().index(5).unwrap();
     let clip = rotation_clip("turn", joint, glam::Quat::from_rotation_x(0.9));
     out.push(("realistic".into(), q16_stream(&mesh, &clip, 40, normals)));
+    // A still pose: every predicted residual is zero, the codec's streams
+    // are little more than control bytes (2 per 256 vertices).
+    let still = rotation_clip("still", joint, glam::Quat::IDENTITY);
+    out.push(("still".into(), q16_stream(&mesh, &still, 40, normals)));
     out
 }
 
@@ -512,4 +517,108 @@ fn a_channel_codec_serves_every_viewer_a_frame_it_can_decode() {
     println!("forms key/previous/linear {forms:?}, {shared} shared");
     assert!(forms.iter().all(|&n| n > 0), "{forms:?}");
     assert!(shared > 0, "no form was shared between viewers");
+}
+
+/// Adaptive delivery (issue 12): a viewer that skips frames, as one on a
+/// link a quarter as fast as the stream does, is sent frames predicted
+/// from the last frame it got, not key frames, while a viewer that reads
+/// every frame gets linear ones; both decode every frame to the channel's
+/// q16 frame, and the skipper's frames are smaller than key frames of the
+/// same frames. A frame predicted from a frame the decoder holds but not
+/// as its newest is refused.
+#[test]
+fn a_skipping_viewer_gets_frames_predicted_from_the_last_one_it_got() {
+    use bytes::Bytes;
+    use skinwire::service::channel_codec::ChannelCodec;
+    for (name, frames) in streams(true) {
+        let frames: Vec<Bytes> = frames.into_iter().map(Bytes::from).collect();
+        let mut codec = ChannelCodec::default();
+        let reads: [Reads; 2] = [|_| true, |i| i % 4 == 0];
+        let mut viewers: Vec<(Reads, Mq16Decoder, Vec<u32>, Vec<Prediction>)> = reads
+            .into_iter()
+            .map(|r| (r, Mq16Decoder::new(), Vec::new(), Vec::new()))
+            .collect();
+        let (mut got, mut key) = (Vec::new(), Vec::new());
+        let (mut skipper_bytes, mut key_bytes) = (0usize, 0usize);
+        for (i, f) in frames.iter().enumerate() {
+            for (v, (reads, dec, held, forms)) in viewers.iter_mut().enumerate() {
+                if !reads(i) {
+                    continue;
+                }
+                let sent = codec.encode_for(f, held).unwrap();
+                dec.decode(&sent.bytes, &mut got)
+                    .unwrap_or_else(|e| panic!("{name} viewer {v} frame {i}: {e}"));
+                assert!(got == f[..], "{name} viewer {v} frame {i}");
+                forms.push(sent.form);
+                if v == 1 && i > 0 {
+                    skipper_bytes += sent.bytes.len();
+                    Mq16Encoder::new()
+                        .encode(f, Prediction::Key, &mut key)
+                        .unwrap();
+                    key_bytes += key.len();
+                }
+                held.push(i as u32);
+                if held.len() > 2 {
+                    held.remove(0);
+                }
+            }
+        }
+        let (every, skipper) = (&viewers[0].3, &viewers[1].3);
+        assert!(
+            every[2..].iter().all(|p| *p == Prediction::Linear),
+            "{name}: {every:?}"
+        );
+        assert_eq!(skipper[0], Prediction::Key, "{name}");
+        assert!(
+            skipper[1..].iter().all(|p| *p == Prediction::Previous),
+            "{name}: {skipper:?}"
+        );
+        println!(
+            "{name}: the skipping viewer's frames are {:.3} of key frames",
+            skipper_bytes as f64 / key_bytes as f64
+        );
+        // (SimpleSkin's 10 vertices are mostly header either way.)
+        let vertices = u32::from_le_bytes(frames[0][8..12].try_into().unwrap());
+        assert!(
+            vertices < 100 || skipper_bytes * 10 < key_bytes * 9,
+            "{name}: {skipper_bytes} bytes predicted against {key_bytes} as keys"
+        );
+    }
+    // A decoder whose newest frame is 11 refuses frame 15 predicted from 10.
+    let (_, frames) = streams(false).remove(0);
+    let (mut buf, mut got) = (Vec::new(), Vec::new());
+    let mut dec = Mq16Decoder::new();
+    let mut enc = Mq16Encoder::new();
+    enc.encode(&frames[10], Prediction::Key, &mut buf).unwrap();
+    dec.decode(&buf, &mut got).unwrap();
+    let mut from_ten = Mq16Encoder::new();
+    from_ten.push(&frames[10]).unwrap();
+    from_ten
+        .encode(&frames[15], Prediction::Previous, &mut buf)
+        .unwrap();
+    let from_ten_bytes = buf.clone();
+    enc.commit();
+    enc.encode(&frames[11], Prediction::Previous, &mut buf)
+        .unwrap();
+    dec.decode(&buf, &mut got).unwrap();
+    let err = dec.decode(&from_ten_bytes, &mut got).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Mq16Error::MissingReference {
+                seq: 15,
+                reference: 10,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // A linear prediction must extrapolate one step.
+    let mut enc = Mq16Encoder::new();
+    enc.push(&frames[10]).unwrap();
+    enc.push(&frames[11]).unwrap();
+    assert!(
+        enc.encode(&frames[14], Prediction::Linear, &mut buf)
+            .is_err()
+    );
 }

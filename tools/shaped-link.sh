@@ -124,4 +124,5 @@ fi
 python3 -c '
 import json, sys
 bad = [r["encoding"] for r in json.loads(sys.argv[1]) if r["decode_errors"] or r["poster_errors"] or not r["frames_per_s"]]
-sys.exit(f"shaped-link: frames failed to arrive or decode for {bad}" if bad else 0)' "$out"
+sys.exit(f"shaped-link: frames failed to arrive or decode for {bad}" if bad else 0)' "$out" \
+  || { echo "shaped-link: the server's last log lines:" >&2; tail -20 "$data/serve.log" >&2; exit 1; }

@@ -10,9 +10,11 @@
 //   const q16 = dec.decode(new Uint8Array(event.data)); // throws Mq16Error
 //   const { positions, normals } = readQ16(q16);       // Float32Arrays
 //
-// A predicted frame whose reference this decoder lacks (after a skip or a
-// late join) throws an Mq16Error with `code === 'missing-reference'`; the
-// server sends such a viewer key frames until it holds the references.
+// A predicted frame whose reference is not the frame this decoder decoded
+// last (a lost frame, a late join) throws an Mq16Error with
+// `code === 'missing-reference'`; the server sends a viewer only frames
+// predicted from what it got (after skipped frames, from the last one it
+// received), else key frames.
 
 const MAGIC = 0x31574b53; // "SKW1" little-endian
 const FLAG_NORMALS = 2;
@@ -102,7 +104,7 @@ export class Mq16Decoder {
     if (bytes.length < need) throw new Mq16Error('truncated', `${bytes.length} bytes, ${need} needed`);
     if (bytes.length > need) throw new Mq16Error('layout', 'bytes after the streams');
     if (normals !== nlen > 0) throw new Mq16Error('layout', 'normal stream does not match the flags');
-    if (n > this.maxVertices || n > plen * 32) throw new Mq16Error('layout', 'more vertices than allowed');
+    if (n > this.maxVertices || n > plen * 128) throw new Mq16Error('layout', 'more vertices than allowed');
     const h = this.history;
     if (prediction === 0) {
       if (reference !== seq) throw new Mq16Error('layout', 'a key frame references itself');
@@ -110,7 +112,7 @@ export class Mq16Decoder {
       const ok =
         h.length >= prediction &&
         h[0].seq === reference &&
-        ((reference + 1) >>> 0) === seq &&
+        reference !== seq &&
         (prediction === 1 || ((h[1].seq + 1) >>> 0) === reference) &&
         h.slice(0, prediction).every((f) => f.n === n && f.normals === normals);
       if (!ok) throw new Mq16Error('missing-reference', `frame ${seq} needs frame ${reference} and the ${prediction} before it`);

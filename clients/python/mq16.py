@@ -75,7 +75,7 @@ class Mq16Decoder:
             raise Mq16Error("layout", "bytes after the streams")
         if normals != (nlen > 0):
             raise Mq16Error("layout", "normal stream does not match the flags")
-        if n > self.max_vertices or n > plen * 32:
+        if n > self.max_vertices or n > plen * 128:
             raise Mq16Error("layout", "more vertices than allowed")
         h = self.history
         if prediction == 0:
@@ -85,7 +85,7 @@ class Mq16Decoder:
             ok = (
                 len(h) >= prediction
                 and h[0][0] == reference
-                and (reference + 1) & 0xFFFFFFFF == seq
+                and reference != seq
                 and (prediction == 1 or (h[1][0] + 1) & 0xFFFFFFFF == reference)
                 and all(f[1] == n and f[2] == normals for f in h[:prediction])
             )

@@ -103,6 +103,8 @@ pub struct LinkRow {
     pub decode_errors: u64,
     /// Errors the poster's stream reported.
     pub poster_errors: u64,
+    /// The first decode error, if any.
+    pub first_error: Option<String>,
 }
 
 /// Uploads the rig if needed and runs every encoding in turn.
@@ -193,6 +195,7 @@ async fn one(
     let mut decoded = Vec::new();
     let (mut frames, mut bytes, mut decode_errors) = (0u64, 0u64, 0u64);
     let mut latencies = Vec::new();
+    let mut first_error = None;
     // Frames still in flight when posting stops get a moment to arrive.
     let drain_until = end + Duration::from_millis(500);
     loop {
@@ -205,9 +208,10 @@ async fn one(
         let Message::Binary(b) = msg else { continue };
         let arrived = Instant::now();
         if let Some(d) = decoder.as_mut()
-            && d.decode(&b, &mut decoded).is_err()
+            && let Err(e) = d.decode(&b, &mut decoded)
         {
             decode_errors += 1;
+            first_error.get_or_insert_with(|| e.to_string());
         }
         let Some(seq) = b
             .get(4..8)
@@ -251,6 +255,7 @@ async fn one(
         skipped: posted.saturating_sub(frames),
         decode_errors,
         poster_errors,
+        first_error,
     })
 }
 

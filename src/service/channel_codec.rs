@@ -4,11 +4,17 @@
 //! watch with `?encoding=mq16` share one [`ChannelCodec`] per channel: it
 //! turns each frame into `q16` (an `f32` frame over a sticky box, a `q16`
 //! frame as it is) and encodes the forms viewers ask for, each at most once
-//! per frame: a key frame, or a frame predicted from the previous one or
-//! from the two previous. Each viewer asks for the form its own last
-//! frames allow (it may have skipped frames, or just joined), so every
-//! frame it is sent decodes at once, and the work does not grow with the
-//! number of viewers who keep up.
+//! per frame: a key frame, a frame predicted from the two previous
+//! (linear), or from the last frame the viewer got (previous). Each viewer
+//! asks for the form its own last frames allow, so every frame it is sent
+//! decodes at once, and the work does not grow with the number of viewers
+//! who keep up. A viewer on a slow link skips frames (latest-value-wins):
+//! its frames are predicted from the last one it got, which the codec
+//! keeps among the [`RECENT`] frames last sent, so falling behind does not
+//! turn its frames into key frames, which are larger and would make it
+//! fall further behind. Each distinct reference costs one encode per
+//! frame, so the work grows with the number of distinct lags, at most
+//! [`RECENT`].
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, Weak};
@@ -20,12 +26,18 @@ use crate::streams::ChannelKey;
 use crate::wire::frame::{self, Encoding, FLAG_Q16, Q16Hint};
 use crate::wire::mq16::{Mq16Encoder, Prediction};
 
+/// Frames last sent to some viewer, kept as references for viewers that
+/// skipped: a viewer whose last frame is older gets a key frame.
+pub const RECENT: usize = 8;
+
 /// The forms of one frame, encoded on demand.
 #[derive(Default)]
 struct Forms {
     seq: Option<u32>,
     q16: Option<Bytes>,
     encoded: [Option<Bytes>; 3],
+    /// Previous-frame predictions from older references: `(reference, bytes)`.
+    from_older: Vec<(u32, Bytes)>,
 }
 
 /// What [`ChannelCodec::encode_for`] gives a viewer.
@@ -49,6 +61,10 @@ pub struct ChannelCodec {
     hint: Q16Hint,
     /// Encodes a frame older than `current` (a viewer that read late).
     stray: Mq16Encoder,
+    /// The `q16` of the last [`RECENT`] frames sent, oldest first.
+    recent: std::collections::VecDeque<(u32, Bytes)>,
+    /// Predicts from a recent frame that is not the history's newest.
+    side: Mq16Encoder,
 }
 
 /// Why a frame cannot be encoded for a viewer.
@@ -73,6 +89,8 @@ impl Default for ChannelCodec {
             current: Forms::default(),
             hint: Q16Hint::sticky(),
             stray: Mq16Encoder::new(),
+            recent: Default::default(),
+            side: Mq16Encoder::new(),
         }
     }
 }
@@ -103,32 +121,49 @@ impl ChannelCodec {
                 // A newer frame: the current one joins the history. The
                 // encoder's last frame is it (strays have their own), so
                 // it is committed without unpacking it again.
-                if let Some(q16) = self.current.q16.take()
-                    && !self.encoder.commit()
-                {
-                    self.encoder.push(&q16)?;
+                if let Some(q16) = self.current.q16.take() {
+                    if !self.encoder.commit() {
+                        self.encoder.push(&q16)?;
+                    }
+                    let cur = self.current.seq.expect("a current frame has its seq");
+                    if self.recent.len() == RECENT {
+                        self.recent.pop_front();
+                    }
+                    self.recent.push_back((cur, q16));
                 }
                 let q16 = self.q16_of(frame)?;
                 self.current = Forms {
                     seq: Some(seq),
                     q16: Some(q16),
-                    encoded: Default::default(),
+                    ..Forms::default()
                 };
             }
         }
         let has = |s: u32| held.contains(&s);
-        let wanted = match (has(seq.wrapping_sub(1)), has(seq.wrapping_sub(2))) {
-            (true, true) => Prediction::Linear,
-            (true, false) => Prediction::Previous,
-            _ => Prediction::Key,
+        let newest_held = held.iter().copied().max_by_key(|s| s.wrapping_sub(seq));
+        let linear = has(seq.wrapping_sub(1)) && has(seq.wrapping_sub(2));
+        // The linear prediction, or the previous one from the history's
+        // newest frame, when the viewer holds what they read.
+        let main = if linear
+            && self.encoder.newest_seq() == Some(seq.wrapping_sub(1))
+            && self.encoder.can_predict(Prediction::Linear)
+        {
+            Some(Prediction::Linear)
+        } else if newest_held.is_some()
+            && newest_held == self.encoder.newest_seq()
+            && self.encoder.can_predict(Prediction::Previous)
+        {
+            Some(Prediction::Previous)
+        } else {
+            None
         };
-        // The encoder's history may lack what the viewer holds (frames no
-        // viewer was sent are never pushed): fall back to what it has.
-        let form = [wanted, Prediction::Previous, Prediction::Key]
-            .into_iter()
-            .filter(|p| p.history() <= wanted.history())
-            .find(|p| self.encoder_follows(seq, *p) && self.encoder.can_predict(*p))
-            .unwrap_or(Prediction::Key);
+        if main.is_none()
+            && let Some(reference) = newest_held
+            && let Some(sent) = self.predicted_from_recent(seq, reference)?
+        {
+            return Ok(sent);
+        }
+        let form = main.unwrap_or(Prediction::Key);
         let slot = form_index(form);
         let sent = |bytes: Bytes| Sent {
             bytes,
@@ -146,9 +181,41 @@ impl ChannelCodec {
         Ok(sent(b))
     }
 
-    /// Whether the history ends right before `seq` (prediction needs it).
-    fn encoder_follows(&self, seq: u32, p: Prediction) -> bool {
-        p == Prediction::Key || self.encoder.newest_seq() == Some(seq.wrapping_sub(1))
+    /// The current frame (`seq`) predicted from `reference`, a recent frame
+    /// that is not the history's newest, for a viewer whose last frame it
+    /// is; `None` if it is no longer kept.
+    fn predicted_from_recent(
+        &mut self,
+        seq: u32,
+        reference: u32,
+    ) -> Result<Option<Sent>, ChannelCodecError> {
+        let sent = |bytes: Bytes| Sent {
+            bytes,
+            form: Prediction::Previous,
+            stray: false,
+        };
+        if let Some((_, b)) = self
+            .current
+            .from_older
+            .iter()
+            .find(|(r, _)| *r == reference)
+        {
+            return Ok(Some(sent(b.clone())));
+        }
+        let Some((_, q16_ref)) = self.recent.iter().find(|(s, _)| *s == reference) else {
+            return Ok(None);
+        };
+        if self.side.newest_seq() != Some(reference) {
+            self.side = Mq16Encoder::new();
+            self.side.push(q16_ref)?;
+        }
+        debug_assert_eq!(self.current.seq, Some(seq));
+        let q16 = self.current.q16.clone().expect("set by encode_for");
+        let mut out = Vec::new();
+        self.side.encode(&q16, Prediction::Previous, &mut out)?;
+        let b = Bytes::from(out);
+        self.current.from_older.push((reference, b.clone()));
+        Ok(Some(sent(b)))
     }
 
     /// The `q16` frame of a channel frame.

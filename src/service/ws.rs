@@ -404,19 +404,23 @@ async fn view(
 
 /// The `mq16` form of a poster's `q16` frame `q16` (sequence `seq`): its
 /// socket has every earlier frame of the stream, so the frame is predicted
-/// from as many consecutive ones as the encoder holds (a gap in the
-/// client's sequence numbers starts again from a key frame).
+/// linearly from the two before it when the client's sequence numbers
+/// follow each other, else from the previous frame whatever its number (a
+/// repeated number gets a key frame).
 fn poster_mq16(
     enc: &mut crate::wire::mq16::Mq16Encoder,
     q16: &[u8],
     seq: u32,
 ) -> Result<Bytes, request::RequestError> {
     use crate::wire::mq16::Prediction;
-    let follows = enc.newest_seq() == Some(seq.wrapping_sub(1));
-    let form = [Prediction::Linear, Prediction::Previous]
-        .into_iter()
-        .find(|p| follows && enc.can_predict(*p))
-        .unwrap_or(Prediction::Key);
+    let newest = enc.newest_seq();
+    let form = if newest == Some(seq.wrapping_sub(1)) && enc.can_predict(Prediction::Linear) {
+        Prediction::Linear
+    } else if newest.is_some_and(|n| n != seq) && enc.can_predict(Prediction::Previous) {
+        Prediction::Previous
+    } else {
+        Prediction::Key
+    };
     let mut out = Vec::new();
     enc.encode(q16, form, &mut out)?;
     enc.commit();

@@ -14,7 +14,7 @@
 //! | 40 | u8 prediction: 0 key, 1 previous frame, 2 linear from the two previous |
 //! | 41 | u8 bits: 16 |
 //! | 42–43 | u16 reserved, 0 |
-//! | 44–47 | u32 the sequence number predicted from: the previous frame's (`seq − 1`), or `seq` for a key frame |
+//! | 44–47 | u32 reference: the sequence number of the newest frame the prediction reads (`seq − 1`, or for a viewer that skipped frames the last one it got; the linear prediction also reads `reference − 1`), or `seq` for a key frame |
 //! | 48–51 | u32 P: bytes of the position stream |
 //! | 52–55 | u32 M: bytes of the normal stream (0 without normals) |
 //! | 56–59 | u32 CRC-32 (IEEE) of the whole decoded `q16` frame |
@@ -31,11 +31,14 @@
 //! measured 3–9% larger: CesiumMan linear 0.64 of `q16` against 0.59).
 //!
 //! A decoder keeps the last two frames it decoded; a predicted frame names
-//! the sequence number it needs, and a decoder that does not have it (a
-//! viewer that skipped or just joined) refuses it with
+//! the newest frame it reads, and a decoder whose newest frame is another
+//! (a viewer that lost a frame, or just joined) refuses it with
 //! [`Mq16Error::MissingReference`] instead of drawing a wrong mesh. The
 //! server therefore sends a predicted frame only to a viewer that received
-//! the frames it references, and a key frame otherwise. The codec's
+//! the frames it references, and a key frame otherwise. A viewer that
+//! skips frames (latest-value-wins on a slow link) gets frames predicted
+//! from the last one it received, not key frames, so falling behind does
+//! not make its frames larger. The codec's
 //! decoder is safe on any input but may return garbage for a corrupt
 //! stream; the CRC of the result catches that, so a corrupt frame is an
 //! error, never a wrong mesh.
@@ -59,6 +62,10 @@ const CODEC_LEVEL: i32 = 2;
 /// Bytes per codec vertex: three u16 and one of padding (the codec needs a
 /// multiple of four).
 const VERTEX_BYTES: usize = 8;
+/// The most vertices one byte of a codec stream can stand for: a block of
+/// 256 vertices whose byte lanes are all zero costs only its control bytes
+/// (`VERTEX_BYTES / 4`).
+const MAX_VERTICES_PER_STREAM_BYTE: usize = 256 / (VERTEX_BYTES / 4);
 
 /// What a frame is predicted from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -288,12 +295,13 @@ impl History {
     }
 
     /// Whether frame `seq` (of `n` vertices, with or without normals) can
-    /// be predicted by `p` from it: the frames `p` reads end at `seq − 1`
-    /// and have the frame's shape.
+    /// be predicted by `p` from it: the frames `p` reads have the frame's
+    /// shape, and the newest is another frame (the previous one, or for a
+    /// viewer that skipped, an older one).
     fn supports(&self, p: Prediction, seq: u32, n: usize, normals: bool) -> bool {
         p == Prediction::Key
             || (self.consecutive(p)
-                && self.frames[0].seq.wrapping_add(1) == seq
+                && self.frames[0].seq != seq
                 && self.frames[..p.history()]
                     .iter()
                     .all(|h| h.vertices == n && h.normals == normals))
@@ -478,8 +486,12 @@ impl Mq16Encoder {
 
     /// Encodes the `q16` frame `q16` into `out` (cleared first) with
     /// prediction `p` from the frames pushed before it. A predicted frame
-    /// must follow them: its sequence number is the newest's plus one, and
-    /// its vertex count and attributes are theirs.
+    /// has their vertex count and attributes and another sequence number
+    /// than the newest; the linear prediction also follows them (its
+    /// sequence number is the newest's plus one: it extrapolates one step).
+    /// A previous-frame prediction may skip frames: it references the
+    /// newest pushed frame, whatever its number, as a viewer that skipped
+    /// frames holds the last one it got.
     pub fn encode(
         &mut self,
         q16: &[u8],
@@ -488,10 +500,12 @@ impl Mq16Encoder {
     ) -> Result<(), Mq16Error> {
         let mut cur = std::mem::take(&mut self.current);
         let result = cur.read_q16(q16).and_then(|()| {
-            if !self.history.supports(p, cur.seq, cur.vertices, cur.normals) {
+            let one_step = p != Prediction::Linear
+                || self.history.newest_seq().map(|s| s.wrapping_add(1)) == Some(cur.seq);
+            if !(one_step && self.history.supports(p, cur.seq, cur.vertices, cur.normals)) {
                 return Err(Mq16Error::Input(
-                    "a predicted frame must follow the frames pushed, of its shape, \
-                     consecutive for the linear prediction",
+                    "a predicted frame must come after the frames pushed, of its shape; \
+                     a linear one right after two consecutive frames",
                 ));
             }
             self.write(&cur, q16, p, out);
@@ -510,10 +524,9 @@ impl Mq16Encoder {
         out.push(p.byte());
         out.push(16);
         out.extend_from_slice(&[0, 0]);
-        let reference = if p == Prediction::Key {
-            cur.seq
-        } else {
-            cur.seq.wrapping_sub(1)
+        let reference = match self.history.newest_seq() {
+            Some(newest) if p != Prediction::Key => newest,
+            _ => cur.seq,
         };
         out.extend_from_slice(&reference.to_le_bytes());
         let lengths = out.len();
@@ -632,10 +645,11 @@ impl Mq16Decoder {
             return Err(Mq16Error::Layout("normal stream does not match the flags"));
         }
         // Memory is sized by the vertex count, so it is bounded before any
-        // is: by the decoder's limit, and by what the stream can hold (the
-        // codec spends at least a control byte per byte lane and block of
-        // at most 256 vertices, i.e. 8 bytes per 256 vertices here).
-        if n > self.max_vertices() || n > plen.saturating_mul(256 / VERTEX_BYTES) {
+        // is: by the decoder's limit, and by what the stream can hold. The
+        // codec spends at least its control bytes, two bits per byte lane,
+        // on each block of at most 256 vertices: 2 bytes per 256 vertices
+        // here, when every residual is zero (a still pose).
+        if n > self.max_vertices() || n > plen.saturating_mul(MAX_VERTICES_PER_STREAM_BYTE) {
             return Err(Mq16Error::Layout(
                 "more vertices than the stream can hold or the decoder allows",
             ));
@@ -645,8 +659,8 @@ impl Mq16Decoder {
                 return Err(Mq16Error::Layout("a key frame references itself"));
             }
         } else {
-            let have =
-                reference.wrapping_add(1) == seq && self.history.supports(p, seq, n, normals);
+            let have = self.history.newest_seq() == Some(reference)
+                && self.history.supports(p, seq, n, normals);
             if !have {
                 return Err(Mq16Error::MissingReference {
                     seq,
