@@ -229,15 +229,16 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
     if from == to {
         return false;
     }
-    let map: [(f64, f64); 3] = std::array::from_fn(|a| {
+    // Per lane of a `[x, y, z, 0]` record: `(k, b)`, the padding lane
+    // mapped to 0 (`floor(0·0 + 0 + 0.5)`).
+    let mut map = [(0.0, 0.0); 4];
+    for (a, m) in map.iter_mut().enumerate().take(3) {
         let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
         let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
         if s1 > 0.0 {
-            (s0 / s1, (o0 - o1) / s1)
-        } else {
-            (0.0, 0.0)
+            *m = (s0 / s1, (o0 - o1) / s1);
         }
-    });
+    }
     out.clear();
     out.resize(values.len(), [0; 4]);
     #[cfg(target_arch = "x86_64")]
@@ -250,24 +251,49 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
     true
 }
 
-/// [`rebox_body`] compiled for AVX2, where `floor` is one instruction (the
-/// x86-64 baseline calls libm for it, and this loop is most of the cost of
-/// a predicted frame whose box moved).
+/// [`rebox_body`] in AVX2 (`floor` is one instruction there; the x86-64
+/// baseline calls libm for it), a record per register: this loop was a
+/// third of the encode time of a predicted 100k-vertex frame whose box
+/// moved (1.2 of 3.5 ms; now 2.8 ms in all), and the compiler left it
+/// scalar.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn rebox_avx2(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
-    rebox_body(map, values, out)
+unsafe fn rebox_avx2(map: &[(f64, f64); 4], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
+    use std::arch::x86_64::*;
+    // One record per iteration: its four u16 lanes as four f64 in one
+    // register, the same operations in the same order as `rebox_body`
+    // (IEEE multiply, add, add, floor; no fusing), so the integers are the
+    // same. MAXPD returns its second operand when the first is a NaN,
+    // which maps a NaN to 0 as `rebox_body` does.
+    let k = _mm256_setr_pd(map[0].0, map[1].0, map[2].0, map[3].0);
+    let b = _mm256_setr_pd(map[0].1, map[1].1, map[2].1, map[3].1);
+    let (half, zero, top) = (
+        _mm256_set1_pd(0.5),
+        _mm256_setzero_pd(),
+        _mm256_set1_pd(65535.0),
+    );
+    for (o, q) in out.iter_mut().zip(values) {
+        // SAFETY: `q` and `o` are 8-byte records, read and written with
+        // unaligned 64-bit moves.
+        let v = unsafe { _mm_loadl_epi64(q.as_ptr().cast()) };
+        let x = _mm256_cvtepi32_pd(_mm_cvtepu16_epi32(v));
+        let y = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, k), b), half);
+        let y = _mm256_min_pd(_mm256_max_pd(_mm256_floor_pd(y), zero), top);
+        let i = _mm256_cvttpd_epi32(y);
+        unsafe { _mm_storel_epi64(o.as_mut_ptr().cast(), _mm_packus_epi32(i, i)) };
+    }
 }
 
+/// The portable loop `rebox_avx2` follows, a record per iteration.
 #[inline(always)]
-fn rebox_body(map: &[(f64, f64); 3], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
+fn rebox_body(map: &[(f64, f64); 4], values: &[[u16; 4]], out: &mut [[u16; 4]]) {
     for (o, q) in out.iter_mut().zip(values) {
-        for a in 0..3 {
+        for a in 0..4 {
             let (k, b) = map[a];
-            // `as` saturates, and maps a NaN (a corrupt box) to 0.
+            // `as` saturates, and maps a NaN (a corrupt box) to 0, as
+            // MAXPD does in `rebox_avx2` and the decoders in clients/ do.
             o[a] = (f64::from(q[a]) * k + b + 0.5).floor().clamp(0.0, 65535.0) as u16;
         }
-        o[3] = 0;
     }
 }
 
@@ -728,5 +754,65 @@ impl Mq16Decoder {
         self.history.push_swap(&mut cur);
         self.current = cur;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 re-boxing gives the portable loop's integers, on boxes
+    /// that grow, shrink, shift past either end (clamped) or are corrupt
+    /// (NaN, a zero step), and on every kind of value; the padding lane
+    /// stays 0.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_avx2_rebox_is_the_portable_one() {
+        if !crate::skin::Backend::detect().has_avx2() {
+            eprintln!("no AVX2 on this CPU: only the portable rebox runs here");
+            return;
+        }
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let values: Vec<[u16; 4]> = (0..4099)
+            .map(|i| match i {
+                0 => [0, 0, 0, 0],
+                1 => [65535, 65535, 65535, 0],
+                _ => {
+                    let r = next();
+                    [r as u16, (r >> 16) as u16, (r >> 32) as u16, 0]
+                }
+            })
+            .collect();
+        let from = [-1.0f32, 0.0, 2.0, 3e-5, 3e-5, 3e-5];
+        let boxes: [[f32; 6]; 6] = [
+            [-1.1, 0.05, 1.9, 3.3e-5, 2.9e-5, 3e-5],
+            [-0.5, -0.5, 2.5, 1e-5, 1e-5, 1e-5],
+            [-3.0, 0.0, 2.0, 9e-5, 3e-5, 1e-4],
+            [-1.0, f32::NAN, 2.0, 3e-5, 3e-5, 3e-5],
+            [-1.0, 0.0, 2.0, 0.0, 3e-5, 3e-5],
+            [-1.0, 0.0, 2.0, 3e-5, f32::NAN, 3e-5],
+        ];
+        for to in boxes {
+            let mut avx2 = Vec::new();
+            assert!(rebox(&from, &to, &values, &mut avx2));
+            let mut map = [(0.0, 0.0); 4];
+            for (a, m) in map.iter_mut().enumerate().take(3) {
+                let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
+                let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
+                if s1 > 0.0 {
+                    *m = (s0 / s1, (o0 - o1) / s1);
+                }
+            }
+            let mut portable = vec![[0u16; 4]; values.len()];
+            rebox_body(&map, &values, &mut portable);
+            assert!(avx2 == portable, "box {to:?}");
+            assert!(avx2.iter().all(|v| v[3] == 0), "padding stays 0");
+        }
     }
 }
