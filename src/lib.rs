@@ -7,8 +7,7 @@
 
 pub mod analyze;
 pub mod bench;
-pub mod bench_codec;
-pub mod bench_meshes;
+pub mod fixtures;
 pub mod loadtest;
 pub mod procedural;
 pub mod refine;

@@ -52,6 +52,15 @@ pub enum RequestError {
     Mq16(#[from] crate::wire::mq16::Mq16Error),
 }
 
+/// The rig's selector for a clip a request names (`wire` and `rig` do not
+/// know each other; this module joins them).
+pub fn clip_sel(key: &crate::wire::select::ClipKey) -> ClipSel<'_> {
+    match key {
+        crate::wire::select::ClipKey::Name(n) => ClipSel::Name(n),
+        crate::wire::select::ClipKey::Index(i) => ClipSel::Index(*i),
+    }
+}
+
 /// Fills `pose` from `source`.
 pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(), RequestError> {
     match source {

@@ -19,7 +19,8 @@ use futures_util::{SinkExt, StreamExt};
 use serde::Serialize;
 use tokio_tungstenite::tungstenite::Message;
 
-use crate::loadtest::{CESIUM_MAN, LoadConfig, pose_message, upload, ws_connect};
+use crate::fixtures::CESIUM_MAN;
+use crate::loadtest::{LoadConfig, pose_message, upload, ws_connect};
 
 /// What to run.
 #[derive(Debug, Clone)]

@@ -35,9 +35,6 @@ pub(crate) type Ws =
 use crate::skin::clip::Wrap;
 use crate::skin::{DeformOptions, Frame, JointCache, Method, Pose, Threads, deform_with};
 
-/// The CesiumMan fixture, embedded so the load test needs no files.
-pub(crate) const CESIUM_MAN: &[u8] = include_bytes!("../../tests/fixtures/CesiumMan.gltf");
-
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct LoadConfig {
@@ -547,7 +544,15 @@ pub async fn run(
     let mut rigs = cfg.rigs.clone();
     if rigs.is_empty() {
         progress("uploading CesiumMan and a synthetic rig");
-        rigs.push(upload(cfg, CESIUM_MAN.to_vec(), "model/gltf+json", "CesiumMan").await?);
+        rigs.push(
+            upload(
+                cfg,
+                crate::fixtures::CESIUM_MAN.to_vec(),
+                "model/gltf+json",
+                "CesiumMan",
+            )
+            .await?,
+        );
         let synthetic = crate::procedural::synthetic_rig(cfg.synthetic_vertices, 64, 4)
             .map_err(|e| e.to_string())?;
         let glb = crate::rig::export::rig_glb(&synthetic);

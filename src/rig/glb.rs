@@ -2,7 +2,11 @@
 //! optional BIN chunk. Parsed here, rather than by the gltf crate, so that a
 //! broken container gets an error that says exactly what is wrong.
 
-use super::import::ImportError;
+/// Why a GLB container is broken; the message says exactly what is wrong
+/// (wrapped by [`super::ImportError::Container`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct GlbError(pub String);
 
 /// `glTF` in little-endian ASCII.
 pub const MAGIC: &[u8; 4] = b"glTF";
@@ -23,8 +27,8 @@ fn u32_at(b: &[u8], at: usize) -> u32 {
 }
 
 /// Splits a GLB into its chunks, checking every length against the data.
-pub fn split(data: &[u8]) -> Result<Chunks<'_>, ImportError> {
-    let bad = |msg: String| Err(ImportError::Container(msg));
+pub fn split(data: &[u8]) -> Result<Chunks<'_>, GlbError> {
+    let bad = |msg: String| Err(GlbError(msg));
     if data.len() < 12 {
         return bad(format!(
             "truncated GLB: {} bytes, the header alone is 12",

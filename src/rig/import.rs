@@ -91,8 +91,8 @@ impl Default for ImportLimits {
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ImportError {
     /// The GLB container is broken.
-    #[error("{0}")]
-    Container(String),
+    #[error(transparent)]
+    Container(#[from] super::glb::GlbError),
     /// The JSON does not parse, or is not glTF.
     #[error("invalid glTF JSON: {0}")]
     Json(String),

@@ -627,7 +627,7 @@ pub fn source_of<'a>(
     match (pose, clip, key) {
         (Some(p), None, _) => Ok(PoseSource::Pose(p)),
         (None, Some(c), Some(k)) => Ok(PoseSource::Clip {
-            clip: k.sel(),
+            clip: request::clip_sel(k),
             time: c.time,
             wrap: c.wrap(),
         }),
@@ -731,10 +731,6 @@ pub struct BatchBody {
     #[serde(default)]
     normals: bool,
 }
-
-/// Most bytes one batch may answer with, by default (`--max-batch-bytes`):
-/// 16 MiB, so that a 20 KB request cannot ask for 256 MiB.
-pub const MAX_BATCH_BYTES: usize = 16 << 20;
 
 /// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.
 pub async fn deform_batch(

@@ -87,6 +87,10 @@ pub struct ServiceConfig {
     pub parallel_frames: bool,
 }
 
+/// Most bytes one batch may answer with, by default (`--max-batch-bytes`):
+/// 16 MiB, so that a 20 KB request cannot ask for 256 MiB.
+pub const MAX_BATCH_BYTES: usize = 16 << 20;
+
 impl Default for ServiceConfig {
     fn default() -> Self {
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -103,7 +107,7 @@ impl Default for ServiceConfig {
             cors_origins: Vec::new(),
             import_limits: ImportLimits::default(),
             max_batch: 1024,
-            max_batch_bytes: super::api::MAX_BATCH_BYTES,
+            max_batch_bytes: MAX_BATCH_BYTES,
             max_keyframes: 256,
             max_fps: 240.0,
             max_subdivide_triangles: 2_000_000,

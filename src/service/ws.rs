@@ -867,11 +867,11 @@ impl Stream {
                 method,
                 normals,
             } => {
-                let Some((index, _)) = self.rig.rig.select_clip(clip.sel()) else {
+                let Some((index, _)) = self.rig.rig.select_clip(request::clip_sel(&clip)) else {
                     return Err(Problem::unprocessable(
                         "unknown-clip",
                         "Unknown clip",
-                        format!("the rig has no clip {}", clip.sel()),
+                        format!("the rig has no clip {}", request::clip_sel(&clip)),
                     ));
                 };
                 self.output = Some(Output {
@@ -901,11 +901,15 @@ impl Stream {
                 let what = match &what {
                     DirectPose::Pose(p) => Produce::Json(p),
                     DirectPose::Clip { key, time, wrap } => {
-                        let (index, _) = self.rig.rig.select_clip(key.sel()).ok_or_else(|| {
-                            request_problem(request::RequestError::UnknownClip(
-                                key.sel().to_string(),
-                            ))
-                        })?;
+                        let (index, _) = self
+                            .rig
+                            .rig
+                            .select_clip(request::clip_sel(key))
+                            .ok_or_else(|| {
+                                request_problem(request::RequestError::UnknownClip(
+                                    request::clip_sel(key).to_string(),
+                                ))
+                            })?;
                         Produce::Clip {
                             index,
                             time: *time,

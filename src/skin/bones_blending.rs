@@ -42,6 +42,7 @@
 use glam::Vec3;
 
 use super::error::SkinError;
+use super::lanes::{Block, LANES, NormalBlock, VERTICES_PER_TASK, push_tasks};
 use super::mesh::SkinnedMesh;
 use super::skeleton::{JointIndex, Skeleton};
 
@@ -138,40 +139,6 @@ pub struct ResolvedJoint {
     pub vertices: usize,
 }
 
-/// SIMD width of the bones-blending kernel: 8 f32 lanes fill an AVX2 register.
-pub const LANES: usize = 8;
-
-/// Eight bound vertices of one joint, structure-of-arrays, as the kernel
-/// loads them: one aligned 256-bit load per field. Lanes past the group's
-/// end have `index == u32::MAX` and are computed but never stored.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(C, align(32))]
-pub struct Block {
-    /// Bind-space x of each lane.
-    pub x: [f32; LANES],
-    /// Bind-space y.
-    pub y: [f32; LANES],
-    /// Bind-space z.
-    pub z: [f32; LANES],
-    /// Blend parameter, curve already applied.
-    pub t: [f32; LANES],
-    /// Vertex index the lane writes to.
-    pub index: [u32; LANES],
-}
-
-/// Bind-space normals of a [`Block`], kept apart so positions-only frames
-/// do not stream them through the cache.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(C, align(32))]
-pub struct NormalBlock {
-    /// Normal x of each lane.
-    pub x: [f32; LANES],
-    /// Normal y.
-    pub y: [f32; LANES],
-    /// Normal z.
-    pub z: [f32; LANES],
-}
-
 /// The vertices bound to one joint: a contiguous run of blocks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Group {
@@ -184,11 +151,6 @@ pub struct Group {
     /// One past the last block.
     pub end: u32,
 }
-
-/// Blocks handed to one task of the parallel kernel.
-pub(crate) const BLOCKS_PER_TASK: usize = 1024;
-/// Vertices handed to one task of the parallel LBS kernel (same size in vertices).
-pub(crate) const VERTICES_PER_TASK: usize = BLOCKS_PER_TASK * LANES;
 
 /// A bones-blending binding for one mesh: bound vertices grouped by joint
 /// in SIMD blocks, plus the ranges of unbound vertices that keep LBS.
@@ -327,12 +289,7 @@ impl BonesBlendingBinding {
             }
             let end = blocks.len() as u32;
             let g = groups.len() as u32;
-            let mut s = start;
-            while s < end {
-                let e = (s + BLOCKS_PER_TASK as u32).min(end);
-                tasks.push((g, s, e));
-                s = e;
-            }
+            push_tasks(&mut tasks, g, start, end);
             groups.push(Group {
                 joint,
                 parent: skel.parent(joint),

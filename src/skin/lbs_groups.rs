@@ -18,7 +18,7 @@
 use std::collections::HashMap;
 
 use super::bindings::Influences;
-use super::bones_blending::{BLOCKS_PER_TASK, LANES, NormalBlock};
+use super::lanes::{LANES, NormalBlock, push_tasks};
 
 /// One row of eight lanes, aligned for a 256-bit load.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -140,12 +140,7 @@ impl LbsGroups {
                 }
             }
             let end = (rows.len() / per) as u32;
-            let mut s = start;
-            while s < end {
-                let e = (s + BLOCKS_PER_TASK as u32).min(end);
-                tasks.push((g as u32, s, e));
-                s = e;
-            }
+            push_tasks(&mut tasks, g as u32, start, end);
             for d in &directions {
                 let along = |v: u32| {
                     let p = positions[v as usize];

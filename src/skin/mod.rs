@@ -42,6 +42,7 @@ pub mod curvature;
 pub mod dual_quat;
 pub mod error;
 pub mod kernels;
+pub mod lanes;
 pub mod lbs_groups;
 pub mod mesh;
 pub mod path;
@@ -67,9 +68,9 @@ pub use path::{LbsPath, SetLayout};
 pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
 
-use bones_blending::{LANES, VERTICES_PER_TASK};
 use kernels::table::{KernelSet, Prep};
 use kernels::{Out, Rows, portable};
+use lanes::{LANES, VERTICES_PER_TASK};
 
 /// Meshes with at least this many vertices are deformed on all threads.
 /// Below it, one task of ~30 µs beats the cost of waking other threads, and

@@ -14,7 +14,7 @@
 //! for tests and measurements.
 
 use super::bindings::Influences;
-use super::bones_blending::LANES;
+use super::lanes::LANES;
 
 /// The two LBS (and sign-free DQS) paths.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -59,16 +59,6 @@ pub enum ClipKey {
     Name(String),
 }
 
-impl ClipKey {
-    /// The selector [`crate::rig::Rig::select_clip`] takes.
-    pub fn sel(&self) -> crate::rig::ClipSel<'_> {
-        match self {
-            ClipKey::Name(n) => crate::rig::ClipSel::Name(n),
-            ClipKey::Index(i) => crate::rig::ClipSel::Index(*i),
-        }
-    }
-}
-
 impl ClipRef {
     /// Which clip: exactly one of `name` or `index`.
     pub fn key(&self) -> Result<ClipKey, WireError> {

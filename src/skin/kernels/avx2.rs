@@ -24,8 +24,8 @@ use std::arch::x86_64::*;
 use crate::skin::cache::LineMat4;
 
 use super::{Out, Rows};
-use crate::skin::bones_blending::{Block, LANES, NormalBlock};
 use crate::skin::cache::{BlendJoint, JointCache};
+use crate::skin::lanes::{Block, LANES, NormalBlock};
 use crate::skin::lbs_groups::Lanes;
 
 /// The sign bit of an f32 lane.

@@ -19,8 +19,8 @@
 
 use super::{Backend, Out, Rows, portable};
 use crate::skin::MethodKind;
-use crate::skin::bones_blending::{Block, NormalBlock};
 use crate::skin::cache::{BlendJoint, JointCache};
+use crate::skin::lanes::{Block, NormalBlock};
 use crate::skin::lbs_groups::LbsGroups;
 
 /// A per-vertex kernel over `start..end`.

@@ -46,7 +46,7 @@ pub struct CodecRow {
 /// The codec rows, each measured over passes of [`FRAMES`] frames until
 /// `min_time` has gone by.
 pub fn run(min_time: Duration) -> Result<Vec<CodecRow>, String> {
-    let cesium = crate::rig::import(crate::loadtest::CESIUM_MAN, &Default::default())
+    let cesium = crate::rig::import(crate::fixtures::CESIUM_MAN, &Default::default())
         .map_err(|e| e.to_string())?;
     let cesium_clip = cesium
         .clips

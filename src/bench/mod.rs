@@ -20,6 +20,9 @@
 //! the last frame's box) and LBS straight into q16 positions
 //! (`lbs_into_q16`, as a stream does), against the same memcpy.
 
+pub mod codec;
+pub mod meshes;
+
 use std::time::{Duration, Instant};
 
 use glam::{Quat, Vec3};
@@ -49,9 +52,9 @@ pub struct BenchConfig {
     pub reference: bool,
     /// Also run the paper's rows: subdivision and the Tables 1–2 arms.
     pub paper: bool,
-    /// Mesh kinds for the path rows (`bench_meshes`); empty skips them.
+    /// Mesh kinds for the path rows (`meshes`); empty skips them.
     pub mesh_kinds: Vec<crate::procedural::MeshKind>,
-    /// Also run the stream codec rows (`bench_codec`).
+    /// Also run the stream codec rows (`codec`).
     pub codec: bool,
 }
 
@@ -117,9 +120,9 @@ pub struct BenchReport {
     /// The rows.
     pub rows: Vec<BenchRow>,
     /// LBS and DQS on each mesh kind through each path.
-    pub meshes: Vec<crate::bench_meshes::MeshRow>,
+    pub meshes: Vec<meshes::MeshRow>,
     /// Stream codecs over clips in motion.
-    pub codec: Vec<crate::bench_codec::CodecRow>,
+    pub codec: Vec<codec::CodecRow>,
 }
 
 struct Case {
@@ -311,7 +314,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 },
                 backend,
                 // The chain's own choice (grouped): these rows are the
-                // chain's; `bench_meshes` compares the paths.
+                // chain's; `meshes` compares the paths.
                 path: None,
             };
             // memcpy baseline: 24 bytes per vertex copied.
@@ -529,8 +532,8 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     let meshes = if config.mesh_kinds.is_empty() {
         Vec::new()
     } else {
-        crate::bench_meshes::run(
-            &crate::bench_meshes::MeshBench {
+        meshes::run(
+            &meshes::MeshBench {
                 sizes: config.sizes.clone(),
                 threads: config.threads.clone(),
                 kinds: config.mesh_kinds.clone(),
@@ -543,7 +546,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     };
     let codec = if config.codec {
         progress("codec: q16 and mq16 over clips in motion");
-        crate::bench_codec::run(config.min_time)?
+        codec::run(config.min_time)?
     } else {
         Vec::new()
     };
@@ -750,10 +753,10 @@ impl BenchReport {
         }
         if !self.meshes.is_empty() {
             s += "\nLBS paths by mesh kind (* the mesh's own choice)\n";
-            s += &crate::bench_meshes::table(&self.meshes);
+            s += &meshes::table(&self.meshes);
         }
         if !self.codec.is_empty() {
-            s += &crate::bench_codec::table(&self.codec);
+            s += &codec::table(&self.codec);
         }
         s
     }

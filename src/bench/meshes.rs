@@ -166,7 +166,7 @@ pub fn run(
                         let start = Instant::now();
                         while memcpy_samples.len() < 3 || start.elapsed() < burst {
                             let t = Instant::now();
-                            crate::bench::copy_bytes(threads, &src, &mut dst);
+                            super::copy_bytes(threads, &src, &mut dst);
                             memcpy_samples.push(t.elapsed().as_secs_f64());
                         }
                         for r in rows.iter_mut() {
@@ -200,7 +200,7 @@ pub fn run(
                         .find(|(key, _)| *key == (r.influences, r.method, r.normals))
                         .expect("computed above")
                         .1;
-                    let err = crate::bench::max_rel_error(r.frame.positions(), want);
+                    let err = super::max_rel_error(r.frame.positions(), want);
                     if err > agreement {
                         return Err(format!(
                             "{} {} k={} n={n} normals={} path={:?}: {err:e} of the bbox diagonal from the reference",

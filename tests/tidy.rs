@@ -1,0 +1,293 @@
+//! Architecture checks on the source text, as rust-analyzer's `tidy` does:
+//! the invariants `ARCHITECTURE.md` states about who may use whom, checked
+//! mechanically so that the map stays true.
+//!
+//! - The core (`src/skin`) uses no crate module outside itself, no
+//!   dependency but glam, rayon, thiserror and bytemuck, does no I/O, never
+//!   prints, and reads one environment variable, in one place.
+//! - Each top-level module uses only the modules `ALLOWED` gives it: the
+//!   table is the diagram in `ARCHITECTURE.md` ("Which module may use
+//!   which"), and a change to one is a change to the other.
+//! - No import circles among the files of `src/skin`, `src/rig` and
+//!   `src/service`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+/// Which top-level modules each may use (the binary, `main.rs` and
+/// `src/cli`, may use any).
+const ALLOWED: &[(&str, &[&str])] = &[
+    ("skin", &[]),
+    ("rig", &["skin"]),
+    ("wire", &["skin"]),
+    ("request", &["rig", "skin", "wire"]),
+    ("refine", &["request", "rig", "skin", "wire"]),
+    ("analyze", &["request", "rig", "skin"]),
+    ("procedural", &["rig", "skin"]),
+    (
+        "report",
+        &["analyze", "procedural", "request", "rig", "skin"],
+    ),
+    ("fixtures", &[]),
+    ("store", &[]),
+    ("streams", &[]),
+    (
+        "service",
+        &[
+            "analyze", "refine", "request", "rig", "skin", "store", "streams", "wire",
+        ],
+    ),
+    (
+        "loadtest",
+        &["fixtures", "procedural", "rig", "skin", "wire"],
+    ),
+    ("soak", &["fixtures", "loadtest"]),
+    ("bench", &["fixtures", "procedural", "rig", "skin", "wire"]),
+];
+
+/// The dependencies the core may name.
+const CORE_CRATES: &[&str] = &["glam", "rayon", "thiserror", "bytemuck"];
+
+fn src() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+}
+
+fn rust_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The code of a file without its comments (doc links name modules the
+/// code does not use) and string literals.
+fn code(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut out = String::with_capacity(text.len());
+    for line in text.lines() {
+        let mut in_str = false;
+        let mut prev = ' ';
+        let mut kept = String::new();
+        let chars: Vec<char> = line.chars().collect();
+        let mut i = 0;
+        while i < chars.len() {
+            let c = chars[i];
+            if !in_str && c == '/' && chars.get(i + 1) == Some(&'/') {
+                break;
+            }
+            if c == '"' && prev != '\\' {
+                in_str = !in_str;
+            } else if !in_str {
+                kept.push(c);
+            }
+            prev = if prev == '\\' && c == '\\' { ' ' } else { c };
+            i += 1;
+        }
+        out.push_str(&kept);
+        out.push('\n');
+    }
+    out
+}
+
+/// Identifiers `x` that appear as `<prefix>x` in `code`.
+fn named_after(code: &str, prefix: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut rest = code;
+    while let Some(i) = rest.find(prefix) {
+        let before = rest[..i].chars().last();
+        rest = &rest[i + prefix.len()..];
+        if before.is_some_and(|c| c.is_alphanumeric() || c == '_') {
+            continue;
+        }
+        let name: String = rest
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect();
+        if !name.is_empty() {
+            out.insert(name);
+        }
+    }
+    out
+}
+
+/// Whether `code` has a path rooted at crate `dep` (`dep::…`, not
+/// `x::dep::…` or `x_dep::…`).
+fn names_crate(code: &str, dep: &str) -> bool {
+    let pat = format!("{dep}::");
+    code.match_indices(&pat).any(|(i, _)| {
+        !code[..i]
+            .chars()
+            .last()
+            .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':')
+    })
+}
+
+/// The `[dependencies]` of Cargo.toml, with `-` as `_`.
+fn dependencies() -> Vec<String> {
+    let toml =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
+    let mut deps = Vec::new();
+    let mut inside = false;
+    for line in toml.lines() {
+        let line = line.trim();
+        if line.starts_with('[') {
+            inside = line == "[dependencies]";
+            continue;
+        }
+        if inside && let Some((name, _)) = line.split_once('=') {
+            deps.push(name.trim().replace('-', "_"));
+        }
+    }
+    assert!(deps.len() > 10, "Cargo.toml's [dependencies] not found");
+    deps
+}
+
+fn top_module(path: &Path) -> String {
+    let rel = path.strip_prefix(src()).unwrap();
+    let first = rel
+        .components()
+        .next()
+        .unwrap()
+        .as_os_str()
+        .to_string_lossy();
+    first.trim_end_matches(".rs").to_string()
+}
+
+#[test]
+fn the_core_uses_nothing_outside_itself_and_does_no_io() {
+    let deps = dependencies();
+    let mut files = 0;
+    for path in rust_files(&src().join("skin")) {
+        let code = code(&path);
+        let name = path.display();
+        files += 1;
+        let outside: Vec<_> = named_after(&code, "crate::")
+            .into_iter()
+            .filter(|m| m != "skin")
+            .collect();
+        assert!(outside.is_empty(), "{name} uses crate::{outside:?}");
+        for dep in &deps {
+            if CORE_CRATES.contains(&dep.as_str()) {
+                continue;
+            }
+            assert!(!names_crate(&code, dep), "{name} uses the crate {dep}");
+        }
+        for banned in [
+            "std::fs",
+            "std::net",
+            "std::io",
+            "std::process",
+            "println!",
+            "eprintln!",
+            "print!",
+            "eprint!",
+            "dbg!",
+        ] {
+            assert!(!code.contains(banned), "{name} uses {banned}");
+        }
+        let env_reads = code.matches("std::env").count();
+        let allowed = usize::from(path.ends_with("skin/kernels/mod.rs"));
+        assert!(
+            env_reads <= allowed,
+            "{name} reads the environment ({env_reads}×); only kernels/mod.rs may (SKINWIRE_KERNELS)"
+        );
+    }
+    assert!(files > 20, "only {files} files under src/skin");
+}
+
+#[test]
+fn every_module_uses_only_what_the_architecture_allows() {
+    let allowed: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
+    let mut seen = BTreeSet::new();
+    for path in rust_files(&src()) {
+        let top = top_module(&path);
+        if top == "main" || top == "cli" || top == "lib" {
+            continue;
+        }
+        let may = allowed
+            .get(top.as_str())
+            .unwrap_or_else(|| panic!("module {top} is not in ALLOWED (and ARCHITECTURE.md)"));
+        seen.insert(top.clone());
+        for used in named_after(&code(&path), "crate::") {
+            assert!(
+                used == top || may.contains(&used.as_str()),
+                "{} (module {top}) uses crate::{used}, which ARCHITECTURE.md does not allow",
+                path.display()
+            );
+        }
+    }
+    let listed: BTreeSet<String> = allowed.keys().map(|k| k.to_string()).collect();
+    assert_eq!(seen, listed, "ALLOWED lists a module that does not exist");
+}
+
+/// The files (or sub-directories) of `dir` and which of their siblings
+/// each names (`super::x`, `crate::<module>::x`).
+fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let base = src().join(dir);
+    let mut names = BTreeSet::new();
+    for e in std::fs::read_dir(&base).unwrap() {
+        let p = e.unwrap().path();
+        let n = p.file_stem().unwrap().to_string_lossy().to_string();
+        if n != "mod" && (p.is_dir() || p.extension().is_some_and(|x| x == "rs")) {
+            names.insert(n);
+        }
+    }
+    let mut graph = BTreeMap::new();
+    for n in &names {
+        let file = base.join(format!("{n}.rs"));
+        let files = if file.exists() {
+            vec![file]
+        } else {
+            // A directory module: its own files name their siblings with
+            // `super::` too, so only `crate::<dir>::` paths count there.
+            rust_files(&base.join(n))
+        };
+        let mut uses = BTreeSet::new();
+        for f in &files {
+            let code = code(f);
+            let direct = f.parent() == Some(base.as_path());
+            let mut named = named_after(&code, &format!("crate::{dir}::"));
+            if direct {
+                named.extend(named_after(&code, "super::"));
+            }
+            uses.extend(named.into_iter().filter(|m| m != n && names.contains(m)));
+        }
+        graph.insert(n.clone(), uses);
+    }
+    graph
+}
+
+#[test]
+fn no_import_circles_in_the_core_the_importer_or_the_service() {
+    for dir in ["skin", "rig", "service"] {
+        let graph = sibling_graph(dir);
+        assert!(graph.len() > 3, "{dir}: {graph:?}");
+        for start in graph.keys() {
+            // Depth-first from `start`: reaching it again is a circle.
+            let mut stack: Vec<(String, Vec<String>)> = vec![(start.clone(), vec![start.clone()])];
+            let mut done = BTreeSet::new();
+            while let Some((at, path)) = stack.pop() {
+                for next in &graph[&at] {
+                    if next == start {
+                        panic!("{dir}: import circle {} → {start}", path.join(" → "));
+                    }
+                    if done.insert(next.clone()) {
+                        let mut p = path.clone();
+                        p.push(next.clone());
+                        stack.push((next.clone(), p));
+                    }
+                }
+            }
+        }
+    }
+}
