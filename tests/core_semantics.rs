@@ -430,3 +430,42 @@ fn non_unit_quaternion_is_normalised() {
     let rb = reference::deform(&mesh, &b, Method::Lbs, false).unwrap();
     assert!(max_dist(&ra.positions, &rb.positions) < 1e-6);
 }
+
+/// A bones-blending binding made for another mesh is refused with the
+/// figure that differs: the vertex count, or the joint count for a mesh of
+/// as many vertices on another skeleton (issue 15: this was reported as a
+/// vertex count).
+#[test]
+fn a_binding_for_another_mesh_names_what_differs() {
+    let weights = BonesBlendingConfig {
+        mode: skinwire::skin::BindingMode::Weights,
+        joints: Vec::new(),
+    };
+    let mesh = bench_mesh(1000, 16, 2).unwrap();
+    let binding = BonesBlendingBinding::build(&mesh, &weights).unwrap();
+    for (other, got, expected, unit) in [
+        (bench_mesh(1200, 16, 2).unwrap(), 1000, 1200, "vertices"),
+        (bench_mesh(1000, 24, 2).unwrap(), 16, 24, "joints"),
+    ] {
+        let mut cache = JointCache::new(other.skeleton());
+        let mut frame = Frame::new(other.vertex_count(), false);
+        let pose = Pose::for_skeleton(other.skeleton());
+        let r = deform(
+            &other,
+            &pose,
+            Method::BonesBlending(&binding),
+            &mut cache,
+            &mut frame,
+        );
+        assert_eq!(
+            r,
+            Err(SkinError::Mismatch {
+                what: "bones-blending binding",
+                got,
+                expected,
+                unit
+            }),
+            "{unit}"
+        );
+    }
+}

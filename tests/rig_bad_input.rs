@@ -228,7 +228,9 @@ fn limits_are_named() {
     );
 }
 
-/// Random byte flips and truncations of every fixture never panic.
+/// Random byte flips and truncations of every fixture import or are refused
+/// with a typed error: none panics (which the importer reports as
+/// `Internal`, so that is a failure here too).
 #[test]
 fn mangled_fixtures_never_panic() {
     let dir = format!("{}/tests/fixtures", env!("CARGO_MANIFEST_DIR"));
@@ -239,6 +241,7 @@ fn mangled_fixtures_never_panic() {
         rng ^= rng << 17;
         rng
     };
+    let (mut imported, mut refused) = (0, 0);
     for name in ["SimpleSkin.gltf", "RiggedSimple.glb", "RiggedFigure.gltf"] {
         let good = std::fs::read(format!("{dir}/{name}")).unwrap();
         for _ in 0..300 {
@@ -252,10 +255,22 @@ fn mangled_fixtures_never_panic() {
                     }
                 }
             }
-            // Ok or Err are both fine; a panic fails the test.
-            let _ = import(&b, &ImportLimits::default());
+            // Ok or a typed error; never a panic, which the importer
+            // would report as `Internal` (a bug to fix, not an answer).
+            match import(&b, &ImportLimits::default()) {
+                Ok(_) => imported += 1,
+                Err(skinwire::rig::ImportError::Internal(m)) => {
+                    panic!("{name}: a mutation panicked inside the importer: {m}")
+                }
+                Err(_) => refused += 1,
+            }
         }
     }
+    println!("{imported} mutations imported, {refused} refused");
+    assert!(
+        refused > 300,
+        "only {refused} of 900 mutations were refused"
+    );
 }
 
 fn simple_skin_json() -> serde_json::Value {

@@ -189,11 +189,6 @@ impl Frame {
         self.with_normals.then_some(&self.normals[..])
     }
 
-    /// Whether normals are computed into this frame.
-    pub fn wants_normals(&self) -> bool {
-        self.with_normals
-    }
-
     /// Number of vertices.
     pub fn vertex_count(&self) -> usize {
         self.positions.len()
@@ -349,13 +344,17 @@ pub fn deform_into(
         match method {
             Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
             Method::BonesBlending(b) => {
-                if b.vertex_count() != n || b.joint_count() != skel.len() {
-                    return Err(SkinError::Mismatch {
-                        what: "bones-blending binding",
-                        got: b.vertex_count(),
-                        expected: n,
-                        unit: "vertices",
-                    });
+                let mismatch = |got, expected, unit| SkinError::Mismatch {
+                    what: "bones-blending binding",
+                    got,
+                    expected,
+                    unit,
+                };
+                if b.vertex_count() != n {
+                    return Err(mismatch(b.vertex_count(), n, "vertices"));
+                }
+                if b.joint_count() != skel.len() {
+                    return Err(mismatch(b.joint_count(), skel.len(), "joints"));
                 }
                 cache.prepare_blend(skel, b)?;
             }

@@ -12,10 +12,14 @@ use skinwire::skin::{
 
 /// Every kernel set this CPU runs.
 pub fn backends() -> Vec<Backend> {
-    Backend::ALL
-        .into_iter()
-        .filter(|b| b.is_supported())
-        .collect()
+    let (run, skip): (Vec<Backend>, Vec<Backend>) =
+        Backend::ALL.into_iter().partition(|b| b.is_supported());
+    for b in &skip {
+        // Said on every call, so a CI log shows what a green run did not test.
+        eprintln!("NOT TESTED HERE: the {b:?} kernels (this CPU does not run them)");
+    }
+    assert!(!run.is_empty(), "no backend runs on this CPU");
+    run
 }
 
 /// Runs the fast path once and returns (positions, normals).

@@ -14,21 +14,16 @@ use skinwire::store::FsStore;
 use skinwire::streams::InProcess;
 use tower::ServiceExt;
 
-/// A fresh data folder, removed when dropped.
-pub struct TempDir(pub PathBuf);
+/// A fresh data folder (tempfile's), removed when dropped; `.0` is its path.
+pub struct TempDir(pub PathBuf, #[allow(dead_code)] tempfile::TempDir);
 
 impl TempDir {
     pub fn new(tag: &str) -> Self {
-        let p =
-            std::env::temp_dir().join(format!("skinwire-{tag}-{}", uuid::Uuid::new_v4().simple()));
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("skinwire-{tag}-"))
+            .tempdir()
+            .unwrap();
+        Self(dir.path().to_path_buf(), dir)
     }
 }
 
