@@ -5,6 +5,9 @@
 //!
 //! See `ARCHITECTURE.md` for the map of the crate.
 
+// Every unsafe block says why it is sound (`// SAFETY: …`).
+#![warn(clippy::undocumented_unsafe_blocks)]
+
 pub mod analyze;
 pub mod bench;
 pub mod fixtures;

@@ -372,8 +372,10 @@ pub fn deform_into(
     // kernel's `prep` says; each task's range or blocks are vertices of
     // this mesh written by that task alone; joints were validated when the
     // influences were built.
-    let range =
-        |start: usize, end: usize| unsafe { (per_vertex.run)(cache, &rows, start, end, &out) };
+    let range = |start: usize, end: usize| {
+        // SAFETY: as above; `start..end` is one task's range.
+        unsafe { (per_vertex.run)(cache, &rows, start, end, &out) }
+    };
     let all_vertices = || {
         if parallel {
             (0..n.div_ceil(VERTICES_PER_TASK))

@@ -280,6 +280,7 @@ unsafe fn rebox_avx2(map: &[(f64, f64); 4], values: &[[u16; 4]], out: &mut [[u16
         let y = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x, k), b), half);
         let y = _mm256_min_pd(_mm256_max_pd(_mm256_floor_pd(y), zero), top);
         let i = _mm256_cvttpd_epi32(y);
+        // SAFETY: as for the load: `o` has 8 writable bytes.
         unsafe { _mm_storel_epi64(o.as_mut_ptr().cast(), _mm_packus_epi32(i, i)) };
     }
 }
