@@ -371,6 +371,9 @@ fn bounds(points: &[[f32; 3]]) -> Option<Bounds> {
 }
 
 /// [`bounds`] compiled for AVX2: twice the lanes of the x86-64 baseline.
+///
+/// # Safety
+/// The CPU runs AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn bounds_avx2(points: &[[f32; 3]]) -> Option<Bounds> {
@@ -415,6 +418,9 @@ fn quantise<const SNORM: bool>(
 
 /// [`quantise`] compiled for AVX2, whose 8-lane pack the baseline lacks
 /// (on SSE2 the packing shuffles were most of the loop).
+///
+/// # Safety
+/// The CPU runs AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn quantise_avx2<const SNORM: bool>(

@@ -256,6 +256,9 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
 /// third of the encode time of a predicted 100k-vertex frame whose box
 /// moved (1.2 of 3.5 ms; now 2.8 ms in all), and the compiler left it
 /// scalar.
+///
+/// # Safety
+/// The CPU runs AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn rebox_avx2(map: &[(f64, f64); 4], values: &[[u16; 4]], out: &mut [[u16; 4]]) {

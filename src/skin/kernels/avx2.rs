@@ -16,8 +16,20 @@
 //!
 //! Every kernel computes each vertex with the same instructions wherever it
 //! falls in a range, so any split across threads gives the same bits.
-
-#![allow(clippy::missing_safety_doc)]
+//!
+//! ## Safety
+//! Every function here is `unsafe` for these contracts, which its
+//! `# Safety` section names (and adds to):
+//! - **CPU:** the CPU runs AVX2 and FMA. Callers get the kernels from
+//!   `KernelSet::of`, which hands out this set only then.
+//! - **Range:** `start..end` are vertices of `rows` (its arrays hold at
+//!   least `end` of them, their joints below the cache's joint count, as
+//!   `Influences` guarantees) and of `out`, and no other thread writes
+//!   `out`'s records `start..end` while the kernel runs (`deform_into`
+//!   gives each task its own range).
+//! - **Block:** every lane index of the blocks is `u32::MAX` (padding, never
+//!   written) or a vertex of `out`, and no other thread writes those
+//!   vertices while the kernel runs (a vertex is in one block of one task).
 
 use std::arch::x86_64::*;
 
@@ -33,6 +45,10 @@ const SIGN: f32 = -0.0;
 
 /// Stores lanes 0..3 of `v` at `p`. When `spill` is true the fourth lane is
 /// written too, into the next record, which the caller overwrites later.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for writing 12 bytes, and with
+/// `spill` the 4 after them.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn store3(p: *mut [f32; 3], v: __m128, spill: bool) {
@@ -50,6 +66,9 @@ unsafe fn store3(p: *mut [f32; 3], v: __m128, spill: bool) {
 }
 
 /// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). `v < end`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn apply_columns(a01: __m256, a23: __m256, rows: &Rows, v: usize, end: usize, out: &Out) {
@@ -69,6 +88,9 @@ unsafe fn apply_columns(a01: __m256, a23: __m256, rows: &Rows, v: usize, end: us
 /// LBS over `start..end` with rows of `K` influences: positions one
 /// vertex at a time on whole matrices, normals in batches
 /// ([`lbs_normals_k`]).
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn lbs_k<const K: usize>(
@@ -130,6 +152,11 @@ pub(crate) fn prefetch_rows<const K: usize>(rows: &Rows, v: usize) {
 }
 
 /// The blended matrix of vertex `v` as columns `[c0|c1]`, `[c2|c3]`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `jrow` and `wrow` point at vertex `v`'s `K`
+/// joints and weights, each joint below `joints`, and `mats` at `joints`
+/// skinning matrices of 16 floats.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn blend_k<const K: usize>(
@@ -166,6 +193,9 @@ unsafe fn blend_k<const K: usize>(
 /// products), the determinant's sign and the normalisation are 8-wide
 /// arithmetic. Each lane does the same operations as every other, so a
 /// vertex's bits do not depend on where a task starts.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn lbs_normals_k<const K: usize>(
@@ -255,6 +285,10 @@ unsafe fn lbs_normals_k<const K: usize>(
 ///
 /// # Safety
 /// Eight records of `R ≥ 4` floats are readable from `base`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `base` is valid for reading eight records of `R`
+/// floats.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn records_soa<const R: usize>(base: *const f32) -> [__m256; 3] {
@@ -282,6 +316,9 @@ unsafe fn records_soa<const R: usize>(base: *const f32) -> [__m256; 3] {
 /// Records `v..v + count` of `src` as lanes (zero past `count`): a full
 /// batch with three 256-bit loads, a partial one through `scratch` rows
 /// 0–2. The lanes are the same either way.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `v + count <= src.len()` and `count <= 8`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Rows8) -> [__m256; 3] {
@@ -303,6 +340,10 @@ unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Row
 ///
 /// # Safety
 /// Records `v..v + count` at `dst` are writable and this task's own.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `dst` is valid for writing records `v..v +
+/// count`, which no other thread writes, and `count <= 8`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn store_batch(
@@ -328,6 +369,9 @@ unsafe fn store_batch(
 }
 
 /// Rigid skinning over `start..end`; with normals, [`rigid_normals`].
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
     if rows.normals.is_some() {
@@ -358,6 +402,10 @@ pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: u
 ///
 /// `joint_of` holds one joint per vertex: the dominant joints for rigid,
 /// the influence row for LBS with one influence.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). `joint_of`
+/// has an entry, below the cache's joint count, for each vertex of the range.
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn rigid_normals(
     cache: &JointCache,
@@ -405,6 +453,9 @@ pub(crate) unsafe fn rigid_normals(
 }
 
 /// `v / |v|`, or zero for a zero vector (lane 3 of `v` must be 0).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn normalize3(v: __m128) -> __m128 {
@@ -417,6 +468,10 @@ unsafe fn normalize3(v: __m128) -> __m128 {
 ///
 /// # Safety
 /// `j` is a joint of the cache and `v` a vertex of `rows`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `j` is a joint of `cache` and `v` a vertex of
+/// `rows`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn rigid_position(cache: &JointCache, rows: &Rows, j: usize, v: usize) -> __m128 {
@@ -444,6 +499,9 @@ unsafe fn rigid_position(cache: &JointCache, rows: &Rows, j: usize, v: usize) ->
 /// (non-rigid skinning matrices) take the portable two-phase path; a frame
 /// whose dual quaternions need no sign test (`JointCache::dq_sign_free`)
 /// skips it.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn dqs_k_for<const K: usize>(
     cache: &JointCache,
@@ -467,6 +525,9 @@ pub(crate) unsafe fn dqs_k_for<const K: usize>(
 }
 
 /// Transposes eight rows of eight floats into eight columns.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
@@ -502,6 +563,10 @@ unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 ///
 /// # Safety
 /// `p` must point to eight readable records.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for reading eight `[f32; 3]`
+/// records.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn load_soa8(p: *const [f32; 3]) -> [__m256; 3] {
@@ -534,6 +599,10 @@ pub(crate) unsafe fn load_soa8(p: *const [f32; 3]) -> [__m256; 3] {
 ///
 /// # Safety
 /// `p` must point to eight writable records.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for writing eight `[f32; 3]`
+/// records, which no other thread writes.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
@@ -557,6 +626,9 @@ pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
 /// one division per eight lanes, then three multiplies: the divider is the
 /// slowest unit the normal kernels use (three divisions cost 0.28 of
 /// memcpy against 0.33 for LBS-1 normals at 1M; docs/benchmarks.md).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
@@ -578,6 +650,10 @@ struct Rows8([[f32; 8]; 8]);
 /// quaternions in one register (with the antipodality sign test unless
 /// `SIGNED` is false, see `JointCache::prepare_dqs`), then normalise and
 /// transform all eight structure-of-arrays.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). The cache
+/// holds the dual quaternions (`prepare_dqs`).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
@@ -656,6 +732,9 @@ unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
 
 /// Normalises eight blended dual quaternions (SoA: real xyzw, dual xyzw)
 /// and applies them to eight points and, if given, normals.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn dq_apply_soa(
@@ -730,6 +809,9 @@ unsafe fn dq_apply_soa(
 
 /// Eight lanes of `sin(h)` and `cos(h)` for `h ∈ [0, π/2]`: Taylor series in
 /// `h²` by Horner's rule, truncation error below 6e-8 on the interval.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn sin_cos_quarter(h: __m256) -> (__m256, __m256) {
@@ -771,6 +853,9 @@ struct GroupConsts {
 
 /// Rodrigues' rotation of SoA vectors with half-angle sine `s` and cosine `c`:
 /// `v + 2sc (a×v) + 2s² (a(a·v) − v)`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn rotate(g: &GroupConsts, k1: __m256, k2: __m256, v: [__m256; 3]) -> [__m256; 3] {
@@ -790,6 +875,9 @@ unsafe fn rotate(g: &GroupConsts, k1: __m256, k2: __m256, v: [__m256; 3]) -> [__
 }
 
 /// `m · v` for a column-major 3×3 of broadcasts and SoA `v`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn mat3_mul(m: &[__m256; 9], v: [__m256; 3]) -> [__m256; 3] {
@@ -803,6 +891,10 @@ unsafe fn mat3_mul(m: &[__m256; 9], v: [__m256; 3]) -> [__m256; 3] {
 
 /// Bones blending over a run of blocks of one joint whose `S(p)^-1 S(j)` is
 /// rigid (the stretch case is portable).
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). `bj` was
+/// prepared for this joint (`prepare_blend`).
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn blend(
     bj: &BlendJoint,
@@ -870,6 +962,9 @@ pub(crate) unsafe fn blend(
 }
 
 /// SoA cross product.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
@@ -882,6 +977,9 @@ unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
 
 /// The first vertex of a block whose eight lanes are eight consecutive
 /// vertices below `len` (then one wide store serves them), else `None`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn consecutive_run(index: &[u32; LANES], len: usize) -> Option<usize> {
@@ -899,6 +997,10 @@ unsafe fn consecutive_run(index: &[u32; LANES], len: usize) -> Option<usize> {
 
 /// Writes eight SoA results to their vertices: consecutive ones with
 /// shuffles, others lane by lane; padding lanes are skipped.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). (for
+/// `index`: each lane is `u32::MAX` or a vertex of `out`).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn store_lanes(index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>, out: &Out) {
@@ -936,6 +1038,10 @@ unsafe fn store_lanes(index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m25
 /// The weighted sum of a group's broadcast entries for a block's eight
 /// lanes: `Σₖ wₖ · entries[k][e]` for each entry `e`, the weights in rows
 /// `3..3+K` of the block.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; each lane's weight rows in `block` are at least
+/// `K` long.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn blend_block<const K: usize, const N: usize>(
@@ -956,6 +1062,10 @@ unsafe fn blend_block<const K: usize, const N: usize>(
 /// LBS over blocks of one joint-set group (see `skin::lbs_groups`): the
 /// group's matrix entries are broadcast once, each block blends them with
 /// its eight lanes' weights, structure-of-arrays.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). `joints`
+/// (the first `stride`) are joints of `skin`.
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn lbs_group(
     skin: &[LineMat4],
@@ -969,6 +1079,9 @@ pub(crate) unsafe fn lbs_group(
     unsafe { by_stride!(stride, lbs_group_k(skin, joints, blocks, normals, out)) }
 }
 
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety").
+/// `joints[..K]` are joints of `skin`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn lbs_group_k<const K: usize>(
@@ -997,6 +1110,10 @@ trait LaneSink {
     /// # Safety
     /// Called from AVX2+FMA code only; every real index is a distinct
     /// vertex owned by the caller.
+    ///
+    /// # Safety
+    /// The module's CPU and block contracts hold (module doc, "Safety"). (for
+    /// `index`).
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>);
 
     /// Hints that vertex `index`'s records will be written soon.
@@ -1007,6 +1124,9 @@ trait LaneSink {
 struct OutSink<'a>(&'a Out);
 
 impl LaneSink for OutSink<'_> {
+    /// # Safety
+    /// The module's CPU and block contracts hold (module doc, "Safety"). (for
+    /// `index`).
     #[inline(always)]
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>) {
         // SAFETY: forwarded contract.
@@ -1027,6 +1147,10 @@ impl LaneSink for OutSink<'_> {
 const BLOCKS_AHEAD: usize = 16;
 
 /// The LBS loop over one group's blocks, into any sink.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety").
+/// `joints[..K]` are joints of `skin`; the sink's own contract holds.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn lbs_blocks<const K: usize>(
@@ -1162,6 +1286,9 @@ const INTERLEAVE_U16: [[[i8; 16]; 3]; 3] = {
 };
 
 impl LaneSink for QuantSink<'_> {
+    /// # Safety
+    /// The module's CPU and block contracts hold (module doc, "Safety"). (for
+    /// `index`).
     #[inline(always)]
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>) {
         // SAFETY: AVX2 context (trait contract); indices are checked in
@@ -1197,6 +1324,10 @@ impl LaneSink for QuantSink<'_> {
 /// within rounding of `0..=65535.5`). No running bounds either: the box
 /// holds every position by construction (see `skin::deform_lbs_quantised`),
 /// and the precision rule reads a few witness vertices afterwards.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). (for
+/// `index`, into the sink's 16-bit arrays).
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3]) {
@@ -1221,6 +1352,10 @@ unsafe fn quant_put(s: &mut QuantSink<'_>, index: &[u32; LANES], pos: [__m256; 3
 /// `n·32767` is within rounding of ±32767, so rounding half away from zero,
 /// truncating and the signed saturating pack give the wire quantiser's
 /// clamped integers.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). (for
+/// `index`, into the sink's 16-bit arrays).
 #[inline(never)]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn quant_put_normals(s: &mut QuantSink<'_>, index: &[u32; LANES], n: [__m256; 3]) {
@@ -1248,6 +1383,11 @@ unsafe fn quant_put_normals(s: &mut QuantSink<'_>, index: &[u32; LANES], n: [__m
 /// interleaved bytes, others lane by lane; padding lanes are skipped.
 /// `NORMALS` only makes one copy per caller, so that each is inlined (one
 /// shared copy was not, and the positions-only path ran 10% slower).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `dst` is valid for writing `len` records, each
+/// lane of `index` is `u32::MAX` or below `len`, and no other thread writes
+/// those records.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn store_u16x3<const NORMALS: bool>(
@@ -1291,6 +1431,11 @@ unsafe fn store_u16x3<const NORMALS: bool>(
 ///
 /// # Safety
 /// AVX2+FMA; every block index is a distinct vertex below `out.len`.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). `joints`
+/// (the first `stride`) are joints of `skin`, and `out`'s arrays hold every
+/// vertex the blocks name.
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn lbs_group_quantised(
     skin: &[LineMat4],
@@ -1325,6 +1470,11 @@ pub(crate) unsafe fn lbs_group_quantised(
 /// (`JointCache::dq_sign_free`): then no pair the mesh blends is antipodal,
 /// the per-vertex sign test against the first influence flips nothing, and
 /// a whole group shares one blend rule.
+///
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). The cache
+/// holds the dual quaternions (`prepare_dqs`); `joints` (the first `stride`)
+/// are joints of it.
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn dqs_group(
     cache: &JointCache,
@@ -1338,6 +1488,9 @@ pub(crate) unsafe fn dqs_group(
     unsafe { by_stride!(stride, dqs_group_k(cache, joints, blocks, normals, out)) }
 }
 
+/// # Safety
+/// The module's CPU and block contracts hold (module doc, "Safety"). The cache
+/// holds the dual quaternions; `joints[..K]` are joints of it.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn dqs_group_k<const K: usize>(

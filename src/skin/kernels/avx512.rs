@@ -17,6 +17,10 @@ use super::{Out, Rows};
 
 /// LBS positions over `start..end` with rows of `K` influences (with
 /// normals the AVX2 kernel runs; see the module docs).
+///
+/// # Safety
+/// The CPU runs AVX-512F (and AVX2 and FMA); the range contract of the `avx2`
+/// module doc holds.
 #[inline]
 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
 pub(crate) unsafe fn lbs_k<const K: usize>(

@@ -23,6 +23,11 @@ use crate::skin::cache::{BlendJoint, JointCache};
 use crate::skin::lanes::{Block, NormalBlock};
 use crate::skin::lbs_groups::LbsGroups;
 
+// Calling any kernel of these types is unsafe for the contracts the `avx2`
+// module doc states ("Safety"): the set it came from runs on this CPU (so
+// take it from `KernelSet::of`), and its range or blocks are its task's
+// alone; the portable kernels need the second.
+
 /// A per-vertex kernel over `start..end`.
 pub(crate) type RangeFn = unsafe fn(&JointCache, &Rows, usize, usize, &Out);
 /// A grouped kernel over one task `(group, first block, end block)`, with
@@ -181,27 +186,42 @@ mod x86 {
     use crate::skin::kernels::{avx2, avx512};
     use crate::skin::lbs_groups::Lanes;
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn rigid_n(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract; `dominant` has one joint per vertex.
         unsafe { avx2::rigid_normals(c, r, r.dominant, s, e, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn lbs1_n(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract; with one influence the rows hold one
         // joint per vertex, and its weight is exactly 1.
         unsafe { avx2::rigid_normals(c, r, r.joints, s, e, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn lbs<const K: usize>(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract.
         unsafe { avx2::lbs_k::<K>(&c.skin, r, s, e, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn lbs512<const K: usize>(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract.
         unsafe { avx512::lbs_k::<K>(&c.skin, r, s, e, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn dqs<const K: usize>(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
         // SAFETY: forwarded contract.
         unsafe { avx2::dqs_k_for::<K>(c, r, s, e, o) }
@@ -221,18 +241,27 @@ mod x86 {
         )
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn lbs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
         let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
         unsafe { avx2::lbs_group(&c.skin, g.stride(), joints, blocks, nblocks, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn dqs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
         let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
         unsafe { avx2::dqs_group(c, g.stride(), joints, blocks, nblocks, o) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn quantised(
         c: &JointCache,
         g: &LbsGroups,
@@ -245,6 +274,9 @@ mod x86 {
         unsafe { avx2::lbs_group_quantised(&c.skin, g.stride(), joints, blocks, nblocks, q) }
     }
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
     unsafe fn blocks(bj: &BlendJoint, b: &[Block], n: Option<&[NormalBlock]>, o: &Out) {
         // A stretched joint takes the portable two-phase code.
         if bj.stretch.is_some() {
