@@ -333,9 +333,9 @@ pub async fn store_new_rig(
     config: BonesBlendingJson,
 ) -> Result<Response, Problem> {
     let id = uuid::Uuid::new_v4().simple().to_string();
-    let created_at = time::OffsetDateTime::now_utc()
-        .format(&time::format_description::well_known::Rfc3339)
-        .map_err(|e| Problem::internal("formatting a timestamp", e))?;
+    // RFC 3339 in UTC, to the microsecond (humantime, which the CLI uses
+    // for durations already, rather than a date library for one call).
+    let created_at = humantime::format_rfc3339_micros(std::time::SystemTime::now()).to_string();
     let meta = RigMeta {
         id: id.clone(),
         name: new.name.unwrap_or_else(|| id.clone()),
