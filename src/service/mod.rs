@@ -6,6 +6,7 @@
 pub mod api;
 pub mod channel_codec;
 pub mod delivery;
+pub mod frame_buffers;
 pub mod listener;
 pub mod metrics;
 pub mod pool;

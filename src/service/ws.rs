@@ -47,12 +47,13 @@ use std::time::{Duration, Instant};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
 use axum::response::Response;
-use bytes::{Bytes, BytesMut};
+use bytes::Bytes;
 use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::api::{ChannelQuery, check_id, request_problem};
 use super::delivery::DeliveryWindow;
+use super::frame_buffers::FrameBuffers;
 use super::problem::Problem;
 use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
@@ -1020,41 +1021,6 @@ enum Replies {
     Tick([Option<Out>; 2]),
     /// Answers to a client message.
     Many(Vec<Out>),
-}
-
-/// One stream's frame buffers. A frame leaves as `Bytes` (to the writer
-/// task, and to a channel's viewers); its allocation is written again once
-/// every clone is dropped, so a steady stream neither allocates nor zeroes
-/// 1.2 MB per frame of a 100k-vertex rig.
-#[derive(Default)]
-struct FrameBuffers {
-    sent: Vec<Bytes>,
-}
-
-impl FrameBuffers {
-    /// Buffers kept per stream: the frame being computed, the one being
-    /// sent and the writer queue's four. Past that, a frame still held
-    /// (by a slow viewer) is let go and a new buffer allocated.
-    const KEEP: usize = 6;
-
-    /// A buffer no one else holds, or a new empty one.
-    fn take(&mut self) -> BytesMut {
-        if let Some(i) = self.sent.iter().position(Bytes::is_unique) {
-            match self.sent.swap_remove(i).try_into_mut() {
-                Ok(buf) => return buf,
-                Err(still_shared) => self.sent.push(still_shared),
-            }
-        }
-        BytesMut::new()
-    }
-
-    /// Remembers a sent frame, to write into again once it is free.
-    fn keep(&mut self, frame: &Bytes) {
-        if self.sent.len() >= Self::KEEP {
-            self.sent.remove(0);
-        }
-        self.sent.push(frame.clone());
-    }
 }
 
 enum JobInput {
