@@ -7,6 +7,7 @@ pub mod api;
 pub mod channel_codec;
 pub mod delivery;
 pub mod frame_buffers;
+pub mod keyframes;
 pub mod listener;
 pub mod metrics;
 pub mod pool;

@@ -40,7 +40,6 @@
 //! Latest-value-wins: a slow viewer skips frames and slows no one; one that
 //! accepts nothing for 30 s is closed.
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -54,6 +53,7 @@ use tokio::time::{MissedTickBehavior, interval};
 use super::api::{ChannelQuery, check_id, request_problem};
 use super::delivery::DeliveryWindow;
 use super::frame_buffers::FrameBuffers;
+use super::keyframes::KeyframeBuffer;
 use super::problem::Problem;
 use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
@@ -484,31 +484,11 @@ struct Stream {
     /// publishes over its own link.
     echo: bool,
     buffers: FrameBuffers,
-    keyframes: BTreeMap<TimeKey, Pose>,
+    keyframes: KeyframeBuffer,
     t0: Option<Instant>,
     output: Option<Output>,
     out_seq: u32,
     scratch: Pose,
-}
-
-/// Keyframe times as a total order (finite f64 seconds).
-#[derive(Debug, Clone, Copy)]
-struct TimeKey(f64);
-impl PartialEq for TimeKey {
-    fn eq(&self, o: &Self) -> bool {
-        self.cmp(o).is_eq()
-    }
-}
-impl Eq for TimeKey {}
-impl PartialOrd for TimeKey {
-    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for TimeKey {
-    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&o.0)
-    }
 }
 
 enum Produce<'a> {
@@ -527,6 +507,7 @@ impl Stream {
         bounds: bool,
     ) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
+        let keyframes = KeyframeBuffer::new(s.config.max_keyframes);
         Self {
             s,
             rig,
@@ -537,7 +518,7 @@ impl Stream {
             bounds,
             echo: true,
             buffers: FrameBuffers::default(),
-            keyframes: BTreeMap::new(),
+            keyframes,
             t0: None,
             output: None,
             out_seq: 0,
@@ -838,10 +819,7 @@ impl Stream {
                             .unwrap_or_else(Instant::now),
                     );
                 }
-                self.keyframes.insert(TimeKey(time), pose);
-                while self.keyframes.len() > self.s.config.max_keyframes {
-                    self.keyframes.pop_first();
-                }
+                self.keyframes.insert(time, pose);
                 Ok(Vec::new())
             }
             StreamMessage::Configure {
@@ -953,7 +931,8 @@ impl Stream {
                     return [None, None];
                 };
                 let tau = (Instant::now() - t0).as_secs_f64() - delay.as_secs_f64();
-                self.sample_keyframes(tau);
+                self.keyframes
+                    .sample_into(tau, self.rig.rig.mesh.skeleton(), &mut self.scratch);
                 let pose = std::mem::replace(&mut self.scratch, Pose::rest(0));
                 let r = self
                     .produce(Produce::Pose(&pose), method, normals, seq, "keyframe")
@@ -976,40 +955,6 @@ impl Stream {
             Err(p) => {
                 self.output = None;
                 [Some(error_message(&p)), None]
-            }
-        }
-    }
-
-    /// Writes the keyframe interpolation at playback time `tau` into
-    /// `scratch`, and forgets keyframes no later frame can need.
-    fn sample_keyframes(&mut self, tau: f64) {
-        let skel = self.rig.rig.mesh.skeleton();
-        let before = self
-            .keyframes
-            .range(..=TimeKey(tau))
-            .next_back()
-            .map(|(k, p)| (k.0, p));
-        let after = self
-            .keyframes
-            .range(TimeKey(tau)..)
-            .find(|(k, _)| k.0 > tau)
-            .map(|(k, p)| (k.0, p));
-        match (before, after) {
-            (Some((ta, a)), Some((tb, b))) => {
-                let u = ((tau - ta) / (tb - ta)) as f32;
-                a.interpolate_into(b, u, skel, &mut self.scratch);
-            }
-            (Some((_, p)), None) | (None, Some((_, p))) => self.scratch.copy_from(p),
-            (None, None) => self.scratch.reset(),
-        }
-        // Keep the newest keyframe at or before tau; older ones are done.
-        if let Some((k, _)) = before {
-            while self
-                .keyframes
-                .first_key_value()
-                .is_some_and(|(f, _)| f.0 < k)
-            {
-                self.keyframes.pop_first();
             }
         }
     }
