@@ -292,6 +292,11 @@ async fn observe(State(s): State<AppState>, req: Request, next: Next) -> Respons
         )
         .into_response(),
     };
+    // A 500's cause is logged here, once, in the request's span (so with
+    // its request id), not where the problem was made.
+    if let Some(problem::InternalCause(cause)) = res.extensions().get::<problem::InternalCause>() {
+        tracing::error!(%route, %cause, status = res.status().as_u16(), "internal error");
+    }
     s.metrics
         .requests
         .with_label_values(&[&route, method, res.status().as_str()])

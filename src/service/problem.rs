@@ -26,7 +26,17 @@ pub struct Problem {
     /// Seconds to wait before retrying (503 only); also sent as `Retry-After`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub retry_after: Option<u32>,
+    /// For a 500: what failed, for the log and never for the client. The
+    /// HTTP middleware (`service::observe`) and the stream loop log it,
+    /// inside the request's span, so the line carries the request id.
+    #[serde(skip)]
+    pub cause: Option<String>,
 }
+
+/// The cause of an internal error, carried on the response to the
+/// middleware that logs it.
+#[derive(Debug, Clone)]
+pub struct InternalCause(pub String);
 
 impl Problem {
     /// A problem of kind `slug`.
@@ -42,6 +52,7 @@ impl Problem {
             status: status.as_u16(),
             detail: detail.into(),
             retry_after: None,
+            cause: None,
         }
     }
 
@@ -80,13 +91,14 @@ impl Problem {
 
     /// 500: the detail goes to the log, the client gets a generic line.
     pub fn internal(context: &str, err: impl std::fmt::Display) -> Self {
-        tracing::error!(%context, error = %err, "internal error");
-        Self::new(
+        let mut p = Self::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             "internal",
             "Internal server error",
             "the server failed to handle the request; the error is logged",
-        )
+        );
+        p.cause = Some(format!("{context}: {err}"));
+        p
     }
 }
 
@@ -96,6 +108,9 @@ impl IntoResponse for Problem {
         let retry = self.retry_after;
         let body = serde_json::to_vec(&self).unwrap_or_default();
         let mut res = (status, body).into_response();
+        if let Some(cause) = self.cause {
+            res.extensions_mut().insert(InternalCause(cause));
+        }
         res.headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         if let Some(s) = retry {

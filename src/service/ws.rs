@@ -220,6 +220,10 @@ impl Drop for GaugeGuard {
 }
 
 fn error_message(p: &Problem) -> Out {
+    // A stream has no response for the HTTP middleware to log a 500 from.
+    if let Some(cause) = &p.cause {
+        tracing::error!(%cause, "internal error on a stream");
+    }
     Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
 }
 
