@@ -700,23 +700,32 @@ fn server_runtime() -> std::io::Result<tokio::runtime::Runtime> {
     builder.build()
 }
 
-fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), String> {
+/// Runs a client-side measurement on a runtime of its own and prints its
+/// report: JSON, or the table `table` makes.
+fn measure<T: serde::Serialize>(
+    run: impl std::future::Future<Output = Result<T, String>>,
+    json: bool,
+    table: impl Fn(&T) -> String,
+) -> Result<T, String> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| e.to_string())?;
-    let reports = runtime.block_on(skinwire::loadtest::run(&config, |m| {
-        eprintln!("loadtest: {m}")
-    }))?;
+    let report = runtime.block_on(run)?;
     if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&reports).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
         );
     } else {
-        print!("{}", skinwire::loadtest::table(&reports));
+        print!("{}", table(&report));
     }
-    Ok(())
+    Ok(report)
+}
+
+fn loadtest(config: skinwire::loadtest::LoadConfig, json: bool) -> Result<(), String> {
+    let run = skinwire::loadtest::run(&config, |m| eprintln!("loadtest: {m}"));
+    measure(run, json, |r| skinwire::loadtest::table(r)).map(drop)
 }
 
 fn link(
@@ -734,38 +743,13 @@ fn link(
     if !(config.fps.is_finite() && (0.1..=1000.0).contains(&config.fps)) {
         return Err(format!("--link-fps {} is not in 0.1..=1000", config.fps));
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| e.to_string())?;
-    let rows = runtime.block_on(skinwire::loadtest::link::run(&config, |m| {
-        eprintln!("loadtest --link: {m}")
-    }))?;
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
-        );
-    } else {
-        print!("{}", skinwire::loadtest::link::table(&rows));
-    }
-    Ok(())
+    let run = skinwire::loadtest::link::run(&config, |m| eprintln!("loadtest --link: {m}"));
+    measure(run, json, |r| skinwire::loadtest::link::table(r)).map(drop)
 }
 
 fn soak(config: skinwire::soak::SoakConfig, json: bool) -> Result<(), String> {
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| e.to_string())?;
-    let report = runtime.block_on(skinwire::soak::run(&config, |m| eprintln!("soak: {m}")))?;
-    if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
-        );
-    } else {
-        print!("{}", skinwire::soak::table(&report));
-    }
+    let run = skinwire::soak::run(&config, |m| eprintln!("soak: {m}"));
+    let report = measure(run, json, skinwire::soak::table)?;
     if report.passed {
         Ok(())
     } else {
