@@ -711,6 +711,29 @@ impl Graph {
     }
 }
 
+/// What step 1 finds: which nodes are skin joints, and their inverse bind
+/// matrices.
+struct SkinJoints {
+    is_joint: Vec<bool>,
+    ibm: HashMap<usize, Mat4>,
+}
+
+/// What step 3 makes: the skeleton, the node index of each joint, and the
+/// joint of each node (if it is one).
+struct Bones {
+    skeleton: Skeleton,
+    order: Vec<usize>,
+    joint_of: Vec<Option<usize>>,
+}
+
+/// How a mesh node is bound.
+enum MeshNode {
+    /// By skin `0`.
+    Skinned(usize),
+    /// Rigidly, to the joint it is (or hangs under).
+    Rigid,
+}
+
 struct Builder<'a> {
     doc: &'a gltf::Document,
     buffers: &'a [Vec<u8>],
@@ -758,13 +781,47 @@ impl<'a> Builder<'a> {
         move |b: gltf::Buffer<'_>| buffers.get(b.index()).map(Vec::as_slice)
     }
 
+    /// The rig, in the steps the methods below take: skin joints, mesh
+    /// nodes, skeleton, vertices, then clips and materials.
     fn build(mut self, images: Vec<Image>) -> Result<Rig, ImportError> {
         let doc = self.doc;
-        let graph = self.graph;
         let nodes: Vec<gltf::Node> = doc.nodes().collect();
-        let n = nodes.len();
+        let joints = self.skin_joints(&nodes)?;
+        let mesh_nodes = self.mesh_nodes(&nodes, &joints.is_joint)?;
+        let Bones {
+            skeleton,
+            order,
+            joint_of,
+        } = self.skeleton(&nodes, &joints, &mesh_nodes)?;
+        let (mesh, primitives) = self.vertices(&nodes, &mesh_nodes, skeleton, &joint_of)?;
+        let clips = self.read_clips(&joint_of, mesh.skeleton())?;
+        let json = doc.as_json();
+        let materials = MaterialSet {
+            materials: json.materials.clone(),
+            textures: json.textures.clone(),
+            samplers: json.samplers.clone(),
+            images,
+            extensions_used: json
+                .extensions_used
+                .iter()
+                .filter(|e| CARRIED_EXTENSIONS.contains(&e.as_str()))
+                .cloned()
+                .collect(),
+        };
+        Ok(Rig {
+            mesh,
+            clips,
+            joint_nodes: order,
+            primitives,
+            materials,
+            warnings: self.warnings,
+        })
+    }
 
-        // Skin joints, and their inverse bind matrices.
+    /// Step 1: the joints of the skins that scene meshes use, and their
+    /// inverse bind matrices (one per joint node, the same in every skin).
+    fn skin_joints(&self, nodes: &[gltf::Node]) -> Result<SkinJoints, ImportError> {
+        let (doc, graph, n) = (self.doc, self.graph, nodes.len());
         let mut is_joint = vec![false; n];
         let mut ibm: HashMap<usize, Mat4> = HashMap::new();
         let used_skins: Vec<usize> = {
@@ -829,20 +886,26 @@ impl<'a> Builder<'a> {
             }
         }
 
-        // Mesh nodes, in ascending node index: skinned, rigid, or left out.
-        enum Kind {
-            Skinned(usize),
-            Rigid,
-        }
-        let mut mesh_nodes: Vec<(usize, Kind)> = Vec::new();
-        for nd in &nodes {
+        Ok(SkinJoints { is_joint, ibm })
+    }
+
+    /// Step 2: the mesh nodes, in ascending node index: skinned, rigid
+    /// (under a joint), or left out with a warning.
+    fn mesh_nodes(
+        &mut self,
+        nodes: &[gltf::Node],
+        is_joint: &[bool],
+    ) -> Result<Vec<(usize, MeshNode)>, ImportError> {
+        let graph = self.graph;
+        let mut mesh_nodes: Vec<(usize, MeshNode)> = Vec::new();
+        for nd in nodes {
             let i = nd.index();
             if !graph.in_scene[i] || nd.mesh().is_none() {
                 continue;
             }
             match nd.skin() {
-                Some(s) => mesh_nodes.push((i, Kind::Skinned(s.index()))),
-                None if graph.has_ancestor_in(i, &is_joint) || is_joint[i] => mesh_nodes.push((i, Kind::Rigid)),
+                Some(s) => mesh_nodes.push((i, MeshNode::Skinned(s.index()))),
+                None if graph.has_ancestor_in(i, is_joint) || is_joint[i] => mesh_nodes.push((i, MeshNode::Rigid)),
                 None => self.warnings.push(format!(
                     "mesh node {i} has no skin and no joint above it, so nothing moves it; it is left out"
                 )),
@@ -854,11 +917,21 @@ impl<'a> Builder<'a> {
             ));
         }
 
-        // The skeleton: skin joints, rigid mesh nodes, and all their
-        // ancestors, depth-first from the scene roots (parents first).
-        let mut needed = is_joint.clone();
-        for (i, k) in &mesh_nodes {
-            if matches!(k, Kind::Rigid) {
+        Ok(mesh_nodes)
+    }
+
+    /// Step 3: the skeleton: skin joints, rigid mesh nodes and all their
+    /// ancestors, depth-first from the scene roots (parents first).
+    fn skeleton(
+        &self,
+        nodes: &[gltf::Node],
+        joints: &SkinJoints,
+        mesh_nodes: &[(usize, MeshNode)],
+    ) -> Result<Bones, ImportError> {
+        let (graph, n) = (self.graph, nodes.len());
+        let mut needed = joints.is_joint.clone();
+        for (i, k) in mesh_nodes {
+            if matches!(k, MeshNode::Rigid) {
                 needed[*i] = true;
             }
         }
@@ -907,13 +980,31 @@ impl<'a> Builder<'a> {
                         rotation: Quat::from_array(r),
                         scale: Vec3::from_array(s),
                     },
-                    inverse_bind: ibm.get(&i).copied(),
+                    inverse_bind: joints.ibm.get(&i).copied(),
                 }
             })
             .collect();
         let skeleton = Skeleton::new(descs)?;
 
-        // Vertices.
+        Ok(Bones {
+            skeleton,
+            order,
+            joint_of,
+        })
+    }
+
+    /// Step 4: every triangle primitive of the mesh nodes, in order: its
+    /// vertices (morphed, rigid ones into bind space), normals (computed
+    /// where missing), influences, indices and attributes, as the mesh.
+    fn vertices(
+        &mut self,
+        nodes: &[gltf::Node],
+        mesh_nodes: &[(usize, MeshNode)],
+        skeleton: Skeleton,
+        joint_of: &[Option<usize>],
+    ) -> Result<(SkinnedMesh, Vec<Primitive>), ImportError> {
+        let (doc, graph) = (self.doc, self.graph);
+        let skins: Vec<gltf::Skin> = doc.skins().collect();
         let total: usize = mesh_nodes
             .iter()
             .flat_map(|(i, _)| nodes[*i].mesh().into_iter().flat_map(|m| m.primitives()))
@@ -934,7 +1025,7 @@ impl<'a> Builder<'a> {
         let mut zero_weight = 0usize;
         let mut computed_normals = 0usize;
         let mut list: Vec<(usize, f32)> = Vec::new();
-        for (node_index, kind) in &mesh_nodes {
+        for (node_index, kind) in mesh_nodes {
             let node = &nodes[*node_index];
             let mesh = node.mesh().expect("mesh nodes have meshes");
             let morph_weights: Vec<f32> = node
@@ -1067,7 +1158,7 @@ impl<'a> Builder<'a> {
                     }
                 };
                 match kind {
-                    Kind::Rigid => {
+                    MeshNode::Rigid => {
                         // Bind space for a rigid mesh is its node's rest world space.
                         let a = graph.world[*node_index];
                         let na = Mat3::from_mat4(a).inverse().transpose();
@@ -1078,61 +1169,17 @@ impl<'a> Builder<'a> {
                             influences.push(&[(j, 1.0)])?;
                         }
                     }
-                    Kind::Skinned(s) => {
+                    MeshNode::Skinned(s) => {
                         let skin = &skins[*s];
-                        let map: Vec<usize> = skin
-                            .joints()
-                            .map(|j| joint_of[j.index()].expect("skin joints are in the skeleton"))
-                            .collect();
-                        let root = skin_root(skin, graph, &map, &joint_of);
-                        let sets = self.read_weight_sets(&prim, vcount)?;
-                        if sets.is_empty() {
-                            return Err(ImportError::Content(format!(
-                                "mesh {} primitive {} has a skin but no JOINTS_0/WEIGHTS_0",
-                                mesh.index(),
-                                prim.index()
-                            )));
-                        }
-                        for v in 0..vcount {
-                            list.clear();
-                            for (joints, weights) in &sets {
-                                for c in 0..4 {
-                                    let (j, w) = (joints[v][c] as usize, weights[v][c]);
-                                    if j >= map.len() {
-                                        return Err(ImportError::Content(format!(
-                                            "mesh {} primitive {}: vertex {v} names joint {j}, but skin {s} has {} joints",
-                                            mesh.index(),
-                                            prim.index(),
-                                            map.len()
-                                        )));
-                                    }
-                                    if w != 0.0 {
-                                        list.push((map[j], w));
-                                    }
-                                }
-                            }
-                            if list.len() > self.limits.influences {
-                                return Err(ImportError::Limit {
-                                    limit: "influences",
-                                    value: list.len(),
-                                    max: self.limits.influences,
-                                });
-                            }
-                            let sum: f32 = list.iter().map(|x| x.1).sum();
-                            if sum <= 0.0 && list.iter().all(|x| x.1 >= 0.0) {
-                                zero_weight += 1;
-                                list.clear();
-                                list.push((root, 1.0));
-                            }
-                            influences.push(&list).map_err(|e| match e {
-                                SkinError::BadWeight { weight, .. } => ImportError::Content(format!(
-                                    "mesh {} primitive {}: vertex {v} has weight {weight}, which is not a finite, non-negative number",
-                                    mesh.index(),
-                                    prim.index()
-                                )),
-                                other => ImportError::Skin(other),
-                            })?;
-                        }
+                        zero_weight += self.skin_weights(
+                            skin,
+                            (*s, mesh.index()),
+                            &prim,
+                            vcount,
+                            joint_of,
+                            &mut influences,
+                            &mut list,
+                        )?;
                     }
                 }
                 let first = positions.len();
@@ -1181,28 +1228,80 @@ impl<'a> Builder<'a> {
                 other => ImportError::Skin(other),
             },
         )?;
-        let clips = self.read_clips(&joint_of, mesh.skeleton())?;
-        let json = doc.as_json();
-        let materials = MaterialSet {
-            materials: json.materials.clone(),
-            textures: json.textures.clone(),
-            samplers: json.samplers.clone(),
-            images,
-            extensions_used: json
-                .extensions_used
-                .iter()
-                .filter(|e| CARRIED_EXTENSIONS.contains(&e.as_str()))
-                .cloned()
-                .collect(),
-        };
-        Ok(Rig {
-            mesh,
-            clips,
-            joint_nodes: order,
-            primitives,
-            materials,
-            warnings: self.warnings,
-        })
+        Ok((mesh, primitives))
+    }
+
+    /// A skinned primitive's influences: its `JOINTS_n`/`WEIGHTS_n` sets,
+    /// mapped from the skin's joint indices to the skeleton's, bounded by
+    /// the influence limit; a vertex whose weights are all zero follows the
+    /// skin's root. Returns how many did.
+    #[allow(clippy::too_many_arguments)]
+    fn skin_weights(
+        &mut self,
+        skin: &gltf::Skin,
+        (s, mesh): (usize, usize),
+        prim: &gltf::Primitive,
+        vcount: usize,
+        joint_of: &[Option<usize>],
+        influences: &mut InfluencesBuilder,
+        list: &mut Vec<(usize, f32)>,
+    ) -> Result<usize, ImportError> {
+        let graph = self.graph;
+        let mut zero_weight = 0;
+        let map: Vec<usize> = skin
+            .joints()
+            .map(|j| joint_of[j.index()].expect("skin joints are in the skeleton"))
+            .collect();
+        let root = skin_root(skin, graph, &map, joint_of);
+        let sets = self.read_weight_sets(prim, vcount)?;
+        if sets.is_empty() {
+            return Err(ImportError::Content(format!(
+                "mesh {} primitive {} has a skin but no JOINTS_0/WEIGHTS_0",
+                mesh,
+                prim.index()
+            )));
+        }
+        for v in 0..vcount {
+            list.clear();
+            for (joints, weights) in &sets {
+                for c in 0..4 {
+                    let (j, w) = (joints[v][c] as usize, weights[v][c]);
+                    if j >= map.len() {
+                        return Err(ImportError::Content(format!(
+                            "mesh {} primitive {}: vertex {v} names joint {j}, but skin {s} has {} joints",
+                            mesh,
+                            prim.index(),
+                            map.len()
+                        )));
+                    }
+                    if w != 0.0 {
+                        list.push((map[j], w));
+                    }
+                }
+            }
+            if list.len() > self.limits.influences {
+                return Err(ImportError::Limit {
+                    limit: "influences",
+                    value: list.len(),
+                    max: self.limits.influences,
+                });
+            }
+            let sum: f32 = list.iter().map(|x| x.1).sum();
+            if sum <= 0.0 && list.iter().all(|x| x.1 >= 0.0) {
+                zero_weight += 1;
+                list.clear();
+                list.push((root, 1.0));
+            }
+            influences.push(list).map_err(|e| match e {
+                SkinError::BadWeight { weight, .. } => ImportError::Content(format!(
+                    "mesh {} primitive {}: vertex {v} has weight {weight}, which is not a finite, non-negative number",
+                    mesh,
+                    prim.index()
+                )),
+                other => ImportError::Skin(other),
+            })?;
+        }
+        Ok(zero_weight)
     }
 
     /// `TEXCOORD_1`… and `COLOR_n` as floats, type-checked before they are
