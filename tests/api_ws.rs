@@ -31,6 +31,20 @@ async fn connect(server: &Server, path: &str) -> Ws {
     ws
 }
 
+/// An upgrade to `path` is refused before it happens: 400, with a problem
+/// document.
+async fn refused_with_400(server: &Server, path: &str) {
+    match connect_async(format!("ws://{}{path}", server.addr)).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+            assert_eq!(resp.status(), 400, "{path}");
+            let body: serde_json::Value =
+                serde_json::from_slice(resp.body().as_deref().unwrap()).unwrap();
+            assert_eq!(body["status"], 400, "{path}: {body}");
+        }
+        other => panic!("{path}: expected 400, got {other:?}"),
+    }
+}
+
 async fn next(ws: &mut Ws) -> Message {
     loop {
         match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
@@ -267,15 +281,7 @@ async fn q16_streams_send_half_the_bytes_within_half_a_step_of_the_core() {
         format!("/v1/rigs/{id}/watch?channel=q&encoding=q16"),
         format!("/v1/rigs/{id}/watch?channel=q&encoding=f32"),
     ] {
-        match connect_async(format!("ws://{}{path}", server.addr)).await {
-            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
-                assert_eq!(resp.status(), 400, "{path}");
-                let body: serde_json::Value =
-                    serde_json::from_slice(resp.body().as_deref().unwrap()).unwrap();
-                assert_eq!(body["status"], 400, "{body}");
-            }
-            other => panic!("{path}: expected 400, got {other:?}"),
-        }
+        refused_with_400(&server, &path).await;
     }
 }
 
@@ -1236,12 +1242,7 @@ async fn f32_frames_carry_bounds_when_asked_and_only_then() {
         format!("/v1/rigs/{id}/stream?encoding=q16&bounds=true"),
         format!("/v1/rigs/{id}/stream?bounds=yes"),
     ] {
-        match connect_async(format!("ws://{}{path}", server.addr)).await {
-            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
-                assert_eq!(resp.status(), 400, "{path}")
-            }
-            other => panic!("{path}: expected 400, got {other:?}"),
-        }
+        refused_with_400(&server, &path).await;
     }
 }
 
@@ -1311,11 +1312,6 @@ async fn a_poster_without_echo_publishes_to_its_channel_only() {
         format!("/v1/rigs/{id}/stream?echo=false"),
         format!("/v1/rigs/{id}/stream?channel=e&echo=no"),
     ] {
-        match connect_async(format!("ws://{}{path}", server.addr)).await {
-            Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
-                assert_eq!(resp.status(), 400, "{path}")
-            }
-            other => panic!("{path}: expected 400, got {other:?}"),
-        }
+        refused_with_400(&server, &path).await;
     }
 }
