@@ -241,3 +241,86 @@ fn two_servers_cannot_share_a_data_folder() {
     FsStore::open(&dir.0).expect("free again once the first is gone");
     assert!(temporaries(&dir).is_empty());
 }
+
+/// A store that fails every write with an I/O error the service cannot
+/// classify (not full, not read-only): an internal error.
+struct BrokenStore(FsStore);
+
+impl RigStore for BrokenStore {
+    fn put(&self, _rig: &str, key: &str, _bytes: &[u8]) -> Result<(), StoreError> {
+        Err(StoreError::Io {
+            op: "write",
+            path: key.to_owned(),
+            source: std::io::Error::other("the disk caught fire"),
+        })
+    }
+    fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError> {
+        self.0.get(rig, key)
+    }
+    fn list(&self) -> Result<Vec<String>, StoreError> {
+        self.0.list()
+    }
+    fn delete(&self, rig: &str) -> Result<(), StoreError> {
+        self.0.delete(rig)
+    }
+    fn describe(&self) -> String {
+        self.0.describe()
+    }
+}
+
+/// Log lines, collected.
+#[derive(Clone, Default)]
+struct Logs(Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for Logs {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Issue 15: a 500's cause is logged once, by the middleware, on a line
+/// that carries the request's id; the client gets the id and a generic
+/// detail, never the cause.
+#[tokio::test]
+async fn an_internal_error_is_logged_once_with_its_request_id() {
+    let logs = Logs::default();
+    let writer = logs.clone();
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(move || writer.clone())
+        .with_ansi(false)
+        .finish();
+    let _guard = tracing::subscriber::set_default(subscriber);
+    let dir = TempDir::new("store-broken");
+    let store = BrokenStore(FsStore::open(&dir.0).unwrap());
+    let s = AppState::new(
+        ServiceConfig::default(),
+        Arc::new(store),
+        Arc::new(InProcess::default()),
+    );
+    s.load().await;
+    let router = app(s);
+    let req = Request::post("/v1/rigs")
+        .header("content-type", "model/gltf+json")
+        .header("x-request-id", "req-4711")
+        .body(Body::from(fixture("CesiumMan.gltf")))
+        .unwrap();
+    let reply = call(&router, req).await;
+    assert_eq!(reply.status, StatusCode::INTERNAL_SERVER_ERROR);
+    let body = reply.json();
+    assert_eq!(body["request_id"], "req-4711", "{body}");
+    assert!(
+        !body.to_string().contains("caught fire"),
+        "the cause reached the client: {body}"
+    );
+    let text = String::from_utf8(logs.0.lock().unwrap().clone()).unwrap();
+    let lines: Vec<&str> = text.lines().filter(|l| l.contains("caught fire")).collect();
+    assert_eq!(lines.len(), 1, "logged once:\n{text}");
+    assert!(
+        lines[0].contains("req-4711") && lines[0].contains("internal error"),
+        "the line lacks the request id:\n{text}"
+    );
+}
