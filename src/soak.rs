@@ -153,8 +153,7 @@ fn percentile(sorted: &[f32], p: f64) -> f64 {
 }
 
 fn frame_seq(bytes: &[u8]) -> Option<u32> {
-    (bytes.len() >= 8 && &bytes[..4] == b"SKW1")
-        .then(|| u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]))
+    crate::wire::frame::header(bytes).map(|(seq, _, _)| seq)
 }
 
 fn phase_of(t: &Tally, seconds: f64, readers: usize) -> Phase {

@@ -41,7 +41,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
         "loadtest",
         &["fixtures", "procedural", "rig", "skin", "wire"],
     ),
-    ("soak", &["fixtures", "loadtest"]),
+    ("soak", &["fixtures", "loadtest", "wire"]),
     ("bench", &["fixtures", "procedural", "rig", "skin", "wire"]),
 ];
 

@@ -213,10 +213,7 @@ async fn one(
             decode_errors += 1;
             first_error.get_or_insert_with(|| e.to_string());
         }
-        let Some(seq) = b
-            .get(4..8)
-            .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
-        else {
+        let Some((seq, _, _)) = crate::wire::frame::header(&b) else {
             decode_errors += 1;
             continue;
         };

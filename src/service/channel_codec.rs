@@ -102,7 +102,8 @@ impl ChannelCodec {
     /// frame of its own (`Sent::stray`): its `q16` may differ from the
     /// one in the shared history, so the viewer must not count it as held.
     pub fn encode_for(&mut self, frame: &Bytes, held: &[u32]) -> Result<Sent, ChannelCodecError> {
-        let seq = seq_of(frame).ok_or(ChannelCodecError::Frame("too short"))?;
+        let (seq, _, _) =
+            frame::header(frame).ok_or(ChannelCodecError::Frame("not an SKW1 frame"))?;
         match self.current.seq {
             Some(cur) if seq == cur => {}
             Some(cur) if seq.wrapping_sub(cur) > u32::MAX / 2 => {
@@ -220,7 +221,8 @@ impl ChannelCodec {
 
     /// The `q16` frame of a channel frame.
     fn q16_of(&mut self, frame: &Bytes) -> Result<Bytes, ChannelCodecError> {
-        let flags = flags_of(frame).ok_or(ChannelCodecError::Frame("too short"))?;
+        let (_, _, flags) =
+            frame::header(frame).ok_or(ChannelCodecError::Frame("not an SKW1 frame"))?;
         if flags & crate::wire::mq16::FLAG_MQ16 != 0 {
             return Err(ChannelCodecError::Frame("already mq16"));
         }
@@ -236,14 +238,6 @@ impl ChannelCodec {
             .map_err(|_| ChannelCodecError::Frame("a value is not finite"))?;
         Ok(Bytes::from(out))
     }
-}
-
-fn seq_of(f: &[u8]) -> Option<u32> {
-    (f.len() >= 16).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
-}
-
-fn flags_of(f: &[u8]) -> Option<u32> {
-    (f.len() >= 16).then(|| u32::from_le_bytes([f[12], f[13], f[14], f[15]]))
 }
 
 /// The codecs of the channels that have `mq16` viewers. A viewer holds its

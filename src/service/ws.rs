@@ -269,23 +269,42 @@ fn channel_problem(e: crate::streams::FanOutError) -> Problem {
 /// The channel's `mq16` encoder, shared by its `mq16` viewers.
 type SharedCodec = Arc<std::sync::Mutex<super::channel_codec::ChannelCodec>>;
 
+/// The sequence numbers of the last two frames a viewer was sent, oldest
+/// first: `Copy`, so handing it to the encoder's thread allocates nothing.
+#[derive(Debug, Clone, Copy, Default)]
+struct Held {
+    seqs: [u32; 2],
+    len: usize,
+}
+
+impl Held {
+    fn as_slice(&self) -> &[u32] {
+        &self.seqs[..self.len]
+    }
+
+    fn push(&mut self, seq: u32) {
+        if self.len == 2 {
+            self.seqs[0] = self.seqs[1];
+            self.seqs[1] = seq;
+        } else {
+            self.seqs[self.len] = seq;
+            self.len += 1;
+        }
+    }
+}
+
 /// The `mq16` form of channel frame `f` for a viewer holding `held`, encoded
 /// off the runtime's threads (a 100k-vertex frame takes milliseconds).
 /// Updates `held`; `None` if the frame cannot be encoded (logged).
-async fn mq16_for(
-    s: &AppState,
-    codec: &SharedCodec,
-    f: Bytes,
-    held: &mut Vec<u32>,
-) -> Option<Bytes> {
+async fn mq16_for(s: &AppState, codec: &SharedCodec, f: Bytes, held: &mut Held) -> Option<Bytes> {
     let codec = codec.clone();
-    let have = held.clone();
+    let have = *held;
     let seq = frame_seq(&f);
     let sent = tokio::task::spawn_blocking(move || {
         codec
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .encode_for(&f, &have)
+            .encode_for(&f, have.as_slice())
     })
     .await;
     match sent {
@@ -297,12 +316,9 @@ async fn mq16_for(
             };
             s.metrics.mq16_frames.with_label_values(&[form]).inc();
             if sent.stray {
-                held.clear();
+                *held = Held::default();
             } else if let Some(seq) = seq {
                 held.push(seq);
-                if held.len() > 2 {
-                    held.remove(0);
-                }
             }
             Some(sent.bytes)
         }
@@ -325,7 +341,7 @@ async fn view(
     mut w: Writer,
     hello: String,
 ) {
-    let mut held: Vec<u32> = Vec::new();
+    let mut held = Held::default();
     let mut last_flags = 0u32;
     if w.send(&Out::Text(hello)).await.is_err() {
         return;
@@ -433,12 +449,11 @@ fn poster_mq16(
 }
 
 fn frame_seq(f: &[u8]) -> Option<u32> {
-    (f.len() >= 8).then(|| u32::from_le_bytes([f[4], f[5], f[6], f[7]]))
+    frame::header(f).map(|(seq, _, _)| seq)
 }
 
 fn frame_flags(f: &[u8]) -> u32 {
-    f.get(12..16)
-        .map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    frame::header(f).map_or(0, |(_, _, flags)| flags)
 }
 
 /// The metric label of a channel frame's encoding, from its flags.

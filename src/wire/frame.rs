@@ -168,6 +168,17 @@ pub struct Decoded {
     pub bounds: Option<Bounds>,
 }
 
+/// The `SKW1` header of any frame (f32, q16 or mq16): `(seq, vertex
+/// count, flags)`, without reading the body. `None` if `bytes` is shorter
+/// than a header or lacks the magic.
+pub fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
+    if bytes.len() < HEADER_LEN || &bytes[0..4] != MAGIC {
+        return None;
+    }
+    let u = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
+    Some((u(4), u(8) as usize, u(12)))
+}
+
 /// Decodes one `SKW1` frame; `None` if it is malformed.
 pub fn decode(bytes: &[u8]) -> Option<Decoded> {
     if bytes.len() < HEADER_LEN || &bytes[..4] != MAGIC {

@@ -45,7 +45,7 @@
 
 use meshopt::ffi;
 
-use super::frame::{FLAG_NORMALS, FLAG_Q16, HEADER_LEN, MAGIC, Q16_RANGE_LEN};
+use super::frame::{FLAG_NORMALS, FLAG_Q16, HEADER_LEN, Q16_RANGE_LEN, header};
 
 /// Flag bit 3: the frame is `mq16`.
 pub const FLAG_MQ16: u32 = 8;
@@ -229,16 +229,7 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
     if from == to {
         return false;
     }
-    // Per lane of a `[x, y, z, 0]` record: `(k, b)`, the padding lane
-    // mapped to 0 (`floor(0·0 + 0 + 0.5)`).
-    let mut map = [(0.0, 0.0); 4];
-    for (a, m) in map.iter_mut().enumerate().take(3) {
-        let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
-        let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
-        if s1 > 0.0 {
-            *m = (s0 / s1, (o0 - o1) / s1);
-        }
-    }
+    let map = lane_map(from, to);
     out.clear();
     out.resize(values.len(), [0; 4]);
     #[cfg(target_arch = "x86_64")]
@@ -249,6 +240,20 @@ fn rebox(from: &[f32; 6], to: &[f32; 6], values: &[[u16; 4]], out: &mut Vec<[u16
     }
     rebox_body(&map, values, out);
     true
+}
+
+/// Per lane of a `[x, y, z, 0]` record: `(k, b)` of [`rebox`], the
+/// padding lane mapped to 0 (`floor(0·0 + 0 + 0.5)`).
+fn lane_map(from: &[f32; 6], to: &[f32; 6]) -> [(f64, f64); 4] {
+    let mut map = [(0.0, 0.0); 4];
+    for (a, m) in map.iter_mut().enumerate().take(3) {
+        let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
+        let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
+        if s1 > 0.0 {
+            *m = (s0 / s1, (o0 - o1) / s1);
+        }
+    }
+    map
 }
 
 /// [`rebox_body`] in AVX2 (`floor` is one instruction there; the x86-64
@@ -384,15 +389,6 @@ impl History {
         });
         (positions, [0, 1].map(|i| &frames[i].normal_values[..]))
     }
-}
-
-/// `(seq, vertex count, flags)` of an `SKW1` header.
-fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
-    if bytes.len() < HEADER_LEN || &bytes[0..4] != MAGIC {
-        return None;
-    }
-    let u = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().expect("4 bytes"));
-    Some((u(4), u(8) as usize, u(12)))
 }
 
 /// `out[i] = combine(input[i], prediction[i])` over the u16 lanes, the
@@ -805,14 +801,7 @@ mod tests {
         for to in boxes {
             let mut avx2 = Vec::new();
             assert!(rebox(&from, &to, &values, &mut avx2));
-            let mut map = [(0.0, 0.0); 4];
-            for (a, m) in map.iter_mut().enumerate().take(3) {
-                let (o0, s0) = (f64::from(from[a]), f64::from(from[3 + a]));
-                let (o1, s1) = (f64::from(to[a]), f64::from(to[3 + a]));
-                if s1 > 0.0 {
-                    *m = (s0 / s1, (o0 - o1) / s1);
-                }
-            }
+            let map = lane_map(&from, &to);
             let mut portable = vec![[0u16; 4]; values.len()];
             rebox_body(&map, &values, &mut portable);
             assert!(avx2 == portable, "box {to:?}");
