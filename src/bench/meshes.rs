@@ -111,7 +111,7 @@ pub fn run(
                         };
                         let r = reference::deform(mesh, &pose, m, normals)
                             .map_err(|e| e.to_string())?;
-                        refs.push(((*k, method, normals), r.positions));
+                        refs.push(((*k, method, normals), (r.positions, r.normals)));
                     }
                 }
             }
@@ -200,10 +200,11 @@ pub fn run(
                         .find(|(key, _)| *key == (r.influences, r.method, r.normals))
                         .expect("computed above")
                         .1;
-                    let err = super::max_rel_error(r.frame.positions(), want);
-                    if err > agreement {
+                    let err = super::max_rel_error(r.frame.positions(), &want.0);
+                    let nerr = super::max_normal_error(r.frame.normals(), want.1.as_deref());
+                    if err > agreement || nerr > super::NORMAL_AGREEMENT {
                         return Err(format!(
-                            "{} {} k={} n={n} normals={} path={:?}: {err:e} of the bbox diagonal from the reference",
+                            "{} {} k={} n={n} normals={} path={:?}: positions {err:e} of the bbox diagonal, normals {nerr:e}, from the reference",
                             kind.as_str(),
                             r.method.as_str(),
                             r.influences,

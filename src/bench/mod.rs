@@ -201,7 +201,10 @@ fn worst_case_binding(mesh: &SkinnedMesh) -> Result<BonesBlendingBinding, String
 }
 
 /// A reference result: method, influences, normals, positions, seconds.
-type RefResult = (MethodKind, usize, bool, Vec<[f32; 3]>, f64);
+type RefResult = (MethodKind, usize, bool, Reference, f64);
+
+/// A reference deform's positions and (when asked) normals.
+type Reference = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>);
 
 /// One timed row: a method on a mesh with its own workspace.
 struct Run<'m> {
@@ -247,6 +250,28 @@ pub(crate) fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
         .fold(0.0, f64::max)
         / diag
 }
+
+/// The largest distance between matching unit normals (0 without normals).
+/// Normals are directions, so the error is absolute, not over a diagonal.
+pub(crate) fn max_normal_error(a: Option<&[[f32; 3]]>, b: Option<&[[f32; 3]]>) -> f64 {
+    match (a, b) {
+        (Some(a), Some(b)) => a
+            .iter()
+            .zip(b)
+            .map(|(p, q)| Vec3::from_array(*p).distance(Vec3::from_array(*q)) as f64)
+            .fold(0.0, f64::max),
+        (None, None) => 0.0,
+        _ => f64::INFINITY,
+    }
+}
+
+/// Largest normal error a fast path may show against the reference (unit
+/// vectors, 0.06°). The kernels reorder the cofactor arithmetic and use
+/// FMA, and uniform random weights over four random joints make nearly
+/// singular blended matrices whose cofactor direction amplifies rounding:
+/// the grouped path showed 1.6e-4 on the 1M `random` mesh, LBS-4. A wrong
+/// kernel is off by far more (an unchanged bind normal: about 1).
+pub const NORMAL_AGREEMENT: f64 = 1e-3;
 
 /// The memcpy baseline: `src` into `dst`, on one thread or in 1 MiB
 /// chunks across the pool.
@@ -298,7 +323,13 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                 let r =
                     reference::deform(mesh, &pose, method, normals).map_err(|e| e.to_string())?;
                 let secs = t0.elapsed().as_secs_f64();
-                refs.push((case.kind, case.influences, normals, r.positions, secs));
+                refs.push((
+                    case.kind,
+                    case.influences,
+                    normals,
+                    (r.positions, r.normals),
+                    secs,
+                ));
             }
         }
         for &threads in &config.threads {
@@ -470,10 +501,11 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
                     .iter()
                     .find(|x| x.0 == r.kind && x.1 == r.influences && x.2 == r.normals)
                     .expect("reference computed above");
-                let err = max_rel_error(r.frame.positions(), want);
-                if err > AGREEMENT {
+                let err = max_rel_error(r.frame.positions(), &want.0);
+                let nerr = max_normal_error(r.frame.normals(), want.1.as_deref());
+                if err > AGREEMENT || nerr > NORMAL_AGREEMENT {
                     return Err(format!(
-                        "{} ({} influences, {n} vertices) disagrees with the reference: {err:e} of the bbox diagonal",
+                        "{} ({} influences, {n} vertices) disagrees with the reference: positions {err:e} of the bbox diagonal, normals {nerr:e}",
                         r.kind.as_str(),
                         r.influences
                     ));

@@ -184,15 +184,15 @@ unsafe fn blend_k<const K: usize>(
 }
 
 /// LBS with normals, eight vertices at a time: positions per vertex as in
-/// [`lbs_k`], and the normals structure-of-arrays. Each vertex's blended
-/// columns go to a small aligned buffer; 128-bit reloads of it and one 4×4
-/// transpose per column bring them into lanes (plain loads and in-lane
-/// shuffles, where the first version's twelve gathers per batch bounded
-/// it), the bind normals come in and go out as three 256-bit moves
-/// ([`load_soa8`], [`store_soa8`]), and the cofactors (three cross
-/// products), the determinant's sign and the normalisation are 8-wide
-/// arithmetic. Each lane does the same operations as every other, so a
-/// vertex's bits do not depend on where a task starts.
+/// [`lbs_k`], and the normals structure-of-arrays. Vertices `i` and `i + 4`
+/// of a batch share a register: their blended columns are paired by
+/// 128-bit lane swaps, and one 4×4 in-lane transpose per column brings
+/// them into lanes (a round trip through a stack buffer stalled on its
+/// reloads; twelve gathers per batch were slower still). The bind normals
+/// come in and go out as three 256-bit moves ([`load_soa8`],
+/// [`store_soa8`]); the cofactors, the determinant's sign and the
+/// normalisation are 8-wide arithmetic. Each lane does the same operations
+/// as every other, so a vertex's bits do not depend on where a task starts.
 ///
 /// # Safety
 /// The module's CPU and range contracts hold (module doc, "Safety").
@@ -205,111 +205,87 @@ unsafe fn lbs_normals_k<const K: usize>(
     end: usize,
     out: &Out,
 ) {
-    #[repr(C, align(32))]
-    struct Cols([[f32; 16]; LANES]);
     let Some(ns) = rows.normals else { return };
     assert!(ns.len() >= end);
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
-    // Lanes past the end of a partial batch keep earlier (finite) columns
-    // and a zero normal; they are computed and dropped.
-    let mut cols = Cols([[0.0; 16]; LANES]);
+    // Lanes past the end of a partial batch repeat the last vertex's
+    // (finite) columns with a zero normal; they are computed and dropped.
     let mut scratch = Rows8([[0.0; 8]; 8]);
     let mut v = start;
     while v < end {
         let count = (end - v).min(LANES);
-        // SAFETY: `v + i < end` for every vertex touched; rows, joints and
-        // matrices as in `lbs_k`; `cols` and `scratch` are this call's own;
+        // SAFETY: every vertex read is `min(v + i, end - 1) < end`; rows,
+        // joints and matrices as in `lbs_k`; `scratch` is this call's own;
         // the output records `v..v + count` belong to this task.
         unsafe {
             if (v - start).is_multiple_of(16) {
                 prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
             }
-            for i in 0..count {
-                let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v + i, skin.len());
-                let pp = rows.positions.as_ptr().add(v + i) as *const f32;
-                let xy = _mm256_blend_ps::<0xF0>(
-                    _mm256_broadcast_ss(&*pp),
-                    _mm256_broadcast_ss(&*pp.add(1)),
-                );
-                let z1 =
-                    _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp.add(2)), _mm256_set1_ps(1.0));
-                let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
-                let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
-                store3(out.pos_ptr().add(v + i), pos, v + i + 1 < end);
-                _mm256_store_ps(cols.0[i].as_mut_ptr(), a01);
-                _mm256_store_ps(cols.0[i].as_mut_ptr().add(8), a23);
+            let last = end - 1;
+            let mut lo = [(_mm256_setzero_ps(), _mm256_setzero_ps()); 4];
+            let mut q = [[_mm256_setzero_ps(); 3]; 4];
+            for i in 0..LANES {
+                let u = (v + i).min(last);
+                let (a01, a23) = blend_k::<K>(mats, jrow, wrow, u, skin.len());
+                if v + i <= last {
+                    apply_columns(a01, a23, rows, u, end, out);
+                }
+                if i < 4 {
+                    lo[i] = (a01, a23);
+                } else {
+                    let (b01, b23) = lo[i - 4];
+                    q[i - 4] = [
+                        _mm256_permute2f128_ps::<0x20>(b01, a01),
+                        _mm256_permute2f128_ps::<0x31>(b01, a01),
+                        _mm256_permute2f128_ps::<0x20>(b23, a23),
+                    ];
+                }
             }
-            let base = cols.0.as_ptr() as *const f32;
-            let [c0x, c0y, c0z] = records_soa::<16>(base);
-            let [c1x, c1y, c1z] = records_soa::<16>(base.add(4));
-            let [c2x, c2y, c2z] = records_soa::<16>(base.add(8));
+            let lanes = |c: usize| {
+                let t0 = _mm256_unpacklo_ps(q[0][c], q[1][c]);
+                let t1 = _mm256_unpackhi_ps(q[0][c], q[1][c]);
+                let t2 = _mm256_unpacklo_ps(q[2][c], q[3][c]);
+                let t3 = _mm256_unpackhi_ps(q[2][c], q[3][c]);
+                [
+                    _mm256_shuffle_ps::<0x44>(t0, t2),
+                    _mm256_shuffle_ps::<0xEE>(t0, t2),
+                    _mm256_shuffle_ps::<0x44>(t1, t3),
+                ]
+            };
+            let [c0x, c0y, c0z] = lanes(0);
+            let [c1x, c1y, c1z] = lanes(1);
+            let [c2x, c2y, c2z] = lanes(2);
             let [nx, ny, nz] = load_batch(ns, v, count, &mut scratch);
             let crs = |ay, az, by, bz| _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by));
-            // X = c1 × c2, Y = c2 × c0, Z = c0 × c1 (the cofactor columns).
-            let (xx, xy, xz) = (
-                crs(c1y, c1z, c2y, c2z),
-                crs(c1z, c1x, c2z, c2x),
-                crs(c1x, c1y, c2x, c2y),
-            );
-            let (yx, yy, yz) = (
-                crs(c2y, c2z, c0y, c0z),
-                crs(c2z, c2x, c0z, c0x),
-                crs(c2x, c2y, c0x, c0y),
-            );
+            // The cofactor matrix [c1 × c2 | c2 × c0 | c0 × c1] times n,
+            // regrouped as c2 × (n.y c0 − n.x c1) + n.z (c0 × c1): 24
+            // operations where the three columns and their combination
+            // took 33. The determinant c2 · (c0 × c1) reuses the last cross.
             let (zx, zy, zz) = (
                 crs(c0y, c0z, c1y, c1z),
                 crs(c0z, c0x, c1z, c1x),
                 crs(c0x, c0y, c1x, c1y),
             );
-            let det = _mm256_fmadd_ps(c0x, xx, _mm256_fmadd_ps(c0y, xy, _mm256_mul_ps(c0z, xz)));
+            let det = _mm256_fmadd_ps(c2x, zx, _mm256_fmadd_ps(c2y, zy, _mm256_mul_ps(c2z, zz)));
             let flip = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
-            let comb = |a, b, c| {
-                _mm256_xor_ps(
-                    _mm256_fmadd_ps(a, nx, _mm256_fmadd_ps(b, ny, _mm256_mul_ps(c, nz))),
-                    flip,
-                )
-            };
-            let n = normalize_soa([comb(xx, yx, zx), comb(xy, yy, zy), comb(xz, yz, zz)]);
+            let (ux, uy, uz) = (
+                _mm256_fmsub_ps(ny, c0x, _mm256_mul_ps(nx, c1x)),
+                _mm256_fmsub_ps(ny, c0y, _mm256_mul_ps(nx, c1y)),
+                _mm256_fmsub_ps(ny, c0z, _mm256_mul_ps(nx, c1z)),
+            );
+            let n = normalize_soa_signed(
+                [
+                    _mm256_fmadd_ps(nz, zx, crs(c2y, c2z, uy, uz)),
+                    _mm256_fmadd_ps(nz, zy, crs(c2z, c2x, uz, ux)),
+                    _mm256_fmadd_ps(nz, zz, crs(c2x, c2y, ux, uy)),
+                ],
+                flip,
+            );
             store_batch(out.nrm_ptr(), v, count, n, &mut scratch);
         }
         v += LANES;
-    }
-}
-
-/// Lanes `[x…], [y…], [z…]` of eight records of `R` floats at `base`,
-/// each starting with its x, y, z: records `i` and `i + 4` share one
-/// 256-bit register, and a 4×4 transpose within the 128-bit halves does
-/// the rest (loads and in-lane shuffles; gathers were slower).
-///
-/// # Safety
-/// Eight records of `R ≥ 4` floats are readable from `base`.
-///
-/// # Safety
-/// The CPU runs AVX2 and FMA; `base` is valid for reading eight records of `R`
-/// floats.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn records_soa<const R: usize>(base: *const f32) -> [__m256; 3] {
-    // SAFETY: every load is four floats at the start of a record.
-    unsafe {
-        let q = |i: usize| {
-            _mm256_insertf128_ps::<1>(
-                _mm256_castps128_ps256(_mm_loadu_ps(base.add(i * R))),
-                _mm_loadu_ps(base.add((i + 4) * R)),
-            )
-        };
-        let (r0, r1, r2, r3) = (q(0), q(1), q(2), q(3));
-        let t0 = _mm256_unpacklo_ps(r0, r1);
-        let t1 = _mm256_unpackhi_ps(r0, r1);
-        let t2 = _mm256_unpacklo_ps(r2, r3);
-        let t3 = _mm256_unpackhi_ps(r2, r3);
-        [
-            _mm256_shuffle_ps::<0x44>(t0, t2),
-            _mm256_shuffle_ps::<0xEE>(t0, t2),
-            _mm256_shuffle_ps::<0x44>(t1, t3),
-        ]
     }
 }
 
@@ -337,9 +313,6 @@ unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Row
 
 /// Writes lanes `0..count` of `n` to records `v..` at `dst`: a full batch
 /// with three 256-bit stores, a partial one through `scratch`.
-///
-/// # Safety
-/// Records `v..v + count` at `dst` are writable and this task's own.
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA; `dst` is valid for writing records `v..v +
@@ -639,6 +612,25 @@ unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
     );
     let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
     let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
+    n.map(|c| _mm256_mul_ps(c, inv))
+}
+
+/// [`normalize_soa`] with each lane's sign flipped where `flip` has its
+/// sign bit set: one XOR on the scale instead of three on the vector.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize_soa_signed(n: [__m256; 3], flip: __m256) -> [__m256; 3] {
+    let l2 = _mm256_fmadd_ps(
+        n[0],
+        n[0],
+        _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
+    );
+    let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
+    let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
+    let inv = _mm256_xor_ps(inv, flip);
     n.map(|c| _mm256_mul_ps(c, inv))
 }
 
