@@ -128,6 +128,8 @@ tags:
     description: The paper's triangle subdivision near joints and its skin-quality metrics.
   - name: streams
   - name: operations
+  - name: viewer
+    description: The web viewer served with the API.
 paths:
   /v1/rigs:
     post:
@@ -549,6 +551,82 @@ paths:
           content:
             application/problem+json:
               schema: { $ref: "#/components/schemas/Problem" }
+  /:
+    get:
+      tags: [viewer]
+      operationId: root
+      summary: Leads to the web viewer
+      security: [{}]
+      responses:
+        "308":
+          description: Permanent redirect to `/viewer`.
+          headers:
+            Location: { schema: { type: string, const: /viewer } }
+  /viewer:
+    get:
+      tags: [viewer]
+      operationId: viewer
+      summary: The web viewer
+      description: |
+        A page that renders the server's frames with three.js (no skinning
+        in the browser): a rig picker and drag-and-drop upload, posing by
+        swing and twist sliders, clip playback, the encodings, a split view
+        of two methods, the bones-blending configuration, subdivision and
+        analysis. `?rig=ID&channel=NAME` watches a channel. Served from the
+        binary, with `Content-Security-Policy` allowing this origin only
+        (and `'wasm-unsafe-eval'` for the mq16 codec); no token is needed
+        for the page, which asks for one when the API answers 401.
+      security: [{}]
+      parameters:
+        - name: rig
+          in: query
+          required: false
+          schema: { type: string }
+        - name: channel
+          in: query
+          required: false
+          schema: { type: string, pattern: "^[A-Za-z0-9._-]{1,64}$" }
+      responses:
+        "200":
+          description: The page.
+          headers:
+            ETag: { schema: { type: string } }
+            Content-Security-Policy: { schema: { type: string } }
+          content:
+            text/html:
+              schema: { type: string }
+        "304": { description: Not modified (`If-None-Match`). }
+  /viewer/{file}:
+    get:
+      tags: [viewer]
+      operationId: viewerFile
+      summary: One of the viewer's files
+      description: |
+        Its scripts (`app.js`, …), style sheet and the vendored three.js
+        (`vendor/three/…`, refreshed by `viewer/vendor/refresh.sh`). Our
+        files are revalidated on every load (`no-cache` with an ETag), the
+        vendored ones cached for a day.
+      security: [{}]
+      parameters:
+        - name: file
+          in: path
+          required: true
+          description: A path under `/viewer/`, which may contain `/`.
+          schema: { type: string }
+      responses:
+        "200":
+          description: The file.
+          headers:
+            ETag: { schema: { type: string } }
+          content:
+            text/javascript:
+              schema: { type: string }
+            text/css:
+              schema: { type: string }
+            text/plain:
+              schema: { type: string }
+        "304": { description: Not modified (`If-None-Match`). }
+        "404": { $ref: "#/components/responses/Problem" }
   /openapi.yaml:
     get:
       tags: [operations]

@@ -689,7 +689,7 @@ async fn routes_match_openapi_yaml() {
     let app = app(state_in(&dir, ServiceConfig::default()).await);
     let id = "0".repeat(32);
     for (path, methods) in ROUTES {
-        let uri = path.replace("{id}", &id);
+        let uri = path.replace("{id}", &id).replace("{file}", "app.js");
         for m in ["GET", "POST", "PUT", "DELETE"] {
             let r = call(
                 &app,

@@ -15,6 +15,7 @@ pub mod problem;
 pub mod socket;
 pub mod state;
 pub mod subdivide;
+pub mod viewer;
 pub mod ws;
 
 use std::net::SocketAddr;
@@ -50,6 +51,9 @@ pub const ROUTES: &[(&str, &[&str])] = &[
     ("/healthz", &["GET"]),
     ("/readyz", &["GET"]),
     ("/metrics", &["GET"]),
+    ("/", &["GET"]),
+    ("/viewer", &["GET"]),
+    ("/viewer/{file}", &["GET"]),
 ];
 
 /// The router with every route, error fallbacks and middleware.
@@ -79,9 +83,15 @@ pub fn app(state: AppState) -> Router {
             "/metrics",
             get(api::metrics).route_layer(middleware::from_fn_with_state(state.clone(), authorize)),
         );
+    // The viewer's files hold no data: no token (the page asks for one).
+    let page = Router::new()
+        .route("/", get(viewer::root))
+        .route("/viewer", get(viewer::page))
+        .route("/viewer/{*file}", get(viewer::file));
     let mut router = Router::new()
         .merge(v1)
         .merge(ops)
+        .merge(page)
         .fallback(api::not_found)
         .method_not_allowed_fallback(api::method_not_allowed)
         // A bug that panics a handler answers 500 (logged) instead of

@@ -120,12 +120,15 @@ pub fn pose_each(
     pose
 }
 
-/// Installs the pinned peers (three.js, the Khronos glTF-Validator) on
+/// Installs the pinned peers (three.js, the Khronos glTF-Validator,
+/// playwright-core for the viewer's browser test) on
 /// first use, so that `cargo test` alone works on a fresh machine (it needs
 /// Node.js, npm and the npm registry).
 pub fn ensure_peer_tools() {
     let peer = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/peer");
-    if peer.join("node_modules/gltf-validator").exists() && peer.join("node_modules/three").exists()
+    if ["gltf-validator", "three", "playwright-core"]
+        .iter()
+        .all(|m| peer.join("node_modules").join(m).exists())
     {
         return;
     }

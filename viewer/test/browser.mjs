@@ -1,0 +1,235 @@
+// The viewer in a real browser (Debian's chromium through playwright-core),
+// against real `skinwire serve` processes that tests/viewer_browser.rs
+// starts. Run with `node --experimental-websocket` (Node 20) and:
+//   SKINWIRE_URL        a server on a fresh data folder
+//   SKINWIRE_TOKEN_URL  a server started with --token $SKINWIRE_TOKEN
+//   SKINWIRE_TOKEN      that token
+//   ARM_GLB, CESIUM     the two rigs to upload
+//   SHOTS               a folder for the screenshots the checks take
+//   PEER                tools/peer, where playwright-core is pinned
+// Prints one line per check; exits 1 at the first that fails.
+
+import { createRequire } from 'node:module';
+import { mkdtempSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+
+const env = (k) => {
+  const v = process.env[k];
+  if (!v) throw new Error(`${k} must be set`);
+  return v;
+};
+const URL_A = env('SKINWIRE_URL');
+const URL_T = env('SKINWIRE_TOKEN_URL');
+const TOKEN = env('SKINWIRE_TOKEN');
+const ARM = env('ARM_GLB');
+const CESIUM = env('CESIUM');
+const SHOTS = env('SHOTS');
+const { chromium } = createRequire(join(env('PEER'), 'package.json'))('playwright-core');
+
+const FLAGS = [
+  '--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking',
+  '--disable-component-update', '--disable-sync', '--no-first-run',
+  '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
+];
+
+function check(ok, what, detail = '') {
+  if (!ok) throw new Error(`FAILED: ${what}${detail ? `: ${detail}` : ''}`);
+  console.log(`ok: ${what}${detail ? ` (${detail})` : ''}`);
+}
+
+async function waitFor(page, fn, arg, what, timeout = 20000) {
+  try {
+    await page.waitForFunction(fn, arg, { timeout, polling: 50 });
+  } catch (e) {
+    const state = await page.evaluate(() => JSON.stringify({
+      status: window.skinwire?.state.status,
+      messages: window.skinwire?.state.messages.slice(-5),
+      stats: window.skinwire?.views.map((v) => v.stats),
+    })).catch(() => 'no state');
+    throw new Error(`FAILED: ${what} within ${timeout} ms; page state ${state}`);
+  }
+}
+
+/** Watches a page for console errors, page errors and failed requests. */
+function watchPage(page, allowed = () => false) {
+  const problems = [];
+  page.on('console', (m) => {
+    if (m.type() === 'error' && !allowed(m.text())) problems.push(`console: ${m.text()}`);
+  });
+  page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
+  page.on('requestfailed', (r) => problems.push(`request failed: ${r.url()} ${r.failure()?.errorText}`));
+  page.on('response', (r) => {
+    if (r.status() >= 400 && !allowed(`${r.status()} ${r.url()}`)) problems.push(`HTTP ${r.status()}: ${r.url()}`);
+  });
+  return problems;
+}
+
+const profile = mkdtempSync(join(tmpdir(), 'skinwire-chromium-'));
+const context = await chromium.launchPersistentContext(profile, {
+  executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
+  args: FLAGS,
+  headless: true,
+  viewport: { width: 1280, height: 720 },
+});
+
+async function openViewer(url) {
+  const page = await context.newPage();
+  const problems = watchPage(page);
+  await page.goto(url);
+  await waitFor(page, () => window.skinwire?.state.ready, null, 'the viewer starts');
+  return { page, problems };
+}
+
+async function uploadThroughPage(page, file) {
+  const before = await page.evaluate(() => window.skinwire.state.rigs.length);
+  await page.setInputFiles('#file', file);
+  await waitFor(page, (n) => window.skinwire.state.rigs.length > n && !window.skinwire.state.loading, before, `${file} uploads`);
+  return page.evaluate(() => window.skinwire.state.rigs.at(-1));
+}
+
+async function pick(page, id) {
+  await page.selectOption('#rig', id);
+  await waitFor(page, (rid) => window.skinwire.state.rigIds[0] === rid && !window.skinwire.state.loading, id, 'the rig loads');
+}
+
+/** Runs `act`, then waits for a new frame of `encoding` in each of `views`. */
+async function framesAfter(page, views, encoding, act, what) {
+  const start = await page.evaluate(([vs, e]) => vs.map((v) => window.skinwire.views[v].stats.byEncoding[e]), [views, encoding]);
+  await act();
+  await waitFor(page, ([vs, e, n]) => vs.every((v, k) => window.skinwire.views[v].stats.byEncoding[e] > n[k]), [views, encoding, start], what);
+}
+
+/** Mean absolute RGB difference of two w×h boxes of the rendered canvas. */
+async function regionDifference(page, boxes) {
+  return page.evaluate((bs) => {
+    const src = document.getElementById('canvas');
+    const c = document.createElement('canvas');
+    c.width = src.width;
+    c.height = src.height;
+    const ctx = c.getContext('2d');
+    ctx.drawImage(src, 0, 0);
+    const [a, b] = bs.map((r) => ctx.getImageData(r.x, r.y, r.w, r.h).data);
+    let sum = 0;
+    let lit = 0;
+    for (let i = 0; i < a.length; i += 4) {
+      const d = Math.abs(a[i] - b[i]) + Math.abs(a[i + 1] - b[i + 1]) + Math.abs(a[i + 2] - b[i + 2]);
+      sum += d / 3;
+      if (d > 30) lit++;
+    }
+    return { mean: sum / (a.length / 4), changed: lit / (a.length / 4) };
+  }, boxes);
+}
+
+/** The canvas pixel box around joint `name` in view `v` (of the split). */
+async function jointBox(page, v, name, half) {
+  return page.evaluate(([vi, n, h]) => {
+    const { views, camera } = window.skinwire;
+    const view = views[vi];
+    const j = view.joints.find((x) => x.name === n);
+    const p = j.bone.getWorldPosition(j.bone.position.clone()).project(camera);
+    const canvas = document.getElementById('canvas');
+    const w = canvas.width / 2;
+    const x = (p.x + 1) / 2 * w + vi * w;
+    const y = (1 - p.y) / 2 * canvas.height;
+    return { x: Math.round(x - h), y: Math.round(y - h), w: 2 * h, h: 2 * h };
+  }, [v, name, half]);
+}
+
+let exitCode = 0;
+try {
+  // 1. The page opens cleanly, and the two rigs upload through it.
+  const { page, problems } = await openViewer(`${URL_A}/`);
+  check(page.url().endsWith('/viewer'), '/ leads to /viewer', page.url());
+  const arm = await uploadThroughPage(page, ARM);
+  const cesium = await uploadThroughPage(page, CESIUM);
+  check(arm.vertex_count > 0 && cesium.vertex_count === 3273, 'the arm and CesiumMan upload by the page',
+    `${arm.vertex_count} and ${cesium.vertex_count} vertices`);
+
+  // 2. The arm with a 180° elbow twist, in each encoding.
+  await pick(page, arm.id);
+  const elbow = await page.evaluate(() => window.skinwire.views[0].joints.find((j) => j.name === 'elbow').index);
+  await page.fill(`#joint-${elbow}-twist`, '180');
+  for (const enc of ['f32', 'q16', 'mq16']) {
+    await framesAfter(page, [0], enc, () => page.selectOption('#encoding', enc), `${enc} frames arrive`);
+    const s = await page.evaluate(() => window.skinwire.views[0].stats);
+    check(s.errors === 0, `${enc} frames arrive and fit the rig`, `${s.byEncoding[enc]} frames, last seq ${s.lastSeq}`);
+  }
+  const twisted = await page.evaluate(() => {
+    const v = window.skinwire.views[0];
+    const pos = v.parts[0].mesh.geometry.attributes.position.array;
+    return Array.from(pos.slice(0, 6));
+  });
+  check(twisted.every(Number.isFinite), 'the drawn positions are finite');
+
+  // 3. LBS against bones blending in the split view, same camera and pose.
+  await page.selectOption('#encoding', 'f32');
+  await page.selectOption('#method-a', 'lbs');
+  await page.selectOption('#method-b', 'bones_blending');
+  await framesAfter(page, [0, 1], 'f32', () => page.check('#split'), 'both views get frames');
+  await page.waitForTimeout(300);
+  const boxes = [await jointBox(page, 0, 'elbow', 40), await jointBox(page, 1, 'elbow', 40)];
+  const diff = await regionDifference(page, boxes);
+  await page.locator('#stage').screenshot({ path: join(SHOTS, 'split-lbs-vs-bones-blending.png') });
+  check(diff.changed > 0.05, 'the elbow region differs between LBS and bones blending',
+    `${(100 * diff.changed).toFixed(1)}% of ${boxes[0].w}×${boxes[0].h} px changed, mean ${diff.mean.toFixed(1)}`);
+  // The same method on both sides draws the same pixels there: the
+  // difference above is the method's, not the view's.
+  await framesAfter(page, [1], 'f32', () => page.selectOption('#method-b', 'lbs'), 'right view LBS frames');
+  await page.waitForTimeout(300);
+  const same = await regionDifference(page, boxes);
+  check(same.changed < diff.changed / 4, 'with LBS on both sides the elbow regions match',
+    `${(100 * same.changed).toFixed(1)}% changed`);
+  await page.uncheck('#split');
+
+  // 4. CesiumMan's clip keeps frames coming.
+  await pick(page, cesium.id);
+  await page.selectOption('#clip', '0');
+  await page.click('#play');
+  await page.waitForTimeout(500);
+  const f0 = await page.evaluate(() => window.skinwire.views[0].stats.frames);
+  await page.waitForTimeout(1500);
+  const f1 = await page.evaluate(() => ({ frames: window.skinwire.views[0].stats.frames, time: window.skinwire.state.clip.time }));
+  check(f1.frames - f0 >= 15, 'a playing clip keeps frames coming', `${f1.frames - f0} frames in 1.5 s, clip time ${f1.time.toFixed(2)} s`);
+  await page.screenshot({ path: join(SHOTS, 'cesium-clip.png') });
+  check(problems.length === 0, 'no console errors and no failed requests', problems.join('; '));
+  await page.close();
+
+  // 5. Watch mode shows what a separate WebSocket client posts.
+  const watcher = await openViewer(`${URL_A}/viewer?rig=${arm.id}&channel=demo`);
+  const ws = new WebSocket(`${URL_A.replace('http', 'ws')}/v1/rigs/${arm.id}/stream?channel=demo&echo=false`);
+  await new Promise((ok, fail) => { ws.onopen = ok; ws.onerror = fail; });
+  for (let i = 1; i <= 20; i++) {
+    const a = (i / 20) * Math.PI;
+    ws.send(JSON.stringify({ seq: i, normals: true, pose: { joints: { elbow: { delta_rotation: [Math.sin(a / 2), 0, 0, Math.cos(a / 2)] } } } }));
+    await new Promise((r) => setTimeout(r, 40));
+  }
+  await waitFor(watcher.page, () => window.skinwire.views[0].stats.frames > 0, null, 'watched frames arrive');
+  const watched = await watcher.page.evaluate(() => window.skinwire.views[0].stats);
+  ws.close();
+  check(watched.frames > 0 && watched.errors === 0, 'watch mode shows frames a separate client posts',
+    `${watched.frames} frames, last seq ${watched.lastSeq}`);
+  check(watcher.problems.length === 0, 'watch mode: no console errors and no failed requests', watcher.problems.join('; '));
+  await watcher.page.close();
+
+  // 6. A server with --token: the token is entered once, in the page.
+  const tpage = await context.newPage();
+  const tproblems = watchPage(tpage, (t) => /401/.test(t));
+  await tpage.goto(`${URL_T}/viewer`);
+  await waitFor(tpage, () => window.skinwire?.state.ready, null, 'the viewer starts (token server)');
+  check(await tpage.isVisible('#token-box'), 'a 401 asks for the token');
+  await tpage.fill('#token', TOKEN);
+  await tpage.click('#token-use');
+  const tarm = await uploadThroughPage(tpage, ARM);
+  await pick(tpage, tarm.id);
+  const telbow = await tpage.evaluate(() => window.skinwire.views[0].joints.find((j) => j.name === 'elbow').index);
+  await framesAfter(tpage, [0], 'f32', () => tpage.fill(`#joint-${telbow}-twist`, '180'), 'frames arrive with the token');
+  check(tproblems.length === 0, 'token server: frames arrive, no other errors', tproblems.join('; '));
+} catch (e) {
+  console.log(e.message);
+  exitCode = 1;
+} finally {
+  await context.close();
+  rmSync(profile, { recursive: true, force: true });
+}
+process.exit(exitCode);
