@@ -291,7 +291,7 @@ async function useRig(id, right = id) {
     buildJoints();
     buildClips();
     buildBonesBlending();
-    selectJoint(null);
+    selectJoint(views[0].joints.some((j) => j.name === state.selected) ? state.selected : null);
     views.forEach((v) => (v.gizmosVisible = $('gizmos').checked));
     $('label-b').textContent = right === id ? '' : `subdivided: ${views[1].rig.name}`;
     openStreams();

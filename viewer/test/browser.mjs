@@ -180,6 +180,40 @@ try {
   const same = await regionDifference(page, boxes);
   check(same.changed < diff.changed / 4, 'with LBS on both sides the elbow regions match',
     `${(100 * same.changed).toFixed(1)}% changed`);
+  // 3b. The bones-blending panel: a narrower geometric blend on the elbow
+  // changes the right view's frames live.
+  await page.selectOption('#method-b', 'bones_blending');
+  await page.waitForTimeout(200);
+  const sum = () => page.evaluate(() => {
+    const a = window.skinwire.views[1].parts[0].mesh.geometry.attributes.position.array;
+    let s = 0;
+    for (let i = 0; i < a.length; i++) s += Math.abs(a[i]);
+    return s;
+  });
+  const before = await sum();
+  await page.selectOption('#bb-binding', 'geometric');
+  const row = page.locator('.bb-joint[data-joint="elbow"]');
+  await row.locator('.t_min').fill('-0.05');
+  await row.locator('.t_max').fill('0.05');
+  await framesAfter(page, [1], 'f32', () => page.click('#bb-apply'), 'frames after the bones-blending change');
+  await page.waitForTimeout(200);
+  const after = await sum();
+  const bb = await page.evaluate(() => window.skinwire.views[0].rig.bones_blending);
+  check(bb.binding === 'geometric' && Math.abs(after - before) > 1e-3, 'the bones-blending panel changes the frames live',
+    `binding ${bb.binding}, Σ|p| ${before.toFixed(3)} → ${after.toFixed(3)}`);
+
+  // 3c. Subdivide the selected joint into a new rig, shown on the right;
+  // the analysis panel measures both views.
+  await page.click(`#joint-${elbow}`);
+  await page.click('#subdivide');
+  await waitFor(page, () => window.skinwire.views[1].rig?.derived_from && !window.skinwire.state.loading, null, 'the subdivided rig opens');
+  const sub = await page.evaluate(() => ({ a: window.skinwire.views[0].rig.vertex_count, b: window.skinwire.views[1].rig.vertex_count }));
+  await framesAfter(page, [1], 'f32', () => page.fill(`#joint-${elbow}-twist`, '170'), 'frames of the subdivided rig');
+  check(sub.b > sub.a, 'subdividing the elbow (1:4) opens a finer rig on the right', `${sub.a} → ${sub.b} vertices`);
+  await page.click('#analyze');
+  await waitFor(page, () => document.querySelectorAll('#analysis tr').length === 3, null, 'the analysis of both views');
+  const rows = await page.locator('#analysis tr').allInnerTexts();
+  check(rows.length === 3, 'the analysis panel shows both views', rows.slice(1).join(' | ').replace(/\s+/g, ' '));
   await page.uncheck('#split');
 
   // 4. CesiumMan's clip keeps frames coming.

@@ -1,0 +1,1 @@
+../clients/js/mq16.js
