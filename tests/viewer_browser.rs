@@ -68,11 +68,12 @@ fn viewer_in_a_real_browser() {
         .env("PEER", root.join("tools/peer"))
         .env("SKINWIRE_URL", format!("http://{}", open.addr))
         .env("SKINWIRE_TOKEN_URL", format!("http://{}", guarded.addr))
-        .env("SKINWIRE_TOKEN", TOKEN)
+        .env("VIEWER_TOKEN", TOKEN)
         .env("ARM_GLB", &arm_path)
         .env("CESIUM", root.join("tests/fixtures/CesiumMan.gltf"))
         .env("SHOTS", &shots)
         .env("CHROMIUM", &chromium)
+        .env("SKINWIRE_BIN", env!("CARGO_BIN_EXE_skinwire"))
         .output()
         .expect("node must be installed");
     let text = format!(

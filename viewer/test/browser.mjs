@@ -2,14 +2,17 @@
 // against real `skinwire serve` processes that tests/viewer_browser.rs
 // starts. Run with `node --experimental-websocket` (Node 20) and:
 //   SKINWIRE_URL        a server on a fresh data folder
-//   SKINWIRE_TOKEN_URL  a server started with --token $SKINWIRE_TOKEN
-//   SKINWIRE_TOKEN      that token
+//   SKINWIRE_TOKEN_URL  a server started with --token $VIEWER_TOKEN
+//   VIEWER_TOKEN        that token
 //   ARM_GLB, CESIUM     the two rigs to upload
 //   SHOTS               a folder for the screenshots the checks take
 //   PEER                tools/peer, where playwright-core is pinned
+//   SKINWIRE_BIN        the binary, for a server this script restarts
 // Prints one line per check; exits 1 at the first that fails.
 
+import { spawn } from 'node:child_process';
 import { createRequire } from 'node:module';
+import { createInterface } from 'node:readline';
 import { mkdtempSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -21,7 +24,7 @@ const env = (k) => {
 };
 const URL_A = env('SKINWIRE_URL');
 const URL_T = env('SKINWIRE_TOKEN_URL');
-const TOKEN = env('SKINWIRE_TOKEN');
+const TOKEN = env('VIEWER_TOKEN');
 const ARM = env('ARM_GLB');
 const CESIUM = env('CESIUM');
 const SHOTS = env('SHOTS');
@@ -134,6 +137,25 @@ async function jointBox(page, v, name, half) {
     const y = (1 - p.y) / 2 * canvas.height;
     return { x: Math.round(x - h), y: Math.round(y - h), w: 2 * h, h: 2 * h };
   }, [v, name, half]);
+}
+
+/** `skinwire serve` on `data` at `addr`; resolves to [process, address]. */
+function serve(addr, data) {
+  const child = spawn(env('SKINWIRE_BIN'), ['serve', '--addr', addr, '--data', data, '--log-format', 'text'], {
+    stdio: ['ignore', 'pipe', 'inherit'],
+    // Its configuration is its flags: none of this process's SKINWIRE_* variables.
+    env: Object.fromEntries(Object.entries(process.env).filter(([k]) => !k.startsWith('SKINWIRE_'))),
+  });
+  return new Promise((ok, fail) => {
+    const lines = createInterface({ input: child.stdout });
+    lines.once('line', (l) => {
+      const m = /http:\/\/(\S+)/.exec(l);
+      if (m) ok([child, m[1]]);
+      else fail(new Error(`not a listening line: ${l}`));
+      lines.on('line', () => {});
+    });
+    child.once('exit', (c) => fail(new Error(`server exited with ${c}`)));
+  });
 }
 
 let exitCode = 0;
@@ -259,6 +281,30 @@ try {
   const telbow = await tpage.evaluate(() => window.skinwire.views[0].joints.find((j) => j.name === 'elbow').index);
   await framesAfter(tpage, [0], 'f32', () => tpage.fill(`#joint-${telbow}-twist`, '180'), 'frames arrive with the token');
   check(tproblems.length === 0, 'token server: frames arrive, no other errors', tproblems.join('; '));
+
+  // 7. The page reconnects by itself after a server restart.
+  const data = mkdtempSync(join(tmpdir(), 'skinwire-restart-'));
+  let [server, addr] = await serve('127.0.0.1:0', data);
+  try {
+    const r = await openViewer(`http://${addr}/viewer`);
+    const rarm = await uploadThroughPage(r.page, ARM);
+    await pick(r.page, rarm.id);
+    const relbow = await r.page.evaluate(() => window.skinwire.views[0].joints.find((j) => j.name === 'elbow').index);
+    await framesAfter(r.page, [0], 'f32', () => r.page.fill(`#joint-${relbow}-twist`, '90'), 'frames before the restart');
+    server.kill('SIGTERM');
+    await new Promise((ok) => server.once('exit', ok));
+    await waitFor(r.page, () => window.skinwire.state.status !== 'live', null, 'the page sees the server go');
+    const seen = await r.page.evaluate(() => window.skinwire.state.status);
+    const before = await r.page.evaluate(() => window.skinwire.views[0].stats.frames);
+    [server] = await serve(addr, data);
+    await waitFor(r.page, (n) => window.skinwire.state.status === 'live' && window.skinwire.views[0].stats.frames > n, before, 'the page reconnects', 15000);
+    check(true, 'the page reconnects by itself after a server restart', `state went ${seen}, then live, with the pose sent again`);
+    const ignored = (p) => /ERR_CONNECTION_REFUSED|WebSocket/.test(p);
+    check(r.problems.filter((p) => !ignored(p)).length === 0, 'restart: nothing failed but the connections to the stopped server', r.problems.join('; '));
+  } finally {
+    server.kill('SIGTERM');
+    rmSync(data, { recursive: true, force: true });
+  }
 } catch (e) {
   console.log(e.message);
   exitCode = 1;
