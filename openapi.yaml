@@ -605,7 +605,9 @@ paths:
         Its scripts (`app.js`, …), style sheet and the vendored three.js
         (`vendor/three/…`, refreshed by `viewer/vendor/refresh.sh`). Our
         files are revalidated on every load (`no-cache` with an ETag), the
-        vendored ones cached for a day.
+        vendored ones cached for a day. Gzipped (`Content-Encoding: gzip`,
+        its own ETag) when `Accept-Encoding` allows it: three.js is about
+        a fifth of its 2.1 MB then.
       security: [{}]
       parameters:
         - name: file

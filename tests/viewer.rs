@@ -109,6 +109,53 @@ async fn etag_revalidates_and_unknown_files_are_problems() {
 }
 
 #[tokio::test]
+async fn gzip_for_clients_that_accept_it() {
+    let dir = TempDir::new("viewer-gzip");
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let with = |enc: &str| {
+        Request::builder()
+            .uri("/viewer/vendor/three/build/three.core.js")
+            .header(header::ACCEPT_ENCODING, enc)
+            .body(Body::empty())
+            .unwrap()
+    };
+    let t = std::time::Instant::now();
+    let plain = call(&app, get("/viewer/vendor/three/build/three.core.js")).await;
+    println!("first request (encodes every file once): {:?}", t.elapsed());
+    let gz = call(&app, with("br, gzip;q=0.8")).await;
+    assert_eq!(gz.headers[header::CONTENT_ENCODING], "gzip");
+    assert_eq!(gz.headers[header::VARY], "accept-encoding");
+    assert!(plain.headers.get(header::CONTENT_ENCODING).is_none());
+    let mut unzipped = Vec::new();
+    std::io::Read::read_to_end(
+        &mut flate2::read::GzDecoder::new(&gz.body[..]),
+        &mut unzipped,
+    )
+    .unwrap();
+    assert_eq!(unzipped, plain.body, "the gzip is the file");
+    let ratio = gz.body.len() as f64 / plain.body.len() as f64;
+    println!(
+        "three.core.js: {} bytes, gzip {} ({ratio:.2})",
+        plain.body.len(),
+        gz.body.len()
+    );
+    assert!(ratio < 0.35, "{ratio}");
+    assert_ne!(
+        gz.headers[header::ETAG],
+        plain.headers[header::ETAG],
+        "one tag per representation"
+    );
+    for refused in ["gzip;q=0", "identity", "deflate, br"] {
+        let r = call(&app, with(refused)).await;
+        assert!(
+            r.headers.get(header::CONTENT_ENCODING).is_none(),
+            "{refused}"
+        );
+        assert_eq!(r.body, plain.body, "{refused}");
+    }
+}
+
+#[tokio::test]
 async fn the_page_needs_no_token_and_the_api_still_does() {
     let dir = TempDir::new("viewer-token");
     let config = ServiceConfig {

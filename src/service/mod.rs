@@ -398,6 +398,8 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
         tracing::warn!("{w}");
     }
     state.load_in_background();
+    // The viewer's gzip (about 0.2 s of one core) is made off the reactor.
+    tokio::task::spawn_blocking(viewer::encode_all);
     let shutdown = state.shutdown.clone();
     let state_sessions = state.sessions.clone();
     let limits = state.config.connections;

@@ -6,6 +6,7 @@
 //! (`viewer/README.md`). The files carry no data, so they need no token:
 //! the page asks for it and sends it with every API call.
 
+use std::io::Write;
 use std::sync::OnceLock;
 
 use axum::extract::Path;
@@ -90,19 +91,61 @@ const ASSETS: &[Asset] = &[
     },
 ];
 
-/// Each asset's strong ETag (a SHA-256 prefix of its bytes), computed once.
-fn etags() -> &'static [HeaderValue] {
-    static TAGS: OnceLock<Vec<HeaderValue>> = OnceLock::new();
-    TAGS.get_or_init(|| {
+/// One asset's two representations: its bytes and their gzip, each with
+/// its strong ETag (a SHA-256 prefix of the bytes, `-gz` for the gzip).
+struct Encoded {
+    etag: HeaderValue,
+    gzip: Vec<u8>,
+    gzip_etag: HeaderValue,
+}
+
+/// Every asset encoded once, at first use: three.js is 2.1 MB as shipped
+/// and about a fifth of it gzipped, which is what a viewer on a real
+/// network waits for.
+fn encoded() -> &'static [Encoded] {
+    static ENCODED: OnceLock<Vec<Encoded>> = OnceLock::new();
+    ENCODED.get_or_init(|| {
         ASSETS
             .iter()
             .map(|a| {
                 let d = Sha256::digest(a.bytes);
                 let hex: String = d[..12].iter().map(|b| format!("{b:02x}")).collect();
-                HeaderValue::from_str(&format!("\"{hex}\"")).expect("hex is a valid header")
+                let tag = |s: &str| HeaderValue::from_str(s).expect("hex is a valid header");
+                let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+                gz.write_all(a.bytes).expect("writing to a Vec");
+                Encoded {
+                    etag: tag(&format!("\"{hex}\"")),
+                    gzip: gz.finish().expect("writing to a Vec"),
+                    gzip_etag: tag(&format!("\"{hex}-gz\"")),
+                }
             })
             .collect()
     })
+}
+
+/// Encodes every asset now (`serve` calls it on a blocking thread at
+/// start, so no request waits for the gzip).
+pub fn encode_all() {
+    encoded();
+}
+
+/// Whether `Accept-Encoding` accepts gzip (a `q=0` refuses it).
+fn accepts_gzip(headers: &HeaderMap) -> bool {
+    headers
+        .get_all(header::ACCEPT_ENCODING)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .any(|item| {
+            let mut parts = item.split(';').map(str::trim);
+            let coding = parts.next().unwrap_or("");
+            let refused = parts.any(|p| {
+                p.strip_prefix("q=")
+                    .and_then(|q| q.parse::<f32>().ok())
+                    .is_some_and(|q| q <= 0.0)
+            });
+            (coding.eq_ignore_ascii_case("gzip") || coding == "*") && !refused
+        })
 }
 
 /// The paths the viewer serves under `/viewer/` (for tests and docs).
@@ -133,7 +176,13 @@ fn serve(path: &str, headers: &HeaderMap) -> Response {
         .into_response();
     };
     let asset = &ASSETS[i];
-    let etag = etags()[i].clone();
+    let enc = &encoded()[i];
+    let gzip = accepts_gzip(headers);
+    let (etag, body): (HeaderValue, &'static [u8]) = if gzip {
+        (enc.gzip_etag.clone(), &enc.gzip)
+    } else {
+        (enc.etag.clone(), asset.bytes)
+    };
     let cache = if asset.vendored {
         "public, max-age=86400"
     } else {
@@ -154,17 +203,23 @@ fn serve(path: &str, headers: &HeaderMap) -> Response {
             header::REFERRER_POLICY,
             HeaderValue::from_static("no-referrer"),
         ),
+        (header::VARY, HeaderValue::from_static("accept-encoding")),
     ];
     if matches {
         return (StatusCode::NOT_MODIFIED, common).into_response();
     }
-    (
+    let mut res = (
         common,
         [(
             header::CONTENT_TYPE,
             HeaderValue::from_static(asset.content_type),
         )],
-        asset.bytes,
+        body,
     )
-        .into_response()
+        .into_response();
+    if gzip {
+        res.headers_mut()
+            .insert(header::CONTENT_ENCODING, HeaderValue::from_static("gzip"));
+    }
+    res
 }
