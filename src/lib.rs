@@ -12,6 +12,7 @@ pub mod analyze;
 pub mod bench;
 pub mod fixtures;
 pub mod loadtest;
+pub mod nats;
 pub mod procedural;
 pub mod refine;
 pub mod report;

@@ -63,6 +63,25 @@ struct ServeArgs {
     /// Data folder: one sub-folder per rig under rigs/.
     #[arg(long, env = "SKINWIRE_DATA", default_value = "./data")]
     data: PathBuf,
+    /// Keep rigs in NATS JetStream instead of --data, shared by replicas:
+    /// `nats://HOST:PORT[/BUCKET]` (bucket default `rigs`).
+    #[arg(long, env = "SKINWIRE_STORE")]
+    store: Option<String>,
+    /// Channels that span replicas through NATS: `nats://HOST:PORT`.
+    #[arg(long, env = "SKINWIRE_FANOUT")]
+    fanout: Option<String>,
+    /// A NATS credentials file (JWT and seed).
+    #[arg(long, env = "SKINWIRE_NATS_CREDENTIALS")]
+    nats_credentials: Option<PathBuf>,
+    /// A CA certificate for NATS over TLS (`tls://` URLs, or --nats-tls).
+    #[arg(long, env = "SKINWIRE_NATS_TLS_CA")]
+    nats_tls_ca: Option<PathBuf>,
+    /// Require TLS to NATS even with a `nats://` URL.
+    #[arg(long, env = "SKINWIRE_NATS_TLS")]
+    nats_tls: bool,
+    /// First token of skinwire's NATS subjects and bucket names.
+    #[arg(long, env = "SKINWIRE_NATS_PREFIX", default_value = "skinwire")]
+    nats_prefix: String,
     /// Require `Authorization: Bearer <TOKEN>` on /v1 routes. Repeat (or
     /// separate with commas) to accept several while rotating.
     #[arg(
@@ -675,15 +694,53 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         ..defaults
     };
     let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));
-    let store =
-        FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?;
+    // One NATS connection for the store and the fan-out, when both use the
+    // same server.
+    let mut links: Vec<(String, Arc<skinwire::nats::NatsLink>)> = Vec::new();
+    let mut link_for = |spec: &str,
+                        default_name: &str|
+     -> Result<(Arc<skinwire::nats::NatsLink>, String), String> {
+        let (mut opts, name) =
+            skinwire::nats::NatsOptions::parse(spec, &a.nats_prefix, default_name)
+                .map_err(|e| e.to_string())?;
+        opts.credentials = a.nats_credentials.clone();
+        opts.tls_ca = a.nats_tls_ca.clone();
+        opts.tls_required |= a.nats_tls;
+        if let Some((_, l)) = links.iter().find(|(u, _)| *u == opts.url) {
+            return Ok((Arc::clone(l), name));
+        }
+        let url = opts.url.clone();
+        let link = skinwire::nats::NatsLink::connect(opts).map_err(|e| e.to_string())?;
+        links.push((url, Arc::clone(&link)));
+        Ok((link, name))
+    };
+    let store: Arc<dyn skinwire::store::RigStore> = match &a.store {
+        Some(spec) => {
+            let (link, bucket) = link_for(spec, "rigs")?;
+            Arc::new(
+                skinwire::store::NatsStore::open(link, &bucket)
+                    .map_err(|e| format!("--store {spec}: {e}"))?,
+            )
+        }
+        None => Arc::new(
+            FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?,
+        ),
+    };
+    let fanout_link = match &a.fanout {
+        Some(spec) => Some(link_for(spec, "rigs")?.0),
+        None => None,
+    };
     let runtime = server_runtime().map_err(|e| e.to_string())?;
     runtime.block_on(async move {
         let channels = InProcess::with_limits(skinwire::streams::ChannelLimits {
             per_rig: channel_limits.0,
             total: channel_limits.1,
         });
-        let state = AppState::new(config, Arc::new(store), Arc::new(channels));
+        let fanout: Arc<dyn skinwire::streams::FanOut> = match fanout_link {
+            Some(link) => Arc::new(skinwire::streams::NatsFanOut::new(channels, link)),
+            None => Arc::new(channels),
+        };
+        let state = AppState::new(config, store, fanout);
         service::serve(a.addr, state, a.shutdown_grace)
             .await
             .map_err(|e| format!("serve on {}: {e}", a.addr))

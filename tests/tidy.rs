@@ -29,8 +29,9 @@ const ALLOWED: &[(&str, &[&str])] = &[
         &["analyze", "procedural", "request", "rig", "skin"],
     ),
     ("fixtures", &[]),
-    ("store", &[]),
-    ("streams", &[]),
+    ("nats", &[]),
+    ("store", &["nats"]),
+    ("streams", &["nats"]),
     (
         "service",
         &[

@@ -118,6 +118,12 @@ pub fn store_problem(what: &'static str, e: crate::store::StoreError) -> Problem
             ),
             30,
         ),
+        StoreFault::Unavailable => Problem::unavailable(
+            "store-unavailable",
+            "Store unavailable",
+            format!("{what}: the shared store (NATS) cannot be reached; nothing was stored"),
+            5,
+        ),
         StoreFault::Other => Problem::internal(what, e),
     }
 }
@@ -323,6 +329,30 @@ pub struct NewRig {
     pub derived_from: Option<serde_json::Value>,
 }
 
+/// Marks a rig this replica is storing, for as long as it lives, so the
+/// store's change feed does not load it a second time.
+struct LocalWrite<'a>(&'a AppState, String);
+
+impl<'a> LocalWrite<'a> {
+    fn new(s: &'a AppState, id: &str) -> Self {
+        s.local_writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(id.to_owned());
+        Self(s, id.to_owned())
+    }
+}
+
+impl Drop for LocalWrite<'_> {
+    fn drop(&mut self) {
+        self.0
+            .local_writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(&self.1);
+    }
+}
+
 /// Stores a decoded rig (source, GLB, then `meta.json`), registers it and
 /// answers 201 with its summary and `Location`.
 pub async fn store_new_rig(
@@ -354,6 +384,7 @@ pub async fn store_new_rig(
     let rid = id.clone();
     let summary = committed(async move {
         let store = Arc::clone(&state.store);
+        let _local = LocalWrite::new(&state, &rid);
         let written = store_op("storing a rig", {
             let (store, rid) = (Arc::clone(&store), rid.clone());
             move || {
@@ -834,6 +865,15 @@ pub async fn healthz() -> Response {
 
 /// `GET /readyz`: the store is loaded.
 pub async fn readyz(State(s): State<AppState>) -> Response {
+    if s.is_ready() && !s.store.available() {
+        return Problem::unavailable(
+            "not-ready",
+            "Not ready",
+            "the shared store (NATS) cannot be reached; rigs in memory still deform, uploads answer 503",
+            2,
+        )
+        .into_response();
+    }
     if s.is_ready() {
         json_response(
             StatusCode::OK,

@@ -398,6 +398,7 @@ pub async fn serve(addr: SocketAddr, state: AppState, grace: Duration) -> std::i
         tracing::warn!("{w}");
     }
     state.load_in_background();
+    state.follow_store();
     // The viewer's gzip (about 0.2 s of one core) is made off the reactor.
     tokio::task::spawn_blocking(viewer::encode_all);
     let shutdown = state.shutdown.clone();

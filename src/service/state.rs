@@ -266,6 +266,9 @@ pub struct Inner {
     pub fanout: Arc<dyn FanOut>,
     /// The `mq16` encoders of channels with `mq16` viewers.
     pub channel_codecs: super::channel_codec::ChannelCodecs,
+    /// Rigs this replica is storing and registering right now, which the
+    /// store's change feed must not load a second time (`resync`).
+    pub local_writes: Mutex<std::collections::HashSet<String>>,
     /// Metrics.
     pub metrics: Arc<Metrics>,
     /// The rigs.
@@ -304,6 +307,7 @@ impl AppState {
             store,
             fanout,
             channel_codecs: Default::default(),
+            local_writes: Default::default(),
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
@@ -441,6 +445,99 @@ impl AppState {
             self.ready.send_replace(true);
         }
         loaded
+    }
+
+    /// Brings the registry in line with the store for rig `id`, which
+    /// another replica changed (`RigStore::watch`): a new rig is loaded, a
+    /// deleted one dropped (with its channels), a new bones-blending
+    /// configuration rebuilt. Blocking. Uploads of this replica are
+    /// skipped while they are being registered (`local_writes`).
+    pub fn resync(&self, id: &str) {
+        if self
+            .local_writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(id)
+        {
+            return;
+        }
+        match self.store.get(id, "meta.json") {
+            Ok(None) => {
+                if let Some(entry) = self.rigs.get(id) {
+                    entry.mark_deleted();
+                    self.unregister(id);
+                    self.fanout.drop_rig(id);
+                    tracing::info!(rig = %id, "rig deleted on another replica");
+                }
+            }
+            Ok(Some(bytes)) => {
+                let meta: RigMeta = match serde_json::from_slice(&bytes) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        tracing::warn!(rig = %id, error = %e, "ignoring unreadable metadata from another replica");
+                        return;
+                    }
+                };
+                let Some(entry) = self.rigs.get(id) else {
+                    match self.load_entry(id) {
+                        Ok(()) => {
+                            self.metrics.rigs_stored.set(self.rigs.len() as i64);
+                            tracing::info!(rig = %id, "rig added on another replica");
+                        }
+                        Err(e) => {
+                            tracing::warn!(rig = %id, error = %e, "cannot load a rig another replica added")
+                        }
+                    }
+                    return;
+                };
+                let same = serde_json::to_value(&entry.meta().bones_blending_config).ok()
+                    == serde_json::to_value(&meta.bones_blending_config).ok();
+                if !same && let Some(l) = entry.cached(&self.rigs) {
+                    let built = meta
+                        .bones_blending_config
+                        .resolve(l.rig.mesh.skeleton())
+                        .map_err(|e| e.to_string())
+                        .and_then(|c| {
+                            BonesBlendingBinding::build(&l.rig.mesh, &c).map_err(|e| e.to_string())
+                        });
+                    match built {
+                        Ok(b) => {
+                            *l.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(b)
+                        }
+                        Err(e) => {
+                            tracing::warn!(rig = %id, error = %e, "another replica's bones-blending configuration does not fit");
+                            return;
+                        }
+                    }
+                }
+                *entry.meta.write().unwrap_or_else(|e| e.into_inner()) = meta;
+                if !same {
+                    tracing::info!(rig = %id, "bones blending changed on another replica");
+                }
+            }
+            Err(e) => {
+                tracing::warn!(rig = %id, error = %e, "cannot read a rig another replica changed")
+            }
+        }
+    }
+
+    /// Follows the store's changes by other replicas, if it has any
+    /// ([`RigStore::watch`]), until shutdown.
+    pub fn follow_store(&self) {
+        let Some(mut changes) = self.store.watch() else {
+            return;
+        };
+        let this = self.clone();
+        tokio::spawn(async move {
+            loop {
+                let id = tokio::select! {
+                    _ = this.shutdown.cancelled() => return,
+                    id = changes.recv() => match id { Some(id) => id, None => return },
+                };
+                let s = this.clone();
+                let _ = tokio::task::spawn_blocking(move || s.resync(&id)).await;
+            }
+        });
     }
 
     /// Why the store could not be loaded, while it cannot.

@@ -7,8 +7,10 @@
 //! is skipped at start.
 
 mod fs;
+mod nats;
 
 pub use fs::FsStore;
+pub use nats::NatsStore;
 
 use thiserror::Error;
 
@@ -38,6 +40,9 @@ pub enum StoreError {
     /// A rig id or blob key that is not of the documented form.
     #[error("invalid store key {0:?}")]
     BadKey(String),
+    /// A networked store (NATS) cannot be reached or did not answer.
+    #[error("the store is unavailable: {0}")]
+    Unavailable(String),
 }
 
 /// A blob opened for reading.
@@ -55,6 +60,8 @@ pub enum StoreFault {
     Full,
     /// The store cannot be written: a read-only file system, or no permission.
     ReadOnly,
+    /// A networked store cannot be reached now; retrying later may work.
+    Unavailable,
     /// Anything else.
     Other,
 }
@@ -69,6 +76,7 @@ impl StoreError {
                 ErrorKind::ReadOnlyFilesystem | ErrorKind::PermissionDenied => StoreFault::ReadOnly,
                 _ => StoreFault::Other,
             },
+            StoreError::Unavailable(_) => StoreFault::Unavailable,
             StoreError::BadKey(_) | StoreError::InUse { .. } => StoreFault::Other,
         }
     }
@@ -99,6 +107,16 @@ pub trait RigStore: Send + Sync + 'static {
     fn delete(&self, rig: &str) -> Result<(), StoreError>;
     /// A line for logs: where the data lives.
     fn describe(&self) -> String;
+    /// The rig ids other writers change (replicas sharing the store), once:
+    /// the service reloads each. `None` (the default) for a store no one
+    /// else writes, like a locked data folder.
+    fn watch(&self) -> Option<tokio::sync::mpsc::UnboundedReceiver<String>> {
+        None
+    }
+    /// Whether the store can be reached now (for `/readyz`).
+    fn available(&self) -> bool {
+        true
+    }
 }
 
 /// Rig ids and blob keys: lowercase letters, digits, `.`, `-`, `_`, 1–64

@@ -6,6 +6,10 @@
 //! viewer skips frames instead of queueing them, never slows the poster or
 //! other viewers, and memory per channel is one frame.
 
+mod nats;
+
+pub use nats::NatsFanOut;
+
 use std::collections::HashMap;
 use std::sync::Mutex;
 
@@ -115,6 +119,14 @@ impl InProcess {
             channels: Mutex::default(),
             limits,
         }
+    }
+
+    /// Whether the channel is open here (someone is on it).
+    pub fn is_open(&self, key: &ChannelKey) -> bool {
+        self.channels
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .contains_key(key)
     }
 
     /// Runs `f` on the channel's entry, creating it within the limits.

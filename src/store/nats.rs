@@ -1,0 +1,242 @@
+//! `--store nats://HOST:PORT[/BUCKET]`: rigs in NATS JetStream, shared by
+//! every replica. The blobs (`source`, `rig.glb`) are objects `RIG/KEY` in
+//! the object store `BUCKET`; `meta.json` is the value of key `RIG` in the
+//! key-value bucket `BUCKET-meta`. The metadata is written last, as on
+//! disk, so a rig exists once its key does, and a reader that finds the
+//! key finds the objects it names. A DELETE removes the key first.
+//!
+//! Every replica watches the key-value bucket; [`RigStore::watch`] hands
+//! the rig ids that changed to the service, which reloads them.
+
+use std::collections::BTreeSet;
+use std::sync::{Arc, Mutex};
+
+use futures_util::StreamExt;
+use tokio::io::AsyncReadExt;
+
+use super::{RigStore, StoreError, valid_key};
+use crate::nats::{NatsError, NatsLink};
+
+/// Rigs on NATS JetStream.
+pub struct NatsStore {
+    link: Arc<NatsLink>,
+    objects: async_nats::jetstream::object_store::ObjectStore,
+    meta: async_nats::jetstream::kv::Store,
+    bucket: String,
+    changes: Mutex<Option<tokio::sync::mpsc::UnboundedReceiver<String>>>,
+}
+
+fn nats_error(op: &'static str, e: impl std::fmt::Display) -> NatsError {
+    NatsError::Op {
+        op,
+        detail: e.to_string(),
+    }
+}
+
+impl From<NatsError> for StoreError {
+    fn from(e: NatsError) -> Self {
+        StoreError::Unavailable(e.to_string())
+    }
+}
+
+impl NatsStore {
+    /// Opens (creating if needed) the object store `bucket` and the
+    /// key-value bucket `bucket-meta`, and starts watching the latter.
+    pub fn open(link: Arc<NatsLink>, bucket: &str) -> Result<Self, StoreError> {
+        let js = link.jetstream();
+        let name = format!("{}-{bucket}", link.options().prefix);
+        let (objects, meta) = link.block("opening the buckets", {
+            let name = name.clone();
+            async move {
+                use async_nats::jetstream::object_store;
+                let objects = match js.get_object_store(&name).await {
+                    Ok(o) => o,
+                    Err(_) => js
+                        .create_object_store(object_store::Config {
+                            bucket: name.clone(),
+                            description: Some("skinwire rigs: RIG/source, RIG/rig.glb".into()),
+                            storage: async_nats::jetstream::stream::StorageType::File,
+                            ..Default::default()
+                        })
+                        .await
+                        .map_err(|e| nats_error("creating the object store", e))?,
+                };
+                let meta = NatsLink::key_value(&js, &format!("{name}-meta")).await?;
+                Ok((objects, meta))
+            }
+        })?;
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let watched = meta.clone();
+        link.spawn(async move {
+            // Reconnects resume the watch where it stopped; a watch that
+            // ends (the bucket was removed) is retried.
+            loop {
+                match watched.watch_all_from_revision(1).await {
+                    Ok(mut w) => {
+                        while let Some(entry) = w.next().await {
+                            match entry {
+                                Ok(e) => {
+                                    if tx.send(e.key).is_err() {
+                                        return;
+                                    }
+                                }
+                                Err(e) => {
+                                    tracing::warn!(error = %e, "NATS metadata watch");
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!(error = %e, "cannot watch the NATS metadata; retrying")
+                    }
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+            }
+        });
+        Ok(Self {
+            link,
+            objects,
+            meta,
+            bucket: name,
+            changes: Mutex::new(Some(rx)),
+        })
+    }
+
+    fn check(rig: &str, key: &str) -> Result<(), StoreError> {
+        for k in [rig, key] {
+            if !valid_key(k) {
+                return Err(StoreError::BadKey(k.to_owned()));
+            }
+        }
+        Ok(())
+    }
+}
+
+const META: &str = "meta.json";
+
+impl RigStore for NatsStore {
+    fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError> {
+        Self::check(rig, key)?;
+        let data = bytes::Bytes::copy_from_slice(bytes);
+        if key == META {
+            let kv = self.meta.clone();
+            let rig = rig.to_owned();
+            self.link.block("writing metadata", async move {
+                kv.put(&rig, data)
+                    .await
+                    .map_err(|e| nats_error("writing metadata", e))?;
+                Ok(())
+            })?;
+        } else {
+            let os = self.objects.clone();
+            let name = format!("{rig}/{key}");
+            self.link.block("writing a blob", async move {
+                os.put(name.as_str(), &mut &data[..])
+                    .await
+                    .map_err(|e| nats_error("writing a blob", e))?;
+                Ok(())
+            })?;
+        }
+        Ok(())
+    }
+
+    fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError> {
+        Self::check(rig, key)?;
+        if key == META {
+            let kv = self.meta.clone();
+            let rig = rig.to_owned();
+            return Ok(self.link.block("reading metadata", async move {
+                let v = kv
+                    .get(&rig)
+                    .await
+                    .map_err(|e| nats_error("reading metadata", e))?;
+                Ok(v.map(|b| b.to_vec()))
+            })?);
+        }
+        let os = self.objects.clone();
+        let name = format!("{rig}/{key}");
+        Ok(self.link.block("reading a blob", async move {
+            use async_nats::jetstream::object_store::GetErrorKind;
+            let mut obj = match os.get(name.as_str()).await {
+                Ok(o) => o,
+                Err(e) if e.kind() == GetErrorKind::NotFound => return Ok(None),
+                Err(e) => return Err(nats_error("reading a blob", e)),
+            };
+            let mut out = Vec::new();
+            obj.read_to_end(&mut out)
+                .await
+                .map_err(|e| nats_error("reading a blob", e))?;
+            Ok(Some(out))
+        })?)
+    }
+
+    fn list(&self) -> Result<Vec<String>, StoreError> {
+        let kv = self.meta.clone();
+        let os = self.objects.clone();
+        Ok(self.link.block("listing rigs", async move {
+            let mut ids = BTreeSet::new();
+            let mut keys = kv.keys().await.map_err(|e| nats_error("listing rigs", e))?;
+            while let Some(k) = keys.next().await {
+                ids.insert(k.map_err(|e| nats_error("listing rigs", e))?);
+            }
+            // Objects without metadata: an upload that never completed,
+            // which the service removes at start.
+            if let Ok(mut list) = os.list().await {
+                while let Some(Ok(info)) = list.next().await {
+                    if let Some((rig, _)) = info.name.split_once('/') {
+                        ids.insert(rig.to_owned());
+                    }
+                }
+            }
+            Ok(ids.into_iter().filter(|id| valid_key(id)).collect())
+        })?)
+    }
+
+    fn delete(&self, rig: &str) -> Result<(), StoreError> {
+        Self::check(rig, META)?;
+        let kv = self.meta.clone();
+        let os = self.objects.clone();
+        let rig = rig.to_owned();
+        Ok(self.link.block("deleting a rig", async move {
+            // The key first: from then on the rig does not exist for anyone.
+            kv.purge(&rig)
+                .await
+                .map_err(|e| nats_error("deleting metadata", e))?;
+            let mut names = Vec::new();
+            if let Ok(mut list) = os.list().await {
+                while let Some(Ok(info)) = list.next().await {
+                    if info.name.starts_with(&format!("{rig}/")) {
+                        names.push(info.name);
+                    }
+                }
+            }
+            for n in names {
+                os.delete(n.as_str())
+                    .await
+                    .map_err(|e| nats_error("deleting a blob", e))?;
+            }
+            Ok(())
+        })?)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "NATS {} (objects {}, metadata {}-meta)",
+            self.link.options().url,
+            self.bucket,
+            self.bucket
+        )
+    }
+
+    fn watch(&self) -> Option<tokio::sync::mpsc::UnboundedReceiver<String>> {
+        self.changes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+    }
+
+    fn available(&self) -> bool {
+        self.link.connected()
+    }
+}
