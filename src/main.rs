@@ -655,8 +655,9 @@ fn read_tokens(given: &[String], file: Option<&std::path::Path>) -> Result<Vec<S
 }
 
 fn serve(a: ServeArgs) -> Result<(), String> {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tower_http=warn"));
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new("info,tower_http=warn,async_nats=warn")
+    });
     let builder = tracing_subscriber::fmt().with_env_filter(filter);
     match a.log_format {
         LogFormat::Text => builder.init(),

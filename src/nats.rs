@@ -120,7 +120,9 @@ pub enum NatsError {
 /// Counters a `/metrics` scrape reads.
 #[derive(Debug, Default)]
 pub struct NatsCounters {
-    /// Round trips (store operations) and their total time in µs.
+    /// Connections made (the first, then each reconnect).
+    pub connects: AtomicU64,
+    /// Blocking round trips (store operations).
     pub round_trips: AtomicU64,
     /// Their total time, µs.
     pub round_trip_micros: AtomicU64,
@@ -165,8 +167,11 @@ impl NatsLink {
                     async move {
                         match event {
                             async_nats::Event::Connected => {
-                                events.reconnects.fetch_add(1, Ordering::Relaxed);
-                                tracing::info!("NATS connection (re)established");
+                                // The first is the connection itself.
+                                if events.connects.fetch_add(1, Ordering::Relaxed) > 0 {
+                                    events.reconnects.fetch_add(1, Ordering::Relaxed);
+                                    tracing::info!("NATS connection re-established");
+                                }
                             }
                             async_nats::Event::Disconnected => {
                                 tracing::warn!("NATS connection lost; reconnecting")

@@ -131,8 +131,22 @@ impl RigStore for NatsStore {
         } else {
             let os = self.objects.clone();
             let name = format!("{rig}/{key}");
+            // Chunks must fit a message: 128 KiB unless the server allows less.
+            let chunk = (128 << 10).min(
+                self.link
+                    .client()
+                    .server_info()
+                    .max_payload
+                    .saturating_sub(1024)
+                    .max(1024),
+            );
             self.link.block("writing a blob", async move {
-                os.put(name.as_str(), &mut &data[..])
+                let meta = async_nats::jetstream::object_store::ObjectMetadata {
+                    name,
+                    chunk_size: Some(chunk),
+                    ..Default::default()
+                };
+                os.put(meta, &mut &data[..])
                     .await
                     .map_err(|e| nats_error("writing a blob", e))?;
                 Ok(())

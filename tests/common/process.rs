@@ -28,10 +28,17 @@ pub fn start(mut cmd: Command) -> Process {
         .spawn()
         .expect("spawn the server");
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let line = lines
-        .next()
-        .expect("the server printed nothing before exiting")
-        .unwrap();
+    // Log lines may come first (a NATS connection, say); the address is on
+    // the "listening" line.
+    let line = loop {
+        let line = lines
+            .next()
+            .expect("the server exited before it listened")
+            .unwrap();
+        if line.contains("listening on http://") {
+            break line;
+        }
+    };
     let addr = line
         .split("http://")
         .nth(1)
