@@ -239,6 +239,14 @@ impl NatsLink {
         op: &'static str,
         f: impl Future<Output = Result<T, NatsError>> + Send + 'static,
     ) -> Result<T, NatsError> {
+        // While the connection is down, say so at once rather than after
+        // the timeout: the client is told to retry (503, Retry-After).
+        if !self.connected() {
+            return Err(NatsError::Op {
+                op,
+                detail: "not connected (reconnecting in the background)".into(),
+            });
+        }
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let start = std::time::Instant::now();
         self.runtime.spawn(async move {

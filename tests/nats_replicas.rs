@@ -350,3 +350,57 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
         assert!(got >= 1);
     }
 }
+
+/// NATS stops for a few seconds under a replica: uploads answer 503 with
+/// the reason, `/readyz` fails, a rig already in memory keeps deforming;
+/// when NATS is back, uploads work again without restarting skinwire.
+#[test]
+fn a_nats_outage_refuses_uploads_and_keeps_serving_what_is_loaded() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let js = dir.path().join("js");
+    let mut nats = Nats::start(&js, port);
+    let a = replica(dir.path(), "a", &nats.url());
+    let id = upload(&a.addr, "RiggedSimple.glb");
+    let frame = deform(&a.addr, &id, "lbs");
+    nats.stop();
+    let t = Instant::now();
+    let bytes = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedSimple.glb"),
+    )
+    .unwrap();
+    let (status, body) = http(&a.addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
+    println!("upload with NATS down: {status} after {:?}", t.elapsed());
+    assert_eq!(status, 503, "{body}");
+    assert!(body.contains("store-unavailable"), "{body}");
+    wait_until("readyz fails", Duration::from_secs(5), || {
+        http(&a.addr, "GET", "/readyz", "application/json", b"")
+            .unwrap()
+            .0
+            == 503
+    });
+    assert_eq!(
+        deform(&a.addr, &id, "lbs"),
+        frame,
+        "a rig in memory keeps deforming"
+    );
+    let _nats = Nats::start(&js, port);
+    let back = wait_until("uploads work again", Duration::from_secs(15), || {
+        http(&a.addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes)
+            .unwrap()
+            .0
+            == 201
+    });
+    println!("uploads accepted again {back:?} after NATS restarted");
+    assert_eq!(
+        http(&a.addr, "GET", "/readyz", "application/json", b"")
+            .unwrap()
+            .0,
+        200
+    );
+    assert_eq!(
+        listed(&a.addr).len(),
+        2,
+        "the first rig and the one stored after the outage"
+    );
+}
