@@ -20,8 +20,6 @@ fn floats(v: &[[f32; 3]]) -> Vec<u8> {
 
 #[test]
 fn the_viewer_decodes_what_the_server_encodes() {
-    common::ensure_peer_tools();
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let rig = load_fixture("CesiumMan.gltf");
     let mesh = &rig.mesh;
@@ -87,22 +85,6 @@ fn the_viewer_decodes_what_the_server_encodes() {
         "refused": refused.iter().map(|(name, file, code)| serde_json::json!({"name": name, "file": file, "code": code})).collect::<Vec<_>>(),
     });
     std::fs::write(dir.path().join("manifest.json"), manifest.to_string()).unwrap();
-    let out = std::process::Command::new("node")
-        .arg("--test")
-        .arg(root.join("viewer/test/frames.test.mjs"))
-        .env("VIEWER_FRAMES", dir.path())
-        .env(
-            "MESHOPT_DECODER",
-            root.join("tools/peer/node_modules/three/examples/jsm/libs/meshopt_decoder.module.js"),
-        )
-        .output()
-        .expect("node must be installed");
-    let text = String::from_utf8_lossy(&out.stdout);
-    println!("{text}");
-    assert!(
-        out.status.success(),
-        "node --test failed:\n{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = common::node_test("viewer/test/frames.test.mjs", "VIEWER_FRAMES", dir.path());
     assert!(text.contains("# pass 4"), "{text}");
 }

@@ -398,23 +398,7 @@ fn the_javascript_decoder_decodes_what_the_encoder_writes() {
     }
     let manifest = serde_json::json!({"viewers": viewers, "decoded": decoded, "refused": refused});
     std::fs::write(dir.path().join("manifest.json"), manifest.to_string()).unwrap();
-    let out = std::process::Command::new("node")
-        .arg("--test")
-        .arg(root.join("clients/js/mq16.test.mjs"))
-        .env("MQ16_FRAMES", dir.path())
-        .env(
-            "MESHOPT_DECODER",
-            root.join("tools/peer/node_modules/three/examples/jsm/libs/meshopt_decoder.module.js"),
-        )
-        .output()
-        .expect("node must be installed");
-    let text = String::from_utf8_lossy(&out.stdout);
-    println!("{text}");
-    assert!(
-        out.status.success(),
-        "node --test failed:\n{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::node_test("clients/js/mq16.test.mjs", "MQ16_FRAMES", dir.path());
     println!("JavaScript decoder: {decoded} frames decoded, {refused} refused");
 
     // The README's Python decoder (PyPI meshopt and numpy), on the same frames.

@@ -140,6 +140,33 @@ pub fn ensure_peer_tools() {
     assert!(status.success(), "npm ci --prefix tools/peer failed");
 }
 
+/// Runs `node --test SCRIPT` (a path under the crate) with `FRAMES_VAR`
+/// naming `frames` and `MESHOPT_DECODER` naming three.js's meshopt
+/// decoder; fails with node's output unless every test passes, and
+/// returns its report.
+pub fn node_test(script: &str, frames_var: &str, frames: &std::path::Path) -> String {
+    ensure_peer_tools();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = std::process::Command::new("node")
+        .arg("--test")
+        .arg(root.join(script))
+        .env(frames_var, frames)
+        .env(
+            "MESHOPT_DECODER",
+            root.join("tools/peer/node_modules/three/examples/jsm/libs/meshopt_decoder.module.js"),
+        )
+        .output()
+        .expect("node must be installed");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    println!("{text}");
+    assert!(
+        out.status.success(),
+        "node --test {script} failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
 /// Runs `node tools/peer/SCRIPT ARGS…` and returns its standard output.
 pub fn run_peer(script: &str, args: &[&std::ffi::OsStr]) -> String {
     ensure_peer_tools();

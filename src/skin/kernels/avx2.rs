@@ -605,14 +605,8 @@ pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
-    let l2 = _mm256_fmadd_ps(
-        n[0],
-        n[0],
-        _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
-    );
-    let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
-    let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
-    n.map(|c| _mm256_mul_ps(c, inv))
+    // SAFETY: the same CPU contract.
+    unsafe { normalize_soa_signed(n, _mm256_setzero_ps()) }
 }
 
 /// [`normalize_soa`] with each lane's sign flipped where `flip` has its
