@@ -742,10 +742,56 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             None => Arc::new(channels),
         };
         let state = AppState::new(config, store, fanout);
+        for (url, link) in &links {
+            nats_metrics(&state, url, Arc::clone(&link.counters))?;
+        }
         service::serve(a.addr, state, a.shutdown_grace)
             .await
             .map_err(|e| format!("serve on {}: {e}", a.addr))
     })
+}
+
+/// The NATS link's counters on `/metrics` (`skinwire_nats_*{url}`),
+/// copied from its atomics once a second.
+fn nats_metrics(
+    state: &AppState,
+    url: &str,
+    counters: Arc<skinwire::nats::NatsCounters>,
+) -> Result<(), String> {
+    use prometheus::{IntCounter, Opts};
+    use std::sync::atomic::Ordering::Relaxed;
+    let counter = |name: &str, help: &str| -> Result<IntCounter, String> {
+        let c = IntCounter::with_opts(Opts::new(name, help).const_label("url", url))
+            .map_err(|e| e.to_string())?;
+        state.metrics.register(Box::new(c.clone()))?;
+        Ok(c)
+    };
+    let round_trips = counter(
+        "nats_round_trips_total",
+        "Blocking NATS operations (the store's)",
+    )?;
+    let micros = counter("nats_round_trip_microseconds_total", "Their total time, µs")?;
+    let reconnects = counter("nats_reconnects_total", "NATS connections re-established")?;
+    let dropped = counter(
+        "nats_dropped_messages_total",
+        "Fan-out frames not sent, or not received whole",
+    )?;
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
+        loop {
+            tick.tick().await;
+            for (c, v) in [
+                (&round_trips, &counters.round_trips),
+                (&micros, &counters.round_trip_micros),
+                (&reconnects, &counters.reconnects),
+                (&dropped, &counters.dropped),
+            ] {
+                let now = v.load(Relaxed);
+                c.inc_by(now.saturating_sub(c.get()));
+            }
+        }
+    });
+    Ok(())
 }
 
 /// The server's multi-threaded runtime, one worker per core, without the

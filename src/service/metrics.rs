@@ -200,6 +200,12 @@ impl Metrics {
         }
     }
 
+    /// Adds a metric a part outside the service keeps (the NATS link's,
+    /// which `main` wires up), under the `skinwire_` prefix.
+    pub fn register(&self, metric: Box<dyn prometheus::core::Collector>) -> Result<(), String> {
+        self.registry.register(metric).map_err(|e| e.to_string())
+    }
+
     /// The Prometheus text exposition.
     pub fn render(&self) -> String {
         let mut buf = Vec::new();
