@@ -264,9 +264,9 @@ impl NatsLink {
         out
     }
 
-    /// Spawns `f` on the link's runtime.
-    pub fn spawn(&self, f: impl Future<Output = ()> + Send + 'static) {
-        self.runtime.spawn(f);
+    /// Spawns `f` on the link's runtime (from any thread, without waiting).
+    pub fn spawn(&self, f: impl Future<Output = ()> + Send + 'static) -> tokio::task::AbortHandle {
+        self.runtime.spawn(f).abort_handle()
     }
 
     /// The key-value bucket `name` (created if missing, history 1), made

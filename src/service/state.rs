@@ -493,14 +493,7 @@ impl AppState {
                 let same = serde_json::to_value(&entry.meta().bones_blending_config).ok()
                     == serde_json::to_value(&meta.bones_blending_config).ok();
                 if !same && let Some(l) = entry.cached(&self.rigs) {
-                    let built = meta
-                        .bones_blending_config
-                        .resolve(l.rig.mesh.skeleton())
-                        .map_err(|e| e.to_string())
-                        .and_then(|c| {
-                            BonesBlendingBinding::build(&l.rig.mesh, &c).map_err(|e| e.to_string())
-                        });
-                    match built {
+                    match binding_for(&l.rig, &meta.bones_blending_config) {
                         Ok(b) => {
                             *l.binding.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(b)
                         }
@@ -599,11 +592,7 @@ impl AppState {
             return Err("no rig.glb blob".into());
         }
         let rig = import(&source, &self.config.import_limits).map_err(|e| e.to_string())?;
-        let config = meta
-            .bones_blending_config
-            .resolve(rig.mesh.skeleton())
-            .map_err(|e| e.to_string())?;
-        let binding = BonesBlendingBinding::build(&rig.mesh, &config).map_err(|e| e.to_string())?;
+        let binding = binding_for(&rig, &meta.bones_blending_config)?;
         Ok(self.assemble(&meta.id, rig, binding))
     }
 
@@ -914,4 +903,15 @@ impl RigRegistry {
             .filter(|e| e.loaded.lock().unwrap_or_else(|p| p.into_inner()).is_some())
             .count()
     }
+}
+
+/// The bones-blending binding of `rig` under a stored configuration.
+fn binding_for(
+    rig: &crate::rig::Rig,
+    config: &crate::wire::bones_blending::BonesBlendingJson,
+) -> Result<BonesBlendingBinding, String> {
+    let resolved = config
+        .resolve(rig.mesh.skeleton())
+        .map_err(|e| e.to_string())?;
+    BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(|e| e.to_string())
 }

@@ -35,6 +35,8 @@ const QUEUE: usize = 64;
 struct Sub {
     users: usize,
     task: tokio::task::AbortHandle,
+    /// The channel's subject, made once (a publish clones it, no format).
+    subject: async_nats::Subject,
 }
 
 /// Channels on NATS core subjects, over in-process channels.
@@ -43,7 +45,7 @@ pub struct NatsFanOut {
     link: Arc<NatsLink>,
     replica: String,
     subs: Mutex<HashMap<ChannelKey, Sub>>,
-    outbox: tokio::sync::mpsc::Sender<(String, Bytes)>,
+    outbox: tokio::sync::mpsc::Sender<(async_nats::Subject, Bytes)>,
     max_part: usize,
 }
 
@@ -57,7 +59,7 @@ impl NatsFanOut {
         let max_part = (link.client().server_info().max_payload)
             .saturating_sub(HEADER_ROOM)
             .max(4096);
-        let (outbox, mut rx) = tokio::sync::mpsc::channel::<(String, Bytes)>(QUEUE);
+        let (outbox, mut rx) = tokio::sync::mpsc::channel::<(async_nats::Subject, Bytes)>(QUEUE);
         let replica = uuid::Uuid::new_v4().simple().to_string();
         let client = link.client().clone();
         let counters = Arc::clone(&link.counters);
@@ -96,13 +98,9 @@ impl NatsFanOut {
         }
     }
 
-    fn subject(&self, key: &ChannelKey) -> String {
-        format!(
-            "{}.ch.{}.{}",
-            self.link.options().prefix,
-            key.rig,
-            hex(&key.name)
-        )
+    fn subject(&self, key: &ChannelKey) -> async_nats::Subject {
+        let prefix = &self.link.options().prefix;
+        format!("{prefix}.ch.{}.{}", key.rig, hex(&key.name)).into()
     }
 
     /// The largest part a frame travels in (bytes).
@@ -123,13 +121,13 @@ impl NatsFanOut {
         let me = self.replica.clone();
         let key2 = key.clone();
         let counters = Arc::clone(&self.link.counters);
-        let (tx, rx) = std::sync::mpsc::sync_channel(1);
-        self.link.spawn(async move {
-            let handle = tokio::spawn(async move {
+        let task = self.link.spawn({
+            let subject = subject.clone();
+            async move {
                 let mut sub = match client.subscribe(subject.clone()).await {
                     Ok(s) => s,
                     Err(e) => {
-                        tracing::warn!(subject, error = %e, "cannot subscribe to a channel on NATS");
+                        tracing::warn!(subject = %subject, error = %e, "cannot subscribe to a channel on NATS");
                         return;
                     }
                 };
@@ -173,12 +171,16 @@ impl NatsFanOut {
                         local.publish(&key2, whole.freeze());
                     }
                 }
-            });
-            let _ = tx.send(handle.abort_handle());
+            }
         });
-        if let Ok(task) = rx.recv() {
-            subs.insert(key.clone(), Sub { users: 1, task });
-        }
+        subs.insert(
+            key.clone(),
+            Sub {
+                users: 1,
+                task,
+                subject,
+            },
+        );
     }
 
     fn release(&self, key: &ChannelKey) {
@@ -202,7 +204,13 @@ impl FanOut for NatsFanOut {
 
     fn publish(&self, key: &ChannelKey, frame: Bytes) {
         self.local.publish(key, frame.clone());
-        if self.outbox.try_send((self.subject(key), frame)).is_err() {
+        // A poster has joined, so its channel is held; one freed under it
+        // (its rig deleted) takes no frame, as in process.
+        let subject = match self.subs.lock().unwrap_or_else(|e| e.into_inner()).get(key) {
+            Some(s) => s.subject.clone(),
+            None => return,
+        };
+        if self.outbox.try_send((subject, frame)).is_err() {
             self.link.counters.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
