@@ -718,10 +718,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
     let store: Arc<dyn skinwire::store::RigStore> = match &a.store {
         Some(spec) => {
             let (link, bucket) = link_for(spec, "rigs")?;
-            Arc::new(
-                skinwire::store::NatsStore::open(link, &bucket)
-                    .map_err(|e| format!("--store {spec}: {e}"))?,
-            )
+            Arc::new(skinwire::store::NatsStore::open(link, &bucket))
         }
         None => Arc::new(
             FsStore::open(&a.data).map_err(|e| format!("data folder {}: {e}", a.data.display()))?,

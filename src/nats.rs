@@ -21,6 +21,10 @@ use thiserror::Error;
 /// that does not answer is an outage, reported, never a hang.
 pub const OP_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// How long [`NatsLink::connect`] waits for a first connection before it
+/// returns without one.
+pub const START_WAIT: Duration = Duration::from_secs(2);
+
 /// Where NATS is and how to reach it.
 #[derive(Debug, Clone)]
 pub struct NatsOptions {
@@ -142,8 +146,11 @@ pub struct NatsLink {
 }
 
 impl NatsLink {
-    /// Connects (blocking), failing at once if NATS does not answer; later
-    /// outages reconnect in the background.
+    /// Makes the client (blocking for at most [`START_WAIT`]). A NATS that
+    /// does not answer yet is not an error: the client keeps trying in the
+    /// background, as after a lost connection, and the caller sees
+    /// [`NatsLink::connected`] false until it succeeds. Errors are what no
+    /// retry can fix: an unreadable credentials file, a bad option.
     pub fn connect(options: NatsOptions) -> Result<Arc<Self>, NatsError> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
@@ -162,6 +169,7 @@ impl NatsLink {
             let mut o = async_nats::ConnectOptions::new()
                 .name("skinwire")
                 .connection_timeout(OP_TIMEOUT)
+                .retry_on_initial_connect()
                 .event_callback(move |event| {
                     let events = Arc::clone(&events);
                     async move {
@@ -202,6 +210,20 @@ impl NatsLink {
                     detail: e.to_string(),
                 })
         })?;
+        // Give a server that is up the time to answer, so that a replica
+        // starting beside a healthy NATS is ready at once.
+        let deadline = std::time::Instant::now() + START_WAIT;
+        while client.connection_state() != async_nats::connection::State::Connected
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if client.connection_state() != async_nats::connection::State::Connected {
+            tracing::warn!(
+                url = %options.url,
+                "NATS does not answer; serving without it and retrying in the background (/readyz fails until it answers)"
+            );
+        }
         Ok(Arc::new(Self {
             runtime,
             client,

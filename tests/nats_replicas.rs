@@ -15,6 +15,9 @@ use futures_util::{SinkExt, StreamExt};
 use tokio_tungstenite::connect_async;
 use tokio_tungstenite::tungstenite::Message;
 
+type WsClient =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
 /// Debian's nats-server (in /usr/sbin), installed with apt once when
 /// missing (as `.ci/run` does), else a failure that says what to install.
 fn nats_binary() -> PathBuf {
@@ -274,8 +277,11 @@ fn rigs_survive_a_nats_restart() {
     );
 }
 
-/// NATS here takes messages of at most 16 KiB, so each 39 KB frame
-/// travels in three parts and is put together on B and C.
+/// A poster on A, viewers on B and C: every frame reaches both, the last
+/// within a second, while a viewer on C that reads nothing is skipped
+/// (latest wins) and slows no one. NATS here takes messages of at most
+/// 16 KiB, so each 39 KB frame travels in three parts, put together on B
+/// and C.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
     let dir = tempfile::tempdir().unwrap();
@@ -327,16 +333,54 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
         let url = format!("ws://{addr}{path}");
         async move { connect_async(url).await.expect("upgrade").0 }
     };
-    let mut on_b = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
-    // C's viewer never reads: it must not slow B.
-    let _stuck = ws(&c.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
-    let mut on_c = ws(&c.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
+    let on_b = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
+    // C's first viewer never reads: it must slow neither B nor C's other.
+    let stuck = ws(&c.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
+    let on_c = ws(&c.addr, format!("/v1/rigs/{id}/watch?channel=demo")).await;
+    // Each reading viewer counts its frames and keeps the last, until the
+    // poster's last frame (sent on `done`) arrives or 5 s pass after it.
+    let (done_tx, done) = tokio::sync::watch::channel(None::<Vec<u8>>);
+    let reader = |name: &'static str, mut v: WsClient| {
+        let mut done = done.clone();
+        tokio::spawn(async move {
+            let mut got = 0u32;
+            let mut last = Vec::new();
+            let mut deadline = None;
+            loop {
+                let limit = deadline.unwrap_or(Instant::now() + Duration::from_secs(60));
+                tokio::select! {
+                    m = tokio::time::timeout_at(limit.into(), v.next()) => match m {
+                        Ok(Some(Ok(Message::Binary(b)))) => {
+                            got += 1;
+                            last = b.to_vec();
+                        }
+                        Ok(Some(Ok(_))) => {}
+                        _ => panic!("{name}: the poster's last frame did not arrive ({got} frames)"),
+                    },
+                    _ = done.changed(), if deadline.is_none() => {
+                        deadline = Some(Instant::now() + Duration::from_secs(5));
+                    }
+                }
+                if let Some(want) = done.borrow().as_ref()
+                    && *want == last
+                {
+                    return (got, Instant::now());
+                }
+            }
+        })
+    };
+    let (b_task, c_task) = (reader("B", on_b), reader("C", on_c));
     let mut poster = ws(&a.addr, format!("/v1/rigs/{id}/stream?channel=demo")).await;
     let _hello = poster.next().await;
     let mut last = Vec::new();
-    let frames = 60u32;
+    // 300 frames of 39 KB at 100 frames/s: 12 MB, past what the stuck
+    // viewer's socket buffers hold, so that it is stuck for most of the
+    // run, at a rate the reading viewers keep up with.
+    let frames = 300u32;
     let t = Instant::now();
+    let mut pace = tokio::time::interval(Duration::from_millis(10));
     for seq in 1..=frames {
+        pace.tick().await;
         poster
             .send(Message::text(
                 serde_json::json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 30.0}})
@@ -354,30 +398,51 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
             }
         }
     }
+    let posted = Instant::now();
     println!(
         "{frames} frames of {} bytes posted on A in {:?}",
         last.len(),
         t.elapsed()
     );
-    // Each watcher's last frame is the poster's last.
-    for (name, viewer) in [("B", &mut on_b), ("C", &mut on_c)] {
-        let deadline = Instant::now() + Duration::from_secs(3);
-        let mut got = 0;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let msg = tokio::time::timeout(left, viewer.next()).await;
-            let Ok(Some(Ok(m))) = msg else {
-                panic!("{name}: the poster's last frame did not arrive ({got} frames)")
-            };
-            if let Message::Binary(b) = m {
+    done_tx.send_replace(Some(last));
+    // Each watcher's last frame is the poster's last, soon after it was
+    // posted, and each saw most frames: a stuck viewer next to them would
+    // otherwise have held them at the few frames its buffers took.
+    for (name, task) in [("B", b_task), ("C", c_task)] {
+        let (got, at) = task.await.unwrap();
+        let lag = at.saturating_duration_since(posted);
+        println!(
+            "{name}: {got} of {frames} frames, the last equal to the poster's, {lag:?} after it was posted"
+        );
+        assert!(lag < Duration::from_secs(1), "{name} lagged {lag:?}");
+        assert!(
+            got >= frames * 9 / 10,
+            "{name} saw only {got} of {frames} frames"
+        );
+    }
+    // The stuck viewer, read at last: it skipped frames (latest wins)
+    // rather than having them queued, and ends on the poster's last.
+    let want = done.borrow().clone().unwrap();
+    let mut stuck = stuck;
+    let mut got = 0u32;
+    loop {
+        match tokio::time::timeout(Duration::from_secs(5), stuck.next()).await {
+            Ok(Some(Ok(Message::Binary(b)))) => {
                 got += 1;
-                if b[..] == last[..] {
+                if b[..] == want[..] {
                     break;
                 }
             }
+            Ok(Some(Ok(_))) => {}
+            other => panic!("the stuck viewer never got the last frame ({got} frames): {other:?}"),
         }
-        println!("{name}: {got} frames, the last one equal to the poster's");
     }
+    println!("the stuck viewer, read at the end: {got} of {frames} frames, the last one last");
+    assert!(
+        got < frames,
+        "the stuck viewer's frames were skipped, not queued"
+    );
+    drop((a, b, c));
 }
 
 /// NATS stops for a few seconds under a replica: uploads answer 503 with
@@ -434,4 +499,212 @@ fn a_nats_outage_refuses_uploads_and_keeps_serving_what_is_loaded() {
         2,
         "the first rig and the one stored after the outage"
     );
+}
+
+/// A replica started before its NATS: it says so, listens, fails
+/// `/readyz` and refuses uploads with 503; once NATS answers it becomes
+/// ready and stores rigs, without a restart.
+#[test]
+fn a_replica_started_before_nats_is_not_ready_until_nats_answers() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let url = format!("nats://127.0.0.1:{port}");
+    let a = replica(dir.path(), "a", &url);
+    let said = a
+        .early_log
+        .iter()
+        .any(|l| l.contains("NATS does not answer"));
+    assert!(said, "the server says NATS is down: {:?}", a.early_log);
+    let (status, body) = http(&a.addr, "GET", "/readyz", "application/json", b"").unwrap();
+    assert_eq!(status, 503, "{body}");
+    println!("readyz with no NATS: {status} {body}");
+    let bytes = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedSimple.glb"),
+    )
+    .unwrap();
+    let (status, body) = http(&a.addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
+    assert_eq!(status, 503, "{body}");
+    assert!(body.contains("store-unavailable"), "{body}");
+
+    let _nats = Nats::start(&dir.path().join("js"), port);
+    let took = wait_until("readyz passes", Duration::from_secs(15), || {
+        http(&a.addr, "GET", "/readyz", "application/json", b"")
+            .unwrap()
+            .0
+            == 200
+    });
+    println!("ready {took:?} after NATS started");
+    let id = upload(&a.addr, "RiggedSimple.glb");
+    assert_eq!(listed(&a.addr), vec![id.clone()]);
+    assert_eq!(deform(&a.addr, &id, "lbs").0, 200);
+}
+
+/// The sequence number of an `SKW1` frame (bytes 4..8, little-endian).
+fn seq_of(frame: &[u8]) -> u32 {
+    assert_eq!(&frame[..4], b"SKW1", "a frame");
+    u32::from_le_bytes(frame[4..8].try_into().unwrap())
+}
+
+/// Eight clients upload to A; A is killed with SIGKILL mid-way. Every
+/// upload A answered 201 is readable and deformable on B, and after
+/// nats-server restarts (JetStream on disk) still is. A viewer of a
+/// channel on A reconnects to C and goes on seeing the poster's frames.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_replica_loses_no_acknowledged_upload_and_its_viewers_move_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let js = dir.path().join("js");
+    let mut nats = Nats::start(&js, port);
+    let url = nats.url();
+    let (mut a, b, c) = tokio::task::spawn_blocking({
+        let d = dir.path().to_path_buf();
+        move || {
+            (
+                replica(&d, "a", &url),
+                replica(&d, "b", &url),
+                replica(&d, "c", &url),
+            )
+        }
+    })
+    .await
+    .unwrap();
+    let rig = tokio::task::spawn_blocking({
+        let addr = b.addr.clone();
+        move || upload(&addr, "RiggedSimple.glb")
+    })
+    .await
+    .unwrap();
+    for addr in [a.addr.clone(), c.addr.clone()] {
+        let rig = rig.clone();
+        tokio::task::spawn_blocking(move || {
+            wait_until("every replica has the rig", Duration::from_secs(2), || {
+                listed(&addr).contains(&rig)
+            })
+        })
+        .await
+        .unwrap();
+    }
+
+    // A poster on B drives channel "live"; a viewer watches it on A.
+    let ws = |addr: &str, path: String| {
+        let url = format!("ws://{addr}{path}");
+        async move { connect_async(url).await.expect("upgrade").0 }
+    };
+    let mut viewer = ws(&a.addr, format!("/v1/rigs/{rig}/watch?channel=live")).await;
+    let mut poster = ws(&b.addr, format!("/v1/rigs/{rig}/stream?channel=live")).await;
+    let _hello = poster.next().await;
+    let posting = tokio::spawn(async move {
+        let mut seq = 0u32;
+        let mut pace = tokio::time::interval(Duration::from_millis(20));
+        loop {
+            pace.tick().await;
+            seq += 1;
+            let pose =
+                serde_json::json!({"seq": seq, "clip": {"index": 0, "time": seq as f32 / 50.0}});
+            if poster.send(Message::text(pose.to_string())).await.is_err() {
+                return;
+            }
+            while let Some(Ok(m)) = poster.next().await {
+                if m.is_binary() {
+                    break;
+                }
+            }
+        }
+    });
+    let seen_on_a = loop {
+        match tokio::time::timeout(Duration::from_secs(3), viewer.next()).await {
+            Ok(Some(Ok(Message::Binary(f)))) => break seq_of(&f),
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("A's viewer saw no frame: {other:?}"),
+        }
+    };
+
+    // Eight uploaders on A, each recording the ids A acknowledged.
+    let bytes = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedSimple.glb"),
+    )
+    .unwrap();
+    let addr = a.addr.clone();
+    let uploaders: Vec<_> = (0..8)
+        .map(|_| {
+            let (addr, bytes) = (addr.clone(), bytes.clone());
+            std::thread::spawn(move || {
+                let mut acked = Vec::new();
+                let mut refused = 0;
+                loop {
+                    match http(&addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes) {
+                        Ok((201, body)) => {
+                            // A body cut short by the kill names no id.
+                            let v = serde_json::from_str::<serde_json::Value>(&body);
+                            match v.ok().and_then(|v| v["id"].as_str().map(str::to_owned)) {
+                                Some(id) => acked.push(id),
+                                None => return (acked, refused),
+                            }
+                        }
+                        Ok(_) => refused += 1,
+                        Err(_) => return (acked, refused),
+                    }
+                }
+            })
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    a.child.kill().unwrap(); // SIGKILL
+    a.child.wait().unwrap();
+    let mut acked = Vec::new();
+    for u in uploaders {
+        let (ids, refused) = u.join().unwrap();
+        assert_eq!(refused, 0, "no upload refused before the kill");
+        acked.extend(ids);
+    }
+    println!("A acknowledged {} uploads before SIGKILL", acked.len());
+    assert!(acked.len() >= 8, "the uploads ran: {}", acked.len());
+
+    // A's viewer goes to C and continues past what it had seen.
+    let mut viewer = ws(&c.addr, format!("/v1/rigs/{rig}/watch?channel=live")).await;
+    let newer = loop {
+        match tokio::time::timeout(Duration::from_secs(3), viewer.next()).await {
+            Ok(Some(Ok(Message::Binary(f)))) if seq_of(&f) > seen_on_a + 1 => break seq_of(&f),
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("C's viewer saw no newer frame: {other:?}"),
+        }
+    };
+    println!("the viewer saw frame {seen_on_a} on A, then {newer} on C");
+    posting.abort();
+
+    // Each one deforms on B at once (a rig B has not seen through the
+    // watch yet is looked up in the store); the listing catches up after.
+    let check = |addr: String, acked: Vec<String>| {
+        tokio::task::spawn_blocking(move || {
+            for id in &acked {
+                assert_eq!(deform(&addr, id, "lbs").0, 200, "rig {id} deforms");
+            }
+            wait_until(
+                "every acknowledged upload is listed",
+                Duration::from_secs(20),
+                || {
+                    let on = listed(&addr);
+                    acked.iter().all(|id| on.contains(id))
+                },
+            )
+        })
+    };
+    let took = check(b.addr.clone(), acked.clone()).await.unwrap();
+    println!(
+        "all {} deformed on B, and listed after {took:?}",
+        acked.len()
+    );
+
+    drop((b, c));
+    nats.stop();
+    let _nats = Nats::start(&js, port);
+    let url = format!("nats://127.0.0.1:{port}");
+    let d = tokio::task::spawn_blocking({
+        let d = dir.path().to_path_buf();
+        move || replica(&d, "d", &url)
+    })
+    .await
+    .unwrap();
+    check(d.addr.clone(), acked.clone()).await.unwrap();
+    println!("and after a nats-server restart on a new replica");
 }

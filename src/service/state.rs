@@ -269,6 +269,8 @@ pub struct Inner {
     /// Rigs this replica is storing and registering right now, which the
     /// store's change feed must not load a second time (`resync`).
     pub local_writes: Mutex<std::collections::HashSet<String>>,
+    /// Held by [`AppState::resync`]: one rig brought in line at a time.
+    resyncing: Mutex<()>,
     /// Metrics.
     pub metrics: Arc<Metrics>,
     /// The rigs.
@@ -308,6 +310,7 @@ impl AppState {
             fanout,
             channel_codecs: Default::default(),
             local_writes: Default::default(),
+            resyncing: Default::default(),
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
@@ -453,6 +456,9 @@ impl AppState {
     /// configuration rebuilt. Blocking. Uploads of this replica are
     /// skipped while they are being registered (`local_writes`).
     pub fn resync(&self, id: &str) {
+        // One at a time: the watch and a lookup (`entry`) may both come
+        // for the same new rig, which must be registered once.
+        let _one = self.resyncing.lock().unwrap_or_else(|p| p.into_inner());
         if self
             .local_writes
             .lock()
@@ -674,8 +680,19 @@ impl AppState {
     }
 
     /// The registry entry of `id`, waiting for the store to load first.
+    /// On a shared store a rig not in memory is looked up there before the
+    /// answer is 404: another replica may have stored it a moment ago, and
+    /// a client behind a load balancer that uploaded to it must find it
+    /// here too, not only once the change has come through the watch.
     pub async fn entry(&self, id: &str) -> Result<Arc<RigEntry>, Problem> {
         self.wait_ready().await?;
+        if let Some(e) = self.rigs.get(id) {
+            return Ok(e);
+        }
+        if self.store.shared() && self.store.available() {
+            let (this, key) = (self.clone(), id.to_owned());
+            let _ = tokio::task::spawn_blocking(move || this.resync(&key)).await;
+        }
         self.rigs
             .get(id)
             .ok_or_else(|| Problem::not_found(format!("no rig with id {id:?}")))

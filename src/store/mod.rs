@@ -113,6 +113,12 @@ pub trait RigStore: Send + Sync + 'static {
     fn watch(&self) -> Option<tokio::sync::mpsc::UnboundedReceiver<String>> {
         None
     }
+    /// Whether other writers share the store, so that a rig missing from
+    /// memory may exist in it (written by another replica and not yet
+    /// seen through [`RigStore::watch`]).
+    fn shared(&self) -> bool {
+        false
+    }
     /// Whether the store can be reached now (for `/readyz`).
     fn available(&self) -> bool {
         true

@@ -9,7 +9,7 @@
 //! the rig ids that changed to the service, which reloads them.
 
 use std::collections::BTreeSet;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use futures_util::StreamExt;
 use tokio::io::AsyncReadExt;
@@ -20,10 +20,18 @@ use crate::nats::{NatsError, NatsLink};
 /// Rigs on NATS JetStream.
 pub struct NatsStore {
     link: Arc<NatsLink>,
-    objects: async_nats::jetstream::object_store::ObjectStore,
-    meta: async_nats::jetstream::kv::Store,
+    /// Set once the buckets are open: at start if NATS answers, else by
+    /// the first operation (or the watch task) after it does.
+    buckets: Arc<OnceLock<Buckets>>,
     bucket: String,
     changes: Mutex<Option<tokio::sync::mpsc::UnboundedReceiver<String>>>,
+}
+
+/// The object store and the key-value bucket.
+#[derive(Clone)]
+struct Buckets {
+    objects: async_nats::jetstream::object_store::ObjectStore,
+    meta: async_nats::jetstream::kv::Store,
 }
 
 fn nats_error(op: &'static str, e: impl std::fmt::Display) -> NatsError {
@@ -39,68 +47,115 @@ impl From<NatsError> for StoreError {
     }
 }
 
+/// Opens (creating if needed) the object store `name` and the key-value
+/// bucket `name-meta`, once; later calls return the same handles.
+fn open_buckets(
+    link: &NatsLink,
+    cell: &OnceLock<Buckets>,
+    name: &str,
+) -> Result<Buckets, NatsError> {
+    if let Some(b) = cell.get() {
+        return Ok(b.clone());
+    }
+    let js = link.jetstream();
+    let name = name.to_owned();
+    let opened = link.block("opening the buckets", async move {
+        use async_nats::jetstream::object_store;
+        let objects = match js.get_object_store(&name).await {
+            Ok(o) => o,
+            Err(_) => js
+                .create_object_store(object_store::Config {
+                    bucket: name.clone(),
+                    description: Some("skinwire rigs: RIG/source, RIG/rig.glb".into()),
+                    storage: async_nats::jetstream::stream::StorageType::File,
+                    ..Default::default()
+                })
+                .await
+                .map_err(|e| nats_error("creating the object store", e))?,
+        };
+        let meta = NatsLink::key_value(&js, &format!("{name}-meta")).await?;
+        Ok(Buckets { objects, meta })
+    })?;
+    Ok(cell.get_or_init(|| opened).clone())
+}
+
 impl NatsStore {
-    /// Opens (creating if needed) the object store `bucket` and the
-    /// key-value bucket `bucket-meta`, and starts watching the latter.
-    pub fn open(link: Arc<NatsLink>, bucket: &str) -> Result<Self, StoreError> {
-        let js = link.jetstream();
+    /// The store on the object store `bucket` and the key-value bucket
+    /// `bucket-meta` (both created if missing), watching the latter. NATS
+    /// need not be up: until it answers, every operation is
+    /// [`StoreError::Unavailable`] and [`RigStore::available`] is false,
+    /// so the service starts, says so, and fails `/readyz`.
+    pub fn open(link: Arc<NatsLink>, bucket: &str) -> Self {
         let name = format!("{}-{bucket}", link.options().prefix);
-        let (objects, meta) = link.block("opening the buckets", {
-            let name = name.clone();
-            async move {
-                use async_nats::jetstream::object_store;
-                let objects = match js.get_object_store(&name).await {
-                    Ok(o) => o,
-                    Err(_) => js
-                        .create_object_store(object_store::Config {
-                            bucket: name.clone(),
-                            description: Some("skinwire rigs: RIG/source, RIG/rig.glb".into()),
-                            storage: async_nats::jetstream::stream::StorageType::File,
-                            ..Default::default()
-                        })
-                        .await
-                        .map_err(|e| nats_error("creating the object store", e))?,
-                };
-                let meta = NatsLink::key_value(&js, &format!("{name}-meta")).await?;
-                Ok((objects, meta))
-            }
-        })?;
+        let buckets = Arc::new(OnceLock::new());
+        if link.connected()
+            && let Err(e) = open_buckets(&link, &buckets, &name)
+        {
+            tracing::warn!(error = %e, "cannot open the NATS buckets yet; retrying");
+        }
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let watched = meta.clone();
+        let (cell, watcher, bucket_name) = (Arc::clone(&buckets), Arc::clone(&link), name.clone());
         link.spawn(async move {
             // Reconnects resume the watch where it stopped; a watch that
-            // ends (the bucket was removed) is retried.
+            // ends (the bucket was removed) is retried, and so is opening
+            // the buckets while NATS is not there yet.
             loop {
-                match watched.watch_all_from_revision(1).await {
-                    Ok(mut w) => {
-                        while let Some(entry) = w.next().await {
-                            match entry {
-                                Ok(e) => {
-                                    if tx.send(e.key).is_err() {
-                                        return;
+                let meta = match cell.get() {
+                    Some(b) => Some(b.meta.clone()),
+                    None if watcher.connected() => {
+                        let (l, c, n) = (Arc::clone(&watcher), Arc::clone(&cell), bucket_name.clone());
+                        // `block` waits on a std channel: not on this runtime's worker.
+                        let opened = tokio::task::spawn_blocking(move || open_buckets(&l, &c, &n)).await;
+                        match opened {
+                            Ok(Ok(b)) => {
+                                tracing::info!("NATS buckets open");
+                                Some(b.meta)
+                            }
+                            Ok(Err(e)) => {
+                                tracing::warn!(error = %e, "cannot open the NATS buckets; retrying");
+                                None
+                            }
+                            Err(_) => None,
+                        }
+                    }
+                    None => None,
+                };
+                if let Some(meta) = meta {
+                    match meta.watch_all_from_revision(1).await {
+                        Ok(mut w) => {
+                            while let Some(entry) = w.next().await {
+                                match entry {
+                                    Ok(e) => {
+                                        if tx.send(e.key).is_err() {
+                                            return;
+                                        }
                                     }
-                                }
-                                Err(e) => {
-                                    tracing::warn!(error = %e, "NATS metadata watch");
-                                    break;
+                                    Err(e) => {
+                                        tracing::warn!(error = %e, "NATS metadata watch");
+                                        break;
+                                    }
                                 }
                             }
                         }
-                    }
-                    Err(e) => {
-                        tracing::warn!(error = %e, "cannot watch the NATS metadata; retrying")
+                        Err(e) => {
+                            tracing::warn!(error = %e, "cannot watch the NATS metadata; retrying")
+                        }
                     }
                 }
                 tokio::time::sleep(std::time::Duration::from_millis(500)).await;
             }
         });
-        Ok(Self {
+        Self {
             link,
-            objects,
-            meta,
+            buckets,
             bucket: name,
             changes: Mutex::new(Some(rx)),
-        })
+        }
+    }
+
+    /// The buckets, opening them if NATS has come up since.
+    fn buckets(&self) -> Result<Buckets, StoreError> {
+        Ok(open_buckets(&self.link, &self.buckets, &self.bucket)?)
     }
 
     fn check(rig: &str, key: &str) -> Result<(), StoreError> {
@@ -120,7 +175,7 @@ impl RigStore for NatsStore {
         Self::check(rig, key)?;
         let data = bytes::Bytes::copy_from_slice(bytes);
         if key == META {
-            let kv = self.meta.clone();
+            let kv = self.buckets()?.meta;
             let rig = rig.to_owned();
             self.link.block("writing metadata", async move {
                 kv.put(&rig, data)
@@ -129,7 +184,7 @@ impl RigStore for NatsStore {
                 Ok(())
             })?;
         } else {
-            let os = self.objects.clone();
+            let os = self.buckets()?.objects;
             let name = format!("{rig}/{key}");
             // Chunks must fit a message: 128 KiB unless the server allows less.
             let chunk = (128 << 10).min(
@@ -158,7 +213,7 @@ impl RigStore for NatsStore {
     fn get(&self, rig: &str, key: &str) -> Result<Option<Vec<u8>>, StoreError> {
         Self::check(rig, key)?;
         if key == META {
-            let kv = self.meta.clone();
+            let kv = self.buckets()?.meta;
             let rig = rig.to_owned();
             return Ok(self.link.block("reading metadata", async move {
                 let v = kv
@@ -168,7 +223,7 @@ impl RigStore for NatsStore {
                 Ok(v.map(|b| b.to_vec()))
             })?);
         }
-        let os = self.objects.clone();
+        let os = self.buckets()?.objects;
         let name = format!("{rig}/{key}");
         Ok(self.link.block("reading a blob", async move {
             use async_nats::jetstream::object_store::GetErrorKind;
@@ -186,8 +241,10 @@ impl RigStore for NatsStore {
     }
 
     fn list(&self) -> Result<Vec<String>, StoreError> {
-        let kv = self.meta.clone();
-        let os = self.objects.clone();
+        let Buckets {
+            objects: os,
+            meta: kv,
+        } = self.buckets()?;
         Ok(self.link.block("listing rigs", async move {
             let mut ids = BTreeSet::new();
             let mut keys = kv.keys().await.map_err(|e| nats_error("listing rigs", e))?;
@@ -209,8 +266,10 @@ impl RigStore for NatsStore {
 
     fn delete(&self, rig: &str) -> Result<(), StoreError> {
         Self::check(rig, META)?;
-        let kv = self.meta.clone();
-        let os = self.objects.clone();
+        let Buckets {
+            objects: os,
+            meta: kv,
+        } = self.buckets()?;
         let rig = rig.to_owned();
         Ok(self.link.block("deleting a rig", async move {
             // The key first: from then on the rig does not exist for anyone.
@@ -250,7 +309,13 @@ impl RigStore for NatsStore {
             .take()
     }
 
+    fn shared(&self) -> bool {
+        true
+    }
+
     fn available(&self) -> bool {
-        self.link.connected()
+        // Never blocks (readyz asks on the reactor): the watch task opens
+        // the buckets within half a second of NATS answering.
+        self.link.connected() && self.buckets.get().is_some()
     }
 }

@@ -46,7 +46,12 @@ pub struct NatsFanOut {
     replica: String,
     subs: Mutex<HashMap<ChannelKey, Sub>>,
     outbox: tokio::sync::mpsc::Sender<(async_nats::Subject, Bytes)>,
-    max_part: usize,
+}
+
+/// The largest part a frame travels in: the server's `max_payload` less
+/// room for the headers.
+fn part_limit(client: &async_nats::Client) -> usize {
+    client.max_payload().saturating_sub(HEADER_ROOM).max(4096)
 }
 
 fn hex(s: &str) -> String {
@@ -56,9 +61,6 @@ fn hex(s: &str) -> String {
 impl NatsFanOut {
     /// Channels under `local`'s limits, spanning replicas through `link`.
     pub fn new(local: InProcess, link: Arc<NatsLink>) -> Self {
-        let max_part = (link.client().server_info().max_payload)
-            .saturating_sub(HEADER_ROOM)
-            .max(4096);
         let (outbox, mut rx) = tokio::sync::mpsc::channel::<(async_nats::Subject, Bytes)>(QUEUE);
         let replica = uuid::Uuid::new_v4().simple().to_string();
         let client = link.client().clone();
@@ -69,6 +71,9 @@ impl NatsFanOut {
         // One task publishes, so frames leave in the order they were made.
         link.spawn(async move {
             while let Some((subject, frame)) = rx.recv().await {
+                // The server's limit, known once connected (NATS may come
+                // up after skinwire does).
+                let max_part = part_limit(&client);
                 let id = numbering.fetch_add(1, Ordering::Relaxed).to_string();
                 let parts = frame.len().div_ceil(max_part).max(1);
                 for i in 0..parts {
@@ -94,7 +99,6 @@ impl NatsFanOut {
             replica,
             subs: Mutex::new(HashMap::new()),
             outbox,
-            max_part,
         }
     }
 
@@ -105,7 +109,7 @@ impl NatsFanOut {
 
     /// The largest part a frame travels in (bytes).
     pub fn max_part(&self) -> usize {
-        self.max_part
+        part_limit(self.link.client())
     }
 
     /// Counts a user of the channel's subscription, subscribing if first.

@@ -8,6 +8,8 @@ use std::time::Duration;
 pub struct Process {
     pub child: Child,
     pub addr: String,
+    /// What it logged before it listened.
+    pub early_log: Vec<String>,
 }
 
 impl Drop for Process {
@@ -30,6 +32,7 @@ pub fn start(mut cmd: Command) -> Process {
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
     // Log lines may come first (a NATS connection, say); the address is on
     // the "listening" line.
+    let mut early_log = Vec::new();
     let line = loop {
         let line = lines
             .next()
@@ -38,6 +41,7 @@ pub fn start(mut cmd: Command) -> Process {
         if line.contains("listening on http://") {
             break line;
         }
+        early_log.push(line);
     };
     let addr = line
         .split("http://")
@@ -48,7 +52,11 @@ pub fn start(mut cmd: Command) -> Process {
         .unwrap()
         .to_owned();
     std::thread::spawn(move || for _ in lines {});
-    Process { child, addr }
+    Process {
+        child,
+        addr,
+        early_log,
+    }
 }
 
 /// The server binary serving `data` on a free port.
