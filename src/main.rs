@@ -281,6 +281,18 @@ enum Command {
         /// The link run's frames carry normals.
         #[arg(long)]
         normals: bool,
+        /// Instead of everything above: replicas on NATS. The other
+        /// replicas' URLs (comma-separated); --url is the first, where rigs
+        /// are uploaded and the fan-out poster posts. REST throughput over
+        /// 1..n replicas (--clients' largest value, spread round-robin),
+        /// fan-out latency on one replica and across NATS at --link-fps,
+        /// NATS bytes per frame.
+        #[arg(long, value_delimiter = ',')]
+        replicas: Vec<String>,
+        /// With --replicas: a NATS server on which to measure both fan-out
+        /// designs (frames and poses) side by side.
+        #[arg(long)]
+        nats: Option<String>,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -365,6 +377,34 @@ fn main() -> ExitCode {
         Command::Analyze(args) => paper::analyze(args),
         Command::Report(args) => paper::report(args),
         Command::Probe { url } => probe(&url),
+        Command::Loadtest {
+            url,
+            rig,
+            token,
+            duration,
+            clients,
+            synthetic_vertices,
+            link_fps,
+            replicas,
+            nats,
+            json,
+            ..
+        } if !replicas.is_empty() => {
+            let config = skinwire::loadtest::replicas::ReplicasConfig {
+                urls: std::iter::once(url).chain(replicas).collect(),
+                token,
+                rigs: rig,
+                synthetic_vertices,
+                duration,
+                clients: clients.iter().copied().max().unwrap_or(16),
+                fps: link_fps,
+                nats,
+            };
+            let run = skinwire::loadtest::replicas::run(&config, |m| {
+                eprintln!("loadtest --replicas: {m}")
+            });
+            measure(run, json, |r| skinwire::loadtest::replicas::table(r)).map(drop)
+        }
         Command::Loadtest {
             url,
             rig,
@@ -773,6 +813,14 @@ fn nats_metrics(
         "nats_dropped_messages_total",
         "Fan-out frames not sent, or not received whole",
     )?;
+    let published = counter(
+        "nats_published_messages_total",
+        "Fan-out messages published",
+    )?;
+    let published_bytes = counter(
+        "nats_published_bytes_total",
+        "Their payload and header bytes",
+    )?;
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
         loop {
@@ -782,6 +830,8 @@ fn nats_metrics(
                 (&micros, &counters.round_trip_micros),
                 (&reconnects, &counters.reconnects),
                 (&dropped, &counters.dropped),
+                (&published, &counters.published_messages),
+                (&published_bytes, &counters.published_bytes),
             ] {
                 let now = v.load(Relaxed);
                 c.inc_by(now.saturating_sub(c.get()));

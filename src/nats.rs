@@ -134,11 +134,26 @@ pub struct NatsCounters {
     pub reconnects: AtomicU64,
     /// Fan-out messages not sent or not delivered whole.
     pub dropped: AtomicU64,
+    /// Fan-out messages published.
+    pub published_messages: AtomicU64,
+    /// Their bytes: payloads and header blocks (not the protocol line).
+    pub published_bytes: AtomicU64,
+}
+
+impl Drop for NatsLink {
+    /// Without waiting for the link's tasks: a link may be dropped on an
+    /// async thread (a load test's), where a blocking shutdown panics.
+    fn drop(&mut self) {
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_background();
+        }
+    }
 }
 
 /// A connected client and the runtime its I/O runs on.
 pub struct NatsLink {
-    runtime: tokio::runtime::Runtime,
+    /// Always `Some` until dropped (taken to shut it down without blocking).
+    runtime: Option<tokio::runtime::Runtime>,
     client: async_nats::Client,
     options: NatsOptions,
     /// The link's counters.
@@ -225,11 +240,17 @@ impl NatsLink {
             );
         }
         Ok(Arc::new(Self {
-            runtime,
+            runtime: Some(runtime),
             client,
             options,
             counters,
         }))
+    }
+
+    fn rt(&self) -> &tokio::runtime::Runtime {
+        self.runtime
+            .as_ref()
+            .expect("the runtime lives as long as the link")
     }
 
     /// The client.
@@ -240,7 +261,7 @@ impl NatsLink {
     /// JetStream on this client.
     pub fn jetstream(&self) -> async_nats::jetstream::Context {
         // The context spawns on the runtime it is made in: the link's.
-        let _inside = self.runtime.enter();
+        let _inside = self.rt().enter();
         async_nats::jetstream::new(self.client.clone())
     }
 
@@ -271,7 +292,7 @@ impl NatsLink {
         }
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let start = std::time::Instant::now();
-        self.runtime.spawn(async move {
+        self.rt().spawn(async move {
             let out = match tokio::time::timeout(OP_TIMEOUT, f).await {
                 Ok(r) => r,
                 Err(_) => Err(NatsError::Timeout { op }),
@@ -288,7 +309,7 @@ impl NatsLink {
 
     /// Spawns `f` on the link's runtime (from any thread, without waiting).
     pub fn spawn(&self, f: impl Future<Output = ()> + Send + 'static) -> tokio::task::AbortHandle {
-        self.runtime.spawn(f).abort_handle()
+        self.rt().spawn(f).abort_handle()
     }
 
     /// The key-value bucket `name` (created if missing, history 1), made

@@ -708,3 +708,93 @@ async fn a_killed_replica_loses_no_acknowledged_upload_and_its_viewers_move_on()
     check(d.addr.clone(), acked.clone()).await.unwrap();
     println!("and after a nats-server restart on a new replica");
 }
+
+/// `skinwire loadtest --replicas … --nats …` on two replicas: each figure
+/// it reports is checked against what it must be: CesiumMan's frame is
+/// 16 + 12 × 3,273 bytes; NATS carries it in one message with a header
+/// block of about 100 bytes; the poses design's B frames are A's, bit for
+/// bit; at 30 poses/s every frame reaches the viewer.
+#[test]
+fn the_replicas_loadtest_reports_what_travels() {
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let (a, b) = (
+        replica(dir.path(), "a", &nats.url()),
+        replica(dir.path(), "b", &nats.url()),
+    );
+    let bytes =
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/CesiumMan.gltf"))
+            .unwrap();
+    let (s, body) = http(&a.addr, "POST", "/v1/rigs", "model/gltf+json", &bytes).unwrap();
+    assert_eq!(s, 201, "{body}");
+    let id = serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let out = Command::new(env!("CARGO_BIN_EXE_skinwire"))
+        .args(["loadtest", "--url", &format!("http://{}", a.addr)])
+        .args(["--replicas", &format!("http://{}", b.addr)])
+        .args(["--nats", &nats.url(), "--rig", &id])
+        .args([
+            "--duration",
+            "1500ms",
+            "--clients",
+            "4",
+            "--link-fps",
+            "30",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    let r = &v[0];
+    println!("{}", serde_json::to_string_pretty(r).unwrap());
+    let frame = (16 + 12 * 3273) as f64;
+    assert_eq!(r["vertices"], 3273);
+    assert_eq!(r["frame_bytes"].as_f64(), Some(frame));
+    let scale = r["scale"].as_array().unwrap();
+    assert_eq!(scale.len(), 2, "one and two replicas");
+    for row in scale {
+        assert_eq!(row["rest"]["errors"], 0, "{row}");
+        assert!(row["rest"]["requests"].as_u64().unwrap() > 100, "{row}");
+    }
+    for l in r["latency"].as_array().unwrap() {
+        let (posted, got) = (
+            l["posted"].as_u64().unwrap(),
+            l["received"].as_u64().unwrap(),
+        );
+        assert!(posted >= 30 && got * 10 >= posted * 9, "{l}");
+        assert!(l["p50_ms"].as_f64().unwrap() > 0.0, "{l}");
+    }
+    assert_eq!(r["nats_messages_per_frame"].as_f64(), Some(1.0));
+    let headers = r["nats_bytes_per_frame"].as_f64().unwrap() - frame;
+    assert!(
+        (80.0..140.0).contains(&headers),
+        "header block {headers} bytes"
+    );
+    let d = &r["designs"];
+    assert_eq!(d["frame_bytes"].as_f64(), Some(frame));
+    let rows = d["rows"].as_array().unwrap();
+    let (frames, poses) = (&rows[0], &rows[1]);
+    assert_eq!(frames["design"], "frames");
+    let f_headers = frames["nats_bytes_per_frame"].as_f64().unwrap() - frame;
+    assert!((80.0..140.0).contains(&f_headers), "{frames}");
+    assert_eq!(poses["design"], "poses");
+    assert_eq!(
+        poses["nats_bytes_per_frame"].as_f64(),
+        d["pose_bytes"].as_f64()
+    );
+    assert_eq!(poses["mismatches"], 0, "B deforms A's poses to A's frames");
+    for row in rows {
+        let (posted, got) = (
+            row["posted"].as_u64().unwrap(),
+            row["received"].as_u64().unwrap(),
+        );
+        assert!(posted >= 30 && got == posted, "{row}");
+    }
+}

@@ -27,7 +27,9 @@ use tokio_tungstenite::tungstenite::Message;
 
 use crate::rig::{ImportLimits, import};
 
+pub mod designs;
 pub mod link;
+pub mod replicas;
 
 /// A client WebSocket.
 pub(crate) type Ws =
@@ -225,12 +227,35 @@ async fn rest(
     json: bool,
     clip_len: f32,
 ) -> Result<RestRow, String> {
-    let host = host_port(&cfg.url)?;
+    rest_on(
+        cfg,
+        std::slice::from_ref(&cfg.url),
+        rig,
+        clients,
+        json,
+        clip_len,
+    )
+    .await
+}
+
+/// [`rest`] with the clients spread round-robin over `urls`.
+pub(crate) async fn rest_on(
+    cfg: &LoadConfig,
+    urls: &[String],
+    rig: &str,
+    clients: usize,
+    json: bool,
+    clip_len: f32,
+) -> Result<RestRow, String> {
+    let hosts = urls
+        .iter()
+        .map(|u| host_port(u))
+        .collect::<Result<Vec<_>, _>>()?;
     let stop = Arc::new(AtomicBool::new(false));
     let counter = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
-    for _ in 0..clients {
-        let mut conn = Conn::open(&host, cfg.token.clone()).await?;
+    for i in 0..clients {
+        let mut conn = Conn::open(&hosts[i % hosts.len()], cfg.token.clone()).await?;
         let (stop, counter) = (Arc::clone(&stop), Arc::clone(&counter));
         let path = format!("/v1/rigs/{rig}/deform");
         let accept = if json {
@@ -464,6 +489,17 @@ async fn core(cfg: &LoadConfig, rig: &str, clip_len: f32) -> Result<(f64, usize)
     .map_err(|e| e.to_string())?
 }
 
+/// `GET path`'s body (2xx only).
+pub(crate) async fn get_bytes(cfg: &LoadConfig, path: &str) -> Result<Bytes, String> {
+    let host = host_port(&cfg.url)?;
+    let mut conn = Conn::open(&host, cfg.token.clone()).await?;
+    let (status, body) = conn.send("GET", path, None, None, Bytes::new()).await?;
+    if !(200..300).contains(&status) {
+        return Err(format!("GET {path}: {status}"));
+    }
+    Ok(body)
+}
+
 /// `GET path` as JSON (2xx only).
 pub(crate) async fn get_json(cfg: &LoadConfig, path: &str) -> Result<serde_json::Value, String> {
     let host = host_port(&cfg.url)?;
@@ -506,6 +542,24 @@ async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> 
         .unwrap_or(0.0))
 }
 
+/// The sum of every series of metric `name` (any labels), 0 if none.
+pub(crate) async fn metric_sum(cfg: &LoadConfig, name: &str) -> Result<f64, String> {
+    let host = host_port(&cfg.url)?;
+    let mut conn = Conn::open(&host, None).await?;
+    let (_, body) = conn
+        .send("GET", "/metrics", None, None, Bytes::new())
+        .await?;
+    let text = String::from_utf8_lossy(&body);
+    Ok(text
+        .lines()
+        .filter(|l| {
+            l.strip_prefix(name)
+                .is_some_and(|r| r.starts_with('{') || r.starts_with(' '))
+        })
+        .filter_map(|l| l.rsplit(' ').next()?.trim().parse::<f64>().ok())
+        .sum())
+}
+
 pub(crate) async fn upload(
     cfg: &LoadConfig,
     bytes: Vec<u8>,
@@ -536,6 +590,27 @@ pub(crate) async fn upload(
         .ok_or_else(|| "no id".into())
 }
 
+/// Uploads CesiumMan and a synthetic rig of `vertices`: their ids.
+pub(crate) async fn default_rigs(cfg: &LoadConfig, vertices: usize) -> Result<Vec<String>, String> {
+    let cesium = upload(
+        cfg,
+        crate::fixtures::CESIUM_MAN.to_vec(),
+        "model/gltf+json",
+        "CesiumMan",
+    )
+    .await?;
+    let synthetic = crate::procedural::synthetic_rig(vertices, 64, 4).map_err(|e| e.to_string())?;
+    let glb = crate::rig::export::rig_glb(&synthetic);
+    let synthetic = upload(
+        cfg,
+        glb,
+        "model/gltf-binary",
+        &format!("synthetic-{vertices}"),
+    )
+    .await?;
+    Ok(vec![cesium, synthetic])
+}
+
 /// Runs everything; `progress` gets a line per step.
 pub async fn run(
     cfg: &LoadConfig,
@@ -544,27 +619,7 @@ pub async fn run(
     let mut rigs = cfg.rigs.clone();
     if rigs.is_empty() {
         progress("uploading CesiumMan and a synthetic rig");
-        rigs.push(
-            upload(
-                cfg,
-                crate::fixtures::CESIUM_MAN.to_vec(),
-                "model/gltf+json",
-                "CesiumMan",
-            )
-            .await?,
-        );
-        let synthetic = crate::procedural::synthetic_rig(cfg.synthetic_vertices, 64, 4)
-            .map_err(|e| e.to_string())?;
-        let glb = crate::rig::export::rig_glb(&synthetic);
-        rigs.push(
-            upload(
-                cfg,
-                glb,
-                "model/gltf-binary",
-                &format!("synthetic-{}", cfg.synthetic_vertices),
-            )
-            .await?,
-        );
+        rigs = default_rigs(cfg, cfg.synthetic_vertices).await?;
     }
     let mut out = Vec::new();
     for rig in rigs {

@@ -54,6 +54,20 @@ fn part_limit(client: &async_nats::Client) -> usize {
     client.max_payload().saturating_sub(HEADER_ROOM).max(4096)
 }
 
+/// The bytes of a header block on the wire: `NATS/1.0\r\n`, a
+/// `name: value\r\n` line per header, and the closing `\r\n`.
+fn header_block_len(h: &async_nats::HeaderMap) -> usize {
+    let lines: usize = h
+        .iter()
+        .map(|(k, vs)| {
+            vs.iter()
+                .map(|v| AsRef::<str>::as_ref(k).len() + 2 + v.as_str().len() + 2)
+                .sum::<usize>()
+        })
+        .sum();
+    10 + lines + 2
+}
+
 fn hex(s: &str) -> String {
     s.bytes().map(|b| format!("{b:02x}")).collect()
 }
@@ -82,6 +96,7 @@ impl NatsFanOut {
                     h.insert(FRAME, id.as_str());
                     h.insert(PART, format!("{i}/{parts}").as_str());
                     let body = frame.slice(i * max_part..((i + 1) * max_part).min(frame.len()));
+                    let bytes = body.len() + header_block_len(&h);
                     if client
                         .publish_with_headers(subject.clone(), h, body)
                         .await
@@ -90,6 +105,10 @@ impl NatsFanOut {
                         counters.dropped.fetch_add(1, Ordering::Relaxed);
                         break;
                     }
+                    counters.published_messages.fetch_add(1, Ordering::Relaxed);
+                    counters
+                        .published_bytes
+                        .fetch_add(bytes as u64, Ordering::Relaxed);
                 }
             }
         });
