@@ -774,11 +774,21 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             per_rig: channel_limits.0,
             total: channel_limits.1,
         });
-        let fanout: Arc<dyn skinwire::streams::FanOut> = match fanout_link {
-            Some(link) => Arc::new(skinwire::streams::NatsFanOut::new(channels, link)),
-            None => Arc::new(channels),
+        type Fans = (
+            Arc<dyn skinwire::streams::FanOut>,
+            Option<Arc<skinwire::streams::NatsFanOut>>,
+        );
+        let (fanout, nats_fanout): Fans = match fanout_link {
+            Some(link) => {
+                let f = Arc::new(skinwire::streams::NatsFanOut::new(channels, link));
+                (Arc::clone(&f) as _, Some(f))
+            }
+            None => (Arc::new(channels), None),
         };
         let state = AppState::new(config, store, fanout);
+        if let Some(f) = &nats_fanout {
+            f.set_relay(service::relay::ServiceRelay::new(&state));
+        }
         for (url, link) in &links {
             nats_metrics(&state, url, Arc::clone(&link.counters))?;
         }

@@ -711,9 +711,10 @@ async fn a_killed_replica_loses_no_acknowledged_upload_and_its_viewers_move_on()
 
 /// `skinwire loadtest --replicas … --nats …` on two replicas: each figure
 /// it reports is checked against what it must be: CesiumMan's frame is
-/// 16 + 12 × 3,273 bytes; NATS carries it in one message with a header
-/// block of about 100 bytes; the poses design's B frames are A's, bit for
-/// bit; at 30 poses/s every frame reaches the viewer.
+/// 16 + 12 × 3,273 bytes; what NATS carries per frame is one recipe with a
+/// 64-byte header block (`NATS/1.0`, the 32-hex replica id); the frames
+/// prototype carries the frame in one message; the poses design's B
+/// frames are A's, bit for bit; at 30 poses/s every frame reaches B.
 #[test]
 fn the_replicas_loadtest_reports_what_travels() {
     let dir = tempfile::tempdir().unwrap();
@@ -772,23 +773,18 @@ fn the_replicas_loadtest_reports_what_travels() {
         assert!(l["p50_ms"].as_f64().unwrap() > 0.0, "{l}");
     }
     assert_eq!(r["nats_messages_per_frame"].as_f64(), Some(1.0));
-    let headers = r["nats_bytes_per_frame"].as_f64().unwrap() - frame;
-    assert!(
-        (80.0..140.0).contains(&headers),
-        "header block {headers} bytes"
-    );
     let d = &r["designs"];
     assert_eq!(d["frame_bytes"].as_f64(), Some(frame));
+    let recipe = d["pose_bytes"].as_f64().unwrap();
+    assert!(recipe < frame / 20.0, "a recipe of {recipe} bytes");
+    assert_eq!(r["nats_bytes_per_frame"].as_f64(), Some(recipe + 64.0));
     let rows = d["rows"].as_array().unwrap();
-    let (frames, poses) = (&rows[0], &rows[1]);
+    let (poses, frames) = (&rows[0], &rows[1]);
+    assert_eq!(poses["design"], "poses");
+    assert_eq!(poses["nats_bytes_per_frame"].as_f64(), Some(recipe + 64.0));
     assert_eq!(frames["design"], "frames");
     let f_headers = frames["nats_bytes_per_frame"].as_f64().unwrap() - frame;
-    assert!((80.0..140.0).contains(&f_headers), "{frames}");
-    assert_eq!(poses["design"], "poses");
-    assert_eq!(
-        poses["nats_bytes_per_frame"].as_f64(),
-        d["pose_bytes"].as_f64()
-    );
+    assert!((25.0..45.0).contains(&f_headers), "{frames}");
     assert_eq!(poses["mismatches"], 0, "B deforms A's poses to A's frames");
     for row in rows {
         let (posted, got) = (
@@ -796,5 +792,96 @@ fn the_replicas_loadtest_reports_what_travels() {
             row["received"].as_u64().unwrap(),
         );
         assert!(posted >= 30 && got == posted, "{row}");
+    }
+}
+
+/// Every method, with and without normals, in `f32` and in `q16` (whose
+/// box depends on the frames before): each frame a viewer on B gets is
+/// the frame the poster on A got for the same `seq`, bit for bit, though
+/// B made it itself from A's recipe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encoding() {
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let url = nats.url();
+    let (a, b) = tokio::task::spawn_blocking({
+        let d = dir.path().to_path_buf();
+        move || (replica(&d, "a", &url), replica(&d, "b", &url))
+    })
+    .await
+    .unwrap();
+    let id = tokio::task::spawn_blocking({
+        let addr = a.addr.clone();
+        move || {
+            let bytes = std::fs::read(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedFigure.gltf"),
+            )
+            .unwrap();
+            let (s, body) = http(&addr, "POST", "/v1/rigs", "model/gltf+json", &bytes).unwrap();
+            assert_eq!(s, 201, "{body}");
+            serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
+                .as_str()
+                .unwrap()
+                .to_owned()
+        }
+    })
+    .await
+    .unwrap();
+    let ws = |addr: &str, path: String| {
+        let url = format!("ws://{addr}{path}");
+        async move { connect_async(url).await.expect("upgrade").0 }
+    };
+    for encoding in ["f32", "q16"] {
+        let channel = format!("all-{encoding}");
+        let mut viewer = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel={channel}")).await;
+        let _hello = viewer.next().await;
+        let mut poster = ws(
+            &a.addr,
+            format!("/v1/rigs/{id}/stream?channel={channel}&encoding={encoding}"),
+        )
+        .await;
+        let _hello = poster.next().await;
+        let mut posted = std::collections::HashMap::new();
+        let mut seq = 0u32;
+        for method in ["rigid", "lbs", "dqs", "bones_blending"] {
+            for normals in [false, true] {
+                for k in 0..6 {
+                    seq += 1;
+                    let pose = serde_json::json!({"seq": seq, "method": method, "normals": normals,
+                        "clip": {"index": 0, "time": k as f32 * 0.1}});
+                    poster.send(Message::text(pose.to_string())).await.unwrap();
+                    let f = loop {
+                        match poster.next().await.unwrap().unwrap() {
+                            Message::Binary(f) => break f.to_vec(),
+                            _ => continue,
+                        }
+                    };
+                    posted.insert(seq_of(&f), f);
+                    tokio::time::sleep(Duration::from_millis(15)).await;
+                }
+            }
+        }
+        let (mut same, mut seen) = (0, 0);
+        loop {
+            let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(2), viewer.next()).await
+            else {
+                break;
+            };
+            if let Message::Binary(f) = m {
+                seen += 1;
+                let s = seq_of(&f);
+                assert_eq!(posted.get(&s), Some(&f.to_vec()), "{encoding} frame {s}");
+                same += 1;
+                if s == seq {
+                    break;
+                }
+            }
+        }
+        println!("{encoding}: {same} of {seq} frames seen on B, each equal to A's");
+        assert_eq!(same, seen);
+        assert!(
+            same * 10 >= seq * 9,
+            "{encoding}: only {same} of {seq} frames reached B"
+        );
     }
 }

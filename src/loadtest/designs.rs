@@ -2,17 +2,18 @@
 //! NATS server (`skinwire loadtest --replicas … --nats URL`), two clients
 //! standing for the poster's replica A and a viewer's replica B:
 //!
-//! - **frames** (what `--fanout nats://` does): A deforms once and
-//!   publishes the encoded frame through the product's own
-//!   [`NatsFanOut`], in parts when over the server's `max_payload`; B hands
-//!   it on. Measured through two `NatsFanOut`s, one per replica.
-//! - **poses** (the design not kept): A publishes the pose (every joint's
-//!   override, bit for bit), B deforms it with the same core for its own
-//!   viewers. A prototype here: a pose codec and a raw subscriber.
+//! - **poses** (what `--fanout nats://` does): A publishes each frame's
+//!   recipe ([`crate::wire::recipe`]) through the product's own
+//!   [`NatsFanOut`]; B's makes the frame with the same core (a relay
+//!   here, the service's [`crate::service::relay`] in a replica).
+//! - **frames** (the design measured and not kept, a prototype here): A
+//!   deforms once and publishes the encoded frame, in parts of at most the
+//!   server's `max_payload` (less room for headers); B puts them together.
 //!
 //! For each: pose-to-frame-ready latency at B (one clock, one process),
-//! NATS bytes per frame, the compute per frame on A and on B, and, for
-//! poses, how many of B's frames differ from A's (bit-identity).
+//! NATS bytes per frame, the compute per frame on A and on B, this
+//! process's CPU per frame, and, for poses, how many of B's frames differ
+//! from A's (bit-identity).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -20,13 +21,11 @@ use std::time::{Duration, Instant};
 
 use bytes::{Bytes, BytesMut};
 use futures_util::StreamExt;
-use glam::{Quat, Vec3};
 use serde::Serialize;
 
 use super::{LoadConfig, percentile};
 use crate::rig::{ImportLimits, Rig, import};
 use crate::skin::clip::Wrap;
-use crate::skin::pose::{JointPose, UnitQuat};
 use crate::skin::{DeformOptions, JointCache, Method, Pose, Threads, deform_into};
 use crate::streams::{ChannelKey, FanOut, InProcess, NatsFanOut};
 
@@ -50,8 +49,24 @@ pub struct DesignRow {
     pub a_us_per_frame: f64,
     /// Compute on each viewer's replica per frame (median), µs.
     pub b_us_per_frame: f64,
+    /// CPU time of this process (A and B and their NATS clients, not
+    /// nats-server) per frame, µs, from `/proc/self/task/*/schedstat`.
+    pub cpu_us_per_frame: f64,
     /// B's frames that differ from A's, bit for bit (poses only).
     pub mismatches: u64,
+}
+
+/// The CPU time of every thread of this process so far, ns (Linux; 0
+/// elsewhere, which the report shows as 0).
+fn process_cpu_ns() -> u64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    tasks
+        .flatten()
+        .filter_map(|t| std::fs::read_to_string(t.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
 }
 
 /// Both designs on one rig.
@@ -61,7 +76,7 @@ pub struct DesignsReport {
     pub vertices: usize,
     /// Bytes of one frame.
     pub frame_bytes: usize,
-    /// Bytes of one pose message.
+    /// Bytes of one pose message (a recipe).
     pub pose_bytes: usize,
     /// The two rows.
     pub rows: Vec<DesignRow>,
@@ -110,94 +125,6 @@ impl Deformer {
     }
 }
 
-const HAS_ROTATION: u8 = 1;
-const HAS_DELTA: u8 = 2;
-const HAS_TRANSLATION: u8 = 4;
-const HAS_SCALE: u8 = 8;
-
-/// A pose message: `seq` (u32 LE), then per joint a byte of which
-/// overrides follow and their f32 components (LE), bit for bit.
-fn encode_pose(seq: u32, pose: &Pose, out: &mut Vec<u8>) {
-    out.clear();
-    out.extend_from_slice(&seq.to_le_bytes());
-    let put = |xs: &[f32], out: &mut Vec<u8>| {
-        for x in xs {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
-    };
-    for j in pose.as_slice() {
-        let bit = |present: bool, flag: u8| if present { flag } else { 0 };
-        let mask = bit(j.rotation.is_some(), HAS_ROTATION)
-            | bit(j.delta_rotation.is_some(), HAS_DELTA)
-            | bit(j.translation.is_some(), HAS_TRANSLATION)
-            | bit(j.scale.is_some(), HAS_SCALE);
-        out.push(mask);
-        if let Some(q) = j.rotation {
-            put(&q.get().to_array(), out);
-        }
-        if let Some(q) = j.delta_rotation {
-            put(&q.get().to_array(), out);
-        }
-        if let Some(v) = j.translation {
-            put(&v.to_array(), out);
-        }
-        if let Some(v) = j.scale {
-            put(&v.to_array(), out);
-        }
-    }
-}
-
-/// Reads a pose message into `pose` (sized for the rig): its `seq`, or
-/// `None` if it is short, long, or carries a non-finite number.
-fn decode_pose(bytes: &[u8], pose: &mut Pose) -> Option<u32> {
-    /// A cursor over the message.
-    struct Cursor<'a>(&'a [u8]);
-    impl Cursor<'_> {
-        fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
-            let (head, rest) = self.0.split_at_checked(N)?;
-            self.0 = rest;
-            head.try_into().ok()
-        }
-        fn floats<const N: usize>(&mut self) -> Option<[f32; N]> {
-            let mut v = [0.0; N];
-            for x in &mut v {
-                *x = f32::from_le_bytes(self.take()?);
-                if !x.is_finite() {
-                    return None;
-                }
-            }
-            Some(v)
-        }
-    }
-    let mut c = Cursor(bytes);
-    let seq = u32::from_le_bytes(c.take()?);
-    let mut parsed = Vec::with_capacity(pose.len());
-    for _ in 0..pose.len() {
-        let [mask] = c.take()?;
-        let mut j = JointPose::default();
-        if mask & HAS_ROTATION != 0 {
-            j.rotation = Some(UnitQuat::from_unit(Quat::from_array(c.floats()?)));
-        }
-        if mask & HAS_DELTA != 0 {
-            j.delta_rotation = Some(UnitQuat::from_unit(Quat::from_array(c.floats()?)));
-        }
-        if mask & HAS_TRANSLATION != 0 {
-            j.translation = Some(Vec3::from_array(c.floats()?));
-        }
-        if mask & HAS_SCALE != 0 {
-            j.scale = Some(Vec3::from_array(c.floats()?));
-        }
-        parsed.push(j);
-    }
-    if !c.0.is_empty() {
-        return None;
-    }
-    for (i, j) in parsed.into_iter().enumerate() {
-        *pose.joint_mut(crate::skin::JointIndex::from_raw(i)) = j;
-    }
-    Some(seq)
-}
-
 fn hash(b: &[u8]) -> u64 {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
@@ -220,6 +147,7 @@ fn row(
     arrivals: &Arrivals,
     nats_bytes: f64,
     a_micros: &mut [f64],
+    cpu_ns: u64,
 ) -> DesignRow {
     let median = |v: &mut [f64]| {
         v.sort_by(f64::total_cmp);
@@ -245,59 +173,92 @@ fn row(
         nats_bytes_per_frame: nats_bytes / frames,
         a_us_per_frame: median(a_micros),
         b_us_per_frame: median(&mut arrivals.b_micros.clone()),
+        cpu_us_per_frame: cpu_ns as f64 / 1e3 / frames,
         mismatches: arrivals.mismatches,
     }
 }
 
 const WARM: Duration = Duration::from_millis(300);
 
-/// The frames design through two `NatsFanOut`s (replicas A and B).
-async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<DesignRow, String> {
-    let link = |url: String| async move {
-        let (opts, _) = crate::nats::NatsOptions::parse(&url, "skinwire-bench", "rigs")
-            .map_err(|e| e.to_string())?;
-        tokio::task::spawn_blocking(move || crate::nats::NatsLink::connect(opts))
-            .await
-            .map_err(|e| e.to_string())?
-            .map_err(|e| e.to_string())
-    };
-    let (la, lb) = (link(url.to_owned()).await?, link(url.to_owned()).await?);
-    if !la.connected() || !lb.connected() {
+/// Connects a NATS link (blocking, off the async threads).
+async fn link(url: &str) -> Result<Arc<crate::nats::NatsLink>, String> {
+    let (opts, _) = crate::nats::NatsOptions::parse(url, "skinwire-bench", "rigs")
+        .map_err(|e| e.to_string())?;
+    let link = tokio::task::spawn_blocking(move || crate::nats::NatsLink::connect(opts))
+        .await
+        .map_err(|e| e.to_string())?
+        .map_err(|e| e.to_string())?;
+    if !link.connected() {
         return Err(format!("NATS at {url} does not answer"));
     }
-    let a = NatsFanOut::new(InProcess::default(), Arc::clone(&la));
-    let b = NatsFanOut::new(InProcess::default(), Arc::clone(&lb));
-    let key = ChannelKey {
-        rig: "bench".into(),
-        name: uuid::Uuid::new_v4().simple().to_string(),
+    Ok(link)
+}
+
+/// The frames design, a prototype: A publishes each frame in parts, B
+/// puts them together (headers `frame` and `part: i/n`).
+async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<DesignRow, String> {
+    let connect = |u: String| async move {
+        async_nats::connect(u.as_str())
+            .await
+            .map_err(|e| format!("NATS {u}: {e}"))
     };
-    let mut rx = b.subscribe(&key).map_err(|e| e.to_string())?;
-    a.join(&key).map_err(|e| e.to_string())?;
+    let (ca, cb) = (
+        connect(url.to_owned()).await?,
+        connect(url.to_owned()).await?,
+    );
+    let subject = format!("skinwire-bench.frames.{}", uuid::Uuid::new_v4().simple());
+    let mut sub = cb
+        .subscribe(subject.clone())
+        .await
+        .map_err(|e| e.to_string())?;
+    cb.flush().await.map_err(|e| e.to_string())?;
     let arrivals = Arc::new(Mutex::new(Arrivals::default()));
     let sink = Arc::clone(&arrivals);
     let reader = tokio::spawn(async move {
-        while rx.changed().await.is_ok() {
-            let seq = rx
-                .borrow_and_update()
-                .as_ref()
-                .and_then(|f| crate::wire::frame::header(f));
-            if let Some((seq, _, _)) = seq {
-                sink.lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .at
-                    .push((seq, Instant::now()));
+        let mut building: Option<(String, Vec<Option<Bytes>>)> = None;
+        while let Some(msg) = sub.next().await {
+            let t = Instant::now();
+            let Some(h) = msg.headers.as_ref() else {
+                continue;
+            };
+            let (Some(id), Some(part)) = (h.get("frame"), h.get("part")) else {
+                continue;
+            };
+            let Some((i, n)) = part
+                .as_str()
+                .split_once('/')
+                .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)))
+            else {
+                continue;
+            };
+            if n == 0 || i >= n {
+                continue;
+            }
+            if !matches!(&building, Some((b, p)) if b == id.as_str() && p.len() == n) {
+                building = Some((id.as_str().to_owned(), vec![None; n]));
+            }
+            let (_, parts) = building.as_mut().expect("set above");
+            parts[i] = Some(msg.payload);
+            if parts.iter().all(Option::is_some) {
+                let mut whole = BytesMut::new();
+                for p in parts.iter().flatten() {
+                    whole.extend_from_slice(p);
+                }
+                building = None;
+                if let Some((seq, _, _)) = crate::wire::frame::header(&whole) {
+                    let done = Instant::now();
+                    let mut a = sink.lock().unwrap_or_else(|e| e.into_inner());
+                    a.at.push((seq, done));
+                    a.b_micros.push(done.duration_since(t).as_secs_f64() * 1e6);
+                }
             }
         }
     });
-    // Subscriptions are made on the links' runtimes: let them settle.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let before = la
-        .counters
-        .published_bytes
-        .load(std::sync::atomic::Ordering::Relaxed);
+    let max_part = ca.max_payload().saturating_sub(512).max(4096);
+    let cpu = process_cpu_ns();
     let mut core = Deformer::new(rig);
     let clip_len = core.rig.clips[0].duration().max(1e-3);
-    let (mut sent, mut a_micros, mut first) = (Vec::new(), Vec::new(), None);
+    let (mut sent, mut a_micros, mut nats_bytes, mut first) = (Vec::new(), Vec::new(), 0.0, None);
     let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps.max(1.0)));
     let start = Instant::now();
     while start.elapsed() < WARM + duration {
@@ -310,17 +271,22 @@ async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Des
         sent.push(t);
         core.sample((seq as f32 / 30.0) % clip_len);
         let f = core.frame(seq)?;
-        a.publish(&key, f);
         a_micros.push(t.elapsed().as_secs_f64() * 1e6);
+        let parts = f.len().div_ceil(max_part).max(1);
+        for i in 0..parts {
+            let mut h = async_nats::HeaderMap::new();
+            h.insert("frame", seq.to_string().as_str());
+            h.insert("part", format!("{i}/{parts}").as_str());
+            let body = f.slice(i * max_part..((i + 1) * max_part).min(f.len()));
+            nats_bytes += (body.len() + crate::streams::nats_header_block_len(&h)) as f64;
+            ca.publish_with_headers(subject.clone(), h, body)
+                .await
+                .map_err(|e| e.to_string())?;
+        }
     }
+    ca.flush().await.map_err(|e| e.to_string())?;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let nats_bytes = la
-        .counters
-        .published_bytes
-        .load(std::sync::atomic::Ordering::Relaxed)
-        - before;
-    a.leave(&key, true);
-    b.leave(&key, false);
+    let cpu = process_cpu_ns().saturating_sub(cpu);
     reader.abort();
     let got = std::mem::take(&mut *arrivals.lock().unwrap_or_else(|e| e.into_inner()));
     Ok(row(
@@ -328,54 +294,81 @@ async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Des
         &sent,
         first.unwrap_or(0),
         &got,
-        nats_bytes as f64,
+        nats_bytes,
         &mut a_micros,
+        cpu,
     ))
 }
 
-/// The poses design: A publishes poses, B deforms them.
-async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<DesignRow, String> {
-    let connect = |u: String| async move {
-        async_nats::connect(u.as_str())
-            .await
-            .map_err(|e| format!("NATS {u}: {e}"))
-    };
-    let (ca, cb) = (
-        connect(url.to_owned()).await?,
-        connect(url.to_owned()).await?,
-    );
-    let subject = format!("skinwire-bench.poses.{}", uuid::Uuid::new_v4().simple());
-    let mut sub = cb
-        .subscribe(subject.clone())
-        .await
-        .map_err(|e| e.to_string())?;
-    cb.flush().await.map_err(|e| e.to_string())?;
-    // What A's own frames hash to, so B's can be compared bit for bit.
-    let expected: Arc<Mutex<HashMap<u32, u64>>> = Arc::default();
-    let arrivals = Arc::new(Mutex::new(Arrivals::default()));
-    let (sink, want) = (Arc::clone(&arrivals), Arc::clone(&expected));
-    let mut replica_b = Deformer::new(rig.clone());
-    let reader = tokio::spawn(async move {
-        while let Some(msg) = sub.next().await {
-            let t = Instant::now();
-            let Some(seq) = decode_pose(&msg.payload, &mut replica_b.pose) else {
-                continue;
-            };
-            let Ok(f) = replica_b.frame(seq) else {
-                continue;
-            };
-            let done = Instant::now();
-            let mut a = sink.lock().unwrap_or_else(|e| e.into_inner());
+/// B's relay in the harness: its own core on the rig, recording when
+/// each frame is ready and whether it is A's.
+struct HarnessRelay {
+    core: Mutex<Deformer>,
+    arrivals: Arc<Mutex<Arrivals>>,
+    expected: Arc<Mutex<HashMap<u32, u64>>>,
+}
+
+impl crate::streams::Relay for HarnessRelay {
+    fn render(
+        &self,
+        _key: &ChannelKey,
+        recipe: Bytes,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = Option<Bytes>> + Send>> {
+        let t = Instant::now();
+        let mut core = self.core.lock().unwrap_or_else(|e| e.into_inner());
+        let frame = crate::wire::recipe::decode(&recipe, &mut core.pose)
+            .and_then(|head| core.frame(head.seq).ok());
+        let done = Instant::now();
+        if let Some(f) = &frame
+            && let Some((seq, _, _)) = crate::wire::frame::header(f)
+        {
+            let same = self
+                .expected
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .get(&seq)
+                == Some(&hash(f));
+            let mut a = self.arrivals.lock().unwrap_or_else(|e| e.into_inner());
             a.at.push((seq, done));
             a.b_micros.push(done.duration_since(t).as_secs_f64() * 1e6);
-            let same = want.lock().unwrap_or_else(|e| e.into_inner()).get(&seq) == Some(&hash(&f));
             a.mismatches += u64::from(!same);
         }
-    });
+        Box::pin(std::future::ready(frame))
+    }
+}
+
+/// The poses design through two `NatsFanOut`s (replicas A and B).
+async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<DesignRow, String> {
+    let (la, lb) = (link(url).await?, link(url).await?);
+    let a = NatsFanOut::new(InProcess::default(), Arc::clone(&la));
+    let b = NatsFanOut::new(InProcess::default(), Arc::clone(&lb));
+    let arrivals = Arc::new(Mutex::new(Arrivals::default()));
+    // What A's own frames hash to, so B's can be compared bit for bit.
+    let expected: Arc<Mutex<HashMap<u32, u64>>> = Arc::default();
+    b.set_relay(Arc::new(HarnessRelay {
+        core: Mutex::new(Deformer::new(rig.clone())),
+        arrivals: Arc::clone(&arrivals),
+        expected: Arc::clone(&expected),
+    }));
+    let key = ChannelKey {
+        rig: "bench".into(),
+        name: uuid::Uuid::new_v4().simple().to_string(),
+    };
+    let _rx = b.subscribe(&key).map_err(|e| e.to_string())?;
+    a.join(&key).map_err(|e| e.to_string())?;
+    // Subscriptions are made on the links' runtimes: let them settle.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let bytes = || {
+        la.counters
+            .published_bytes
+            .load(std::sync::atomic::Ordering::Relaxed)
+    };
+    let before = bytes();
+    let cpu = process_cpu_ns();
     let mut core = Deformer::new(rig);
     let clip_len = core.rig.clips[0].duration().max(1e-3);
-    let (mut sent, mut a_micros, mut nats_bytes, mut first) = (Vec::new(), Vec::new(), 0.0, None);
-    let mut msg = Vec::new();
+    let (mut sent, mut a_micros, mut first) = (Vec::new(), Vec::new(), None);
+    let mut recipe = Vec::new();
     let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps.max(1.0)));
     let start = Instant::now();
     while start.elapsed() < WARM + duration {
@@ -387,31 +380,40 @@ async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Desi
         let t = Instant::now();
         sent.push(t);
         core.sample((seq as f32 / 30.0) % clip_len);
-        encode_pose(seq, &core.pose, &mut msg);
+        let head = crate::wire::recipe::RecipeHead {
+            seq,
+            method: crate::skin::MethodKind::Lbs,
+            normals: false,
+            encoding: crate::wire::frame::Encoding::F32,
+            bounds: false,
+            hint: Default::default(),
+        };
+        crate::wire::recipe::encode(&head, &core.pose, &mut recipe);
         a_micros.push(t.elapsed().as_secs_f64() * 1e6);
-        nats_bytes += msg.len() as f64;
         // A's frame for its own viewers (not in A's figure: the frames
-        // design does the same work), kept to check B's against.
+        // design makes it too), kept to check B's against.
         let own = core.frame(seq)?;
         expected
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .insert(seq, hash(&own));
-        ca.publish(subject.clone(), Bytes::copy_from_slice(&msg))
-            .await
-            .map_err(|e| e.to_string())?;
+        a.publish(&key, own);
+        a.publish_recipe(&key, Bytes::copy_from_slice(&recipe));
     }
-    ca.flush().await.map_err(|e| e.to_string())?;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    reader.abort();
+    let cpu = process_cpu_ns().saturating_sub(cpu);
+    let nats_bytes = bytes() - before;
+    a.leave(&key, true);
+    b.leave(&key, false);
     let got = std::mem::take(&mut *arrivals.lock().unwrap_or_else(|e| e.into_inner()));
     Ok(row(
         "poses",
         &sent,
         first.unwrap_or(0),
         &got,
-        nats_bytes,
+        nats_bytes as f64,
         &mut a_micros,
+        cpu,
     ))
 }
 
@@ -437,14 +439,22 @@ pub async fn compare(
     probe.sample(0.0);
     let frame_bytes = probe.frame(0)?.len();
     let mut msg = Vec::new();
-    encode_pose(0, &probe.pose, &mut msg);
-    let f = frames(url, rig.clone(), fps, duration).await?;
-    let p = poses(url, rig, fps, duration).await?;
+    let head = crate::wire::recipe::RecipeHead {
+        seq: 0,
+        method: crate::skin::MethodKind::Lbs,
+        normals: false,
+        encoding: crate::wire::frame::Encoding::F32,
+        bounds: false,
+        hint: Default::default(),
+    };
+    crate::wire::recipe::encode(&head, &probe.pose, &mut msg);
+    let p = poses(url, rig.clone(), fps, duration).await?;
+    let f = frames(url, rig, fps, duration).await?;
     Ok(DesignsReport {
         vertices,
         frame_bytes,
         pose_bytes: msg.len(),
-        rows: vec![f, p],
+        rows: vec![p, f],
     })
 }
 
@@ -464,48 +474,18 @@ pub fn table(d: &DesignsReport) -> String {
     );
     for r in &d.rows {
         s += &format!(
-            "  {:<7} {:>9.3} {:>9.3} {:>12.0} {:>10.1} {:>10.1} {:>10}   ({} of {} frames)\n",
+            "  {:<7} {:>9.3} {:>9.3} {:>12.0} {:>10.1} {:>10.1} {:>11.1} {:>9}   ({} of {} frames)\n",
             r.design,
             r.p50_ms,
             r.p99_ms,
             r.nats_bytes_per_frame,
             r.a_us_per_frame,
             r.b_us_per_frame,
+            r.cpu_us_per_frame,
             r.mismatches,
             r.received,
             r.posted
         );
     }
     s
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A pose through the codec deforms to the same bytes as the original.
-    #[test]
-    fn a_pose_message_round_trips_bit_for_bit() {
-        let rig = import(crate::fixtures::CESIUM_MAN, &ImportLimits::default()).unwrap();
-        let mut a = Deformer::new(rig.clone());
-        let mut b = Deformer::new(rig);
-        a.sample(0.37);
-        let mut msg = Vec::new();
-        encode_pose(7, &a.pose, &mut msg);
-        assert_eq!(decode_pose(&msg, &mut b.pose), Some(7));
-        assert_eq!(a.pose, b.pose);
-        assert_eq!(a.frame(7).unwrap(), b.frame(7).unwrap());
-        // Truncated, extended, or non-finite: refused.
-        assert_eq!(decode_pose(&msg[..msg.len() - 1], &mut b.pose), None);
-        msg.push(0);
-        assert_eq!(decode_pose(&msg, &mut b.pose), None);
-        let mut p = a.pose.clone();
-        p.joint_mut(crate::skin::JointIndex::from_raw(0)).rotation =
-            Some(UnitQuat::from_unit(Quat::IDENTITY));
-        encode_pose(7, &p, &mut msg);
-        assert_eq!(decode_pose(&msg, &mut b.pose), Some(7));
-        // The first joint's rotation's x.
-        msg[5..9].copy_from_slice(&f32::NAN.to_le_bytes());
-        assert_eq!(decode_pose(&msg, &mut b.pose), None);
-    }
 }

@@ -12,6 +12,8 @@ pub mod listener;
 pub mod metrics;
 pub mod pool;
 pub mod problem;
+pub mod relay;
+pub mod render;
 pub mod socket;
 pub mod state;
 pub mod subdivide;

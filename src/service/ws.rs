@@ -508,6 +508,9 @@ struct Stream {
     output: Option<Output>,
     out_seq: u32,
     scratch: Pose,
+    /// With a fan-out that spans replicas, on a channel: the last frame's
+    /// recipe ([`crate::wire::recipe`]), its buffer reused.
+    recipe: Option<Vec<u8>>,
 }
 
 enum Produce<'a> {
@@ -527,6 +530,7 @@ impl Stream {
     ) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         let keyframes = KeyframeBuffer::new(s.config.max_keyframes);
+        let recipe = (member.is_some() && s.fanout.spans_replicas()).then(Vec::new);
         Self {
             s,
             rig,
@@ -542,6 +546,7 @@ impl Stream {
             output: None,
             out_seq: 0,
             scratch,
+            recipe,
         }
     }
 
@@ -689,13 +694,11 @@ impl Stream {
         let with_bounds = self.bounds;
         let mut hint = self.q16_hint;
         let mut mq16 = self.mq16.take();
-        let (result, hint, mq16) = self
+        let mut recipe = self.recipe.take();
+        let (result, hint, mq16, recipe) = self
             .s
             .compute_admitted(permit, cost, move || {
                 let ws = &mut *ws;
-                let binding = rig.binding();
-                let n = rig.rig.mesh.vertex_count();
-                let mut buf = buf;
                 // Pose first, then deform straight into the bytes that go on
                 // the wire.
                 let posed = match &input {
@@ -709,68 +712,30 @@ impl Stream {
                     JobInput::Clip(_, t, _) => Err(request::RequestError::BadTime(*t)),
                     JobInput::Ready => Ok(()),
                 };
-                let method = request::method(method, &binding);
-                let r = posed.and_then(|()| match encoding {
-                    // LBS goes straight from the kernel into 16-bit
-                    // integers (over the joints' moved rest boxes) when it
-                    // can. Otherwise the core writes floats into the
-                    // workspace, not the wire, since quantising reads the
-                    // whole frame for its bounds first.
-                    Encoding::Q16 => {
-                        let out = frame::sized(&mut buf, Encoding::Q16.frame_len(n, normals));
-                        let fused = matches!(method, crate::skin::Method::Lbs)
-                            && frame::encode_q16_fused(
-                                seq,
-                                n,
-                                normals,
-                                out,
-                                &mut hint,
-                                |q, qn| {
-                                    crate::skin::deform_lbs_quantised(
-                                        &rig.rig.mesh,
-                                        &ws.pose,
-                                        &mut ws.cache,
-                                        settings.options.backend,
-                                        q,
-                                        qn,
-                                    )
-                                    .map_err(request::RequestError::from)
-                                },
-                            )?;
-                        if !fused {
-                            ws.frame.reshape(n, normals);
-                            crate::skin::deform_with(
-                                &rig.rig.mesh,
-                                &ws.pose,
-                                method,
-                                &mut ws.cache,
-                                &mut ws.frame,
-                                settings.options,
-                            )?;
-                            frame::encode_q16_hinted(seq, &ws.frame, out, &mut hint)?;
-                        }
-                        Ok(Some(fused))
-                    }
-                    Encoding::F32 => frame::encode_with(seq, n, normals, &mut buf, |pos, nrm| {
-                        crate::skin::deform_into(
-                            &rig.rig.mesh,
-                            &ws.pose,
-                            method,
-                            &mut ws.cache,
-                            pos,
-                            nrm,
-                            settings.options,
-                        )
-                    })
-                    .map_err(request::RequestError::from)
-                    .and_then(|()| {
-                        if with_bounds {
-                            frame::append_bounds(&mut buf)?;
-                        }
-                        Ok(None)
-                    }),
-                });
-                let r = r.map(|fused| (buf.freeze(), fused));
+                // Another replica makes this frame from its recipe: the
+                // pose as deformed, and the q16 hint before this frame.
+                if let Some(r) = recipe.as_mut()
+                    && posed.is_ok()
+                {
+                    let head = crate::wire::recipe::RecipeHead {
+                        seq,
+                        method,
+                        normals,
+                        encoding,
+                        bounds: with_bounds,
+                        hint,
+                    };
+                    crate::wire::recipe::encode(&head, &ws.pose, r);
+                }
+                let spec = super::render::FrameSpec {
+                    seq,
+                    method,
+                    normals,
+                    encoding,
+                    bounds: with_bounds,
+                    options: settings.options,
+                };
+                let r = posed.and_then(|()| super::render::render(&rig, ws, &spec, &mut hint, buf));
                 // The poster's own compressed frame, from the q16 one; the
                 // channel carries the q16 frame.
                 let r = r.and_then(|(bytes, fused)| {
@@ -780,11 +745,12 @@ impl Stream {
                     };
                     Ok((bytes, fused, packed))
                 });
-                (r, hint, mq16)
+                (r, hint, mq16, recipe)
             })
             .await?;
         self.q16_hint = hint;
         self.mq16 = mq16;
+        self.recipe = recipe;
         let (bytes, fused, packed) = result.map_err(request_problem)?;
         if let Some(fused) = fused {
             let path = if fused { "kernel" } else { "floats" };
@@ -799,6 +765,9 @@ impl Stream {
             .inc_by(bytes.len() as u64);
         if let Some(k) = self.member.as_ref().map(|m| &m.key) {
             self.s.fanout.publish(k, bytes.clone());
+            if let Some(r) = &self.recipe {
+                self.s.fanout.publish_recipe(k, Bytes::copy_from_slice(r));
+            }
         }
         Ok(packed.unwrap_or(bytes))
     }

@@ -8,7 +8,7 @@
 
 mod nats;
 
-pub use nats::NatsFanOut;
+pub use nats::{NatsFanOut, header_block_len as nats_header_block_len};
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -77,6 +77,28 @@ pub trait FanOut: Send + Sync + 'static {
     fn drop_rig(&self, rig: &str);
     /// Channels open.
     fn channel_count(&self) -> usize;
+    /// Whether channels span replicas, so that a poster should hand each
+    /// frame's recipe to [`FanOut::publish_recipe`] too.
+    fn spans_replicas(&self) -> bool {
+        false
+    }
+    /// Sends the recipe of the frame just published ([`crate::wire::recipe`])
+    /// to the channel's other replicas, which make the frame themselves.
+    fn publish_recipe(&self, _key: &ChannelKey, _recipe: Bytes) {}
+}
+
+/// Makes a channel frame from a recipe another replica sent: implemented
+/// by the service (which has the rigs and the core), handed to a fan-out
+/// that spans replicas. `None` when it cannot (the rig is gone, the
+/// recipe does not fit it, the replica is at its compute limit): the
+/// channel's viewers here skip that frame.
+pub trait Relay: Send + Sync + 'static {
+    /// The frame of `recipe` for channel `key`.
+    fn render(
+        &self,
+        key: &ChannelKey,
+        recipe: Bytes,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = Option<Bytes>> + Send>>;
 }
 
 /// Channels one rig and the whole server may have open at once.

@@ -5,31 +5,33 @@
 //! `PREFIX.ch.RIG.HEX(NAME)` (hex, because a channel name may contain
 //! `.`, NATS's token separator).
 //!
-//! **Frames travel, not poses**: the poster's replica deforms once and
-//! publishes the encoded frame; the others hand it to their viewers. A
-//! frame over the server's `max_payload` (1 MiB by default) travels in
-//! parts (headers `Skinwire-Frame`, `Skinwire-Part: i/n`), reassembled
-//! at the receiver; a frame whose parts do not all arrive before the next
-//! frame's is dropped (latest wins). Messages carry the sender's replica
+//! **Poses travel, not frames** (measured against frames, see
+//! ARCHITECTURE.md): the poster's replica publishes each frame's recipe
+//! ([`crate::wire::recipe`]: the pose as deformed, the method, the
+//! encoding and its `q16` state), a few hundred bytes to a few KB, and
+//! every other replica with the channel open makes the frame with the
+//! same core for its own viewers, bit for bit the poster's ([`Relay`]).
+//! A replica that falls behind renders only the newest recipe it has
+//! (latest wins across replicas too). Messages carry the sender's replica
 //! id, and a replica ignores its own.
 
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 
-use bytes::{Bytes, BytesMut};
-use futures_util::StreamExt;
+use std::sync::OnceLock;
+
+use bytes::Bytes;
+use futures_util::{FutureExt, StreamExt};
 use tokio::sync::watch;
 
-use super::{ChannelKey, FanOut, FanOutError, InProcess, Latest};
+use super::{ChannelKey, FanOut, FanOutError, InProcess, Latest, Relay};
 use crate::nats::NatsLink;
 
 const REPLICA: &str = "Skinwire-Replica";
-const FRAME: &str = "Skinwire-Frame";
-const PART: &str = "Skinwire-Part";
 /// Room left in a message for its headers.
 const HEADER_ROOM: usize = 512;
-/// Frames queued for NATS before newer ones are dropped (and counted).
+/// Recipes queued for NATS before newer ones are dropped (and counted).
 const QUEUE: usize = 64;
 
 struct Sub {
@@ -46,17 +48,20 @@ pub struct NatsFanOut {
     replica: String,
     subs: Mutex<HashMap<ChannelKey, Sub>>,
     outbox: tokio::sync::mpsc::Sender<(async_nats::Subject, Bytes)>,
+    /// Makes frames from other replicas' recipes; set once the service
+    /// exists ([`NatsFanOut::set_relay`]).
+    relay: Arc<OnceLock<Arc<dyn Relay>>>,
 }
 
-/// The largest part a frame travels in: the server's `max_payload` less
+/// The largest recipe a message takes: the server's `max_payload` less
 /// room for the headers.
-fn part_limit(client: &async_nats::Client) -> usize {
-    client.max_payload().saturating_sub(HEADER_ROOM).max(4096)
+fn payload_limit(client: &async_nats::Client) -> usize {
+    client.max_payload().saturating_sub(HEADER_ROOM)
 }
 
 /// The bytes of a header block on the wire: `NATS/1.0\r\n`, a
 /// `name: value\r\n` line per header, and the closing `\r\n`.
-fn header_block_len(h: &async_nats::HeaderMap) -> usize {
+pub fn header_block_len(h: &async_nats::HeaderMap) -> usize {
     let lines: usize = h
         .iter()
         .map(|(k, vs)| {
@@ -80,36 +85,31 @@ impl NatsFanOut {
         let client = link.client().clone();
         let counters = Arc::clone(&link.counters);
         let me = replica.clone();
-        let frames = Arc::new(AtomicU64::new(0));
-        let numbering = Arc::clone(&frames);
-        // One task publishes, so frames leave in the order they were made.
+        // One task publishes, so recipes leave in the order they were made.
         link.spawn(async move {
-            while let Some((subject, frame)) = rx.recv().await {
-                // The server's limit, known once connected (NATS may come
-                // up after skinwire does).
-                let max_part = part_limit(&client);
-                let id = numbering.fetch_add(1, Ordering::Relaxed).to_string();
-                let parts = frame.len().div_ceil(max_part).max(1);
-                for i in 0..parts {
-                    let mut h = async_nats::HeaderMap::new();
-                    h.insert(REPLICA, me.as_str());
-                    h.insert(FRAME, id.as_str());
-                    h.insert(PART, format!("{i}/{parts}").as_str());
-                    let body = frame.slice(i * max_part..((i + 1) * max_part).min(frame.len()));
-                    let bytes = body.len() + header_block_len(&h);
-                    if client
-                        .publish_with_headers(subject.clone(), h, body)
-                        .await
-                        .is_err()
-                    {
-                        counters.dropped.fetch_add(1, Ordering::Relaxed);
-                        break;
-                    }
-                    counters.published_messages.fetch_add(1, Ordering::Relaxed);
-                    counters
-                        .published_bytes
-                        .fetch_add(bytes as u64, Ordering::Relaxed);
+            while let Some((subject, recipe)) = rx.recv().await {
+                // A recipe over the server's limit (a skeleton of many
+                // thousand joints on a NATS with a small max_payload) is
+                // dropped and counted, never sent in part.
+                if recipe.len() > payload_limit(&client) {
+                    counters.dropped.fetch_add(1, Ordering::Relaxed);
+                    continue;
                 }
+                let mut h = async_nats::HeaderMap::new();
+                h.insert(REPLICA, me.as_str());
+                let bytes = recipe.len() + header_block_len(&h);
+                if client
+                    .publish_with_headers(subject, h, recipe)
+                    .await
+                    .is_err()
+                {
+                    counters.dropped.fetch_add(1, Ordering::Relaxed);
+                    continue;
+                }
+                counters.published_messages.fetch_add(1, Ordering::Relaxed);
+                counters
+                    .published_bytes
+                    .fetch_add(bytes as u64, Ordering::Relaxed);
             }
         });
         Self {
@@ -118,7 +118,14 @@ impl NatsFanOut {
             replica,
             subs: Mutex::new(HashMap::new()),
             outbox,
+            relay: Arc::new(OnceLock::new()),
         }
+    }
+
+    /// Sets what makes frames from other replicas' recipes (once; later
+    /// calls are ignored). Until it is set, recipes are skipped.
+    pub fn set_relay(&self, relay: Arc<dyn Relay>) {
+        let _ = self.relay.set(relay);
     }
 
     fn subject(&self, key: &ChannelKey) -> async_nats::Subject {
@@ -126,9 +133,9 @@ impl NatsFanOut {
         format!("{prefix}.ch.{}.{}", key.rig, hex(&key.name)).into()
     }
 
-    /// The largest part a frame travels in (bytes).
-    pub fn max_part(&self) -> usize {
-        part_limit(self.link.client())
+    /// The largest recipe a message takes (bytes).
+    pub fn max_recipe(&self) -> usize {
+        payload_limit(self.link.client())
     }
 
     /// Counts a user of the channel's subscription, subscribing if first.
@@ -143,7 +150,7 @@ impl NatsFanOut {
         let local = Arc::clone(&self.local);
         let me = self.replica.clone();
         let key2 = key.clone();
-        let counters = Arc::clone(&self.link.counters);
+        let relay = Arc::clone(&self.relay);
         let task = self.link.spawn({
             let subject = subject.clone();
             async move {
@@ -154,44 +161,26 @@ impl NatsFanOut {
                         return;
                     }
                 };
-                // The frame being reassembled: its id, its parts.
-                let mut building: Option<(String, Vec<Option<Bytes>>)> = None;
+                let foreign = |m: &async_nats::Message| {
+                    m.headers
+                        .as_ref()
+                        .and_then(|h| h.get(REPLICA))
+                        .is_some_and(|v| v.as_str() != me.as_str())
+                };
                 while let Some(msg) = sub.next().await {
-                    let Some(h) = msg.headers.as_ref() else { continue };
-                    if h.get(REPLICA).map(|v| v.as_str()) == Some(me.as_str()) {
-                        continue;
+                    // Latest wins: of the recipes already here, only the
+                    // newest from another replica is rendered.
+                    let mut newest = foreign(&msg).then_some(msg);
+                    while let Some(Some(m)) = sub.next().now_or_never() {
+                        if foreign(&m) {
+                            newest = Some(m);
+                        }
                     }
-                    let (Some(id), Some(part)) = (h.get(FRAME), h.get(PART)) else { continue };
-                    let Some((i, n)) = part
-                        .as_str()
-                        .split_once('/')
-                        .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)))
-                    else {
+                    let (Some(msg), Some(relay)) = (newest, relay.get()) else {
                         continue;
                     };
-                    if n == 0 || i >= n || n > 4096 {
-                        continue;
-                    }
-                    if n == 1 {
-                        local.publish(&key2, msg.payload);
-                        continue;
-                    }
-                    let fresh = !matches!(&building, Some((b, parts)) if b == id.as_str() && parts.len() == n);
-                    if fresh {
-                        if building.is_some() {
-                            counters.dropped.fetch_add(1, Ordering::Relaxed);
-                        }
-                        building = Some((id.as_str().to_owned(), vec![None; n]));
-                    }
-                    let (_, parts) = building.as_mut().expect("set above");
-                    parts[i] = Some(msg.payload);
-                    if parts.iter().all(Option::is_some) {
-                        let mut whole = BytesMut::new();
-                        for p in parts.iter().flatten() {
-                            whole.extend_from_slice(p);
-                        }
-                        building = None;
-                        local.publish(&key2, whole.freeze());
+                    if let Some(frame) = relay.render(&key2, msg.payload).await {
+                        local.publish(&key2, frame);
                     }
                 }
             }
@@ -226,14 +215,21 @@ impl FanOut for NatsFanOut {
     }
 
     fn publish(&self, key: &ChannelKey, frame: Bytes) {
-        self.local.publish(key, frame.clone());
+        self.local.publish(key, frame);
+    }
+
+    fn spans_replicas(&self) -> bool {
+        true
+    }
+
+    fn publish_recipe(&self, key: &ChannelKey, recipe: Bytes) {
         // A poster has joined, so its channel is held; one freed under it
-        // (its rig deleted) takes no frame, as in process.
+        // (its rig deleted) takes no recipe, as in process.
         let subject = match self.subs.lock().unwrap_or_else(|e| e.into_inner()).get(key) {
             Some(s) => s.subject.clone(),
             None => return,
         };
-        if self.outbox.try_send((subject, frame)).is_err() {
+        if self.outbox.try_send((subject, recipe)).is_err() {
             self.link.counters.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }

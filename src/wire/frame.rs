@@ -522,7 +522,7 @@ fn quantise_body<const SNORM: bool>(
 /// encode. When a frame leaves the box, a new one is taken: its bounds
 /// grown by 1/16 a side. The precision is the same as the default's (a
 /// box at most 4/3 of the frame per axis).
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Q16Hint {
     last: Option<Bounds>,
     sticky: bool,
@@ -536,6 +536,59 @@ impl Q16Hint {
             sticky: true,
             ..Self::default()
         }
+    }
+
+    /// Bytes of [`Q16Hint::to_bytes`].
+    pub const BYTES: usize = 49;
+
+    /// The hint as bytes (for [`crate::wire::recipe`]): a flags byte (1
+    /// `last`, 2 sticky, 4 `kept`), then `last` and `kept` as six `f32`
+    /// each (zeros when absent).
+    pub fn to_bytes(&self) -> [u8; Self::BYTES] {
+        let mut out = [0u8; Self::BYTES];
+        out[0] = u8::from(self.last.is_some())
+            | u8::from(self.sticky) << 1
+            | u8::from(self.kept.is_some()) << 2;
+        for (slot, b) in [self.last, self.kept].into_iter().enumerate() {
+            let (lo, hi) = b.unwrap_or_default();
+            for (i, v) in lo.iter().chain(hi.iter()).enumerate() {
+                let at = 1 + slot * 24 + i * 4;
+                out[at..at + 4].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        out
+    }
+
+    /// [`Q16Hint::to_bytes`] read back; `None` for unknown flags or a
+    /// non-finite bound.
+    pub fn from_bytes(b: &[u8; Self::BYTES]) -> Option<Self> {
+        if b[0] & !7 != 0 {
+            return None;
+        }
+        let bounds = |slot: usize| -> Option<Bounds> {
+            let mut v = [0f32; 6];
+            for (i, x) in v.iter_mut().enumerate() {
+                let at = 1 + slot * 24 + i * 4;
+                *x = f32::from_le_bytes(b[at..at + 4].try_into().ok()?);
+                if !x.is_finite() {
+                    return None;
+                }
+            }
+            Some(([v[0], v[1], v[2]], [v[3], v[4], v[5]]))
+        };
+        Some(Self {
+            last: if b[0] & 1 != 0 {
+                Some(bounds(0)?)
+            } else {
+                None
+            },
+            sticky: b[0] & 2 != 0,
+            kept: if b[0] & 4 != 0 {
+                Some(bounds(1)?)
+            } else {
+                None
+            },
+        })
     }
 
     /// Whether the hint keeps its box (the fused kernel path, whose box is

@@ -11,6 +11,7 @@ pub mod bones_blending;
 pub mod frame;
 pub mod mq16;
 pub mod pose;
+pub mod recipe;
 pub mod select;
 pub mod stream;
 

@@ -1,0 +1,86 @@
+//! The relay: a replica making channel frames from the recipes another
+//! replica's poster sent ([`crate::streams::Relay`], `--fanout nats://`).
+//!
+//! A recipe is decoded into a pooled workspace of the rig and rendered
+//! by [`super::render::render`], the poster's own code, so the frame is
+//! the poster's bit for bit (the same core, the same pose, the same `q16`
+//! state). The work passes the compute gate like any frame: a replica at
+//! its limit skips the frame for its viewers (latest wins) instead of
+//! queueing it. It runs on the service's runtime, not the NATS link's.
+
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::{Arc, Weak};
+
+use bytes::{Bytes, BytesMut};
+
+use super::render::{FrameSpec, render};
+use super::state::{AppState, Inner};
+use crate::streams::{ChannelKey, Relay};
+use crate::wire::recipe;
+
+/// The service's [`Relay`]. Holds the state weakly: the state holds the
+/// fan-out that holds the relay.
+pub struct ServiceRelay {
+    state: Weak<Inner>,
+    runtime: tokio::runtime::Handle,
+}
+
+impl ServiceRelay {
+    /// A relay for `state`, rendering on the current runtime.
+    pub fn new(state: &AppState) -> Arc<Self> {
+        Arc::new(Self {
+            state: Arc::downgrade(&state.0),
+            runtime: tokio::runtime::Handle::current(),
+        })
+    }
+}
+
+impl Relay for ServiceRelay {
+    fn render(
+        &self,
+        key: &ChannelKey,
+        bytes: Bytes,
+    ) -> Pin<Box<dyn Future<Output = Option<Bytes>> + Send>> {
+        let Some(inner) = self.state.upgrade() else {
+            return Box::pin(std::future::ready(None));
+        };
+        let s = AppState(inner);
+        let rig = key.rig.clone();
+        let job = self.runtime.spawn(async move {
+            // Only a rig this replica has: one a viewer here is watching.
+            let (_, loaded) = s.loaded(&rig).await.ok()?;
+            let permit = s.admit().ok()?;
+            let mut ws = loaded.pool.checkout().await;
+            let options = s.deform_options();
+            let cost = loaded.rig.mesh.vertex_count();
+            let out = s
+                .compute_admitted(permit, cost, move || {
+                    let ws = &mut *ws;
+                    let head = recipe::decode(&bytes, &mut ws.pose)?;
+                    let spec = FrameSpec {
+                        seq: head.seq,
+                        method: head.method,
+                        normals: head.normals,
+                        encoding: head.encoding,
+                        bounds: head.bounds,
+                        options,
+                    };
+                    let mut hint = head.hint;
+                    render(&loaded, ws, &spec, &mut hint, BytesMut::new())
+                        .ok()
+                        .map(|(frame, _)| frame)
+                })
+                .await
+                .ok()
+                .flatten();
+            if out.is_some() {
+                s.metrics.frames.with_label_values(&["relay"]).inc();
+            } else {
+                tracing::debug!(rig = %rig, "a recipe from another replica made no frame");
+            }
+            out
+        });
+        Box::pin(async move { job.await.ok().flatten() })
+    }
+}

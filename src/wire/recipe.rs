@@ -1,0 +1,261 @@
+//! Frame recipes: what travels between replicas for a channel frame
+//! (`--fanout nats://`), so that each replica deforms for its own viewers
+//! the frame the poster's replica made, bit for bit.
+//!
+//! A recipe is the fully resolved input of one frame, not the client's
+//! message: the pose after clip sampling or keyframe interpolation, the
+//! method, the encoding, and for `q16` the quantisation hint the poster's
+//! stream had before the frame (the box depends on the frames before it).
+//!
+//! Layout, little-endian:
+//! `b"SKR1"`, `seq: u32`, `method: u8`, `flags: u8` (1 normals, 2 q16,
+//! 4 bounds trailer), `hint` ([`Q16Hint::to_bytes`], `q16` only),
+//! `joints: u16`, then per joint a byte of which overrides follow
+//! (1 rotation, 2 delta rotation, 4 translation, 8 scale) and their `f32`
+//! components, bit for bit.
+
+use glam::{Quat, Vec3};
+
+use super::frame::{Encoding, Q16Hint};
+use crate::skin::pose::{JointPose, UnitQuat};
+use crate::skin::{JointIndex, MethodKind, Pose};
+
+const MAGIC: &[u8; 4] = b"SKR1";
+const NORMALS: u8 = 1;
+const Q16: u8 = 2;
+const BOUNDS: u8 = 4;
+const HAS_ROTATION: u8 = 1;
+const HAS_DELTA: u8 = 2;
+const HAS_TRANSLATION: u8 = 4;
+const HAS_SCALE: u8 = 8;
+
+/// How a frame is made, besides its pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecipeHead {
+    /// The frame's sequence number.
+    pub seq: u32,
+    /// The method.
+    pub method: MethodKind,
+    /// Normals too.
+    pub normals: bool,
+    /// `f32` or `q16`.
+    pub encoding: Encoding,
+    /// `f32` frames with the bounds trailer.
+    pub bounds: bool,
+    /// The stream's `q16` hint before this frame (`q16` only).
+    pub hint: Q16Hint,
+}
+
+fn method_code(m: MethodKind) -> u8 {
+    match m {
+        MethodKind::Rigid => 0,
+        MethodKind::Lbs => 1,
+        MethodKind::BonesBlending => 2,
+        MethodKind::Dqs => 3,
+    }
+}
+
+fn method_of(code: u8) -> Option<MethodKind> {
+    Some(match code {
+        0 => MethodKind::Rigid,
+        1 => MethodKind::Lbs,
+        2 => MethodKind::BonesBlending,
+        3 => MethodKind::Dqs,
+        _ => return None,
+    })
+}
+
+/// Writes the recipe of `head` and `pose` into `out` (cleared first; no
+/// allocation once `out` has grown to a recipe's size).
+pub fn encode(head: &RecipeHead, pose: &Pose, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&head.seq.to_le_bytes());
+    out.push(method_code(head.method));
+    let q16 = head.encoding == Encoding::Q16;
+    let bit = |on: bool, flag: u8| if on { flag } else { 0 };
+    out.push(bit(head.normals, NORMALS) | bit(q16, Q16) | bit(head.bounds, BOUNDS));
+    if q16 {
+        out.extend_from_slice(&head.hint.to_bytes());
+    }
+    out.extend_from_slice(&(pose.len() as u16).to_le_bytes());
+    let put = |xs: &[f32], out: &mut Vec<u8>| {
+        for x in xs {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    };
+    for j in pose.as_slice() {
+        out.push(
+            bit(j.rotation.is_some(), HAS_ROTATION)
+                | bit(j.delta_rotation.is_some(), HAS_DELTA)
+                | bit(j.translation.is_some(), HAS_TRANSLATION)
+                | bit(j.scale.is_some(), HAS_SCALE),
+        );
+        if let Some(q) = j.rotation {
+            put(&q.get().to_array(), out);
+        }
+        if let Some(q) = j.delta_rotation {
+            put(&q.get().to_array(), out);
+        }
+        if let Some(v) = j.translation {
+            put(&v.to_array(), out);
+        }
+        if let Some(v) = j.scale {
+            put(&v.to_array(), out);
+        }
+    }
+}
+
+/// A cursor over a recipe.
+struct Cursor<'a>(&'a [u8]);
+
+impl Cursor<'_> {
+    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
+        let (head, rest) = self.0.split_at_checked(N)?;
+        self.0 = rest;
+        head.try_into().ok()
+    }
+
+    fn floats<const N: usize>(&mut self) -> Option<[f32; N]> {
+        let mut v = [0.0; N];
+        for x in &mut v {
+            *x = f32::from_le_bytes(self.take()?);
+            if !x.is_finite() {
+                return None;
+            }
+        }
+        Some(v)
+    }
+
+    /// A quaternion that must be unit length already (a recipe carries
+    /// the core's own, normalised ones; re-normalising could move a bit).
+    fn unit(&mut self) -> Option<UnitQuat> {
+        let q = Quat::from_array(self.floats()?);
+        ((q.length_squared() - 1.0).abs() < 1e-3).then(|| UnitQuat::from_unit(q))
+    }
+}
+
+/// Reads a recipe into `pose` (sized for the rig's skeleton): its head, or
+/// `None` if it is not a recipe for a skeleton of `pose.len()` joints (short,
+/// long, an unknown method, a non-finite or non-unit number). `pose` is
+/// only written when the whole recipe is sound.
+pub fn decode(bytes: &[u8], pose: &mut Pose) -> Option<RecipeHead> {
+    let mut c = Cursor(bytes);
+    if &c.take::<4>()? != MAGIC {
+        return None;
+    }
+    let seq = u32::from_le_bytes(c.take()?);
+    let method = method_of(c.take::<1>()?[0])?;
+    let [flags] = c.take()?;
+    let q16 = flags & Q16 != 0;
+    let hint = if q16 {
+        Q16Hint::from_bytes(&c.take::<{ Q16Hint::BYTES }>()?)?
+    } else {
+        Q16Hint::default()
+    };
+    if usize::from(u16::from_le_bytes(c.take()?)) != pose.len() {
+        return None;
+    }
+    // Checked whole before the pose is touched: two passes, no allocation.
+    let body = c.0;
+    for write in [false, true] {
+        let mut c = Cursor(body);
+        for i in 0..pose.len() {
+            let [mask] = c.take()?;
+            let mut j = JointPose::default();
+            if mask & !(HAS_ROTATION | HAS_DELTA | HAS_TRANSLATION | HAS_SCALE) != 0 {
+                return None;
+            }
+            if mask & HAS_ROTATION != 0 {
+                j.rotation = Some(c.unit()?);
+            }
+            if mask & HAS_DELTA != 0 {
+                j.delta_rotation = Some(c.unit()?);
+            }
+            if mask & HAS_TRANSLATION != 0 {
+                j.translation = Some(Vec3::from_array(c.floats()?));
+            }
+            if mask & HAS_SCALE != 0 {
+                j.scale = Some(Vec3::from_array(c.floats()?));
+            }
+            if write {
+                *pose.joint_mut(JointIndex::from_raw(i)) = j;
+            }
+        }
+        if !c.0.is_empty() {
+            return None;
+        }
+    }
+    Some(RecipeHead {
+        seq,
+        method,
+        normals: flags & NORMALS != 0,
+        encoding: if q16 { Encoding::Q16 } else { Encoding::F32 },
+        bounds: flags & BOUNDS != 0,
+        hint,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::{ImportLimits, import};
+    use crate::skin::clip::Wrap;
+
+    fn head() -> RecipeHead {
+        RecipeHead {
+            seq: 7,
+            method: MethodKind::Dqs,
+            normals: true,
+            encoding: Encoding::F32,
+            bounds: true,
+            hint: Q16Hint::default(),
+        }
+    }
+
+    #[test]
+    fn a_sampled_pose_round_trips_bit_for_bit() {
+        let rig = import(crate::fixtures::CESIUM_MAN, &ImportLimits::default()).unwrap();
+        let mut a = Pose::for_skeleton(rig.mesh.skeleton());
+        rig.clips[0].sample_into(0.37, Wrap::Clamp, &mut a);
+        let mut msg = Vec::new();
+        encode(&head(), &a, &mut msg);
+        let mut b = Pose::for_skeleton(rig.mesh.skeleton());
+        assert_eq!(decode(&msg, &mut b), Some(head()));
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn damaged_recipes_are_refused_and_leave_the_pose_alone() {
+        let mut a = Pose::rest(3);
+        a.joint_mut(JointIndex::from_raw(0)).rotation = Some(UnitQuat::from_unit(Quat::IDENTITY));
+        a.joint_mut(JointIndex::from_raw(2)).translation = Some(Vec3::new(1.0, 2.0, 3.0));
+        let mut msg = Vec::new();
+        encode(&head(), &a, &mut msg);
+        let untouched = Pose::rest(3);
+        let mut b = untouched.clone();
+        let joints_at = 4 + 4 + 2;
+        let mut bad = Vec::new();
+        bad.push(msg[..msg.len() - 1].to_vec());
+        bad.push([&msg[..], &[0]].concat());
+        let mut nan = msg.clone();
+        nan[joints_at + 3..joints_at + 7].copy_from_slice(&f32::NAN.to_le_bytes());
+        bad.push(nan);
+        let mut long_quat = msg.clone();
+        long_quat[joints_at + 3..joints_at + 7].copy_from_slice(&2.0f32.to_le_bytes());
+        bad.push(long_quat);
+        let mut method = msg.clone();
+        method[8] = 9;
+        bad.push(method);
+        let mut magic = msg.clone();
+        magic[0] = b'X';
+        bad.push(magic);
+        for m in &bad {
+            assert_eq!(decode(m, &mut b), None);
+            assert_eq!(b, untouched);
+        }
+        // Another skeleton's recipe.
+        let mut four = Pose::rest(4);
+        assert_eq!(decode(&msg, &mut four), None);
+    }
+}
