@@ -152,6 +152,9 @@ impl Drop for NatsLink {
 
 /// A connected client and the runtime its I/O runs on.
 pub struct NatsLink {
+    /// Counts lost connections: an operation in flight when it changes
+    /// fails at once instead of waiting out [`OP_TIMEOUT`].
+    lost: tokio::sync::watch::Receiver<u64>,
     /// Always `Some` until dropped (taken to shut it down without blocking).
     runtime: Option<tokio::runtime::Runtime>,
     client: async_nats::Client,
@@ -178,6 +181,8 @@ impl NatsLink {
             })?;
         let counters = Arc::new(NatsCounters::default());
         let events = Arc::clone(&counters);
+        let (lost_tx, lost) = tokio::sync::watch::channel(0u64);
+        let lost_tx = Arc::new(lost_tx);
         let url = options.url.clone();
         let opts = options.clone();
         let client = runtime.block_on(async move {
@@ -187,6 +192,7 @@ impl NatsLink {
                 .retry_on_initial_connect()
                 .event_callback(move |event| {
                     let events = Arc::clone(&events);
+                    let lost_tx = Arc::clone(&lost_tx);
                     async move {
                         match event {
                             async_nats::Event::Connected => {
@@ -197,6 +203,7 @@ impl NatsLink {
                                 }
                             }
                             async_nats::Event::Disconnected => {
+                                lost_tx.send_modify(|n| *n += 1);
                                 tracing::warn!("NATS connection lost; reconnecting")
                             }
                             other => tracing::debug!(event = %other, "NATS event"),
@@ -240,6 +247,7 @@ impl NatsLink {
             );
         }
         Ok(Arc::new(Self {
+            lost,
             runtime: Some(runtime),
             client,
             options,
@@ -292,10 +300,22 @@ impl NatsLink {
         }
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let start = std::time::Instant::now();
+        let mut lost = self.lost.clone();
+        lost.mark_unchanged();
         self.rt().spawn(async move {
-            let out = match tokio::time::timeout(OP_TIMEOUT, f).await {
-                Ok(r) => r,
-                Err(_) => Err(NatsError::Timeout { op }),
+            // A connection lost while the operation waits ends it now: it
+            // would otherwise wait out the timeout for an answer that will
+            // not come (what it wrote may or may not be stored; the caller
+            // reports 503 either way, and a retry is a new write).
+            let out = tokio::select! {
+                r = tokio::time::timeout(OP_TIMEOUT, f) => match r {
+                    Ok(r) => r,
+                    Err(_) => Err(NatsError::Timeout { op }),
+                },
+                _ = lost.changed() => Err(NatsError::Op {
+                    op,
+                    detail: "the connection was lost (reconnecting in the background)".into(),
+                }),
             };
             let _ = tx.send(out);
         });

@@ -445,11 +445,13 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
     drop((a, b, c));
 }
 
-/// NATS stops for a few seconds under a replica: uploads answer 503 with
-/// the reason, `/readyz` fails, a rig already in memory keeps deforming;
-/// when NATS is back, uploads work again without restarting skinwire.
-#[test]
-fn a_nats_outage_refuses_uploads_and_keeps_serving_what_is_loaded() {
+/// NATS stops for 5 s under load: uploads answer 503 with the reason,
+/// `/readyz` fails, the REST deforms that keep coming (a rig already in
+/// memory) all answer 200 with the frame of before, and a channel on the
+/// replica keeps streaming; when NATS is back, uploads work again without
+/// restarting skinwire.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_nats_outage_under_load_refuses_uploads_and_keeps_serving_what_is_loaded() {
     let dir = tempfile::tempdir().unwrap();
     let Solo {
         js,
@@ -458,47 +460,144 @@ fn a_nats_outage_refuses_uploads_and_keeps_serving_what_is_loaded() {
         a,
         id,
         frame,
-    } = solo(dir.path());
+    } = tokio::task::spawn_blocking({
+        let d = dir.path().to_path_buf();
+        move || solo(&d)
+    })
+    .await
+    .unwrap();
+    // Load: a client deforming the rig without pause, checking each answer.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let hammer = std::thread::spawn({
+        let (addr, id, frame, stop) = (a.addr.clone(), id.clone(), frame.clone(), stop.clone());
+        move || {
+            let (mut ok, mut bad) = (0u32, 0u32);
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if deform(&addr, &id, "lbs") == frame {
+                    ok += 1;
+                } else {
+                    bad += 1;
+                }
+            }
+            (ok, bad)
+        }
+    });
+    // A poster and a viewer on one channel of this replica.
+    let ws = |path: String| {
+        let url = format!("ws://{}{path}", a.addr);
+        async move { connect_async(url).await.expect("upgrade").0 }
+    };
+    let mut viewer = ws(format!("/v1/rigs/{id}/watch?channel=local")).await;
+    let mut poster = ws(format!("/v1/rigs/{id}/stream?channel=local&echo=false")).await;
+    let posting = tokio::spawn(async move {
+        let mut pace = tokio::time::interval(Duration::from_millis(20));
+        for seq in 0u32.. {
+            pace.tick().await;
+            let pose = serde_json::json!({"seq": seq, "clip": {"index": 0, "time": (seq % 50) as f32 / 50.0}});
+            if poster.send(Message::text(pose.to_string())).await.is_err() {
+                return;
+            }
+        }
+    });
+    let frames = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let counting = tokio::spawn({
+        let frames = frames.clone();
+        async move {
+            while let Some(Ok(m)) = viewer.next().await {
+                if m.is_binary() {
+                    frames.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let seen = || frames.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(seen() > 5, "the channel streams before the outage");
+
     nats.stop();
-    let t = Instant::now();
+    let outage = Instant::now();
+    let before = seen();
+    let addr = a.addr.clone();
     let bytes = std::fs::read(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedSimple.glb"),
     )
     .unwrap();
-    let (status, body) = http(&a.addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
-    println!("upload with NATS down: {status} after {:?}", t.elapsed());
+    let (status, body, took) = tokio::task::spawn_blocking({
+        let (addr, bytes) = (addr.clone(), bytes.clone());
+        move || {
+            let t = Instant::now();
+            let (s, b) = http(&addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
+            (s, b, t.elapsed())
+        }
+    })
+    .await
+    .unwrap();
+    println!("upload with NATS down: {status} after {took:?}");
     assert_eq!(status, 503, "{body}");
     assert!(body.contains("store-unavailable"), "{body}");
-    wait_until("readyz fails", Duration::from_secs(5), || {
-        http(&a.addr, "GET", "/readyz", "application/json", b"")
-            .unwrap()
-            .0
-            == 503
-    });
-    assert_eq!(
-        deform(&a.addr, &id, "lbs"),
-        frame,
-        "a rig in memory keeps deforming"
+    // At once, or as soon as the client sees the connection go (an upload
+    // in flight then fails instead of waiting out the 5 s timeout).
+    assert!(took < Duration::from_secs(2), "503 after {took:?}");
+    let failing = tokio::task::spawn_blocking({
+        let addr = addr.clone();
+        move || {
+            wait_until("readyz fails", Duration::from_secs(5), || {
+                http(&addr, "GET", "/readyz", "application/json", b"")
+                    .unwrap()
+                    .0
+                    == 503
+            })
+        }
+    })
+    .await
+    .unwrap();
+    println!("readyz failing {failing:?} after the upload's answer");
+    tokio::time::sleep(Duration::from_secs(5).saturating_sub(outage.elapsed())).await;
+    let during = seen() - before;
+    println!("the channel delivered {during} frames during the 5 s outage");
+    assert!(
+        during >= 150,
+        "the channel kept streaming: {during} frames in 5 s at 50/s"
     );
+
     let _nats = Nats::start(&js, port);
-    let back = wait_until("uploads work again", Duration::from_secs(15), || {
-        http(&a.addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes)
-            .unwrap()
-            .0
-            == 201
-    });
+    let back = tokio::task::spawn_blocking({
+        let (addr, bytes) = (addr.clone(), bytes.clone());
+        move || {
+            wait_until("uploads work again", Duration::from_secs(15), || {
+                http(&addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes)
+                    .unwrap()
+                    .0
+                    == 201
+            })
+        }
+    })
+    .await
+    .unwrap();
     println!("uploads accepted again {back:?} after NATS restarted");
-    assert_eq!(
-        http(&a.addr, "GET", "/readyz", "application/json", b"")
-            .unwrap()
-            .0,
-        200
-    );
-    assert_eq!(
-        listed(&a.addr).len(),
-        2,
-        "the first rig and the one stored after the outage"
-    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let (ok, bad) = hammer.join().unwrap();
+    println!("deforms during the run: {ok} with the right frame, {bad} otherwise");
+    assert_eq!(bad, 0, "every deform answered with the frame of before");
+    assert!(ok > 100, "the load ran: {ok} deforms");
+    posting.abort();
+    counting.abort();
+    tokio::task::spawn_blocking(move || {
+        assert_eq!(
+            http(&addr, "GET", "/readyz", "application/json", b"")
+                .unwrap()
+                .0,
+            200
+        );
+        assert_eq!(
+            listed(&addr).len(),
+            2,
+            "the first rig and the one stored after the outage"
+        );
+    })
+    .await
+    .unwrap();
+    drop(a);
 }
 
 /// A replica started before its NATS: it says so, listens, fails

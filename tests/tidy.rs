@@ -40,7 +40,15 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ),
     (
         "loadtest",
-        &["fixtures", "procedural", "rig", "skin", "wire"],
+        &[
+            "fixtures",
+            "nats",
+            "procedural",
+            "rig",
+            "skin",
+            "streams",
+            "wire",
+        ],
     ),
     ("soak", &["fixtures", "loadtest", "wire"]),
     ("bench", &["fixtures", "procedural", "rig", "skin", "wire"]),

@@ -199,8 +199,6 @@ pub fn decode(bytes: &[u8], pose: &mut Pose) -> Option<RecipeHead> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::{ImportLimits, import};
-    use crate::skin::clip::Wrap;
 
     fn head() -> RecipeHead {
         RecipeHead {
@@ -214,15 +212,32 @@ mod tests {
     }
 
     #[test]
-    fn a_sampled_pose_round_trips_bit_for_bit() {
-        let rig = import(crate::fixtures::CESIUM_MAN, &ImportLimits::default()).unwrap();
-        let mut a = Pose::for_skeleton(rig.mesh.skeleton());
-        rig.clips[0].sample_into(0.37, Wrap::Clamp, &mut a);
-        let mut msg = Vec::new();
-        encode(&head(), &a, &mut msg);
-        let mut b = Pose::for_skeleton(rig.mesh.skeleton());
-        assert_eq!(decode(&msg, &mut b), Some(head()));
-        assert_eq!(a, b);
+    fn a_pose_round_trips_bit_for_bit() {
+        // Every kind of override, on some joints, with rotations the core
+        // would make (unit, not exactly representable).
+        let mut a = Pose::rest(5);
+        let q = |angle: f32, axis: Vec3| {
+            UnitQuat::from_unit(Quat::from_axis_angle(axis.normalize(), angle))
+        };
+        a.joint_mut(JointIndex::from_raw(0)).rotation = Some(q(0.3, Vec3::new(1.0, 2.0, 3.0)));
+        a.joint_mut(JointIndex::from_raw(1)).delta_rotation = Some(q(1.1, Vec3::Y));
+        a.joint_mut(JointIndex::from_raw(1)).translation = Some(Vec3::new(0.1, -2.5, 1e-7));
+        a.joint_mut(JointIndex::from_raw(3)).scale = Some(Vec3::new(1.0, 0.5, 3.0));
+        a.joint_mut(JointIndex::from_raw(4)).rotation = Some(q(-2.0, Vec3::X));
+        for head in [
+            head(),
+            RecipeHead {
+                encoding: Encoding::Q16,
+                hint: Q16Hint::sticky(),
+                ..head()
+            },
+        ] {
+            let mut msg = Vec::new();
+            encode(&head, &a, &mut msg);
+            let mut b = Pose::rest(5);
+            assert_eq!(decode(&msg, &mut b), Some(head));
+            assert_eq!(a, b);
+        }
     }
 
     #[test]
