@@ -26,10 +26,9 @@ fn fixture(name: &str) -> String {
     format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
-fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("skinwire-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A scratch folder for one test, removed when it ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
 }
 
 #[test]
@@ -63,6 +62,7 @@ fn inspect_prints_the_summary_as_json() {
 
 #[test]
 fn deform_by_clip_writes_the_core_result_in_every_format() {
+    let tmp = scratch();
     let rig = import(
         &std::fs::read(fixture("RiggedFigure.gltf")).unwrap(),
         &ImportLimits::default(),
@@ -80,7 +80,7 @@ fn deform_by_clip_writes_the_core_result_in_every_format() {
     )
     .unwrap();
 
-    let f = tmp("figure.skw");
+    let f = tmp.path().join("figure.skw");
     let status = bin()
         .args([
             "deform",
@@ -101,7 +101,7 @@ fn deform_by_clip_writes_the_core_result_in_every_format() {
     assert_eq!(d.positions, want.positions());
     assert_eq!(d.normals.as_deref(), want.normals());
 
-    let j = tmp("figure.json");
+    let j = tmp.path().join("figure.json");
     let status = bin()
         .args([
             "deform",
@@ -134,7 +134,7 @@ fn deform_by_clip_writes_the_core_result_in_every_format() {
     );
     assert!(v.get("normals").is_none());
 
-    let g = tmp("figure.glb");
+    let g = tmp.path().join("figure.glb");
     let status = bin()
         .args([
             "deform",
@@ -157,19 +157,20 @@ fn deform_by_clip_writes_the_core_result_in_every_format() {
 
 #[test]
 fn deform_by_pose_with_bones_blending_config() {
-    let pose = tmp("pose.json");
+    let tmp = scratch();
+    let pose = tmp.path().join("pose.json");
     std::fs::write(
         &pose,
         r#"{"joints": {"node_3": {"delta_rotation": [0, 0.7071068, 0, 0.7071068]}}}"#,
     )
     .unwrap();
-    let cfg = tmp("bb.json");
+    let cfg = tmp.path().join("bb.json");
     std::fs::write(
         &cfg,
         r#"{"binding": "geometric", "joints": [{"joint": "node_2", "t_min": -0.5, "t_max": 0.5}]}"#,
     )
     .unwrap();
-    let out = tmp("bb.skw");
+    let out = tmp.path().join("bb.skw");
     let o = bin()
         .args(["deform", "--rig", &fixture("RiggedSimple.glb"), "--pose"])
         .arg(&pose)
@@ -191,6 +192,7 @@ fn deform_by_pose_with_bones_blending_config() {
 
 #[test]
 fn errors_are_one_line_on_stderr_with_a_failure_code() {
+    let tmp = scratch();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             vec!["inspect".into(), fixture("bad/external-uri.gltf")],
@@ -210,7 +212,7 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
                 "--time".into(),
                 "1".into(),
                 "--out".into(),
-                tmp("x").display().to_string(),
+                tmp.path().join("x").display().to_string(),
             ],
             "no clip \"walk\"",
         ),
@@ -228,8 +230,8 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
 }
 
 /// The arm as a GLB file, for the subdivide and analyze commands.
-fn arm_file() -> std::path::PathBuf {
-    let p = tmp("arm.glb");
+fn arm_file(dir: &std::path::Path) -> std::path::PathBuf {
+    let p = dir.join("arm.glb");
     let rig = skinwire::procedural::paper_arm(skinwire::procedural::paper_arm_spec()).unwrap();
     std::fs::write(&p, skinwire::rig::export::rig_glb(&rig)).unwrap();
     p
@@ -237,8 +239,9 @@ fn arm_file() -> std::path::PathBuf {
 
 #[test]
 fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
-    let arm = arm_file();
-    let out_glb = tmp("arm-1x4.glb");
+    let tmp = scratch();
+    let arm = arm_file(tmp.path());
+    let out_glb = tmp.path().join("arm-1x4.glb");
     let out = bin()
         .args(["subdivide", "--rig"])
         .arg(&arm)
@@ -255,7 +258,7 @@ fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
     assert_eq!(d["triangles_after"], rig.triangle_count());
     assert_eq!(d["vertices_after"], rig.mesh.vertex_count());
     // Adaptive, with a pose file, and joints by index.
-    let pose = tmp("bend.json");
+    let pose = tmp.path().join("bend.json");
     let (s, c) = (0.8f32.sin(), 0.8f32.cos());
     std::fs::write(
         &pose,
@@ -292,7 +295,7 @@ fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
             .arg(&arm)
             .args(&args)
             .arg("--out")
-            .arg(tmp("never.glb"))
+            .arg(tmp.path().join("never.glb"))
             .output()
             .unwrap();
         assert!(!out.status.success(), "{args:?}");
@@ -303,8 +306,9 @@ fn subdivide_writes_a_rig_that_imports_with_the_counts_it_prints() {
 
 #[test]
 fn analyze_prints_the_metrics_the_api_answers() {
-    let arm = arm_file();
-    let pose = tmp("twist.json");
+    let tmp = scratch();
+    let arm = arm_file(tmp.path());
+    let pose = tmp.path().join("twist.json");
     std::fs::write(
         &pose,
         r#"{"joints": {"elbow": {"delta_rotation": [1, 0, 0, 0]}}}"#,

@@ -78,7 +78,8 @@ fn the_arms_experiments_show_what_the_report_says() {
 
 #[test]
 fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
-    let dir = std::env::temp_dir().join(format!("skinwire-report-{}", std::process::id()));
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
     let out = Command::new(env!("CARGO_BIN_EXE_skinwire"))
         .args(["report", "--timing", "20ms", "--out"])
         .arg(&dir)
@@ -136,7 +137,6 @@ fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("knee"));
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// A real rig whose weights blend no whole triangle at the joint is studied
@@ -159,11 +159,11 @@ fn a_fixture_with_sharp_weights_is_studied_by_dominant_joint() {
         "the 1:4 mesh is finer: {:?}",
         e.sizes
     );
-    let dir = std::env::temp_dir().join(format!("skinwire-report-rs-{}", std::process::id()));
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
     skinwire::report::write(&e, "RiggedSimple", &dir).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("dominant joint decides"), "{md}");
-    std::fs::remove_dir_all(dir).ok();
     // A joint without one child cannot be studied: a clear error.
     let e = experiments(&rig, "node_3", Duration::from_millis(5)).unwrap_err();
     assert!(e.to_string().contains("children"), "{e}");

@@ -46,15 +46,15 @@ fn posed(rig: &Rig, normals: bool) -> Frame {
     frame
 }
 
-fn scratch() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("skinwire-export-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A scratch folder, removed when the test ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
 }
 
 #[test]
 fn exported_glbs_pass_the_khronos_validator() {
-    let dir = scratch();
+    let scratch = scratch();
+    let dir = scratch.path();
     let mut files = Vec::new();
     for name in FIXTURES {
         let rig = load(name);
@@ -97,7 +97,6 @@ fn exported_glbs_pass_the_khronos_validator() {
             report["messages"]
         );
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

@@ -19,7 +19,8 @@ fn http(addr: &str, request: &[u8]) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_closes_streams_with_1001_and_exits_0() {
-    let data = std::env::temp_dir().join(format!("skinwire-proc-{}", std::process::id()));
+    let scratch = tempfile::tempdir().unwrap();
+    let data = scratch.path().to_path_buf();
     let mut child = Command::new(env!("CARGO_BIN_EXE_skinwire"))
         .args([
             "serve",
@@ -105,5 +106,4 @@ async fn sigterm_closes_streams_with_1001_and_exits_0() {
         data.join("rigs").join(&id).join("meta.json").exists(),
         "the upload survives the shutdown"
     );
-    let _ = std::fs::remove_dir_all(&data);
 }

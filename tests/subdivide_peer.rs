@@ -77,15 +77,15 @@ fn lbs_at(rig: &Rig, time: f32) -> Vec<[f32; 3]> {
     frame.positions().to_vec()
 }
 
-fn scratch() -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("skinwire-subdivide-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A scratch folder, removed when the test ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
 }
 
 #[test]
 fn subdivided_rigs_validate_reimport_and_agree_with_three_js() {
-    let dir = scratch();
+    let scratch = scratch();
+    let dir = scratch.path();
     let arm = animated_arm();
     let elbow = arm.mesh.skeleton().index(arm::ELBOW).unwrap();
     let cesium = common::load_fixture("CesiumMan.gltf");
@@ -166,5 +166,4 @@ fn subdivided_rigs_validate_reimport_and_agree_with_three_js() {
         );
         assert_eq!(r["errors"], 0, "validator errors: {}", r["messages"]);
     }
-    std::fs::remove_dir_all(dir).ok();
 }
