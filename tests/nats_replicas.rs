@@ -106,6 +106,20 @@ fn replica(dir: &Path, tag: &str, nats: &str) -> Process {
     start(cmd)
 }
 
+/// Replicas a, b and c on `url`, started off the async threads.
+async fn three_replicas(dir: &Path, url: String) -> (Process, Process, Process) {
+    let d = dir.to_path_buf();
+    tokio::task::spawn_blocking(move || {
+        (
+            replica(&d, "a", &url),
+            replica(&d, "b", &url),
+            replica(&d, "c", &url),
+        )
+    })
+    .await
+    .unwrap()
+}
+
 fn upload(addr: &str, fixture: &str) -> String {
     let bytes = std::fs::read(
         Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -113,7 +127,12 @@ fn upload(addr: &str, fixture: &str) -> String {
             .join(fixture),
     )
     .unwrap();
-    let (status, body) = http(addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
+    let ct = if fixture.ends_with(".gltf") {
+        "model/gltf+json"
+    } else {
+        "model/gltf-binary"
+    };
+    let (status, body) = http(addr, "POST", "/v1/rigs", ct, &bytes).unwrap();
     assert_eq!(status, 201, "{body}");
     serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
         .as_str()
@@ -287,32 +306,10 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
     let dir = tempfile::tempdir().unwrap();
     let nats = Nats::start_with(&dir.path().join("js"), free_port(), "max_payload: 16384\n");
     let url = nats.url();
-    let (a, b, c) = tokio::task::spawn_blocking({
-        let d = dir.path().to_path_buf();
-        move || {
-            (
-                replica(&d, "a", &url),
-                replica(&d, "b", &url),
-                replica(&d, "c", &url),
-            )
-        }
-    })
-    .await
-    .unwrap();
+    let (a, b, c) = three_replicas(dir.path(), url).await;
     let id = tokio::task::spawn_blocking({
         let addr = a.addr.clone();
-        let bytes = std::fs::read(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/CesiumMan.gltf"),
-        )
-        .unwrap();
-        move || {
-            let (s, body) = http(&addr, "POST", "/v1/rigs", "model/gltf+json", &bytes).unwrap();
-            assert_eq!(s, 201, "{body}");
-            serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
-                .as_str()
-                .unwrap()
-                .to_owned()
-        }
+        move || upload(&addr, "CesiumMan.gltf")
     })
     .await
     .unwrap();
@@ -655,18 +652,7 @@ async fn a_killed_replica_loses_no_acknowledged_upload_and_its_viewers_move_on()
     let js = dir.path().join("js");
     let mut nats = Nats::start(&js, port);
     let url = nats.url();
-    let (mut a, b, c) = tokio::task::spawn_blocking({
-        let d = dir.path().to_path_buf();
-        move || {
-            (
-                replica(&d, "a", &url),
-                replica(&d, "b", &url),
-                replica(&d, "c", &url),
-            )
-        }
-    })
-    .await
-    .unwrap();
+    let (mut a, b, c) = three_replicas(dir.path(), url).await;
     let rig = tokio::task::spawn_blocking({
         let addr = b.addr.clone();
         move || upload(&addr, "RiggedSimple.glb")
@@ -822,15 +808,7 @@ fn the_replicas_loadtest_reports_what_travels() {
         replica(dir.path(), "a", &nats.url()),
         replica(dir.path(), "b", &nats.url()),
     );
-    let bytes =
-        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/CesiumMan.gltf"))
-            .unwrap();
-    let (s, body) = http(&a.addr, "POST", "/v1/rigs", "model/gltf+json", &bytes).unwrap();
-    assert_eq!(s, 201, "{body}");
-    let id = serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_owned();
+    let id = upload(&a.addr, "CesiumMan.gltf");
     let out = Command::new(env!("CARGO_BIN_EXE_skinwire"))
         .args(["loadtest", "--url", &format!("http://{}", a.addr)])
         .args(["--replicas", &format!("http://{}", b.addr)])
@@ -911,18 +889,7 @@ async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encodi
     .unwrap();
     let id = tokio::task::spawn_blocking({
         let addr = a.addr.clone();
-        move || {
-            let bytes = std::fs::read(
-                Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedFigure.gltf"),
-            )
-            .unwrap();
-            let (s, body) = http(&addr, "POST", "/v1/rigs", "model/gltf+json", &bytes).unwrap();
-            assert_eq!(s, 201, "{body}");
-            serde_json::from_str::<serde_json::Value>(&body).unwrap()["id"]
-                .as_str()
-                .unwrap()
-                .to_owned()
-        }
+        move || upload(&addr, "RiggedFigure.gltf")
     })
     .await
     .unwrap();

@@ -82,7 +82,7 @@ fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
     let dir = scratch.path();
     let out = Command::new(env!("CARGO_BIN_EXE_skinwire"))
         .args(["report", "--timing", "20ms", "--out"])
-        .arg(&dir)
+        .arg(dir)
         .output()
         .unwrap();
     assert!(
@@ -132,7 +132,7 @@ fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
     // A joint the rig lacks is an error with its name.
     let bad = Command::new(env!("CARGO_BIN_EXE_skinwire"))
         .args(["report", "--joint", "knee", "--out"])
-        .arg(&dir)
+        .arg(dir)
         .output()
         .unwrap();
     assert!(!bad.status.success());
@@ -161,7 +161,7 @@ fn a_fixture_with_sharp_weights_is_studied_by_dominant_joint() {
     );
     let scratch = tempfile::tempdir().unwrap();
     let dir = scratch.path();
-    skinwire::report::write(&e, "RiggedSimple", &dir).unwrap();
+    skinwire::report::write(&e, "RiggedSimple", dir).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(md.contains("dominant joint decides"), "{md}");
     // A joint without one child cannot be studied: a clear error.

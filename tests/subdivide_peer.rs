@@ -6,7 +6,6 @@
 mod common;
 
 use std::ffi::OsStr;
-use std::path::PathBuf;
 
 use common::{bbox_diagonal, max_dist};
 use glam::Quat;

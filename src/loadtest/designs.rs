@@ -180,6 +180,42 @@ fn row(
 
 const WARM: Duration = Duration::from_millis(300);
 
+/// A poster's clock: ticks at `fps` for the warm-up and `duration`,
+/// numbering frames and keeping when each was posted.
+struct Clock {
+    pace: tokio::time::Interval,
+    start: Instant,
+    duration: Duration,
+    sent: Vec<Instant>,
+    first: Option<u32>,
+}
+
+impl Clock {
+    fn new(fps: f64, duration: Duration) -> Self {
+        Self {
+            pace: tokio::time::interval(Duration::from_secs_f64(1.0 / fps.max(1.0))),
+            start: Instant::now(),
+            duration,
+            sent: Vec::new(),
+            first: None,
+        }
+    }
+
+    /// Waits for the next tick: the frame's number, or `None` when done.
+    async fn next(&mut self) -> Option<u32> {
+        if self.start.elapsed() >= WARM + self.duration {
+            return None;
+        }
+        self.pace.tick().await;
+        let seq = self.sent.len() as u32;
+        if self.first.is_none() && self.start.elapsed() >= WARM {
+            self.first = Some(seq);
+        }
+        self.sent.push(Instant::now());
+        Some(seq)
+    }
+}
+
 /// Connects a NATS link (blocking, off the async threads).
 async fn link(url: &str) -> Result<Arc<crate::nats::NatsLink>, String> {
     let (opts, _) = crate::nats::NatsOptions::parse(url, "skinwire-bench", "rigs")
@@ -258,17 +294,10 @@ async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Des
     let cpu = process_cpu_ns();
     let mut core = Deformer::new(rig);
     let clip_len = core.rig.clips[0].duration().max(1e-3);
-    let (mut sent, mut a_micros, mut nats_bytes, mut first) = (Vec::new(), Vec::new(), 0.0, None);
-    let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps.max(1.0)));
-    let start = Instant::now();
-    while start.elapsed() < WARM + duration {
-        pace.tick().await;
-        if first.is_none() && start.elapsed() >= WARM {
-            first = Some(sent.len() as u32);
-        }
-        let seq = sent.len() as u32;
+    let (mut a_micros, mut nats_bytes) = (Vec::new(), 0.0);
+    let mut clock = Clock::new(fps, duration);
+    while let Some(seq) = clock.next().await {
         let t = Instant::now();
-        sent.push(t);
         core.sample((seq as f32 / 30.0) % clip_len);
         let f = core.frame(seq)?;
         a_micros.push(t.elapsed().as_secs_f64() * 1e6);
@@ -291,8 +320,8 @@ async fn frames(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Des
     let got = std::mem::take(&mut *arrivals.lock().unwrap_or_else(|e| e.into_inner()));
     Ok(row(
         "frames",
-        &sent,
-        first.unwrap_or(0),
+        &clock.sent,
+        clock.first.unwrap_or(0),
         &got,
         nats_bytes,
         &mut a_micros,
@@ -367,18 +396,11 @@ async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Desi
     let cpu = process_cpu_ns();
     let mut core = Deformer::new(rig);
     let clip_len = core.rig.clips[0].duration().max(1e-3);
-    let (mut sent, mut a_micros, mut first) = (Vec::new(), Vec::new(), None);
+    let mut a_micros = Vec::new();
     let mut recipe = Vec::new();
-    let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps.max(1.0)));
-    let start = Instant::now();
-    while start.elapsed() < WARM + duration {
-        pace.tick().await;
-        if first.is_none() && start.elapsed() >= WARM {
-            first = Some(sent.len() as u32);
-        }
-        let seq = sent.len() as u32;
+    let mut clock = Clock::new(fps, duration);
+    while let Some(seq) = clock.next().await {
         let t = Instant::now();
-        sent.push(t);
         core.sample((seq as f32 / 30.0) % clip_len);
         let head = crate::wire::recipe::RecipeHead {
             seq,
@@ -408,8 +430,8 @@ async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Desi
     let got = std::mem::take(&mut *arrivals.lock().unwrap_or_else(|e| e.into_inner()));
     Ok(row(
         "poses",
-        &sent,
-        first.unwrap_or(0),
+        &clock.sent,
+        clock.first.unwrap_or(0),
         &got,
         nats_bytes as f64,
         &mut a_micros,

@@ -527,13 +527,18 @@ pub async fn get_status(url: &str) -> Result<u16, String> {
     Ok(conn.send("GET", path, None, None, Bytes::new()).await?.0)
 }
 
-async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> {
+/// The server's `/metrics` text.
+async fn metrics_text(cfg: &LoadConfig) -> Result<String, String> {
     let host = host_port(&cfg.url)?;
     let mut conn = Conn::open(&host, None).await?;
     let (_, body) = conn
         .send("GET", "/metrics", None, None, Bytes::new())
         .await?;
-    let text = String::from_utf8_lossy(&body);
+    Ok(String::from_utf8_lossy(&body).into_owned())
+}
+
+async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> {
+    let text = metrics_text(cfg).await?;
     let prefix = format!("{name}{{rig=\"{rig}\"}} ");
     Ok(text
         .lines()
@@ -544,12 +549,7 @@ async fn metric(cfg: &LoadConfig, name: &str, rig: &str) -> Result<f64, String> 
 
 /// The sum of every series of metric `name` (any labels), 0 if none.
 pub(crate) async fn metric_sum(cfg: &LoadConfig, name: &str) -> Result<f64, String> {
-    let host = host_port(&cfg.url)?;
-    let mut conn = Conn::open(&host, None).await?;
-    let (_, body) = conn
-        .send("GET", "/metrics", None, None, Bytes::new())
-        .await?;
-    let text = String::from_utf8_lossy(&body);
+    let text = metrics_text(cfg).await?;
     Ok(text
         .lines()
         .filter(|l| {
