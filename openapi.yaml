@@ -42,7 +42,7 @@ info:
     | `too-many-connections` | 503 | the connection cap is reached (sent raw, then the connection is closed) |
     | `too-many-websockets` | 503 | the WebSocket session cap is reached (before the upgrade) |
     | `store-read-only` | 503 | the data folder cannot be written; nothing was stored |
-    | `store-unavailable` | 503 | the shared store (NATS, `--store nats://`) cannot be reached; nothing was stored |
+    | `store-unavailable` | 503 | the shared store (NATS, `--store nats://`) cannot be reached; the write was not acknowledged (retry it: an upload cut off by the connection's loss may still appear as a rig of its own, never as half of one) |
     | `insufficient-storage` | 507 | the data folder is full; nothing was stored |
     | `internal` | 500 | logged on the server; never detailed to clients |
 
