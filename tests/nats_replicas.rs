@@ -951,3 +951,82 @@ async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encodi
         );
     }
 }
+
+/// A message on a channel's subject that is not a recipe for the rig (a
+/// foreign publisher, a garbled one, another skeleton's) makes no frame:
+/// the viewer gets nothing from it and stays connected, the replica counts
+/// it in `skinwire_relay_skipped_total{reason="bad-recipe"}`, and the next
+/// good frame still arrives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_message_that_is_not_a_recipe_makes_no_frame_and_is_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let url = nats.url();
+    let (a, b) = tokio::task::spawn_blocking({
+        let d = dir.path().to_path_buf();
+        move || (replica(&d, "a", &url), replica(&d, "b", &url))
+    })
+    .await
+    .unwrap();
+    let id = tokio::task::spawn_blocking({
+        let addr = a.addr.clone();
+        move || upload(&addr, "RiggedSimple.glb")
+    })
+    .await
+    .unwrap();
+    let (mut viewer, _) = connect_async(format!("ws://{}/v1/rigs/{id}/watch?channel=x", b.addr))
+        .await
+        .unwrap();
+    let _hello = viewer.next().await;
+    let client = async_nats::connect(nats.url()).await.unwrap();
+    let subject = format!(
+        "skinwire.ch.{id}.{}",
+        "x".bytes().map(|c| format!("{c:02x}")).collect::<String>()
+    );
+    // Give B's subscription a moment to reach the server.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut headers = async_nats::HeaderMap::new();
+    headers.insert("Skinwire-Replica", "someone-else");
+    let mut recipe_of_three = b"SKR1\x07\x00\x00\x00\x01\x00\x03\x00".to_vec();
+    recipe_of_three.extend_from_slice(&[0, 0, 0]);
+    // Apart, so that latest-wins does not fold them into one.
+    for junk in [b"not a recipe".to_vec(), Vec::new(), recipe_of_three] {
+        client
+            .publish_with_headers(subject.clone(), headers.clone(), junk.into())
+            .await
+            .unwrap();
+        client.flush().await.unwrap();
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+    let nothing = tokio::time::timeout(Duration::from_millis(500), viewer.next()).await;
+    assert!(nothing.is_err(), "no frame from junk: {nothing:?}");
+    let metrics = tokio::task::spawn_blocking({
+        let addr = b.addr.clone();
+        move || http(&addr, "GET", "/metrics", "text/plain", b"").unwrap().1
+    })
+    .await
+    .unwrap();
+    let skipped: f64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("skinwire_relay_skipped_total{reason=\"bad-recipe\"} "))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0.0);
+    assert_eq!(skipped, 3.0, "each junk message counted once");
+    // A real poster on A still reaches the viewer on B.
+    let (mut poster, _) = connect_async(format!("ws://{}/v1/rigs/{id}/stream?channel=x", a.addr))
+        .await
+        .unwrap();
+    let _hello = poster.next().await;
+    poster
+        .send(Message::text(r#"{"seq": 5, "pose": {"joints": {}}}"#))
+        .await
+        .unwrap();
+    let f = loop {
+        match tokio::time::timeout(Duration::from_secs(3), viewer.next()).await {
+            Ok(Some(Ok(Message::Binary(f)))) => break f,
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("the good frame did not arrive: {other:?}"),
+        }
+    };
+    assert_eq!(seq_of(&f), 5);
+}

@@ -48,6 +48,9 @@ pub struct Metrics {
     pub pool_waits: IntCounter,
     /// Requests refused with 503 because the compute queue was full.
     pub overload: IntCounter,
+    /// Recipes from other replicas that made no frame here, by reason:
+    /// `no-rig`, `overloaded`, `bad-recipe`.
+    pub relay_skipped: IntCounterVec,
     /// Rigs in the store.
     pub rigs_stored: IntGauge,
     /// Rigs decoded in memory.
@@ -181,6 +184,11 @@ impl Metrics {
             overload: counter(
                 "overload_rejections_total",
                 "Requests refused with 503: compute queue full",
+            ),
+            relay_skipped: counter_vec(
+                "relay_skipped_total",
+                "Recipes from other replicas that made no frame here, by reason",
+                &["reason"],
             ),
             rigs_stored: gauge("rigs_stored", "Rigs in the store"),
             rigs_loaded: gauge("rigs_loaded", "Rigs decoded in memory"),

@@ -36,6 +36,44 @@ impl ServiceRelay {
     }
 }
 
+/// Why a recipe made no frame.
+enum Skip {
+    /// The rig is gone here (deleted) or cannot be loaded.
+    NoRig,
+    /// The compute gate is full: latest wins, the next recipe will do.
+    Overloaded,
+    /// Not a recipe for this rig's skeleton, or it did not deform.
+    BadRecipe,
+}
+
+/// The frame of recipe `bytes` for rig `rig`, made on this replica.
+async fn make(s: &AppState, rig: &str, bytes: Bytes) -> Result<Bytes, Skip> {
+    // Only a rig this replica has: one a viewer here is watching.
+    let (_, loaded) = s.loaded(rig).await.map_err(|_| Skip::NoRig)?;
+    let permit = s.admit().map_err(|_| Skip::Overloaded)?;
+    let mut ws = loaded.pool.checkout().await;
+    let options = s.deform_options();
+    let cost = loaded.rig.mesh.vertex_count();
+    s.compute_admitted(permit, cost, move || {
+        let ws = &mut *ws;
+        let head = recipe::decode(&bytes, &mut ws.pose).ok_or(Skip::BadRecipe)?;
+        let spec = FrameSpec {
+            seq: head.seq,
+            method: head.method,
+            normals: head.normals,
+            encoding: head.encoding,
+            bounds: head.bounds,
+            options,
+        };
+        let mut hint = head.hint;
+        render(&loaded, ws, &spec, &mut hint, BytesMut::new())
+            .map(|(frame, _)| frame)
+            .map_err(|_| Skip::BadRecipe)
+    })
+    .await
+    .map_err(|_| Skip::Overloaded)?
+}
+
 impl Relay for ServiceRelay {
     fn render(
         &self,
@@ -48,38 +86,21 @@ impl Relay for ServiceRelay {
         let s = AppState(inner);
         let rig = key.rig.clone();
         let job = self.runtime.spawn(async move {
-            // Only a rig this replica has: one a viewer here is watching.
-            let (_, loaded) = s.loaded(&rig).await.ok()?;
-            let permit = s.admit().ok()?;
-            let mut ws = loaded.pool.checkout().await;
-            let options = s.deform_options();
-            let cost = loaded.rig.mesh.vertex_count();
-            let out = s
-                .compute_admitted(permit, cost, move || {
-                    let ws = &mut *ws;
-                    let head = recipe::decode(&bytes, &mut ws.pose)?;
-                    let spec = FrameSpec {
-                        seq: head.seq,
-                        method: head.method,
-                        normals: head.normals,
-                        encoding: head.encoding,
-                        bounds: head.bounds,
-                        options,
-                    };
-                    let mut hint = head.hint;
-                    render(&loaded, ws, &spec, &mut hint, BytesMut::new())
-                        .ok()
-                        .map(|(frame, _)| frame)
-                })
-                .await
-                .ok()
-                .flatten();
-            if out.is_some() {
-                s.metrics.frames.with_label_values(&["relay"]).inc();
-            } else {
-                tracing::debug!(rig = %rig, "a recipe from another replica made no frame");
+            let out = make(&s, &rig, bytes).await;
+            let skipped = |reason: &str| {
+                s.metrics.relay_skipped.with_label_values(&[reason]).inc();
+                tracing::debug!(rig = %rig, reason, "a recipe from another replica made no frame");
+                None
+            };
+            match out {
+                Ok(frame) => {
+                    s.metrics.frames.with_label_values(&["relay"]).inc();
+                    Some(frame)
+                }
+                Err(Skip::NoRig) => skipped("no-rig"),
+                Err(Skip::Overloaded) => skipped("overloaded"),
+                Err(Skip::BadRecipe) => skipped("bad-recipe"),
             }
-            out
         });
         Box::pin(async move { job.await.ok().flatten() })
     }
