@@ -872,27 +872,49 @@ fn the_replicas_loadtest_reports_what_travels() {
     }
 }
 
+/// A nats-server, replicas A and B on it, and `fixture` uploaded to A.
+struct Pair {
+    dir: tempfile::TempDir,
+    nats: Nats,
+    a: Process,
+    b: Process,
+    id: String,
+}
+
+async fn pair(fixture: &'static str) -> Pair {
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let url = nats.url();
+    let d = dir.path().to_path_buf();
+    let (a, b, id) = tokio::task::spawn_blocking(move || {
+        let (a, b) = (replica(&d, "a", &url), replica(&d, "b", &url));
+        let id = upload(&a.addr, fixture);
+        (a, b, id)
+    })
+    .await
+    .unwrap();
+    Pair {
+        dir,
+        nats,
+        a,
+        b,
+        id,
+    }
+}
+
 /// Every method, with and without normals, in `f32` and in `q16` (whose
 /// box depends on the frames before): each frame a viewer on B gets is
 /// the frame the poster on A got for the same `seq`, bit for bit, though
 /// B made it itself from A's recipe.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encoding() {
-    let dir = tempfile::tempdir().unwrap();
-    let nats = Nats::start(&dir.path().join("js"), free_port());
-    let url = nats.url();
-    let (a, b) = tokio::task::spawn_blocking({
-        let d = dir.path().to_path_buf();
-        move || (replica(&d, "a", &url), replica(&d, "b", &url))
-    })
-    .await
-    .unwrap();
-    let id = tokio::task::spawn_blocking({
-        let addr = a.addr.clone();
-        move || upload(&addr, "RiggedFigure.gltf")
-    })
-    .await
-    .unwrap();
+    let Pair {
+        dir: _dir,
+        nats: _nats,
+        a,
+        b,
+        id,
+    } = pair("RiggedFigure.gltf").await;
     let ws = |addr: &str, path: String| {
         let url = format!("ws://{addr}{path}");
         async move { connect_async(url).await.expect("upgrade").0 }
@@ -959,21 +981,13 @@ async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encodi
 /// good frame still arrives.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_message_that_is_not_a_recipe_makes_no_frame_and_is_counted() {
-    let dir = tempfile::tempdir().unwrap();
-    let nats = Nats::start(&dir.path().join("js"), free_port());
-    let url = nats.url();
-    let (a, b) = tokio::task::spawn_blocking({
-        let d = dir.path().to_path_buf();
-        move || (replica(&d, "a", &url), replica(&d, "b", &url))
-    })
-    .await
-    .unwrap();
-    let id = tokio::task::spawn_blocking({
-        let addr = a.addr.clone();
-        move || upload(&addr, "RiggedSimple.glb")
-    })
-    .await
-    .unwrap();
+    let Pair {
+        dir: _dir,
+        nats,
+        a,
+        b,
+        id,
+    } = pair("RiggedSimple.glb").await;
     let (mut viewer, _) = connect_async(format!("ws://{}/v1/rigs/{id}/watch?channel=x", b.addr))
         .await
         .unwrap();
