@@ -290,6 +290,17 @@ impl NatsLink {
         op: &'static str,
         f: impl Future<Output = Result<T, NatsError>> + Send + 'static,
     ) -> Result<T, NatsError> {
+        self.block_for(op, OP_TIMEOUT, f)
+    }
+
+    /// [`NatsLink::block`] with its own time limit, for operations whose
+    /// length grows with the store (listing every rig at start).
+    pub fn block_for<T: Send + 'static>(
+        &self,
+        op: &'static str,
+        limit: Duration,
+        f: impl Future<Output = Result<T, NatsError>> + Send + 'static,
+    ) -> Result<T, NatsError> {
         // While the connection is down, say so at once rather than after
         // the timeout: the client is told to retry (503, Retry-After).
         if !self.connected() {
@@ -308,7 +319,7 @@ impl NatsLink {
             // not come (what it wrote may or may not be stored; the caller
             // reports 503 either way, and a retry is a new write).
             let out = tokio::select! {
-                r = tokio::time::timeout(OP_TIMEOUT, f) => match r {
+                r = tokio::time::timeout(limit, f) => match r {
                     Ok(r) => r,
                     Err(_) => Err(NatsError::Timeout { op }),
                 },

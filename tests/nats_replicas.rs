@@ -761,6 +761,14 @@ async fn a_killed_replica_loses_no_acknowledged_upload_and_its_viewers_move_on()
     // watch yet is looked up in the store); the listing catches up after.
     let check = |addr: String, acked: Vec<String>| {
         tokio::task::spawn_blocking(move || {
+            // A replica started on a store of ~900 rigs is ready once it
+            // has listed them.
+            wait_until("ready", Duration::from_secs(60), || {
+                http(&addr, "GET", "/readyz", "application/json", b"")
+                    .unwrap()
+                    .0
+                    == 200
+            });
             for id in &acked {
                 assert_eq!(deform(&addr, id, "lbs").0, 200, "rig {id} deforms");
             }

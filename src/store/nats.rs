@@ -170,6 +170,9 @@ impl NatsStore {
 
 const META: &str = "meta.json";
 
+/// How long listing the store may take.
+const LIST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+
 impl RigStore for NatsStore {
     fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError> {
         Self::check(rig, key)?;
@@ -245,23 +248,27 @@ impl RigStore for NatsStore {
             objects: os,
             meta: kv,
         } = self.buckets()?;
-        Ok(self.link.block("listing rigs", async move {
-            let mut ids = BTreeSet::new();
-            let mut keys = kv.keys().await.map_err(|e| nats_error("listing rigs", e))?;
-            while let Some(k) = keys.next().await {
-                ids.insert(k.map_err(|e| nats_error("listing rigs", e))?);
-            }
-            // Objects without metadata: an upload that never completed,
-            // which the service removes at start.
-            if let Ok(mut list) = os.list().await {
-                while let Some(Ok(info)) = list.next().await {
-                    if let Some((rig, _)) = info.name.split_once('/') {
-                        ids.insert(rig.to_owned());
+        // A listing reads every key and object name: its time grows with
+        // the store (900 rigs took over 5 s in CI after a NATS restart).
+        Ok(self
+            .link
+            .block_for("listing rigs", LIST_TIMEOUT, async move {
+                let mut ids = BTreeSet::new();
+                let mut keys = kv.keys().await.map_err(|e| nats_error("listing rigs", e))?;
+                while let Some(k) = keys.next().await {
+                    ids.insert(k.map_err(|e| nats_error("listing rigs", e))?);
+                }
+                // Objects without metadata: an upload that never completed,
+                // which the service removes at start.
+                if let Ok(mut list) = os.list().await {
+                    while let Some(Ok(info)) = list.next().await {
+                        if let Some((rig, _)) = info.name.split_once('/') {
+                            ids.insert(rig.to_owned());
+                        }
                     }
                 }
-            }
-            Ok(ids.into_iter().filter(|id| valid_key(id)).collect())
-        })?)
+                Ok(ids.into_iter().filter(|id| valid_key(id)).collect())
+            })?)
     }
 
     fn delete(&self, rig: &str) -> Result<(), StoreError> {
