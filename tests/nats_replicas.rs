@@ -1052,3 +1052,122 @@ async fn a_message_that_is_not_a_recipe_makes_no_frame_and_is_counted() {
     };
     assert_eq!(seq_of(&f), 5);
 }
+
+/// The store the replicas on `url` use, opened from this process as a
+/// replica would (prefix `skinwire`, bucket `rigs`).
+fn store_on(url: &str) -> skinwire::store::NatsStore {
+    let (opts, bucket) = skinwire::nats::NatsOptions::parse(url, "skinwire", "rigs").unwrap();
+    let link = skinwire::nats::NatsLink::connect(opts).unwrap();
+    let store = skinwire::store::NatsStore::open(link, &bucket);
+    // The buckets open from a background task when NATS is up.
+    let t = Instant::now();
+    while !skinwire::store::RigStore::available(&store) {
+        assert!(t.elapsed() < Duration::from_secs(5), "the buckets open");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    store
+}
+
+/// Replicas that start while another uploads remove none of its uploads:
+/// blobs without metadata are another replica's upload in flight until
+/// they are older than any upload takes. (Before this was known, a
+/// starting replica took them for an abandoned upload and removed them,
+/// and the upload it was part of was answered 201 with no blobs left.)
+#[test]
+fn replicas_starting_during_uploads_elsewhere_lose_none_of_them() {
+    use skinwire::store::RigStore;
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let a = replica(dir.path(), "a", &nats.url());
+
+    // An upload in flight on some replica: its blobs, not yet its metadata.
+    let store = store_on(&nats.url());
+    let inflight = "0123456789abcdef0123456789abcdef";
+    store
+        .put(inflight, "source", b"the upload's bytes")
+        .unwrap();
+
+    let bytes = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/RiggedSimple.glb"),
+    )
+    .unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let uploaders: Vec<_> = (0..2)
+        .map(|_| {
+            let (addr, bytes, stop) = (a.addr.clone(), bytes.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let mut acked = Vec::new();
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let (status, body) =
+                        http(&addr, "POST", "/v1/rigs", "model/gltf-binary", &bytes).unwrap();
+                    assert_eq!(status, 201, "{body}");
+                    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+                    acked.push(v["id"].as_str().unwrap().to_owned());
+                }
+                acked
+            })
+        })
+        .collect();
+    // Each replica starts, lists the store and sweeps it during the
+    // uploads (the listing comes right after it listens).
+    let mut started = Vec::new();
+    for tag in ["b", "c", "d", "e"] {
+        std::thread::sleep(Duration::from_millis(300));
+        started.push(replica(dir.path(), tag, &nats.url()));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for r in &started {
+        wait_until("ready", Duration::from_secs(60), || {
+            http(&r.addr, "GET", "/readyz", "application/json", b"")
+                .unwrap()
+                .0
+                == 200
+        });
+    }
+    let acked: Vec<String> = uploaders
+        .into_iter()
+        .flat_map(|u| u.join().unwrap())
+        .collect();
+    println!(
+        "{} uploads on A while {} replicas started",
+        acked.len(),
+        started.len()
+    );
+    assert!(acked.len() >= 20, "the uploads ran: {}", acked.len());
+    // Every acknowledged upload is whole: it deforms on A and on the
+    // replica started last, each read from the store.
+    let last = started.last().unwrap();
+    for id in &acked {
+        assert!(
+            store.get(id, "source").unwrap().is_some(),
+            "rig {id}'s source is stored"
+        );
+        assert!(
+            store.get(id, "rig.glb").unwrap().is_some(),
+            "rig {id}'s GLB is stored"
+        );
+        for addr in [&a.addr, &last.addr] {
+            let (status, body) = deform(addr, id, "lbs");
+            assert_eq!(status, 200, "rig {id} deforms on {addr}: {body}");
+        }
+    }
+    // The blobs in flight are still there, and are not listed as a rig.
+    assert_eq!(
+        store.get(inflight, "source").unwrap().as_deref(),
+        Some(&b"the upload's bytes"[..])
+    );
+    assert!(!listed(&last.addr).contains(&inflight.to_owned()));
+    // Past the age they are abandoned (a store that takes any age as old
+    // enough says so at once), and not before.
+    assert!(
+        !store.abandoned(inflight).unwrap(),
+        "fresh blobs are not abandoned"
+    );
+    let eager = store_on(&nats.url()).abandoned_after(Duration::ZERO);
+    std::thread::sleep(Duration::from_millis(1100));
+    assert!(
+        eager.abandoned(inflight).unwrap(),
+        "blobs older than the age are"
+    );
+}

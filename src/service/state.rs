@@ -419,14 +419,13 @@ impl AppState {
             let (mut ok, mut bad) = (0, 0);
             for id in ids {
                 // meta.json is written last, just before the 201: a rig
-                // without one was never acknowledged (the server stopped
-                // mid-upload), so removing it loses nothing anyone was told
-                // is stored.
+                // without one was never acknowledged. It is an upload in
+                // flight (this replica's own, accepted while it loads, or on
+                // a shared store another replica's), which is left alone, or
+                // one abandoned when a server stopped mid-upload, which is
+                // removed: that loses nothing anyone was told is stored.
                 if matches!(this.store.get(&id, "meta.json"), Ok(None)) {
-                    match this.store.delete(&id) {
-                        Ok(()) => tracing::warn!(rig = %id, "removed an upload that never completed"),
-                        Err(e) => tracing::error!(rig = %id, error = %e, "cannot remove an upload that never completed"),
-                    }
+                    this.sweep_incomplete(&id);
                     continue;
                 }
                 match this.load_entry(&id) {
@@ -448,6 +447,33 @@ impl AppState {
             self.ready.send_replace(true);
         }
         loaded
+    }
+
+    /// Removes rig `id`, which has blobs but no `meta.json`, if it is an
+    /// abandoned upload rather than one in flight.
+    fn sweep_incomplete(&self, id: &str) {
+        let local = self
+            .local_writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(id);
+        if local {
+            return;
+        }
+        match self.store.abandoned(id) {
+            Ok(true) => match self.store.delete(id) {
+                Ok(()) => tracing::warn!(rig = %id, "removed an upload that never completed"),
+                Err(e) => {
+                    tracing::error!(rig = %id, error = %e, "cannot remove an upload that never completed")
+                }
+            },
+            Ok(false) => {
+                tracing::info!(rig = %id, "blobs without metadata are recent (an upload in flight on another replica); left alone")
+            }
+            Err(e) => {
+                tracing::warn!(rig = %id, error = %e, "cannot tell whether an upload without metadata is abandoned; left alone")
+            }
+        }
     }
 
     /// Brings the registry in line with the store for rig `id`, which

@@ -8,6 +8,7 @@
 
 mod fs;
 mod nats;
+mod snapshot;
 
 pub use fs::FsStore;
 pub use nats::NatsStore;
@@ -105,6 +106,15 @@ pub trait RigStore: Send + Sync + 'static {
     fn list(&self) -> Result<Vec<String>, StoreError>;
     /// Removes a rig and all its blobs.
     fn delete(&self, rig: &str) -> Result<(), StoreError>;
+    /// Whether `rig`, which has blobs but no `meta.json`, is an upload
+    /// abandoned for good, which a starting service may remove. The default
+    /// says yes: on a store no one else writes, nothing is in flight but
+    /// this process's own uploads, which the service skips. A shared store
+    /// says yes only once the blobs are older than any upload takes: until
+    /// then another replica may be writing them.
+    fn abandoned(&self, _rig: &str) -> Result<bool, StoreError> {
+        Ok(true)
+    }
     /// A line for logs: where the data lives.
     fn describe(&self) -> String;
     /// The rig ids other writers change (replicas sharing the store), once:

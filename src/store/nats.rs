@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use futures_util::StreamExt;
 use tokio::io::AsyncReadExt;
 
-use super::{RigStore, StoreError, valid_key};
+use super::{RigStore, StoreError, snapshot, valid_key};
 use crate::nats::{NatsError, NatsLink};
 
 /// Rigs on NATS JetStream.
@@ -25,6 +25,8 @@ pub struct NatsStore {
     buckets: Arc<OnceLock<Buckets>>,
     bucket: String,
     changes: Mutex<Option<tokio::sync::mpsc::UnboundedReceiver<String>>>,
+    /// See [`ABANDONED_AFTER`].
+    abandoned_after: std::time::Duration,
 }
 
 /// The object store and the key-value bucket.
@@ -150,7 +152,15 @@ impl NatsStore {
             buckets,
             bucket: name,
             changes: Mutex::new(Some(rx)),
+            abandoned_after: ABANDONED_AFTER,
         }
+    }
+
+    /// The store with blobs without metadata taken as abandoned once older
+    /// than `age` rather than [`ABANDONED_AFTER`].
+    pub fn abandoned_after(mut self, age: std::time::Duration) -> Self {
+        self.abandoned_after = age;
+        self
     }
 
     /// The buckets, opening them if NATS has come up since.
@@ -169,6 +179,73 @@ impl NatsStore {
 }
 
 const META: &str = "meta.json";
+
+/// The blobs the service writes before `meta.json`.
+const BLOBS: [&str; 2] = ["source", "rig.glb"];
+
+/// How old the blobs of a rig without metadata must be before a starting
+/// replica removes them. An upload writes its blobs and its metadata
+/// within seconds (three operations of at most [`crate::nats::OP_TIMEOUT`]
+/// each); younger blobs may be another replica's upload in flight, and
+/// removing them would lose a rig it is about to acknowledge.
+pub const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(15 * 60);
+
+/// The keys of the key-value bucket `name-meta`, as of now.
+async fn listed_keys(
+    client: &async_nats::Client,
+    js: &async_nats::jetstream::Context,
+    name: &str,
+) -> Result<Vec<String>, NatsError> {
+    let stream = js
+        .get_stream(format!("KV_{name}-meta"))
+        .await
+        .map_err(|e| nats_error("listing rigs", e))?;
+    let prefix = format!("$KV.{name}-meta.");
+    let listed =
+        snapshot::last_per_subject(client, &stream, format!("{prefix}>"), true, "listing rigs")
+            .await?;
+    Ok(listed
+        .into_iter()
+        .filter(|m| !snapshot::is_removal(m.headers.as_ref()))
+        .filter_map(|m| m.subject.strip_prefix(&prefix).map(str::to_owned))
+        .collect())
+}
+
+/// The names of the objects in the object store `name` (not deleted), as
+/// of now.
+async fn listed_objects(
+    client: &async_nats::Client,
+    js: &async_nats::jetstream::Context,
+    name: &str,
+) -> Result<Vec<String>, NatsError> {
+    let stream = js
+        .get_stream(format!("OBJ_{name}"))
+        .await
+        .map_err(|e| nats_error("listing blobs", e))?;
+    let listed = snapshot::last_per_subject(
+        client,
+        &stream,
+        format!("$O.{name}.M.>"),
+        false,
+        "listing blobs",
+    )
+    .await?;
+    let mut names = Vec::new();
+    for m in listed {
+        let info: async_nats::jetstream::object_store::ObjectInfo =
+            serde_json::from_slice(&m.payload).map_err(|e| nats_error("listing blobs", e))?;
+        if !info.deleted {
+            names.push(info.name);
+        }
+    }
+    Ok(names)
+}
+
+/// Whether blobs last written at `newest` (Unix seconds, by the writer's
+/// clock) are older than `limit` at `now`.
+fn older_than(newest: i64, now: i64, limit: std::time::Duration) -> bool {
+    now.saturating_sub(newest) > limit.as_secs() as i64
+}
 
 /// How long listing the store may take.
 const LIST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
@@ -244,27 +321,26 @@ impl RigStore for NatsStore {
     }
 
     fn list(&self) -> Result<Vec<String>, StoreError> {
-        let Buckets {
-            objects: os,
-            meta: kv,
-        } = self.buckets()?;
+        self.buckets()?;
+        let (client, js, name) = (
+            self.link.client().clone(),
+            self.link.jetstream(),
+            self.bucket.clone(),
+        );
         // A listing reads every key and object name: its time grows with
         // the store (900 rigs took over 5 s in CI after a NATS restart).
         Ok(self
             .link
             .block_for("listing rigs", LIST_TIMEOUT, async move {
                 let mut ids = BTreeSet::new();
-                let mut keys = kv.keys().await.map_err(|e| nats_error("listing rigs", e))?;
-                while let Some(k) = keys.next().await {
-                    ids.insert(k.map_err(|e| nats_error("listing rigs", e))?);
+                for key in listed_keys(&client, &js, &name).await? {
+                    ids.insert(key);
                 }
-                // Objects without metadata: an upload that never completed,
-                // which the service removes at start.
-                if let Ok(mut list) = os.list().await {
-                    while let Some(Ok(info)) = list.next().await {
-                        if let Some((rig, _)) = info.name.split_once('/') {
-                            ids.insert(rig.to_owned());
-                        }
+                // Objects without metadata: an upload in flight, or one
+                // that never completed (see `abandoned`).
+                for object in listed_objects(&client, &js, &name).await? {
+                    if let Some((rig, _)) = object.split_once('/') {
+                        ids.insert(rig.to_owned());
                     }
                 }
                 Ok(ids.into_iter().filter(|id| valid_key(id)).collect())
@@ -278,26 +354,64 @@ impl RigStore for NatsStore {
             meta: kv,
         } = self.buckets()?;
         let rig = rig.to_owned();
+        let (client, js, name) = (
+            self.link.client().clone(),
+            self.link.jetstream(),
+            self.bucket.clone(),
+        );
         Ok(self.link.block("deleting a rig", async move {
             // The key first: from then on the rig does not exist for anyone.
             kv.purge(&rig)
                 .await
                 .map_err(|e| nats_error("deleting metadata", e))?;
-            let mut names = Vec::new();
-            if let Ok(mut list) = os.list().await {
-                while let Some(Ok(info)) = list.next().await {
-                    if info.name.starts_with(&format!("{rig}/")) {
-                        names.push(info.name);
-                    }
-                }
-            }
+            // The blobs the service writes, and any other under the rig.
+            let prefix = format!("{rig}/");
+            let mut names: BTreeSet<String> =
+                BLOBS.iter().map(|b| format!("{prefix}{b}")).collect();
+            names.extend(
+                listed_objects(&client, &js, &name)
+                    .await?
+                    .into_iter()
+                    .filter(|n| n.starts_with(&prefix)),
+            );
             for n in names {
-                os.delete(n.as_str())
-                    .await
-                    .map_err(|e| nats_error("deleting a blob", e))?;
+                use async_nats::jetstream::object_store::DeleteErrorKind;
+                match os.delete(n.as_str()).await {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == DeleteErrorKind::NotFound => {}
+                    Err(e) => return Err(nats_error("deleting a blob", e)),
+                }
             }
             Ok(())
         })?)
+    }
+
+    fn abandoned(&self, rig: &str) -> Result<bool, StoreError> {
+        Self::check(rig, META)?;
+        let os = self.buckets()?.objects;
+        let prefix = format!("{rig}/");
+        let limit = self.abandoned_after;
+        let newest = self.link.block("reading blob times", async move {
+            use async_nats::jetstream::object_store::InfoErrorKind;
+            let mut newest: Option<i64> = None;
+            for b in BLOBS {
+                match os.info(format!("{prefix}{b}")).await {
+                    Ok(info) if info.deleted => {}
+                    // A blob without a time cannot be dated: never old.
+                    Ok(info) => {
+                        let t = info.modified.map_or(i64::MAX, |m| m.unix_timestamp());
+                        newest = Some(newest.map_or(t, |n| n.max(t)));
+                    }
+                    Err(e) if e.kind() == InfoErrorKind::NotFound => {}
+                    Err(e) => return Err(nats_error("reading blob times", e)),
+                }
+            }
+            Ok(newest)
+        })?;
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs() as i64);
+        Ok(newest.is_none_or(|t| older_than(t, now, limit)))
     }
 
     fn describe(&self) -> String {
@@ -324,5 +438,23 @@ impl RigStore for NatsStore {
         // Never blocks (readyz asks on the reactor): the watch task opens
         // the buckets within half a second of NATS answering.
         self.link.connected() && self.buckets.get().is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blobs_are_abandoned_only_past_the_age() {
+        let limit = std::time::Duration::from_secs(900);
+        assert!(!older_than(1_000, 1_000, limit), "just written");
+        assert!(!older_than(1_000, 1_900, limit), "exactly the age");
+        assert!(older_than(1_000, 1_901, limit), "a second past it");
+        assert!(
+            !older_than(2_000, 1_000, limit),
+            "written ahead of this clock"
+        );
+        assert!(!older_than(i64::MAX, 1_000, limit), "undated");
     }
 }

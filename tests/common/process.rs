@@ -24,7 +24,10 @@ impl Drop for Process {
 pub fn start(mut cmd: Command) -> Process {
     let mut child = cmd
         .env("NO_COLOR", "1")
-        .env("RUST_LOG", "info")
+        .env(
+            "RUST_LOG",
+            std::env::var("SKINWIRE_TEST_RUST_LOG").unwrap_or_else(|_| "info".into()),
+        )
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
@@ -51,7 +54,23 @@ pub fn start(mut cmd: Command) -> Process {
         .next()
         .unwrap()
         .to_owned();
-    std::thread::spawn(move || for _ in lines {});
+    // SKINWIRE_TEST_LOG=1 shows every server's log, tagged with its
+    // address, in the output of the test that started it (to debug a
+    // test of several replicas; SKINWIRE_TEST_RUST_LOG sets the filter).
+    let echo = std::env::var_os("SKINWIRE_TEST_LOG").is_some();
+    let tag = addr.clone();
+    if echo {
+        for l in &early_log {
+            eprintln!("[{tag}] {l}");
+        }
+    }
+    std::thread::spawn(move || {
+        for l in lines.map_while(Result::ok) {
+            if echo {
+                eprintln!("[{tag}] {l}");
+            }
+        }
+    });
     Process {
         child,
         addr,
