@@ -14,9 +14,8 @@ use sha2::{Digest, Sha256};
 
 use super::problem::Problem;
 use super::state::{AppState, LoadedRig, RigMeta};
-use crate::request::{self, PoseSource, RequestError};
-use crate::rig::{ImportError, export, import};
-use crate::skin::SkinError;
+use crate::request::{self, PoseSource};
+use crate::rig::{export, import};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::wire::WireError;
 use crate::wire::bones_blending::BonesBlendingJson;
@@ -176,60 +175,6 @@ pub fn json_response(status: StatusCode, value: &serde_json::Value) -> Response 
     res
 }
 
-/// Maps an import error to 422 with the importer's message.
-pub fn import_problem(e: ImportError) -> Problem {
-    let slug = match e {
-        ImportError::Limit { .. } => "rig-limit",
-        ImportError::ExternalUri { .. } => "external-uri",
-        _ => "invalid-gltf",
-    };
-    Problem::unprocessable(slug, "Invalid glTF", e.to_string())
-}
-
-impl From<WireError> for Problem {
-    fn from(e: WireError) -> Self {
-        request_problem(RequestError::Wire(e))
-    }
-}
-
-/// Maps a request error to 400 or 422.
-pub fn request_problem(e: RequestError) -> Problem {
-    match e {
-        RequestError::Wire(WireError::Json(j)) => {
-            Problem::bad_request(format!("invalid JSON: {j}"))
-        }
-        RequestError::Wire(WireError::Shape(m)) => Problem::bad_request(m),
-        RequestError::UnknownClip(_) => {
-            Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
-        }
-        RequestError::BadTime(_) | RequestError::NotFinite(_) => {
-            Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
-        }
-        RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => skin_problem(s),
-        RequestError::Wire(WireError::Invalid(m)) => {
-            Problem::unprocessable("invalid-pose", "Invalid pose", m)
-        }
-        RequestError::Mq16(e) => Problem::internal("mq16 encoding", e),
-    }
-}
-
-/// Maps a core error to 422 with its message.
-pub fn skin_problem(e: SkinError) -> Problem {
-    match e {
-        SkinError::NotARotation { .. } => Problem::unprocessable(
-            "not-deformable",
-            "Cannot deform with this method",
-            e.to_string(),
-        ),
-        SkinError::BonesBlending { .. } => Problem::unprocessable(
-            "invalid-bones-blending",
-            "Invalid bones-blending configuration",
-            e.to_string(),
-        ),
-        _ => Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string()),
-    }
-}
-
 /// Query of `POST /v1/rigs`.
 #[derive(Debug, Deserialize)]
 pub struct CreateQuery {
@@ -290,13 +235,10 @@ pub async fn create_rig(
     let bytes = body.clone();
     let decoded = s
         .compute(usize::MAX, move || -> Result<_, Problem> {
-            let rig = import(&bytes, &limits).map_err(import_problem)?;
+            let rig = import(&bytes, &limits)?;
             let config = BonesBlendingJson::default();
-            let resolved = config
-                .resolve(rig.mesh.skeleton())
-                .map_err(|e| request_problem(e.into()))?;
-            let binding =
-                BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(skin_problem)?;
+            let resolved = config.resolve(rig.mesh.skeleton())?;
+            let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
             let glb = export::rig_glb(&rig);
             Ok((rig, binding, config, glb))
         })
@@ -542,15 +484,14 @@ pub async fn put_bones_blending(
         .compute(usize::MAX, move || -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let resolved = cfg.resolve(skel).map_err(|e| match e {
-                WireError::Skin(e) => skin_problem(e),
+                WireError::Skin(e) => e.into(),
                 other => Problem::unprocessable(
                     "invalid-bones-blending",
                     "Invalid bones-blending configuration",
                     other.to_string(),
                 ),
             })?;
-            let binding =
-                BonesBlendingBinding::build(&l.rig.mesh, &resolved).map_err(skin_problem)?;
+            let binding = BonesBlendingBinding::build(&l.rig.mesh, &resolved)?;
             let described = BonesBlendingJson::describe(&binding, skel);
             Ok((binding, described))
         })
@@ -710,8 +651,7 @@ pub async fn deform(
                     &mut ws.pose,
                     &mut ws.cache,
                     &mut ws.frame,
-                )
-                .map_err(request_problem)?;
+                )?;
                 encode(&l, &ws.frame, format)
             },
         )
@@ -828,7 +768,7 @@ pub async fn deform_batch(
                         &mut ws.frame,
                     )
                     .map_err(|e| {
-                        let mut p = request_problem(e);
+                        let mut p = Problem::from(e);
                         p.detail = format!("pose {i}: {}", p.detail);
                         p
                     })?;

@@ -124,3 +124,79 @@ impl IntoResponse for Problem {
         res
     }
 }
+
+// How each error of the layers below reads as a problem, so that handlers
+// use `?`.
+
+use crate::request::RequestError;
+use crate::rig::ImportError;
+use crate::skin::SkinError;
+use crate::wire::WireError;
+
+/// An import error is 422 with the importer's message.
+impl From<ImportError> for Problem {
+    fn from(e: ImportError) -> Self {
+        let slug = match e {
+            ImportError::Limit { .. } => "rig-limit",
+            ImportError::ExternalUri { .. } => "external-uri",
+            _ => "invalid-gltf",
+        };
+        Problem::unprocessable(slug, "Invalid glTF", e.to_string())
+    }
+}
+
+/// A wire error is a request error.
+impl From<WireError> for Problem {
+    fn from(e: WireError) -> Self {
+        RequestError::Wire(e).into()
+    }
+}
+
+/// A request error is 400 (malformed) or 422 (well-formed, not valid).
+impl From<RequestError> for Problem {
+    fn from(e: RequestError) -> Self {
+        match e {
+            RequestError::Wire(WireError::Json(j)) => {
+                Problem::bad_request(format!("invalid JSON: {j}"))
+            }
+            RequestError::Wire(WireError::Shape(m)) => Problem::bad_request(m),
+            RequestError::UnknownClip(_) => {
+                Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
+            }
+            RequestError::BadTime(_) | RequestError::NotFinite(_) => {
+                Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
+            }
+            RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => s.into(),
+            RequestError::Wire(WireError::Invalid(m)) => {
+                Problem::unprocessable("invalid-pose", "Invalid pose", m)
+            }
+            RequestError::Mq16(e) => Problem::internal("mq16 encoding", e),
+        }
+    }
+}
+
+/// A core error is 422 with its message.
+impl From<SkinError> for Problem {
+    fn from(e: SkinError) -> Self {
+        match e {
+            SkinError::NotARotation { .. } => Problem::unprocessable(
+                "not-deformable",
+                "Cannot deform with this method",
+                e.to_string(),
+            ),
+            SkinError::BonesBlending { .. } => Problem::unprocessable(
+                "invalid-bones-blending",
+                "Invalid bones-blending configuration",
+                e.to_string(),
+            ),
+            _ => Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string()),
+        }
+    }
+}
+
+/// A fan-out at its channel limit is 503: retry, or close a channel.
+impl From<crate::streams::FanOutError> for Problem {
+    fn from(e: crate::streams::FanOutError) -> Self {
+        Problem::unavailable("too-many-channels", "Too many channels", e.to_string(), 1)
+    }
+}

@@ -13,8 +13,7 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::api::{
-    ClipRef, GLB, MethodName, NewRig, check_id, import_problem, json_body, json_response,
-    request_problem, skin_problem, source_of, store_new_rig,
+    ClipRef, GLB, MethodName, NewRig, check_id, json_body, json_response, source_of, store_new_rig,
 };
 use super::problem::Problem;
 use super::state::AppState;
@@ -79,23 +78,28 @@ fn joint_problem(e: SkinError) -> Problem {
         SkinError::UnknownJoint { .. } | SkinError::JointIndexOutOfRange { .. } => {
             Problem::unprocessable("unknown-joint", "Unknown joint", e.to_string())
         }
-        other => skin_problem(other),
+        other => other.into(),
     }
 }
 
-fn refine_problem(e: RefineError) -> Problem {
-    match e {
-        RefineError::Wire(WireError::Skin(s)) | RefineError::Skin(s) => joint_problem(s),
-        RefineError::Wire(w) => {
-            Problem::unprocessable("invalid-joints", "Invalid joints", w.to_string())
-        }
-        RefineError::Subdivision(
-            s
-            @ (SubdivisionError::BudgetExceeded { .. } | SubdivisionError::BudgetBelowMesh { .. }),
-        ) => Problem::unprocessable("budget-exceeded", "Triangle budget exceeded", s.to_string()),
-        RefineError::Subdivision(SubdivisionError::Skin(s)) => skin_problem(s),
-        RefineError::Subdivision(s) => {
-            Problem::unprocessable("invalid-subdivision", "Invalid subdivision", s.to_string())
+/// A refinement error: its joints, budget or subdivision is 422.
+impl From<RefineError> for Problem {
+    fn from(e: RefineError) -> Self {
+        match e {
+            RefineError::Wire(WireError::Skin(s)) | RefineError::Skin(s) => joint_problem(s),
+            RefineError::Wire(w) => {
+                Problem::unprocessable("invalid-joints", "Invalid joints", w.to_string())
+            }
+            RefineError::Subdivision(
+                s @ (SubdivisionError::BudgetExceeded { .. }
+                | SubdivisionError::BudgetBelowMesh { .. }),
+            ) => {
+                Problem::unprocessable("budget-exceeded", "Triangle budget exceeded", s.to_string())
+            }
+            RefineError::Subdivision(SubdivisionError::Skin(s)) => s.into(),
+            RefineError::Subdivision(s) => {
+                Problem::unprocessable("invalid-subdivision", "Invalid subdivision", s.to_string())
+            }
         }
     }
 }
@@ -192,7 +196,7 @@ pub async fn subdivide(
                 Some(a) => {
                     let mut pose = Pose::for_skeleton(l.rig.mesh.skeleton());
                     let src = source_of(&a.pose, &a.clip, &clip_key)?;
-                    fill_pose(&l.rig, src, &mut pose).map_err(request_problem)?;
+                    fill_pose(&l.rig, src, &mut pose)?;
                     Some(Adaptive {
                         max_curvature_deg: a.max_curvature_deg,
                         pose,
@@ -208,17 +212,13 @@ pub async fn subdivide(
                 max_triangles: budget,
                 max_vertices: limits.vertices,
             };
-            let (refined, derivation) =
-                refine::refine(&l.rig, &source_id, &cfg, &r).map_err(refine_problem)?;
+            let (refined, derivation) = refine::refine(&l.rig, &source_id, &cfg, &r)?;
             // Store what a restart will read back: the refined rig's GLB,
             // re-imported, so the rig served now is the one served later.
             let glb = export::rig_glb(&refined);
-            let rig = import(&glb, &limits).map_err(import_problem)?;
-            let resolved = cfg
-                .resolve(rig.mesh.skeleton())
-                .map_err(|e| request_problem(e.into()))?;
-            let binding =
-                BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(skin_problem)?;
+            let rig = import(&glb, &limits)?;
+            let resolved = cfg.resolve(rig.mesh.skeleton())?;
+            let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
             Ok((rig, binding, glb, derivation))
         })
         .await??;
@@ -300,11 +300,10 @@ pub async fn analyze(
             work.max(super::state::INLINE_VERTICES),
             move || -> Result<_, Problem> {
                 let skel = l.rig.mesh.skeleton();
-                let joints =
-                    refine::resolve_joints(skel, &keys).map_err(|e| refine_problem(e.into()))?;
+                let joints = refine::resolve_joints(skel, &keys).map_err(RefineError::from)?;
                 let mut pose = Pose::for_skeleton(skel);
                 let src = source_of(&req.pose, &req.clip, &clip_key)?;
-                fill_pose(&l.rig, src, &mut pose).map_err(request_problem)?;
+                fill_pose(&l.rig, src, &mut pose)?;
                 let binding = l.binding();
                 crate::analyze::analyze(
                     &l.rig,
@@ -314,7 +313,7 @@ pub async fn analyze(
                     &methods,
                     &joints,
                 )
-                .map_err(skin_problem)
+                .map_err(Problem::from)
             },
         )
         .await??;

@@ -50,7 +50,7 @@ use bytes::Bytes;
 use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
-use super::api::{ChannelQuery, check_id, request_problem};
+use super::api::{ChannelQuery, check_id};
 use super::delivery::DeliveryWindow;
 use super::frame_buffers::FrameBuffers;
 use super::keyframes::KeyframeBuffer;
@@ -237,7 +237,7 @@ pub struct Member {
 
 impl Member {
     fn poster(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
-        s.fanout.join(&key).map_err(channel_problem)?;
+        s.fanout.join(&key)?;
         Ok(Self {
             s: s.clone(),
             key,
@@ -246,7 +246,7 @@ impl Member {
     }
 
     fn viewer(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
-        let rx = s.fanout.subscribe(&key).map_err(channel_problem)?;
+        let rx = s.fanout.subscribe(&key)?;
         Ok(Self {
             s: s.clone(),
             key,
@@ -260,10 +260,6 @@ impl Drop for Member {
         let poster = self.rx.take().is_none();
         self.s.fanout.leave(&self.key, poster);
     }
-}
-
-fn channel_problem(e: crate::streams::FanOutError) -> Problem {
-    Problem::unavailable("too-many-channels", "Too many channels", e.to_string(), 1)
 }
 
 /// The channel's `mq16` encoder, shared by its `mq16` viewers.
@@ -751,7 +747,7 @@ impl Stream {
         self.q16_hint = hint;
         self.mq16 = mq16;
         self.recipe = recipe;
-        let (bytes, fused, packed) = result.map_err(request_problem)?;
+        let (bytes, fused, packed) = result?;
         if let Some(fused) = fused {
             let path = if fused { "kernel" } else { "floats" };
             self.s.metrics.q16_frames.with_label_values(&[path]).inc();
@@ -794,9 +790,7 @@ impl Stream {
     async fn dispatch(&mut self, msg: StreamMessage) -> Result<Vec<Out>, Problem> {
         match msg {
             StreamMessage::Keyframe { time, pose } => {
-                let pose = pose
-                    .to_pose(self.rig.rig.mesh.skeleton())
-                    .map_err(|e| request_problem(e.into()))?;
+                let pose = pose.to_pose(self.rig.rig.mesh.skeleton())?;
                 if self.t0.is_none() {
                     // Within MAX_KEYFRAME_TIME; an uptime shorter than the
                     // time starts the clock now rather than before the epoch.
@@ -873,7 +867,7 @@ impl Stream {
                             .rig
                             .select_clip(request::clip_sel(key))
                             .ok_or_else(|| {
-                                request_problem(request::RequestError::UnknownClip(
+                                Problem::from(request::RequestError::UnknownClip(
                                     request::clip_sel(key).to_string(),
                                 ))
                             })?;

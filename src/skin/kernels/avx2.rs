@@ -484,7 +484,8 @@ pub(crate) unsafe fn dqs_k_for<const K: usize>(
     out: &Out,
 ) {
     if cache.any_stretch {
-        super::portable::dqs(cache, rows, start, end, out);
+        // SAFETY: forwarded range contract.
+        unsafe { super::portable::dqs(cache, rows, start, end, out) };
         return;
     }
     // SAFETY: forwarded contract.
@@ -1107,9 +1108,9 @@ trait LaneSink {
 }
 
 /// Floats into the frame's arrays.
-struct OutSink<'a>(&'a Out);
+struct OutSink<'a, 'f>(&'a Out<'f>);
 
-impl LaneSink for OutSink<'_> {
+impl LaneSink for OutSink<'_, '_> {
     /// # Safety
     /// The module's CPU and block contracts hold (module doc, "Safety"). (for
     /// `index`).

@@ -136,23 +136,30 @@ pub(crate) struct Rows<'a> {
 /// vertices (bones-blending blocks scatter to their vertex indices), which
 /// `split_at_mut` cannot express. The invariant every caller upholds: each
 /// vertex index is written by exactly one task, and every index is below
-/// `len`.
-pub(crate) struct Out {
+/// `len`. The lifetime ties `Out` to the borrow of the arrays it was made
+/// from, so it cannot outlive them or alias a second borrow of them.
+pub(crate) struct Out<'a> {
     pos: *mut [f32; 3],
     nrm: *mut [f32; 3],
     len: usize,
+    frame: std::marker::PhantomData<&'a mut [[f32; 3]]>,
 }
 
 // SAFETY: `Out` is only shared between tasks that write disjoint indices (see
-// the type's invariant), so no two threads touch the same element.
-unsafe impl Send for Out {}
+// the type's invariant), so no two threads touch the same element; the
+// arrays are borrowed mutably for `'a`, so nothing else reads them meanwhile.
+unsafe impl Send for Out<'_> {}
 // SAFETY: as above.
-unsafe impl Sync for Out {}
+unsafe impl Sync for Out<'_> {}
 
-impl Out {
-    /// Wraps the frame's arrays. `normals` is empty when not wanted.
-    pub(crate) fn new(positions: &mut [[f32; 3]], normals: &mut [[f32; 3]]) -> Self {
-        debug_assert!(normals.is_empty() || normals.len() == positions.len());
+impl<'a> Out<'a> {
+    /// Wraps the frame's arrays, borrowed for as long as `Out` lives.
+    /// `normals` is empty when not wanted.
+    pub(crate) fn new(positions: &'a mut [[f32; 3]], normals: &'a mut [[f32; 3]]) -> Self {
+        assert!(
+            normals.is_empty() || normals.len() == positions.len(),
+            "normals are as many as positions, or none"
+        );
         Self {
             pos: positions.as_mut_ptr(),
             nrm: if normals.is_empty() {
@@ -161,6 +168,7 @@ impl Out {
                 normals.as_mut_ptr()
             },
             len: positions.len(),
+            frame: std::marker::PhantomData,
         }
     }
 

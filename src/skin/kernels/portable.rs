@@ -66,7 +66,12 @@ pub(crate) fn lbs_vertex(
 }
 
 /// LBS over vertices `start..end`.
-pub(crate) fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
+///
+/// # Safety
+/// No other task writes a vertex of `start..end` while this runs (the
+/// callers split a frame into disjoint ranges). Indices past `out`'s
+/// length panic; they never write out of bounds.
+pub(crate) unsafe fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out: &Out) {
     let s = rows.stride;
     for v in start..end {
         let (pos, nrm) = lbs_vertex(
@@ -76,13 +81,19 @@ pub(crate) fn lbs(skin: &[LineMat4], rows: &Rows, start: usize, end: usize, out:
             &rows.positions[v],
             rows.normals.map(|n| &n[v]),
         );
-        // SAFETY: `v` is in this task's range; tasks are disjoint.
+        // SAFETY: `v` is in this task's range, which no other task writes
+        // (this function's contract).
         unsafe { out.write(v, pos, rows.normals.is_some().then_some(nrm)) };
     }
 }
 
 /// Rigid skinning over `start..end`: each vertex follows its dominant joint.
-pub(crate) fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+///
+/// # Safety
+/// No other task writes a vertex of `start..end` while this runs (the
+/// callers split a frame into disjoint ranges). Indices past `out`'s
+/// length panic; they never write out of bounds.
+pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
     for v in start..end {
         let j = rows.dominant[v] as usize;
         let pos = cache.skin[j].0.transform_point3a(load(&rows.positions[v]));
@@ -136,7 +147,12 @@ pub(crate) fn dqs_vertex(
 }
 
 /// DQS over `start..end`.
-pub(crate) fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+///
+/// # Safety
+/// No other task writes a vertex of `start..end` while this runs (the
+/// callers split a frame into disjoint ranges). Indices past `out`'s
+/// length panic; they never write out of bounds.
+pub(crate) unsafe fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
     let s = rows.stride;
     for v in start..end {
         let (pos, nrm) = dqs_vertex(
@@ -183,7 +199,17 @@ pub(crate) fn blend_lane(bj: &BlendJoint, x: Vec3A, t: f32, n: Option<Vec3A>) ->
 }
 
 /// Bones blending over a run of blocks of one joint.
-pub(crate) fn blend(bj: &BlendJoint, blocks: &[Block], normals: Option<&[NormalBlock]>, out: &Out) {
+///
+/// # Safety
+/// No other task writes a vertex these blocks name while this runs (each
+/// vertex is in one lane of one block of one joint). Indices past `out`'s
+/// length panic.
+pub(crate) unsafe fn blend(
+    bj: &BlendJoint,
+    blocks: &[Block],
+    normals: Option<&[NormalBlock]>,
+    out: &Out,
+) {
     for (b, block) in blocks.iter().enumerate() {
         for lane in 0..LANES {
             let v = block.index[lane];
@@ -193,7 +219,7 @@ pub(crate) fn blend(bj: &BlendJoint, blocks: &[Block], normals: Option<&[NormalB
             let x = Vec3A::new(block.x[lane], block.y[lane], block.z[lane]);
             let n = normals.map(|nb| Vec3A::new(nb[b].x[lane], nb[b].y[lane], nb[b].z[lane]));
             let (pos, nrm) = blend_lane(bj, x, block.t[lane], n);
-            // SAFETY: each vertex index appears in exactly one lane of one block.
+            // SAFETY: no other task writes `v` (this function's contract).
             unsafe { out.write(v as usize, pos, n.map(|_| nrm)) };
         }
     }

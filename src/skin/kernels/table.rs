@@ -150,8 +150,11 @@ const fn with_normal_matrices(run: RangeFn, name: &'static str) -> RangeKernel {
     }
 }
 
-fn portable_lbs(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
-    portable::lbs(&c.skin, r, s, e, o)
+/// # Safety
+/// `portable::lbs`'s contract.
+unsafe fn portable_lbs(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
+    // SAFETY: forwarded contract.
+    unsafe { portable::lbs(&c.skin, r, s, e, o) }
 }
 
 /// The same kernel for every K and both attribute sets.
@@ -280,7 +283,8 @@ mod x86 {
     unsafe fn blocks(bj: &BlendJoint, b: &[Block], n: Option<&[NormalBlock]>, o: &Out) {
         // A stretched joint takes the portable two-phase code.
         if bj.stretch.is_some() {
-            return portable::blend(bj, b, n, o);
+            // SAFETY: forwarded contract.
+            return unsafe { portable::blend(bj, b, n, o) };
         }
         // SAFETY: forwarded contract; block indices are distinct.
         unsafe { avx2::blend(bj, b, n, o) }
