@@ -68,9 +68,10 @@ pub use path::{LbsPath, SetLayout};
 pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
 
-use kernels::table::{KernelSet, Prep};
+use kernels::table::{BlocksFn, GroupFn, KernelSet, Prep, RangeKernel};
 use kernels::{Out, Rows, portable};
 use lanes::{LANES, VERTICES_PER_TASK};
+use lbs_groups::LbsGroups;
 
 /// Meshes with at least this many vertices are deformed on all threads.
 /// Below it, one task of ~30 µs beats the cost of waking other threads, and
@@ -294,6 +295,11 @@ pub fn kernel_name(
 /// given, one entry per vertex. This lets an encoder hand out the arrays of
 /// its own output buffer (the service writes frames straight into the
 /// bytes it sends). Every entry is written.
+///
+/// In three steps, as ozz-animation's skinning job: validate the arrays
+/// against the mesh, prepare the joint cache for the kernel chosen once
+/// from the table, then run the frame's path (bones blending, grouped by
+/// joint set, or per vertex), in parallel where it pays.
 pub fn deform_into(
     mesh: &SkinnedMesh,
     pose: &Pose,
@@ -303,17 +309,8 @@ pub fn deform_into(
     out_normals: Option<&mut [[f32; 3]]>,
     options: DeformOptions,
 ) -> Result<(), SkinError> {
-    let n = mesh.vertex_count();
-    frame_fits(positions.len(), n)?;
-    if let Some(o) = &out_normals {
-        frame_fits(o.len(), n)?;
-    }
-    let want_normals = out_normals.is_some();
-    let normals = match (want_normals, mesh.normals()) {
-        (true, None) => return Err(SkinError::NoNormals),
-        (true, Some(ns)) => Some(ns),
-        (false, _) => None,
-    };
+    let normals = check_outputs(mesh, positions, out_normals.as_deref())?;
+    let want_normals = normals.is_some();
     let skel = mesh.skeleton();
     cache.pose(skel, pose)?;
     let infl = mesh.influences();
@@ -327,129 +324,182 @@ pub fn deform_into(
         dominant: infl.dominant_slice(),
     };
     let table = KernelSet::of(options.backend);
-    let parallel = options.threads == Threads::Auto
-        && n >= PARALLEL_THRESHOLD
-        && rayon::current_num_threads() > 1;
     let kind = method.kind();
     let per_vertex = table.range(kind, infl.stride(), want_normals);
+    prepare(cache, mesh, method, per_vertex.prep)?;
+    let cache = &*cache;
     // The grouped path where the mesh's layout chose it (`path`) and the
-    // backend has it; DQS takes it on sign-free frames only (decided below,
-    // once the cache has the frame's dual quaternions).
+    // backend has it; DQS only on sign-free frames (known now that the
+    // cache has the frame's dual quaternions).
     let grouped = (options.path.unwrap_or(mesh.lbs_path_for(want_normals)) == LbsPath::Grouped)
         .then(|| table.group(kind))
-        .flatten();
+        .flatten()
+        .filter(|_| kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free));
     let mut no_normals: [[f32; 3]; 0] = [];
     let out = Out::new(positions, out_normals.unwrap_or(&mut no_normals));
-    let cache = &*{
-        match method {
-            Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
-            Method::BonesBlending(b) => {
-                let mismatch = |got, expected, unit| SkinError::Mismatch {
-                    what: "bones-blending binding",
-                    got,
-                    expected,
-                    unit,
-                };
-                if b.vertex_count() != n {
-                    return Err(mismatch(b.vertex_count(), n, "vertices"));
-                }
-                if b.joint_count() != skel.len() {
-                    return Err(mismatch(b.joint_count(), skel.len(), "joints"));
-                }
-                cache.prepare_blend(skel, b)?;
-            }
-            _ => {}
-        }
-        if per_vertex.prep == Prep::NormalMatrices {
-            cache.prepare_normals();
-        }
-        cache
-    };
-    let grouped =
-        grouped.filter(|_| kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free));
-    // SAFETY (every kernel call below): `table` came from `KernelSet::of`,
-    // so the CPU runs its instructions; the cache was prepared as the
-    // kernel's `prep` says; each task's range or blocks are vertices of
-    // this mesh written by that task alone; joints were validated when the
-    // influences were built.
-    let range = |start: usize, end: usize| {
-        // SAFETY: as above; `start..end` is one task's range.
-        unsafe { (per_vertex.run)(cache, &rows, start, end, &out) }
-    };
-    let all_vertices = || {
-        if parallel {
-            (0..n.div_ceil(VERTICES_PER_TASK))
-                .into_par_iter()
-                .for_each(|t| range(t * VERTICES_PER_TASK, ((t + 1) * VERTICES_PER_TASK).min(n)));
-        } else {
-            range(0, n);
-        }
+    let job = Job {
+        cache,
+        rows,
+        infl,
+        out: &out,
+        kind,
+        per_vertex,
+        parallel: options.threads == Threads::Auto
+            && mesh.vertex_count() >= PARALLEL_THRESHOLD
+            && rayon::current_num_threads() > 1,
     };
     match (method, grouped) {
-        (Method::BonesBlending(binding), _) => {
-            let runs = binding.lbs_runs();
-            let tasks = binding.tasks();
-            let block_task = |&(g, s, e): &(u32, u32, u32)| {
-                let bj = &cache.blend[g as usize];
-                let blocks = &binding.blocks()[s as usize..e as usize];
-                let nblocks = normals.map(|_| &binding.normal_blocks()[s as usize..e as usize]);
-                // SAFETY: as above; a joint's blocks are distinct vertices.
-                unsafe { (table.blocks)(bj, blocks, nblocks, &out) };
-            };
-            if parallel {
-                runs.par_iter()
-                    .for_each(|&(s, e)| range(s as usize, e as usize));
-                tasks.par_iter().for_each(block_task);
-            } else {
-                runs.iter()
-                    .for_each(|&(s, e)| range(s as usize, e as usize));
-                tasks.iter().for_each(block_task);
-            }
-            fix_wide(
-                kind,
-                cache,
-                infl,
-                &rows,
-                binding.lbs_wide().iter().map(|&i| i as usize),
-                &out,
-            );
-        }
-        // Grouped by joint set: eight vertices per step with the group's
-        // matrices (or dual quaternions) broadcast (see `lbs_groups`).
-        (_, Some(group)) => {
-            let groups = mesh.lbs_groups();
-            // SAFETY: as above; a task's blocks are distinct vertices.
-            let task =
-                |&t: &(u32, u32, u32)| unsafe { group(cache, groups, t, want_normals, &out) };
-            if parallel {
-                groups.tasks().par_iter().for_each(task);
-            } else {
-                groups.tasks().iter().for_each(task);
-            }
-            fix_wide(
-                kind,
-                cache,
-                infl,
-                &rows,
-                0..infl.wide_vertices().len(),
-                &out,
-            );
-        }
-        (_, None) => {
-            all_vertices();
-            if kind != MethodKind::Rigid {
-                fix_wide(
-                    kind,
-                    cache,
-                    infl,
-                    &rows,
-                    0..infl.wide_vertices().len(),
-                    &out,
-                );
-            }
-        }
+        (Method::BonesBlending(binding), _) => job.bones_blending(binding, table.blocks),
+        (_, Some(group)) => job.grouped(mesh.lbs_groups(), group),
+        (_, None) => job.per_vertex(),
     }
     Ok(())
+}
+
+/// Checks the output arrays against the mesh; the bind normals when
+/// normals are wanted.
+fn check_outputs<'m>(
+    mesh: &'m SkinnedMesh,
+    positions: &[[f32; 3]],
+    out_normals: Option<&[[f32; 3]]>,
+) -> Result<Option<&'m [[f32; 3]]>, SkinError> {
+    let n = mesh.vertex_count();
+    frame_fits(positions.len(), n)?;
+    let Some(o) = out_normals else {
+        return Ok(None);
+    };
+    frame_fits(o.len(), n)?;
+    mesh.normals().map(Some).ok_or(SkinError::NoNormals)
+}
+
+/// Fills what the frame's kernels read beyond the skinning matrices: dual
+/// quaternions, the bones-blending joints (after checking the binding is
+/// this mesh's), normal matrices.
+fn prepare(
+    cache: &mut JointCache,
+    mesh: &SkinnedMesh,
+    method: Method<'_>,
+    prep: Prep,
+) -> Result<(), SkinError> {
+    let skel = mesh.skeleton();
+    match method {
+        Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
+        Method::BonesBlending(b) => {
+            let mismatch = |got, expected, unit| SkinError::Mismatch {
+                what: "bones-blending binding",
+                got,
+                expected,
+                unit,
+            };
+            let n = mesh.vertex_count();
+            if b.vertex_count() != n {
+                return Err(mismatch(b.vertex_count(), n, "vertices"));
+            }
+            if b.joint_count() != skel.len() {
+                return Err(mismatch(b.joint_count(), skel.len(), "joints"));
+            }
+            cache.prepare_blend(skel, b)?;
+        }
+        _ => {}
+    }
+    if prep == Prep::NormalMatrices {
+        cache.prepare_normals();
+    }
+    Ok(())
+}
+
+/// One frame's work, validated and prepared: what every path reads.
+///
+/// SAFETY (every kernel call through it): the kernels came from
+/// `KernelSet::of`, so the CPU runs their instructions; the cache was
+/// prepared as the kernel's `prep` says (`prepare`); each task's range or
+/// blocks are vertices of this mesh written by that task alone; joints
+/// were validated when the influences were built.
+struct Job<'a, 'f> {
+    cache: &'a JointCache,
+    rows: Rows<'a>,
+    infl: &'a Influences,
+    out: &'a Out<'f>,
+    kind: MethodKind,
+    per_vertex: RangeKernel,
+    parallel: bool,
+}
+
+impl Job<'_, '_> {
+    /// The per-vertex kernel over `start..end`, one task's range.
+    fn range(&self, start: usize, end: usize) {
+        // SAFETY: the type's contract; `start..end` is one task's range.
+        unsafe { (self.per_vertex.run)(self.cache, &self.rows, start, end, self.out) }
+    }
+
+    /// Vertices past four influences, with every influence, after the
+    /// parallel passes (on the calling thread only).
+    fn fix_wide(&self, which: impl Iterator<Item = usize>) {
+        fix_wide(
+            self.kind, self.cache, self.infl, &self.rows, which, self.out,
+        );
+    }
+
+    /// Every vertex with the per-vertex kernel.
+    fn per_vertex(&self) {
+        let n = self.rows.positions.len();
+        if self.parallel {
+            (0..n.div_ceil(VERTICES_PER_TASK))
+                .into_par_iter()
+                .for_each(|t| {
+                    self.range(t * VERTICES_PER_TASK, ((t + 1) * VERTICES_PER_TASK).min(n))
+                });
+        } else {
+            self.range(0, n);
+        }
+        if self.kind != MethodKind::Rigid {
+            self.fix_wide(0..self.infl.wide_vertices().len());
+        }
+    }
+
+    /// Grouped by joint set: eight vertices per step with the group's
+    /// matrices (or dual quaternions) broadcast (see `lbs_groups`).
+    fn grouped(&self, groups: &LbsGroups, group: GroupFn) {
+        let normals = self.rows.normals.is_some();
+        // SAFETY: the type's contract; a task's blocks are distinct vertices.
+        let task =
+            |&t: &(u32, u32, u32)| unsafe { group(self.cache, groups, t, normals, self.out) };
+        if self.parallel {
+            groups.tasks().par_iter().for_each(task);
+        } else {
+            groups.tasks().iter().for_each(task);
+        }
+        self.fix_wide(0..self.infl.wide_vertices().len());
+    }
+
+    /// Bones blending: the LBS runs of vertices outside any blend zone with
+    /// the per-vertex kernel, each joint's blocks with the blocks kernel.
+    fn bones_blending(&self, binding: &BonesBlendingBinding, blocks_kernel: BlocksFn) {
+        let block_task = |&(g, s, e): &(u32, u32, u32)| {
+            let bj = &self.cache.blend[g as usize];
+            let blocks = &binding.blocks()[s as usize..e as usize];
+            let nblocks = self
+                .rows
+                .normals
+                .map(|_| &binding.normal_blocks()[s as usize..e as usize]);
+            // SAFETY: the type's contract; a joint's blocks are distinct vertices.
+            unsafe { blocks_kernel(bj, blocks, nblocks, self.out) };
+        };
+        if self.parallel {
+            binding
+                .lbs_runs()
+                .par_iter()
+                .for_each(|&(s, e)| self.range(s as usize, e as usize));
+            binding.tasks().par_iter().for_each(block_task);
+        } else {
+            binding
+                .lbs_runs()
+                .iter()
+                .for_each(|&(s, e)| self.range(s as usize, e as usize));
+            binding.tasks().iter().for_each(block_task);
+        }
+        self.fix_wide(binding.lbs_wide().iter().map(|&i| i as usize));
+    }
 }
 
 /// An output array of `got` vertices for a mesh of `n`.

@@ -1,0 +1,355 @@
+//! AVX2 + FMA kernels, one file per kind: `vertex` (LBS, rigid and DQS
+//! one vertex at a time), `blend` (bones blending), `grouped` (LBS and DQS
+//! by joint set) and `quantised` (grouped LBS written as `q16`). This file
+//! holds the lane helpers they share and the contracts they all keep.
+//!
+//! - **LBS and rigid** work one vertex at a time on whole matrices: a
+//!   skinning matrix is 16 floats, two 256-bit registers holding columns
+//!   `[c0|c1]` and `[c2|c3]`, so blending an influence is two FMAs and
+//!   applying the blend to `(x, y, z, 1)` is one multiply and one FMA on
+//!   `[x…|y…]` and `[z…|1…]`, then one 128-bit add of the halves.
+//! - **DQS** blends a vertex's dual quaternions (8 floats: one register)
+//!   with the sign of the real-part dot product against the first influence,
+//!   then normalises and transforms.
+//! - **Bones blending** runs eight vertices of one joint per step,
+//!   structure-of-arrays, with the joint's axis, angle and matrices
+//!   broadcast once per group; `sin`/`cos` of the half angle `t·φ/2 ∈ [0, π/2]`
+//!   are Taylor polynomials to degree 11 and 12, accurate to 6e-8 on that
+//!   interval with no range reduction.
+//!
+//! - **Grouped** kernels run eight vertices that share one joint set per
+//!   step, its matrices (or dual quaternions) broadcast once per block;
+//!   the **quantised** one writes the frame's `q16` bytes directly.
+//!
+//! Every kernel computes each vertex with the same instructions wherever it
+//! falls in a range, so any split across threads gives the same bits.
+//!
+//! ## Safety
+//! Every function here is `unsafe` for these contracts, which its
+//! `# Safety` section names (and adds to):
+//! - **CPU:** the CPU runs AVX2 and FMA. Callers get the kernels from
+//!   `KernelSet::of`, which hands out this set only then.
+//! - **Range:** `start..end` are vertices of `rows` (its arrays hold at
+//!   least `end` of them, their joints below the cache's joint count, as
+//!   `Influences` guarantees) and of `out`, and no other thread writes
+//!   `out`'s records `start..end` while the kernel runs (`deform_into`
+//!   gives each task its own range).
+//! - **Block:** every lane index of the blocks is `u32::MAX` (padding, never
+//!   written) or a vertex of `out`, and no other thread writes those
+//!   vertices while the kernel runs (a vertex is in one block of one task).
+
+use std::arch::x86_64::*;
+
+use crate::skin::cache::LineMat4;
+
+use super::{Out, Rows};
+use crate::skin::cache::{BlendJoint, JointCache};
+use crate::skin::lanes::{Block, LANES, NormalBlock};
+use crate::skin::lbs_groups::Lanes;
+
+mod blend;
+mod grouped;
+mod quantised;
+mod vertex;
+
+pub(crate) use blend::*;
+pub(crate) use grouped::*;
+pub(crate) use quantised::*;
+pub(crate) use vertex::*;
+
+/// The sign bit of an f32 lane.
+const SIGN: f32 = -0.0;
+
+/// Stores lanes 0..3 of `v` at `p`. When `spill` is true the fourth lane is
+/// written too, into the next record, which the caller overwrites later.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for writing 12 bytes, and with
+/// `spill` the 4 after them.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store3(p: *mut [f32; 3], v: __m128, spill: bool) {
+    let f = p as *mut f32;
+    // SAFETY: `p` (and with `spill`, the 4 bytes after it) are writable and
+    // owned by this task (caller's contract).
+    unsafe {
+        if spill {
+            _mm_storeu_ps(f, v);
+        } else {
+            _mm_store_sd(f as *mut f64, _mm_castps_pd(v));
+            _mm_store_ss(f.add(2), _mm_movehl_ps(v, v));
+        }
+    }
+}
+
+/// How many vertices ahead the per-vertex kernels prefetch their inputs.
+pub(crate) const PREFETCH_AHEAD: usize = 256;
+
+/// Prefetches `lines` cache lines from `p`. A prefetch never faults, so
+/// `p` may point past the end of its array.
+#[inline(always)]
+fn prefetch_lines<T>(p: *const T, lines: usize) {
+    let p = p as *const i8;
+    for l in 0..lines {
+        // SAFETY: a prefetch is a hint; it never faults, wherever it points.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(64 * l)) };
+    }
+}
+
+/// Prefetches the influence rows and bind position (and normal) of the 16
+/// vertices from `v`: the per-vertex kernels stream three to five arrays,
+/// and without this the four-influence rows stall on memory at 1M vertices
+/// (0.38 of memcpy against 0.56 with it; docs/benchmarks.md).
+#[inline(always)]
+pub(crate) fn prefetch_rows<const K: usize>(rows: &Rows, v: usize) {
+    prefetch_lines(rows.weights.as_ptr().wrapping_add(v * K), K);
+    prefetch_lines(rows.joints.as_ptr().wrapping_add(v * K), K.div_ceil(2));
+    prefetch_lines(rows.positions.as_ptr().wrapping_add(v), 3);
+    if let Some(ns) = rows.normals {
+        prefetch_lines(ns.as_ptr().wrapping_add(v), 3);
+    }
+}
+
+/// Records `v..v + count` of `src` as lanes (zero past `count`): a full
+/// batch with three 256-bit loads, a partial one through `scratch` rows
+/// 0–2. The lanes are the same either way.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `v + count <= src.len()` and `count <= 8`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Rows8) -> [__m256; 3] {
+    if count == LANES {
+        assert!(v + LANES <= src.len());
+        // SAFETY: eight records from `v` are in `src` (asserted).
+        return unsafe { load_soa8(src.as_ptr().add(v)) };
+    }
+    for i in 0..LANES {
+        let n = if i < count { src[v + i] } else { [0.0; 3] };
+        (scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]) = (n[0], n[1], n[2]);
+    }
+    // SAFETY: aligned loads of the 32-byte aligned scratch rows.
+    std::array::from_fn(|c| unsafe { _mm256_load_ps(scratch.0[c].as_ptr()) })
+}
+
+/// Writes lanes `0..count` of `n` to records `v..` at `dst`: a full batch
+/// with three 256-bit stores, a partial one through `scratch`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `dst` is valid for writing records `v..v +
+/// count`, which no other thread writes, and `count <= 8`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn store_batch(
+    dst: *mut [f32; 3],
+    v: usize,
+    count: usize,
+    n: [__m256; 3],
+    scratch: &mut Rows8,
+) {
+    // SAFETY: the caller's contract; scratch rows are aligned.
+    unsafe {
+        if count == LANES {
+            store_soa8(dst.add(v), n);
+            return;
+        }
+        for (c, &nc) in n.iter().enumerate() {
+            _mm256_store_ps(scratch.0[c].as_mut_ptr(), nc);
+        }
+        for i in 0..count {
+            *dst.add(v + i) = [scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]];
+        }
+    }
+}
+
+/// `v / |v|`, or zero for a zero vector (lane 3 of `v` must be 0).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize3(v: __m128) -> __m128 {
+    let l2 = _mm_dp_ps::<0x7F>(v, v);
+    let nz = _mm_cmpgt_ps(l2, _mm_setzero_ps());
+    _mm_and_ps(_mm_div_ps(v, _mm_sqrt_ps(l2)), nz)
+}
+
+/// Transposes eight rows of eight floats into eight columns.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
+}
+
+/// Loads eight consecutive `[f32; 3]` records as `[x…], [y…], [z…]`.
+///
+/// # Safety
+/// `p` must point to eight readable records.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for reading eight `[f32; 3]`
+/// records.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn load_soa8(p: *const [f32; 3]) -> [__m256; 3] {
+    let f = p as *const f32;
+    // SAFETY: 24 floats are readable from `f` (caller's contract).
+    unsafe {
+        let m03 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f)),
+            _mm_loadu_ps(f.add(12)),
+        );
+        let m14 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f.add(4))),
+            _mm_loadu_ps(f.add(16)),
+        );
+        let m25 = _mm256_insertf128_ps::<1>(
+            _mm256_castps128_ps256(_mm_loadu_ps(f.add(8))),
+            _mm_loadu_ps(f.add(20)),
+        );
+        let xy = _mm256_shuffle_ps::<0b10_01_11_10>(m14, m25);
+        let yz = _mm256_shuffle_ps::<0b01_00_10_01>(m03, m14);
+        [
+            _mm256_shuffle_ps::<0b10_00_11_00>(m03, xy),
+            _mm256_shuffle_ps::<0b11_01_10_00>(yz, xy),
+            _mm256_shuffle_ps::<0b11_00_11_01>(yz, m25),
+        ]
+    }
+}
+
+/// Stores `[x…], [y…], [z…]` as eight consecutive `[f32; 3]` records.
+///
+/// # Safety
+/// `p` must point to eight writable records.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `p` is valid for writing eight `[f32; 3]`
+/// records, which no other thread writes.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
+    let [x, y, z] = v;
+    let rxy = _mm256_shuffle_ps::<0b10_00_10_00>(x, y);
+    let ryz = _mm256_shuffle_ps::<0b11_01_11_01>(y, z);
+    let rzx = _mm256_shuffle_ps::<0b11_01_10_00>(z, x);
+    let r03 = _mm256_shuffle_ps::<0b10_00_10_00>(rxy, rzx);
+    let r14 = _mm256_shuffle_ps::<0b11_01_10_00>(ryz, rxy);
+    let r25 = _mm256_shuffle_ps::<0b11_01_11_01>(rzx, ryz);
+    let f = p as *mut f32;
+    // SAFETY: 24 floats are writable at `f` (caller's contract).
+    unsafe {
+        _mm256_storeu_ps(f, _mm256_permute2f128_ps::<0x20>(r03, r14));
+        _mm256_storeu_ps(f.add(8), _mm256_permute2f128_ps::<0x30>(r25, r03));
+        _mm256_storeu_ps(f.add(16), _mm256_permute2f128_ps::<0x31>(r14, r25));
+    }
+}
+
+/// Normalises SoA vectors; zero vectors stay zero. One square root and
+/// one division per eight lanes, then three multiplies: the divider is the
+/// slowest unit the normal kernels use (three divisions cost 0.28 of
+/// memcpy against 0.33 for LBS-1 normals at 1M; docs/benchmarks.md).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize_soa(n: [__m256; 3]) -> [__m256; 3] {
+    // SAFETY: the same CPU contract.
+    unsafe { normalize_soa_signed(n, _mm256_setzero_ps()) }
+}
+
+/// [`normalize_soa`] with each lane's sign flipped where `flip` has its
+/// sign bit set: one XOR on the scale instead of three on the vector.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normalize_soa_signed(n: [__m256; 3], flip: __m256) -> [__m256; 3] {
+    let l2 = _mm256_fmadd_ps(
+        n[0],
+        n[0],
+        _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
+    );
+    let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
+    let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
+    let inv = _mm256_xor_ps(inv, flip);
+    n.map(|c| _mm256_mul_ps(c, inv))
+}
+
+/// Eight-float rows in 32-byte alignment, for transposing.
+#[repr(C, align(32))]
+struct Rows8([[f32; 8]; 8]);
+
+/// SoA cross product.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
+    [
+        _mm256_fmsub_ps(a[1], b[2], _mm256_mul_ps(a[2], b[1])),
+        _mm256_fmsub_ps(a[2], b[0], _mm256_mul_ps(a[0], b[2])),
+        _mm256_fmsub_ps(a[0], b[1], _mm256_mul_ps(a[1], b[0])),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn aos_soa_round_trip() {
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            return;
+        }
+        let recs: Vec<[f32; 3]> = (0..8)
+            .map(|i| [i as f32, 10.0 + i as f32, 20.0 + i as f32])
+            .collect();
+        let mut back = vec![[0.0f32; 3]; 8];
+        // SAFETY: AVX2 and FMA were detected; both buffers hold 8 records.
+        unsafe {
+            let soa = load_soa8(recs.as_ptr());
+            let mut lanes = [[0.0f32; 8]; 3];
+            for c in 0..3 {
+                _mm256_storeu_ps(lanes[c].as_mut_ptr(), soa[c]);
+            }
+            for i in 0..8 {
+                assert_eq!([lanes[0][i], lanes[1][i], lanes[2][i]], recs[i], "lane {i}");
+            }
+            store_soa8(back.as_mut_ptr(), soa);
+        }
+        assert_eq!(back, recs);
+    }
+}

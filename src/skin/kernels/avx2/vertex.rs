@@ -1,0 +1,515 @@
+//! The per-vertex kernels: LBS and rigid on whole matrices, one vertex
+//! at a time (normals in batches of eight), and DQS.
+//!
+//! Every function's contract is the `avx2` module's (its doc, "Safety").
+
+use super::*;
+
+/// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). `v < end`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn apply_columns(
+    a01: __m256,
+    a23: __m256,
+    rows: &Rows,
+    v: usize,
+    end: usize,
+    out: &Out,
+) {
+    // SAFETY: `v < end <= vertex count`; the output records from `v` to
+    // `end` belong to this task.
+    unsafe {
+        let pp = rows.positions.as_ptr().add(v) as *const f32;
+        let xy =
+            _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp), _mm256_broadcast_ss(&*pp.add(1)));
+        let z1 = _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp.add(2)), _mm256_set1_ps(1.0));
+        let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
+        let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
+        store3(out.pos_ptr().add(v), pos, v + 1 < end);
+    }
+}
+
+/// LBS over `start..end` with rows of `K` influences: positions one
+/// vertex at a time on whole matrices, normals in batches
+/// ([`lbs_normals_k`]).
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn lbs_k<const K: usize>(
+    skin: &[LineMat4],
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
+    if rows.normals.is_some() {
+        // SAFETY: forwarded contract.
+        unsafe { lbs_normals_k::<K>(skin, rows, start, end, out) };
+        return;
+    }
+    let mats = skin.as_ptr() as *const f32;
+    let jrow = rows.joints.as_ptr();
+    let wrow = rows.weights.as_ptr();
+    for v in start..end {
+        // SAFETY: rows have `K` entries per vertex and `v < end`; every joint
+        // index was checked against the skeleton when the influences were
+        // built, and `skin` has one matrix per joint.
+        unsafe {
+            if (v - start).is_multiple_of(16) {
+                prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
+            }
+            let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v, skin.len());
+            apply_columns(a01, a23, rows, v, end, out);
+        }
+    }
+}
+
+/// The blended matrix of vertex `v` as columns `[c0|c1]`, `[c2|c3]`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `jrow` and `wrow` point at vertex `v`'s `K`
+/// joints and weights, each joint below `joints`, and `mats` at `joints`
+/// skinning matrices of 16 floats.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn blend_k<const K: usize>(
+    mats: *const f32,
+    jrow: *const u16,
+    wrow: *const f32,
+    v: usize,
+    joints: usize,
+) -> (__m256, __m256) {
+    // SAFETY: the caller's: `K` rows per vertex, joint indices below
+    // `joints`, one 16-float matrix per joint at `mats`.
+    unsafe {
+        let mut a01 = _mm256_setzero_ps();
+        let mut a23 = _mm256_setzero_ps();
+        for k in 0..K {
+            let j = *jrow.add(v * K + k) as usize;
+            debug_assert!(j < joints);
+            let w = _mm256_broadcast_ss(&*wrow.add(v * K + k));
+            let m = mats.add(j * 16);
+            a01 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m), a01);
+            a23 = _mm256_fmadd_ps(w, _mm256_loadu_ps(m.add(8)), a23);
+        }
+        (a01, a23)
+    }
+}
+
+/// LBS with normals, eight vertices at a time: positions per vertex as in
+/// [`lbs_k`], and the normals structure-of-arrays. Vertices `i` and `i + 4`
+/// of a batch share a register: their blended columns are paired by
+/// 128-bit lane swaps, and one 4×4 in-lane transpose per column brings
+/// them into lanes (a round trip through a stack buffer stalled on its
+/// reloads; twelve gathers per batch were slower still). The bind normals
+/// come in and go out as three 256-bit moves ([`load_soa8`],
+/// [`store_soa8`]); the cofactors, the determinant's sign and the
+/// normalisation are 8-wide arithmetic. Each lane does the same operations
+/// as every other, so a vertex's bits do not depend on where a task starts.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn lbs_normals_k<const K: usize>(
+    skin: &[LineMat4],
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    let Some(ns) = rows.normals else { return };
+    assert!(ns.len() >= end);
+    let mats = skin.as_ptr() as *const f32;
+    let jrow = rows.joints.as_ptr();
+    let wrow = rows.weights.as_ptr();
+    // Lanes past the end of a partial batch repeat the last vertex's
+    // (finite) columns with a zero normal; they are computed and dropped.
+    let mut scratch = Rows8([[0.0; 8]; 8]);
+    let mut v = start;
+    while v < end {
+        let count = (end - v).min(LANES);
+        // SAFETY: every vertex read is `min(v + i, end - 1) < end`; rows,
+        // joints and matrices as in `lbs_k`; `scratch` is this call's own;
+        // the output records `v..v + count` belong to this task.
+        unsafe {
+            if (v - start).is_multiple_of(16) {
+                prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
+            }
+            let last = end - 1;
+            let mut lo = [(_mm256_setzero_ps(), _mm256_setzero_ps()); 4];
+            let mut q = [[_mm256_setzero_ps(); 3]; 4];
+            for i in 0..LANES {
+                let u = (v + i).min(last);
+                let (a01, a23) = blend_k::<K>(mats, jrow, wrow, u, skin.len());
+                if v + i <= last {
+                    apply_columns(a01, a23, rows, u, end, out);
+                }
+                if i < 4 {
+                    lo[i] = (a01, a23);
+                } else {
+                    let (b01, b23) = lo[i - 4];
+                    q[i - 4] = [
+                        _mm256_permute2f128_ps::<0x20>(b01, a01),
+                        _mm256_permute2f128_ps::<0x31>(b01, a01),
+                        _mm256_permute2f128_ps::<0x20>(b23, a23),
+                    ];
+                }
+            }
+            let lanes = |c: usize| {
+                let t0 = _mm256_unpacklo_ps(q[0][c], q[1][c]);
+                let t1 = _mm256_unpackhi_ps(q[0][c], q[1][c]);
+                let t2 = _mm256_unpacklo_ps(q[2][c], q[3][c]);
+                let t3 = _mm256_unpackhi_ps(q[2][c], q[3][c]);
+                [
+                    _mm256_shuffle_ps::<0x44>(t0, t2),
+                    _mm256_shuffle_ps::<0xEE>(t0, t2),
+                    _mm256_shuffle_ps::<0x44>(t1, t3),
+                ]
+            };
+            let [c0x, c0y, c0z] = lanes(0);
+            let [c1x, c1y, c1z] = lanes(1);
+            let [c2x, c2y, c2z] = lanes(2);
+            let [nx, ny, nz] = load_batch(ns, v, count, &mut scratch);
+            let crs = |ay, az, by, bz| _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by));
+            // The cofactor matrix [c1 × c2 | c2 × c0 | c0 × c1] times n,
+            // regrouped as c2 × (n.y c0 − n.x c1) + n.z (c0 × c1): 24
+            // operations where the three columns and their combination
+            // took 33. The determinant c2 · (c0 × c1) reuses the last cross.
+            let (zx, zy, zz) = (
+                crs(c0y, c0z, c1y, c1z),
+                crs(c0z, c0x, c1z, c1x),
+                crs(c0x, c0y, c1x, c1y),
+            );
+            let det = _mm256_fmadd_ps(c2x, zx, _mm256_fmadd_ps(c2y, zy, _mm256_mul_ps(c2z, zz)));
+            let flip = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
+            let (ux, uy, uz) = (
+                _mm256_fmsub_ps(ny, c0x, _mm256_mul_ps(nx, c1x)),
+                _mm256_fmsub_ps(ny, c0y, _mm256_mul_ps(nx, c1y)),
+                _mm256_fmsub_ps(ny, c0z, _mm256_mul_ps(nx, c1z)),
+            );
+            let n = normalize_soa_signed(
+                [
+                    _mm256_fmadd_ps(nz, zx, crs(c2y, c2z, uy, uz)),
+                    _mm256_fmadd_ps(nz, zy, crs(c2z, c2x, uz, ux)),
+                    _mm256_fmadd_ps(nz, zz, crs(c2x, c2y, ux, uy)),
+                ],
+                flip,
+            );
+            store_batch(out.nrm_ptr(), v, count, n, &mut scratch);
+        }
+        v += LANES;
+    }
+}
+
+/// Rigid skinning over `start..end`; with normals, [`rigid_normals`].
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+    if rows.normals.is_some() {
+        // SAFETY: forwarded contract.
+        unsafe { rigid_normals(cache, rows, rows.dominant, start, end, out) };
+        return;
+    }
+    assert!(end <= rows.positions.len() && end <= rows.dominant.len());
+    for v in start..end {
+        // SAFETY: as in `lbs_k`: `v < end`, joint indices validated.
+        unsafe {
+            let j = *rows.dominant.as_ptr().add(v) as usize;
+            debug_assert!(j < cache.skin.len());
+            let pos = rigid_position(cache, rows, j, v);
+            store3(out.pos_ptr().add(v), pos, v + 1 < end);
+        }
+    }
+}
+
+/// Rigid skinning with normals, and LBS with one influence (the same
+/// motion: a lone weight is exactly 1, and a normal's direction does not
+/// depend on the scale of its matrix), one vertex at a time: the position,
+/// and the normal `N(j)·n` from the joint's normal matrix
+/// (`JointCache::prepare_normals`, once per frame) instead of the blended
+/// matrix's cofactors, renormalised. With the prefetch this ran at 0.47–0.76
+/// of memcpy at 1M against 0.31–0.36 for the same work in batches of eight
+/// lanes and 0.18–0.27 through the cofactors (docs/benchmarks.md).
+///
+/// `joint_of` holds one joint per vertex: the dominant joints for rigid,
+/// the influence row for LBS with one influence.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). `joint_of`
+/// has an entry, below the cache's joint count, for each vertex of the range.
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn rigid_normals(
+    cache: &JointCache,
+    rows: &Rows,
+    joint_of: &[u16],
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    let Some(ns) = rows.normals else { return };
+    assert!(end <= rows.positions.len() && end <= joint_of.len() && end <= ns.len());
+    assert!(out.has_normals() && cache.normal.len() == cache.skin.len());
+    let nmats = cache.normal.as_ptr() as *const f32;
+    for v in start..end {
+        // SAFETY: `v < end`, inside every array (asserted); joint indices
+        // were validated against the skeleton, and `skin` and `normal` hold
+        // one matrix per joint (Mat4 and Mat3A: 16 and 12 floats); the
+        // output records from `v` to `end` belong to this task.
+        unsafe {
+            if (v - start).is_multiple_of(16) {
+                let ahead = v + PREFETCH_AHEAD;
+                prefetch_lines(joint_of.as_ptr().wrapping_add(ahead), 1);
+                prefetch_lines(rows.positions.as_ptr().wrapping_add(ahead), 3);
+                prefetch_lines(ns.as_ptr().wrapping_add(ahead), 3);
+            }
+            let j = *joint_of.as_ptr().add(v) as usize;
+            debug_assert!(j < cache.skin.len());
+            let pos = rigid_position(cache, rows, j, v);
+            let spill = v + 1 < end;
+            store3(out.pos_ptr().add(v), pos, spill);
+            let nm = nmats.add(j * 12);
+            let np = ns.as_ptr().add(v) as *const f32;
+            let n = _mm_fmadd_ps(
+                _mm_loadu_ps(nm),
+                _mm_broadcast_ss(&*np),
+                _mm_fmadd_ps(
+                    _mm_loadu_ps(nm.add(4)),
+                    _mm_broadcast_ss(&*np.add(1)),
+                    _mm_mul_ps(_mm_loadu_ps(nm.add(8)), _mm_broadcast_ss(&*np.add(2))),
+                ),
+            );
+            store3(out.nrm_ptr().add(v), normalize3(n), spill);
+        }
+    }
+}
+
+/// `S(j)·p` for vertex `v`'s bind position (lane 3 is 1).
+///
+/// # Safety
+/// `j` is a joint of the cache and `v` a vertex of `rows`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `j` is a joint of `cache` and `v` a vertex of
+/// `rows`.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn rigid_position(cache: &JointCache, rows: &Rows, j: usize, v: usize) -> __m128 {
+    // SAFETY: the caller's contract; a matrix is 16 floats.
+    unsafe {
+        let m = (cache.skin.as_ptr() as *const f32).add(j * 16);
+        let pp = rows.positions.as_ptr().add(v) as *const f32;
+        _mm_fmadd_ps(
+            _mm_loadu_ps(m),
+            _mm_broadcast_ss(&*pp),
+            _mm_fmadd_ps(
+                _mm_loadu_ps(m.add(4)),
+                _mm_broadcast_ss(&*pp.add(1)),
+                _mm_fmadd_ps(
+                    _mm_loadu_ps(m.add(8)),
+                    _mm_broadcast_ss(&*pp.add(2)),
+                    _mm_loadu_ps(m.add(12)),
+                ),
+            ),
+        )
+    }
+}
+
+/// DQS over `start..end` with rows of `K` influences. Rigs with stretch
+/// (non-rigid skinning matrices) take the portable two-phase path; a frame
+/// whose dual quaternions need no sign test (`JointCache::dq_sign_free`)
+/// skips it.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
+#[target_feature(enable = "avx2,fma")]
+pub(crate) unsafe fn dqs_k_for<const K: usize>(
+    cache: &JointCache,
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    if cache.any_stretch {
+        // SAFETY: forwarded range contract.
+        unsafe { crate::skin::kernels::portable::dqs(cache, rows, start, end, out) };
+        return;
+    }
+    // SAFETY: forwarded contract.
+    unsafe {
+        if K == 1 || cache.dq_sign_free {
+            dqs_k::<K, false>(cache, rows, start, end, out)
+        } else {
+            dqs_k::<K, true>(cache, rows, start, end, out)
+        }
+    }
+}
+
+/// DQS in two phases per batch of eight vertices: blend each vertex's dual
+/// quaternions in one register (with the antipodality sign test unless
+/// `SIGNED` is false, see `JointCache::prepare_dqs`), then normalise and
+/// transform all eight structure-of-arrays.
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety"). The cache
+/// holds the dual quaternions (`prepare_dqs`).
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
+    cache: &JointCache,
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
+    let dqs = cache.dq.as_ptr() as *const f32;
+    let jrow = rows.joints.as_ptr();
+    let wrow = rows.weights.as_ptr();
+    let sign = _mm_set1_ps(SIGN);
+    let identity = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+    let mut blended = Rows8([identity; 8]);
+    let mut scratch = Rows8([[0.0; 8]; 8]);
+    let mut v0 = start;
+    while v0 < end {
+        let count = (end - v0).min(LANES);
+        for i in 0..count {
+            let v = v0 + i;
+            // SAFETY: rows have `K` entries per vertex and `v < end`; every
+            // joint index was checked when the influences were built, and
+            // `dq` has one 32-byte entry per joint.
+            unsafe {
+                let j0 = *jrow.add(v * K) as usize;
+                debug_assert!(j0 < cache.dq.len());
+                let q0 = _mm256_loadu_ps(dqs.add(j0 * 8));
+                let mut acc = _mm256_mul_ps(_mm256_broadcast_ss(&*wrow.add(v * K)), q0);
+                for k in 1..K {
+                    let j = *jrow.add(v * K + k) as usize;
+                    debug_assert!(j < cache.dq.len());
+                    let q = _mm256_loadu_ps(dqs.add(j * 8));
+                    let w = if SIGNED {
+                        let d = _mm_dp_ps::<0xFF>(
+                            _mm256_castps256_ps128(q0),
+                            _mm256_castps256_ps128(q),
+                        );
+                        let w = _mm_xor_ps(
+                            _mm_broadcast_ss(&*wrow.add(v * K + k)),
+                            _mm_and_ps(d, sign),
+                        );
+                        _mm256_broadcastss_ps(w)
+                    } else {
+                        _mm256_broadcast_ss(&*wrow.add(v * K + k))
+                    };
+                    acc = _mm256_fmadd_ps(w, q, acc);
+                }
+                _mm256_store_ps(blended.0[i].as_mut_ptr(), acc);
+            }
+        }
+        // Lanes past `count` keep the identity from the previous fill or
+        // the initial one; they are computed and dropped.
+        // SAFETY: aligned loads of the 32-byte aligned local rows; the
+        // output records `v0..v0 + count` belong to this task.
+        unsafe {
+            let c = transpose8(std::array::from_fn(|i| {
+                _mm256_load_ps(blended.0[i].as_ptr())
+            }));
+            // A full batch moves its eight records with shuffles; a partial
+            // one goes through the scratch rows. The lane arithmetic is the same.
+            let p_in = load_batch(rows.positions, v0, count, &mut scratch);
+            let n_in = rows
+                .normals
+                .map(|ns| load_batch(ns, v0, count, &mut scratch));
+            let (p, n) = dq_apply_soa(c, p_in, n_in);
+            store_batch(out.pos_ptr(), v0, count, p, &mut scratch);
+            if let Some(n) = n {
+                store_batch(out.nrm_ptr(), v0, count, n, &mut scratch);
+            }
+        }
+        v0 += count;
+    }
+}
+
+/// Normalises eight blended dual quaternions (SoA: real xyzw, dual xyzw)
+/// and applies them to eight points and, if given, normals.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn dq_apply_soa(
+    c: [__m256; 8],
+    p_in: [__m256; 3],
+    n_in: Option<[__m256; 3]>,
+) -> ([__m256; 3], Option<[__m256; 3]>) {
+    let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
+    let n2 = _mm256_fmadd_ps(
+        rx,
+        rx,
+        _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
+    );
+    let inv = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2));
+    let (rx, ry, rz, rw) = (
+        _mm256_mul_ps(rx, inv),
+        _mm256_mul_ps(ry, inv),
+        _mm256_mul_ps(rz, inv),
+        _mm256_mul_ps(rw, inv),
+    );
+    let (dx, dy, dz, dw) = (
+        _mm256_mul_ps(dx, inv),
+        _mm256_mul_ps(dy, inv),
+        _mm256_mul_ps(dz, inv),
+        _mm256_mul_ps(dw, inv),
+    );
+    let two = _mm256_set1_ps(2.0);
+    // t = 2 (w·d − d_w·r + r × d)
+    let t = [
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dx, _mm256_mul_ps(dw, rx)),
+                _mm256_fmsub_ps(ry, dz, _mm256_mul_ps(rz, dy)),
+            ),
+        ),
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dy, _mm256_mul_ps(dw, ry)),
+                _mm256_fmsub_ps(rz, dx, _mm256_mul_ps(rx, dz)),
+            ),
+        ),
+        _mm256_mul_ps(
+            two,
+            _mm256_add_ps(
+                _mm256_fmsub_ps(rw, dz, _mm256_mul_ps(dw, rz)),
+                _mm256_fmsub_ps(rx, dy, _mm256_mul_ps(ry, dx)),
+            ),
+        ),
+    ];
+    // x' = x + 2 r × (r × x + w x)
+    let rotate = |x: [__m256; 3]| {
+        let ux = _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
+        let uy = _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
+        let uz = _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
+        [
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
+            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
+        ]
+    };
+    let p = rotate(p_in);
+    let p = [
+        _mm256_add_ps(p[0], t[0]),
+        _mm256_add_ps(p[1], t[1]),
+        _mm256_add_ps(p[2], t[2]),
+    ];
+    // SAFETY: AVX2+FMA are enabled in this function, hence in the closure's caller.
+    (p, n_in.map(|n| unsafe { normalize_soa(rotate(n)) }))
+}
