@@ -523,19 +523,8 @@ pub async fn put_bones_blending(
     Ok(json_response(StatusCode::OK, &summary))
 }
 
+use crate::wire::body::{BatchBody, DeformBody};
 pub use crate::wire::select::{ClipKey, ClipRef, MethodName};
-
-/// Body of `POST /v1/rigs/{id}/deform`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct DeformBody {
-    #[serde(default)]
-    method: MethodName,
-    pose: Option<PoseJson>,
-    clip: Option<ClipRef>,
-    #[serde(default)]
-    normals: bool,
-}
 
 /// What `Accept` asked for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -690,17 +679,6 @@ fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Result<V
         Format::Json => serde_json::to_vec(&JsonFrame::of(frame)).unwrap_or_default(),
         Format::Glb => export::posed_glb(&l.rig, frame),
     })
-}
-
-/// Body of `POST /v1/rigs/{id}/deform/batch`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BatchBody {
-    #[serde(default)]
-    method: MethodName,
-    poses: Vec<PoseJson>,
-    #[serde(default)]
-    normals: bool,
 }
 
 /// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.

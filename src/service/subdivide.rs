@@ -9,7 +9,6 @@ use axum::body::Bytes;
 use axum::extract::{Path, Request, State};
 use axum::http::StatusCode;
 use axum::response::Response;
-use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::api::{
@@ -24,36 +23,11 @@ use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::subdivision::{MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError};
 use crate::skin::{MethodKind, Pose, SkinError};
 use crate::wire::WireError;
+use crate::wire::body::{AnalyzeBody, SubdivideBody};
 use crate::wire::bones_blending::JointRef;
-use crate::wire::pose::PoseJson;
 
 /// Most joints one request names.
 pub const MAX_JOINTS: usize = 64;
-
-/// The adaptive part of a subdivide body.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AdaptiveBody {
-    max_curvature_deg: f32,
-    pose: Option<PoseJson>,
-    clip: Option<ClipRef>,
-    #[serde(default)]
-    method: Option<MethodName>,
-    max_triangles: Option<usize>,
-}
-
-/// Body of `POST /v1/rigs/{id}/subdivide`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SubdivideBody {
-    joints: Vec<JointRef>,
-    #[serde(default)]
-    scheme: Option<String>,
-    levels: Option<usize>,
-    adaptive: Option<AdaptiveBody>,
-    max_triangles: Option<usize>,
-    name: Option<String>,
-}
 
 fn joint_keys(joints: &[JointRef]) -> Result<Vec<String>, Problem> {
     if joints.is_empty() || joints.len() > MAX_JOINTS {
@@ -243,17 +217,6 @@ pub async fn subdivide(
         derived_from: Some(derived),
     };
     store_new_rig(&s, new, rig, binding, config).await
-}
-
-/// Body of `POST /v1/rigs/{id}/analyze`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AnalyzeBody {
-    pose: Option<PoseJson>,
-    clip: Option<ClipRef>,
-    #[serde(default)]
-    methods: Option<Vec<MethodName>>,
-    joints: Vec<JointRef>,
 }
 
 /// `POST /v1/rigs/{id}/analyze`: the quality metrics per method and joint.

@@ -7,6 +7,7 @@
 //! types ([`crate::skin::Pose`], [`crate::skin::BonesBlendingConfig`]) or a
 //! [`WireError`] that says which field is wrong.
 
+pub mod body;
 pub mod bones_blending;
 pub mod frame;
 pub mod mq16;
