@@ -9,17 +9,21 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod analyze;
+#[cfg(feature = "tools")]
 pub mod bench;
 pub mod fixtures;
+#[cfg(feature = "tools")]
 pub mod loadtest;
 pub mod nats;
 pub mod procedural;
 pub mod refine;
+#[cfg(feature = "tools")]
 pub mod report;
 pub mod request;
 pub mod rig;
 pub mod service;
 pub mod skin;
+#[cfg(feature = "tools")]
 pub mod soak;
 pub mod store;
 pub mod streams;

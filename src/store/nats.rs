@@ -196,14 +196,16 @@ async fn listed_keys(
     js: &async_nats::jetstream::Context,
     name: &str,
 ) -> Result<Vec<String>, NatsError> {
-    let stream = js
-        .get_stream(format!("KV_{name}-meta"))
-        .await
-        .map_err(|e| nats_error("listing rigs", e))?;
     let prefix = format!("$KV.{name}-meta.");
-    let listed =
-        snapshot::last_per_subject(client, &stream, format!("{prefix}>"), true, "listing rigs")
-            .await?;
+    let listed = snapshot::last_per_subject(
+        client,
+        js,
+        &format!("KV_{name}-meta"),
+        format!("{prefix}>"),
+        true,
+        "listing rigs",
+    )
+    .await?;
     Ok(listed
         .into_iter()
         .filter(|m| !snapshot::is_removal(m.headers.as_ref()))
@@ -218,13 +220,10 @@ async fn listed_objects(
     js: &async_nats::jetstream::Context,
     name: &str,
 ) -> Result<Vec<String>, NatsError> {
-    let stream = js
-        .get_stream(format!("OBJ_{name}"))
-        .await
-        .map_err(|e| nats_error("listing blobs", e))?;
     let listed = snapshot::last_per_subject(
         client,
-        &stream,
+        js,
+        &format!("OBJ_{name}"),
         format!("$O.{name}.M.>"),
         false,
         "listing blobs",

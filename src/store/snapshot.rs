@@ -10,7 +10,7 @@
 //! sequence taken before it starts, with a pause of [`LIST_IDLE`] without an
 //! entry as the last resort for the second case.
 
-use async_nats::jetstream::{self, consumer::DeliverPolicy, stream::Stream};
+use async_nats::jetstream::{self, consumer::DeliverPolicy};
 use futures_util::StreamExt;
 
 use crate::nats::NatsError;
@@ -37,16 +37,18 @@ fn op_error(op: &'static str, e: impl std::fmt::Display) -> NatsError {
     }
 }
 
-/// The last message of every subject under `filter` in `stream`, as of the
-/// stream's last sequence before the listing starts; `headers_only` leaves
-/// the payloads on the server.
+/// The last message of every subject under `filter` in the stream named
+/// `stream`, as of its last sequence before the listing starts;
+/// `headers_only` leaves the payloads on the server.
 pub async fn last_per_subject(
     client: &async_nats::Client,
-    stream: &Stream,
+    js: &jetstream::Context,
+    stream: &str,
     filter: String,
     headers_only: bool,
     op: &'static str,
 ) -> Result<Vec<Listed>, NatsError> {
+    let stream = js.get_stream(stream).await.map_err(|e| op_error(op, e))?;
     let last = stream
         .get_info()
         .await
