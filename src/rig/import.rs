@@ -1043,113 +1043,14 @@ impl<'a> Builder<'a> {
                     ));
                     continue;
                 }
-                let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| {
-                    ImportError::Content(format!(
-                        "mesh {} primitive {} has no POSITION",
-                        mesh.index(),
-                        prim.index()
-                    ))
-                })?;
-                expect_type(
-                    &pos_acc,
-                    "POSITION",
-                    Dimensions::Vec3,
-                    &[DataType::F32],
-                    false,
-                )?;
-                let reader = prim.reader(self.data());
-                let mut pos: Vec<[f32; 3]> = reader
-                    .read_positions()
-                    .map(Iterator::collect)
-                    .unwrap_or_else(|| vec![[0.0; 3]; pos_acc.count()]);
+                let PrimitiveData {
+                    mut pos,
+                    nrm,
+                    texcoords,
+                    attributes,
+                    indices,
+                } = self.read_primitive(&mesh, &prim, &morph_weights)?;
                 let vcount = pos.len();
-                let mut nrm: Option<Vec<[f32; 3]>> = match prim.get(&gltf::Semantic::Normals) {
-                    Some(acc) => {
-                        expect_type(&acc, "NORMAL", Dimensions::Vec3, &[DataType::F32], false)?;
-                        check_count(&acc, vcount, "NORMAL")?;
-                        reader.read_normals().map(Iterator::collect)
-                    }
-                    None => None,
-                };
-                let texcoords: Option<Vec<[f32; 2]>> = match prim.get(&gltf::Semantic::TexCoords(0))
-                {
-                    Some(acc) => {
-                        expect_type(
-                            &acc,
-                            "TEXCOORD_0",
-                            Dimensions::Vec2,
-                            &[DataType::F32, DataType::U8, DataType::U16],
-                            true,
-                        )?;
-                        check_count(&acc, vcount, "TEXCOORD_0")?;
-                        reader.read_tex_coords(0).map(|t| t.into_f32().collect())
-                    }
-                    None => None,
-                };
-                let attributes = self.read_extra_attributes(mesh.index(), &prim, vcount)?;
-                let indices: Vec<u32> = match prim.indices() {
-                    Some(acc) => {
-                        expect_type(
-                            &acc,
-                            "indices",
-                            Dimensions::Scalar,
-                            &[DataType::U8, DataType::U16, DataType::U32],
-                            false,
-                        )?;
-                        let ix: Vec<u32> = reader
-                            .read_indices()
-                            .map(|r| r.into_u32().collect())
-                            .unwrap_or_default();
-                        if let Some(bad) = ix.iter().find(|&&x| x as usize >= vcount) {
-                            return Err(ImportError::Content(format!(
-                                "mesh {} primitive {}: index {bad} is out of range ({vcount} vertices)",
-                                mesh.index(),
-                                prim.index()
-                            )));
-                        }
-                        ix
-                    }
-                    None => (0..vcount as u32).collect(),
-                };
-                if !indices.len().is_multiple_of(3) {
-                    return Err(ImportError::Content(format!(
-                        "mesh {} primitive {}: {} indices is not a whole number of triangles",
-                        mesh.index(),
-                        prim.index(),
-                        indices.len()
-                    )));
-                }
-                // Morph targets at their default weights, before skinning.
-                let mut morphed = false;
-                for (t, target) in reader.read_morph_targets().enumerate() {
-                    let w = morph_weights.get(t).copied().unwrap_or(0.0);
-                    if w == 0.0 {
-                        continue;
-                    }
-                    let (dp, dn, _) = target;
-                    if let Some(dp) = dp {
-                        for (p, d) in pos.iter_mut().zip(dp) {
-                            for c in 0..3 {
-                                p[c] += w * d[c];
-                            }
-                        }
-                    }
-                    if let (Some(dn), Some(nrm)) = (dn, nrm.as_mut()) {
-                        for (p, d) in nrm.iter_mut().zip(dn) {
-                            for c in 0..3 {
-                                p[c] += w * d[c];
-                            }
-                        }
-                    }
-                    morphed = true;
-                }
-                if morphed {
-                    self.warnings.push(format!(
-                        "mesh {} primitive {}: morph targets applied at their default weights before skinning",
-                        mesh.index(),
-                        prim.index()
-                    ));
-                }
                 let mut nrm = match nrm {
                     Some(n) => n,
                     None => {
@@ -1229,6 +1130,100 @@ impl<'a> Builder<'a> {
             },
         )?;
         Ok((mesh, primitives))
+    }
+
+    /// One triangle primitive's arrays as stored, its morph targets applied
+    /// at their default weights: positions, normals if it has them,
+    /// texture coordinates, extra attributes and indices, each checked
+    /// against the accessor rules and the vertex count.
+    fn read_primitive(
+        &mut self,
+        mesh: &gltf::Mesh,
+        prim: &gltf::Primitive,
+        morph_weights: &[f32],
+    ) -> Result<PrimitiveData, ImportError> {
+        let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| {
+            ImportError::Content(format!(
+                "mesh {} primitive {} has no POSITION",
+                mesh.index(),
+                prim.index()
+            ))
+        })?;
+        expect_type(
+            &pos_acc,
+            "POSITION",
+            Dimensions::Vec3,
+            &[DataType::F32],
+            false,
+        )?;
+        let reader = prim.reader(self.data());
+        let mut pos: Vec<[f32; 3]> = reader
+            .read_positions()
+            .map(Iterator::collect)
+            .unwrap_or_else(|| vec![[0.0; 3]; pos_acc.count()]);
+        let vcount = pos.len();
+        let mut nrm: Option<Vec<[f32; 3]>> = match prim.get(&gltf::Semantic::Normals) {
+            Some(acc) => {
+                expect_type(&acc, "NORMAL", Dimensions::Vec3, &[DataType::F32], false)?;
+                check_count(&acc, vcount, "NORMAL")?;
+                reader.read_normals().map(Iterator::collect)
+            }
+            None => None,
+        };
+        let texcoords: Option<Vec<[f32; 2]>> = match prim.get(&gltf::Semantic::TexCoords(0)) {
+            Some(acc) => {
+                expect_type(
+                    &acc,
+                    "TEXCOORD_0",
+                    Dimensions::Vec2,
+                    &[DataType::F32, DataType::U8, DataType::U16],
+                    true,
+                )?;
+                check_count(&acc, vcount, "TEXCOORD_0")?;
+                reader.read_tex_coords(0).map(|t| t.into_f32().collect())
+            }
+            None => None,
+        };
+        let attributes = self.read_extra_attributes(mesh.index(), &prim, vcount)?;
+        let indices = primitive_indices(mesh, prim, &reader, vcount)?;
+        // Morph targets at their default weights, before skinning.
+        let mut morphed = false;
+        for (t, target) in reader.read_morph_targets().enumerate() {
+            let w = morph_weights.get(t).copied().unwrap_or(0.0);
+            if w == 0.0 {
+                continue;
+            }
+            let (dp, dn, _) = target;
+            if let Some(dp) = dp {
+                for (p, d) in pos.iter_mut().zip(dp) {
+                    for c in 0..3 {
+                        p[c] += w * d[c];
+                    }
+                }
+            }
+            if let (Some(dn), Some(nrm)) = (dn, nrm.as_mut()) {
+                for (p, d) in nrm.iter_mut().zip(dn) {
+                    for c in 0..3 {
+                        p[c] += w * d[c];
+                    }
+                }
+            }
+            morphed = true;
+        }
+        if morphed {
+            self.warnings.push(format!(
+                "mesh {} primitive {}: morph targets applied at their default weights before skinning",
+                mesh.index(),
+                prim.index()
+            ));
+        }
+        Ok(PrimitiveData {
+            pos,
+            nrm,
+            texcoords,
+            attributes,
+            indices,
+        })
     }
 
     /// A skinned primitive's influences: its `JOINTS_n`/`WEIGHTS_n` sets,
@@ -1558,6 +1553,61 @@ impl<'a> Builder<'a> {
         }
         Ok(clips)
     }
+}
+
+/// A triangle primitive's arrays, as read ([`Builder::read_primitive`]).
+struct PrimitiveData {
+    pos: Vec<[f32; 3]>,
+    nrm: Option<Vec<[f32; 3]>>,
+    texcoords: Option<Vec<[f32; 2]>>,
+    attributes: Vec<crate::rig::VertexAttribute>,
+    indices: Vec<u32>,
+}
+
+/// A primitive's indices (`0..vcount` when it has none), each below
+/// `vcount`, a whole number of triangles.
+fn primitive_indices<'a, 's, F>(
+    mesh: &gltf::Mesh,
+    prim: &gltf::Primitive,
+    reader: &gltf::mesh::Reader<'a, 's, F>,
+    vcount: usize,
+) -> Result<Vec<u32>, ImportError>
+where
+    F: Clone + Fn(gltf::Buffer<'a>) -> Option<&'s [u8]>,
+{
+    let indices: Vec<u32> = match prim.indices() {
+        Some(acc) => {
+            expect_type(
+                &acc,
+                "indices",
+                Dimensions::Scalar,
+                &[DataType::U8, DataType::U16, DataType::U32],
+                false,
+            )?;
+            let ix: Vec<u32> = reader
+                .read_indices()
+                .map(|r| r.into_u32().collect())
+                .unwrap_or_default();
+            if let Some(bad) = ix.iter().find(|&&x| x as usize >= vcount) {
+                return Err(ImportError::Content(format!(
+                    "mesh {} primitive {}: index {bad} is out of range ({vcount} vertices)",
+                    mesh.index(),
+                    prim.index()
+                )));
+            }
+            ix
+        }
+        None => (0..vcount as u32).collect(),
+    };
+    if !indices.len().is_multiple_of(3) {
+        return Err(ImportError::Content(format!(
+            "mesh {} primitive {}: {} indices is not a whole number of triangles",
+            mesh.index(),
+            prim.index(),
+            indices.len()
+        )));
+    }
+    Ok(indices)
 }
 
 fn check_count(acc: &gltf::Accessor, vcount: usize, what: &str) -> Result<(), ImportError> {
