@@ -1184,7 +1184,7 @@ impl<'a> Builder<'a> {
             }
             None => None,
         };
-        let attributes = self.read_extra_attributes(mesh.index(), &prim, vcount)?;
+        let attributes = self.read_extra_attributes(mesh.index(), prim, vcount)?;
         let indices = primitive_indices(mesh, prim, &reader, vcount)?;
         // Morph targets at their default weights, before skinning.
         let mut morphed = false;
