@@ -149,6 +149,15 @@ fn every_path_equals_the_reference_on_every_mesh_kind() {
                                 let dn =
                                     max_dist(n1.as_ref().unwrap(), want.normals.as_ref().unwrap());
                                 assert!(dn < 1e-4, "{label}: normals {dn:e}");
+                                // Unit to within 1e-6: the AVX2 kernels scale
+                                // by a refined reciprocal square root estimate.
+                                let worst = n1
+                                    .as_ref()
+                                    .unwrap()
+                                    .iter()
+                                    .map(|n| (glam::Vec3::from(*n).length() - 1.0).abs())
+                                    .fold(0f32, f32::max);
+                                assert!(worst < 1e-6, "{label}: |n| off 1 by {worst:e}");
                             }
                         }
                     }

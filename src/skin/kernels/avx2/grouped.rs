@@ -27,7 +27,9 @@ pub(super) unsafe fn consecutive_run(index: &[u32; LANES], len: usize) -> Option
 }
 
 /// Writes eight SoA results to their vertices: consecutive ones with
-/// shuffles, others lane by lane; padding lanes are skipped.
+/// shuffles, others lane by lane ([`scatter_lanes`]); padding lanes are
+/// skipped. The scatter is a function of its own so that this one is
+/// inlined into the kernels (called, the lanes went through the stack).
 ///
 /// # Safety
 /// The module's CPU and block contracts hold (module doc, "Safety"). (for
@@ -50,7 +52,26 @@ pub(super) unsafe fn store_lanes(
             }
             return;
         }
-        let mut lanes = Rows8([[0.0; 8]; 8]);
+        scatter_lanes(index, pos, nrm, out);
+    }
+}
+
+/// [`store_lanes`] for lanes that are not eight consecutive vertices.
+///
+/// # Safety
+/// As [`store_lanes`].
+#[target_feature(enable = "avx2,fma")]
+unsafe fn scatter_lanes(
+    index: &[u32; LANES],
+    pos: [__m256; 3],
+    nrm: Option<[__m256; 3]>,
+    out: &Out,
+) {
+    let mut lanes = Rows8([[0.0; 8]; 8]);
+    // SAFETY: aligned stores to the 32-byte aligned local rows; every index
+    // below `u32::MAX` is a vertex of the mesh owned by this block only
+    // (checked against `out.len`).
+    unsafe {
         for c in 0..3 {
             _mm256_store_ps(lanes.0[c].as_mut_ptr(), pos[c]);
             if let Some(n) = nrm {

@@ -112,7 +112,9 @@ pub(crate) fn prefetch_rows<const K: usize>(rows: &Rows, v: usize) {
 
 /// Records `v..v + count` of `src` as lanes (zero past `count`): a full
 /// batch with three 256-bit loads, a partial one through `scratch` rows
-/// 0–2. The lanes are the same either way.
+/// 0–2 ([`load_partial`]). The lanes are the same either way. The partial
+/// case is a function of its own so that this one stays small enough to
+/// be inlined: returned from a call, the lanes went through the stack.
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA; `v + count <= src.len()` and `count <= 8`.
@@ -124,6 +126,22 @@ unsafe fn load_batch(src: &[[f32; 3]], v: usize, count: usize, scratch: &mut Row
         // SAFETY: eight records from `v` are in `src` (asserted).
         return unsafe { load_soa8(src.as_ptr().add(v)) };
     }
+    // SAFETY: the same contract.
+    unsafe { load_partial(src, v, count, scratch) }
+}
+
+/// The partial batch of [`load_batch`].
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `v + count <= src.len()` and `count <= 8`.
+#[cold]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn load_partial(
+    src: &[[f32; 3]],
+    v: usize,
+    count: usize,
+    scratch: &mut Rows8,
+) -> [__m256; 3] {
     for i in 0..LANES {
         let n = if i < count { src[v + i] } else { [0.0; 3] };
         (scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]) = (n[0], n[1], n[2]);
@@ -160,18 +178,6 @@ unsafe fn store_batch(
             *dst.add(v + i) = [scratch.0[0][i], scratch.0[1][i], scratch.0[2][i]];
         }
     }
-}
-
-/// `v / |v|`, or zero for a zero vector (lane 3 of `v` must be 0).
-///
-/// # Safety
-/// The CPU runs AVX2 and FMA.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn normalize3(v: __m128) -> __m128 {
-    let l2 = _mm_dp_ps::<0x7F>(v, v);
-    let nz = _mm_cmpgt_ps(l2, _mm_setzero_ps());
-    _mm_and_ps(_mm_div_ps(v, _mm_sqrt_ps(l2)), nz)
 }
 
 /// Transposes eight rows of eight floats into eight columns.
@@ -272,10 +278,14 @@ pub(crate) unsafe fn store_soa8(p: *mut [f32; 3], v: [__m256; 3]) {
     }
 }
 
-/// Normalises SoA vectors; zero vectors stay zero. One square root and
-/// one division per eight lanes, then three multiplies: the divider is the
-/// slowest unit the normal kernels use (three divisions cost 0.28 of
-/// memcpy against 0.33 for LBS-1 normals at 1M; docs/benchmarks.md).
+/// Normalises SoA vectors; zero vectors stay zero. The scale is the CPU's
+/// reciprocal square root estimate refined by one Newton step, so the
+/// results are unit to within 4e-7 (`tests/core_paths.rs` holds 1e-6)
+/// where a square root and a division give 1e-7: both are far below what
+/// a 16-bit stream keeps (1.5e-5). On a Zen 3 machine the estimate made
+/// the normal kernels 5–11% faster (the square root then the division
+/// were one serial chain on the divider per eight lanes); on the AVX-512
+/// machine of the earlier sessions it was as fast (docs/benchmarks.md).
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA.
@@ -299,8 +309,14 @@ unsafe fn normalize_soa_signed(n: [__m256; 3], flip: __m256) -> [__m256; 3] {
         n[0],
         _mm256_fmadd_ps(n[1], n[1], _mm256_mul_ps(n[2], n[2])),
     );
-    let nz = _mm256_cmp_ps::<_CMP_GT_OQ>(l2, _mm256_setzero_ps());
-    let inv = _mm256_and_ps(_mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(l2)), nz);
+    // Below the smallest normal f32 the estimate is infinite and the step
+    // NaN: such vectors (shorter than 1e-19) become zero, as zero ones do.
+    let nz = _mm256_cmp_ps::<_CMP_GE_OQ>(l2, _mm256_set1_ps(f32::MIN_POSITIVE));
+    // y' = y (3 − l2 y²) / 2 = y + y (1/2 − (l2 y)(y/2)).
+    let y = _mm256_rsqrt_ps(l2);
+    let half = _mm256_set1_ps(0.5);
+    let e = _mm256_fnmadd_ps(_mm256_mul_ps(l2, y), _mm256_mul_ps(half, y), half);
+    let inv = _mm256_and_ps(_mm256_fmadd_ps(y, e, y), nz);
     let inv = _mm256_xor_ps(inv, flip);
     n.map(|c| _mm256_mul_ps(c, inv))
 }

@@ -5,10 +5,13 @@
 
 use super::*;
 
-/// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position.
+/// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position,
+/// stored with a 16-byte store that spills into vertex `v + 1` when
+/// `spill` is true (see `store3`): only when that vertex is written later.
 ///
 /// # Safety
-/// The module's CPU and range contracts hold (module doc, "Safety"). `v < end`.
+/// The module's CPU and range contracts hold (module doc, "Safety"). `v <
+/// end`, and with `spill`, `v + 1 < end`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn apply_columns(
@@ -16,7 +19,7 @@ pub(super) unsafe fn apply_columns(
     a23: __m256,
     rows: &Rows,
     v: usize,
-    end: usize,
+    spill: bool,
     out: &Out,
 ) {
     // SAFETY: `v < end <= vertex count`; the output records from `v` to
@@ -28,7 +31,7 @@ pub(super) unsafe fn apply_columns(
         let z1 = _mm256_blend_ps::<0xF0>(_mm256_broadcast_ss(&*pp.add(2)), _mm256_set1_ps(1.0));
         let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
         let pos = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
-        store3(out.pos_ptr().add(v), pos, v + 1 < end);
+        store3(out.pos_ptr().add(v), pos, spill);
     }
 }
 
@@ -65,7 +68,7 @@ pub(crate) unsafe fn lbs_k<const K: usize>(
                 prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
             }
             let (a01, a23) = blend_k::<K>(mats, jrow, wrow, v, skin.len());
-            apply_columns(a01, a23, rows, v, end, out);
+            apply_columns(a01, a23, rows, v, v + 1 < end, out);
         }
     }
 }
@@ -107,7 +110,11 @@ pub(super) unsafe fn blend_k<const K: usize>(
 /// of a batch share a register: their blended columns are paired by
 /// 128-bit lane swaps, and one 4×4 in-lane transpose per column brings
 /// them into lanes (a round trip through a stack buffer stalled on its
-/// reloads; twelve gathers per batch were slower still). The bind normals
+/// reloads; twelve gathers per batch were slower still). The batch is
+/// written out as four pairs with constant indices: as a loop over eight
+/// lanes LLVM kept the pairs on the stack, and that cost a fifth of the
+/// speed (random 1M, K = 2: 143 → 187 Mvert/s with the normalisation of
+/// [`normalize_soa`]). The bind normals
 /// come in and go out as three 256-bit moves ([`load_soa8`],
 /// [`store_soa8`]); the cofactors, the determinant's sign and the
 /// normalisation are 8-wide arithmetic. Each lane does the same operations
@@ -143,49 +150,47 @@ pub(super) unsafe fn lbs_normals_k<const K: usize>(
                 prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
             }
             let last = end - 1;
-            let mut lo = [(_mm256_setzero_ps(), _mm256_setzero_ps()); 4];
-            let mut q = [[_mm256_setzero_ps(); 3]; 4];
-            for i in 0..LANES {
-                let u = (v + i).min(last);
-                let (a01, a23) = blend_k::<K>(mats, jrow, wrow, u, skin.len());
-                if v + i <= last {
-                    apply_columns(a01, a23, rows, u, end, out);
-                }
-                if i < 4 {
-                    lo[i] = (a01, a23);
-                } else {
-                    let (b01, b23) = lo[i - 4];
-                    q[i - 4] = [
-                        _mm256_permute2f128_ps::<0x20>(b01, a01),
-                        _mm256_permute2f128_ps::<0x31>(b01, a01),
-                        _mm256_permute2f128_ps::<0x20>(b23, a23),
-                    ];
-                }
+            // Vertices `i` and `i + 4`, each blended and its position
+            // written, their columns paired: four calls with constant
+            // indices, so the pairs stay in registers (a loop over eight
+            // lanes with a branch on `i < 4` kept them on the stack). The
+            // positions are written in the order 0, 4, 1, 5, …, so vertex
+            // 3's store must not spill into vertex 4.
+            macro_rules! pair {
+                ($i:expr) => {{
+                    let (ua, ub) = ((v + $i).min(last), (v + $i + 4).min(last));
+                    let (a01, a23) = blend_k::<K>(mats, jrow, wrow, ua, skin.len());
+                    if v + $i < end {
+                        apply_columns(a01, a23, rows, ua, $i < 3 && ua + 1 < end, out);
+                    }
+                    let (b01, b23) = blend_k::<K>(mats, jrow, wrow, ub, skin.len());
+                    if v + $i + 4 < end {
+                        apply_columns(b01, b23, rows, ub, ub + 1 < end, out);
+                    }
+                    [
+                        _mm256_permute2f128_ps::<0x20>(a01, b01),
+                        _mm256_permute2f128_ps::<0x31>(a01, b01),
+                        _mm256_permute2f128_ps::<0x20>(a23, b23),
+                    ]
+                }};
             }
-            let lanes = |c: usize| {
-                let t0 = _mm256_unpacklo_ps(q[0][c], q[1][c]);
-                let t1 = _mm256_unpackhi_ps(q[0][c], q[1][c]);
-                let t2 = _mm256_unpacklo_ps(q[2][c], q[3][c]);
-                let t3 = _mm256_unpackhi_ps(q[2][c], q[3][c]);
-                [
-                    _mm256_shuffle_ps::<0x44>(t0, t2),
-                    _mm256_shuffle_ps::<0xEE>(t0, t2),
-                    _mm256_shuffle_ps::<0x44>(t1, t3),
-                ]
+            let q = [pair!(0), pair!(1), pair!(2), pair!(3)];
+            let [c0x, c0y, c0z] = pairs_to_lanes([q[0][0], q[1][0], q[2][0], q[3][0]]);
+            let [c1x, c1y, c1z] = pairs_to_lanes([q[0][1], q[1][1], q[2][1], q[3][1]]);
+            let [c2x, c2y, c2z] = pairs_to_lanes([q[0][2], q[1][2], q[2][2], q[3][2]]);
+            let [nx, ny, nz] = if count == LANES {
+                load_soa8(ns.as_ptr().add(v))
+            } else {
+                load_batch(ns, v, count, &mut scratch)
             };
-            let [c0x, c0y, c0z] = lanes(0);
-            let [c1x, c1y, c1z] = lanes(1);
-            let [c2x, c2y, c2z] = lanes(2);
-            let [nx, ny, nz] = load_batch(ns, v, count, &mut scratch);
-            let crs = |ay, az, by, bz| _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by));
             // The cofactor matrix [c1 × c2 | c2 × c0 | c0 × c1] times n,
             // regrouped as c2 × (n.y c0 − n.x c1) + n.z (c0 × c1): 24
             // operations where the three columns and their combination
             // took 33. The determinant c2 · (c0 × c1) reuses the last cross.
             let (zx, zy, zz) = (
-                crs(c0y, c0z, c1y, c1z),
-                crs(c0z, c0x, c1z, c1x),
-                crs(c0x, c0y, c1x, c1y),
+                cross_term(c0y, c0z, c1y, c1z),
+                cross_term(c0z, c0x, c1z, c1x),
+                cross_term(c0x, c0y, c1x, c1y),
             );
             let det = _mm256_fmadd_ps(c2x, zx, _mm256_fmadd_ps(c2y, zy, _mm256_mul_ps(c2z, zz)));
             let flip = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
@@ -196,9 +201,9 @@ pub(super) unsafe fn lbs_normals_k<const K: usize>(
             );
             let n = normalize_soa_signed(
                 [
-                    _mm256_fmadd_ps(nz, zx, crs(c2y, c2z, uy, uz)),
-                    _mm256_fmadd_ps(nz, zy, crs(c2z, c2x, uz, ux)),
-                    _mm256_fmadd_ps(nz, zz, crs(c2x, c2y, ux, uy)),
+                    _mm256_fmadd_ps(nz, zx, cross_term(c2y, c2z, uy, uz)),
+                    _mm256_fmadd_ps(nz, zy, cross_term(c2z, c2x, uz, ux)),
+                    _mm256_fmadd_ps(nz, zz, cross_term(c2x, c2y, ux, uy)),
                 ],
                 flip,
             );
@@ -206,6 +211,36 @@ pub(super) unsafe fn lbs_normals_k<const K: usize>(
         }
         v += LANES;
     }
+}
+
+/// Columns paired as `[vertex i | vertex i + 4]` for `i` = 0..3 (x, y, z,
+/// w in each half) into lanes x, y and z of the eight vertices: one 4×4
+/// in-lane transpose, w dropped.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn pairs_to_lanes(q: [__m256; 4]) -> [__m256; 3] {
+    let t0 = _mm256_unpacklo_ps(q[0], q[1]);
+    let t1 = _mm256_unpackhi_ps(q[0], q[1]);
+    let t2 = _mm256_unpacklo_ps(q[2], q[3]);
+    let t3 = _mm256_unpackhi_ps(q[2], q[3]);
+    [
+        _mm256_shuffle_ps::<0x44>(t0, t2),
+        _mm256_shuffle_ps::<0xEE>(t0, t2),
+        _mm256_shuffle_ps::<0x44>(t1, t3),
+    ]
+}
+
+/// One component of a cross product: `ay·bz − az·by`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn cross_term(ay: __m256, az: __m256, by: __m256, bz: __m256) -> __m256 {
+    _mm256_fmsub_ps(ay, bz, _mm256_mul_ps(az, by))
 }
 
 /// Rigid skinning over `start..end`; with normals, [`rigid_normals`].
@@ -233,12 +268,13 @@ pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: u
 
 /// Rigid skinning with normals, and LBS with one influence (the same
 /// motion: a lone weight is exactly 1, and a normal's direction does not
-/// depend on the scale of its matrix), one vertex at a time: the position,
+/// depend on the scale of its matrix): the position one vertex at a time,
 /// and the normal `N(j)·n` from the joint's normal matrix
 /// (`JointCache::prepare_normals`, once per frame) instead of the blended
-/// matrix's cofactors, renormalised. With the prefetch this ran at 0.47–0.76
-/// of memcpy at 1M against 0.31–0.36 for the same work in batches of eight
-/// lanes and 0.18–0.27 through the cofactors (docs/benchmarks.md).
+/// matrix's cofactors. The normals of eight vertices are paired into lanes
+/// as in [`lbs_normals_k`] and normalised together: one reciprocal square
+/// root per eight lanes instead of a square root and a division per vertex
+/// (random 1M, Zen 3: 243 → 275 Mvert/s; docs/benchmarks.md).
 ///
 /// `joint_of` holds one joint per vertex: the dominant joints for rigid,
 /// the influence row for LBS with one influence.
@@ -259,11 +295,16 @@ pub(crate) unsafe fn rigid_normals(
     assert!(end <= rows.positions.len() && end <= joint_of.len() && end <= ns.len());
     assert!(out.has_normals() && cache.normal.len() == cache.skin.len());
     let nmats = cache.normal.as_ptr() as *const f32;
-    for v in start..end {
-        // SAFETY: `v < end`, inside every array (asserted); joint indices
-        // were validated against the skeleton, and `skin` and `normal` hold
-        // one matrix per joint (Mat4 and Mat3A: 16 and 12 floats); the
-        // output records from `v` to `end` belong to this task.
+    let mut scratch = Rows8([[0.0; 8]; 8]);
+    let last = end.saturating_sub(1);
+    let mut v = start;
+    while v < end {
+        let count = (end - v).min(LANES);
+        // SAFETY: every vertex read is `min(v + i, end - 1) < end`, inside
+        // every array (asserted); joint indices were validated against the
+        // skeleton, and `skin` and `normal` hold one matrix per joint (Mat4
+        // and Mat3A: 16 and 12 floats); the output records `v..v + count`
+        // belong to this task; `scratch` is this call's own.
         unsafe {
             if (v - start).is_multiple_of(16) {
                 let ahead = v + PREFETCH_AHEAD;
@@ -271,24 +312,43 @@ pub(crate) unsafe fn rigid_normals(
                 prefetch_lines(rows.positions.as_ptr().wrapping_add(ahead), 3);
                 prefetch_lines(ns.as_ptr().wrapping_add(ahead), 3);
             }
-            let j = *joint_of.as_ptr().add(v) as usize;
-            debug_assert!(j < cache.skin.len());
-            let pos = rigid_position(cache, rows, j, v);
-            let spill = v + 1 < end;
-            store3(out.pos_ptr().add(v), pos, spill);
-            let nm = nmats.add(j * 12);
-            let np = ns.as_ptr().add(v) as *const f32;
-            let n = _mm_fmadd_ps(
-                _mm_loadu_ps(nm),
-                _mm_broadcast_ss(&*np),
-                _mm_fmadd_ps(
-                    _mm_loadu_ps(nm.add(4)),
-                    _mm_broadcast_ss(&*np.add(1)),
-                    _mm_mul_ps(_mm_loadu_ps(nm.add(8)), _mm_broadcast_ss(&*np.add(2))),
-                ),
-            );
-            store3(out.nrm_ptr().add(v), normalize3(n), spill);
+            // Vertex `u`'s position written (if `write`), its normal
+            // `N(j)·n` returned unnormalised.
+            macro_rules! vertex {
+                ($u:expr, $write:expr, $spill:expr) => {{
+                    let u = $u;
+                    let j = *joint_of.as_ptr().add(u) as usize;
+                    debug_assert!(j < cache.skin.len());
+                    if $write {
+                        let pos = rigid_position(cache, rows, j, u);
+                        store3(out.pos_ptr().add(u), pos, $spill && u + 1 < end);
+                    }
+                    let nm = nmats.add(j * 12);
+                    let np = ns.as_ptr().add(u) as *const f32;
+                    _mm_fmadd_ps(
+                        _mm_loadu_ps(nm),
+                        _mm_broadcast_ss(&*np),
+                        _mm_fmadd_ps(
+                            _mm_loadu_ps(nm.add(4)),
+                            _mm_broadcast_ss(&*np.add(1)),
+                            _mm_mul_ps(_mm_loadu_ps(nm.add(8)), _mm_broadcast_ss(&*np.add(2))),
+                        ),
+                    )
+                }};
+            }
+            // Vertices `i` and `i + 4` in one register, as in `lbs_normals_k`.
+            macro_rules! pair {
+                ($i:expr) => {{
+                    // Vertex 3's spill would land on vertex 4, written first.
+                    let a = vertex!((v + $i).min(last), v + $i < end, $i < 3);
+                    let b = vertex!((v + $i + 4).min(last), v + $i + 4 < end, true);
+                    _mm256_insertf128_ps::<1>(_mm256_castps128_ps256(a), b)
+                }};
+            }
+            let lanes = pairs_to_lanes([pair!(0), pair!(1), pair!(2), pair!(3)]);
+            store_batch(out.nrm_ptr(), v, count, normalize_soa(lanes), &mut scratch);
         }
+        v += LANES;
     }
 }
 
