@@ -41,6 +41,11 @@ pub(crate) const BLOCKS_PER_TASK: usize = 1024;
 /// Vertices handed to one task of the parallel LBS kernel (same size in vertices).
 pub(crate) const VERTICES_PER_TASK: usize = BLOCKS_PER_TASK * LANES;
 
+/// Vertices per region of a mesh whose grouped blocks one thread runs
+/// (`LbsGroups::regions`): the frame's 96 KiB of positions fit a core's L2
+/// beside the blocks being read.
+pub(crate) const REGION_VERTICES: usize = VERTICES_PER_TASK;
+
 /// Appends the tasks of blocks `start..end` of group `group`: runs of at
 /// most [`BLOCKS_PER_TASK`] blocks.
 pub(crate) fn push_tasks(tasks: &mut Vec<(u32, u32, u32)>, group: u32, start: u32, end: u32) {

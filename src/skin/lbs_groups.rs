@@ -18,7 +18,7 @@
 use std::collections::HashMap;
 
 use super::bindings::Influences;
-use super::lanes::{LANES, NormalBlock, push_tasks};
+use super::lanes::{LANES, NormalBlock, REGION_VERTICES, push_tasks};
 
 /// One row of eight lanes, aligned for a 256-bit load.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,8 +48,11 @@ pub struct LbsGroups {
     /// Blocks of `4 + stride` rows: x, y, z, weights, indices (as bits).
     rows: Vec<Lanes>,
     normal_blocks: Vec<NormalBlock>,
-    /// `(group, first block, end block)` work items.
+    /// `(group, first block, end block)` work items, ordered by the region
+    /// of the mesh ([`REGION_VERTICES`]) their first vertices fall in.
     tasks: Vec<(u32, u32, u32)>,
+    /// Where each region's tasks start in `tasks`, and `tasks.len()` last.
+    regions: Vec<u32>,
     /// Vertices extreme in rest pose within their group, ascending.
     witnesses: Vec<u32>,
 }
@@ -107,7 +110,7 @@ impl LbsGroups {
         let mut groups = Vec::with_capacity(keys.len());
         let mut rows: Vec<Lanes> = Vec::new();
         let mut normal_blocks = Vec::new();
-        let mut tasks = Vec::new();
+        let mut region_tasks: Vec<(u32, (u32, u32, u32))> = Vec::new();
         let mut witnesses = Vec::new();
         let directions = witness_directions();
         for (g, (key, list)) in keys.iter().zip(&members).enumerate() {
@@ -140,7 +143,24 @@ impl LbsGroups {
                 }
             }
             let end = (rows.len() / per) as u32;
-            push_tasks(&mut tasks, g as u32, start, end);
+            // A group's blocks ascend in vertex order; cut them where their
+            // first vertex enters the next region.
+            let region_of = |b: u32| {
+                let first = rows[b as usize * per + 3 + stride].0[0].to_bits();
+                first / REGION_VERTICES as u32
+            };
+            let mut s = start;
+            while s < end {
+                let r = region_of(s);
+                let mut e = s + 1;
+                while e < end && region_of(e) == r {
+                    e += 1;
+                }
+                let mut cut = Vec::new();
+                push_tasks(&mut cut, g as u32, s, e);
+                region_tasks.extend(cut.into_iter().map(|t| (r, t)));
+                s = e;
+            }
             for d in &directions {
                 let along = |v: u32| {
                     let p = positions[v as usize];
@@ -169,12 +189,23 @@ impl LbsGroups {
         witnesses.sort_unstable();
         witnesses.dedup();
         witnesses.shrink_to_fit();
+        // Stable: within a region, groups keep their order.
+        region_tasks.sort_by_key(|&(r, _)| r);
+        let mut regions = Vec::new();
+        for (i, &(r, _)) in region_tasks.iter().enumerate() {
+            if i == 0 || region_tasks[i - 1].0 != r {
+                regions.push(i as u32);
+            }
+        }
+        regions.push(region_tasks.len() as u32);
+        let tasks = region_tasks.into_iter().map(|(_, t)| t).collect();
         Self {
             stride,
             groups,
             rows,
             normal_blocks,
             tasks,
+            regions,
             witnesses,
         }
     }
@@ -200,9 +231,23 @@ impl LbsGroups {
         &self.normal_blocks
     }
 
-    /// Parallel work items: `(group, first block, end block)`.
+    /// Work items, `(group, first block, end block)`, region by region.
     pub(crate) fn tasks(&self) -> &[(u32, u32, u32)] {
         &self.tasks
+    }
+
+    /// How many regions of [`REGION_VERTICES`] vertices the tasks cover:
+    /// the parallel unit. One thread runs a region's tasks, so two threads
+    /// rarely write the same cache line of the frame (a set's blocks are
+    /// spread through the mesh, and by set the threads' stores interleaved:
+    /// realistic 100k, LBS-2, two threads ran at 1.44–1.7× one).
+    pub(crate) fn region_count(&self) -> usize {
+        self.regions.len().saturating_sub(1)
+    }
+
+    /// The tasks of region `r` (below [`Self::region_count`]).
+    pub(crate) fn region(&self, r: usize) -> &[(u32, u32, u32)] {
+        &self.tasks[self.regions[r] as usize..self.regions[r + 1] as usize]
     }
 
     /// Each group's extreme rest vertices along 26 directions, ascending:
@@ -217,6 +262,45 @@ impl LbsGroups {
             + self.normal_blocks.capacity() * std::mem::size_of::<NormalBlock>()
             + self.groups.capacity() * std::mem::size_of::<LbsGroup>()
             + self.tasks.capacity() * 12
+            + self.regions.capacity() * 4
             + self.witnesses.capacity() * 4
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The regions partition the tasks, the tasks cover every block once,
+    /// and each task's blocks start in its region.
+    #[test]
+    fn regions_cover_every_block_once_each_in_its_region() {
+        let mesh = crate::procedural::realistic_mesh(50_000, 2).unwrap();
+        let groups = LbsGroups::build(mesh.influences(), mesh.positions(), mesh.normals());
+        let per = 4 + groups.stride();
+        let blocks = groups.rows.len() / per;
+        let mut seen = vec![0u32; blocks];
+        let mut tasks = 0;
+        assert!(groups.region_count() >= 50_000 / REGION_VERTICES);
+        let mut previous: Option<usize> = None;
+        for r in 0..groups.region_count() {
+            let mut id = None;
+            for &(g, s, e) in groups.region(r) {
+                tasks += 1;
+                let group = groups.groups()[g as usize];
+                assert!(group.start <= s && s < e && e <= group.end);
+                for b in s..e {
+                    seen[b as usize] += 1;
+                    let first = groups.rows[b as usize * per + 3 + groups.stride()].0[0].to_bits();
+                    let region = first as usize / REGION_VERTICES;
+                    assert_eq!(*id.get_or_insert(region), region, "region {r} holds one region");
+                }
+            }
+            let id = id.expect("a region has blocks");
+            assert!(previous.is_none_or(|p| id > p), "regions ascend");
+            previous = Some(id);
+        }
+        assert_eq!(tasks, groups.tasks().len());
+        assert!(seen.iter().all(|&n| n == 1), "every block in exactly one task");
     }
 }

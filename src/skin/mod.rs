@@ -465,7 +465,9 @@ impl Job<'_, '_> {
         let task =
             |&t: &(u32, u32, u32)| unsafe { group(self.cache, groups, t, normals, self.out) };
         if self.parallel {
-            groups.tasks().par_iter().for_each(task);
+            (0..groups.region_count())
+                .into_par_iter()
+                .for_each(|r| groups.region(r).iter().for_each(task));
         } else {
             groups.tasks().iter().for_each(task);
         }
