@@ -204,7 +204,10 @@ impl Reader {
                 }
             }
         });
-        Inbox { rx, task }
+        Inbox {
+            rx,
+            task: Some(task),
+        }
     }
 
     async fn next(&mut self, tx: &mpsc::Sender<Incoming>) -> Incoming {
@@ -269,7 +272,8 @@ impl Reader {
 /// stops the reading task, which lets the connection close.
 pub struct Inbox {
     rx: mpsc::Receiver<Incoming>,
-    task: tokio::task::JoinHandle<()>,
+    /// The reading task; none for an inbox fed by a test.
+    task: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl Inbox {
@@ -277,11 +281,20 @@ impl Inbox {
     pub async fn recv(&mut self) -> Option<Incoming> {
         self.rx.recv().await
     }
+
+    /// An inbox fed by a channel instead of a socket, so that stream logic
+    /// is tested without a connection (axum's testing-websockets example).
+    #[cfg(test)]
+    pub(crate) fn from_channel(rx: mpsc::Receiver<Incoming>) -> Self {
+        Self { rx, task: None }
+    }
 }
 
 impl Drop for Inbox {
     fn drop(&mut self) {
-        self.task.abort();
+        if let Some(task) = &self.task {
+            task.abort();
+        }
     }
 }
 

@@ -41,7 +41,11 @@
 //! accepts nothing for 30 s is closed.
 
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+// The stream clocks read tokio's clock: the same as std's in the service,
+// and one that tests can pause and advance (see the tests below).
+use tokio::time::Instant;
 
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Path, Query, State};
@@ -345,11 +349,11 @@ async fn view(
     let mut incoming = reader.spawn();
     let rx = member.rx.as_mut().expect("a viewer has a receiver");
     let mut last_seq: Option<u32> = None;
-    let mut window = DeliveryWindow::new(Instant::now());
+    let mut window = DeliveryWindow::new(std::time::Instant::now());
     let mut window_tick = tokio::time::interval(super::delivery::WINDOW);
     window_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let bye = loop {
-        if let Some(rate) = window.close(Instant::now()) {
+        if let Some(rate) = window.close(std::time::Instant::now()) {
             let encoding = if codec.is_some() {
                 "mq16"
             } else {
@@ -961,4 +965,197 @@ fn ticker(fps: f32) -> tokio::time::Interval {
     let mut t = interval(Duration::from_secs_f64(1.0 / f64::from(fps)));
     t.set_missed_tick_behavior(MissedTickBehavior::Skip);
     t
+}
+
+/// The stream loop driven over channels, on tokio's paused clock: the
+/// frames of a keyframe or playback stream fall on exact tick times, so
+/// what the socket tests can only bound by the wall clock is asserted
+/// exactly here.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::service::{ServiceConfig, app};
+    use crate::skin::{Method, reference};
+    use crate::store::FsStore;
+    use crate::streams::InProcess;
+    use axum::body::Body;
+    use axum::http::Request;
+    use glam::Quat;
+    use serde_json::{Value, json};
+    use tokio::sync::mpsc;
+    use tower::ServiceExt;
+
+    /// tokio's timer wheel fires on whole milliseconds after a deadline: on
+    /// the paused clock a tick due at `k/30` s comes up to 2 ms later, and
+    /// that does not accumulate (each deadline is `k` periods from the
+    /// first).
+    const TIMER_RESOLUTION: f64 = 2.0e-3 + 1e-9;
+
+    struct Harness {
+        _dir: tempfile::TempDir,
+        s: AppState,
+        loaded: Arc<LoadedRig>,
+    }
+
+    /// State on a fresh data folder with `fixture` uploaded through the API.
+    async fn harness(fixture: &str) -> Harness {
+        let dir = tempfile::tempdir().unwrap();
+        let store = FsStore::open(dir.path()).unwrap();
+        let s = AppState::new(
+            ServiceConfig::default(),
+            Arc::new(store),
+            Arc::new(InProcess::default()),
+        );
+        s.load().await;
+        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
+        let upload = Request::post("/v1/rigs")
+            .header("content-type", "model/gltf-binary")
+            .body(Body::from(std::fs::read(path).unwrap()))
+            .unwrap();
+        let r = app(s.clone()).oneshot(upload).await.unwrap();
+        assert_eq!(r.status(), 201);
+        let body = axum::body::to_bytes(r.into_body(), usize::MAX)
+            .await
+            .unwrap();
+        let id = serde_json::from_slice::<Value>(&body).unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        let (_, loaded) = s.loaded(&id).await.unwrap();
+        Harness {
+            _dir: dir,
+            s,
+            loaded,
+        }
+    }
+
+    /// A stream task whose client is two channels.
+    fn open(h: &Harness) -> (mpsc::Sender<Incoming>, mpsc::Receiver<Out>) {
+        let (client, inbox) = mpsc::channel(16);
+        let (tx, frames) = mpsc::channel(4);
+        let mut stream = Stream::new(
+            h.s.clone(),
+            Arc::clone(&h.loaded),
+            None,
+            Encoding::F32,
+            false,
+            false,
+        );
+        tokio::spawn(async move {
+            stream.serve(&mut Inbox::from_channel(inbox), &tx).await;
+        });
+        (client, frames)
+    }
+
+    async fn say(client: &mpsc::Sender<Incoming>, v: Value) {
+        client.send(Incoming::Text(v.to_string())).await.unwrap();
+    }
+
+    async fn next_frame(frames: &mut mpsc::Receiver<Out>) -> frame::Decoded {
+        match frames.recv().await {
+            Some(Out::Binary(b)) => frame::decode(&b).expect("an SKW1 frame"),
+            other => panic!("expected a frame, got {other:?}"),
+        }
+    }
+
+    /// The scalar reference's positions for `pose`.
+    fn expected(h: &Harness, pose: &Pose) -> Vec<[f32; 3]> {
+        reference::deform(&h.loaded.rig.mesh, pose, Method::Lbs, false)
+            .unwrap()
+            .positions
+    }
+
+    fn max_dist(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(p, q)| glam::Vec3::from(*p).distance(glam::Vec3::from(*q)))
+            .fold(0.0, f32::max)
+    }
+
+    #[tokio::test]
+    async fn keyframe_frames_fall_on_every_tick_and_are_the_slerp_there() {
+        let h = harness("RiggedSimple.glb").await;
+        tokio::time::pause();
+        let (client, mut frames) = open(&h);
+        let (a, b, c) = (
+            Quat::from_rotation_y(0.1),
+            Quat::from_rotation_y(1.4) * Quat::from_rotation_x(0.5),
+            Quat::from_rotation_x(-0.7),
+        );
+        let kf = |t: f64, q: Quat| json!({"keyframe": {"time": t, "pose": {"joints": {"node_3": {"rotation": q.to_array()}}}}});
+        // Out of order: the 1 s keyframe is sorted in between.
+        say(&client, kf(0.0, a)).await;
+        say(&client, kf(2.0, b)).await;
+        say(&client, kf(1.0, c)).await;
+        say(
+            &client,
+            json!({"configure": {"fps": 30, "delay_ms": 0, "timestamps": true}}),
+        )
+        .await;
+        let skel = h.loaded.rig.mesh.skeleton();
+        let j = skel.find("node_3").unwrap();
+        // 2.5 s of stream: every tick present, none skipped or doubled.
+        for k in 0..=75u32 {
+            let stamp: Value = match frames.recv().await {
+                Some(Out::Text(t)) => serde_json::from_str(&t).unwrap(),
+                other => panic!("expected a timestamp, got {other:?}"),
+            };
+            assert_eq!(stamp["type"], "frame");
+            assert_eq!(stamp["seq"], k);
+            let time = stamp["time"].as_f64().unwrap();
+            assert!(
+                (time - f64::from(k) / 30.0).abs() <= TIMER_RESOLUTION,
+                "frame {k} at {time} s"
+            );
+            let f = next_frame(&mut frames).await;
+            assert_eq!(f.seq, k);
+            let q = match time {
+                t if t <= 0.0 => a,
+                t if t < 1.0 => a.slerp(c, t as f32),
+                t if t < 2.0 => c.slerp(b, (t - 1.0) as f32),
+                _ => b,
+            };
+            let mut pose = Pose::for_skeleton(skel);
+            pose.joint_mut(j).rotation = Some(crate::skin::UnitQuat::new(q.to_array()).unwrap());
+            let err = max_dist(&f.positions, &expected(&h, &pose));
+            assert!(err < 1e-5, "frame {k} at {time} s: {err:e} from the slerp");
+        }
+        client.send(Incoming::Closed).await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn playback_sends_one_frame_per_tick_of_the_clip_at_its_speed() {
+        let h = harness("RiggedSimple.glb").await;
+        tokio::time::pause();
+        let (client, mut frames) = open(&h);
+        let start = Instant::now();
+        say(
+            &client,
+            json!({"play": {"clip": 0, "speed": 2.0, "loop": true, "fps": 30}}),
+        )
+        .await;
+        let clip = &h.loaded.rig.clips[0];
+        let mut pose = Pose::for_skeleton(h.loaded.rig.mesh.skeleton());
+        // Two seconds of the paused clock: 61 frames, each at its tick.
+        for k in 0..=60u32 {
+            let f = next_frame(&mut frames).await;
+            let at = (Instant::now() - start).as_secs_f64();
+            assert_eq!(f.seq, k);
+            assert!(
+                (at - f64::from(k) / 30.0).abs() <= TIMER_RESOLUTION,
+                "frame {k} at {at} s"
+            );
+            // The clip time at the frame's tick: speed 2 from the start.
+            let t = clip.start() + 2.0 * at as f32;
+            clip.sample_into(t, Wrap::Loop, &mut pose);
+            let err = max_dist(&f.positions, &expected(&h, &pose));
+            assert!(err < 1e-4, "frame {k} (clip time {t}): {err:e}");
+        }
+        say(&client, json!({"stop": {}})).await;
+        // Stopped: the clock runs on and no frame comes.
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        assert!(frames.try_recv().is_err(), "a frame after stop");
+        client.send(Incoming::Closed).await.unwrap();
+    }
 }

@@ -293,7 +293,11 @@ mod tests {
                     seen[b as usize] += 1;
                     let first = groups.rows[b as usize * per + 3 + groups.stride()].0[0].to_bits();
                     let region = first as usize / REGION_VERTICES;
-                    assert_eq!(*id.get_or_insert(region), region, "region {r} holds one region");
+                    assert_eq!(
+                        *id.get_or_insert(region),
+                        region,
+                        "region {r} holds one region"
+                    );
                 }
             }
             let id = id.expect("a region has blocks");
@@ -301,6 +305,9 @@ mod tests {
             previous = Some(id);
         }
         assert_eq!(tasks, groups.tasks().len());
-        assert!(seen.iter().all(|&n| n == 1), "every block in exactly one task");
+        assert!(
+            seen.iter().all(|&n| n == 1),
+            "every block in exactly one task"
+        );
     }
 }
