@@ -105,8 +105,10 @@ pub(super) unsafe fn blend_k<const K: usize>(
     }
 }
 
-/// LBS with normals, eight vertices at a time: positions per vertex as in
-/// [`lbs_k`], and the normals structure-of-arrays. Vertices `i` and `i + 4`
+/// LBS with normals, eight vertices at a time, positions and normals
+/// structure-of-arrays (positions one vertex at a time as in [`lbs_k`],
+/// beside the lanes, ran at 0.81 of this: random 1M, K = 2, 189 against
+/// 232 Mvert/s on Zen 3). Vertices `i` and `i + 4`
 /// of a batch share a register: their blended columns are paired by
 /// 128-bit lane swaps, and one 4×4 in-lane transpose per column brings
 /// them into lanes (a round trip through a stack buffer stalled on its
@@ -150,39 +152,51 @@ pub(super) unsafe fn lbs_normals_k<const K: usize>(
                 prefetch_rows::<K>(rows, v + PREFETCH_AHEAD);
             }
             let last = end - 1;
-            // Vertices `i` and `i + 4`, each blended and its position
-            // written, their columns paired: four calls with constant
-            // indices, so the pairs stay in registers (a loop over eight
-            // lanes with a branch on `i < 4` kept them on the stack). The
-            // positions are written in the order 0, 4, 1, 5, …, so vertex
-            // 3's store must not spill into vertex 4.
+            // Vertices `i` and `i + 4`, blended, their columns paired: four
+            // calls with constant indices, so the pairs stay in registers
+            // (a loop over eight lanes with a branch on `i < 4` kept them
+            // on the stack).
             macro_rules! pair {
                 ($i:expr) => {{
                     let (ua, ub) = ((v + $i).min(last), (v + $i + 4).min(last));
                     let (a01, a23) = blend_k::<K>(mats, jrow, wrow, ua, skin.len());
-                    if v + $i < end {
-                        apply_columns(a01, a23, rows, ua, $i < 3 && ua + 1 < end, out);
-                    }
                     let (b01, b23) = blend_k::<K>(mats, jrow, wrow, ub, skin.len());
-                    if v + $i + 4 < end {
-                        apply_columns(b01, b23, rows, ub, ub + 1 < end, out);
-                    }
                     [
                         _mm256_permute2f128_ps::<0x20>(a01, b01),
                         _mm256_permute2f128_ps::<0x31>(a01, b01),
                         _mm256_permute2f128_ps::<0x20>(a23, b23),
+                        _mm256_permute2f128_ps::<0x31>(a23, b23),
                     ]
                 }};
             }
             let q = [pair!(0), pair!(1), pair!(2), pair!(3)];
+            let [c3x, c3y, c3z] = pairs_to_lanes([q[0][3], q[1][3], q[2][3], q[3][3]]);
             let [c0x, c0y, c0z] = pairs_to_lanes([q[0][0], q[1][0], q[2][0], q[3][0]]);
             let [c1x, c1y, c1z] = pairs_to_lanes([q[0][1], q[1][1], q[2][1], q[3][1]]);
             let [c2x, c2y, c2z] = pairs_to_lanes([q[0][2], q[1][2], q[2][2], q[3][2]]);
-            let [nx, ny, nz] = if count == LANES {
-                load_soa8(ns.as_ptr().add(v))
-            } else {
-                load_batch(ns, v, count, &mut scratch)
-            };
+            // Positions as lanes too: nine FMAs and the records' shuffles
+            // for eight vertices, where one vertex at a time took two
+            // blends, a multiply, an FMA, an extract and an add each.
+            let [px, py, pz] = load_batch(rows.positions, v, count, &mut scratch);
+            let p = [
+                _mm256_fmadd_ps(
+                    c0x,
+                    px,
+                    _mm256_fmadd_ps(c1x, py, _mm256_fmadd_ps(c2x, pz, c3x)),
+                ),
+                _mm256_fmadd_ps(
+                    c0y,
+                    px,
+                    _mm256_fmadd_ps(c1y, py, _mm256_fmadd_ps(c2y, pz, c3y)),
+                ),
+                _mm256_fmadd_ps(
+                    c0z,
+                    px,
+                    _mm256_fmadd_ps(c1z, py, _mm256_fmadd_ps(c2z, pz, c3z)),
+                ),
+            ];
+            store_batch(out.pos_ptr(), v, count, p, &mut scratch);
+            let [nx, ny, nz] = load_batch(ns, v, count, &mut scratch);
             // The cofactor matrix [c1 × c2 | c2 × c0 | c0 × c1] times n,
             // regrouped as c2 × (n.y c0 − n.x c1) + n.z (c0 × c1): 24
             // operations where the three columns and their combination
