@@ -113,11 +113,14 @@ pub enum NatsError {
         /// Why.
         detail: String,
     },
-    /// An operation took longer than [`OP_TIMEOUT`].
-    #[error("NATS {op}: no answer within {:?}", OP_TIMEOUT)]
+    /// An operation took longer than its limit ([`OP_TIMEOUT`], or the
+    /// longer one a listing has).
+    #[error("NATS {op}: no answer within {limit:?}")]
     Timeout {
         /// What was being done.
         op: &'static str,
+        /// How long it was given.
+        limit: Duration,
     },
 }
 
@@ -321,7 +324,7 @@ impl NatsLink {
             let out = tokio::select! {
                 r = tokio::time::timeout(limit, f) => match r {
                     Ok(r) => r,
-                    Err(_) => Err(NatsError::Timeout { op }),
+                    Err(_) => Err(NatsError::Timeout { op, limit }),
                 },
                 _ = lost.changed() => Err(NatsError::Op {
                     op,
@@ -330,7 +333,7 @@ impl NatsLink {
             };
             let _ = tx.send(out);
         });
-        let out = rx.recv().unwrap_or(Err(NatsError::Timeout { op }));
+        let out = rx.recv().unwrap_or(Err(NatsError::Timeout { op, limit }));
         self.counters.round_trips.fetch_add(1, Ordering::Relaxed);
         self.counters
             .round_trip_micros

@@ -66,10 +66,15 @@ pub const GROUPED_MIN_RUN: f32 = 2.0;
 /// path stays ahead at 1M (its SoA normals cost less than the per-vertex
 /// kernels' cofactors), so normals keep the grouped choice.
 pub const LARGE_FRAME_BYTES: usize = 10 << 20;
-/// See [`LARGE_FRAME_BYTES`]: runs long enough that most cache lines (5⅓
-/// vertices) hold one set, so are written once (the humanoid's K=1 runs of
-/// 17.7 stay faster grouped at 1M: 1.31 against 1.2 of memcpy).
-pub const LARGE_FRAME_MIN_RUN: f32 = 8.0;
+/// See [`LARGE_FRAME_BYTES`]: runs long enough that nearly every cache
+/// line (5⅓ vertices) holds one set, so is written once. It was 8: the
+/// humanoid's K=1 runs of 18.6 were faster grouped at 1M on the AVX-512
+/// machine (1.31 against 1.2 of memcpy), but on a Zen 3 machine, in the
+/// bench's interleaved rows (each row starts with cold caches, as a
+/// service with many rigs does), per vertex won two runs of three (546
+/// against 456 Mvert/s; docs/benchmarks.md): a 5% loss where grouped
+/// wins against 20% where it loses.
+pub const LARGE_FRAME_MIN_RUN: f32 = 32.0;
 
 /// How a mesh's vertices fall into joint sets.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -190,54 +190,66 @@ const BLOBS: [&str; 2] = ["source", "rig.glb"];
 /// removing them would lose a rig it is about to acknowledge.
 pub const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(15 * 60);
 
-/// The keys of the key-value bucket `name-meta`, as of now.
-async fn listed_keys(
-    client: &async_nats::Client,
-    js: &async_nats::jetstream::Context,
-    name: &str,
-) -> Result<Vec<String>, NatsError> {
-    let prefix = format!("$KV.{name}-meta.");
-    let listed = snapshot::last_per_subject(
-        client,
-        js,
-        &format!("KV_{name}-meta"),
-        format!("{prefix}>"),
-        true,
-        "listing rigs",
-    )
-    .await?;
-    Ok(listed
-        .into_iter()
-        .filter(|m| !snapshot::is_removal(m.headers.as_ref()))
-        .filter_map(|m| m.subject.strip_prefix(&prefix).map(str::to_owned))
-        .collect())
+/// What a snapshot listing of the store's two buckets needs, owned, so
+/// that it moves into the link's task.
+struct Lister {
+    client: async_nats::Client,
+    js: async_nats::jetstream::Context,
+    name: String,
 }
 
-/// The names of the objects in the object store `name` (not deleted), as
-/// of now.
-async fn listed_objects(
-    client: &async_nats::Client,
-    js: &async_nats::jetstream::Context,
-    name: &str,
-) -> Result<Vec<String>, NatsError> {
-    let listed = snapshot::last_per_subject(
-        client,
-        js,
-        &format!("OBJ_{name}"),
-        format!("$O.{name}.M.>"),
-        false,
-        "listing blobs",
-    )
-    .await?;
-    let mut names = Vec::new();
-    for m in listed {
-        let info: async_nats::jetstream::object_store::ObjectInfo =
-            serde_json::from_slice(&m.payload).map_err(|e| nats_error("listing blobs", e))?;
-        if !info.deleted {
-            names.push(info.name);
+impl Lister {
+    fn of(store: &NatsStore) -> Self {
+        Self {
+            client: store.link.client().clone(),
+            js: store.link.jetstream(),
+            name: store.bucket.clone(),
         }
     }
-    Ok(names)
+
+    /// The keys of the key-value bucket `name-meta`, as of now.
+    async fn keys(&self) -> Result<Vec<String>, NatsError> {
+        let name = &self.name;
+        let prefix = format!("$KV.{name}-meta.");
+        let listed = snapshot::last_per_subject(
+            &self.client,
+            &self.js,
+            &format!("KV_{name}-meta"),
+            format!("{prefix}>"),
+            true,
+            "listing rigs",
+        )
+        .await?;
+        Ok(listed
+            .into_iter()
+            .filter(|m| !snapshot::is_removal(m.headers.as_ref()))
+            .filter_map(|m| m.subject.strip_prefix(&prefix).map(str::to_owned))
+            .collect())
+    }
+
+    /// The names of the objects in the object store `name` (not deleted),
+    /// as of now.
+    async fn objects(&self) -> Result<Vec<String>, NatsError> {
+        let name = &self.name;
+        let listed = snapshot::last_per_subject(
+            &self.client,
+            &self.js,
+            &format!("OBJ_{name}"),
+            format!("$O.{name}.M.>"),
+            false,
+            "listing blobs",
+        )
+        .await?;
+        let mut names = Vec::new();
+        for m in listed {
+            let info: async_nats::jetstream::object_store::ObjectInfo =
+                serde_json::from_slice(&m.payload).map_err(|e| nats_error("listing blobs", e))?;
+            if !info.deleted {
+                names.push(info.name);
+            }
+        }
+        Ok(names)
+    }
 }
 
 /// Whether blobs last written at `newest` (Unix seconds, by the writer's
@@ -321,27 +333,22 @@ impl RigStore for NatsStore {
 
     fn list(&self) -> Result<Vec<String>, StoreError> {
         self.buckets()?;
-        let (client, js, name) = (
-            self.link.client().clone(),
-            self.link.jetstream(),
-            self.bucket.clone(),
-        );
+        let lister = Lister::of(self);
         // A listing reads every key and object name: its time grows with
         // the store (900 rigs took over 5 s in CI after a NATS restart).
         Ok(self
             .link
             .block_for("listing rigs", LIST_TIMEOUT, async move {
-                let mut ids = BTreeSet::new();
-                for key in listed_keys(&client, &js, &name).await? {
-                    ids.insert(key);
-                }
+                let mut ids: BTreeSet<String> = lister.keys().await?.into_iter().collect();
                 // Objects without metadata: an upload in flight, or one
                 // that never completed (see `abandoned`).
-                for object in listed_objects(&client, &js, &name).await? {
-                    if let Some((rig, _)) = object.split_once('/') {
-                        ids.insert(rig.to_owned());
-                    }
-                }
+                ids.extend(
+                    lister
+                        .objects()
+                        .await?
+                        .into_iter()
+                        .filter_map(|o| o.split_once('/').map(|(rig, _)| rig.to_owned())),
+                );
                 Ok(ids.into_iter().filter(|id| valid_key(id)).collect())
             })?)
     }
@@ -353,11 +360,7 @@ impl RigStore for NatsStore {
             meta: kv,
         } = self.buckets()?;
         let rig = rig.to_owned();
-        let (client, js, name) = (
-            self.link.client().clone(),
-            self.link.jetstream(),
-            self.bucket.clone(),
-        );
+        let lister = Lister::of(self);
         Ok(self.link.block("deleting a rig", async move {
             // The key first: from then on the rig does not exist for anyone.
             kv.purge(&rig)
@@ -368,7 +371,8 @@ impl RigStore for NatsStore {
             let mut names: BTreeSet<String> =
                 BLOBS.iter().map(|b| format!("{prefix}{b}")).collect();
             names.extend(
-                listed_objects(&client, &js, &name)
+                lister
+                    .objects()
                     .await?
                     .into_iter()
                     .filter(|n| n.starts_with(&prefix)),
