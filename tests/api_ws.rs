@@ -429,20 +429,21 @@ async fn fragments_pings_and_malformed_frames_follow_rfc_6455() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn keyframe_mode_frames_are_the_core_slerp_at_their_times() {
+async fn keyframe_mode_streams_timestamped_core_frames_over_the_socket() {
+    // The keyframe clock itself (every tick, the slerp at its time) is
+    // tested exactly on a paused clock in `service::ws`'s unit tests; this
+    // is the same mode end to end, over a real socket and the wall clock.
     let dir = TempDir::new("ws-key");
     let server = server_with(&dir, ServiceConfig::default()).await;
     let id = upload_to(&server, "RiggedSimple.glb").await;
     let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
     next_json(&mut ws).await;
-    let a = Quat::from_rotation_y(0.1);
-    let b = Quat::from_rotation_y(1.4) * Quat::from_rotation_x(0.5);
-    let c = Quat::from_rotation_x(-0.7);
-    let kf = |t: f64, q: Quat| json!({"keyframe": {"time": t, "pose": {"joints": {"node_3": {"rotation": q.to_array()}}}}});
-    // a at 0 s and b at 2 s, then c at 1 s out of order: it is sorted in.
-    send(&mut ws, kf(0.0, a)).await;
-    send(&mut ws, kf(2.0, b)).await;
-    send(&mut ws, kf(1.0, c)).await;
+    // One pose held from 0 s to 2 s: every frame is the core at that pose,
+    // whatever its time.
+    let a = Quat::from_rotation_y(1.4) * Quat::from_rotation_x(0.5);
+    let kf = |t: f64| json!({"keyframe": {"time": t, "pose": {"joints": {"node_3": {"rotation": a.to_array()}}}}});
+    send(&mut ws, kf(0.0)).await;
+    send(&mut ws, kf(2.0)).await;
     send(
         &mut ws,
         json!({"configure": {"fps": 30, "delay_ms": 0, "timestamps": true}}),
@@ -450,39 +451,22 @@ async fn keyframe_mode_frames_are_the_core_slerp_at_their_times() {
     .await;
     let r = rig("RiggedSimple.glb");
     let skel = r.mesh.skeleton();
-    let j = skel.find("node_3").unwrap();
-    let mut checked = [0, 0];
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(2300) {
+    let mut pose = Pose::for_skeleton(skel);
+    pose.joint_mut(skel.find("node_3").unwrap()).rotation =
+        Some(skinwire::skin::UnitQuat::new(a.to_array()).unwrap());
+    let want = core(&r, &pose);
+    let mut last_time = f64::NEG_INFINITY;
+    for _ in 0..15 {
         let stamp = next_json(&mut ws).await;
         assert_eq!(stamp["type"], "frame");
         let time = stamp["time"].as_f64().unwrap();
+        assert!(time > last_time, "times ascend: {time} after {last_time}");
+        last_time = time;
         let f = next_frame(&mut ws).await;
         assert_eq!(f.seq, stamp["seq"].as_u64().unwrap() as u32);
-        // The expectation: glam's slerp of the keyframes around the frame's
-        // time, then LBS.
-        let q = match time {
-            t if t <= 0.0 => a,
-            t if t < 1.0 => a.slerp(c, t as f32),
-            t if t < 2.0 => c.slerp(b, (t - 1.0) as f32),
-            _ => b,
-        };
-        let mut pose = Pose::for_skeleton(skel);
-        pose.joint_mut(j).rotation = Some(skinwire::skin::UnitQuat::new(q.to_array()).unwrap());
-        let want = core(&r, &pose);
         let err = common::max_dist(&f.positions, want.positions());
         assert!(err < 1e-5, "frame at {time}: {err:e}");
-        if (0.05..0.95).contains(&time) {
-            checked[0] += 1;
-        }
-        if (1.05..1.95).contains(&time) {
-            checked[1] += 1;
-        }
     }
-    assert!(
-        checked[0] >= 10 && checked[1] >= 10,
-        "frames between keyframes: {checked:?}"
-    );
     send(&mut ws, json!({"stop": {}})).await;
 }
 
