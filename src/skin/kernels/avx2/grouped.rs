@@ -165,12 +165,8 @@ pub(super) trait LaneSink {
     /// Writes the lanes of `index` (padding lanes are `u32::MAX`).
     ///
     /// # Safety
-    /// Called from AVX2+FMA code only; every real index is a distinct
-    /// vertex owned by the caller.
-    ///
-    /// # Safety
-    /// The module's CPU and block contracts hold (module doc, "Safety"). (for
-    /// `index`).
+    /// The module's CPU and block contracts hold (module doc, "Safety"):
+    /// every real index of `index` is a distinct vertex owned by the caller.
     unsafe fn put(&mut self, index: &[u32; LANES], pos: [__m256; 3], nrm: Option<[__m256; 3]>);
 
     /// Hints that vertex `index`'s records will be written soon.

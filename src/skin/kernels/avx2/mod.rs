@@ -7,7 +7,10 @@
 //!   skinning matrix is 16 floats, two 256-bit registers holding columns
 //!   `[c0|c1]` and `[c2|c3]`, so blending an influence is two FMAs and
 //!   applying the blend to `(x, y, z, 1)` is one multiply and one FMA on
-//!   `[x…|y…]` and `[z…|1…]`, then one 128-bit add of the halves.
+//!   `[x…|y…]` and `[z…|1…]`, then one 128-bit add of the halves. With
+//!   normals, LBS-2..4 transpose eight vertices' blended columns into
+//!   lanes and compute positions and normals there; rigid and LBS-1 keep
+//!   positions per vertex and normalise eight normals at once.
 //! - **DQS** blends a vertex's dual quaternions (8 floats: one register)
 //!   with the sign of the real-part dot product against the first influence,
 //!   then normalises and transforms.
@@ -218,9 +221,6 @@ unsafe fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 /// Loads eight consecutive `[f32; 3]` records as `[x…], [y…], [z…]`.
 ///
 /// # Safety
-/// `p` must point to eight readable records.
-///
-/// # Safety
 /// The CPU runs AVX2 and FMA; `p` is valid for reading eight `[f32; 3]`
 /// records.
 #[inline]
@@ -252,9 +252,6 @@ pub(crate) unsafe fn load_soa8(p: *const [f32; 3]) -> [__m256; 3] {
 }
 
 /// Stores `[x…], [y…], [z…]` as eight consecutive `[f32; 3]` records.
-///
-/// # Safety
-/// `p` must point to eight writable records.
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA; `p` is valid for writing eight `[f32; 3]`
@@ -348,6 +345,8 @@ mod tests {
         if !(std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("fma"))
         {
+            // Said, so a green run shows what it did not test.
+            eprintln!("NOT TESTED HERE: the AVX2 lane shuffles (this CPU does not run AVX2+FMA)");
             return;
         }
         let recs: Vec<[f32; 3]> = (0..8)

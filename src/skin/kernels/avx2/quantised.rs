@@ -199,9 +199,6 @@ pub(super) unsafe fn store_u16x3<const NORMALS: bool>(
 /// when `normals` is given and `out` has room for them (see [`QuantOut`]).
 ///
 /// # Safety
-/// AVX2+FMA; every block index is a distinct vertex below `out.len`.
-///
-/// # Safety
 /// The module's CPU and block contracts hold (module doc, "Safety"). `joints`
 /// (the first `stride`) are joints of `skin`, and `out`'s arrays hold every
 /// vertex the blocks name.

@@ -56,6 +56,12 @@ pub(crate) unsafe fn lbs_k<const K: usize>(
         unsafe { lbs_normals_k::<K>(skin, rows, start, end, out) };
         return;
     }
+    if K == 1 {
+        // SAFETY: forwarded contract; with one influence the rows hold one
+        // joint per vertex.
+        unsafe { rigid_positions(skin, rows, rows.joints, start, end, out) };
+        return;
+    }
     let mats = skin.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
@@ -268,13 +274,41 @@ pub(crate) unsafe fn rigid(cache: &JointCache, rows: &Rows, start: usize, end: u
         unsafe { rigid_normals(cache, rows, rows.dominant, start, end, out) };
         return;
     }
-    assert!(end <= rows.positions.len() && end <= rows.dominant.len());
+    // SAFETY: forwarded contract; `dominant` has one joint per vertex.
+    unsafe { rigid_positions(&cache.skin, rows, rows.dominant, start, end, out) };
+}
+
+/// Positions by one joint per vertex, `S(j)·p`: rigid skinning, and LBS
+/// with one influence (its weight is exactly 1), where the blend's weight
+/// load, two multiplies and the lane shuffles of [`apply_columns`] do
+/// nothing (random 1M, Zen 3: docs/benchmarks.md).
+///
+/// # Safety
+/// The module's CPU and range contracts hold (module doc, "Safety").
+/// `joint_of` has an entry, below `skin.len()`, for each vertex of the range.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn rigid_positions(
+    skin: &[LineMat4],
+    rows: &Rows,
+    joint_of: &[u16],
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    assert!(end <= rows.positions.len() && end <= joint_of.len());
     for v in start..end {
-        // SAFETY: as in `lbs_k`: `v < end`, joint indices validated.
+        // SAFETY: as in `lbs_k`: `v < end`, inside both arrays (asserted),
+        // joint indices validated against the skeleton.
         unsafe {
-            let j = *rows.dominant.as_ptr().add(v) as usize;
-            debug_assert!(j < cache.skin.len());
-            let pos = rigid_position(cache, rows, j, v);
+            if (v - start).is_multiple_of(16) {
+                let ahead = v + PREFETCH_AHEAD;
+                prefetch_lines(joint_of.as_ptr().wrapping_add(ahead), 1);
+                prefetch_lines(rows.positions.as_ptr().wrapping_add(ahead), 3);
+            }
+            let j = *joint_of.as_ptr().add(v) as usize;
+            debug_assert!(j < skin.len());
+            let pos = rigid_position(skin, rows, j, v);
             store3(out.pos_ptr().add(v), pos, v + 1 < end);
         }
     }
@@ -334,7 +368,7 @@ pub(crate) unsafe fn rigid_normals(
                     let j = *joint_of.as_ptr().add(u) as usize;
                     debug_assert!(j < cache.skin.len());
                     if $write {
-                        let pos = rigid_position(cache, rows, j, u);
+                        let pos = rigid_position(&cache.skin, rows, j, u);
                         store3(out.pos_ptr().add(u), pos, $spill && u + 1 < end);
                     }
                     let nm = nmats.add(j * 12);
@@ -369,17 +403,14 @@ pub(crate) unsafe fn rigid_normals(
 /// `S(j)·p` for vertex `v`'s bind position (lane 3 is 1).
 ///
 /// # Safety
-/// `j` is a joint of the cache and `v` a vertex of `rows`.
-///
-/// # Safety
-/// The CPU runs AVX2 and FMA; `j` is a joint of `cache` and `v` a vertex of
+/// The CPU runs AVX2 and FMA; `j < skin.len()` and `v` is a vertex of
 /// `rows`.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn rigid_position(cache: &JointCache, rows: &Rows, j: usize, v: usize) -> __m128 {
+pub(super) unsafe fn rigid_position(skin: &[LineMat4], rows: &Rows, j: usize, v: usize) -> __m128 {
     // SAFETY: the caller's contract; a matrix is 16 floats.
     unsafe {
-        let m = (cache.skin.as_ptr() as *const f32).add(j * 16);
+        let m = (skin.as_ptr() as *const f32).add(j * 16);
         let pp = rows.positions.as_ptr().add(v) as *const f32;
         _mm_fmadd_ps(
             _mm_loadu_ps(m),
