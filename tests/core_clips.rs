@@ -192,6 +192,14 @@ fn unit_quat() -> impl Strategy<Value = Quat> {
 }
 
 proptest! {
+    // Regressions beside this file (`core_clips.proptest-regressions`):
+    // proptest's default looks for a lib.rs above tests/ and warns.
+    #![proptest_config(ProptestConfig {
+        failure_persistence: Some(Box::new(
+            proptest::test_runner::FileFailurePersistence::WithSource("proptest-regressions"),
+        )),
+        .. ProptestConfig::default()
+    })]
     /// The paper's `K(K^-1 L)^t` through axis-angle equals quaternion slerp.
     #[test]
     fn matrix_slerp_equals_quaternion_slerp(a in unit_quat(), b in unit_quat(), t in 0.0f32..=1.0) {

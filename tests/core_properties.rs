@@ -57,7 +57,15 @@ fn build_skeleton(joints: &[(Option<usize>, Vec3, Quat)]) -> Skeleton {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, .. ProptestConfig::default() })]
+    // Regressions beside this file (`core_properties.proptest-regressions`):
+    // proptest's default looks for a lib.rs above tests/ and warns.
+    #![proptest_config(ProptestConfig {
+        cases: 96,
+        failure_persistence: Some(Box::new(
+            proptest::test_runner::FileFailurePersistence::WithSource("proptest-regressions"),
+        )),
+        .. ProptestConfig::default()
+    })]
 
     /// Issue 2, test 5: the skinning-matrix form of bones blending equals the
     /// paper's `F(p(j)) R(j) T(j)^t A(j)^-1 v`, built here from matrices with

@@ -275,13 +275,22 @@ mod tests {
     /// and each task's blocks start in its region.
     #[test]
     fn regions_cover_every_block_once_each_in_its_region() {
-        let mesh = crate::procedural::realistic_mesh(50_000, 2).unwrap();
-        let groups = LbsGroups::build(mesh.influences(), mesh.positions(), mesh.normals());
+        // 13 two-joint sets in runs of 3, repeating through the mesh, so
+        // every set's blocks span every region.
+        let n = 50_000;
+        let mut b = crate::skin::bindings::InfluencesBuilder::new(16);
+        for v in 0..n {
+            let j = (v / 3) % 13;
+            b.push(&[(j, 0.75), (j + 1, 0.25)]).unwrap();
+        }
+        let positions: Vec<[f32; 3]> = (0..n).map(|v| [v as f32, 0.0, 0.0]).collect();
+        let groups = LbsGroups::build(&b.finish(), &positions, None);
+        assert_eq!(groups.groups().len(), 13);
         let per = 4 + groups.stride();
         let blocks = groups.rows.len() / per;
         let mut seen = vec![0u32; blocks];
         let mut tasks = 0;
-        assert!(groups.region_count() >= 50_000 / REGION_VERTICES);
+        assert_eq!(groups.region_count(), n.div_ceil(REGION_VERTICES));
         let mut previous: Option<usize> = None;
         for r in 0..groups.region_count() {
             let mut id = None;

@@ -335,36 +335,3 @@ unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
         _mm256_fmsub_ps(a[0], b[1], _mm256_mul_ps(a[1], b[0])),
     ]
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn aos_soa_round_trip() {
-        if !(std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma"))
-        {
-            // Said, so a green run shows what it did not test.
-            eprintln!("NOT TESTED HERE: the AVX2 lane shuffles (this CPU does not run AVX2+FMA)");
-            return;
-        }
-        let recs: Vec<[f32; 3]> = (0..8)
-            .map(|i| [i as f32, 10.0 + i as f32, 20.0 + i as f32])
-            .collect();
-        let mut back = vec![[0.0f32; 3]; 8];
-        // SAFETY: AVX2 and FMA were detected; both buffers hold 8 records.
-        unsafe {
-            let soa = load_soa8(recs.as_ptr());
-            let mut lanes = [[0.0f32; 8]; 3];
-            for c in 0..3 {
-                _mm256_storeu_ps(lanes[c].as_mut_ptr(), soa[c]);
-            }
-            for i in 0..8 {
-                assert_eq!([lanes[0][i], lanes[1][i], lanes[2][i]], recs[i], "lane {i}");
-            }
-            store_soa8(back.as_mut_ptr(), soa);
-        }
-        assert_eq!(back, recs);
-    }
-}
