@@ -42,7 +42,7 @@
 use glam::Vec3;
 
 use super::error::SkinError;
-use super::lanes::{Block, LANES, NormalBlock, VERTICES_PER_TASK, push_tasks};
+use super::lanes::{Block, LANES, NormalBlock, VERTICES_PER_TASK, tasks_of};
 use super::mesh::SkinnedMesh;
 use super::skeleton::{JointIndex, Skeleton};
 
@@ -289,7 +289,7 @@ impl BonesBlendingBinding {
             }
             let end = blocks.len() as u32;
             let g = groups.len() as u32;
-            push_tasks(&mut tasks, g, start, end);
+            tasks.extend(tasks_of(g, start, end));
             groups.push(Group {
                 joint,
                 parent: skel.parent(joint),

@@ -46,13 +46,10 @@ pub(crate) const VERTICES_PER_TASK: usize = BLOCKS_PER_TASK * LANES;
 /// beside the blocks being read.
 pub(crate) const REGION_VERTICES: usize = VERTICES_PER_TASK;
 
-/// Appends the tasks of blocks `start..end` of group `group`: runs of at
-/// most [`BLOCKS_PER_TASK`] blocks.
-pub(crate) fn push_tasks(tasks: &mut Vec<(u32, u32, u32)>, group: u32, start: u32, end: u32) {
-    let mut s = start;
-    while s < end {
-        let e = (s + BLOCKS_PER_TASK as u32).min(end);
-        tasks.push((group, s, e));
-        s = e;
-    }
+/// The tasks of blocks `start..end` of group `group`: runs of at most
+/// [`BLOCKS_PER_TASK`] blocks.
+pub(crate) fn tasks_of(group: u32, start: u32, end: u32) -> impl Iterator<Item = (u32, u32, u32)> {
+    (start..end)
+        .step_by(BLOCKS_PER_TASK)
+        .map(move |s| (group, s, (s + BLOCKS_PER_TASK as u32).min(end)))
 }

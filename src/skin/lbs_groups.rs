@@ -18,7 +18,7 @@
 use std::collections::HashMap;
 
 use super::bindings::Influences;
-use super::lanes::{LANES, NormalBlock, REGION_VERTICES, push_tasks};
+use super::lanes::{LANES, NormalBlock, REGION_VERTICES, tasks_of};
 
 /// One row of eight lanes, aligned for a 256-bit load.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -156,9 +156,7 @@ impl LbsGroups {
                 while e < end && region_of(e) == r {
                     e += 1;
                 }
-                let mut cut = Vec::new();
-                push_tasks(&mut cut, g as u32, s, e);
-                region_tasks.extend(cut.into_iter().map(|t| (r, t)));
+                region_tasks.extend(tasks_of(g as u32, s, e).map(|t| (r, t)));
                 s = e;
             }
             for d in &directions {

@@ -242,15 +242,9 @@ pub(super) unsafe fn lbs_normals_k<const K: usize>(
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn pairs_to_lanes(q: [__m256; 4]) -> [__m256; 3] {
-    let t0 = _mm256_unpacklo_ps(q[0], q[1]);
-    let t1 = _mm256_unpackhi_ps(q[0], q[1]);
-    let t2 = _mm256_unpacklo_ps(q[2], q[3]);
-    let t3 = _mm256_unpackhi_ps(q[2], q[3]);
-    [
-        _mm256_shuffle_ps::<0x44>(t0, t2),
-        _mm256_shuffle_ps::<0xEE>(t0, t2),
-        _mm256_shuffle_ps::<0x44>(t1, t3),
-    ]
+    // SAFETY: the same CPU contract.
+    let [x, y, z, _] = unsafe { transpose4_in_halves(q) };
+    [x, y, z]
 }
 
 /// One component of a cross product: `ay·bz − az·by`.
