@@ -13,6 +13,7 @@ use skinwire::request::{self, PoseSource};
 use std::sync::Arc;
 
 use skinwire::rig::{self, ImportLimits};
+use skinwire::service::tenant::Quotas;
 use skinwire::service::{self, AppState, ServiceConfig};
 use skinwire::skin::bones_blending::BonesBlendingBinding;
 use skinwire::skin::clip::Wrap;
@@ -91,8 +92,9 @@ struct ServeArgs {
         value_delimiter = ','
     )]
     token: Vec<String>,
-    /// A file of tokens, one per line (`#` starts a comment), accepted
-    /// with those of --token; keeps tokens out of the process list.
+    /// A file of tokens, one per line, `TOKEN` (the shared tenant) or
+    /// `TOKEN TENANT` (`#` starts a comment), accepted with those of
+    /// --token; keeps tokens out of the process list.
     #[arg(long, env = "SKINWIRE_TOKEN_FILE")]
     token_file: Option<PathBuf>,
     /// Largest upload (e.g. 256MiB).
@@ -146,9 +148,16 @@ struct ServeArgs {
     /// Largest client WebSocket frame.
     #[arg(long, env = "SKINWIRE_WS_MAX_FRAME", default_value = "1MiB", value_parser = parse_size)]
     ws_max_frame: usize,
-    /// Origins allowed by CORS, comma-separated, or `*`; unset disables CORS.
+    /// Origins allowed by CORS, comma-separated, or `*`; unset disables
+    /// CORS. A request whose `Origin` is neither the server's own nor one
+    /// of these is refused (403) on every route.
     #[arg(long, env = "SKINWIRE_CORS_ORIGINS", value_delimiter = ',')]
     cors_origins: Vec<String>,
+    /// Host names the server answers to, comma-separated (`.example.com`
+    /// includes subdomains, `*` any); others get 421. Default: loopback
+    /// names for a loopback --addr, any host otherwise.
+    #[arg(long, env = "SKINWIRE_ALLOWED_HOSTS", value_delimiter = ',')]
+    allowed_hosts: Vec<String>,
     /// Time to drain requests and close streams at shutdown.
     #[arg(long, env = "SKINWIRE_SHUTDOWN_GRACE", default_value = "10s", value_parser = humantime::parse_duration)]
     shutdown_grace: std::time::Duration,
@@ -170,6 +179,22 @@ struct ServeArgs {
     /// Most triangles a rig made by `POST …/subdivide` may have.
     #[arg(long, env = "SKINWIRE_MAX_SUBDIVIDE_TRIANGLES", default_value_t = ServiceConfig::default().max_subdivide_triangles)]
     max_subdivide_triangles: usize,
+    /// Most bytes of one rig's metadata (names, clips, warnings), kept in
+    /// memory while the rig is stored; larger uploads are 422.
+    #[arg(long, env = "SKINWIRE_MAX_METADATA", default_value = "256KiB", value_parser = parse_size)]
+    max_metadata: usize,
+    /// Quota: rigs one tenant may store.
+    #[arg(long, env = "SKINWIRE_TENANT_MAX_RIGS", default_value_t = Quotas::default().rigs)]
+    tenant_max_rigs: usize,
+    /// Quota: bytes one tenant's rigs may hold in the store.
+    #[arg(long, env = "SKINWIRE_TENANT_MAX_STORED_BYTES", default_value = "16GiB", value_parser = parse_size)]
+    tenant_max_stored_bytes: usize,
+    /// Quota: channels one tenant may post on at once.
+    #[arg(long, env = "SKINWIRE_TENANT_MAX_CHANNELS", default_value_t = Quotas::default().channels)]
+    tenant_max_channels: usize,
+    /// Quota: WebSocket sessions one tenant may have open.
+    #[arg(long, env = "SKINWIRE_TENANT_MAX_WEBSOCKETS", default_value_t = Quotas::default().websockets)]
+    tenant_max_websockets: usize,
     /// Log format.
     #[arg(long, env = "SKINWIRE_LOG_FORMAT", value_enum, default_value = "text")]
     log_format: LogFormat,
@@ -663,35 +688,19 @@ fn deform(a: DeformArgs) -> Result<(), String> {
     std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))
 }
 
-/// The tokens of `--token` and `--token-file`, without blanks. A token a
-/// browser cannot send as a WebSocket subprotocol (RFC 6455 §4.1: an
-/// RFC 7230 token) is refused, so every client can use every token.
-fn read_tokens(given: &[String], file: Option<&std::path::Path>) -> Result<Vec<String>, String> {
-    let mut tokens: Vec<String> = given
-        .iter()
-        .map(|t| t.trim().to_owned())
-        .filter(|t| !t.is_empty())
-        .collect();
-    if let Some(path) = file {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("--token-file {}: {e}", path.display()))?;
-        tokens.extend(
-            text.lines()
-                .map(|l| l.split('#').next().unwrap_or("").trim())
-                .filter(|l| !l.is_empty())
-                .map(str::to_owned),
-        );
-    }
-    let tchar = |c: char| c.is_ascii_alphanumeric() || "!#$%&'*+-.^_`|~".contains(c);
-    if let Some(bad) = tokens.iter().position(|t| !t.chars().all(tchar)) {
-        return Err(format!(
-            "token {} of {} has characters a browser cannot send in Sec-WebSocket-Protocol; \
-             use letters, digits and !#$%&'*+-.^_`|~ (base64url without padding works)",
-            bad + 1,
-            tokens.len()
-        ));
-    }
-    Ok(tokens)
+/// The tokens of `--token` and `--token-file` (`TOKEN` or `TOKEN TENANT`
+/// lines), each with its tenant.
+fn read_tokens(
+    given: &[String],
+    file: Option<&std::path::Path>,
+) -> Result<Vec<skinwire::service::tenant::AccessToken>, String> {
+    let text = file
+        .map(|path| {
+            std::fs::read_to_string(path)
+                .map_err(|e| format!("--token-file {}: {e}", path.display()))
+        })
+        .transpose()?;
+    skinwire::service::tenant::parse_tokens(given, text.as_deref())
 }
 
 fn serve(a: ServeArgs) -> Result<(), String> {
@@ -715,6 +724,10 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         ws_max_message: a.ws_max_message,
         ws_max_frame: a.ws_max_frame,
         cors_origins: a.cors_origins,
+        allowed_hosts: skinwire::service::browser::HostPolicy::for_listener(
+            &a.allowed_hosts,
+            a.addr,
+        ),
         import_limits: ImportLimits {
             vertices: a.max_vertices,
             joints: a.max_joints,
@@ -732,6 +745,13 @@ fn serve(a: ServeArgs) -> Result<(), String> {
                 .map_err(|_| format!("--unsent-limit {} is over 4 GiB", a.unsent_limit))?,
         },
         max_websockets: a.max_websockets.max(1),
+        max_metadata_bytes: a.max_metadata.max(1024),
+        quotas: Quotas {
+            rigs: a.tenant_max_rigs,
+            stored_bytes: a.tenant_max_stored_bytes as u64,
+            channels: a.tenant_max_channels,
+            websockets: a.tenant_max_websockets,
+        },
         ..defaults
     };
     let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));

@@ -424,8 +424,45 @@ async fn every_error_status_is_problem_json() {
     r.assert_problem(405, "method-not-allowed");
     // 400: invalid JSON, a body with both pose and clip, an unknown field.
     let uri = format!("/v1/rigs/{id}/deform");
-    let r = call(&app, Request::post(&uri).body(Body::from("{nope")).unwrap()).await;
+    let json_post = |body: &'static str| {
+        Request::post(&uri)
+            .header("content-type", "application/json")
+            .body(Body::from(body))
+            .unwrap()
+    };
+    let r = call(&app, json_post("{nope")).await;
     r.assert_problem(400, "bad-request");
+    // 415: a JSON body not sent as JSON (what a page on another site can
+    // send without asking), or sent as nothing at all.
+    for ty in [
+        Some("text/plain"),
+        Some("application/x-www-form-urlencoded"),
+        None,
+    ] {
+        let mut req = Request::post(&uri);
+        if let Some(ty) = ty {
+            req = req.header("content-type", ty);
+        }
+        let r = call(
+            &app,
+            req.body(Body::from(r#"{"pose": {"joints": {}}}"#)).unwrap(),
+        )
+        .await;
+        r.assert_problem(415, "unsupported-media-type");
+    }
+    // `+json` types are JSON too.
+    let r = call(
+        &app,
+        Request::post(&uri)
+            .header(
+                "content-type",
+                "application/vnd.skinwire+json; charset=utf-8",
+            )
+            .body(Body::from(r#"{"pose": {"joints": {}}}"#))
+            .unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::OK);
     call(
         &app,
         post_json(
@@ -490,9 +527,15 @@ async fn every_error_status_is_problem_json() {
         "{{\"pose\": {{\"joints\": {{}}}}, \"pad\": \"{}\"}}",
         "x".repeat(2 << 20)
     );
-    call(&app, Request::post(&uri).body(Body::from(big)).unwrap())
-        .await
-        .assert_problem(413, "payload-too-large");
+    call(
+        &app,
+        Request::post(&uri)
+            .header("content-type", "application/json")
+            .body(Body::from(big))
+            .unwrap(),
+    )
+    .await
+    .assert_problem(413, "payload-too-large");
     // 426: a WebSocket route without an upgrade.
     call(
         &app,

@@ -742,7 +742,7 @@ async fn slow_upload_hits_the_request_deadline() {
     };
     let server = server_with(&dir, config).await;
     let mut s = TcpStream::connect(server.addr).await.unwrap();
-    s.write_all(b"POST /v1/rigs HTTP/1.1\r\nHost: x\r\nContent-Type: model/gltf-binary\r\nContent-Length: 100000\r\n\r\nglTF")
+    s.write_all(b"POST /v1/rigs HTTP/1.1\r\nHost: localhost\r\nContent-Type: model/gltf-binary\r\nContent-Length: 100000\r\n\r\nglTF")
         .await
         .unwrap();
     let start = Instant::now();
@@ -840,20 +840,38 @@ async fn channels_are_freed_when_empty_and_capped() {
         ws.close(None).await.unwrap();
         assert_eq!(settle(0).await, 0, "channel c{i} outlived its poster");
     }
-    // A viewer keeps a channel after its poster left; the viewer leaving frees it.
+    // A viewer does not open a channel: after its poster left the channel
+    // is closed, and the viewer waits for the next poster, whose frames it
+    // gets.
     let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=kept")).await;
     next_json(&mut poster).await;
     let mut viewer = connect(&server, &format!("/v1/rigs/{id}/watch?channel=kept")).await;
     next_json(&mut viewer).await;
     poster.close(None).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    assert_eq!(fanout.channel_count(), 1);
+    assert_eq!(settle(0).await, 0, "a viewer alone keeps no channel open");
+    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=kept")).await;
+    next_json(&mut poster).await;
+    send(&mut poster, json!({"seq": 5, "pose": twist(0.2)})).await;
+    next_frame(&mut poster).await;
+    let seen = next_frame(&mut viewer).await;
+    assert_eq!(
+        seen.seq, 5,
+        "the waiting viewer gets the new poster's frame"
+    );
+    poster.close(None).await.unwrap();
     viewer.close(None).await.unwrap();
     assert_eq!(settle(0).await, 0);
-    // Three channels on one rig are its limit: a fourth is refused with 503.
+    // Viewers on made-up names open nothing (issue 24, finding 10), so
+    // they cannot take a poster's place: three posted channels on one rig
+    // are its limit, and a fourth poster is refused with 503.
     let mut open = Vec::new();
-    for name in ["a", "b", "c"] {
+    for name in ["v1", "v2", "v3", "v4"] {
         let mut ws = connect(&server, &format!("/v1/rigs/{id}/watch?channel={name}")).await;
+        next_json(&mut ws).await;
+        open.push(ws);
+    }
+    for name in ["a", "b", "c"] {
+        let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream?channel={name}")).await;
         next_json(&mut ws).await;
         open.push(ws);
     }
@@ -869,20 +887,23 @@ async fn channels_are_freed_when_empty_and_capped() {
         }
         other => panic!("expected 503, got {other:?}"),
     }
-    // A stream without a channel needs none, and joining an open one is fine.
+    // A stream without a channel needs none, joining an open one is fine,
+    // and so is watching one.
     let mut plain = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
     next_json(&mut plain).await;
     let mut again = connect(&server, &format!("/v1/rigs/{id}/stream?channel=a")).await;
     next_json(&mut again).await;
+    let mut watcher = connect(&server, &format!("/v1/rigs/{id}/watch?channel=d")).await;
+    next_json(&mut watcher).await;
     // The server-wide limit (5) counts every rig's channels.
     let other = upload_to(&server, "SimpleSkin.gltf").await;
     for name in ["x", "y"] {
-        let mut ws = connect(&server, &format!("/v1/rigs/{other}/watch?channel={name}")).await;
+        let mut ws = connect(&server, &format!("/v1/rigs/{other}/stream?channel={name}")).await;
         next_json(&mut ws).await;
         open.push(ws);
     }
     let refused = connect_async(format!(
-        "ws://{}/v1/rigs/{other}/watch?channel=z",
+        "ws://{}/v1/rigs/{other}/stream?channel=z",
         server.addr
     ))
     .await;
@@ -949,7 +970,7 @@ async fn raw_http(
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut c = TcpStream::connect(addr).await.unwrap();
     let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: test\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     );
     c.write_all(req.as_bytes()).await.unwrap();

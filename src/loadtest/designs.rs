@@ -380,6 +380,7 @@ async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Desi
         expected: Arc::clone(&expected),
     }));
     let key = ChannelKey {
+        tenant: "default".into(),
         rig: "bench".into(),
         name: uuid::Uuid::new_v4().simple().to_string(),
     };

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use axum::body::{Body, Bytes};
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, Request, State};
+use axum::extract::{Query, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -14,6 +14,7 @@ use sha2::{Digest, Sha256};
 
 use super::problem::Problem;
 use super::state::{AppState, LoadedRig, RigMeta};
+use super::tenant::{Caller, Quota, RigRef, Tenant, quota_problem};
 use crate::request::{self, PoseSource};
 use crate::rig::{export, import};
 use crate::skin::bones_blending::BonesBlendingBinding;
@@ -74,14 +75,43 @@ fn too_large(what: &str, limit: usize, declared: Option<u64>) -> Problem {
     )
 }
 
-/// Reads a JSON request body under `--max-body` into `T`: 413 past the
-/// limit, 400 with serde's message when it is not the documented shape.
+/// Whether a media type is JSON: `application/json` or any `+json`.
+pub fn is_json(media_type: &str) -> bool {
+    media_type == "application/json"
+        || media_type
+            .split_once('/')
+            .is_some_and(|(_, sub)| sub.ends_with("+json"))
+}
+
+/// The bytes of a JSON request body under `--max-body`: 415 unless its
+/// `Content-Type` is JSON (a page on another site can send `text/plain`
+/// without asking, never `application/json`), 413 past the limit.
+pub async fn json_bytes(s: &AppState, request: Request) -> Result<Bytes, Problem> {
+    let ty = media_type(request.headers());
+    if !ty.as_deref().is_some_and(is_json) {
+        return Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported-media-type",
+            "Unsupported media type",
+            format!(
+                "Content-Type {:?} is not accepted; this route takes JSON: send \
+                 Content-Type: application/json (curl --json does)",
+                ty.as_deref().unwrap_or("(none)")
+            ),
+        ));
+    }
+    check_declared_length(request.headers(), s.config.max_body, "request body")?;
+    read_body(request.into_body(), s.config.max_body, "request body").await
+}
+
+/// Reads a JSON request body under `--max-body` into `T`: 415 when it is
+/// not sent as JSON, 413 past the limit, 400 with serde's message when it
+/// is not the documented shape.
 pub async fn json_body<T: serde::de::DeserializeOwned>(
     s: &AppState,
     request: Request,
 ) -> Result<T, Problem> {
-    check_declared_length(request.headers(), s.config.max_body, "request body")?;
-    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
+    let body = json_bytes(s, request).await?;
     serde_json::from_slice(&body)
         .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))
 }
@@ -139,19 +169,6 @@ pub(crate) async fn committed<T: Send + 'static>(
         .map_err(|e| Problem::internal("a store change", e))?
 }
 
-/// Rig ids are 32 lowercase hex digits; anything else cannot name a rig.
-pub fn check_id(id: &str) -> Result<(), Problem> {
-    if id.len() == 32
-        && id
-            .bytes()
-            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
-    {
-        Ok(())
-    } else {
-        Err(Problem::not_found(format!("no rig with id {id:?}")))
-    }
-}
-
 fn media_type(headers: &HeaderMap) -> Option<String> {
     headers
         .get(header::CONTENT_TYPE)
@@ -184,10 +201,13 @@ pub struct CreateQuery {
 /// `POST /v1/rigs`: upload a rig.
 pub async fn create_rig(
     State(s): State<AppState>,
+    Caller(tenant): Caller,
     query: Result<Query<CreateQuery>, QueryRejection>,
     request: Request,
 ) -> Result<Response, Problem> {
     let Query(query) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    // A tenant at its rig quota is told before its body is read.
+    quota_room(&s, &tenant, 0)?;
     let headers = request.headers().clone();
     let content_type = match media_type(&headers).as_deref() {
         Some(GLB) => GLB,
@@ -245,6 +265,7 @@ pub async fn create_rig(
         .await??;
     let (rig, binding, config, glb) = decoded;
     let new = NewRig {
+        tenant,
         name: query.name,
         content_sha256: digest,
         content_type: content_type.to_owned(),
@@ -257,6 +278,8 @@ pub async fn create_rig(
 
 /// A rig about to be stored: its blobs and what its summary says of them.
 pub struct NewRig {
+    /// Whose it is.
+    pub tenant: Tenant,
     /// The name given (the id when `None`).
     pub name: Option<String>,
     /// SHA-256 of `source`, hex.
@@ -308,8 +331,10 @@ pub async fn store_new_rig(
     // RFC 3339 in UTC, to the microsecond (humantime, which the CLI uses
     // for durations already, rather than a date library for one call).
     let created_at = humantime::format_rfc3339_micros(std::time::SystemTime::now()).to_string();
-    let meta = RigMeta {
+    let mut meta = RigMeta {
         id: id.clone(),
+        tenant: new.tenant.as_str().to_owned(),
+        stored_bytes: 0,
         name: new.name.unwrap_or_else(|| id.clone()),
         created_at,
         content_sha256: new.content_sha256,
@@ -319,6 +344,23 @@ pub async fn store_new_rig(
         summary: rig.summary(),
         derived_from: new.derived_from,
     };
+    let meta_len = serde_json::to_vec_pretty(&meta)
+        .map_err(|e| Problem::internal("encoding meta.json", e))?
+        .len();
+    if meta_len > s.config.max_metadata_bytes {
+        return Err(Problem::unprocessable(
+            "rig-limit",
+            "Invalid glTF",
+            format!(
+                "the rig's metadata (joint, clip and node names, warnings) is {meta_len} bytes, \
+                 over the limit of {} (limit \"metadata bytes\", --max-metadata)",
+                s.config.max_metadata_bytes
+            ),
+        ));
+    }
+    // What the store will hold; the count itself adds a few digits.
+    meta.stored_bytes = (new.source.len() + new.glb.len() + meta_len + 24) as u64;
+    let reservation = reserve(s, &new.tenant, meta.stored_bytes)?;
     let meta_json =
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
     let (source, glb) = (new.source, new.glb);
@@ -345,6 +387,8 @@ pub async fn store_new_rig(
         let loaded = state.assemble(&rid, rig, binding);
         let summary = meta.to_json();
         state.register(meta, loaded);
+        // Registered, so counted by the registry: the place is its own now.
+        drop(reservation);
         tracing::info!(rig = %rid, "rig stored");
         Ok(summary)
     })
@@ -357,38 +401,124 @@ pub async fn store_new_rig(
     Ok(res)
 }
 
-/// `GET /v1/rigs`.
-pub async fn list_rigs(State(s): State<AppState>) -> Result<Response, Problem> {
+/// Rigs a page of `GET /v1/rigs` lists by default.
+pub const PAGE_DEFAULT: usize = 100;
+/// Most rigs one page lists.
+pub const PAGE_MAX: usize = 1000;
+/// Most bytes of summaries one page carries: a page of rigs with large
+/// metadata stops early (with a cursor), so one answer stays small.
+pub const PAGE_BYTES: usize = 1 << 20;
+
+/// Query of `GET /v1/rigs`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    limit: Option<usize>,
+    cursor: Option<String>,
+}
+
+/// The opaque cursor after the rig `meta`: its position in the order
+/// (created_at, id), base64url.
+fn cursor_after(meta: &RigMeta) -> String {
+    use base64::Engine;
+    base64::engine::general_purpose::URL_SAFE_NO_PAD
+        .encode(format!("{}\n{}", meta.created_at, meta.id))
+}
+
+/// The position a cursor names, or 400.
+fn parse_cursor(cursor: &str) -> Result<(String, String), Problem> {
+    use base64::Engine;
+    let bad = || Problem::bad_request(format!("cursor {cursor:?} is not one this server gave"));
+    let raw = base64::engine::general_purpose::URL_SAFE_NO_PAD
+        .decode(cursor)
+        .map_err(|_| bad())?;
+    let text = String::from_utf8(raw).map_err(|_| bad())?;
+    let (at, id) = text.split_once('\n').ok_or_else(bad)?;
+    Ok((at.to_owned(), id.to_owned()))
+}
+
+/// `GET /v1/rigs[?limit=N][&cursor=C]`: the caller's rigs, oldest first, a
+/// page at a time; `next_cursor` is present when more follow.
+pub async fn list_rigs(
+    State(s): State<AppState>,
+    Caller(tenant): Caller,
+    query: Result<Query<ListQuery>, QueryRejection>,
+) -> Result<Response, Problem> {
+    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let limit = q.limit.unwrap_or(PAGE_DEFAULT);
+    if !(1..=PAGE_MAX).contains(&limit) {
+        return Err(Problem::bad_request(format!(
+            "limit must be 1 to {PAGE_MAX}, not {limit}"
+        )));
+    }
+    let after = q.cursor.as_deref().map(parse_cursor).transpose()?;
     s.wait_ready().await?;
-    let rigs: Vec<serde_json::Value> = s.rigs.list().iter().map(RigMeta::to_json).collect();
-    Ok(json_response(
-        StatusCode::OK,
-        &serde_json::json!({ "rigs": rigs }),
-    ))
+    let page = s.rigs.page(
+        tenant.as_str(),
+        after.as_ref().map(|(a, b)| (a.as_str(), b.as_str())),
+        limit,
+        PAGE_BYTES,
+    );
+    let next = page
+        .more
+        .then(|| page.rigs.last().map(cursor_after))
+        .flatten();
+    let rigs: Vec<serde_json::Value> = page.rigs.iter().map(RigMeta::to_json).collect();
+    let mut body = serde_json::json!({ "rigs": rigs });
+    if let Some(n) = next {
+        body["next_cursor"] = n.into();
+    }
+    Ok(json_response(StatusCode::OK, &body))
+}
+
+/// 429 when `tenant` could not store one more rig of `bytes`.
+pub(crate) fn quota_room(s: &AppState, tenant: &Tenant, bytes: u64) -> Result<(), Problem> {
+    drop(reserve(s, tenant, bytes)?);
+    Ok(())
+}
+
+/// A place in `tenant`'s quotas for a rig of `bytes`, or 429 naming the
+/// quota it would pass.
+fn reserve(
+    s: &AppState,
+    tenant: &Tenant,
+    bytes: u64,
+) -> Result<super::state::Reservation, Problem> {
+    let q = &s.config.quotas;
+    s.rigs.reserve(tenant.as_str(), bytes, q).map_err(|quota| {
+        let now = s.rigs.stored(tenant.as_str());
+        let (limit, detail) = match quota {
+            Quota::Rigs => (
+                q.rigs as u64,
+                format!("{} rigs are stored; delete one", now.rigs),
+            ),
+            _ => (
+                q.stored_bytes,
+                format!(
+                    "{} bytes are stored and this rig needs {bytes}; delete rigs to make room",
+                    now.bytes
+                ),
+            ),
+        };
+        quota_problem(&s.metrics, tenant, quota, limit, &detail)
+    })
 }
 
 /// `GET /v1/rigs/{id}`.
-pub async fn get_rig(
-    State(s): State<AppState>,
-    Path(id): Path<String>,
-) -> Result<Response, Problem> {
-    check_id(&id)?;
-    let entry = s.entry(&id).await?;
+pub async fn get_rig(State(s): State<AppState>, rig: RigRef) -> Result<Response, Problem> {
+    let entry = s.entry(&rig).await?;
     Ok(json_response(StatusCode::OK, &entry.meta().to_json()))
 }
 
 /// `DELETE /v1/rigs/{id}`.
-pub async fn delete_rig(
-    State(s): State<AppState>,
-    Path(id): Path<String>,
-) -> Result<Response, Problem> {
-    check_id(&id)?;
-    let entry = s.entry(&id).await?;
+pub async fn delete_rig(State(s): State<AppState>, rig: RigRef) -> Result<Response, Problem> {
+    let entry = s.entry(&rig).await?;
     let state = s.clone();
+    let id = rig.id.clone();
     committed(async move {
         let _writing = entry.write_lock.lock().await;
         if entry.is_deleted() {
-            return Err(Problem::not_found(format!("no rig with id {id:?}")));
+            return Err(rig.not_found());
         }
         let store = Arc::clone(&state.store);
         let rid = id.clone();
@@ -404,14 +534,10 @@ pub async fn delete_rig(
 }
 
 /// `GET /v1/rigs/{id}/gltf`: the stored skinned GLB.
-pub async fn get_gltf(
-    State(s): State<AppState>,
-    Path(id): Path<String>,
-) -> Result<Response, Problem> {
-    check_id(&id)?;
-    s.entry(&id).await?;
+pub async fn get_gltf(State(s): State<AppState>, rig: RigRef) -> Result<Response, Problem> {
+    s.entry(&rig).await?;
     let store = Arc::clone(&s.store);
-    let rid = id.clone();
+    let (rid, id) = (rig.id.clone(), rig.id);
     let blob = store_op("reading a rig", move || store.open(&rid, "rig.glb"))
         .await?
         .ok_or_else(|| Problem::not_found(format!("rig {id} has no stored GLB")))?;
@@ -458,10 +584,9 @@ fn blob_chunks(
 /// `GET /v1/rigs/{id}/bones-blending`.
 pub async fn get_bones_blending(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
-    let entry = s.entry(&id).await?;
+    let entry = s.entry(&rig).await?;
     let config = serde_json::to_value(&entry.meta().bones_blending_config)
         .map_err(|e| Problem::internal("encoding a configuration", e))?;
     Ok(json_response(StatusCode::OK, &config))
@@ -470,14 +595,13 @@ pub async fn get_bones_blending(
 /// `PUT /v1/rigs/{id}/bones-blending`: replace the configuration.
 pub async fn put_bones_blending(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     request: Request,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
-    let body = read_body(request.into_body(), s.config.max_body, "configuration").await?;
+    let body = json_bytes(&s, request).await?;
     let config =
         BonesBlendingJson::from_slice(&body).map_err(|e| Problem::bad_request(e.to_string()))?;
-    let (entry, loaded) = s.loaded(&id).await?;
+    let (entry, loaded) = s.loaded(&rig).await?;
     let l = Arc::clone(&loaded);
     let cfg = config.clone();
     let (binding, described) = s
@@ -500,8 +624,9 @@ pub async fn put_bones_blending(
     let summary = committed(async move {
         let _writing = entry.write_lock.lock().await;
         if entry.is_deleted() {
-            return Err(Problem::not_found(format!("no rig with id {id:?}")));
+            return Err(rig.not_found());
         }
+        let id = rig.id;
         let mut meta = entry.meta();
         meta.bones_blending_config = config;
         meta.bones_blending = described;
@@ -601,18 +726,15 @@ pub fn source_of<'a>(
 /// `POST /v1/rigs/{id}/deform`.
 pub async fn deform(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     headers: HeaderMap,
     request: Request,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     let format = negotiate(&headers, &[Format::Frame, Format::Json, Format::Glb])?;
-    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
-    let req: DeformBody = serde_json::from_slice(&body)
-        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let req: DeformBody = json_body(&s, request).await?;
     let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &key)?;
-    let (_, loaded) = s.loaded(&id).await?;
+    let (_, loaded) = s.loaded(&rig).await?;
     // Through the gate before waiting for a workspace: a hot rig answers
     // 503 rather than queueing to the deadline.
     let permit = s.admit()?;
@@ -684,15 +806,12 @@ fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Result<V
 /// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.
 pub async fn deform_batch(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     headers: HeaderMap,
     request: Request,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     negotiate(&headers, &[Format::Frame])?;
-    let body = read_body(request.into_body(), s.config.max_body, "request body").await?;
-    let req: BatchBody = serde_json::from_slice(&body)
-        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))?;
+    let req: BatchBody = json_body(&s, request).await?;
     if req.poses.len() > s.config.max_batch {
         return Err(Problem::unprocessable(
             "batch-too-large",
@@ -704,7 +823,7 @@ pub async fn deform_batch(
             ),
         ));
     }
-    let (_, loaded) = s.loaded(&id).await?;
+    let (_, loaded) = s.loaded(&rig).await?;
     let per =
         frame::HEADER_LEN + loaded.rig.mesh.vertex_count() * 12 * if req.normals { 2 } else { 1 };
     let max = s.config.max_batch_bytes;
@@ -806,14 +925,33 @@ pub async fn readyz(State(s): State<AppState>) -> Response {
     }
 }
 
-/// `GET /metrics`: Prometheus text format.
-pub async fn metrics(State(s): State<AppState>) -> Response {
+/// `GET /metrics`: Prometheus text format. Each tenant sees the server's
+/// own series, and of the series that name a rig or a tenant only its
+/// own.
+pub async fn metrics(State(s): State<AppState>, Caller(tenant): Caller) -> Response {
+    let m = &s.metrics;
+    let (websockets, channels) = s.usage.of(&tenant);
+    let stored = s.rigs.stored(tenant.as_str());
+    let t = [tenant.as_str()];
+    m.tenant_rigs.with_label_values(&t).set(stored.rigs as i64);
+    m.tenant_stored_bytes
+        .with_label_values(&t)
+        .set(stored.bytes as i64);
+    m.tenant_websockets
+        .with_label_values(&t)
+        .set(websockets as i64);
+    m.tenant_channels.with_label_values(&t).set(channels as i64);
+    let text = m.render_where(|label, value| match label {
+        "tenant" => value == tenant.as_str(),
+        "rig" => s.rigs.tenant_of(value).is_none_or(|t| t == tenant.as_str()),
+        _ => true,
+    });
     (
         [(
             header::CONTENT_TYPE,
             "text/plain; version=0.0.4; charset=utf-8",
         )],
-        s.metrics.render(),
+        text,
     )
         .into_response()
 }

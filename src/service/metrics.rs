@@ -63,6 +63,16 @@ pub struct Metrics {
     pub rig_arrays: IntGaugeVec,
     /// Bytes of a rig's per-frame workspaces, by rig id.
     pub pool_bytes: IntGaugeVec,
+    /// Rigs per tenant (set when `/metrics` is read).
+    pub tenant_rigs: IntGaugeVec,
+    /// Stored bytes per tenant (set when `/metrics` is read).
+    pub tenant_stored_bytes: IntGaugeVec,
+    /// WebSocket sessions per tenant (set when `/metrics` is read).
+    pub tenant_websockets: IntGaugeVec,
+    /// Posted channels per tenant (set when `/metrics` is read).
+    pub tenant_channels: IntGaugeVec,
+    /// Refusals at a tenant quota.
+    pub quota_refused: IntCounterVec,
 }
 
 impl Metrics {
@@ -204,6 +214,27 @@ impl Metrics {
                 "Bytes of a rig's per-frame workspaces (joint caches and frames)",
                 &["rig"],
             ),
+            tenant_rigs: gauge_vec("tenant_rigs", "Rigs a tenant has stored", &["tenant"]),
+            tenant_stored_bytes: gauge_vec(
+                "tenant_stored_bytes",
+                "Bytes a tenant's rigs hold in the store",
+                &["tenant"],
+            ),
+            tenant_websockets: gauge_vec(
+                "tenant_websockets",
+                "WebSocket sessions a tenant has open",
+                &["tenant"],
+            ),
+            tenant_channels: gauge_vec(
+                "tenant_channels",
+                "Channels a tenant posts on",
+                &["tenant"],
+            ),
+            quota_refused: counter_vec(
+                "quota_refused_total",
+                "Requests refused at a tenant's quota, by quota",
+                &["tenant", "quota"],
+            ),
             registry,
         }
     }
@@ -216,9 +247,26 @@ impl Metrics {
 
     /// The Prometheus text exposition.
     pub fn render(&self) -> String {
+        self.render_where(|_, _| true)
+    }
+
+    /// The exposition without the series that `keep` refuses one label of
+    /// (given the label's name and value): a tenant's view leaves out other
+    /// tenants' rigs and counts.
+    pub fn render_where(&self, keep: impl Fn(&str, &str) -> bool) -> String {
+        let mut families = self.registry.gather();
+        for f in &mut families {
+            let metrics: Vec<prometheus::proto::Metric> = f
+                .take_metric()
+                .into_iter()
+                .filter(|m| m.get_label().iter().all(|l| keep(l.name(), l.value())))
+                .collect();
+            f.set_metric(metrics);
+        }
+        families.retain(|f| !f.get_metric().is_empty());
         let mut buf = Vec::new();
         TextEncoder::new()
-            .encode(&self.registry.gather(), &mut buf)
+            .encode(&families, &mut buf)
             .expect("text encoding cannot fail");
         String::from_utf8(buf).unwrap_or_default()
     }

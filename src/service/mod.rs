@@ -4,6 +4,7 @@
 //! `serve` binds, loads the store and runs until SIGTERM or Ctrl-C.
 
 pub mod api;
+pub mod browser;
 pub mod channel_codec;
 pub mod delivery;
 pub mod frame_buffers;
@@ -17,6 +18,7 @@ pub mod render;
 pub mod socket;
 pub mod state;
 pub mod subdivide;
+pub mod tenant;
 pub mod viewer;
 pub mod ws;
 
@@ -127,7 +129,14 @@ pub fn app(state: AppState) -> Router {
     if let Some(cors) = cors(&state.config.cors_origins) {
         router = router.layer(cors);
     }
-    router.with_state(state)
+    // Outermost: a request from a page that may not use this server (a
+    // foreign Host or Origin) is refused before anything else runs.
+    router
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            browser::guard,
+        ))
+        .with_state(state)
 }
 
 fn panic_response(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
@@ -166,16 +175,13 @@ pub const WS_PROTOCOL: &str = "skinwire.v1";
 /// [`WS_PROTOCOL`]; the server never echoes it.
 pub const WS_TOKEN_PREFIX: &str = "bearer.";
 
-/// On `/v1`: the bearer token when tokens are configured (from
-/// `Authorization`, or on a WebSocket upgrade from the subprotocol
-/// `bearer.<token>`), and on every WebSocket upgrade the `Origin`
-/// allow-list, so that a page on another site cannot open a stream with a
-/// visitor's network position (cross-site WebSocket hijacking).
+/// On `/v1` and `/metrics`: the bearer token when tokens are configured
+/// (from `Authorization`, or on a WebSocket upgrade from the subprotocol
+/// `bearer.<token>`), which names the caller's tenant ([`tenant::Caller`]).
+/// The `Origin` of every request was checked before ([`browser::guard`]).
 async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Response {
     let upgrade = is_websocket_upgrade(req.headers());
-    if upgrade && let Err(p) = check_origin(req.headers(), &s.config.cors_origins) {
-        return p.into_response();
-    }
+    let mut req = req;
     if !s.config.tokens.is_empty() {
         let header_token = req
             .headers()
@@ -183,11 +189,10 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
             .and_then(|v| v.to_str().ok())
             .and_then(bearer_token);
         let protocol_token = upgrade.then(|| subprotocol_token(req.headers())).flatten();
-        let ok = match header_token.or(protocol_token.as_deref()) {
-            Some(given) => any_token_matches(given, &s.config.tokens),
-            None => false,
-        };
-        if !ok {
+        let tenant = header_token
+            .or(protocol_token.as_deref())
+            .and_then(|given| tenant_of(given, &s.config.tokens));
+        let Some(tenant) = tenant else {
             return Problem::new(
                 StatusCode::UNAUTHORIZED,
                 "unauthorized",
@@ -196,7 +201,8 @@ async fn authorize(State(s): State<AppState>, req: Request, next: Next) -> Respo
                  the subprotocols skinwire.v1 and bearer.<token>)",
             )
             .into_response();
-        }
+        };
+        req.extensions_mut().insert(tenant::Caller(tenant));
     }
     next.run(req).await
 }
@@ -221,47 +227,17 @@ fn subprotocol_token(headers: &axum::http::HeaderMap) -> Option<String> {
         .find_map(|p| p.trim().strip_prefix(WS_TOKEN_PREFIX).map(str::to_owned))
 }
 
-/// A WebSocket upgrade's `Origin` is allowed when it is absent (not a
-/// browser), the page's own origin (its host is the request's `Host`), or
-/// on the allow-list (`*` allows any).
-fn check_origin(headers: &axum::http::HeaderMap, allowed: &[String]) -> Result<(), Problem> {
-    let Some(origin) = headers.get(header::ORIGIN) else {
-        return Ok(());
-    };
-    let origin = origin.to_str().unwrap_or("");
-    if allowed
-        .iter()
-        .any(|o| o == "*" || o.eq_ignore_ascii_case(origin))
-    {
-        return Ok(());
-    }
-    let host = headers
-        .get(header::HOST)
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("");
-    let origin_host = origin
-        .split_once("://")
-        .map_or("", |(_, rest)| rest.trim_end_matches('/'));
-    if !host.is_empty() && origin_host.eq_ignore_ascii_case(host) {
-        return Ok(());
-    }
-    Err(Problem::new(
-        StatusCode::FORBIDDEN,
-        "origin-not-allowed",
-        "Origin not allowed",
-        format!(
-            "a page from {origin:?} may not open this WebSocket; the server allows its own \
-             origin and those given to --cors-origins"
-        ),
-    ))
-}
-
-/// Whether `given` is one of `tokens`, comparing with every one of them
-/// (no early exit), each in constant time.
-fn any_token_matches(given: &str, tokens: &[String]) -> bool {
-    tokens
-        .iter()
-        .fold(false, |found, t| found | tokens_match(given, t))
+/// The tenant of `given` if it is one of `tokens`, comparing with every
+/// one of them (no early exit), each in constant time.
+fn tenant_of(given: &str, tokens: &[tenant::AccessToken]) -> Option<tenant::Tenant> {
+    tokens.iter().fold(None, |found, t| {
+        let hit = tokens_match(given, &t.token);
+        if hit && found.is_none() {
+            Some(t.tenant.clone())
+        } else {
+            found
+        }
+    })
 }
 
 /// The token of an `Authorization` value whose scheme is `Bearer`, in any

@@ -26,6 +26,11 @@ pub struct Problem {
     /// Seconds to wait before retrying (503 only); also sent as `Retry-After`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub retry_after: Option<u32>,
+    /// The quota or limit a refusal names (`quota-exceeded`,
+    /// `cost-exceeded`), so that a client can tell them apart without
+    /// reading `detail`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quota: Option<&'static str>,
     /// For a 500: what failed, for the log and never for the client. The
     /// HTTP middleware (`service::observe`) and the stream loop log it,
     /// inside the request's span, so the line carries the request id.
@@ -52,6 +57,7 @@ impl Problem {
             status: status.as_u16(),
             detail: detail.into(),
             retry_after: None,
+            quota: None,
             cause: None,
         }
     }

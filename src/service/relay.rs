@@ -16,6 +16,7 @@ use bytes::{Bytes, BytesMut};
 
 use super::render::{FrameSpec, render};
 use super::state::{AppState, Inner};
+use super::tenant::{RigRef, Tenant};
 use crate::streams::{ChannelKey, Relay};
 use crate::wire::recipe;
 
@@ -47,9 +48,12 @@ enum Skip {
 }
 
 /// The frame of recipe `bytes` for rig `rig`, made on this replica.
-async fn make(s: &AppState, rig: &str, bytes: Bytes) -> Result<Bytes, Skip> {
-    // Only a rig this replica has: one a viewer here is watching.
-    let (_, loaded) = s.loaded(rig).await.map_err(|_| Skip::NoRig)?;
+async fn make(s: &AppState, key: &ChannelKey, bytes: Bytes) -> Result<Bytes, Skip> {
+    // Only a rig this replica has: one a viewer here is watching, as the
+    // tenant the channel is of.
+    let tenant = Tenant::parse(&key.tenant).map_err(|_| Skip::NoRig)?;
+    let rig = RigRef::new(tenant, &key.rig).map_err(|_| Skip::NoRig)?;
+    let (_, loaded) = s.loaded(&rig).await.map_err(|_| Skip::NoRig)?;
     let permit = s.admit().map_err(|_| Skip::Overloaded)?;
     let mut ws = loaded.pool.checkout().await;
     let options = s.deform_options();
@@ -84,9 +88,10 @@ impl Relay for ServiceRelay {
             return Box::pin(std::future::ready(None));
         };
         let s = AppState(inner);
-        let rig = key.rig.clone();
+        let key = key.clone();
         let job = self.runtime.spawn(async move {
-            let out = make(&s, &rig, bytes).await;
+            let out = make(&s, &key, bytes).await;
+            let rig = &key.rig;
             let skipped = |reason: &str| {
                 s.metrics.relay_skipped.with_label_values(&[reason]).inc();
                 tracing::debug!(rig = %rig, reason, "a recipe from another replica made no frame");

@@ -44,8 +44,14 @@ pub struct ServiceConfig {
     /// Largest body of every other route.
     pub max_body: usize,
     /// Bearer tokens for `/v1`, any of which is accepted (several, so a
-    /// token can be rotated without downtime); empty leaves `/v1` open.
-    pub tokens: Vec<String>,
+    /// token can be rotated without downtime), each for its tenant; empty
+    /// leaves `/v1` open to the shared tenant.
+    pub tokens: Vec<super::tenant::AccessToken>,
+    /// What each tenant may hold at once.
+    pub quotas: super::tenant::Quotas,
+    /// Most bytes of one rig's metadata (`meta.json`: names, clips,
+    /// warnings), which stays in memory while the rig is stored.
+    pub max_metadata_bytes: usize,
     /// Deadline for a whole request, body included.
     pub request_timeout: Duration,
     /// Bytes of decoded rigs kept in memory.
@@ -62,6 +68,8 @@ pub struct ServiceConfig {
     /// empty disables CORS and lets only same-origin pages (and clients
     /// that send no `Origin`) open WebSockets.
     pub cors_origins: Vec<String>,
+    /// The `Host` values the server answers to (DNS rebinding).
+    pub allowed_hosts: super::browser::HostPolicy,
     /// Import limits.
     pub import_limits: ImportLimits,
     /// Most poses in one batch.
@@ -87,6 +95,11 @@ pub struct ServiceConfig {
     pub parallel_frames: bool,
 }
 
+/// Most bytes of one rig's metadata, by default (`--max-metadata`):
+/// 256 KiB, ten times CesiumMan's and room for 1,024 joints of 200-byte
+/// names; 16 MB of joint names in one upload was refused nowhere before.
+pub const MAX_METADATA_BYTES: usize = 256 << 10;
+
 /// Most bytes one batch may answer with, by default (`--max-batch-bytes`):
 /// 16 MiB, so that a 20 KB request cannot ask for 256 MiB.
 pub const MAX_BATCH_BYTES: usize = 16 << 20;
@@ -98,6 +111,8 @@ impl Default for ServiceConfig {
             max_upload: 256 << 20,
             max_body: 1 << 20,
             tokens: Vec::new(),
+            quotas: super::tenant::Quotas::default(),
+            max_metadata_bytes: MAX_METADATA_BYTES,
             request_timeout: Duration::from_secs(30),
             rig_memory_budget: 1 << 30,
             pool_size: threads,
@@ -105,6 +120,7 @@ impl Default for ServiceConfig {
             ws_max_message: 1 << 20,
             ws_max_frame: 1 << 20,
             cors_origins: Vec::new(),
+            allowed_hosts: super::browser::HostPolicy::Loopback,
             import_limits: ImportLimits::default(),
             max_batch: 1024,
             max_batch_bytes: MAX_BATCH_BYTES,
@@ -125,6 +141,13 @@ impl Default for ServiceConfig {
 pub struct RigMeta {
     /// Server-generated opaque id.
     pub id: String,
+    /// Whose rig it is (metadata written before tenants: the shared one).
+    #[serde(default = "shared_tenant")]
+    pub tenant: String,
+    /// Bytes its blobs hold in the store (source, GLB, this metadata as
+    /// first written); 0 in metadata written before it was counted.
+    #[serde(default)]
+    pub stored_bytes: u64,
     /// The name given at upload (or the id).
     pub name: String,
     /// RFC 3339 upload time.
@@ -145,7 +168,16 @@ pub struct RigMeta {
     pub derived_from: Option<serde_json::Value>,
 }
 
+fn shared_tenant() -> String {
+    super::tenant::Tenant::DEFAULT.to_owned()
+}
+
 impl RigMeta {
+    /// Bytes of the summary object as JSON.
+    pub fn json_len(&self) -> usize {
+        serde_json::to_vec(&self.to_json()).map_or(0, |v| v.len())
+    }
+
     /// The API's summary object.
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.summary;
@@ -211,6 +243,14 @@ impl LoadedRig {
     }
 }
 
+/// One WebSocket session's place: in the server's count and in its
+/// tenant's quota, both given back when it is dropped.
+#[derive(Debug)]
+pub struct WsSlot {
+    _permit: tokio::sync::OwnedSemaphorePermit,
+    _quota: super::tenant::Held,
+}
+
 /// One rig in the registry.
 #[derive(Debug)]
 pub struct RigEntry {
@@ -238,6 +278,11 @@ impl RigEntry {
         self.deleted.store(true, Ordering::Release);
     }
 
+    /// Whether the rig is `tenant`'s.
+    pub fn tenant_is(&self, tenant: &super::tenant::Tenant) -> bool {
+        self.meta.read().unwrap_or_else(|e| e.into_inner()).tenant == tenant.as_str()
+    }
+
     /// A snapshot of the metadata.
     pub fn meta(&self) -> RigMeta {
         self.meta.read().unwrap_or_else(|e| e.into_inner()).clone()
@@ -248,8 +293,57 @@ impl RigEntry {
 #[derive(Debug, Default)]
 pub struct RigRegistry {
     entries: RwLock<HashMap<String, Arc<RigEntry>>>,
+    /// Rigs and stored bytes per tenant: those registered plus those
+    /// reserved by uploads in flight, so that two uploads at once cannot
+    /// both pass the last place of a quota.
+    stored: Arc<Mutex<HashMap<String, Stored>>>,
     loaded_bytes: AtomicUsize,
     clock: AtomicU64,
+}
+
+/// What one tenant has stored.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Stored {
+    /// Rigs.
+    pub rigs: usize,
+    /// Bytes of their blobs.
+    pub bytes: u64,
+}
+
+/// A place for one rig of `bytes` in a tenant's quota, held from the
+/// quota check until the rig is registered (which counts it for good) or
+/// the upload fails; dropping it gives the place back.
+#[derive(Debug)]
+pub struct Reservation {
+    stored: Arc<Mutex<HashMap<String, Stored>>>,
+    tenant: String,
+    bytes: u64,
+}
+
+impl Drop for Reservation {
+    fn drop(&mut self) {
+        let mut map = self.stored.lock().unwrap_or_else(|e| e.into_inner());
+        sub_stored(&mut map, &self.tenant, self.bytes);
+    }
+}
+
+fn sub_stored(map: &mut HashMap<String, Stored>, tenant: &str, bytes: u64) {
+    if let Some(t) = map.get_mut(tenant) {
+        t.rigs = t.rigs.saturating_sub(1);
+        t.bytes = t.bytes.saturating_sub(bytes);
+        if t.rigs == 0 {
+            map.remove(tenant);
+        }
+    }
+}
+
+/// One page of a tenant's rigs, oldest first.
+#[derive(Debug)]
+pub struct Page {
+    /// The rigs' metadata.
+    pub rigs: Vec<RigMeta>,
+    /// Whether more follow the last one.
+    pub more: bool,
 }
 
 /// The state every handler shares.
@@ -278,6 +372,8 @@ pub struct Inner {
     compute: Arc<Semaphore>,
     /// One permit per WebSocket session (`max_websockets`).
     websockets: Arc<Semaphore>,
+    /// What each tenant holds while connected (WebSockets, channels).
+    pub usage: Arc<super::tenant::Usage>,
     /// The upload budget in KiB permits (`max_upload_in_flight`).
     uploads: Arc<Semaphore>,
     /// The last error listing the store, while it cannot be listed.
@@ -315,6 +411,7 @@ impl AppState {
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
             websockets: Arc::new(Semaphore::new(websockets)),
+            usage: Default::default(),
             uploads: Arc::new(Semaphore::new(kib(config_upload_budget))),
             store_error: Mutex::new(None),
             ready: watch::channel(false).0,
@@ -705,28 +802,32 @@ impl AppState {
             .set(self.rigs.loaded_count() as i64);
     }
 
-    /// The registry entry of `id`, waiting for the store to load first.
-    /// On a shared store a rig not in memory is looked up there before the
-    /// answer is 404: another replica may have stored it a moment ago, and
-    /// a client behind a load balancer that uploaded to it must find it
-    /// here too, not only once the change has come through the watch.
-    pub async fn entry(&self, id: &str) -> Result<Arc<RigEntry>, Problem> {
+    /// The registry entry of the rig `rig` names, waiting for the store to
+    /// load first; 404 when there is none, or when it is another tenant's
+    /// (the same answer, so that ids leak nothing). On a shared store a rig
+    /// not in memory is looked up there before the answer is 404: another
+    /// replica may have stored it a moment ago, and a client behind a load
+    /// balancer that uploaded to it must find it here too, not only once the
+    /// change has come through the watch.
+    pub async fn entry(&self, rig: &super::tenant::RigRef) -> Result<Arc<RigEntry>, Problem> {
         self.wait_ready().await?;
-        if let Some(e) = self.rigs.get(id) {
-            return Ok(e);
-        }
-        if self.store.shared() && self.store.available() {
-            let (this, key) = (self.clone(), id.to_owned());
+        let mut found = self.rigs.get(&rig.id);
+        if found.is_none() && self.store.shared() && self.store.available() {
+            let (this, key) = (self.clone(), rig.id.clone());
             let _ = tokio::task::spawn_blocking(move || this.resync(&key)).await;
+            found = self.rigs.get(&rig.id);
         }
-        self.rigs
-            .get(id)
-            .ok_or_else(|| Problem::not_found(format!("no rig with id {id:?}")))
+        found
+            .filter(|e| e.tenant_is(&rig.tenant))
+            .ok_or_else(|| rig.not_found())
     }
 
-    /// The decoded rig `id`, from memory or reloaded from the store.
-    pub async fn loaded(&self, id: &str) -> Result<(Arc<RigEntry>, Arc<LoadedRig>), Problem> {
-        let entry = self.entry(id).await?;
+    /// The decoded rig `rig` names, from memory or reloaded from the store.
+    pub async fn loaded(
+        &self,
+        rig: &super::tenant::RigRef,
+    ) -> Result<(Arc<RigEntry>, Arc<LoadedRig>), Problem> {
+        let entry = self.entry(rig).await?;
         if let Some(l) = entry.cached(&self.rigs) {
             return Ok((entry, l));
         }
@@ -776,10 +877,26 @@ impl AppState {
         self.compute_admitted(permit, vertices, job).await
     }
 
-    /// A place for one WebSocket session, held for its life; 503 with
-    /// `Retry-After` past `max_websockets` (checked before the upgrade).
-    pub fn websocket_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit, Problem> {
-        Arc::clone(&self.websockets)
+    /// A place for one WebSocket session of `tenant`, held for its life:
+    /// 429 past the tenant's quota, 503 with `Retry-After` past
+    /// `max_websockets` (both checked before the upgrade).
+    pub fn websocket_slot(&self, tenant: &super::tenant::Tenant) -> Result<WsSlot, Problem> {
+        use super::tenant::{LiveQuota, Quota, quota_problem};
+        let limit = self.config.quotas.websockets;
+        let quota = self
+            .usage
+            .take(tenant, LiveQuota::Websockets, limit)
+            .map_err(|n| {
+                self.metrics.websockets_refused.inc();
+                quota_problem(
+                    &self.metrics,
+                    tenant,
+                    Quota::Websockets,
+                    limit as u64,
+                    &format!("{n} WebSocket sessions are open; close one"),
+                )
+            })?;
+        let permit = Arc::clone(&self.websockets)
             .try_acquire_owned()
             .map_err(|_| {
                 self.metrics.websockets_refused.inc();
@@ -792,7 +909,11 @@ impl AppState {
                     ),
                     1,
                 )
-            })
+            })?;
+        Ok(WsSlot {
+            _permit: permit,
+            _quota: quota,
+        })
     }
 
     /// A place behind the compute gate, or 503 with `Retry-After`. Handlers
@@ -884,6 +1005,7 @@ impl RigRegistry {
 
     fn insert(&self, meta: RigMeta) -> Arc<RigEntry> {
         let id = meta.id.clone();
+        let (tenant, bytes) = (meta.tenant.clone(), meta.stored_bytes);
         let entry = Arc::new(RigEntry {
             meta: RwLock::new(meta),
             loaded: Mutex::new(None),
@@ -892,22 +1014,39 @@ impl RigRegistry {
             deleted: std::sync::atomic::AtomicBool::new(false),
             last_used: AtomicU64::new(0),
         });
-        self.entries
+        let old = self
+            .entries
             .write()
             .unwrap_or_else(|e| e.into_inner())
             .insert(id, Arc::clone(&entry));
+        let mut stored = self.stored.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(old) = old {
+            let m = old.meta();
+            sub_stored(&mut stored, &m.tenant, m.stored_bytes);
+        }
+        let t = stored.entry(tenant).or_default();
+        t.rigs += 1;
+        t.bytes += bytes;
         entry
     }
 
     fn remove(&self, id: &str) -> Option<Arc<RigEntry>> {
-        self.entries
+        let old = self
+            .entries
             .write()
             .unwrap_or_else(|e| e.into_inner())
-            .remove(id)
+            .remove(id);
+        if let Some(old) = &old {
+            let m = old.meta();
+            let mut stored = self.stored.lock().unwrap_or_else(|e| e.into_inner());
+            sub_stored(&mut stored, &m.tenant, m.stored_bytes);
+        }
+        old
     }
 
-    /// The entry of `id`.
-    pub fn get(&self, id: &str) -> Option<Arc<RigEntry>> {
+    /// The entry of `id`, whoever's it is: for the registry's own upkeep
+    /// (the store's change feed). Requests go through [`AppState::entry`].
+    fn get(&self, id: &str) -> Option<Arc<RigEntry>> {
         self.entries
             .read()
             .unwrap_or_else(|e| e.into_inner())
@@ -915,17 +1054,80 @@ impl RigRegistry {
             .cloned()
     }
 
-    /// Every rig's metadata, oldest first.
-    pub fn list(&self) -> Vec<RigMeta> {
+    /// The tenant of rig `id`, if it is registered.
+    pub fn tenant_of(&self, id: &str) -> Option<String> {
+        self.get(id).map(|e| e.meta().tenant)
+    }
+
+    /// What `tenant` has stored, uploads in flight included.
+    pub fn stored(&self, tenant: &str) -> Stored {
+        self.stored
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(tenant)
+            .copied()
+            .unwrap_or_default()
+    }
+
+    /// Reserves a place for one rig of `bytes` in `tenant`'s quotas, or
+    /// names the quota it would pass.
+    pub fn reserve(
+        &self,
+        tenant: &str,
+        bytes: u64,
+        quotas: &super::tenant::Quotas,
+    ) -> Result<Reservation, super::tenant::Quota> {
+        let mut map = self.stored.lock().unwrap_or_else(|e| e.into_inner());
+        let t = map.entry(tenant.to_owned()).or_default();
+        if t.rigs >= quotas.rigs {
+            return Err(super::tenant::Quota::Rigs);
+        }
+        if t.bytes.saturating_add(bytes) > quotas.stored_bytes {
+            return Err(super::tenant::Quota::StoredBytes);
+        }
+        t.rigs += 1;
+        t.bytes += bytes;
+        Ok(Reservation {
+            stored: Arc::clone(&self.stored),
+            tenant: tenant.to_owned(),
+            bytes,
+        })
+    }
+
+    /// Up to `limit` of `tenant`'s rigs after `after` (created_at, id),
+    /// oldest first, stopping early once their summaries pass `max_bytes`
+    /// (the first always fits, so paging always moves on).
+    pub fn page(
+        &self,
+        tenant: &str,
+        after: Option<(&str, &str)>,
+        limit: usize,
+        max_bytes: usize,
+    ) -> Page {
         let mut v: Vec<RigMeta> = self
             .entries
             .read()
             .unwrap_or_else(|e| e.into_inner())
             .values()
             .map(|e| e.meta())
+            .filter(|m| m.tenant == tenant)
+            .filter(|m| {
+                after.is_none_or(|(t, id)| (m.created_at.as_str(), m.id.as_str()) > (t, id))
+            })
             .collect();
         v.sort_by(|a, b| a.created_at.cmp(&b.created_at).then(a.id.cmp(&b.id)));
-        v
+        let mut bytes = 0usize;
+        let mut take = 0usize;
+        for m in v.iter().take(limit) {
+            bytes += m.json_len();
+            if take > 0 && bytes > max_bytes {
+                break;
+            }
+            take += 1;
+        }
+        let more = v.len() > take;
+        v.truncate(take);
+        Page { rigs: v, more }
     }
 
     /// Number of rigs.

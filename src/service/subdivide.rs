@@ -6,16 +6,17 @@
 use std::sync::Arc;
 
 use axum::body::Bytes;
-use axum::extract::{Path, Request, State};
+use axum::extract::{Request, State};
 use axum::http::StatusCode;
 use axum::response::Response;
 use sha2::{Digest, Sha256};
 
 use super::api::{
-    ClipRef, GLB, MethodName, NewRig, check_id, json_body, json_response, source_of, store_new_rig,
+    ClipRef, GLB, MethodName, NewRig, json_body, json_response, source_of, store_new_rig,
 };
 use super::problem::Problem;
 use super::state::AppState;
+use super::tenant::RigRef;
 use crate::refine::{self, Adaptive, RefineError, has_configuration};
 use crate::request::fill_pose;
 use crate::rig::{export, import};
@@ -81,10 +82,9 @@ impl From<RefineError> for Problem {
 /// `POST /v1/rigs/{id}/subdivide`: a new rig, refined near joints.
 pub async fn subdivide(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     request: Request,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     let req: SubdivideBody = json_body(&s, request).await?;
     let joints = joint_keys(&req.joints)?;
     let scheme = match req.scheme.as_deref() {
@@ -155,15 +155,17 @@ pub async fn subdivide(
     if let Some(a) = &req.adaptive {
         source_of(&a.pose, &a.clip, &clip_key)?;
     }
-    let (entry, loaded) = s.loaded(&id).await?;
+    let (entry, loaded) = s.loaded(&rig).await?;
+    // A tenant at its rig quota is told before the work is done.
+    super::api::quota_room(&s, &rig.tenant, 0)?;
     let meta = entry.meta();
     let config = meta.bones_blending_config.clone();
     let cfg = config.clone();
     let limits = s.config.import_limits;
-    let source_id = id.clone();
+    let source_id = rig.id.clone();
     let l = Arc::clone(&loaded);
     let budget = asked.unwrap_or(limit);
-    let (rig, binding, glb, derivation) = s
+    let (refined_rig, binding, glb, derivation) = s
         .compute(usize::MAX, move || -> Result<_, Problem> {
             let adaptive = match &req.adaptive {
                 None => None,
@@ -209,6 +211,7 @@ pub async fn subdivide(
         )
     });
     let new = NewRig {
+        tenant: rig.tenant,
         name: Some(name.chars().take(200).collect()),
         content_sha256: hex::encode(Sha256::digest(&glb)),
         content_type: GLB.to_owned(),
@@ -216,16 +219,15 @@ pub async fn subdivide(
         glb,
         derived_from: Some(derived),
     };
-    store_new_rig(&s, new, rig, binding, config).await
+    store_new_rig(&s, new, refined_rig, binding, config).await
 }
 
 /// `POST /v1/rigs/{id}/analyze`: the quality metrics per method and joint.
 pub async fn analyze(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     request: Request,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     let req: AnalyzeBody = json_body(&s, request).await?;
     let keys = joint_keys(&req.joints)?;
     let methods: Vec<MethodKind> = match &req.methods {
@@ -254,7 +256,7 @@ pub async fn analyze(
     };
     let clip_key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &clip_key)?;
-    let (entry, loaded) = s.loaded(&id).await?;
+    let (entry, loaded) = s.loaded(&rig).await?;
     let configured = has_configuration(&entry.meta().bones_blending_config);
     let l = Arc::clone(&loaded);
     let work = l.rig.mesh.vertex_count().saturating_mul(methods.len());

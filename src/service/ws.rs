@@ -48,19 +48,20 @@ use std::time::Duration;
 use tokio::time::Instant;
 
 use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Query, State};
 use axum::response::Response;
 use bytes::Bytes;
 use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
-use super::api::{ChannelQuery, check_id};
+use super::api::ChannelQuery;
 use super::delivery::DeliveryWindow;
 use super::frame_buffers::FrameBuffers;
 use super::keyframes::KeyframeBuffer;
 use super::problem::Problem;
 use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
 use super::state::{AppState, LoadedRig};
+use super::tenant::{LiveQuota, Quota, RigRef, quota_problem};
 use crate::request::{self, PoseSource};
 use crate::skin::clip::Wrap;
 use crate::skin::{MethodKind, Pose};
@@ -80,10 +81,11 @@ fn limits(s: &AppState) -> Limits {
     }
 }
 
-fn channel(q: &ChannelQuery, id: &str, required: bool) -> Result<Option<ChannelKey>, Problem> {
+fn channel(q: &ChannelQuery, rig: &RigRef, required: bool) -> Result<Option<ChannelKey>, Problem> {
     match q.get("channel") {
         Some(name) if valid_channel_name(name) => Ok(Some(ChannelKey {
-            rig: id.to_owned(),
+            tenant: rig.tenant.as_str().to_owned(),
+            rig: rig.id.clone(),
             name: name.clone(),
         })),
         Some(name) => Err(Problem::bad_request(format!(
@@ -97,13 +99,12 @@ fn channel(q: &ChannelQuery, id: &str, required: bool) -> Result<Option<ChannelK
 /// `GET /v1/rigs/{id}/stream`.
 pub async fn stream(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     query: Result<Query<ChannelQuery>, QueryRejection>,
     ws: Result<WsUpgrade, Problem>,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let key = channel(&q, &id, false)?;
+    let key = channel(&q, &rig, false)?;
     // `mq16`: the stream quantises as `q16` (which its channel carries)
     // and compresses that for its own socket.
     let (encoding, mq16) = match q.get("encoding").map(String::as_str) {
@@ -148,11 +149,11 @@ pub async fn stream(
     };
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
-    let slot = s.websocket_slot()?;
-    let (entry, loaded) = s.loaded(&id).await?;
+    let (entry, loaded) = s.loaded(&rig).await?;
+    let slot = s.websocket_slot(&rig.tenant)?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     // Joined before the upgrade, so that a full server refuses it with 503.
-    let member = key.map(|k| Member::poster(&s, k)).transpose()?;
+    let member = key.map(|k| Member::poster(&s, &rig, k)).transpose()?;
     let sessions = s.sessions.clone();
     Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
         sessions.track_future(async move {
@@ -170,13 +171,14 @@ pub async fn stream(
 /// `GET /v1/rigs/{id}/watch`.
 pub async fn watch(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    rig: RigRef,
     query: Result<Query<ChannelQuery>, QueryRejection>,
     ws: Result<WsUpgrade, Problem>,
 ) -> Result<Response, Problem> {
-    check_id(&id)?;
     let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let key = channel(&q, &id, true)?.expect("required");
+    let Some(key) = channel(&q, &rig, true)? else {
+        return Err(Problem::bad_request("give ?channel=NAME"));
+    };
     let mq16 = match q.get("encoding").map(String::as_str) {
         None => false,
         Some("mq16") => true,
@@ -189,8 +191,8 @@ pub async fn watch(
         }
     };
     let ws = ws?;
-    let slot = s.websocket_slot()?;
-    let entry = s.entry(&id).await?;
+    let entry = s.entry(&rig).await?;
+    let slot = s.websocket_slot(&rig.tenant)?;
     let hello =
         serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
             .to_string();
@@ -237,15 +239,31 @@ pub struct Member {
     s: AppState,
     key: ChannelKey,
     rx: Option<tokio::sync::watch::Receiver<crate::streams::Latest>>,
+    /// A poster's place in its tenant's channel quota.
+    _quota: Option<super::tenant::Held>,
 }
 
 impl Member {
-    fn poster(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
+    fn poster(s: &AppState, rig: &RigRef, key: ChannelKey) -> Result<Self, Problem> {
+        let limit = s.config.quotas.channels;
+        let quota = s
+            .usage
+            .take(&rig.tenant, LiveQuota::Channels, limit)
+            .map_err(|n| {
+                quota_problem(
+                    &s.metrics,
+                    &rig.tenant,
+                    Quota::Channels,
+                    limit as u64,
+                    &format!("it posts on {n} channels; stop one"),
+                )
+            })?;
         s.fanout.join(&key)?;
         Ok(Self {
             s: s.clone(),
             key,
             rx: None,
+            _quota: Some(quota),
         })
     }
 
@@ -255,6 +273,7 @@ impl Member {
             s: s.clone(),
             key,
             rx: Some(rx),
+            _quota: None,
         })
     }
 }
@@ -1021,7 +1040,8 @@ mod tests {
             .as_str()
             .unwrap()
             .to_owned();
-        let (_, loaded) = s.loaded(&id).await.unwrap();
+        let rig = crate::service::tenant::RigRef::new(Default::default(), &id).unwrap();
+        let (_, loaded) = s.loaded(&rig).await.unwrap();
         Harness {
             _dir: dir,
             s,

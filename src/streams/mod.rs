@@ -16,9 +16,13 @@ use std::sync::Mutex;
 use bytes::Bytes;
 use tokio::sync::watch;
 
-/// A channel: a rig id and a channel name.
+/// A channel: a rig id and a channel name, in the namespace (the tenant)
+/// the rig belongs to.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct ChannelKey {
+    /// Whose rig it is: a replica that makes the channel's frames looks
+    /// the rig up as this tenant's.
+    pub tenant: String,
     /// The rig.
     pub rig: String,
     /// The channel name.
@@ -57,25 +61,28 @@ pub enum FanOutError {
 
 /// Fan-out of encoded frames to channel subscribers.
 ///
-/// A channel exists while someone is on it: a poster joins with
-/// [`FanOut::join`] (`poster: true`), a viewer with [`FanOut::subscribe`],
-/// and each calls [`FanOut::leave`] when done; the last to leave frees the
-/// channel and its frame.
+/// A channel is open while a poster is on it: a poster joins with
+/// [`FanOut::join`], within the limits. A viewer subscribes with
+/// [`FanOut::subscribe`] to a name whether or not a poster is there yet:
+/// it waits for one without opening the channel, so viewers never count
+/// against the limits (they are bounded by the WebSocket sessions a
+/// tenant and the server may have). Each calls [`FanOut::leave`] when
+/// done; the last to leave frees the name and its frame.
 pub trait FanOut: Send + Sync + 'static {
     /// Counts a poster on the channel, creating it within the limits.
     fn join(&self, key: &ChannelKey) -> Result<(), FanOutError>;
     /// Replaces the channel's newest frame and wakes its viewers.
     fn publish(&self, key: &ChannelKey, frame: Bytes);
-    /// A receiver of the channel's newest frame, creating the channel
-    /// within the limits; it sees the current frame at once (if there is
-    /// one) and every later one it keeps up with.
+    /// A receiver of the channel's newest frame; it sees the current frame
+    /// at once (if there is one) and every later one it keeps up with. A
+    /// name without a poster is waited on, not opened.
     fn subscribe(&self, key: &ChannelKey) -> Result<watch::Receiver<Latest>, FanOutError>;
     /// A poster (`poster: true`) or a viewer (whose receiver is dropped)
     /// has left; frees the channel when no one is on it.
     fn leave(&self, key: &ChannelKey, poster: bool);
     /// Forgets the channels of a rig (when the rig is deleted).
     fn drop_rig(&self, rig: &str);
-    /// Channels open.
+    /// Channels open (with a poster).
     fn channel_count(&self) -> usize;
     /// Whether channels span replicas, so that a poster should hand each
     /// frame's recipe to [`FanOut::publish_recipe`] too.
@@ -151,40 +158,47 @@ impl InProcess {
             .contains_key(key)
     }
 
-    /// Runs `f` on the channel's entry, creating it within the limits.
+    /// Runs `f` on the channel's entry, making one if there is none. With
+    /// `poster`, a channel that has no poster yet (none, or only viewers
+    /// waiting) opens within the limits: viewers alone never count, so
+    /// viewers on made-up names cannot take a poster's place.
     fn entry<T>(
         &self,
         key: &ChannelKey,
+        poster: bool,
         f: impl FnOnce(&mut Entry) -> T,
     ) -> Result<T, FanOutError> {
         let mut map = self.channels.lock().unwrap_or_else(|e| e.into_inner());
-        if !map.contains_key(key) {
-            if map.len() >= self.limits.total {
+        let opening = poster && map.get(key).is_none_or(|e| e.posters == 0);
+        if opening {
+            let open = map.values().filter(|e| e.posters > 0).count();
+            if open >= self.limits.total {
                 return Err(FanOutError::Channels {
                     max: self.limits.total,
                 });
             }
-            if map.keys().filter(|k| k.rig == key.rig).count() >= self.limits.per_rig {
+            let of_rig = map
+                .iter()
+                .filter(|(k, e)| e.posters > 0 && k.rig == key.rig)
+                .count();
+            if of_rig >= self.limits.per_rig {
                 return Err(FanOutError::RigChannels {
                     rig: key.rig.clone(),
                     max: self.limits.per_rig,
                 });
             }
-            map.insert(
-                key.clone(),
-                Entry {
-                    tx: watch::channel(None).0,
-                    posters: 0,
-                },
-            );
         }
-        Ok(f(map.get_mut(key).expect("inserted above")))
+        let e = map.entry(key.clone()).or_insert_with(|| Entry {
+            tx: watch::channel(None).0,
+            posters: 0,
+        });
+        Ok(f(e))
     }
 }
 
 impl FanOut for InProcess {
     fn join(&self, key: &ChannelKey) -> Result<(), FanOutError> {
-        self.entry(key, |e| e.posters += 1)
+        self.entry(key, true, |e| e.posters += 1)
     }
 
     fn publish(&self, key: &ChannelKey, frame: Bytes) {
@@ -197,7 +211,7 @@ impl FanOut for InProcess {
     }
 
     fn subscribe(&self, key: &ChannelKey) -> Result<watch::Receiver<Latest>, FanOutError> {
-        let mut rx = self.entry(key, |e| e.tx.subscribe())?;
+        let mut rx = self.entry(key, false, |e| e.tx.subscribe())?;
         // A viewer that joins mid-stream gets the current frame at once.
         rx.mark_changed();
         Ok(rx)
@@ -224,6 +238,8 @@ impl FanOut for InProcess {
         self.channels
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .len()
+            .values()
+            .filter(|e| e.posters > 0)
+            .count()
     }
 }

@@ -84,6 +84,7 @@ pub fn max_dist(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
 pub use skinwire::skin::reference::bbox_diagonal;
 pub mod process;
 pub mod service;
+pub mod tenants;
 
 /// Per-axis bounds of `points`, `(min, max)`.
 pub fn bbox(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {

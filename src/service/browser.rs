@@ -1,0 +1,222 @@
+//! What a browser can be made to send, refused before any route runs.
+//!
+//! - **`Host`** must be one the server answers to ([`HostPolicy`]): a
+//!   page on `evil.example` whose name an attacker points at 127.0.0.1
+//!   (DNS rebinding) sends `Host: evil.example`, and is refused, so it
+//!   can neither read nor change a loopback server's rigs.
+//! - **`Origin`**, when present, must be the server's own (its scheme and
+//!   host are the request's `Host`, which passed the check above) or one
+//!   of `--cors-origins`. Browsers send it on every cross-site request
+//!   that could change something, the "simple" `text/plain` POST and the
+//!   WebSocket handshake included, so a page on another site cannot make
+//!   a visitor's browser store, delete or stream anything.
+//!
+//! A request with neither header is not from a browser page (curl, a
+//! server, a test in process) and passes; it needs a token like any other
+//! where tokens are set.
+
+use axum::extract::{Request, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+
+use super::problem::Problem;
+use super::state::AppState;
+
+/// Which `Host` values the server answers to.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum HostPolicy {
+    /// Loopback names and addresses only (`localhost`, `*.localhost`,
+    /// `127.0.0.0/8`, `::1`), on any port: the default for a loopback
+    /// listener.
+    #[default]
+    Loopback,
+    /// Any host: a listener beyond loopback without `--allowed-hosts`
+    /// (the token protects it; DNS rebinding needs a loopback or LAN
+    /// server reached without one).
+    Any,
+    /// These names (any port); `.example.com` also allows its
+    /// subdomains, `*` any host.
+    List(Vec<String>),
+}
+
+impl HostPolicy {
+    /// The policy for `--allowed-hosts` (empty: by listener) on `addr`.
+    pub fn for_listener(allowed: &[String], addr: std::net::SocketAddr) -> Self {
+        let list: Vec<String> = allowed
+            .iter()
+            .map(|h| h.trim().to_ascii_lowercase())
+            .filter(|h| !h.is_empty())
+            .collect();
+        if list.iter().any(|h| h == "*") {
+            HostPolicy::Any
+        } else if !list.is_empty() {
+            HostPolicy::List(list)
+        } else if addr.ip().is_loopback() {
+            HostPolicy::Loopback
+        } else {
+            HostPolicy::Any
+        }
+    }
+
+    /// Whether the host part of a `Host` value (without its port) is allowed.
+    pub fn allows(&self, host: &str) -> bool {
+        let host = host.to_ascii_lowercase();
+        match self {
+            HostPolicy::Any => true,
+            HostPolicy::Loopback => is_loopback_name(&host),
+            HostPolicy::List(names) => names.iter().any(|n| {
+                n == &host
+                    || n.strip_prefix('.').is_some_and(|suffix| {
+                        host == suffix || host.ends_with(&format!(".{suffix}"))
+                    })
+            }),
+        }
+    }
+}
+
+fn is_loopback_name(host: &str) -> bool {
+    if host == "localhost" || host.ends_with(".localhost") {
+        return true;
+    }
+    let bare = host.trim_start_matches('[').trim_end_matches(']');
+    bare.parse::<std::net::IpAddr>()
+        .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// The host of a `Host` value without its port (`[::1]:8080` → `[::1]`).
+fn host_part(value: &str) -> &str {
+    if value.starts_with('[') {
+        return value
+            .split_once(']')
+            .map_or(value, |(h, _)| &value[..h.len() + 1]);
+    }
+    value.rsplit_once(':').map_or(value, |(h, port)| {
+        if port.bytes().all(|b| b.is_ascii_digit()) {
+            h
+        } else {
+            value
+        }
+    })
+}
+
+/// Routes a health checker probes by address (a load balancer's `Host` is
+/// the replica's IP): they hold no data, so no page gains by reaching them.
+const PROBES: &[&str] = &["/healthz", "/readyz"];
+
+/// The checks of this module's doc, before routing (not on [`PROBES`]).
+pub async fn guard(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    if PROBES.contains(&req.uri().path()) {
+        return next.run(req).await;
+    }
+    if let Err(p) = check(
+        req.headers(),
+        &s.config.allowed_hosts,
+        &s.config.cors_origins,
+    ) {
+        return p.into_response();
+    }
+    next.run(req).await
+}
+
+/// `Host` on the policy, `Origin` (if any) the server's own or allowed.
+pub fn check(headers: &HeaderMap, hosts: &HostPolicy, origins: &[String]) -> Result<(), Problem> {
+    let host = headers.get(header::HOST).map(|v| v.to_str().unwrap_or(""));
+    if let Some(host) = host
+        && !hosts.allows(host_part(host.trim()))
+    {
+        return Err(Problem::new(
+            StatusCode::MISDIRECTED_REQUEST,
+            "host-not-allowed",
+            "Host not allowed",
+            format!(
+                "this server does not answer to Host {host:?}; a loopback server answers to \
+                 loopback names only, others to those of --allowed-hosts"
+            ),
+        ));
+    }
+    let Some(origin) = headers.get(header::ORIGIN) else {
+        return Ok(());
+    };
+    let origin = origin.to_str().unwrap_or("");
+    if origins
+        .iter()
+        .any(|o| o == "*" || o.eq_ignore_ascii_case(origin))
+    {
+        return Ok(());
+    }
+    let origin_host = origin
+        .split_once("://")
+        .map_or("", |(_, rest)| rest.trim_end_matches('/'));
+    if let Some(host) = host
+        && !host.is_empty()
+        && origin_host.eq_ignore_ascii_case(host.trim())
+    {
+        return Ok(());
+    }
+    Err(Problem::new(
+        StatusCode::FORBIDDEN,
+        "origin-not-allowed",
+        "Origin not allowed",
+        format!(
+            "a page from {origin:?} may not use this server; it answers pages of its own \
+             origin and of those given to --cors-origins"
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hosts_lose_their_port_but_not_their_brackets() {
+        assert_eq!(host_part("127.0.0.1:8080"), "127.0.0.1");
+        assert_eq!(host_part("[::1]:8080"), "[::1]");
+        assert_eq!(host_part("[::1]"), "[::1]");
+        assert_eq!(host_part("example.com"), "example.com");
+    }
+
+    #[test]
+    fn loopback_allows_loopback_names_only() {
+        let p = HostPolicy::Loopback;
+        for ok in [
+            "localhost",
+            "LOCALHOST",
+            "app.localhost",
+            "127.0.0.1",
+            "127.1.2.3",
+            "[::1]",
+        ] {
+            assert!(p.allows(ok), "{ok}");
+        }
+        for no in [
+            "evil.example",
+            "localhost.evil.example",
+            "10.0.0.1",
+            "[::2]",
+            "",
+        ] {
+            assert!(!p.allows(no), "{no}");
+        }
+    }
+
+    #[test]
+    fn a_list_allows_its_names_and_dotted_suffixes() {
+        let p = HostPolicy::for_listener(
+            &["Skin.example".into(), ".rigs.example".into()],
+            "0.0.0.0:80".parse().unwrap(),
+        );
+        assert!(p.allows("skin.example"));
+        assert!(p.allows("rigs.example") && p.allows("a.rigs.example"));
+        assert!(!p.allows("evilrigs.example") && !p.allows("localhost"));
+        assert_eq!(
+            HostPolicy::for_listener(&[], "0.0.0.0:80".parse().unwrap()),
+            HostPolicy::Any
+        );
+        assert_eq!(
+            HostPolicy::for_listener(&[], "127.0.0.1:80".parse().unwrap()),
+            HostPolicy::Loopback
+        );
+    }
+}
