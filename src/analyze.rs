@@ -18,7 +18,8 @@ use crate::skin::subdivision::{
     bound_joints, connected_joints, weld_by_position, welded_triangles,
 };
 use crate::skin::{
-    Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform, subdivision::Surface,
+    Cancel, Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform,
+    subdivision::Surface,
 };
 
 /// Maximum, mean and 95th percentile, in degrees or as a ratio.
@@ -130,27 +131,32 @@ fn prepare(
     surface: &Surface,
     selection: Option<&BonesBlendingBinding>,
     joints: &[JointIndex],
-) -> Prepared {
+    cancel: &Cancel,
+) -> Result<Prepared, SkinError> {
     let mesh = &rig.mesh;
     let welded = welded_triangles(&weld_by_position(mesh.positions()), surface);
     let bound = bound_joints(mesh, selection);
     let owner = connected_joints(surface, &bound, joints);
-    let members: Vec<(Vec<u32>, Vec<usize>)> = joints
-        .iter()
-        .map(|&j| {
-            let verts = (0..mesh.vertex_count() as u32)
-                .filter(|&v| bound[v as usize] == Some(j))
-                .collect();
-            let tris = owner
-                .iter()
-                .enumerate()
-                .filter(|(_, o)| **o == Some(j))
-                .map(|(i, _)| i)
-                .collect();
-            (verts, tris)
-        })
-        .collect();
-    let rest = crate::skin::curvature::triangle_curvatures(mesh.positions(), &welded);
+    // One pass over the vertices and one over the triangles, whatever the
+    // number of joints asked (it was a pass per joint).
+    let mut slot = vec![None; mesh.skeleton().len()];
+    for (k, j) in joints.iter().enumerate() {
+        slot[j.get()] = Some(k);
+    }
+    let mut members: Vec<(Vec<u32>, Vec<usize>)> = vec![Default::default(); joints.len()];
+    for (v, b) in bound.iter().enumerate() {
+        cancel.every(v)?;
+        if let Some(k) = b.and_then(|j| slot[j.get()]) {
+            members[k].0.push(v as u32);
+        }
+    }
+    for (t, o) in owner.iter().enumerate() {
+        cancel.every(t)?;
+        if let Some(k) = o.and_then(|j| slot[j.get()]) {
+            members[k].1.push(t);
+        }
+    }
+    let rest = crate::skin::curvature::triangle_curvatures(mesh.positions(), &welded, cancel)?;
     let rest_curvature = members
         .iter()
         .map(|(_, tris)| {
@@ -158,19 +164,20 @@ fn prepare(
         })
         .collect();
     let skel = mesh.skeleton();
-    Prepared {
+    Ok(Prepared {
         closed: quality::is_closed(&welded),
         rest_volume: quality::signed_volume(mesh.positions(), &welded),
         welded,
         members,
         rest_curvature,
         rest_joints: skel.joints().map(|j| skel.bind_position(j)).collect(),
-    }
+    })
 }
 
 /// Measures `methods` at `pose` on `joints`. `binding` is the rig's
 /// bones-blending binding (used by that method); `selection` is it again
 /// when the rig has a configuration, `None` for the dominant-joint rule.
+/// Costs O(methods × (V + T log T)); `cancel` is looked at throughout.
 pub fn analyze(
     rig: &Rig,
     binding: &BonesBlendingBinding,
@@ -178,9 +185,10 @@ pub fn analyze(
     pose: &Pose,
     methods: &[MethodKind],
     joints: &[JointIndex],
+    cancel: &Cancel,
 ) -> Result<Analysis, SkinError> {
     let surface = surface(rig);
-    let prep = prepare(rig, &surface, selection, joints);
+    let prep = prepare(rig, &surface, selection, joints, cancel)?;
     let mesh = &rig.mesh;
     let skel = mesh.skeleton();
     let mut cache = JointCache::new(skel);
@@ -194,6 +202,7 @@ pub fn analyze(
     };
     let mut out = Vec::with_capacity(methods.len());
     for &kind in methods {
+        cancel.check()?;
         deform(
             mesh,
             pose,
@@ -210,7 +219,7 @@ pub fn analyze(
                     .transform_point3(prep.rest_joints[j.get()])
             })
             .collect();
-        let curv = crate::skin::curvature::triangle_curvatures(posed, &prep.welded);
+        let curv = crate::skin::curvature::triangle_curvatures(posed, &prep.welded, cancel)?;
         let volume = prep.closed.then(|| {
             let v = quality::signed_volume(posed, &prep.welded);
             VolumeJson {

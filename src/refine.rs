@@ -38,6 +38,8 @@ pub struct Request {
     pub max_triangles: usize,
     /// Most vertices the result may have.
     pub max_vertices: usize,
+    /// Stops the refinement between and within levels.
+    pub cancel: crate::skin::Cancel,
 }
 
 /// Why a subdivide request failed.
@@ -172,6 +174,7 @@ pub fn refine(
         binding: selection,
         max_triangles: req.max_triangles,
         max_vertices: req.max_vertices,
+        cancel: &req.cancel,
     };
     let (out, done) = crate::rig::subdivide::subdivide(rig, &plan)?;
     let deg = |r: f32| r.to_degrees();

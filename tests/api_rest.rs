@@ -629,16 +629,16 @@ async fn overload_answers_503_with_retry_after() {
     let (tx, rx) = std::sync::mpsc::channel::<()>();
     let busy = {
         let s = s.clone();
-        tokio::spawn(async move { s.compute(usize::MAX, move || rx.recv().ok()).await })
+        tokio::spawn(async move { s.compute(usize::MAX, move |_| rx.recv().ok()).await })
     };
     tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    let p = s.compute(0, || ()).await.unwrap_err();
+    let p = s.compute(0, |_| ()).await.unwrap_err();
     assert_eq!((p.status, p.retry_after), (503, Some(1)));
     let r = axum::response::IntoResponse::into_response(p);
     assert_eq!(r.headers().get("retry-after").unwrap(), "1");
     tx.send(()).unwrap();
     busy.await.unwrap().unwrap();
-    assert!(s.compute(0, || ()).await.is_ok(), "the gate opens again");
+    assert!(s.compute(0, |_| ()).await.is_ok(), "the gate opens again");
     let metrics = s.metrics.render();
     assert!(
         metrics.contains("skinwire_overload_rejections_total 1"),

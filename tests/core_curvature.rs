@@ -24,10 +24,10 @@ fn curvature_of_a_fold_is_the_fold_angle() {
     ];
     // Triangle 0 in the z = 0 plane; triangle 1 shares edge 0–2, tilted by a.
     let tris = [[0, 1, 2], [0, 2, 3]];
-    let c = triangle_curvatures(&positions, &tris);
+    let c = triangle_curvatures(&positions, &tris, &skinwire::skin::Cancel::never()).unwrap();
     assert!((c[0] - a).abs() < 1e-5 && (c[1] - a).abs() < 1e-5, "{c:?}");
     assert_eq!(
-        mesh_curvature(&positions, &tris, |t| t[2] == 2 && t[1] == 1),
+        mesh_curvature(&positions, &tris, |t| t[2] == 2 && t[1] == 1).unwrap(),
         c[0]
     );
 }
@@ -75,8 +75,9 @@ fn smoothstep_removes_the_crease_at_the_blend_edges() {
         let out = reference::deform(&mesh, &pose, Method::BonesBlending(&binding), false).unwrap();
         let edge = mesh_curvature(&out.positions, &tris, |t| {
             near(t, l + t_min) || near(t, l + t_max)
-        });
-        let overall = mesh_curvature(&out.positions, &tris, elbow);
+        })
+        .unwrap();
+        let overall = mesh_curvature(&out.positions, &tris, elbow).unwrap();
         println!(
             "{curve:?}: curvature at the blend-region edges {:.2}°, over the elbow region {:.2}°",
             edge.to_degrees(),
@@ -87,7 +88,9 @@ fn smoothstep_removes_the_crease_at_the_blend_edges() {
     let lbs = reference::deform(&mesh, &pose, Method::Lbs, false).unwrap();
     println!(
         "LBS: curvature over the elbow region {:.2}°",
-        mesh_curvature(&lbs.positions, &tris, elbow).to_degrees()
+        mesh_curvature(&lbs.positions, &tris, elbow)
+            .unwrap()
+            .to_degrees()
     );
     let (lin, smooth) = (results[0], results[1]);
     // The cylinder's own facets meet at 360°/segments around each ring: the

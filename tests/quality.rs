@@ -55,7 +55,7 @@ fn prism(n: u32, r: f32, h: f32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
 #[test]
 fn a_flat_strip_has_no_curvature_and_is_open() {
     let (p, t) = strip(6);
-    let c = triangle_curvatures(&p, &t);
+    let c = triangle_curvatures(&p, &t, &skinwire::skin::Cancel::never()).unwrap();
     assert!(c.iter().all(|&x| x.abs() < 1e-6), "{c:?}");
     assert!(!is_closed(&t));
     assert!((area(&p, &t) - 6.0).abs() < 1e-9);
@@ -69,7 +69,7 @@ fn a_regular_prism_has_its_dihedral_angle_and_volume() {
         assert!(is_closed(&t), "the prism is closed");
         // Side faces meet at 2π/n between their normals; a side face and a
         // cap meet at 90°. The largest angle of a side face is the cap's.
-        let c = triangle_curvatures(&p, &t);
+        let c = triangle_curvatures(&p, &t, &skinwire::skin::Cancel::never()).unwrap();
         let side_quad = 2.0 * std::f32::consts::PI / n as f32;
         // Triangle 0 is a side triangle touching the first cap: 90°.
         assert!(
@@ -85,7 +85,7 @@ fn a_regular_prism_has_its_dihedral_angle_and_volume() {
             .copied()
             .filter(|tri| tri.iter().all(|&v| v < 2 * n))
             .collect();
-        let cs = triangle_curvatures(&p, &sides);
+        let cs = triangle_curvatures(&p, &sides, &skinwire::skin::Cancel::never()).unwrap();
         for x in &cs {
             assert!((x - side_quad).abs() < 1e-5, "n={n}: {x} vs {side_quad}");
         }
@@ -147,6 +147,7 @@ fn the_arms_twist_collapses_lbs_and_keeps_bones_blending() {
             MethodKind::Rigid,
         ],
         &[elbow],
+        &skinwire::skin::Cancel::never(),
     )
     .unwrap();
     assert!(a.closed);

@@ -416,13 +416,14 @@ fn images_repeating_one_buffer_view_are_bounded() {
 fn channels_repeating_one_key_accessor_are_bounded() {
     let mut j = simple_skin_json();
     let accessors = j["accessors"].as_array_mut().unwrap();
-    // 3M keys (12 MB of times, 48 MB of rotations): under the budget once.
+    // 20k keys (80 KB of times, 320 KB of rotations): under the budget
+    // (1 MiB beyond four times the file) once, a hundred times over it.
     accessors.push(serde_json::json!({
-        "count": 3_000_000, "type": "SCALAR", "componentType": 5126,
+        "count": 20_000, "type": "SCALAR", "componentType": 5126,
         "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121}, "values": {"bufferView": 0}}
     }));
     accessors.push(serde_json::json!({
-        "count": 3_000_000, "type": "VEC4", "componentType": 5126,
+        "count": 20_000, "type": "VEC4", "componentType": 5126,
         "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121}, "values": {"bufferView": 0}}
     }));
     let n = accessors.len();

@@ -8,6 +8,9 @@
 
 mod common;
 
+/// Subdivision here is never stopped.
+static NEVER: skinwire::skin::Cancel = skinwire::skin::Cancel::never();
+
 use std::collections::HashMap;
 
 use glam::{DVec3, Quat, Vec3};
@@ -221,6 +224,7 @@ fn plan<'a>(
         binding,
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
+        cancel: &NEVER,
     }
 }
 

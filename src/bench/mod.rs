@@ -638,6 +638,7 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
             }],
         };
         let joints = [elbow];
+        let never = crate::skin::Cancel::never();
         let plan = Plan {
             joints: &joints,
             scheme: Scheme::Midpoint,
@@ -645,6 +646,7 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
             binding: Some(&config),
             max_triangles: usize::MAX,
             max_vertices: usize::MAX,
+            cancel: &never,
         };
         let mut fine = None;
         let secs = median_secs(min_time, || {

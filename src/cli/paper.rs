@@ -127,6 +127,7 @@ pub fn subdivide(a: SubdivideArgs) -> Result<(), String> {
         adaptive,
         max_triangles: a.max_triangles,
         max_vertices: ImportLimits::default().vertices,
+        cancel: skinwire::skin::Cancel::never(),
     };
     let source = a.rig.display().to_string();
     let (out, derivation) = refine::refine(&rig, &source, &cfg, &req).map_err(|e| e.to_string())?;
@@ -192,6 +193,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<(), String> {
         &pose,
         &methods,
         &joints,
+        &skinwire::skin::Cancel::never(),
     )
     .map_err(|e| e.to_string())?;
     println!(

@@ -280,6 +280,7 @@ fn measure(s: &Subject, v: Variant, j: JointIndex, pose: &Pose) -> Result<Measur
         pose,
         &[v.method()],
         &[j],
+        &crate::skin::Cancel::never(),
     )?;
     let m = &a.methods[0];
     let q = &m.joints[0];
@@ -381,6 +382,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
         .iter()
         .any(Option::is_some)
     };
+    let never = crate::skin::Cancel::never();
     let plan = Plan {
         joints: &joints,
         scheme: Scheme::Midpoint,
@@ -388,6 +390,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
         binding: by_binding.then_some(&linear),
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
+        cancel: &never,
     };
     let (fine, _) = crate::rig::subdivide::subdivide(rig, &plan)?;
     let mut original = Subject::new(rig.clone(), j)?;

@@ -53,7 +53,7 @@ use super::{Image, MaterialSet, Primitive, Rig, glb};
 use crate::skin::bindings::InfluencesBuilder;
 use crate::skin::clip::{Channel, Clip, Interpolation, Property};
 use crate::skin::skeleton::{JointDesc, Transform};
-use crate::skin::{Skeleton, SkinError, SkinnedMesh};
+use crate::skin::{Cancel, Skeleton, SkinError, SkinnedMesh};
 
 /// Import limits. Every limit error names the limit it hit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,6 +157,9 @@ pub enum ImportError {
     /// The core refused the skeleton, weights or clips.
     #[error(transparent)]
     Skin(#[from] SkinError),
+    /// The caller stopped the import (its request's deadline passed).
+    #[error(transparent)]
+    Cancelled(#[from] crate::skin::Cancelled),
     /// The parser failed in a way the checks above did not foresee.
     #[error("the glTF parser failed on this file: {0}")]
     Internal(String),
@@ -177,7 +180,17 @@ const CARRIED_EXTENSIONS: &[&str] = &[
 /// Untrusted input cannot crash the caller: a panic inside the glTF parser
 /// is caught and reported as [`ImportError::Internal`].
 pub fn import(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportError> {
-    match catch_unwind(AssertUnwindSafe(|| import_checked(bytes, limits))) {
+    import_with(bytes, limits, &Cancel::never())
+}
+
+/// [`import`], stopped by `cancel` between primitives, vertices and
+/// animation channels ([`ImportError::Cancelled`]).
+pub fn import_with(
+    bytes: &[u8],
+    limits: &ImportLimits,
+    cancel: &Cancel,
+) -> Result<Rig, ImportError> {
+    match catch_unwind(AssertUnwindSafe(|| import_checked(bytes, limits, cancel))) {
         Ok(result) => result,
         Err(panic) => {
             let msg = panic
@@ -239,7 +252,11 @@ fn layout(what: &'static str, index: usize, reason: impl Into<String>) -> Import
     }
 }
 
-fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportError> {
+fn import_checked(
+    bytes: &[u8],
+    limits: &ImportLimits,
+    cancel: &Cancel,
+) -> Result<Rig, ImportError> {
     let (json_bytes, bin) = if bytes.starts_with(glb::MAGIC) {
         let chunks = glb::split(bytes)?;
         (chunks.json, chunks.bin)
@@ -280,6 +297,7 @@ fn import_checked(bytes: &[u8], limits: &ImportLimits) -> Result<Rig, ImportErro
         limits,
         warnings: Vec::new(),
         decoded_budget: decoded_budget(bytes.len()),
+        cancel,
     }
     .build(images)
 }
@@ -405,11 +423,45 @@ fn check_views(doc: &gltf::Document, buffers: &[Vec<u8>]) -> Result<(), ImportEr
     Ok(())
 }
 
-/// Bytes the accessors of a file may decode to, in all: what its data can
-/// hold, four times over (normalised integers widen to f32), plus 64 MiB
-/// for accessors without a buffer view (zeros, or a few sparse values).
-fn decoded_budget(input_len: usize) -> u64 {
-    (64 << 20) + 4 * input_len as u64
+/// What a file may decode to beyond four times its bytes: accessors
+/// without a buffer view (zeros, or a few sparse values) cost nothing to
+/// send, so what they decode to is bounded by this alone. 1 MiB: 87k
+/// vertices of positions. It was 64 MiB, and a 1,267-byte file decoded to
+/// a 4,194,297-vertex rig (issue 24, finding 3).
+pub const DECODE_ALLOWANCE: u64 = 1 << 20;
+
+/// Bytes the accessors of a file may decode to, in all and counting every
+/// use (an accessor read by several primitives, a mesh instanced by
+/// several nodes, counts each time): what its data can hold, four times
+/// over (normalised integers widen to f32), plus [`DECODE_ALLOWANCE`].
+/// Everything a rig holds is proportional to what it decodes, so a rig's
+/// memory is bounded by the bytes sent plus a fixed amount.
+pub fn decoded_budget(input_len: usize) -> u64 {
+    DECODE_ALLOWANCE + 4 * input_len as u64
+}
+
+/// Bytes `acc` decodes to when read once: at least 4 bytes a component
+/// (integers widen to f32 or u32).
+fn decoded_bytes(acc: &gltf::Accessor) -> u64 {
+    acc.count() as u64 * (acc.size() as u64).max(4 * acc.dimensions().multiplicity() as u64)
+}
+
+/// Bytes reading primitive `p` decodes: its attributes, indices and morph
+/// targets, each as often as it is read.
+fn primitive_decoded_bytes(p: &gltf::Primitive) -> u64 {
+    let attributes: u64 = p.attributes().map(|(_, a)| decoded_bytes(&a)).sum();
+    let indices = p.indices().map_or(0, |a| decoded_bytes(&a));
+    let targets: u64 = p
+        .morph_targets()
+        .map(|t| {
+            [t.positions(), t.normals(), t.tangents()]
+                .into_iter()
+                .flatten()
+                .map(|a| decoded_bytes(&a))
+                .sum::<u64>()
+        })
+        .sum();
+    attributes + indices + targets
 }
 
 fn check_accessors(
@@ -532,7 +584,7 @@ fn check_accessors(
                 max: max_elements,
             });
         }
-        decoded += count * (acc.size() as u64).max(4 * acc.dimensions().multiplicity() as u64);
+        decoded += decoded_bytes(&acc);
         if decoded > budget {
             return Err(ImportError::Limit {
                 limit: "decoded accessor bytes",
@@ -742,6 +794,8 @@ struct Builder<'a> {
     warnings: Vec<String>,
     /// [`decoded_budget`] of the upload.
     decoded_budget: u64,
+    /// Looked at between primitives, vertices and channels.
+    cancel: &'a Cancel,
 }
 
 /// Checks an attribute accessor's type before it is read (the gltf crate's
@@ -1018,6 +1072,21 @@ impl<'a> Builder<'a> {
                 max: self.limits.vertices,
             });
         }
+        // Every read counts: a primitive of a mesh that several nodes
+        // instance is decoded once per node.
+        let uses: u64 = mesh_nodes
+            .iter()
+            .flat_map(|(i, _)| nodes[*i].mesh().into_iter().flat_map(|m| m.primitives()))
+            .filter(|p| p.mode() == gltf::mesh::Mode::Triangles)
+            .map(|p| primitive_decoded_bytes(&p))
+            .sum();
+        if uses > self.decoded_budget {
+            return Err(ImportError::Limit {
+                limit: "decoded accessor bytes",
+                value: usize::try_from(uses).unwrap_or(usize::MAX),
+                max: usize::try_from(self.decoded_budget).unwrap_or(usize::MAX),
+            });
+        }
         let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
         let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
         let mut influences = InfluencesBuilder::new(skeleton.len());
@@ -1034,6 +1103,7 @@ impl<'a> Builder<'a> {
                 .map(<[f32]>::to_vec)
                 .unwrap_or_default();
             for prim in mesh.primitives() {
+                self.cancel.check()?;
                 if prim.mode() != gltf::mesh::Mode::Triangles {
                     self.warnings.push(format!(
                         "mesh {} primitive {} is {:?}, not triangles; skipped",
@@ -1257,6 +1327,7 @@ impl<'a> Builder<'a> {
             )));
         }
         for v in 0..vcount {
+            self.cancel.every(v)?;
             list.clear();
             for (joints, weights) in &sets {
                 for c in 0..4 {
@@ -1465,6 +1536,7 @@ impl<'a> Builder<'a> {
             let mut skipped = 0;
             let mut morph = false;
             for (c, ch) in anim.channels().enumerate() {
+                self.cancel.every(c)?;
                 let node = ch.target().node().index();
                 let Some(joint) = joint_of[node] else {
                     skipped += 1;

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::skin::SkinnedMesh;
 use crate::skin::clip::Clip;
 
-pub use import::{ImportError, ImportLimits, import};
+pub use import::{ImportError, ImportLimits, import, import_with};
 
 /// One triangle primitive of the source, and where its vertices sit in the
 /// rig's vertex order.

@@ -13,10 +13,10 @@ use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
 use super::problem::Problem;
-use super::state::{AppState, LoadedRig, RigMeta};
+use super::state::{AppState, LONG_JOB, LoadedRig, RigMeta};
 use super::tenant::{Caller, Quota, RigRef, Tenant, quota_problem};
 use crate::request::{self, PoseSource};
-use crate::rig::{export, import};
+use crate::rig::{export, import_with};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::wire::WireError;
 use crate::wire::bones_blending::BonesBlendingJson;
@@ -254,8 +254,8 @@ pub async fn create_rig(
     let limits = s.config.import_limits;
     let bytes = body.clone();
     let decoded = s
-        .compute(usize::MAX, move || -> Result<_, Problem> {
-            let rig = import(&bytes, &limits)?;
+        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+            let rig = import_with(&bytes, &limits, cancel)?;
             let config = BonesBlendingJson::default();
             let resolved = config.resolve(rig.mesh.skeleton())?;
             let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
@@ -605,7 +605,7 @@ pub async fn put_bones_blending(
     let l = Arc::clone(&loaded);
     let cfg = config.clone();
     let (binding, described) = s
-        .compute(usize::MAX, move || -> Result<_, Problem> {
+        .compute(LONG_JOB, move |_| -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let resolved = cfg.resolve(skel).map_err(|e| match e {
                 WireError::Skin(e) => e.into(),
@@ -745,7 +745,7 @@ pub async fn deform(
         .compute_admitted(
             permit,
             l.rig.mesh.vertex_count(),
-            move || -> Result<Vec<u8>, Problem> {
+            move |_| -> Result<Vec<u8>, Problem> {
                 let source = source_of(&req.pose, &req.clip, &key)?;
                 let ws = &mut *ws;
                 let binding = l.binding();
@@ -850,11 +850,12 @@ pub async fn deform_batch(
         .compute_admitted(
             permit,
             l.rig.mesh.vertex_count().saturating_mul(n),
-            move || -> Result<Vec<u8>, Problem> {
+            move |cancel| -> Result<Vec<u8>, Problem> {
                 let ws = &mut *ws;
                 let binding = l.binding();
                 let mut out = Vec::with_capacity(per * n);
                 for (i, pose) in req.poses.iter().enumerate() {
+                    cancel.check().map_err(crate::skin::SkinError::from)?;
                     request::run(
                         &l.rig,
                         &binding,

@@ -15,13 +15,9 @@
 //! server, a test in process) and passes; it needs a token like any other
 //! where tokens are set.
 
-use axum::extract::{Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
-use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
 
 use super::problem::Problem;
-use super::state::AppState;
 
 /// Which `Host` values the server answers to.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -102,22 +98,7 @@ fn host_part(value: &str) -> &str {
 
 /// Routes a health checker probes by address (a load balancer's `Host` is
 /// the replica's IP): they hold no data, so no page gains by reaching them.
-const PROBES: &[&str] = &["/healthz", "/readyz"];
-
-/// The checks of this module's doc, before routing (not on [`PROBES`]).
-pub async fn guard(State(s): State<AppState>, req: Request, next: Next) -> Response {
-    if PROBES.contains(&req.uri().path()) {
-        return next.run(req).await;
-    }
-    if let Err(p) = check(
-        req.headers(),
-        &s.config.allowed_hosts,
-        &s.config.cors_origins,
-    ) {
-        return p.into_response();
-    }
-    next.run(req).await
-}
+pub const PROBES: &[&str] = &["/healthz", "/readyz"];
 
 /// `Host` on the policy, `Origin` (if any) the server's own or allowed.
 pub fn check(headers: &HeaderMap, hosts: &HostPolicy, origins: &[String]) -> Result<(), Problem> {

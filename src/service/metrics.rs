@@ -73,6 +73,11 @@ pub struct Metrics {
     pub tenant_channels: IntGaugeVec,
     /// Refusals at a tenant quota.
     pub quota_refused: IntCounterVec,
+    /// CPU jobs running on the blocking pool now.
+    pub jobs_running: IntGauge,
+    /// Requests refused before they started because their cost was past
+    /// its budget, by route.
+    pub cost_refused: IntCounterVec,
 }
 
 impl Metrics {
@@ -229,6 +234,15 @@ impl Metrics {
                 "tenant_channels",
                 "Channels a tenant posts on",
                 &["tenant"],
+            ),
+            jobs_running: gauge(
+                "jobs_running",
+                "CPU jobs running off the reactor now (a cancelled one stops within 100 ms)",
+            ),
+            cost_refused: counter_vec(
+                "cost_refused_total",
+                "Requests refused before they started: their cost was past its budget",
+                &["route"],
             ),
             quota_refused: counter_vec(
                 "quota_refused_total",

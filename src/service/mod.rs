@@ -132,11 +132,22 @@ pub fn app(state: AppState) -> Router {
     // Outermost: a request from a page that may not use this server (a
     // foreign Host or Origin) is refused before anything else runs.
     router
-        .layer(middleware::from_fn_with_state(
-            state.clone(),
-            browser::guard,
-        ))
+        .layer(middleware::from_fn_with_state(state.clone(), browser_guard))
         .with_state(state)
+}
+
+/// [`browser::check`] on every route but the health probes, before routing.
+async fn browser_guard(State(s): State<AppState>, req: Request, next: Next) -> Response {
+    if !browser::PROBES.contains(&req.uri().path())
+        && let Err(p) = browser::check(
+            req.headers(),
+            &s.config.allowed_hosts,
+            &s.config.cors_origins,
+        )
+    {
+        return p.into_response();
+    }
+    next.run(req).await
 }
 
 fn panic_response(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {

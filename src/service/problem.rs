@@ -131,6 +131,18 @@ impl IntoResponse for Problem {
     }
 }
 
+/// 408: the request's deadline passed while its job ran (the job was
+/// cancelled and stopped).
+pub fn deadline_problem() -> Problem {
+    Problem::new(
+        StatusCode::REQUEST_TIMEOUT,
+        "request-timeout",
+        "Request timeout",
+        "the request did not complete within the server's deadline (--request-timeout); \
+         its work was stopped",
+    )
+}
+
 // How each error of the layers below reads as a problem, so that handlers
 // use `?`.
 
@@ -143,6 +155,7 @@ use crate::wire::WireError;
 impl From<ImportError> for Problem {
     fn from(e: ImportError) -> Self {
         let slug = match e {
+            ImportError::Cancelled(_) => return deadline_problem(),
             ImportError::Limit { .. } => "rig-limit",
             ImportError::ExternalUri { .. } => "external-uri",
             _ => "invalid-gltf",
@@ -185,6 +198,10 @@ impl From<RequestError> for Problem {
 impl From<SkinError> for Problem {
     fn from(e: SkinError) -> Self {
         match e {
+            SkinError::Cancelled(_) => deadline_problem(),
+            SkinError::EdgeFan { .. } => {
+                Problem::unprocessable("degenerate-mesh", "Degenerate mesh", e.to_string())
+            }
             SkinError::NotARotation { .. } => Problem::unprocessable(
                 "not-deformable",
                 "Cannot deform with this method",

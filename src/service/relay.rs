@@ -58,7 +58,7 @@ async fn make(s: &AppState, key: &ChannelKey, bytes: Bytes) -> Result<Bytes, Ski
     let mut ws = loaded.pool.checkout().await;
     let options = s.deform_options();
     let cost = loaded.rig.mesh.vertex_count();
-    s.compute_admitted(permit, cost, move || {
+    s.compute_admitted(permit, cost, move |_| {
         let ws = &mut *ws;
         let head = recipe::decode(&bytes, &mut ws.pose).ok_or(Skip::BadRecipe)?;
         let spec = FrameSpec {

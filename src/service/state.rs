@@ -14,6 +14,7 @@ use super::metrics::Metrics;
 use super::pool::WorkspacePool;
 use super::problem::Problem;
 use crate::rig::{ImportLimits, Rig, RigSummary, import};
+use crate::skin::Cancel;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::store::RigStore;
 use crate::streams::FanOut;
@@ -27,6 +28,11 @@ use crate::wire::bones_blending::BonesBlendingJson;
 /// guidance for time between awaits but below one frame's network time;
 /// larger rigs (1M vertices: 2+ ms) still leave the reactor.
 pub const INLINE_VERTICES: usize = 131_072;
+
+/// The size [`AppState::compute`] is given for a job that is not one
+/// bounded frame: it runs on the blocking pool, under the request's
+/// deadline, and can be cancelled.
+pub const LONG_JOB: usize = usize::MAX;
 
 /// Bytes as 1 KiB semaphore permits, rounded up, within the semaphore's range.
 fn kib(bytes: usize) -> usize {
@@ -240,6 +246,15 @@ impl LoadedRig {
     /// The current binding.
     pub fn binding(&self) -> Arc<BonesBlendingBinding> {
         Arc::clone(&self.binding.read().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// Cancels a job when the future waiting for it is dropped.
+struct CancelOnDrop(Cancel);
+
+impl Drop for CancelOnDrop {
+    fn drop(&mut self) {
+        self.0.cancel();
     }
 }
 
@@ -858,20 +873,24 @@ impl AppState {
 
     /// Runs CPU work off the async reactor. Refuses with 503 (and
     /// `Retry-After`) when `max_inflight` jobs are already admitted, so load
-    /// never queues without bound. `vertices` is the job's size in vertices
-    /// deformed (`usize::MAX` when unknown, as for an import).
+    /// never queues without bound. `vertices` is the size of a frame job in
+    /// vertices deformed, or [`LONG_JOB`] for work whose time is not bounded
+    /// by one frame of the rig (import, subdivision, analysis, a binding).
     ///
-    /// Jobs under [`INLINE_VERTICES`] run in place: a few microseconds, less
-    /// than any hand-off costs, and well inside what an async task may
-    /// spend between awaits. Larger jobs, on the multi-threaded runtime, run
-    /// in `block_in_place`: the worker hands its other tasks to another
-    /// thread and computes here, without the two thread wake-ups a hand-off
-    /// to a pool costs. On a single-threaded runtime (tests) they go to
-    /// rayon's pool.
+    /// Frame jobs under [`INLINE_VERTICES`] run in place: a few
+    /// microseconds, less than any hand-off costs. Larger frame jobs run in
+    /// `block_in_place`: one frame of the largest rig the import limits
+    /// allow takes tens of milliseconds, and a hand-off to a pool cost
+    /// streams 20% of their rate. Long jobs run on the blocking pool, never
+    /// on the thread of the future that waits for them, so the request's
+    /// deadline fires while they run: dropping the wait (the deadline, a
+    /// client that went away) cancels the job's [`Cancel`], which its long
+    /// loops look at every [`crate::skin::cancel::CHECK_EVERY`] elements,
+    /// and the job stops and gives its place back.
     pub async fn compute<T: Send + 'static>(
         &self,
         vertices: usize,
-        job: impl FnOnce() -> T + Send + 'static,
+        job: impl FnOnce(&Cancel) -> T + Send + 'static,
     ) -> Result<T, Problem> {
         let permit = self.admit()?;
         self.compute_admitted(permit, vertices, job).await
@@ -937,27 +956,33 @@ impl AppState {
         &self,
         permit: tokio::sync::OwnedSemaphorePermit,
         vertices: usize,
-        job: impl FnOnce() -> T + Send + 'static,
+        job: impl FnOnce(&Cancel) -> T + Send + 'static,
     ) -> Result<T, Problem> {
         if vertices < INLINE_VERTICES {
-            let out = job();
+            let out = job(&Cancel::never());
             drop(permit);
             return Ok(out);
         }
-        if tokio::runtime::Handle::current().runtime_flavor()
-            == tokio::runtime::RuntimeFlavor::MultiThread
+        if vertices != LONG_JOB
+            && tokio::runtime::Handle::current().runtime_flavor()
+                == tokio::runtime::RuntimeFlavor::MultiThread
         {
-            let out = tokio::task::block_in_place(job);
+            let out = tokio::task::block_in_place(|| job(&Cancel::never()));
             drop(permit);
             return Ok(out);
         }
-        let (tx, rx) = tokio::sync::oneshot::channel();
-        rayon::spawn(move || {
-            let out = job();
+        let cancel = Cancel::new();
+        let _stop = CancelOnDrop(cancel.clone());
+        let running = self.metrics.jobs_running.clone();
+        tokio::task::spawn_blocking(move || {
+            running.inc();
+            let out = job(&cancel);
+            running.dec();
             drop(permit);
-            let _ = tx.send(out);
-        });
-        rx.await.map_err(|e| Problem::internal("a compute job", e))
+            out
+        })
+        .await
+        .map_err(|e| Problem::internal("a compute job", e))
     }
 
     /// Adds a rig to the registry and the gauges.

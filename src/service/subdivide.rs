@@ -15,11 +15,11 @@ use super::api::{
     ClipRef, GLB, MethodName, NewRig, json_body, json_response, source_of, store_new_rig,
 };
 use super::problem::Problem;
-use super::state::AppState;
+use super::state::{AppState, LONG_JOB};
 use super::tenant::RigRef;
 use crate::refine::{self, Adaptive, RefineError, has_configuration};
 use crate::request::fill_pose;
-use crate::rig::{export, import};
+use crate::rig::{export, import_with};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::subdivision::{MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError};
 use crate::skin::{MethodKind, Pose, SkinError};
@@ -166,7 +166,7 @@ pub async fn subdivide(
     let l = Arc::clone(&loaded);
     let budget = asked.unwrap_or(limit);
     let (refined_rig, binding, glb, derivation) = s
-        .compute(usize::MAX, move || -> Result<_, Problem> {
+        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
             let adaptive = match &req.adaptive {
                 None => None,
                 Some(a) => {
@@ -187,12 +187,13 @@ pub async fn subdivide(
                 adaptive,
                 max_triangles: budget,
                 max_vertices: limits.vertices,
+                cancel: cancel.clone(),
             };
             let (refined, derivation) = refine::refine(&l.rig, &source_id, &cfg, &r)?;
             // Store what a restart will read back: the refined rig's GLB,
             // re-imported, so the rig served now is the one served later.
             let glb = export::rig_glb(&refined);
-            let rig = import(&glb, &limits)?;
+            let rig = import_with(&glb, &limits, cancel)?;
             let resolved = cfg.resolve(rig.mesh.skeleton())?;
             let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
             Ok((rig, binding, glb, derivation))
@@ -259,28 +260,25 @@ pub async fn analyze(
     let (entry, loaded) = s.loaded(&rig).await?;
     let configured = has_configuration(&entry.meta().bones_blending_config);
     let l = Arc::clone(&loaded);
-    let work = l.rig.mesh.vertex_count().saturating_mul(methods.len());
     let analysis = s
-        .compute(
-            work.max(super::state::INLINE_VERTICES),
-            move || -> Result<_, Problem> {
-                let skel = l.rig.mesh.skeleton();
-                let joints = refine::resolve_joints(skel, &keys).map_err(RefineError::from)?;
-                let mut pose = Pose::for_skeleton(skel);
-                let src = source_of(&req.pose, &req.clip, &clip_key)?;
-                fill_pose(&l.rig, src, &mut pose)?;
-                let binding = l.binding();
-                crate::analyze::analyze(
-                    &l.rig,
-                    &binding,
-                    configured.then_some(&*binding),
-                    &pose,
-                    &methods,
-                    &joints,
-                )
-                .map_err(Problem::from)
-            },
-        )
+        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+            let skel = l.rig.mesh.skeleton();
+            let joints = refine::resolve_joints(skel, &keys).map_err(RefineError::from)?;
+            let mut pose = Pose::for_skeleton(skel);
+            let src = source_of(&req.pose, &req.clip, &clip_key)?;
+            fill_pose(&l.rig, src, &mut pose)?;
+            let binding = l.binding();
+            crate::analyze::analyze(
+                &l.rig,
+                &binding,
+                configured.then_some(&*binding),
+                &pose,
+                &methods,
+                &joints,
+                cancel,
+            )
+            .map_err(Problem::from)
+        })
         .await??;
     let value = serde_json::to_value(&analysis)
         .map_err(|e| Problem::internal("encoding an analysis", e))?;

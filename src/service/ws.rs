@@ -716,7 +716,7 @@ impl Stream {
         let mut recipe = self.recipe.take();
         let (result, hint, mq16, recipe) = self
             .s
-            .compute_admitted(permit, cost, move || {
+            .compute_admitted(permit, cost, move |_| {
                 let ws = &mut *ws;
                 // Pose first, then deform straight into the bytes that go on
                 // the wire.

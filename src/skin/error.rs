@@ -22,6 +22,24 @@ pub enum QuatError {
 /// Everything the skinning core can refuse.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum SkinError {
+    /// The caller stopped the computation ([`crate::skin::cancel::Cancel`]).
+    #[error(transparent)]
+    Cancelled(#[from] super::cancel::Cancelled),
+    /// An edge is shared by more triangles than the metrics take
+    /// ([`crate::skin::curvature::MAX_EDGE_TRIANGLES`]).
+    #[error(
+        "an edge (welded vertices {a} and {b}) is shared by {triangles} triangles, more than the limit of {max} (limit \"edge triangles\"); the mesh is degenerate there"
+    )]
+    EdgeFan {
+        /// One end (welded vertex index).
+        a: u32,
+        /// The other end.
+        b: u32,
+        /// Triangles on it.
+        triangles: usize,
+        /// The limit.
+        max: usize,
+    },
     /// A skeleton was built with a joint whose parent does not come before it.
     #[error("joint {joint} (\"{name}\") has parent {parent}, which does not come before it")]
     ParentNotBefore {

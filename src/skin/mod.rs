@@ -37,6 +37,7 @@
 pub mod bindings;
 pub mod bones_blending;
 pub mod cache;
+pub mod cancel;
 pub mod clip;
 pub mod curvature;
 pub mod dual_quat;
@@ -61,6 +62,7 @@ pub use bones_blending::{
     BindingMode, BonesBlendingBinding, BonesBlendingConfig, JointConfig, TCurve,
 };
 pub use cache::JointCache;
+pub use cancel::{Cancel, Cancelled};
 pub use error::{QuatError, SkinError};
 pub use kernels::Backend;
 pub use mesh::SkinnedMesh;

@@ -48,6 +48,7 @@ use thiserror::Error;
 
 use super::bindings::{Influences, InfluencesBuilder};
 use super::bones_blending::{BonesBlendingBinding, BonesBlendingConfig};
+use super::cancel::Cancel;
 use super::error::SkinError;
 use super::mesh::SkinnedMesh;
 use super::skeleton::JointIndex;
@@ -182,6 +183,8 @@ pub struct Plan<'a> {
     pub max_triangles: usize,
     /// Most vertices the result may have.
     pub max_vertices: usize,
+    /// Looked at between levels and within each level's passes.
+    pub cancel: &'a Cancel,
 }
 
 /// Why subdivision stopped.
@@ -387,6 +390,7 @@ pub fn subdivide(
     let mut final_curvature = None;
     let mut level = 0;
     let stop = loop {
+        plan.cancel.check().map_err(SkinError::from)?;
         level += 1;
         if threshold.is_none() && level > levels {
             break Stop::Levels;
@@ -418,8 +422,9 @@ pub fn subdivide(
             };
             let posed = frame(&cur_mesh, &binding)?;
             let tris = welded_triangles(&weld, &cur_surface);
-            let rest = super::curvature::triangle_curvatures(cur_mesh.positions(), &tris);
-            let curv = super::curvature::triangle_curvatures(&posed, &tris);
+            let rest =
+                super::curvature::triangle_curvatures(cur_mesh.positions(), &tris, plan.cancel)?;
+            let curv = super::curvature::triangle_curvatures(&posed, &tris, plan.cancel)?;
             // The paper's curvature relative to each joint, less its rest value.
             let mut worst = vec![0.0f32; cur_mesh.skeleton().len()];
             for ((o, p), r) in owner.iter().zip(&curv).zip(&rest) {
@@ -440,7 +445,14 @@ pub fn subdivide(
                 break Stop::MaxLevels;
             }
         }
-        let step = Step::plan(&cur_mesh, &cur_surface, weld, &selected, plan.scheme);
+        let step = Step::plan(
+            &cur_mesh,
+            &cur_surface,
+            weld,
+            &selected,
+            plan.scheme,
+            plan.cancel,
+        )?;
         if step.triangles > plan.max_triangles || step.vertices > plan.max_vertices {
             if threshold.is_some() {
                 break Stop::Budget;
@@ -453,7 +465,7 @@ pub fn subdivide(
                 max_vertices: plan.max_vertices,
             });
         }
-        let (m, s) = step.apply(&cur_mesh, &cur_surface)?;
+        let (m, s) = step.apply(&cur_mesh, &cur_surface, plan.cancel)?;
         reports.push(LevelReport {
             selected: step.selected,
             repaired: step.repaired,
@@ -559,7 +571,8 @@ impl Step {
         weld: Vec<u32>,
         selected: &[bool],
         scheme: Scheme,
-    ) -> Self {
+        cancel: &Cancel,
+    ) -> Result<Self, SkinError> {
         let mut split = HashSet::new();
         let n_sel = selected.iter().filter(|&&s| s).count();
         let (mut triangles, mut new_vertices, mut repaired) = (0usize, 0usize, 0usize);
@@ -569,13 +582,20 @@ impl Step {
                 new_vertices = n_sel;
             }
             Scheme::Midpoint => {
-                for (t, _) in surface.triangles().zip(selected).filter(|(_, s)| **s) {
+                for (i, (t, _)) in surface
+                    .triangles()
+                    .zip(selected)
+                    .filter(|(_, s)| **s)
+                    .enumerate()
+                {
+                    cancel.every(i)?;
                     for k in 0..3 {
                         split.insert(key(weld[t[k] as usize], weld[t[(k + 1) % 3] as usize]));
                     }
                 }
                 let mut made: HashSet<(u32, u32)> = HashSet::new();
-                for (t, &sel) in surface.triangles().zip(selected) {
+                for (i, (t, &sel)) in surface.triangles().zip(selected).enumerate() {
+                    cancel.every(i)?;
                     let mut count = 0;
                     for k in 0..3 {
                         let (a, b) = (t[k], t[(k + 1) % 3]);
@@ -593,7 +613,7 @@ impl Step {
                 }
             }
         }
-        Step {
+        Ok(Step {
             scheme,
             split,
             selected_flags: selected.to_vec(),
@@ -602,7 +622,7 @@ impl Step {
             repaired,
             triangles,
             vertices: mesh.vertex_count() + new_vertices,
-        }
+        })
     }
 
     fn is_split(&self, a: u32, b: u32) -> bool {
@@ -614,6 +634,7 @@ impl Step {
         &self,
         mesh: &SkinnedMesh,
         surface: &Surface,
+        cancel: &Cancel,
     ) -> Result<(SkinnedMesh, Surface), SubdivisionError> {
         // New vertices per part, in creation order, and the local triangles
         // that refer to them as `old | NEW_BIT`-free placeholders.
@@ -627,6 +648,7 @@ impl Step {
             let mut by_edge: HashMap<(u32, u32), u32> = HashMap::new();
             let mut tris = Vec::with_capacity(part.triangles.len());
             for t in &part.triangles {
+                cancel.every(tri_index).map_err(SkinError::from)?;
                 let sel = self.selected_flags[tri_index];
                 tri_index += 1;
                 match self.scheme {
@@ -683,6 +705,7 @@ impl Step {
         for (pi, part) in surface.parts.iter().enumerate() {
             let first = positions.len() as u32;
             for v in part.first_vertex..part.first_vertex + part.vertex_count {
+                cancel.every(v as usize).map_err(SkinError::from)?;
                 old_to_new[v as usize] = positions.len() as u32;
                 push_vertex(
                     mesh,

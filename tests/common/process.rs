@@ -121,17 +121,30 @@ pub fn http(
     Ok((status, body))
 }
 
-/// The ids `GET /v1/rigs` lists, sorted.
+/// The ids `GET /v1/rigs` lists, page after page, sorted.
 pub fn listed(addr: &str) -> Vec<String> {
-    let (status, body) = http(addr, "GET", "/v1/rigs", "application/json", b"").unwrap();
-    assert_eq!(status, 200, "{body}");
-    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
-    let mut ids: Vec<String> = v["rigs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["id"].as_str().unwrap().to_owned())
-        .collect();
+    let mut ids: Vec<String> = Vec::new();
+    let mut cursor: Option<String> = None;
+    loop {
+        let path = match &cursor {
+            None => "/v1/rigs?limit=1000".to_owned(),
+            Some(c) => format!("/v1/rigs?limit=1000&cursor={c}"),
+        };
+        let (status, body) = http(addr, "GET", &path, "application/json", b"").unwrap();
+        assert_eq!(status, 200, "{body}");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        ids.extend(
+            v["rigs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|r| r["id"].as_str().unwrap().to_owned()),
+        );
+        match v["next_cursor"].as_str() {
+            Some(c) => cursor = Some(c.to_owned()),
+            None => break,
+        }
+    }
     ids.sort();
     ids
 }
