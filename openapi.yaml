@@ -27,7 +27,12 @@ info:
     | `not-acceptable` | 406 | no acceptable response type in `Accept` |
     | `request-timeout` | 408 | the request (body included) missed the deadline |
     | `payload-too-large` | 413 | the body is over the route's limit |
-    | `unsupported-media-type` | 415 | upload that is neither GLB nor glTF JSON |
+    | `unsupported-media-type` | 415 | an upload that is neither GLB nor glTF JSON, or a JSON body without a JSON `Content-Type` (so no page on another site can send it as a "simple" request) |
+    | `body-timeout` | 408 | the body stopped arriving for `--body-idle-timeout` (default 10 s) |
+    | `origin-not-allowed` | 403 | an `Origin` that is neither the server's own nor in `--cors-origins` (every route but `/healthz` and `/readyz`) |
+    | `host-not-allowed` | 421 | a `Host` the server does not answer to: loopback names on a loopback listener, else `--allowed-hosts` (DNS rebinding) |
+    | `quota-exceeded` | 429 | the caller's tenant is at a quota; `quota` names it (`rigs`, `stored_bytes`, `channels`, `websockets`) |
+    | `degenerate-mesh` | 422 | an edge shared by more than 16 triangles: no curvature or adaptive refinement is defined on it |
     | `upgrade-required` | 426 | a WebSocket route called without an upgrade |
     | `invalid-gltf` | 422 | the importer refused the file (`detail` says why) |
     | `external-uri` | 422 | the glTF refers to files outside the upload |
@@ -174,18 +179,35 @@ paths:
               schema: { $ref: "#/components/schemas/RigSummary" }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
     get:
       tags: [rigs]
       operationId: listRigs
-      summary: List rigs, oldest first
+      summary: List the caller's rigs, oldest first, a page at a time
+      description: |
+        A page holds at most `limit` rigs and about 1 MiB; when more follow,
+        `next_cursor` is present: pass it as `cursor` for the next page.
+        A tenant sees its own rigs only.
+      parameters:
+        - name: limit
+          in: query
+          required: false
+          schema: { type: integer, minimum: 1, maximum: 1000, default: 100 }
+        - name: cursor
+          in: query
+          required: false
+          description: A `next_cursor` this server gave; any other value is 400.
+          schema: { type: string }
       responses:
         "200":
-          description: Every stored rig.
+          description: A page of the caller's rigs.
           content:
             application/json:
               schema:
@@ -195,7 +217,13 @@ paths:
                   rigs:
                     type: array
                     items: { $ref: "#/components/schemas/RigSummary" }
+                  next_cursor:
+                    type: string
+                    description: Present when more rigs follow this page.
+        "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}:
     parameters:
       - $ref: "#/components/parameters/RigId"
@@ -210,7 +238,9 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/RigSummary" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
     delete:
       tags: [rigs]
       operationId: deleteRig
@@ -218,7 +248,9 @@ paths:
       responses:
         "204": { description: Deleted. }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/gltf:
     parameters:
       - $ref: "#/components/parameters/RigId"
@@ -237,7 +269,9 @@ paths:
             model/gltf-binary:
               schema: { type: string, contentEncoding: binary }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/bones-blending:
     parameters:
       - $ref: "#/components/parameters/RigId"
@@ -252,7 +286,9 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/BonesBlendingConfig" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
     put:
       tags: [rigs]
       operationId: putBonesBlending
@@ -271,8 +307,12 @@ paths:
               schema: { $ref: "#/components/schemas/RigSummary" }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/deform:
@@ -304,9 +344,13 @@ paths:
               schema: { type: string, contentEncoding: binary }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
         "406": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/deform/batch:
@@ -334,9 +378,13 @@ paths:
               schema: { type: string, contentEncoding: binary }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
         "406": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/subdivide:
@@ -389,9 +437,14 @@ paths:
               schema: { $ref: "#/components/schemas/RigSummary" }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/analyze:
     parameters:
@@ -423,8 +476,12 @@ paths:
               schema: { $ref: "#/components/schemas/Analysis" }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
         "503": { $ref: "#/components/responses/Problem" }
   /v1/rigs/{id}/stream:
@@ -495,15 +552,20 @@ paths:
 
         A bad message gets the text `{"type": "error", "problem": Problem}`
         and the stream stays open. Close codes: 1001 server shutdown, 1003 a
-        binary client message, 1009 a message over 1 MiB (`--ws-max-message`).
+        binary client message, 1009 a message over 1 MiB (`--ws-max-message`),
+        4008 neither a message from the client nor output (keyframes, a
+        clip playing) for `--ws-idle-timeout` (default 120 s).
       responses:
         "101": { description: Switching to the WebSocket protocol. }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "426": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "503":
-          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is freed when its last poster and viewer leave.
+          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is opened by a poster (viewers only wait for one) and freed when its last poster and viewer leave. A tenant's channels and WebSockets also have quotas (429).
           headers:
             Retry-After: { schema: { type: integer } }
           content:
@@ -543,10 +605,13 @@ paths:
         "101": { description: Switching to the WebSocket protocol. }
         "400": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
         "426": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "503":
-          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is freed when its last poster and viewer leave.
+          description: The rig or the server has its most channels open (`--max-channels-per-rig`, `--max-channels`); a channel is opened by a poster (viewers only wait for one) and freed when its last poster and viewer leave. A tenant's channels and WebSockets also have quotas (429).
           headers:
             Retry-After: { schema: { type: integer } }
           content:
@@ -563,6 +628,8 @@ paths:
           description: Permanent redirect to `/viewer`.
           headers:
             Location: { schema: { type: string, const: /viewer } }
+        "403": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /viewer:
     get:
       tags: [viewer]
@@ -597,6 +664,8 @@ paths:
             text/html:
               schema: { type: string }
         "304": { description: Not modified (`If-None-Match`). }
+        "403": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /viewer/{file}:
     get:
       tags: [viewer]
@@ -629,7 +698,9 @@ paths:
             text/plain:
               schema: { type: string }
         "304": { description: Not modified (`If-None-Match`). }
+        "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /openapi.yaml:
     get:
       tags: [operations]
@@ -642,6 +713,8 @@ paths:
           content:
             application/yaml:
               schema: { type: object, description: "This OpenAPI document." }
+        "403": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
   /healthz:
     get:
       tags: [operations]
@@ -710,6 +783,8 @@ paths:
             text/plain:
               schema: { type: string }
         "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
 components:
   securitySchemes:
     bearer:
@@ -744,6 +819,7 @@ components:
         detail: { type: string }
         retry_after: { type: integer, description: Same as the Retry-After header. }
         request_id: { type: string, description: "The answer's X-Request-Id: the client's, or one the server made." }
+        quota: { type: string, enum: [rigs, stored_bytes, channels, websockets], description: "429 `quota-exceeded` only: the tenant's quota that is reached." }
     Joint:
       type: object
       required: [index, name, node, parent]

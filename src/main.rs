@@ -113,6 +113,17 @@ struct ServeArgs {
     /// keep-alive requests, before the connection is closed.
     #[arg(long, env = "SKINWIRE_HEADER_TIMEOUT", default_value = "10s", value_parser = humantime::parse_duration)]
     header_timeout: std::time::Duration,
+    /// A connection whose writes make no progress for this long (its
+    /// client reads nothing) is dropped.
+    #[arg(long, env = "SKINWIRE_WRITE_TIMEOUT", default_value = "30s", value_parser = humantime::parse_duration)]
+    write_timeout: std::time::Duration,
+    /// A request body that sends nothing for this long is cut with 408.
+    #[arg(long, env = "SKINWIRE_BODY_IDLE_TIMEOUT", default_value = "10s", value_parser = humantime::parse_duration)]
+    body_idle_timeout: std::time::Duration,
+    /// A stream with no client message, or a viewer whose channel has no
+    /// poster, for this long is closed with 4008.
+    #[arg(long, env = "SKINWIRE_WS_IDLE_TIMEOUT", default_value = "120s", value_parser = humantime::parse_duration)]
+    ws_idle_timeout: std::time::Duration,
     /// Most bytes a connection may have written and not yet sent
     /// (TCP_NOTSENT_LOWAT): slow viewers then skip frames instead of
     /// queueing them in the kernel; 0 leaves the kernel's default.
@@ -743,7 +754,12 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             header_timeout: a.header_timeout.max(std::time::Duration::from_millis(100)),
             unsent_limit: u32::try_from(a.unsent_limit)
                 .map_err(|_| format!("--unsent-limit {} is over 4 GiB", a.unsent_limit))?,
+            write_timeout: a.write_timeout.max(std::time::Duration::from_millis(100)),
         },
+        body_idle_timeout: a
+            .body_idle_timeout
+            .max(std::time::Duration::from_millis(100)),
+        ws_idle_timeout: a.ws_idle_timeout.max(std::time::Duration::from_millis(100)),
         max_websockets: a.max_websockets.max(1),
         max_metadata_bytes: a.max_metadata.max(1024),
         quotas: Quotas {

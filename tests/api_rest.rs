@@ -879,6 +879,23 @@ fn never_ending_body() -> Body {
     >())
 }
 
+/// An upload announcing `len` bytes that sends `sent` zero bytes and stalls.
+fn upload_sending(len: usize, sent: usize) -> Request<Body> {
+    use futures_util::StreamExt;
+    let first =
+        futures_util::stream::iter([Ok::<_, std::io::Error>(axum::body::Bytes::from(vec![
+            0u8;
+            sent
+        ]))]);
+    Request::post("/v1/rigs")
+        .header("content-type", "model/gltf-binary")
+        .header("content-length", len.to_string())
+        .body(Body::from_stream(
+            first.chain(futures_util::stream::pending()),
+        ))
+        .unwrap()
+}
+
 fn upload_announcing(len: usize) -> Request<Body> {
     Request::post("/v1/rigs")
         .header("content-type", "model/gltf-binary")
@@ -933,16 +950,28 @@ async fn uploads_in_flight_share_one_byte_budget() {
     call(&app, upload_announcing(200 << 10))
         .await
         .assert_problem(413, "payload-too-large");
-    // A slow upload holds 60 KiB while its body trickles (never, here) ...
-    let slow = tokio::spawn({
+    // An upload that announces 60 KiB and sends nothing holds nothing
+    // (issue 24, finding 5: announced bytes locked uploads out) ...
+    let idle = tokio::spawn({
         let app = app.clone();
         async move { call(&app, upload_announcing(60 << 10)).await }
     });
+    // ... while one that has sent 60 KiB and stalls holds those 60 KiB ...
+    let slow = tokio::spawn({
+        let app = app.clone();
+        async move { call(&app, upload_sending(60 << 10, 60 << 10)).await }
+    });
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    // ... so a second 60 KiB upload does not fit: 503, retry later.
-    let r = call(&app, upload_announcing(60 << 10)).await;
+    // ... so a second upload that sends 60 KiB does not fit: 503, retry later.
+    let r = call(&app, upload_sending(60 << 10, 60 << 10)).await;
     r.assert_problem(503, "overloaded");
     assert_eq!(r.headers["retry-after"], "1");
+    assert!(!idle.is_finished(), "the idle upload is still waiting");
+    assert!(
+        !slow.is_finished(),
+        "the slow upload was admitted: the idle one held none of the budget"
+    );
+    idle.abort();
     // Once the slow one is gone, its share is free again: a real upload fits.
     slow.abort();
     let _ = slow.await;

@@ -51,6 +51,14 @@ fn viewer_in_a_real_browser() {
     let arm = skinwire::procedural::paper_arm(skinwire::procedural::paper_arm_spec()).unwrap();
     let arm_path = dir.path().join("arm.glb");
     std::fs::write(&arm_path, skinwire::rig::export::rig_glb(&arm)).unwrap();
+    // RiggedSimple with its joint node_3 named like markup.
+    let mut hostile: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(root.join("tests/fixtures/RiggedSimple.gltf")).unwrap(),
+    )
+    .unwrap();
+    hostile["nodes"][3]["name"] = "<img src=x onerror=alert(1)>".into();
+    let hostile_path = dir.path().join("hostile.gltf");
+    std::fs::write(&hostile_path, serde_json::to_vec(&hostile).unwrap()).unwrap();
     let shots = match std::env::var_os("SKINWIRE_SCREENSHOTS") {
         Some(d) => root.join(d),
         None => dir.path().join("shots"),
@@ -71,6 +79,7 @@ fn viewer_in_a_real_browser() {
         .env("VIEWER_TOKEN", TOKEN)
         .env("ARM_GLB", &arm_path)
         .env("CESIUM", root.join("tests/fixtures/CesiumMan.gltf"))
+        .env("HOSTILE", &hostile_path)
         .env("SHOTS", &shots)
         .env("CHROMIUM", &chromium)
         .env("SKINWIRE_BIN", env!("CARGO_BIN_EXE_skinwire"))

@@ -100,6 +100,28 @@ function render(now) {
   requestAnimationFrame(render);
 }
 
+// A table row of text cells, the first a header: names that came from an
+// upload (joints, rigs) are set as text, never parsed as markup.
+function row(cells) {
+  const tr = document.createElement('tr');
+  cells.forEach((text, k) => {
+    const cell = document.createElement(k === 0 ? 'th' : 'td');
+    cell.textContent = text;
+    tr.append(cell);
+  });
+  return tr;
+}
+
+function headerRow(cells) {
+  const tr = document.createElement('tr');
+  for (const text of cells) {
+    const th = document.createElement('th');
+    th.textContent = text;
+    tr.append(th);
+  }
+  return tr;
+}
+
 setInterval(() => {
   const rows = activeViews().map((i) => {
     const v = views[i];
@@ -107,9 +129,9 @@ setInterval(() => {
     v.stats.fps = r.fps;
     v.stats.bytesPerSecond = r.bytesPerSecond;
     const lat = v.stats.latencyMs === null ? '—' : `${v.stats.latencyMs.toFixed(1)} ms`;
-    return `<tr><th>${i ? 'right' : 'left'}</th><td>${r.fps} fps</td><td>${lat}</td><td>${(r.bytesPerSecond / 1024).toFixed(0)} KiB/s</td></tr>`;
+    return row([i ? 'right' : 'left', `${r.fps} fps`, lat, `${(r.bytesPerSecond / 1024).toFixed(0)} KiB/s`]);
   });
-  $('stats').innerHTML = `<tr><th></th><th>frames</th><th>pose→drawn</th><th>received</th></tr>${rows.join('')}`;
+  $('stats').replaceChildren(headerRow(['', 'frames', 'pose→drawn', 'received']), ...rows);
 }, 250);
 
 // ---------- connection state
@@ -398,13 +420,15 @@ async function analyze() {
       const a = await api.analyze(v.rig.id, request);
       const m = a.methods[0];
       const j = m.joints[0];
-      out.push(`<tr><th>${i ? 'right' : 'left'} · ${method}</th><td>${stat(j.curvature_deg)}</td><td>${stat(j.distance_change)}</td>`
-        + `<td>${j.axis_ratio ? j.axis_ratio.min.toFixed(2) : '—'}</td><td>${m.volume ? m.volume.ratio.toFixed(3) : '—'}</td></tr>`);
+      out.push(row([`${i ? 'right' : 'left'} · ${method}`, stat(j.curvature_deg), stat(j.distance_change),
+        j.axis_ratio ? j.axis_ratio.min.toFixed(2) : '—', m.volume ? m.volume.ratio.toFixed(3) : '—']));
     } catch (e) {
       say(`analysis refused: ${problemText(e)}`, 'error');
     }
   }
-  $('analysis').innerHTML = `<table><tr><th>${state.selected}</th><th>curvature° max/mean</th><th>distance max/mean</th><th>axis min</th><th>volume</th></tr>${out.join('')}</table>`;
+  const table = document.createElement('table');
+  table.append(headerRow([state.selected, 'curvature° max/mean', 'distance max/mean', 'axis min', 'volume']), ...out);
+  $('analysis').replaceChildren(table);
 }
 
 // ---------- controls

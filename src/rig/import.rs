@@ -571,9 +571,12 @@ fn check_accessors(
     // Bounded before anything is read: a 1 KB file once declared a
     // view-less accessor of 2e9 elements and decoded 8 GB.
     let budget = decoded_budget(input_len);
-    // As many elements as the most vertices a rig may have (at least the
-    // default limit, so that a lower vertex limit is still the one named).
-    let max_elements = limits.vertices.max(ImportLimits::default().vertices);
+    // Three times as many elements as the most vertices a rig may have (at
+    // least the default limit, so that a lower vertex limit is still the
+    // one named): an index accessor has three per triangle, and a rig that
+    // `subdivide` makes has twice as many triangles as vertices. What they
+    // decode to is bounded by the budget below anyway.
+    let max_elements = 3 * limits.vertices.max(ImportLimits::default().vertices);
     let mut decoded = 0u64;
     for acc in doc.accessors() {
         let count = acc.count() as u64;
@@ -1174,7 +1177,7 @@ impl<'a> Builder<'a> {
                 "the skinned meshes have no triangle primitives".into(),
             ));
         }
-        let influences = influences.finish();
+        let influences = influences.finish_with(self.cancel)?;
         if influences.renormalised() > 0 {
             self.warnings.push(format!(
                 "{} vertices had weights that do not sum to 1; they were divided by their sum",
@@ -1191,14 +1194,15 @@ impl<'a> Builder<'a> {
                 "{computed_normals} primitives have no NORMAL; normals were computed from their triangles"
             ));
         }
-        let mesh = SkinnedMesh::new(skeleton, positions, Some(normals), influences).map_err(
-            |e| match e {
-                SkinError::NonFiniteVertex { vertex, what } => ImportError::Content(format!(
-                    "vertex {vertex} (in rig vertex order) has a non-finite {what}"
-                )),
-                other => ImportError::Skin(other),
-            },
-        )?;
+        let mesh =
+            SkinnedMesh::new_with(skeleton, positions, Some(normals), influences, self.cancel)
+                .map_err(|e| match e {
+                    SkinError::Cancelled(c) => ImportError::Cancelled(c),
+                    SkinError::NonFiniteVertex { vertex, what } => ImportError::Content(format!(
+                        "vertex {vertex} (in rig vertex order) has a non-finite {what}"
+                    )),
+                    other => ImportError::Skin(other),
+                })?;
         Ok((mesh, primitives))
     }
 
@@ -1232,6 +1236,7 @@ impl<'a> Builder<'a> {
             .map(Iterator::collect)
             .unwrap_or_else(|| vec![[0.0; 3]; pos_acc.count()]);
         let vcount = pos.len();
+        self.cancel.check()?;
         let mut nrm: Option<Vec<[f32; 3]>> = match prim.get(&gltf::Semantic::Normals) {
             Some(acc) => {
                 expect_type(&acc, "NORMAL", Dimensions::Vec3, &[DataType::F32], false)?;
@@ -1254,8 +1259,11 @@ impl<'a> Builder<'a> {
             }
             None => None,
         };
+        self.cancel.check()?;
         let attributes = self.read_extra_attributes(mesh.index(), prim, vcount)?;
+        self.cancel.check()?;
         let indices = primitive_indices(mesh, prim, &reader, vcount)?;
+        self.cancel.check()?;
         // Morph targets at their default weights, before skinning.
         let mut morphed = false;
         for (t, target) in reader.read_morph_targets().enumerate() {

@@ -72,8 +72,20 @@ pub fn surface(rig: &Rig) -> Surface {
     Surface { parts, attributes }
 }
 
+/// What subdivision did, without the refined mesh (which the rig holds).
+#[derive(Debug, Clone)]
+pub struct Refinement {
+    /// One entry per level done.
+    pub levels: Vec<crate::skin::subdivision::LevelReport>,
+    /// Why it stopped.
+    pub stop: crate::skin::subdivision::Stop,
+    /// Adaptive: the largest curvature the pose adds (radians) over the
+    /// result's connected triangles.
+    pub final_curvature: Option<f32>,
+}
+
 /// The rig refined by `plan`, and what was done.
-pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Subdivided), SubdivisionError> {
+pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Refinement), SubdivisionError> {
     let done = subdivision::subdivide(&rig.mesh, &surface(rig), plan)?;
     let uv = done.surface.attributes.iter().find(|a| a.name == UV);
     let primitives = rig
@@ -115,13 +127,30 @@ pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Subdivided), Subdiv
             }
         })
         .collect();
+    plan.cancel.check().map_err(crate::skin::SkinError::from)?;
+    let Subdivided {
+        mesh,
+        levels,
+        stop,
+        final_curvature,
+        ..
+    } = done;
+    // Moved, not cloned: a million-vertex mesh with its grouped layout
+    // took a tenth of a second to copy.
     let out = Rig {
-        mesh: done.mesh.clone(),
+        mesh,
         clips: rig.clips.clone(),
         joint_nodes: rig.joint_nodes.clone(),
         primitives,
         materials: rig.materials.clone(),
         warnings: rig.warnings.clone(),
     };
-    Ok((out, done))
+    Ok((
+        out,
+        Refinement {
+            levels,
+            stop,
+            final_curvature,
+        },
+    ))
 }

@@ -30,18 +30,53 @@ pub const GLB: &str = "model/gltf-binary";
 /// glTF JSON.
 pub const GLTF_JSON: &str = "model/gltf+json";
 
-/// Reads a body up to `limit` bytes, answering 413 past it.
-pub async fn read_body(body: Body, limit: usize, what: &str) -> Result<Bytes, Problem> {
-    axum::body::to_bytes(body, limit).await.map_err(|e| {
-        let over_limit = std::error::Error::source(&e)
-            .is_some_and(|s| s.is::<http_body_util::LengthLimitError>())
-            || e.to_string().contains("length limit");
-        if over_limit {
-            too_large(what, limit, None)
-        } else {
-            Problem::bad_request(format!("could not read the request body: {e}"))
+/// Reads a body up to `limit` bytes: 413 past it, 408 when `idle` passes
+/// without a byte (a client that announces a body and sends none holds a
+/// connection, and an upload its budget, for no more than that). `received`
+/// hears the running total before each piece is kept.
+pub async fn read_body(
+    body: Body,
+    limit: usize,
+    what: &str,
+    idle: std::time::Duration,
+    mut received: impl FnMut(usize) -> Result<(), Problem>,
+) -> Result<Bytes, Problem> {
+    use http_body_util::BodyExt;
+    let mut body = body;
+    let mut buf = bytes::BytesMut::new();
+    loop {
+        let frame = match tokio::time::timeout(idle, body.frame()).await {
+            Err(_) => {
+                return Err(Problem::new(
+                    StatusCode::REQUEST_TIMEOUT,
+                    "body-timeout",
+                    "Body timeout",
+                    format!(
+                        "the {what} sent nothing for {} s (--body-idle-timeout) after {} bytes",
+                        idle.as_secs_f32(),
+                        buf.len()
+                    ),
+                ));
+            }
+            Ok(None) => break,
+            Ok(Some(Err(e))) => {
+                return Err(Problem::bad_request(format!(
+                    "could not read the request body: {e}"
+                )));
+            }
+            Ok(Some(Ok(frame))) => frame,
+        };
+        let Ok(data) = frame.into_data() else {
+            continue;
+        };
+        let total = buf.len() + data.len();
+        if total > limit {
+            return Err(too_large(what, limit, None));
         }
-    })
+        received(total)?;
+        buf.extend_from_slice(&data);
+    }
+    Ok(buf.freeze())
 }
 
 /// 413 at once when `Content-Length` announces more than `limit`: the body
@@ -101,7 +136,15 @@ pub async fn json_bytes(s: &AppState, request: Request) -> Result<Bytes, Problem
         ));
     }
     check_declared_length(request.headers(), s.config.max_body, "request body")?;
-    read_body(request.into_body(), s.config.max_body, "request body").await
+    let idle = s.config.body_idle_timeout;
+    read_body(
+        request.into_body(),
+        s.config.max_body,
+        "request body",
+        idle,
+        |_| Ok(()),
+    )
+    .await
 }
 
 /// Reads a JSON request body under `--max-body` into `T`: 415 when it is
@@ -232,10 +275,14 @@ pub async fn create_rig(
         ));
     }
     check_declared_length(&headers, s.config.max_upload, "upload")?;
-    // Every upload in flight holds its announced size (or the upload limit
-    // when unannounced) of the in-flight budget while its body is read.
-    let (_budget, allowed) = s.upload_budget(declared_length(&headers))?;
-    let body = read_body(request.into_body(), allowed, "upload").await?;
+    // Every upload in flight holds as much of the in-flight budget as it
+    // has received, until it is stored or fails.
+    let mut share = s.upload_share(declared_length(&headers))?;
+    let (limit, idle) = (s.config.max_upload, s.config.body_idle_timeout);
+    let body = read_body(request.into_body(), limit, "upload", idle, |n| {
+        share.grow(n)
+    })
+    .await?;
     let digest = hex::encode(Sha256::digest(&body));
     if let Some(claimed) = headers.get("content-sha256") {
         let claimed = claimed.to_str().unwrap_or("").trim().to_ascii_lowercase();

@@ -9,6 +9,7 @@
 //! connection alike. Connections past `max_connections` get a short 503
 //! and are closed, before hyper sees them.
 
+use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -37,6 +38,9 @@ pub struct ConnLimits {
     /// sent (`TCP_NOTSENT_LOWAT`); 0 leaves the kernel's default (no
     /// limit). See [`DEFAULT_UNSENT_LIMIT`].
     pub unsent_limit: u32,
+    /// A connection whose writes make no progress for this long (its
+    /// client reads nothing) is dropped, HTTP or upgraded alike.
+    pub write_timeout: Duration,
 }
 
 /// 256 KiB of unsent bytes per connection: 20 ms at 100 Mbit/s. A viewer's
@@ -55,6 +59,7 @@ impl Default for ConnLimits {
             max_connections: 4096,
             header_timeout: Duration::from_secs(10),
             unsent_limit: DEFAULT_UNSENT_LIMIT,
+            write_timeout: Duration::from_secs(30),
         }
     }
 }
@@ -109,8 +114,10 @@ pub async fn run(
         let builder = Arc::clone(&builder);
         let open = metrics.connections_open.clone();
         open.inc();
+        let write_timeout = limits.write_timeout;
         tokio::spawn(async move {
-            let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+            let io = TokioIo::new(WriteTimeout::new(stream, write_timeout));
+            let conn = builder.serve_connection_with_upgrades(io, service);
             if let Err(e) = watcher.watch(conn).await {
                 tracing::debug!(error = %e, "connection ended with an error");
             }
@@ -119,6 +126,106 @@ pub async fn run(
         });
     }
     graceful.shutdown().await;
+}
+
+/// A stream whose writes fail once they have been pending for `limit`
+/// without a byte going out: hyper, and a WebSocket after an upgrade,
+/// then drop the connection instead of holding its buffers for a client
+/// that reads nothing (an answer of 16 MB to a client that never reads
+/// was held for ever).
+pub struct WriteTimeout<S> {
+    inner: S,
+    limit: Duration,
+    stalled: Option<std::pin::Pin<Box<tokio::time::Sleep>>>,
+}
+
+impl<S> WriteTimeout<S> {
+    /// `inner`, with writes that give up after `limit` without progress.
+    pub fn new(inner: S, limit: Duration) -> Self {
+        Self {
+            inner,
+            limit,
+            stalled: None,
+        }
+    }
+
+    /// After a write poll: progress clears the timer; a pending write
+    /// starts it, or fails once it has run out.
+    fn watch<T>(
+        &mut self,
+        cx: &mut std::task::Context<'_>,
+        polled: std::task::Poll<std::io::Result<T>>,
+    ) -> std::task::Poll<std::io::Result<T>> {
+        use std::task::Poll;
+        match polled {
+            Poll::Pending => {
+                let limit = self.limit;
+                let timer = self
+                    .stalled
+                    .get_or_insert_with(|| Box::pin(tokio::time::sleep(limit)));
+                match timer.as_mut().poll(cx) {
+                    Poll::Ready(()) => Poll::Ready(Err(std::io::Error::new(
+                        std::io::ErrorKind::TimedOut,
+                        "the client read nothing within the write timeout",
+                    ))),
+                    Poll::Pending => Poll::Pending,
+                }
+            }
+            ready => {
+                self.stalled = None;
+                ready
+            }
+        }
+    }
+}
+
+impl<S: tokio::io::AsyncRead + Unpin> tokio::io::AsyncRead for WriteTimeout<S> {
+    fn poll_read(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.inner).poll_read(cx, buf)
+    }
+}
+
+impl<S: tokio::io::AsyncWrite + Unpin> tokio::io::AsyncWrite for WriteTimeout<S> {
+    fn poll_write(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &[u8],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        let polled = std::pin::Pin::new(&mut self.inner).poll_write(cx, buf);
+        self.watch(cx, polled)
+    }
+
+    fn poll_write_vectored(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        bufs: &[std::io::IoSlice<'_>],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        let polled = std::pin::Pin::new(&mut self.inner).poll_write_vectored(cx, bufs);
+        self.watch(cx, polled)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
+    }
+
+    fn poll_flush(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        let polled = std::pin::Pin::new(&mut self.inner).poll_flush(cx);
+        self.watch(cx, polled)
+    }
+
+    fn poll_shutdown(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
 }
 
 /// Answers 503 raw, since hyper never sees the connection, and closes.

@@ -73,6 +73,8 @@ pub struct Metrics {
     pub tenant_channels: IntGaugeVec,
     /// Refusals at a tenant quota.
     pub quota_refused: IntCounterVec,
+    /// WebSocket sessions closed for idleness, by kind (stream, viewer).
+    pub ws_idle_closed: IntCounterVec,
     /// CPU jobs running on the blocking pool now.
     pub jobs_running: IntGauge,
     /// Requests refused before they started because their cost was past
@@ -234,6 +236,11 @@ impl Metrics {
                 "tenant_channels",
                 "Channels a tenant posts on",
                 &["tenant"],
+            ),
+            ws_idle_closed: counter_vec(
+                "websocket_idle_closed_total",
+                "WebSocket sessions closed with 4008 after --ws-idle-timeout without activity",
+                &["kind"],
             ),
             jobs_running: gauge(
                 "jobs_running",

@@ -32,8 +32,11 @@ pub struct WorkspacePool {
     skeleton: Skeleton,
     vertices: usize,
     metrics: Arc<Metrics>,
-    /// Bytes of this rig's workspaces (`skinwire_pool_workspace_bytes{rig}`).
-    bytes: prometheus::IntGauge,
+    /// This pool's share of `skinwire_pool_workspace_bytes{rig}`, which
+    /// every pool of the rig adds to (a reload makes a new pool while
+    /// requests may still hold the old one), taken out when it is dropped.
+    own: std::sync::atomic::AtomicI64,
+    rig: String,
 }
 
 impl WorkspacePool {
@@ -46,14 +49,14 @@ impl WorkspacePool {
         metrics: Arc<Metrics>,
         rig: &str,
     ) -> Self {
-        let bytes = metrics.pool_bytes.with_label_values(&[rig]);
         Self {
             free: Mutex::new(Vec::new()),
             permits: Arc::new(Semaphore::new(size.max(1))),
             skeleton,
             vertices,
             metrics,
-            bytes,
+            own: std::sync::atomic::AtomicI64::new(0),
+            rig: rig.to_owned(),
         }
     }
 
@@ -87,8 +90,14 @@ impl WorkspacePool {
                     // does not grow it later.
                     frame: Frame::new(self.vertices, true),
                 };
-                self.bytes
-                    .add((ws.cache.heap_bytes() + ws.frame.heap_bytes()) as i64);
+                let b = (ws.cache.heap_bytes() + ws.frame.heap_bytes()) as i64;
+                // Looked up each time (a miss is rare): the series may have
+                // been removed since by an older pool of the rig.
+                self.metrics
+                    .pool_bytes
+                    .with_label_values(&[&self.rig])
+                    .add(b);
+                self.own.fetch_add(b, std::sync::atomic::Ordering::Relaxed);
                 ws
             }
         };
@@ -101,7 +110,24 @@ impl WorkspacePool {
 
     /// Bytes of every workspace this pool made.
     pub fn workspace_bytes(&self) -> usize {
-        self.bytes.get().max(0) as usize
+        self.own.load(std::sync::atomic::Ordering::Relaxed).max(0) as usize
+    }
+}
+
+impl Drop for WorkspacePool {
+    /// The pool's workspaces are freed with it (the rig evicted or deleted,
+    /// and no request holding it): its bytes leave the rig's gauge, and the
+    /// series goes once no pool of the rig holds any.
+    fn drop(&mut self) {
+        let own = self.own.load(std::sync::atomic::Ordering::Relaxed);
+        if own == 0 {
+            return;
+        }
+        let gauge = self.metrics.pool_bytes.with_label_values(&[&self.rig]);
+        gauge.sub(own);
+        if gauge.get() <= 0 {
+            let _ = self.metrics.pool_bytes.remove_label_values(&[&self.rig]);
+        }
     }
 }
 

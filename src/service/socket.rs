@@ -47,6 +47,10 @@ pub mod close_code {
     pub const SIZE: u16 = 1009;
     /// The server met an unexpected condition (a bug) serving the stream.
     pub const INTERNAL: u16 = 1011;
+    /// Idle past `--ws-idle-timeout`: a stream that heard nothing from its
+    /// client, a viewer whose channel had no poster (private range, after
+    /// HTTP's 408).
+    pub const IDLE: u16 = 4008;
 }
 
 /// A frame to send.

@@ -95,6 +95,11 @@ pub struct ServiceConfig {
     pub connections: super::listener::ConnLimits,
     /// WebSocket sessions (streams and viewers) open at once; past it, 503.
     pub max_websockets: usize,
+    /// A stream with no client frame, or a viewer whose channel had no
+    /// frame, for this long is closed with 4008.
+    pub ws_idle_timeout: Duration,
+    /// A body that sends nothing for this long is cut with 408.
+    pub body_idle_timeout: Duration,
     /// Split one frame across threads (large rigs). Off by default: the
     /// service already runs requests and streams side by side, and on a
     /// few cores splitting frames as well makes threads wait for each other.
@@ -136,6 +141,8 @@ impl Default for ServiceConfig {
             max_upload_in_flight: 1 << 30,
             connections: super::listener::ConnLimits::default(),
             max_websockets: 1024,
+            ws_idle_timeout: Duration::from_secs(120),
+            body_idle_timeout: Duration::from_secs(10),
             parallel_frames: false,
         }
     }
@@ -246,6 +253,45 @@ impl LoadedRig {
     /// The current binding.
     pub fn binding(&self) -> Arc<BonesBlendingBinding> {
         Arc::clone(&self.binding.read().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// The permits of the upload budget one upload holds: a KiB for each KiB
+/// it has received, given back when it is dropped (the upload stored, or
+/// failed).
+pub struct UploadShare {
+    uploads: Arc<Semaphore>,
+    held: Option<tokio::sync::OwnedSemaphorePermit>,
+    kib: usize,
+    metrics: Arc<Metrics>,
+}
+
+impl UploadShare {
+    /// Holds the budget for `received` bytes in all: 503 with
+    /// `Retry-After` when the uploads in flight have received the rest.
+    pub fn grow(&mut self, received: usize) -> Result<(), Problem> {
+        let want = kib(received);
+        if want <= self.kib {
+            return Ok(());
+        }
+        let more = Arc::clone(&self.uploads)
+            .try_acquire_many_owned((want - self.kib) as u32)
+            .map_err(|_| {
+                self.metrics.overload.inc();
+                Problem::unavailable(
+                    "overloaded",
+                    "Overloaded",
+                    "uploads in flight have received the whole upload budget \
+                     (--max-upload-in-flight); retry shortly",
+                    1,
+                )
+            })?;
+        match &mut self.held {
+            Some(h) => h.merge(more),
+            None => self.held = Some(more),
+        }
+        self.kib = want;
+        Ok(())
     }
 }
 
@@ -435,43 +481,31 @@ impl AppState {
         }))
     }
 
-    /// A share of the upload budget for one upload, and the bytes it may
-    /// then read: its announced `Content-Length`, or when it announces none, the
-    /// upload limit (at most the whole budget). 503 with `Retry-After` when
-    /// the uploads in flight hold the rest; 413 when one announced upload
-    /// alone is larger than the whole budget.
-    pub fn upload_budget(
-        &self,
-        announced: Option<u64>,
-    ) -> Result<(tokio::sync::OwnedSemaphorePermit, usize), Problem> {
+    /// The upload budget's part for one upload, which grows with the
+    /// bytes it has received ([`UploadShare::grow`]), never with what it
+    /// announces: a client that announces 256 MiB and sends nothing holds
+    /// nothing. 413 when the announced length alone is more than the whole
+    /// budget.
+    pub fn upload_share(&self, announced: Option<u64>) -> Result<UploadShare, Problem> {
         let budget = self.config.max_upload_in_flight;
-        let allowed = match announced {
-            Some(n) if n > budget as u64 => {
-                return Err(Problem::new(
-                    axum::http::StatusCode::PAYLOAD_TOO_LARGE,
-                    "payload-too-large",
-                    "Payload too large",
-                    format!(
-                        "the upload is announced as {n} bytes, more than all uploads in flight may hold ({budget})"
-                    ),
-                ));
-            }
-            // Within the budget, so within usize.
-            Some(n) => (n as usize).min(self.config.max_upload),
-            None => self.config.max_upload.min(budget),
-        };
-        let permit = Arc::clone(&self.uploads)
-            .try_acquire_many_owned(kib(allowed).max(1) as u32)
-            .map_err(|_| {
-                self.metrics.overload.inc();
-                Problem::unavailable(
-                    "overloaded",
-                    "Overloaded",
-                    "uploads in flight hold the upload budget; retry shortly",
-                    1,
-                )
-            })?;
-        Ok((permit, allowed.max(1)))
+        if let Some(n) = announced
+            && n > budget as u64
+        {
+            return Err(Problem::new(
+                axum::http::StatusCode::PAYLOAD_TOO_LARGE,
+                "payload-too-large",
+                "Payload too large",
+                format!(
+                    "the upload is announced as {n} bytes, more than all uploads in flight may hold ({budget})"
+                ),
+            ));
+        }
+        Ok(UploadShare {
+            uploads: Arc::clone(&self.uploads),
+            held: None,
+            kib: 0,
+            metrics: Arc::clone(&self.metrics),
+        })
     }
 
     /// Threading for one frame, from `parallel_frames`.
@@ -757,27 +791,32 @@ impl AppState {
     }
 
     /// Keeps a decoded rig in memory and evicts least recently used others
-    /// past the budget.
+    /// past the budget. A rig deleted meanwhile (a DELETE that won the race
+    /// with its reload) is not kept, so its bytes never re-enter the budget.
     pub fn keep_loaded(&self, entry: &Arc<RigEntry>, loaded: Arc<LoadedRig>) {
         let bytes = loaded.resident_bytes();
         let id = entry.meta().id;
-        self.metrics
-            .rig_resident
-            .with_label_values(&[&id])
-            .set(bytes as i64);
-        self.metrics
-            .rig_arrays
-            .with_label_values(&[&id])
-            .set(loaded.array_bytes() as i64);
-        let old = entry
-            .loaded
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .replace((loaded, bytes));
-        if let Some((_, b)) = old {
-            self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+        {
+            // Under the slot's lock, which `unregister` also takes after
+            // the rig is marked deleted: either this comes first and
+            // `unregister` takes it out again, or the mark is seen here.
+            let mut slot = entry.loaded.lock().unwrap_or_else(|e| e.into_inner());
+            if entry.is_deleted() {
+                return;
+            }
+            self.metrics
+                .rig_resident
+                .with_label_values(&[&id])
+                .set(bytes as i64);
+            self.metrics
+                .rig_arrays
+                .with_label_values(&[&id])
+                .set(loaded.array_bytes() as i64);
+            if let Some((_, b)) = slot.replace((loaded, bytes)) {
+                self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+            }
+            self.rigs.loaded_bytes.fetch_add(bytes, Ordering::Relaxed);
         }
-        self.rigs.loaded_bytes.fetch_add(bytes, Ordering::Relaxed);
         entry.last_used.store(self.rigs.tick(), Ordering::Relaxed);
         self.evict(&id);
         self.report_memory();
@@ -995,14 +1034,14 @@ impl AppState {
 
     /// Removes a rig from the registry (not the store).
     pub fn unregister(&self, id: &str) {
-        if let Some(e) = self.rigs.remove(id)
-            && let Some((_, b)) = e.loaded.lock().unwrap_or_else(|p| p.into_inner()).take()
-        {
-            self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+        if let Some(e) = self.rigs.remove(id) {
+            let slot = e.loaded.lock().unwrap_or_else(|p| p.into_inner()).take();
+            if let Some((_, b)) = slot {
+                self.rigs.loaded_bytes.fetch_sub(b, Ordering::Relaxed);
+            }
+            let _ = self.metrics.rig_resident.remove_label_values(&[id]);
+            let _ = self.metrics.rig_arrays.remove_label_values(&[id]);
         }
-        let _ = self.metrics.rig_resident.remove_label_values(&[id]);
-        let _ = self.metrics.rig_arrays.remove_label_values(&[id]);
-        let _ = self.metrics.pool_bytes.remove_label_values(&[id]);
         self.metrics.rigs_stored.set(self.rigs.len() as i64);
         self.report_memory();
     }

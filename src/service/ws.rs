@@ -371,6 +371,10 @@ async fn view(
     let mut window = DeliveryWindow::new(std::time::Instant::now());
     let mut window_tick = tokio::time::interval(super::delivery::WINDOW);
     window_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // A viewer whose channel has had no frame (no poster) for this long
+    // holds a session for nothing.
+    let idle = s.config.ws_idle_timeout;
+    let mut last_frame = Instant::now();
     let bye = loop {
         if let Some(rate) = window.close(std::time::Instant::now()) {
             let encoding = if codec.is_some() {
@@ -389,8 +393,13 @@ async fn view(
         }
         tokio::select! {
             _ = s.shutdown.cancelled() => break Some((close_code::AWAY, "server shutting down")),
+            _ = tokio::time::sleep_until(last_frame + idle) => {
+                s.metrics.ws_idle_closed.with_label_values(&["viewer"]).inc();
+                break Some((close_code::IDLE, "idle: the channel had no poster within --ws-idle-timeout"));
+            }
             _ = window_tick.tick() => {}
             changed = rx.changed() => {
+                last_frame = Instant::now();
                 if changed.is_err() {
                     break Some((close_code::AWAY, "channel closed"));
                 }
@@ -626,6 +635,11 @@ impl Stream {
     /// The stream's loop: client messages and output ticks until it ends.
     async fn serve(&mut self, incoming: &mut Inbox, tx: &tokio::sync::mpsc::Sender<Out>) {
         let shutdown = self.s.shutdown.clone();
+        let idle = self.s.config.ws_idle_timeout;
+        // Any frame from the client (a message, a ping) is activity, and so
+        // is output (keyframes, a clip playing); a stream with neither for
+        // `idle` holds a session for nothing.
+        let mut heard = Instant::now();
         loop {
             let tick = async {
                 match self.output.as_mut() {
@@ -638,6 +652,12 @@ impl Stream {
             let replies = tokio::select! {
                 _ = shutdown.cancelled() => {
                     let close = Out::Close(close_code::AWAY, "server shutting down");
+                    let _ = tokio::time::timeout(Duration::from_millis(500), tx.send(close)).await;
+                    break;
+                }
+                _ = tokio::time::sleep_until(heard + idle) => {
+                    self.s.metrics.ws_idle_closed.with_label_values(&["stream"]).inc();
+                    let close = Out::Close(close_code::IDLE, "idle: no message from the client within --ws-idle-timeout");
                     let _ = tokio::time::timeout(Duration::from_millis(500), tx.send(close)).await;
                     break;
                 }
@@ -659,6 +679,8 @@ impl Stream {
                     Some(Incoming::Text(t)) => Replies::Many(self.handle(&t).await),
                 },
             };
+            // Every branch that does not end the stream is activity.
+            heard = Instant::now();
             let (tick, many) = match replies {
                 Replies::Tick(t) => (t, Vec::new()),
                 Replies::Many(m) => ([None, None], m),

@@ -16,6 +16,7 @@
 //! Influences of each vertex are sorted by weight, heaviest first (ties by
 //! joint index), so the dominant joint of rigid skinning is the first one.
 
+use super::cancel::{Cancel, Cancelled};
 use super::error::SkinError;
 
 /// Influences per vertex that the fast kernels take in their fixed-width row:
@@ -104,6 +105,13 @@ impl InfluencesBuilder {
 
     /// Lays the lists out in the fixed-width form the kernels read.
     pub fn finish(self) -> Influences {
+        self.finish_with(&Cancel::never())
+            .expect("a token that is never cancelled")
+    }
+
+    /// [`InfluencesBuilder::finish`], stopped by `cancel` (a pass over
+    /// every vertex, and one over the rows).
+    pub fn finish_with(self, cancel: &Cancel) -> Result<Influences, Cancelled> {
         let n = self.lists.len();
         let max = self.lists.iter().map(Vec::len).max().unwrap_or(1);
         let stride = max.clamp(1, FAST_INFLUENCES);
@@ -115,6 +123,7 @@ impl InfluencesBuilder {
         let mut wide_joints = Vec::new();
         let mut wide_weights = Vec::new();
         for (v, list) in self.lists.iter().enumerate() {
+            cancel.every(v)?;
             let first = list[0].0;
             dominant.push(first);
             for k in 0..stride {
@@ -134,7 +143,8 @@ impl InfluencesBuilder {
         let mut pairs: Vec<(u16, u16)> = Vec::new();
         {
             let mut seen = std::collections::HashSet::new();
-            for row in joints.chunks(stride) {
+            for (v, row) in joints.chunks(stride).enumerate() {
+                cancel.every(v)?;
                 for &other in &row[1..] {
                     if other != row[0] && seen.insert((row[0], other)) {
                         pairs.push((row[0], other));
@@ -142,7 +152,7 @@ impl InfluencesBuilder {
                 }
             }
         }
-        Influences {
+        Ok(Influences {
             vertex_count: n,
             stride,
             joints,
@@ -154,7 +164,7 @@ impl InfluencesBuilder {
             wide_weights,
             pairs,
             renormalised: self.renormalised,
-        }
+        })
     }
 }
 

@@ -18,6 +18,7 @@
 use std::collections::HashMap;
 
 use super::bindings::Influences;
+use super::cancel::{Cancel, Cancelled};
 use super::lanes::{LANES, NormalBlock, REGION_VERTICES, tasks_of};
 
 /// One row of eight lanes, aligned for a 256-bit load.
@@ -87,6 +88,17 @@ impl LbsGroups {
         positions: &[[f32; 3]],
         normals: Option<&[[f32; 3]]>,
     ) -> Self {
+        Self::build_with(influences, positions, normals, &Cancel::never())
+            .expect("a token that is never cancelled")
+    }
+
+    /// [`LbsGroups::build`], stopped by `cancel` (300 ms for 1M vertices).
+    pub fn build_with(
+        influences: &Influences,
+        positions: &[[f32; 3]],
+        normals: Option<&[[f32; 3]]>,
+        cancel: &Cancel,
+    ) -> Result<Self, Cancelled> {
         let stride = influences.stride();
         let (joints, weights) = influences.rows();
         // Canonical joint set per vertex (`path::joint_set`, the key the
@@ -95,6 +107,7 @@ impl LbsGroups {
         let mut keys: Vec<[u16; 4]> = Vec::new();
         let mut members: Vec<Vec<(u32, [f32; 4])>> = Vec::new();
         for v in 0..positions.len() {
+            cancel.every(v)?;
             let (key, w) = super::path::joint_set(
                 &joints[v * stride..(v + 1) * stride],
                 &weights[v * stride..(v + 1) * stride],
@@ -115,7 +128,8 @@ impl LbsGroups {
         let directions = witness_directions();
         for (g, (key, list)) in keys.iter().zip(&members).enumerate() {
             let start = (rows.len() / per) as u32;
-            for chunk in list.chunks(LANES) {
+            for (c, chunk) in list.chunks(LANES).enumerate() {
+                cancel.every(c * LANES)?;
                 let base = rows.len();
                 rows.resize(base + per, Lanes([0.0; LANES]));
                 rows[base + 3 + stride] = Lanes([f32::from_bits(u32::MAX); LANES]);
@@ -197,7 +211,7 @@ impl LbsGroups {
         }
         regions.push(region_tasks.len() as u32);
         let tasks = region_tasks.into_iter().map(|(_, t)| t).collect();
-        Self {
+        Ok(Self {
             stride,
             groups,
             rows,
@@ -205,7 +219,7 @@ impl LbsGroups {
             tasks,
             regions,
             witnesses,
-        }
+        })
     }
 
     /// Joints per vertex the blocks carry (the rows' stride).

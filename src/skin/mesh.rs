@@ -3,6 +3,7 @@
 use glam::Vec3;
 
 use super::bindings::Influences;
+use super::cancel::Cancel;
 use super::error::SkinError;
 use std::sync::OnceLock;
 
@@ -48,6 +49,18 @@ impl SkinnedMesh {
         normals: Option<Vec<[f32; 3]>>,
         influences: Influences,
     ) -> Result<Self, SkinError> {
+        Self::new_with(skeleton, positions, normals, influences, &Cancel::never())
+    }
+
+    /// [`SkinnedMesh::new`], stopped by `cancel` while it lays the grouped
+    /// blocks out (the importer and subdivision, on large meshes).
+    pub fn new_with(
+        skeleton: Skeleton,
+        positions: Vec<[f32; 3]>,
+        normals: Option<Vec<[f32; 3]>>,
+        influences: Influences,
+        cancel: &Cancel,
+    ) -> Result<Self, SkinError> {
         let n = positions.len();
         if influences.vertex_count() != n {
             return Err(SkinError::LengthMismatch {
@@ -92,11 +105,12 @@ impl SkinnedMesh {
         let path = [layout.choose_for(false).0, layout.choose_for(true).0];
         let groups = OnceLock::new();
         if path.contains(&LbsPath::Grouped) {
-            let _ = groups.set(LbsGroups::build(
+            let _ = groups.set(LbsGroups::build_with(
                 &influences,
                 &positions,
                 normals.as_deref(),
-            ));
+                cancel,
+            )?);
         }
         Ok(Self {
             skeleton,

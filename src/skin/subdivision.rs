@@ -721,7 +721,8 @@ impl Step {
                 builder.push(&lists)?;
             }
             let base = positions.len() as u32;
-            for p in &new_parents[pi] {
+            for (k, p) in new_parents[pi].iter().enumerate() {
+                cancel.every(k).map_err(SkinError::from)?;
                 let (own, welded): (Vec<Share>, Vec<Share>) = match *p {
                     Parents::Edge(a, b) => {
                         let (wa, wb) = (self.weld[a as usize], self.weld[b as usize]);
@@ -757,11 +758,12 @@ impl Step {
                 triangles: pending_parts[pi].iter().map(|t| t.map(map)).collect(),
             });
         }
-        let mesh = SkinnedMesh::new(
+        let mesh = SkinnedMesh::new_with(
             mesh.skeleton().clone(),
             positions,
             normals,
-            builder.finish(),
+            builder.finish_with(cancel).map_err(SkinError::from)?,
+            cancel,
         )?;
         Ok((
             mesh,

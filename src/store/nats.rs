@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use futures_util::StreamExt;
 use tokio::io::AsyncReadExt;
 
-use super::{RigStore, StoreError, snapshot, valid_key};
+use super::{Blob, RigStore, StoreError, snapshot, valid_key};
 use crate::nats::{NatsError, NatsLink};
 
 /// Rigs on NATS JetStream.
@@ -254,6 +254,36 @@ impl Lister {
 
 /// Whether blobs last written at `newest` (Unix seconds, by the writer's
 /// clock) are older than `limit` at `now`.
+/// Bytes of one piece of a streamed blob.
+const BLOB_PIECE: usize = 64 * 1024;
+
+/// The reading end of [`NatsStore::open`]: blocking reads (the service
+/// calls it off the reactor) of the pieces the link's task sends.
+struct PieceReader {
+    rx: tokio::sync::mpsc::Receiver<std::io::Result<Vec<u8>>>,
+    piece: Vec<u8>,
+    at: usize,
+}
+
+impl std::io::Read for PieceReader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.at == self.piece.len() {
+            match self.rx.blocking_recv() {
+                None => return Ok(0),
+                Some(Err(e)) => return Err(e),
+                Some(Ok(p)) => {
+                    self.piece = p;
+                    self.at = 0;
+                }
+            }
+        }
+        let n = buf.len().min(self.piece.len() - self.at);
+        buf[..n].copy_from_slice(&self.piece[self.at..self.at + n]);
+        self.at += n;
+        Ok(n)
+    }
+}
+
 fn older_than(newest: i64, now: i64, limit: std::time::Duration) -> bool {
     now.saturating_sub(newest) > limit.as_secs() as i64
 }
@@ -329,6 +359,59 @@ impl RigStore for NatsStore {
                 .map_err(|e| nats_error("reading a blob", e))?;
             Ok(Some(out))
         })?)
+    }
+
+    /// Streams the blob: a task on the link's runtime reads it piece by
+    /// piece into a channel of two pieces, which the reader drains as its
+    /// caller asks. A client that reads slowly or never holds two pieces
+    /// (128 KiB), not the blob (a 15.6 MB GLB was read whole per request,
+    /// +142 MB for eight clients that did not read: issue 24, finding 9).
+    fn open(&self, rig: &str, key: &str) -> Result<Option<Blob>, StoreError> {
+        if key == META {
+            return Ok(self.get(rig, key)?.map(|bytes| Blob {
+                len: bytes.len() as u64,
+                reader: Box::new(std::io::Cursor::new(bytes)),
+            }));
+        }
+        Self::check(rig, key)?;
+        let os = self.buckets()?.objects;
+        let name = format!("{rig}/{key}");
+        let opened = self.link.block("opening a blob", async move {
+            use async_nats::jetstream::object_store::GetErrorKind;
+            match os.get(name.as_str()).await {
+                Ok(o) => Ok(Some(o)),
+                Err(e) if e.kind() == GetErrorKind::NotFound => Ok(None),
+                Err(e) => Err(nats_error("reading a blob", e)),
+            }
+        })?;
+        let Some(mut obj) = opened else {
+            return Ok(None);
+        };
+        let len = obj.info().size as u64;
+        let (tx, rx) = tokio::sync::mpsc::channel::<std::io::Result<Vec<u8>>>(2);
+        self.link.spawn(async move {
+            loop {
+                let mut piece = vec![0u8; BLOB_PIECE];
+                let got = obj.read(&mut piece).await;
+                let last = !matches!(got, Ok(n) if n > 0);
+                let item = got.map(|n| {
+                    piece.truncate(n);
+                    piece
+                });
+                // The reader went away (the client did): stop reading.
+                if tx.send(item).await.is_err() || last {
+                    return;
+                }
+            }
+        });
+        Ok(Some(Blob {
+            len,
+            reader: Box::new(PieceReader {
+                rx,
+                piece: Vec::new(),
+                at: 0,
+            }),
+        }))
     }
 
     fn list(&self) -> Result<Vec<String>, StoreError> {

@@ -78,9 +78,15 @@ pub fn start(mut cmd: Command) -> Process {
     }
 }
 
+/// The server binary under test: this build's, or `SKINWIRE_TEST_BIN` (an
+/// older build, to check that a regression test fails on it).
+pub fn binary() -> String {
+    std::env::var("SKINWIRE_TEST_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_skinwire").into())
+}
+
 /// The server binary serving `data` on a free port.
 pub fn serve_command(data: &std::path::Path) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_skinwire"));
+    let mut cmd = Command::new(binary());
     cmd.args([
         "serve",
         "--addr",

@@ -5,6 +5,7 @@
 //   SKINWIRE_TOKEN_URL  a server started with --token $VIEWER_TOKEN
 //   VIEWER_TOKEN        that token
 //   ARM_GLB, CESIUM     the two rigs to upload
+//   HOSTILE             RiggedSimple with a joint named like markup
 //   SHOTS               a folder for the screenshots the checks take
 //   PEER                tools/peer, where playwright-core is pinned
 //   SKINWIRE_BIN        the binary, for a server this script restarts
@@ -27,6 +28,7 @@ const URL_T = env('SKINWIRE_TOKEN_URL');
 const TOKEN = env('VIEWER_TOKEN');
 const ARM = env('ARM_GLB');
 const CESIUM = env('CESIUM');
+const HOSTILE = env('HOSTILE');
 const SHOTS = env('SHOTS');
 const { chromium } = createRequire(join(env('PEER'), 'package.json'))('playwright-core');
 
@@ -237,6 +239,30 @@ try {
   const rows = await page.locator('#analysis tr').allInnerTexts();
   check(rows.length === 3, 'the analysis panel shows both views', rows.slice(1).join(' | ').replace(/\s+/g, ' '));
   await page.uncheck('#split');
+
+  // 3d. A name from an upload is text wherever the page shows it: a joint
+  // named like markup is neither parsed nor run (issue 24, finding 12).
+  const PAYLOAD = '<img src=x onerror=alert(1)>';
+  let dialogs = 0;
+  page.on('dialog', (d) => {
+    dialogs++;
+    d.dismiss().catch(() => {});
+  });
+  const hostile = await uploadThroughPage(page, HOSTILE);
+  await pick(page, hostile.id);
+  const bad = await page.evaluate((n) => window.skinwire.views[0].joints.find((j) => j.name === n)?.index, PAYLOAD);
+  check(bad !== undefined, 'the rig with a markup-named joint loads', `joint ${bad}`);
+  await page.click(`#joint-${bad}`);
+  await page.click('#analyze');
+  await waitFor(page, (n) => document.querySelector('#analysis th')?.textContent === n, PAYLOAD, 'the markup-named joint is analysed');
+  const shown = await page.evaluate((n) => ({
+    imgs: document.querySelectorAll('img').length,
+    header: document.querySelector('#analysis th').textContent,
+    button: document.getElementById(`joint-${window.skinwire.views[0].joints.find((j) => j.name === n).index}`).textContent,
+    selected: document.getElementById('selected').textContent,
+  }), PAYLOAD);
+  check(shown.imgs === 0 && dialogs === 0 && shown.header === PAYLOAD && shown.button === PAYLOAD && shown.selected === PAYLOAD,
+    'a joint named <img src=x onerror=alert(1)> shows as text', JSON.stringify({ ...shown, dialogs }));
 
   // 4. CesiumMan's clip keeps frames coming.
   await pick(page, cesium.id);
