@@ -104,7 +104,8 @@ fn is_tchar(c: char) -> bool {
 }
 
 /// Tokens from `--token` values (bare: the shared tenant) and the lines of
-/// a `--token-file` (`TOKEN` or `TOKEN TENANT`; `#` starts a comment).
+/// a `--token-file` (`TOKEN` or `TOKEN TENANT`; a word starting with `#`
+/// starts a comment).
 /// A token a browser could not send as a subprotocol, a malformed tenant
 /// name, or one token given for two tenants is an error naming its line.
 pub fn parse_tokens(given: &[String], file: Option<&str>) -> Result<Vec<AccessToken>, String> {
@@ -139,8 +140,10 @@ pub fn parse_tokens(given: &[String], file: Option<&str>) -> Result<Vec<AccessTo
     }
     if let Some(text) = file {
         for (n, line) in text.lines().enumerate() {
-            let line = line.split('#').next().unwrap_or("").trim();
-            let mut words = line.split_whitespace();
+            // A `#` starts a comment at the start of a word only: it is a
+            // token character, and cutting a token there would accept a
+            // shorter, weaker one.
+            let mut words = line.split_whitespace().take_while(|w| !w.starts_with('#'));
             let Some(token) = words.next() else { continue };
             let place = format!("--token-file line {}", n + 1);
             let tenant = match words.next() {
@@ -415,6 +418,16 @@ mod tests {
                 ("bob-token", "bob"),
                 ("shared-token", "default"),
             ]
+        );
+    }
+
+    #[test]
+    fn a_hash_inside_a_token_is_part_of_it() {
+        let t = parse_tokens(&[], Some("ab#cd alice #note\n#whole line\n")).unwrap();
+        assert_eq!(t.len(), 1);
+        assert_eq!(
+            (t[0].token.as_str(), t[0].tenant.as_str()),
+            ("ab#cd", "alice")
         );
     }
 
