@@ -32,6 +32,7 @@ info:
     | `origin-not-allowed` | 403 | an `Origin` that is neither the server's own nor in `--cors-origins` (every route but `/healthz` and `/readyz`) |
     | `host-not-allowed` | 421 | a `Host` the server does not answer to: loopback names on a loopback listener, else `--allowed-hosts` (DNS rebinding) |
     | `quota-exceeded` | 429 | the caller's tenant is at a quota; `quota` names it (`rigs`, `stored_bytes`, `channels`, `websockets`) |
+    | `cost-exceeded` | 422 | the job's estimated work (a formula of its input: vertices, influences, poses, levels, triangles, methods, joints) is past `--max-job-cost`; refused before it starts |
     | `degenerate-mesh` | 422 | an edge shared by more than 16 triangles: no curvature or adaptive refinement is defined on it |
     | `upgrade-required` | 426 | a WebSocket route called without an upgrade |
     | `invalid-gltf` | 422 | the importer refused the file (`detail` says why) |

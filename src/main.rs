@@ -190,6 +190,11 @@ struct ServeArgs {
     /// Most triangles a rig made by `POST …/subdivide` may have.
     #[arg(long, env = "SKINWIRE_MAX_SUBDIVIDE_TRIANGLES", default_value_t = ServiceConfig::default().max_subdivide_triangles)]
     max_subdivide_triangles: usize,
+    /// Most units of work (about a vertex-influence each) one CPU job may
+    /// be estimated at; larger jobs are 422 `cost-exceeded` before they
+    /// start (ARCHITECTURE.md, "Cost model").
+    #[arg(long, env = "SKINWIRE_MAX_JOB_COST", default_value_t = ServiceConfig::default().max_job_cost)]
+    max_job_cost: u64,
     /// Most bytes of one rig's metadata (names, clips, warnings), kept in
     /// memory while the rig is stored; larger uploads are 422.
     #[arg(long, env = "SKINWIRE_MAX_METADATA", default_value = "256KiB", value_parser = parse_size)]
@@ -747,6 +752,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             depth: a.max_depth,
         },
         max_subdivide_triangles: a.max_subdivide_triangles.max(1),
+        max_job_cost: a.max_job_cost.max(1),
         max_upload_in_flight: a.max_upload_in_flight.max(1),
         max_batch_bytes: a.max_batch_bytes.max(1),
         connections: skinwire::service::listener::ConnLimits {

@@ -1171,3 +1171,100 @@ fn replicas_starting_during_uploads_elsewhere_lose_none_of_them() {
         "blobs older than the age are"
     );
 }
+
+/// Issue 24, finding 9: with the NATS store, `/gltf` read the whole GLB
+/// into memory for each request (`NatsStore` did not override `open`): 8
+/// clients that never read a 15.6 MB GLB added 142 MB of RSS. It now
+/// streams in 64 KiB pieces, two ahead of the socket.
+#[test]
+fn finding_09_gltf_downloads_stream_from_the_nats_store() {
+    use common::hostile::{request, rss};
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let a = replica(dir.path(), "a", &nats.url());
+    let glb = skinwire::rig::export::rig_glb(&skinwire::procedural::humanoid_rig(300_000).unwrap());
+    let up = request(
+        &a.addr,
+        "POST",
+        "/v1/rigs",
+        &[("Content-Type", "model/gltf-binary")],
+        &glb,
+    );
+    assert_eq!(up.status, 201, "{}", up.text());
+    let id = up.json()["id"].as_str().unwrap().to_owned();
+    let stored = request(&a.addr, "GET", &format!("/v1/rigs/{id}/gltf"), &[], b"");
+    assert_eq!(stored.status, 200);
+    let size = stored.body.len();
+    println!("stored GLB: {:.1} MB", size as f64 / 1e6);
+    assert!(size > 8 << 20, "a GLB worth streaming: {size} bytes");
+    std::thread::sleep(Duration::from_millis(500));
+    let (before, _) = rss(&a);
+    // Eight clients ask for it and read nothing.
+    let clients: Vec<std::net::TcpStream> = (0..8)
+        .map(|_| {
+            let mut s = std::net::TcpStream::connect(&a.addr).unwrap();
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            write!(
+                s,
+                "GET /v1/rigs/{id}/gltf HTTP/1.1\r\nHost: {}\r\n\r\n",
+                a.addr
+            )
+            .unwrap();
+            s
+        })
+        .collect();
+    std::thread::sleep(Duration::from_secs(2));
+    let (after, _) = rss(&a);
+    let grown = after.saturating_sub(before);
+    println!(
+        "8 stalled downloads: RSS {} → {} MB (+{:.1} MB)",
+        before >> 20,
+        after >> 20,
+        grown as f64 / 1e6
+    );
+    assert!(
+        grown < 40 << 20,
+        "8 stalled downloads of a {size}-byte GLB added {grown} bytes of RSS"
+    );
+    drop(clients);
+}
+
+/// Issue 24: tenants stay apart on the NATS store, across replicas: bob,
+/// on replica B, finds alice's rig (stored through A) on no route, with
+/// the words a missing rig gets, and neither lists the other's rigs.
+#[test]
+fn tenants_stay_apart_across_replicas() {
+    use common::tenants::{assert_apart, get, upload};
+    const ALICE: &str = "alice-token_0123456789";
+    const BOB: &str = "bob-token_9876543210";
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let file = dir.path().join("tokens");
+    std::fs::write(&file, format!("{ALICE} alice\n{BOB} bob\n")).unwrap();
+    let with_tokens = |tag: &str| {
+        let mut cmd = serve_command(&dir.path().join(tag));
+        cmd.args(["--store", &nats.url(), "--fanout", &nats.url()]);
+        cmd.arg("--token-file").arg(&file);
+        start(cmd)
+    };
+    let (a, b) = (with_tokens("a"), with_tokens("b"));
+    let rig = upload(&a.addr, ALICE);
+    wait_until("B serves alice's rig", Duration::from_secs(5), || {
+        get(&b.addr, &format!("/v1/rigs/{rig}"), ALICE).status == 200
+    });
+    let ran = assert_apart(&a.addr, &b.addr, ALICE, BOB, &rig);
+    assert_eq!(
+        ran,
+        skinwire::service::ROUTES
+            .iter()
+            .map(|(_, m)| m.len())
+            .sum::<usize>()
+    );
+    // assert_apart ends with alice deleting her rig on B: A hears of it.
+    wait_until(
+        "A drops the rig alice deleted on B",
+        Duration::from_secs(5),
+        || get(&a.addr, &format!("/v1/rigs/{rig}"), ALICE).status == 404,
+    );
+}

@@ -12,6 +12,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
+use super::cost::{self, Work};
 use super::problem::Problem;
 use super::state::{AppState, LONG_JOB, LoadedRig, RigMeta};
 use super::tenant::{Caller, Quota, RigRef, Tenant, quota_problem};
@@ -649,10 +650,11 @@ pub async fn put_bones_blending(
     let config =
         BonesBlendingJson::from_slice(&body).map_err(|e| Problem::bad_request(e.to_string()))?;
     let (entry, loaded) = s.loaded(&rig).await?;
+    cost::admit(&s, Work::binding(&loaded.rig, config.joints.len()))?;
     let l = Arc::clone(&loaded);
     let cfg = config.clone();
     let (binding, described) = s
-        .compute(LONG_JOB, move |_| -> Result<_, Problem> {
+        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let resolved = cfg.resolve(skel).map_err(|e| match e {
                 WireError::Skin(e) => e.into(),
@@ -662,7 +664,7 @@ pub async fn put_bones_blending(
                     other.to_string(),
                 ),
             })?;
-            let binding = BonesBlendingBinding::build(&l.rig.mesh, &resolved)?;
+            let binding = BonesBlendingBinding::build_with(&l.rig.mesh, &resolved, cancel)?;
             let described = BonesBlendingJson::describe(&binding, skel);
             Ok((binding, described))
         })
@@ -782,6 +784,7 @@ pub async fn deform(
     let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &key)?;
     let (_, loaded) = s.loaded(&rig).await?;
+    cost::admit(&s, Work::frame(&loaded.rig, req.normals))?;
     // Through the gate before waiting for a workspace: a hot rig answers
     // 503 rather than queueing to the deadline.
     let permit = s.admit()?;
@@ -884,6 +887,7 @@ pub async fn deform_batch(
             ),
         ));
     }
+    cost::admit(&s, Work::batch(&loaded.rig, req.poses.len(), req.normals))?;
     let permit = s.admit()?;
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);

@@ -6,6 +6,7 @@
 pub mod api;
 pub mod browser;
 pub mod channel_codec;
+pub mod cost;
 pub mod delivery;
 pub mod frame_buffers;
 pub mod keyframes;

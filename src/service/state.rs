@@ -88,6 +88,9 @@ pub struct ServiceConfig {
     pub max_fps: f32,
     /// Most triangles a subdivided rig may have.
     pub max_subdivide_triangles: usize,
+    /// Most units of work one CPU job may be estimated at before it
+    /// starts ([`super::cost`]); past it, 422 `cost-exceeded`.
+    pub max_job_cost: u64,
     /// Bytes of all upload bodies being read at once; past it, 503.
     pub max_upload_in_flight: usize,
     /// Connection cap and header timeout (`serve` only; in-process tests
@@ -138,6 +141,7 @@ impl Default for ServiceConfig {
             max_keyframes: 256,
             max_fps: 240.0,
             max_subdivide_triangles: 2_000_000,
+            max_job_cost: super::cost::DEFAULT_MAX_JOB_COST,
             max_upload_in_flight: 1 << 30,
             connections: super::listener::ConnLimits::default(),
             max_websockets: 1024,

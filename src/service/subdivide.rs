@@ -14,6 +14,7 @@ use sha2::{Digest, Sha256};
 use super::api::{
     ClipRef, GLB, MethodName, NewRig, json_body, json_response, source_of, store_new_rig,
 };
+use super::cost::{self, Work};
 use super::problem::Problem;
 use super::state::{AppState, LONG_JOB};
 use super::tenant::RigRef;
@@ -21,7 +22,9 @@ use crate::refine::{self, Adaptive, RefineError, has_configuration};
 use crate::request::fill_pose;
 use crate::rig::{export, import_with};
 use crate::skin::bones_blending::BonesBlendingBinding;
-use crate::skin::subdivision::{MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError};
+use crate::skin::subdivision::{
+    MAX_ADAPTIVE_LEVELS, MAX_LEVELS, MIN_LEVELS, Scheme, SubdivisionError,
+};
 use crate::skin::{MethodKind, Pose, SkinError};
 use crate::wire::WireError;
 use crate::wire::body::{AnalyzeBody, SubdivideBody};
@@ -165,6 +168,19 @@ pub async fn subdivide(
     let source_id = rig.id.clone();
     let l = Arc::clone(&loaded);
     let budget = asked.unwrap_or(limit);
+    cost::admit(
+        &s,
+        Work::Subdivision {
+            triangles: loaded.rig.triangle_count(),
+            levels: if req.adaptive.is_some() {
+                MAX_ADAPTIVE_LEVELS
+            } else {
+                levels
+            },
+            max_triangles: budget,
+            adaptive: req.adaptive.is_some(),
+        },
+    )?;
     let (refined_rig, binding, glb, derivation) = s
         .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
             let adaptive = match &req.adaptive {
@@ -195,7 +211,7 @@ pub async fn subdivide(
             let glb = export::rig_glb(&refined);
             let rig = import_with(&glb, &limits, cancel)?;
             let resolved = cfg.resolve(rig.mesh.skeleton())?;
-            let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
+            let binding = BonesBlendingBinding::build_with(&rig.mesh, &resolved, cancel)?;
             Ok((rig, binding, glb, derivation))
         })
         .await??;
@@ -259,6 +275,7 @@ pub async fn analyze(
     source_of(&req.pose, &req.clip, &clip_key)?;
     let (entry, loaded) = s.loaded(&rig).await?;
     let configured = has_configuration(&entry.meta().bones_blending_config);
+    cost::admit(&s, Work::analysis(&loaded.rig, methods.len()))?;
     let l = Arc::clone(&loaded);
     let analysis = s
         .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {

@@ -41,6 +41,7 @@
 
 use glam::Vec3;
 
+use super::cancel::Cancel;
 use super::error::SkinError;
 use super::lanes::{Block, LANES, NormalBlock, VERTICES_PER_TASK, tasks_of};
 use super::mesh::SkinnedMesh;
@@ -175,9 +176,19 @@ pub struct BonesBlendingBinding {
 impl BonesBlendingBinding {
     /// Binds vertices by the configuration's rule.
     pub fn build(mesh: &SkinnedMesh, config: &BonesBlendingConfig) -> Result<Self, SkinError> {
+        Self::build_with(mesh, config, &Cancel::never())
+    }
+
+    /// [`BonesBlendingBinding::build`] that stops when `cancel` is set: a
+    /// geometric binding visits every vertex once per configured joint.
+    pub fn build_with(
+        mesh: &SkinnedMesh,
+        config: &BonesBlendingConfig,
+        cancel: &Cancel,
+    ) -> Result<Self, SkinError> {
         match config.mode {
-            BindingMode::Geometric => geometric(mesh, config),
-            BindingMode::Weights => from_weights(mesh, config),
+            BindingMode::Geometric => geometric(mesh, config, cancel),
+            BindingMode::Weights => from_weights(mesh, config, cancel),
         }
     }
 
@@ -487,6 +498,7 @@ fn parent_child_pair(mesh: &SkinnedMesh, v: usize) -> Option<(usize, usize, f32,
 fn geometric(
     mesh: &SkinnedMesh,
     config: &BonesBlendingConfig,
+    cancel: &Cancel,
 ) -> Result<BonesBlendingBinding, SkinError> {
     let skel = mesh.skeleton();
     if config.joints.is_empty() {
@@ -511,6 +523,7 @@ fn geometric(
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         if let Some(p) = parent {
             for v in 0..mesh.vertex_count() {
+                cancel.every(v)?;
                 if let Some((pp, cc, _, _)) = parent_child_pair(mesh, v)
                     && pp == p.get()
                     && cc == j.get()
@@ -554,6 +567,7 @@ fn geometric(
     let infl = mesh.influences();
     let mut per_vertex: Vec<Option<(JointIndex, f32)>> = vec![None; mesh.vertex_count()];
     for (v, slot) in per_vertex.iter_mut().enumerate() {
+        cancel.every(v)?;
         let dominant = infl.dominant(v);
         let mut best: Option<(usize, JointIndex, f32)> = None;
         for &(j, parent, pivot, dir, t_min, t_max, curve) in &params {
@@ -584,6 +598,7 @@ fn geometric(
 fn from_weights(
     mesh: &SkinnedMesh,
     config: &BonesBlendingConfig,
+    cancel: &Cancel,
 ) -> Result<BonesBlendingBinding, SkinError> {
     let skel = mesh.skeleton();
     let mut curves: Vec<Option<TCurve>> = vec![None; skel.len()];
@@ -603,6 +618,7 @@ fn from_weights(
     let mut per_vertex: Vec<Option<(JointIndex, f32)>> = vec![None; mesh.vertex_count()];
     let mut used: Vec<bool> = vec![false; skel.len()];
     for (v, slot) in per_vertex.iter_mut().enumerate() {
+        cancel.every(v)?;
         let Some((_, c, wp, wc)) = parent_child_pair(mesh, v) else {
             continue;
         };

@@ -82,6 +82,7 @@ pub fn max_dist(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
 }
 
 pub use skinwire::skin::reference::bbox_diagonal;
+pub mod hostile;
 pub mod process;
 pub mod service;
 pub mod tenants;

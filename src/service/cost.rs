@@ -1,0 +1,338 @@
+//! What a request costs, stated in terms of its input, and the budget it
+//! must fit before any work starts.
+//!
+//! Every route's work is bounded by construction: its input is parsed and
+//! range-checked at the edge, and the sizes that drive its work (vertices,
+//! influences, triangles, levels, poses, methods, configured joints) are
+//! known before the first loop runs. [`Work`] names those sizes, one
+//! variant per kind of CPU job; [`Work::units`] is its cost formula, in
+//! *units* of about one vertex-influence of a deformation (a few
+//! nanoseconds); [`admit`] refuses a job whose units exceed
+//! `--max-job-cost` with 422 `cost-exceeded` before it starts. A job that
+//! fits still runs under the request's deadline and stops when it passes
+//! (see [`crate::skin::cancel`]): the budget keeps a request from being
+//! started that could only end in a 408, the deadline bounds what the
+//! estimate cannot see (a slow machine, a busy one).
+//!
+//! The table of every route's cost, and the test that holds each bound,
+//! is in `ARCHITECTURE.md` ("Cost model") and `docs/reliability.md`.
+
+use super::problem::Problem;
+use super::state::AppState;
+use crate::rig::Rig;
+
+/// The default `--max-job-cost`: 2³⁰ units, a few seconds of one core,
+/// well inside the default 30 s deadline. The largest rig the import
+/// limits allow (4M vertices, 16 influences) deforms with normals in
+/// 2²⁷ units, and is analysed with three methods in about 2²⁹.
+pub const DEFAULT_MAX_JOB_COST: u64 = 1 << 30;
+
+/// The sizes that drive one CPU job, known before it starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Work {
+    /// One frame (`deform`, a stream frame): every vertex's influences,
+    /// twice with normals.
+    Frame {
+        /// Vertices of the rig.
+        vertices: usize,
+        /// Most influences a vertex has.
+        influences: usize,
+        /// Whether normals are skinned too.
+        normals: bool,
+    },
+    /// `deform/batch`: `poses` frames.
+    Batch {
+        /// Poses in the batch.
+        poses: usize,
+        /// Vertices of the rig.
+        vertices: usize,
+        /// Most influences a vertex has.
+        influences: usize,
+        /// Whether normals are skinned too.
+        normals: bool,
+    },
+    /// A bones-blending binding (`PUT bones-blending`): the geometric
+    /// binding visits every vertex once per configured joint, the weights
+    /// binding every influence once.
+    Binding {
+        /// Vertices of the rig.
+        vertices: usize,
+        /// Most influences a vertex has.
+        influences: usize,
+        /// Joints in the configuration (at least 1).
+        joints: usize,
+    },
+    /// `analyze`: per method a frame of the mesh and the curvature of its
+    /// triangles (edges sorted: `T log T`), plus the rest frame's.
+    Analysis {
+        /// Vertices of the rig.
+        vertices: usize,
+        /// Most influences a vertex has.
+        influences: usize,
+        /// Triangles of the rig.
+        triangles: usize,
+        /// Methods compared.
+        methods: usize,
+    },
+    /// `subdivide`: every level makes at most the triangle budget's worth
+    /// of triangles (the core stops at the budget before a level's
+    /// output exists), sorts their edges, and the result is written and
+    /// imported once. Adaptive levels each also measure curvature.
+    Subdivision {
+        /// Triangles of the rig now.
+        triangles: usize,
+        /// Levels asked for (the most an adaptive run may take).
+        levels: usize,
+        /// The triangle budget of the result.
+        max_triangles: usize,
+        /// Whether each level measures curvature (adaptive).
+        adaptive: bool,
+    },
+}
+
+/// ⌈log₂ n⌉, at least 1: the sorting factor of `n` elements.
+fn log2(n: usize) -> u64 {
+    u64::from(usize::BITS - n.max(2).saturating_sub(1).leading_zeros())
+}
+
+/// Units of one frame: vertices × influences, twice with normals.
+fn frame_units(vertices: usize, influences: usize, normals: bool) -> u64 {
+    (vertices as u64)
+        .saturating_mul(influences.max(1) as u64)
+        .saturating_mul(if normals { 2 } else { 1 })
+}
+
+impl Work {
+    /// One frame of `rig`.
+    pub fn frame(rig: &Rig, normals: bool) -> Self {
+        Work::Frame {
+            vertices: rig.mesh.vertex_count(),
+            influences: rig.mesh.influences().max_influences(),
+            normals,
+        }
+    }
+
+    /// `poses` frames of `rig`.
+    pub fn batch(rig: &Rig, poses: usize, normals: bool) -> Self {
+        Work::Batch {
+            poses,
+            vertices: rig.mesh.vertex_count(),
+            influences: rig.mesh.influences().max_influences(),
+            normals,
+        }
+    }
+
+    /// A binding of `joints` configured joints on `rig`.
+    pub fn binding(rig: &Rig, joints: usize) -> Self {
+        Work::Binding {
+            vertices: rig.mesh.vertex_count(),
+            influences: rig.mesh.influences().max_influences(),
+            joints,
+        }
+    }
+
+    /// `analyze` of `rig` with `methods` methods.
+    pub fn analysis(rig: &Rig, methods: usize) -> Self {
+        Work::Analysis {
+            vertices: rig.mesh.vertex_count(),
+            influences: rig.mesh.influences().max_influences(),
+            triangles: rig.triangle_count(),
+            methods,
+        }
+    }
+
+    /// The job's cost in units (saturating: an absurd input is simply
+    /// over any budget).
+    pub fn units(&self) -> u64 {
+        match *self {
+            Work::Frame {
+                vertices,
+                influences,
+                normals,
+            } => frame_units(vertices, influences, normals),
+            Work::Batch {
+                poses,
+                vertices,
+                influences,
+                normals,
+            } => frame_units(vertices, influences, normals).saturating_mul(poses as u64),
+            Work::Binding {
+                vertices,
+                influences,
+                joints,
+            } => (vertices as u64).saturating_mul((joints.max(1) + influences.max(1)) as u64),
+            Work::Analysis {
+                vertices,
+                influences,
+                triangles,
+                methods,
+            } => {
+                let frame = frame_units(vertices, influences, true);
+                let curvature = (triangles as u64).saturating_mul(3 * log2(triangles));
+                frame
+                    .saturating_add(curvature)
+                    .saturating_mul(methods as u64 + 1)
+            }
+            Work::Subdivision {
+                triangles,
+                levels,
+                max_triangles,
+                adaptive,
+            } => {
+                // Each level's output is at most four times its input and
+                // never past the budget; the re-import is linear in it.
+                let mut total: u64 = 0;
+                let mut t = triangles as u64;
+                for _ in 0..levels {
+                    t = t.saturating_mul(4).min(max_triangles as u64);
+                    let per = if adaptive {
+                        3 * log2(t as usize) + 8
+                    } else {
+                        8
+                    };
+                    total = total.saturating_add(t.saturating_mul(per));
+                }
+                total.saturating_add(t.saturating_mul(16))
+            }
+        }
+    }
+
+    /// The route label and a sentence naming the sizes, for the problem.
+    fn describe(&self) -> (&'static str, String) {
+        match *self {
+            Work::Frame {
+                vertices,
+                influences,
+                normals,
+            } => (
+                "deform",
+                format!(
+                    "a frame of {vertices} vertices with {influences} influences{}",
+                    if normals { " and normals" } else { "" }
+                ),
+            ),
+            Work::Batch {
+                poses, vertices, ..
+            } => ("batch", format!("{poses} frames of {vertices} vertices")),
+            Work::Binding {
+                vertices, joints, ..
+            } => (
+                "bones-blending",
+                format!("a binding of {joints} joints over {vertices} vertices"),
+            ),
+            Work::Analysis {
+                vertices,
+                triangles,
+                methods,
+                ..
+            } => (
+                "analyze",
+                format!("{methods} methods over {vertices} vertices and {triangles} triangles"),
+            ),
+            Work::Subdivision {
+                triangles,
+                levels,
+                max_triangles,
+                ..
+            } => (
+                "subdivide",
+                format!("{levels} levels from {triangles} triangles, up to {max_triangles}"),
+            ),
+        }
+    }
+}
+
+/// `Ok` when `work` fits `--max-job-cost`; else 422 `cost-exceeded`,
+/// naming the sizes, the estimate and the budget, counted in
+/// `skinwire_cost_refused_total{route}`.
+pub fn admit(s: &AppState, work: Work) -> Result<(), Problem> {
+    let units = work.units();
+    let budget = s.config.max_job_cost;
+    if units <= budget {
+        return Ok(());
+    }
+    let (route, what) = work.describe();
+    s.metrics.cost_refused.with_label_values(&[route]).inc();
+    Err(Problem::unprocessable(
+        "cost-exceeded",
+        "Cost exceeded",
+        format!(
+            "{what} is estimated at {units} units of work, past this server's budget of \
+             {budget} (--max-job-cost); ask for less (fewer poses, levels, joints or methods)"
+        ),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log2_rounds_up_and_is_at_least_one() {
+        assert_eq!(
+            [0, 1, 2, 3, 4, 5, 1024, 1025].map(log2),
+            [1, 1, 1, 2, 2, 3, 10, 11]
+        );
+    }
+
+    #[test]
+    fn a_frame_costs_its_influences_and_normals_double_it() {
+        let f = |normals| Work::Frame {
+            vertices: 1000,
+            influences: 4,
+            normals,
+        };
+        assert_eq!(f(false).units(), 4000);
+        assert_eq!(f(true).units(), 8000);
+        let b = Work::Batch {
+            poses: 3,
+            vertices: 1000,
+            influences: 4,
+            normals: true,
+        };
+        assert_eq!(b.units(), 24_000);
+    }
+
+    #[test]
+    fn the_largest_importable_rig_deforms_and_is_analysed_within_the_default() {
+        let (v, k) = (4 << 20, 16);
+        let frame = Work::Frame {
+            vertices: v,
+            influences: k,
+            normals: true,
+        };
+        assert_eq!(frame.units(), 1 << 27);
+        let analysis = Work::Analysis {
+            vertices: v,
+            influences: k,
+            triangles: 2 * v,
+            methods: 3,
+        };
+        // Per method and the rest frame: a frame with normals (2^27) and
+        // 3 log2(8M) = 72 units per triangle for the curvature.
+        let expected = ((1u64 << 27) + (8u64 << 20) * 72) * 4;
+        assert_eq!(analysis.units(), expected);
+        assert!(analysis.units() <= DEFAULT_MAX_JOB_COST);
+        assert!(frame.units() <= DEFAULT_MAX_JOB_COST);
+    }
+
+    #[test]
+    fn subdivision_levels_grow_fourfold_up_to_the_budget() {
+        let w = Work::Subdivision {
+            triangles: 100,
+            levels: 3,
+            max_triangles: 2000,
+            adaptive: false,
+        };
+        // Levels make 400, 1600, then 2000 (the budget): 8 units each,
+        // and the re-import 16 per final triangle.
+        assert_eq!(w.units(), (400 + 1600 + 2000) * 8 + 2000 * 16);
+        let huge = Work::Batch {
+            poses: usize::MAX,
+            vertices: usize::MAX,
+            influences: usize::MAX,
+            normals: true,
+        };
+        assert_eq!(huge.units(), u64::MAX, "saturates, never wraps");
+    }
+}
