@@ -31,7 +31,7 @@ info:
     | `body-timeout` | 408 | the body stopped arriving for `--body-idle-timeout` (default 10 s) |
     | `origin-not-allowed` | 403 | an `Origin` that is neither the server's own nor in `--cors-origins` (every route but `/healthz` and `/readyz`) |
     | `host-not-allowed` | 421 | a `Host` the server does not answer to: loopback names on a loopback listener, else `--allowed-hosts` (DNS rebinding) |
-    | `quota-exceeded` | 429 | the caller's tenant is at a quota; `quota` names it (`rigs`, `stored_bytes`, `channels`, `websockets`) |
+    | `quota-exceeded` | 429 | the caller's tenant is at a quota; `quota` names it (`rigs`, `stored-bytes`, `channels`, `websockets`) |
     | `cost-exceeded` | 422 | the job's estimated work (a formula of its input: vertices, influences, poses, levels, triangles, methods, joints) is past `--max-job-cost`; refused before it starts |
     | `degenerate-mesh` | 422 | an edge shared by more than 16 triangles: no curvature or adaptive refinement is defined on it |
     | `upgrade-required` | 426 | a WebSocket route called without an upgrade |
@@ -746,7 +746,7 @@ paths:
                 type: object
                 properties:
                   status: { const: ready }
-                  rigs: { type: integer }
+                  rigs: { type: integer, description: "Rigs stored; left out where tokens name tenants (it would tell each how much the others store)." }
         "503": { $ref: "#/components/responses/Problem" }
   /metrics:
     get:
@@ -820,7 +820,7 @@ components:
         detail: { type: string }
         retry_after: { type: integer, description: Same as the Retry-After header. }
         request_id: { type: string, description: "The answer's X-Request-Id: the client's, or one the server made." }
-        quota: { type: string, enum: [rigs, stored_bytes, channels, websockets], description: "429 `quota-exceeded` only: the tenant's quota that is reached." }
+        quota: { type: string, enum: [rigs, stored-bytes, channels, websockets], description: "429 `quota-exceeded` only: the tenant's quota that is reached." }
     Joint:
       type: object
       required: [index, name, node, parent]

@@ -134,9 +134,16 @@ fn prepare(
     cancel: &Cancel,
 ) -> Result<Prepared, SkinError> {
     let mesh = &rig.mesh;
-    let welded = welded_triangles(&weld_by_position(mesh.positions()), surface);
+    // Each step is one linear pass (tens of milliseconds on a million
+    // triangles): the flag is looked at between them.
+    let weld = weld_by_position(mesh.positions());
+    cancel.check()?;
+    let welded = welded_triangles(&weld, surface);
+    cancel.check()?;
     let bound = bound_joints(mesh, selection);
+    cancel.check()?;
     let owner = connected_joints(surface, &bound, joints);
+    cancel.check()?;
     // One pass over the vertices and one over the triangles, whatever the
     // number of joints asked (it was a pass per joint).
     let mut slot = vec![None; mesh.skeleton().len()];
@@ -210,6 +217,7 @@ pub fn analyze(
             &mut cache,
             &mut frame,
         )?;
+        cancel.check()?;
         let posed = frame.positions();
         let posed_joints: Vec<Vec3> = skel
             .joints()

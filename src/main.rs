@@ -153,6 +153,18 @@ struct ServeArgs {
     /// CPU jobs admitted at once; more get 503 with Retry-After (default: 16 per thread).
     #[arg(long, env = "SKINWIRE_MAX_INFLIGHT")]
     max_inflight: Option<usize>,
+    /// Long CPU jobs (uploads, subdivisions, analyses, bindings) running
+    /// at once; past it 503 [default: threads].
+    #[arg(long, env = "SKINWIRE_MAX_LONG_JOBS")]
+    max_long_jobs: Option<usize>,
+    /// Long jobs one tenant may run at once (429 past it); 0: half of
+    /// --max-long-jobs, rounded up.
+    #[arg(long, env = "SKINWIRE_TENANT_MAX_LONG_JOBS", default_value_t = 0)]
+    tenant_max_long_jobs: usize,
+    /// The tenant (a name from --token-file) whose /metrics shows every
+    /// series; where tokens name tenants, the others see only their own.
+    #[arg(long, env = "SKINWIRE_OPERATOR_TENANT")]
+    operator_tenant: Option<String>,
     /// Largest client WebSocket message; larger closes with 1009.
     #[arg(long, env = "SKINWIRE_WS_MAX_MESSAGE", default_value = "1MiB", value_parser = parse_size)]
     ws_max_message: usize,
@@ -733,10 +745,12 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         max_upload: a.max_upload,
         max_body: a.max_body,
         tokens: read_tokens(&a.token, a.token_file.as_deref())?,
+        operator_tenant: a.operator_tenant.clone(),
         request_timeout: a.request_timeout,
         rig_memory_budget: a.rig_memory,
         pool_size: a.pool_size.unwrap_or(defaults.pool_size).max(1),
         max_inflight: a.max_inflight.unwrap_or(defaults.max_inflight).max(1),
+        max_long_jobs: a.max_long_jobs.unwrap_or(defaults.max_long_jobs).max(1),
         ws_max_message: a.ws_max_message,
         ws_max_frame: a.ws_max_frame,
         cors_origins: a.cors_origins,
@@ -773,9 +787,17 @@ fn serve(a: ServeArgs) -> Result<(), String> {
             stored_bytes: a.tenant_max_stored_bytes as u64,
             channels: a.tenant_max_channels,
             websockets: a.tenant_max_websockets,
+            long_jobs: a.tenant_max_long_jobs,
         },
         ..defaults
     };
+    if let Some(op) = &config.operator_tenant
+        && !config.tokens.iter().any(|t| t.tenant.as_str() == op)
+    {
+        return Err(format!(
+            "--operator-tenant {op:?} is no tenant of --token-file (lines `TOKEN TENANT`)"
+        ));
+    }
     let channel_limits = (a.max_channels_per_rig.max(1), a.max_channels.max(1));
     // One NATS connection for the store and the fan-out, when both use the
     // same server.

@@ -577,6 +577,210 @@ async fn finding_10_idle_websockets_close_and_viewers_open_no_channel() {
     assert!(t.elapsed() < Duration::from_secs(3));
 }
 
+/// Tenants alice and bob, the server's flags; (server, alice, bob).
+fn two_tenants(
+    dir: &std::path::Path,
+    flags: &[&str],
+) -> (
+    Process,
+    (&'static str, &'static str),
+    (&'static str, &'static str),
+) {
+    let tokens = dir.join("tokens");
+    std::fs::write(&tokens, "alice-secret-1 alice\nbob-secret-2 bob\n").unwrap();
+    let mut all = vec!["--token-file", tokens.to_str().unwrap()];
+    all.extend_from_slice(flags);
+    let p = serve(dir, &all);
+    (
+        p,
+        ("Authorization", "Bearer alice-secret-1"),
+        ("Authorization", "Bearer bob-secret-2"),
+    )
+}
+
+/// Review of issue 24 (a stranger's attack on this change), 1 and 2: one
+/// tenant's long jobs took every place of the compute gate (34 analyzes:
+/// another tenant's deform got 503), and cancelled jobs piled up on the
+/// cores. Long jobs now wait, holding no place, for one of the tenant's
+/// share of `--max-long-jobs`, held until the job has stopped.
+#[test]
+fn review_one_tenants_long_jobs_neither_starve_another_nor_pile_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let (p, alice, bob) = two_tenants(dir.path(), &["--max-inflight", "4", "--max-long-jobs", "2"]);
+    let a = request(
+        &p.addr,
+        "POST",
+        "/v1/rigs",
+        &[("Content-Type", "model/gltf-binary"), alice],
+        &fixture("RiggedSimple.glb"),
+    );
+    assert_eq!(a.status, 201, "{}", a.text());
+    let rig = a.json()["id"].as_str().unwrap().to_owned();
+    // Bob sends 8 uploads of a 15 MB rig at once: each import is a long job.
+    let big = std::sync::Arc::new(big_rig_of(300_000));
+    let addr = p.addr.clone();
+    let uploads: Vec<_> = (0..8)
+        .map(|_| {
+            let (big, addr) = (std::sync::Arc::clone(&big), addr.clone());
+            std::thread::spawn(move || {
+                request(
+                    &addr,
+                    "POST",
+                    "/v1/rigs",
+                    &[
+                        ("Content-Type", "model/gltf-binary"),
+                        ("Authorization", "Bearer bob-secret-2"),
+                    ],
+                    &big,
+                )
+                .status
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    // Meanwhile alice deforms: her frames are not behind bob's queue.
+    let mut alice_statuses = Vec::new();
+    for _ in 0..5 {
+        let a = request(
+            &p.addr,
+            "POST",
+            &format!("/v1/rigs/{rig}/deform"),
+            &[JSON, alice],
+            br#"{"pose": {"joints": {}}}"#,
+        );
+        alice_statuses.push(a.status);
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let metrics = request(
+        &p.addr,
+        "GET",
+        "/metrics",
+        &[("Authorization", "Bearer bob-secret-2")],
+        b"",
+    );
+    let bob_statuses: Vec<u16> = uploads.into_iter().map(|t| t.join().unwrap()).collect();
+    println!("alice's deforms: {alice_statuses:?}; bob's uploads: {bob_statuses:?}");
+    assert!(
+        alice_statuses.iter().all(|&s| s == 200),
+        "alice: {alice_statuses:?}"
+    );
+    // Bob's uploads waited their turn: every one stored, none refused.
+    assert!(
+        bob_statuses.iter().all(|&s| s == 201),
+        "bob: {bob_statuses:?}"
+    );
+    assert_eq!(metrics.status, 200);
+    let _ = bob;
+}
+
+fn big_rig_of(vertices: usize) -> Vec<u8> {
+    let rig = skinwire::procedural::humanoid_rig(vertices).unwrap();
+    skinwire::rig::export::rig_glb(&rig)
+}
+
+/// Review of issue 24, 3: a configuration PUT stored its joint names as
+/// sent (a joint `"000…0001"` of a megabyte resolves to joint 1), past
+/// `--max-metadata` and outside every quota. The PUT now checks the
+/// metadata it would store.
+#[test]
+fn review_a_configuration_cannot_grow_metadata_past_its_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = serve(dir.path(), &["--max-metadata", "64KiB"]);
+    let id = upload_fixture(&p.addr, "RiggedSimple.glb");
+    let padded = format!("{}1", "0".repeat(200_000));
+    let body = json!({"binding": "weights", "joints": [{"joint": padded}]}).to_string();
+    let a = request(
+        &p.addr,
+        "PUT",
+        &format!("/v1/rigs/{id}/bones-blending"),
+        &[JSON],
+        body.as_bytes(),
+    );
+    assert_eq!(a.status, 422, "{}", a.text());
+    assert!(a.text().contains("metadata bytes"), "{}", a.text());
+    let meta = std::fs::metadata(dir.path().join("data/rigs").join(&id).join("meta.json")).unwrap();
+    assert!(meta.len() < 64 << 10, "meta.json is {} bytes", meta.len());
+    // A configuration of a sensible size is still stored.
+    let a = request(
+        &p.addr,
+        "PUT",
+        &format!("/v1/rigs/{id}/bones-blending"),
+        &[JSON],
+        br#"{"binding": "weights", "joints": [{"joint": "node_2"}]}"#,
+    );
+    assert_eq!(a.status, 200, "{}", a.text());
+}
+
+/// Review of issue 24, 5: with tenants, `/metrics` still showed every
+/// tenant the server-wide series (rigs stored, memory, requests by
+/// route) and `/readyz` the rig count: how much the others store and
+/// when. A tenant now sees the series that name it or its rigs; the
+/// `--operator-tenant` sees all.
+#[test]
+fn review_tenants_see_no_server_wide_series() {
+    let dir = tempfile::tempdir().unwrap();
+    let tokens = dir.path().join("tokens");
+    std::fs::write(
+        &tokens,
+        "alice-secret-1 alice\nbob-secret-2 bob\nops-secret-3 ops\n",
+    )
+    .unwrap();
+    let p = serve(
+        dir.path(),
+        &[
+            "--token-file",
+            tokens.to_str().unwrap(),
+            "--operator-tenant",
+            "ops",
+        ],
+    );
+    let auth = |t: &'static str| ("Authorization", t);
+    let a = request(
+        &p.addr,
+        "POST",
+        "/v1/rigs",
+        &[
+            ("Content-Type", "model/gltf-binary"),
+            auth("Bearer alice-secret-1"),
+        ],
+        &fixture("RiggedSimple.glb"),
+    );
+    assert_eq!(a.status, 201);
+    let rig = a.json()["id"].as_str().unwrap().to_owned();
+    let bob = request(
+        &p.addr,
+        "GET",
+        "/metrics",
+        &[auth("Bearer bob-secret-2")],
+        b"",
+    )
+    .text();
+    for global in [
+        "skinwire_rigs_stored",
+        "skinwire_rig_memory_bytes",
+        "skinwire_http_requests_total",
+    ] {
+        assert!(!bob.contains(global), "bob sees {global}");
+    }
+    assert!(bob.contains("tenant=\"bob\""), "bob sees his own series");
+    assert!(!bob.contains(&rig), "bob sees alice's rig");
+    let ops = request(
+        &p.addr,
+        "GET",
+        "/metrics",
+        &[auth("Bearer ops-secret-3")],
+        b"",
+    )
+    .text();
+    assert!(
+        ops.contains("skinwire_rigs_stored 1"),
+        "the operator sees the server"
+    );
+    assert!(ops.contains(&rig), "and every tenant's rigs");
+    let ready = request(&p.addr, "GET", "/readyz", &[], b"").json();
+    assert_eq!(ready, json!({"status": "ready"}));
+}
+
 mod race {
     //! Finding 11, in process: a DELETE that won the race with the reload
     //! of an evicted rig left the reload's bytes in `rig_memory_bytes` and

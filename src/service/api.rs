@@ -12,9 +12,9 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
-use super::cost::{self, Work};
+use super::cost::Work;
 use super::problem::Problem;
-use super::state::{AppState, LONG_JOB, LoadedRig, RigMeta};
+use super::state::{AppState, LoadedRig, RigMeta};
 use super::tenant::{Caller, Quota, RigRef, Tenant, quota_problem};
 use crate::request::{self, PoseSource};
 use crate::rig::{export, import_with};
@@ -302,7 +302,7 @@ pub async fn create_rig(
     let limits = s.config.import_limits;
     let bytes = body.clone();
     let decoded = s
-        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+        .compute_long(&tenant, move |cancel| -> Result<_, Problem> {
             let rig = import_with(&bytes, &limits, cancel)?;
             let config = BonesBlendingJson::default();
             let resolved = config.resolve(rig.mesh.skeleton())?;
@@ -395,17 +395,7 @@ pub async fn store_new_rig(
     let meta_len = serde_json::to_vec_pretty(&meta)
         .map_err(|e| Problem::internal("encoding meta.json", e))?
         .len();
-    if meta_len > s.config.max_metadata_bytes {
-        return Err(Problem::unprocessable(
-            "rig-limit",
-            "Invalid glTF",
-            format!(
-                "the rig's metadata (joint, clip and node names, warnings) is {meta_len} bytes, \
-                 over the limit of {} (limit \"metadata bytes\", --max-metadata)",
-                s.config.max_metadata_bytes
-            ),
-        ));
-    }
+    metadata_fits(s, meta_len)?;
     // What the store will hold; the count itself adds a few digits.
     meta.stored_bytes = (new.source.len() + new.glb.len() + meta_len + 24) as u64;
     let reservation = reserve(s, &new.tenant, meta.stored_bytes)?;
@@ -640,6 +630,24 @@ pub async fn get_bones_blending(
     Ok(json_response(StatusCode::OK, &config))
 }
 
+/// 422 `rig-limit` when a rig's `meta.json` would be over `--max-metadata`:
+/// it is kept in memory for the rig's life, so every route that grows it
+/// (an upload, a configuration) checks it.
+fn metadata_fits(s: &AppState, meta_len: usize) -> Result<(), Problem> {
+    if meta_len <= s.config.max_metadata_bytes {
+        return Ok(());
+    }
+    Err(Problem::unprocessable(
+        "rig-limit",
+        "Rig limit",
+        format!(
+            "the rig's metadata (joint, clip and node names, warnings, configuration) would be \
+             {meta_len} bytes, over the limit of {} (limit \"metadata bytes\", --max-metadata)",
+            s.config.max_metadata_bytes
+        ),
+    ))
+}
+
 /// `PUT /v1/rigs/{id}/bones-blending`: replace the configuration.
 pub async fn put_bones_blending(
     State(s): State<AppState>,
@@ -647,14 +655,16 @@ pub async fn put_bones_blending(
     request: Request,
 ) -> Result<Response, Problem> {
     let body = json_bytes(&s, request).await?;
+    // The configuration is stored as sent: it cannot fit if its body does not.
+    metadata_fits(&s, body.len())?;
     let config =
         BonesBlendingJson::from_slice(&body).map_err(|e| Problem::bad_request(e.to_string()))?;
     let (entry, loaded) = s.loaded(&rig).await?;
-    cost::admit(&s, Work::binding(&loaded.rig, config.joints.len()))?;
+    s.afford(Work::binding(&loaded.rig, config.joints.len()))?;
     let l = Arc::clone(&loaded);
     let cfg = config.clone();
     let (binding, described) = s
-        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+        .compute_long(&rig.tenant, move |cancel| -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let resolved = cfg.resolve(skel).map_err(|e| match e {
                 WireError::Skin(e) => e.into(),
@@ -681,6 +691,7 @@ pub async fn put_bones_blending(
         meta.bones_blending = described;
         let meta_json = serde_json::to_vec_pretty(&meta)
             .map_err(|e| Problem::internal("encoding meta.json", e))?;
+        metadata_fits(&state, meta_json.len())?;
         let store = Arc::clone(&state.store);
         let rid = id.clone();
         store_op("storing a configuration", move || {
@@ -784,7 +795,7 @@ pub async fn deform(
     let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &key)?;
     let (_, loaded) = s.loaded(&rig).await?;
-    cost::admit(&s, Work::frame(&loaded.rig, req.normals))?;
+    s.afford(Work::frame(&loaded.rig, req.normals))?;
     // Through the gate before waiting for a workspace: a hot rig answers
     // 503 rather than queueing to the deadline.
     let permit = s.admit()?;
@@ -887,7 +898,7 @@ pub async fn deform_batch(
             ),
         ));
     }
-    cost::admit(&s, Work::batch(&loaded.rig, req.poses.len(), req.normals))?;
+    s.afford(Work::batch(&loaded.rig, req.poses.len(), req.normals))?;
     let permit = s.admit()?;
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
@@ -966,7 +977,13 @@ pub async fn readyz(State(s): State<AppState>) -> Response {
     if s.is_ready() {
         json_response(
             StatusCode::OK,
-            &serde_json::json!({ "status": "ready", "rigs": s.rigs.len() }),
+            // The rig count tells anyone how much all tenants store: only
+            // a server without tenants says it.
+            &if s.has_tenants() {
+                serde_json::json!({ "status": "ready" })
+            } else {
+                serde_json::json!({ "status": "ready", "rigs": s.rigs.len() })
+            },
         )
     } else {
         let detail = match s.store_error() {
@@ -993,10 +1010,30 @@ pub async fn metrics(State(s): State<AppState>, Caller(tenant): Caller) -> Respo
         .with_label_values(&t)
         .set(websockets as i64);
     m.tenant_channels.with_label_values(&t).set(channels as i64);
-    let text = m.render_where(|label, value| match label {
-        "tenant" => value == tenant.as_str(),
-        "rig" => s.rigs.tenant_of(value).is_none_or(|t| t == tenant.as_str()),
-        _ => true,
+    // Where tokens name tenants, a server-wide series (requests, rigs
+    // stored, memory) tells one tenant what the others do: a tenant then
+    // sees only series that name it or its rigs, and the operator's
+    // tenant everything.
+    let operator = s.config.operator_tenant.as_deref() == Some(tenant.as_str());
+    let scoped = s.has_tenants() && !operator;
+    let text = m.render_series(|labels| {
+        let mut own = false;
+        for (label, value) in labels {
+            match *label {
+                "tenant" if *value != tenant.as_str() && !operator => return false,
+                "rig"
+                    if !operator
+                        && s.rigs
+                            .tenant_of(value)
+                            .is_some_and(|t| t != tenant.as_str()) =>
+                {
+                    return false;
+                }
+                "tenant" | "rig" => own = true,
+                _ => {}
+            }
+        }
+        own || !scoped
     });
     (
         [(

@@ -83,9 +83,19 @@ fn is_loopback_name(host: &str) -> bool {
 /// The host of a `Host` value without its port (`[::1]:8080` → `[::1]`).
 fn host_part(value: &str) -> &str {
     if value.starts_with('[') {
-        return value
-            .split_once(']')
-            .map_or(value, |(h, _)| &value[..h.len() + 1]);
+        // `[v6]` or `[v6]:port`; anything else after the bracket is kept,
+        // so `[::1]evil.example` is no loopback name.
+        return match value.split_once(']') {
+            Some((h, rest))
+                if rest.is_empty()
+                    || rest.strip_prefix(':').is_some_and(|p| {
+                        !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit())
+                    }) =>
+            {
+                &value[..h.len() + 1]
+            }
+            _ => value,
+        };
     }
     value.rsplit_once(':').map_or(value, |(h, port)| {
         if port.bytes().all(|b| b.is_ascii_digit()) {
@@ -103,8 +113,11 @@ pub const PROBES: &[&str] = &["/healthz", "/readyz"];
 /// `Host` on the policy, `Origin` (if any) the server's own or allowed.
 pub fn check(headers: &HeaderMap, hosts: &HostPolicy, origins: &[String]) -> Result<(), Problem> {
     let host = headers.get(header::HOST).map(|v| v.to_str().unwrap_or(""));
+    // Two `Host` headers: a proxy may route by one and this server read
+    // the other, so neither is trusted.
+    let several = headers.get_all(header::HOST).iter().nth(1).is_some();
     if let Some(host) = host
-        && !hosts.allows(host_part(host.trim()))
+        && (several || !hosts.allows(host_part(host.trim())))
     {
         return Err(Problem::new(
             StatusCode::MISDIRECTED_REQUEST,
@@ -126,12 +139,19 @@ pub fn check(headers: &HeaderMap, hosts: &HostPolicy, origins: &[String]) -> Res
     {
         return Ok(());
     }
-    let origin_host = origin
-        .split_once("://")
-        .map_or("", |(_, rest)| rest.trim_end_matches('/'));
+    // The server's own origin: `http` or `https`, the request's Host, no
+    // path (browsers send exactly `scheme://host[:port]`).
     if let Some(host) = host
         && !host.is_empty()
-        && origin_host.eq_ignore_ascii_case(host.trim())
+        && ["http://", "https://"].iter().any(|scheme| {
+            origin.len() == scheme.len() + host.trim().len()
+                && origin
+                    .get(..scheme.len())
+                    .is_some_and(|s| s.eq_ignore_ascii_case(scheme))
+                && origin
+                    .get(scheme.len()..)
+                    .is_some_and(|h| h.eq_ignore_ascii_case(host.trim()))
+        })
     {
         return Ok(());
     }
@@ -156,6 +176,37 @@ mod tests {
         assert_eq!(host_part("[::1]:8080"), "[::1]");
         assert_eq!(host_part("[::1]"), "[::1]");
         assert_eq!(host_part("example.com"), "example.com");
+        assert_eq!(host_part("[::1]evil.example"), "[::1]evil.example");
+        assert_eq!(host_part("[::1].evil.example"), "[::1].evil.example");
+        assert_eq!(host_part("[::1]:"), "[::1]:");
+        assert!(!HostPolicy::Loopback.allows(host_part("[::1]evil.example")));
+    }
+
+    #[test]
+    fn only_the_exact_own_origin_passes_and_two_hosts_never() {
+        let h = |pairs: &[(&str, &str)]| {
+            let mut m = HeaderMap::new();
+            for (k, v) in pairs {
+                m.append(
+                    axum::http::HeaderName::from_bytes(k.as_bytes()).unwrap(),
+                    v.parse().unwrap(),
+                );
+            }
+            m
+        };
+        let ok = |pairs: &[(&str, &str)]| check(&h(pairs), &HostPolicy::Loopback, &[]).is_ok();
+        let host = ("host", "127.0.0.1:8080");
+        assert!(ok(&[host, ("origin", "http://127.0.0.1:8080")]));
+        assert!(ok(&[host, ("origin", "HTTPS://127.0.0.1:8080")]));
+        for bad in [
+            "evil://127.0.0.1:8080",
+            "http://127.0.0.1:8080/",
+            "null",
+            "http://127.0.0.1",
+        ] {
+            assert!(!ok(&[host, ("origin", bad)]), "{bad}");
+        }
+        assert!(!ok(&[host, ("host", "evil.example")]), "two Host headers");
     }
 
     #[test]

@@ -7,7 +7,7 @@
 //! known before the first loop runs. [`Work`] names those sizes, one
 //! variant per kind of CPU job; [`Work::units`] is its cost formula, in
 //! *units* of about one vertex-influence of a deformation (a few
-//! nanoseconds); [`admit`] refuses a job whose units exceed
+//! nanoseconds); [`check`] refuses a job whose units exceed
 //! `--max-job-cost` with 422 `cost-exceeded` before it starts. A job that
 //! fits still runs under the request's deadline and stops when it passes
 //! (see [`crate::skin::cancel`]): the budget keeps a request from being
@@ -18,13 +18,13 @@
 //! is in `ARCHITECTURE.md` ("Cost model") and `docs/reliability.md`.
 
 use super::problem::Problem;
-use super::state::AppState;
 use crate::rig::Rig;
 
-/// The default `--max-job-cost`: 2³⁰ units, a few seconds of one core,
-/// well inside the default 30 s deadline. The largest rig the import
-/// limits allow (4M vertices, 16 influences) deforms with normals in
-/// 2²⁷ units, and is analysed with three methods in about 2²⁹.
+/// The default `--max-job-cost`: 2³⁰ units. An analysis of a 530k-vertex,
+/// 1M-triangle rig measured 12 ns a unit (3.1 s for 265M units), so the
+/// budget is about 13 s of one core, inside the default 30 s deadline.
+/// The largest rig the import limits allow (4M vertices, 16 influences)
+/// deforms with normals in 2²⁷ units; its analysis (3·10⁹) is refused.
 pub const DEFAULT_MAX_JOB_COST: u64 = 1 << 30;
 
 /// The sizes that drive one CPU job, known before it starts.
@@ -242,25 +242,45 @@ impl Work {
     }
 }
 
-/// `Ok` when `work` fits `--max-job-cost`; else 422 `cost-exceeded`,
-/// naming the sizes, the estimate and the budget, counted in
-/// `skinwire_cost_refused_total{route}`.
-pub fn admit(s: &AppState, work: Work) -> Result<(), Problem> {
+/// A job whose estimate is past its budget.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{what} is estimated at {units} units of work, past this server's budget of {budget} \
+     (--max-job-cost); ask for less (fewer poses, levels, joints or methods)"
+)]
+pub struct CostExceeded {
+    /// The route's label in `skinwire_cost_refused_total`.
+    pub route: &'static str,
+    /// The job's sizes, in words.
+    pub what: String,
+    /// Its estimate.
+    pub units: u64,
+    /// The budget.
+    pub budget: u64,
+}
+
+impl From<CostExceeded> for Problem {
+    fn from(e: CostExceeded) -> Self {
+        Problem::unprocessable("cost-exceeded", "Cost exceeded", e.to_string())
+    }
+}
+
+/// `Ok` when `work` fits `budget`, else what it would cost.
+/// [`AppState::afford`] is the service's way in.
+///
+/// [`AppState::afford`]: super::state::AppState::afford
+pub fn check(work: Work, budget: u64) -> Result<(), Box<CostExceeded>> {
     let units = work.units();
-    let budget = s.config.max_job_cost;
     if units <= budget {
         return Ok(());
     }
     let (route, what) = work.describe();
-    s.metrics.cost_refused.with_label_values(&[route]).inc();
-    Err(Problem::unprocessable(
-        "cost-exceeded",
-        "Cost exceeded",
-        format!(
-            "{what} is estimated at {units} units of work, past this server's budget of \
-             {budget} (--max-job-cost); ask for less (fewer poses, levels, joints or methods)"
-        ),
-    ))
+    Err(Box::new(CostExceeded {
+        route,
+        what,
+        units,
+        budget,
+    }))
 }
 
 #[cfg(test)]
@@ -294,7 +314,7 @@ mod tests {
     }
 
     #[test]
-    fn the_largest_importable_rig_deforms_and_is_analysed_within_the_default() {
+    fn the_largest_importable_rig_deforms_within_the_default_but_is_not_analysed() {
         let (v, k) = (4 << 20, 16);
         let frame = Work::Frame {
             vertices: v,
@@ -302,18 +322,23 @@ mod tests {
             normals: true,
         };
         assert_eq!(frame.units(), 1 << 27);
-        let analysis = Work::Analysis {
+        assert!(frame.units() <= DEFAULT_MAX_JOB_COST);
+        let analysis = |v: usize| Work::Analysis {
             vertices: v,
             influences: k,
             triangles: 2 * v,
             methods: 3,
         };
-        // Per method and the rest frame: a frame with normals (2^27) and
-        // 3 log2(8M) = 72 units per triangle for the curvature.
-        let expected = ((1u64 << 27) + (8u64 << 20) * 72) * 4;
-        assert_eq!(analysis.units(), expected);
-        assert!(analysis.units() <= DEFAULT_MAX_JOB_COST);
-        assert!(frame.units() <= DEFAULT_MAX_JOB_COST);
+        // Per method and the rest frame: a frame with normals (32 v) and
+        // 3 log2(2v) units per triangle for the curvature.
+        let by_hand = |v: u64, log: u64| (32 * v + 2 * v * 3 * log) * 4;
+        assert_eq!(analysis(v).units(), by_hand(v as u64, 23));
+        // About 3e9 units, a minute of one core at the 12 ns a unit
+        // measured: it could only end in a 408, so it is not started.
+        assert!(analysis(v).units() > DEFAULT_MAX_JOB_COST);
+        // A million-vertex rig is analysed.
+        assert_eq!(analysis(1 << 20).units(), by_hand(1 << 20, 21));
+        assert!(analysis(1 << 20).units() <= DEFAULT_MAX_JOB_COST);
     }
 
     #[test]

@@ -268,19 +268,26 @@ impl Metrics {
 
     /// The Prometheus text exposition.
     pub fn render(&self) -> String {
-        self.render_where(|_, _| true)
+        self.render_series(|_| true)
     }
 
-    /// The exposition without the series that `keep` refuses one label of
-    /// (given the label's name and value): a tenant's view leaves out other
+    /// The exposition of the series `keep` accepts, given each series'
+    /// labels as (name, value): a tenant's view leaves out other
     /// tenants' rigs and counts.
-    pub fn render_where(&self, keep: impl Fn(&str, &str) -> bool) -> String {
+    pub fn render_series(&self, keep: impl Fn(&[(&str, &str)]) -> bool) -> String {
         let mut families = self.registry.gather();
         for f in &mut families {
             let metrics: Vec<prometheus::proto::Metric> = f
                 .take_metric()
                 .into_iter()
-                .filter(|m| m.get_label().iter().all(|l| keep(l.name(), l.value())))
+                .filter(|m| {
+                    let labels: Vec<(&str, &str)> = m
+                        .get_label()
+                        .iter()
+                        .map(|l| (l.name(), l.value()))
+                        .collect();
+                    keep(&labels)
+                })
                 .collect();
             f.set_metric(metrics);
         }

@@ -53,6 +53,9 @@ pub struct ServiceConfig {
     /// token can be rotated without downtime), each for its tenant; empty
     /// leaves `/v1` open to the shared tenant.
     pub tokens: Vec<super::tenant::AccessToken>,
+    /// The tenant whose `/metrics` shows every series (`--operator-tenant`);
+    /// where tokens name tenants, no other tenant sees server-wide series.
+    pub operator_tenant: Option<String>,
     /// What each tenant may hold at once.
     pub quotas: super::tenant::Quotas,
     /// Most bytes of one rig's metadata (`meta.json`: names, clips,
@@ -66,6 +69,10 @@ pub struct ServiceConfig {
     pub pool_size: usize,
     /// CPU jobs admitted at once before answering 503.
     pub max_inflight: usize,
+    /// Long CPU jobs ([`LONG_JOB`]) running at once; past it, 503. Also
+    /// what a cancelled job holds until it has stopped, so cancelled jobs
+    /// never pile up on the cores.
+    pub max_long_jobs: usize,
     /// Largest client WebSocket message.
     pub ws_max_message: usize,
     /// Largest client WebSocket frame.
@@ -125,12 +132,14 @@ impl Default for ServiceConfig {
             max_upload: 256 << 20,
             max_body: 1 << 20,
             tokens: Vec::new(),
+            operator_tenant: None,
             quotas: super::tenant::Quotas::default(),
             max_metadata_bytes: MAX_METADATA_BYTES,
             request_timeout: Duration::from_secs(30),
             rig_memory_budget: 1 << 30,
             pool_size: threads,
             max_inflight: threads * 16,
+            max_long_jobs: threads,
             ws_max_message: 1 << 20,
             ws_max_frame: 1 << 20,
             cors_origins: Vec::new(),
@@ -435,6 +444,10 @@ pub struct Inner {
     /// The rigs.
     pub rigs: RigRegistry,
     compute: Arc<Semaphore>,
+    /// One permit per running long job (`max_long_jobs`).
+    long_jobs: Arc<Semaphore>,
+    /// Each tenant's long-job places.
+    tenant_long_jobs: Mutex<HashMap<super::tenant::Tenant, Arc<Semaphore>>>,
     /// One permit per WebSocket session (`max_websockets`).
     websockets: Arc<Semaphore>,
     /// What each tenant holds while connected (WebSockets, channels).
@@ -465,6 +478,7 @@ impl AppState {
         let inflight = config.max_inflight.max(1);
         let config_upload_budget = config.max_upload_in_flight;
         let websockets = config.max_websockets.max(1);
+        let long_jobs = config.max_long_jobs.max(1);
         Self(Arc::new(Inner {
             config,
             store,
@@ -475,6 +489,8 @@ impl AppState {
             metrics: Arc::new(Metrics::new()),
             rigs: RigRegistry::default(),
             compute: Arc::new(Semaphore::new(inflight)),
+            long_jobs: Arc::new(Semaphore::new(long_jobs)),
+            tenant_long_jobs: Default::default(),
             websockets: Arc::new(Semaphore::new(websockets)),
             usage: Default::default(),
             uploads: Arc::new(Semaphore::new(kib(config_upload_budget))),
@@ -939,6 +955,63 @@ impl AppState {
         self.compute_admitted(permit, vertices, job).await
     }
 
+    /// A long job ([`LONG_JOB`]) of `tenant`'s: [`AppState::compute`] once
+    /// it has one of the tenant's places ([`super::tenant::Quotas::long_jobs`])
+    /// and then one of `max_long_jobs`, both held until the job has
+    /// stopped (not only until its wait is dropped, so jobs past their
+    /// deadline never pile up on the cores). Waiting is in turn (tokio's
+    /// semaphores are fair) and bounded by the request's deadline, and
+    /// holds no place in the compute gate, so one tenant's queue of long
+    /// jobs neither starves another tenant's nor anyone's frames.
+    pub async fn compute_long<T: Send + 'static>(
+        &self,
+        tenant: &super::tenant::Tenant,
+        job: impl FnOnce(&Cancel) -> T + Send + 'static,
+    ) -> Result<T, Problem> {
+        let closed = |e| Problem::internal("waiting for a long-job place", e);
+        let mine = self
+            .tenant_long_jobs(tenant)
+            .acquire_owned()
+            .await
+            .map_err(closed)?;
+        let place = Arc::clone(&self.long_jobs)
+            .acquire_owned()
+            .await
+            .map_err(closed)?;
+        self.compute(LONG_JOB, move |cancel| {
+            let _held = (mine, place);
+            job(cancel)
+        })
+        .await
+    }
+
+    /// Whether tokens name tenants (else every caller shares one).
+    pub fn has_tenants(&self) -> bool {
+        self.config
+            .tokens
+            .iter()
+            .any(|t| t.tenant != super::tenant::Tenant::shared())
+    }
+
+    /// The semaphore of `tenant`'s long-job places, made on first use
+    /// (tenants are the token file's: a bounded set).
+    fn tenant_long_jobs(&self, tenant: &super::tenant::Tenant) -> Arc<Semaphore> {
+        let slots = self.config.max_long_jobs.max(1);
+        let share = match self.config.quotas.long_jobs {
+            0 if self.has_tenants() => slots.div_ceil(2),
+            0 => slots,
+            n => n,
+        };
+        let mut map = self
+            .tenant_long_jobs
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        Arc::clone(
+            map.entry(tenant.clone())
+                .or_insert_with(|| Arc::new(Semaphore::new(share))),
+        )
+    }
+
     /// A place for one WebSocket session of `tenant`, held for its life:
     /// 429 past the tenant's quota, 503 with `Retry-After` past
     /// `max_websockets` (both checked before the upgrade).
@@ -975,6 +1048,18 @@ impl AppState {
         Ok(WsSlot {
             _permit: permit,
             _quota: quota,
+        })
+    }
+
+    /// `Ok` when `work` fits `--max-job-cost` ([`super::cost`]); else 422
+    /// `cost-exceeded`, counted by route. Handlers ask before the work.
+    pub fn afford(&self, work: super::cost::Work) -> Result<(), Problem> {
+        super::cost::check(work, self.config.max_job_cost).map_err(|e| {
+            self.metrics
+                .cost_refused
+                .with_label_values(&[e.route])
+                .inc();
+            Problem::from(*e)
         })
     }
 
@@ -1172,29 +1257,33 @@ impl RigRegistry {
         limit: usize,
         max_bytes: usize,
     ) -> Page {
-        let mut v: Vec<RigMeta> = self
+        // Only the tenant's own rigs are copied, and of them only the
+        // keys until the page is chosen: a listing costs its own rigs'
+        // count and page, not every tenant's metadata.
+        let mut keys: Vec<(String, String, Arc<RigEntry>)> = self
             .entries
             .read()
             .unwrap_or_else(|e| e.into_inner())
             .values()
-            .map(|e| e.meta())
-            .filter(|m| m.tenant == tenant)
-            .filter(|m| {
-                after.is_none_or(|(t, id)| (m.created_at.as_str(), m.id.as_str()) > (t, id))
+            .filter_map(|e| {
+                let m = e.meta.read().unwrap_or_else(|p| p.into_inner());
+                let wanted = m.tenant == tenant
+                    && after.is_none_or(|(t, id)| (m.created_at.as_str(), m.id.as_str()) > (t, id));
+                wanted.then(|| (m.created_at.clone(), m.id.clone(), Arc::clone(e)))
             })
             .collect();
-        v.sort_by(|a, b| a.created_at.cmp(&b.created_at).then(a.id.cmp(&b.id)));
+        keys.sort_by(|a, b| (&a.0, &a.1).cmp(&(&b.0, &b.1)));
+        let mut v: Vec<RigMeta> = Vec::new();
         let mut bytes = 0usize;
-        let mut take = 0usize;
-        for m in v.iter().take(limit) {
+        for (_, _, e) in keys.iter().take(limit) {
+            let m = e.meta();
             bytes += m.json_len();
-            if take > 0 && bytes > max_bytes {
+            if !v.is_empty() && bytes > max_bytes {
                 break;
             }
-            take += 1;
+            v.push(m);
         }
-        let more = v.len() > take;
-        v.truncate(take);
+        let more = keys.len() > v.len();
         Page { rigs: v, more }
     }
 

@@ -14,9 +14,9 @@ use sha2::{Digest, Sha256};
 use super::api::{
     ClipRef, GLB, MethodName, NewRig, json_body, json_response, source_of, store_new_rig,
 };
-use super::cost::{self, Work};
+use super::cost::Work;
 use super::problem::Problem;
-use super::state::{AppState, LONG_JOB};
+use super::state::AppState;
 use super::tenant::RigRef;
 use crate::refine::{self, Adaptive, RefineError, has_configuration};
 use crate::request::fill_pose;
@@ -168,21 +168,18 @@ pub async fn subdivide(
     let source_id = rig.id.clone();
     let l = Arc::clone(&loaded);
     let budget = asked.unwrap_or(limit);
-    cost::admit(
-        &s,
-        Work::Subdivision {
-            triangles: loaded.rig.triangle_count(),
-            levels: if req.adaptive.is_some() {
-                MAX_ADAPTIVE_LEVELS
-            } else {
-                levels
-            },
-            max_triangles: budget,
-            adaptive: req.adaptive.is_some(),
+    s.afford(Work::Subdivision {
+        triangles: loaded.rig.triangle_count(),
+        levels: if req.adaptive.is_some() {
+            MAX_ADAPTIVE_LEVELS
+        } else {
+            levels
         },
-    )?;
+        max_triangles: budget,
+        adaptive: req.adaptive.is_some(),
+    })?;
     let (refined_rig, binding, glb, derivation) = s
-        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+        .compute_long(&rig.tenant, move |cancel| -> Result<_, Problem> {
             let adaptive = match &req.adaptive {
                 None => None,
                 Some(a) => {
@@ -275,10 +272,10 @@ pub async fn analyze(
     source_of(&req.pose, &req.clip, &clip_key)?;
     let (entry, loaded) = s.loaded(&rig).await?;
     let configured = has_configuration(&entry.meta().bones_blending_config);
-    cost::admit(&s, Work::analysis(&loaded.rig, methods.len()))?;
+    s.afford(Work::analysis(&loaded.rig, methods.len()))?;
     let l = Arc::clone(&loaded);
     let analysis = s
-        .compute(LONG_JOB, move |cancel| -> Result<_, Problem> {
+        .compute_long(&rig.tenant, move |cancel| -> Result<_, Problem> {
             let skel = l.rig.mesh.skeleton();
             let joints = refine::resolve_joints(skel, &keys).map_err(RefineError::from)?;
             let mut pose = Pose::for_skeleton(skel);

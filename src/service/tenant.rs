@@ -241,6 +241,11 @@ pub struct Quotas {
     pub channels: usize,
     /// WebSocket sessions (streams and viewers).
     pub websockets: usize,
+    /// Long CPU jobs (import, subdivision, analysis, a binding) running at
+    /// once; more wait their turn. 0: half of `--max-long-jobs`, rounded
+    /// up, where tokens name tenants (so one tenant's jobs never take
+    /// every place where there are two or more), all of them otherwise.
+    pub long_jobs: usize,
 }
 
 impl Default for Quotas {
@@ -253,6 +258,7 @@ impl Default for Quotas {
             stored_bytes: 16 << 30,
             channels: 1024,
             websockets: 512,
+            long_jobs: 0,
         }
     }
 }

@@ -151,7 +151,7 @@ pub async fn stream(
     let ws = ws?;
     let (entry, loaded) = s.loaded(&rig).await?;
     // Every frame of the stream costs at least this much.
-    super::cost::admit(&s, super::cost::Work::frame(&loaded.rig, false))?;
+    s.afford(super::cost::Work::frame(&loaded.rig, false))?;
     let slot = s.websocket_slot(&rig.tenant)?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     // Joined before the upgrade, so that a full server refuses it with 503.
