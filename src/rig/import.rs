@@ -1050,18 +1050,13 @@ impl<'a> Builder<'a> {
         })
     }
 
-    /// Step 4: every triangle primitive of the mesh nodes, in order: its
-    /// vertices (morphed, rigid ones into bind space), normals (computed
-    /// where missing), influences, indices and attributes, as the mesh.
-    fn vertices(
-        &mut self,
+    /// The vertices the mesh nodes make, checked against the vertex limit
+    /// and the decode budget before any is read.
+    fn vertex_budget(
+        &self,
         nodes: &[gltf::Node],
         mesh_nodes: &[(usize, MeshNode)],
-        skeleton: Skeleton,
-        joint_of: &[Option<usize>],
-    ) -> Result<(SkinnedMesh, Vec<Primitive>), ImportError> {
-        let (doc, graph) = (self.doc, self.graph);
-        let skins: Vec<gltf::Skin> = doc.skins().collect();
+    ) -> Result<usize, ImportError> {
         let total: usize = mesh_nodes
             .iter()
             .flat_map(|(i, _)| nodes[*i].mesh().into_iter().flat_map(|m| m.primitives()))
@@ -1090,6 +1085,22 @@ impl<'a> Builder<'a> {
                 max: usize::try_from(self.decoded_budget).unwrap_or(usize::MAX),
             });
         }
+        Ok(total)
+    }
+
+    /// Step 4: every triangle primitive of the mesh nodes, in order: its
+    /// vertices (morphed, rigid ones into bind space), normals (computed
+    /// where missing), influences, indices and attributes, as the mesh.
+    fn vertices(
+        &mut self,
+        nodes: &[gltf::Node],
+        mesh_nodes: &[(usize, MeshNode)],
+        skeleton: Skeleton,
+        joint_of: &[Option<usize>],
+    ) -> Result<(SkinnedMesh, Vec<Primitive>), ImportError> {
+        let (doc, graph) = (self.doc, self.graph);
+        let skins: Vec<gltf::Skin> = doc.skins().collect();
+        let total = self.vertex_budget(nodes, mesh_nodes)?;
         let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
         let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
         let mut influences = InfluencesBuilder::new(skeleton.len());

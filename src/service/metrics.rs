@@ -86,42 +86,16 @@ impl Metrics {
     /// Registers every metric.
     pub fn new() -> Self {
         let registry = Registry::new_custom(Some("skinwire".into()), None).expect("valid prefix");
-        let counter_vec = |name: &str, help: &str, labels: &[&str]| {
-            let c = IntCounterVec::new(Opts::new(name, help), labels).expect("valid metric");
-            registry
-                .register(Box::new(c.clone()))
-                .expect("unique metric");
-            c
-        };
-        let counter = |name: &str, help: &str| {
-            let c = IntCounter::new(name, help).expect("valid metric");
-            registry
-                .register(Box::new(c.clone()))
-                .expect("unique metric");
-            c
-        };
-        let gauge = |name: &str, help: &str| {
-            let g = IntGauge::new(name, help).expect("valid metric");
-            registry
-                .register(Box::new(g.clone()))
-                .expect("unique metric");
-            g
-        };
-        let gauge_vec = |name: &str, help: &str, labels: &[&str]| {
-            let g = IntGaugeVec::new(Opts::new(name, help), labels).expect("valid metric");
-            registry
-                .register(Box::new(g.clone()))
-                .expect("unique metric");
-            g
-        };
-        let histogram_vec = |name: &str, help: &str, buckets: Vec<f64>, labels: &[&str]| {
-            let h = HistogramVec::new(HistogramOpts::new(name, help).buckets(buckets), labels)
-                .expect("valid metric");
-            registry
-                .register(Box::new(h.clone()))
-                .expect("unique metric");
-            h
-        };
+        let r = Reg(&registry);
+        let (counter_vec, counter, gauge, gauge_vec, histogram_vec) = (
+            |n: &str, h: &str, l: &[&str]| r.add(IntCounterVec::new(Opts::new(n, h), l)),
+            |n: &str, h: &str| r.add(IntCounter::new(n, h)),
+            |n: &str, h: &str| r.add(IntGauge::new(n, h)),
+            |n: &str, h: &str, l: &[&str]| r.add(IntGaugeVec::new(Opts::new(n, h), l)),
+            |n: &str, h: &str, b: Vec<f64>, l: &[&str]| {
+                r.add(HistogramVec::new(HistogramOpts::new(n, h).buckets(b), l))
+            },
+        );
         let viewer_fps = histogram_vec(
             "viewer_frames_per_second",
             "Frames per second a viewer received (a sample per viewer per live second), by encoding",
@@ -297,6 +271,21 @@ impl Metrics {
             .encode(&families, &mut buf)
             .expect("text encoding cannot fail");
         String::from_utf8(buf).unwrap_or_default()
+    }
+}
+
+/// Registers metrics in one registry: each is made, registered and handed
+/// back (a clone shares the series).
+struct Reg<'a>(&'a Registry);
+
+impl Reg<'_> {
+    fn add<M: prometheus::core::Collector + Clone + 'static>(
+        &self,
+        made: prometheus::Result<M>,
+    ) -> M {
+        let m = made.expect("valid metric");
+        self.0.register(Box::new(m.clone())).expect("unique metric");
+        m
     }
 }
 

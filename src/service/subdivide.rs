@@ -82,13 +82,17 @@ impl From<RefineError> for Problem {
     }
 }
 
-/// `POST /v1/rigs/{id}/subdivide`: a new rig, refined near joints.
-pub async fn subdivide(
-    State(s): State<AppState>,
-    rig: RigRef,
-    request: Request,
-) -> Result<Response, Problem> {
-    let req: SubdivideBody = json_body(&s, request).await?;
+/// A subdivide request's numbers, range-checked before any rig is loaded.
+struct Checked {
+    joints: Vec<String>,
+    scheme: Scheme,
+    levels: usize,
+    /// The triangle budget asked for, within the server's.
+    budget: usize,
+    clip_key: Option<crate::wire::select::ClipKey>,
+}
+
+fn check_subdivide(s: &AppState, req: &SubdivideBody) -> Result<Checked, Problem> {
     let joints = joint_keys(&req.joints)?;
     let scheme = match req.scheme.as_deref() {
         None => Scheme::Midpoint,
@@ -158,6 +162,29 @@ pub async fn subdivide(
     if let Some(a) = &req.adaptive {
         source_of(&a.pose, &a.clip, &clip_key)?;
     }
+    Ok(Checked {
+        joints,
+        scheme,
+        levels,
+        budget: asked.unwrap_or(limit),
+        clip_key,
+    })
+}
+
+/// `POST /v1/rigs/{id}/subdivide`: a new rig, refined near joints.
+pub async fn subdivide(
+    State(s): State<AppState>,
+    rig: RigRef,
+    request: Request,
+) -> Result<Response, Problem> {
+    let req: SubdivideBody = json_body(&s, request).await?;
+    let Checked {
+        joints,
+        scheme,
+        levels,
+        budget,
+        clip_key,
+    } = check_subdivide(&s, &req)?;
     let (entry, loaded) = s.loaded(&rig).await?;
     // A tenant at its rig quota is told before the work is done.
     super::api::quota_room(&s, &rig.tenant, 0)?;
@@ -167,7 +194,6 @@ pub async fn subdivide(
     let limits = s.config.import_limits;
     let source_id = rig.id.clone();
     let l = Arc::clone(&loaded);
-    let budget = asked.unwrap_or(limit);
     s.afford(Work::Subdivision {
         triangles: loaded.rig.triangle_count(),
         levels: if req.adaptive.is_some() {
