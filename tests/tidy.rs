@@ -300,3 +300,105 @@ fn no_import_circles_in_the_core_the_importer_or_the_service() {
         }
     }
 }
+
+fn architecture() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("ARCHITECTURE.md")).unwrap()
+}
+
+/// Whether the map names module `stem` of folder `parent` (`src/<parent>`):
+/// as `` `stem` ``, `` `stem.rs` ``, `parent::stem` or its path.
+fn named_in(map: &str, parent: &str, stem: &str) -> bool {
+    let last = parent.rsplit('/').next().unwrap_or(parent);
+    [
+        format!("`{stem}`"),
+        format!("`{stem}.rs`"),
+        format!("{last}::{stem}"),
+        if parent.is_empty() {
+            format!("src/{stem}.rs")
+        } else {
+            format!("src/{parent}/{stem}.rs")
+        },
+        format!("`{stem}` ("),
+    ]
+    .iter()
+    .any(|n| map.contains(n.as_str()))
+}
+
+/// The map names what exists: every module file of `src` and every test
+/// file of `tests` is named in `ARCHITECTURE.md`, so a new one enters the
+/// map the day it is written.
+#[test]
+fn the_map_names_every_module_and_test_file() {
+    let map = architecture();
+    let mut missing = Vec::new();
+    for f in rust_files(&src()) {
+        let stem = f.file_stem().unwrap().to_string_lossy().to_string();
+        if ["mod", "lib", "main"].contains(&stem.as_str()) {
+            continue;
+        }
+        let parent = f
+            .parent()
+            .unwrap()
+            .strip_prefix(src())
+            .unwrap()
+            .to_string_lossy()
+            .to_string();
+        if !named_in(&map, &parent, &stem) {
+            missing.push(f.strip_prefix(src()).unwrap().display().to_string());
+        }
+    }
+    let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
+    for e in std::fs::read_dir(&tests).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "rs") {
+            let stem = p.file_stem().unwrap().to_string_lossy().to_string();
+            if !map.contains(&format!("`{stem}`")) {
+                missing.push(format!("tests/{stem}.rs"));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "ARCHITECTURE.md does not name: {missing:?}"
+    );
+}
+
+/// And every module the map names exists: the first column of a module
+/// table, and every `src/…` or `tests/…` path it gives.
+#[test]
+fn every_module_and_path_the_map_names_exists() {
+    let map = architecture();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut gone = Vec::new();
+    let mut section: Option<String> = None;
+    for line in map.lines() {
+        if line.starts_with('#') {
+            section = line
+                .strip_prefix("### `src/")
+                .and_then(|rest| rest.split('`').next())
+                .map(|s| s.trim_end_matches('/').to_owned());
+        }
+        if let (Some(dir), Some(cell)) = (&section, line.strip_prefix("| `")) {
+            let name = cell.split('`').next().unwrap_or("");
+            if name != "mod.rs"
+                && !name.contains(' ')
+                && !(src().join(dir).join(format!("{name}.rs")).exists()
+                    || src().join(dir).join(name).is_dir())
+            {
+                gone.push(format!("src/{dir}/{name}"));
+            }
+        }
+        for word in line.split(|c: char| c == '`' || c == ' ' || c == '(' || c == ')') {
+            let word = word.trim_end_matches([',', '.', ':', ';']);
+            let is_path =
+                (word.starts_with("src/") || word.starts_with("tests/")) && word.ends_with(".rs");
+            if is_path && !root.join(word).exists() {
+                gone.push(word.to_owned());
+            }
+        }
+    }
+    assert!(
+        gone.is_empty(),
+        "ARCHITECTURE.md names what does not exist: {gone:?}"
+    );
+}
