@@ -247,7 +247,7 @@ fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
     for e in std::fs::read_dir(&base).unwrap() {
         let p = e.unwrap().path();
         let n = p.file_stem().unwrap().to_string_lossy().to_string();
-        if n != "mod" && (p.is_dir() || p.extension().is_some_and(|x| x == "rs")) {
+        if p.is_dir() || p.extension().is_some_and(|x| x == "rs") {
             names.insert(n);
         }
     }
@@ -266,8 +266,29 @@ fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
             let code = code(f);
             let direct = f.parent() == Some(base.as_path());
             let mut named = named_after(&code, &format!("crate::{dir}::"));
+            // `crate::<dir>::Item` (not a module) is an item of `mod.rs`.
+            if n != "mod" && named.iter().any(|m| !names.contains(m)) {
+                named.insert("mod".to_owned());
+            }
             if direct {
-                named.extend(named_after(&code, "super::"));
+                let up = named_after(&code, "super::");
+                // `super::item` (not a sibling) is an item of `mod.rs`.
+                if n != "mod" && up.iter().any(|m| !names.contains(m) && m != "super") {
+                    named.insert("mod".to_owned());
+                }
+                named.extend(up);
+            }
+            if n == "mod" && direct {
+                // `mod.rs` names its children bare (`ws::stream`) or with
+                // `self::`; a child names it with `super::` and an item.
+                for child in &names {
+                    if code.contains(&format!("{child}::"))
+                        && !named_after(&code, &format!("{child}::")).is_empty()
+                    {
+                        named.insert(child.clone());
+                    }
+                }
+                named.extend(named_after(&code, "self::"));
             }
             uses.extend(named.into_iter().filter(|m| m != n && names.contains(m)));
         }
@@ -388,7 +409,7 @@ fn every_module_and_path_the_map_names_exists() {
                 gone.push(format!("src/{dir}/{name}"));
             }
         }
-        for word in line.split(|c: char| c == '`' || c == ' ' || c == '(' || c == ')') {
+        for word in line.split(['`', ' ', '(', ')']) {
             let word = word.trim_end_matches([',', '.', ':', ';']);
             let is_path =
                 (word.starts_with("src/") || word.starts_with("tests/")) && word.ends_with(".rs");

@@ -179,13 +179,7 @@ fn cors(origins: &[String]) -> Option<CorsLayer> {
     })
 }
 
-/// The subprotocol a WebSocket client offers to say it speaks this API;
-/// the server echoes it, as RFC 6455 §4.2.2 requires of a chosen one.
-pub const WS_PROTOCOL: &str = "skinwire.v1";
-/// A WebSocket client that cannot set `Authorization` (every browser)
-/// offers its token as the subprotocol `bearer.<token>`, next to
-/// [`WS_PROTOCOL`]; the server never echoes it.
-pub const WS_TOKEN_PREFIX: &str = "bearer.";
+pub use socket::{WS_PROTOCOL, WS_TOKEN_PREFIX};
 
 /// On `/v1` and `/metrics`: the bearer token when tokens are configured
 /// (from `Authorization`, or on a WebSocket upgrade from the subprotocol

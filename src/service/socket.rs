@@ -31,6 +31,14 @@ use tokio::sync::mpsc;
 
 use super::problem::Problem;
 
+/// The subprotocol a WebSocket client offers to say it speaks this API;
+/// the server echoes it, as RFC 6455 §4.2.2 requires of a chosen one.
+pub const WS_PROTOCOL: &str = "skinwire.v1";
+/// A WebSocket client that cannot set `Authorization` (every browser)
+/// offers its token as the subprotocol `bearer.<token>`, next to
+/// [`WS_PROTOCOL`]; the server never echoes it.
+pub const WS_TOKEN_PREFIX: &str = "bearer.";
+
 type Io = TokioIo<Upgraded>;
 
 /// Close codes we send (RFC 6455 §7.4.1).
@@ -96,7 +104,7 @@ pub struct Limits {
 /// is 426 with problem+json.
 pub struct WsUpgrade {
     upgrade: IncomingUpgrade,
-    /// Whether the client offered [`super::WS_PROTOCOL`], to be echoed.
+    /// Whether the client offered [`WS_PROTOCOL`], to be echoed.
     offers_protocol: bool,
 }
 
@@ -127,7 +135,7 @@ impl<S: Send + Sync> FromRequestParts<S> for WsUpgrade {
         let offers_protocol = has_token(
             parts,
             axum::http::header::SEC_WEBSOCKET_PROTOCOL,
-            super::WS_PROTOCOL,
+            WS_PROTOCOL,
         );
         IncomingUpgrade::from_request_parts(parts, state)
             .await
@@ -179,7 +187,7 @@ impl WsUpgrade {
         if self.offers_protocol {
             response.headers_mut().insert(
                 axum::http::header::SEC_WEBSOCKET_PROTOCOL,
-                axum::http::HeaderValue::from_static(super::WS_PROTOCOL),
+                axum::http::HeaderValue::from_static(WS_PROTOCOL),
             );
         }
         response.map(Body::new)

@@ -18,10 +18,10 @@
 //! `Backend::is_supported`, so holding a `&KernelSet` is the proof.
 
 use super::{Backend, Out, Rows, portable};
-use crate::skin::MethodKind;
 use crate::skin::cache::{BlendJoint, JointCache};
 use crate::skin::lanes::{Block, NormalBlock};
 use crate::skin::lbs_groups::LbsGroups;
+use crate::skin::method::MethodKind;
 
 // Calling any kernel of these types is unsafe for the contracts the `avx2`
 // module doc states ("Safety"): the set it came from runs on this CPU (so
