@@ -19,7 +19,10 @@ const LIMITS: ImportLimits = ImportLimits {
     depth: 64,
 };
 
-fn shape(r: &Rig) -> (usize, usize, Vec<(String, Option<usize>)>, Vec<String>) {
+/// Vertices, triangles, joints (name, parent) and clip names.
+type Shape = (usize, usize, Vec<(String, Option<usize>)>, Vec<String>);
+
+fn shape(r: &Rig) -> Shape {
     let s = r.summary();
     (
         s.vertex_count,

@@ -18,7 +18,11 @@ fuzz_target!(|data: &[u8]| {
     for n in [joints, 3] {
         let mut pose = Pose::rest(n);
         let Some(head) = decode(data, &mut pose) else {
-            assert_eq!(pose, Pose::rest(n), "a refused recipe leaves the pose alone");
+            assert_eq!(
+                pose,
+                Pose::rest(n),
+                "a refused recipe leaves the pose alone"
+            );
             continue;
         };
         let mut bytes = Vec::new();

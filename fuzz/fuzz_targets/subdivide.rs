@@ -13,7 +13,7 @@ use skinwire::rig::export::rig_glb;
 use skinwire::rig::import::{ImportLimits, import};
 use skinwire::rig::subdivide::subdivide;
 use skinwire::skin::subdivision::{Mode, Plan, Scheme};
-use skinwire::skin::{JointIndex, SkinnedMesh};
+use skinwire::skin::{Cancel, JointIndex, SkinnedMesh};
 
 fn rig() -> &'static Rig {
     static RIG: OnceLock<Rig> = OnceLock::new();
@@ -74,6 +74,7 @@ fuzz_target!(|data: &[u8]| {
         binding: None,
         max_triangles,
         max_vertices,
+        cancel: &Cancel::never(),
     };
     let Ok((out, report)) = subdivide(&rig, &plan) else {
         return;
