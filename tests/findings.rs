@@ -99,8 +99,7 @@ fn finding_01_a_mesh_on_one_edge_costs_linear_time() {
 
 /// A rig big enough that adaptive subdivision runs for seconds.
 fn big_rig() -> Vec<u8> {
-    let rig = skinwire::procedural::humanoid_rig(60_000).unwrap();
-    skinwire::rig::export::rig_glb(&rig)
+    humanoid_glb(60_000)
 }
 
 /// Finding 2: `--request-timeout` did not bound compute: the job ran in
@@ -388,17 +387,7 @@ fn finding_06_dns_rebinding_is_refused() {
 #[test]
 fn finding_07_one_tenant_cannot_reach_anothers_rig() {
     let dir = tempfile::tempdir().unwrap();
-    let tokens = dir.path().join("tokens");
-    std::fs::write(
-        &tokens,
-        "# token tenant\nalice-secret-1 alice\nbob-secret-2 bob\n",
-    )
-    .unwrap();
-    let p = serve(dir.path(), &["--token-file", tokens.to_str().unwrap()]);
-    let (alice, bob) = (
-        ("Authorization", "Bearer alice-secret-1"),
-        ("Authorization", "Bearer bob-secret-2"),
-    );
+    let (p, alice, bob) = two_tenants(dir.path(), &[]);
     let a = request(
         &p.addr,
         "POST",
@@ -617,7 +606,7 @@ fn review_one_tenants_long_jobs_neither_starve_another_nor_pile_up() {
     assert_eq!(a.status, 201, "{}", a.text());
     let rig = a.json()["id"].as_str().unwrap().to_owned();
     // Bob sends 8 uploads of a 15 MB rig at once: each import is a long job.
-    let big = std::sync::Arc::new(big_rig_of(300_000));
+    let big = std::sync::Arc::new(humanoid_glb(300_000));
     let addr = p.addr.clone();
     let uploads: Vec<_> = (0..8)
         .map(|_| {
@@ -671,11 +660,6 @@ fn review_one_tenants_long_jobs_neither_starve_another_nor_pile_up() {
     );
     assert_eq!(metrics.status, 200);
     let _ = bob;
-}
-
-fn big_rig_of(vertices: usize) -> Vec<u8> {
-    let rig = skinwire::procedural::humanoid_rig(vertices).unwrap();
-    skinwire::rig::export::rig_glb(&rig)
 }
 
 /// Review of issue 24, 3: a configuration PUT stored its joint names as

@@ -1183,7 +1183,7 @@ fn finding_09_gltf_downloads_stream_from_the_nats_store() {
     let dir = tempfile::tempdir().unwrap();
     let nats = Nats::start(&dir.path().join("js"), free_port());
     let a = replica(dir.path(), "a", &nats.url());
-    let glb = skinwire::rig::export::rig_glb(&skinwire::procedural::humanoid_rig(300_000).unwrap());
+    let glb = common::hostile::humanoid_glb(300_000);
     let up = request(
         &a.addr,
         "POST",

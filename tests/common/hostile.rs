@@ -260,3 +260,8 @@ pub fn long_names(joints: usize, name_len: usize) -> Vec<u8> {
     });
     serde_json::to_vec(&doc).unwrap()
 }
+
+/// A procedural humanoid of `vertices` vertices as the GLB skinwire exports.
+pub fn humanoid_glb(vertices: usize) -> Vec<u8> {
+    skinwire::rig::export::rig_glb(&skinwire::procedural::humanoid_rig(vertices).unwrap())
+}
