@@ -7,9 +7,12 @@ COPY Cargo.toml Cargo.lock clippy.toml openapi.yaml ./
 # tokio_unstable, for the server runtime's scheduling (see the file).
 COPY .cargo .cargo
 COPY src src
+COPY crates crates
 COPY benches benches
-# The load test embeds this fixture (src/loadtest.rs).
-COPY tests/fixtures/CesiumMan.gltf tests/fixtures/CesiumMan.gltf
+# The service embeds the viewer, its JavaScript client and the API's
+# description (served at /viewer and /openapi.yaml).
+COPY viewer viewer
+COPY clients/js clients/js
 # One portable binary: kernels are chosen at run time, so no target-cpu here.
 RUN cargo build --release --locked --bin skinwire \
  && strip target/release/skinwire

@@ -1,30 +1,20 @@
-//! skinwire: real-time skinned-mesh deformation, served over HTTP and WebSocket.
+//! skinwire: real-time skinned-mesh deformation, served over HTTP and
+//! WebSocket. This crate is the `skinwire` command line; its library
+//! gathers the workspace's crates under one name:
 //!
-//! - [`skin`] is the skinning core (Kavan & Žára 2003 and beyond): pure code,
-//!   no I/O. Everything else calls it.
+//! - [`skin`] is [`skinwire_core`], the pure skinning core (Kavan & Žára
+//!   2003 and beyond): no I/O, no async, no JSON. Depend on it alone to skin
+//!   in a game loop.
+//! - [`rig`], [`wire`], [`store`], [`streams`], [`service`] and the rest are
+//!   [`skinwire_service`].
+//! - `bench`, `loadtest`, `soak`, `report`, `procedural` and `fixtures` are
+//!   `skinwire_tools` (the `tools` feature, on by default).
 //!
-//! See `ARCHITECTURE.md` for the map of the crate.
+//! See `ARCHITECTURE.md` for the map.
 
-// Every unsafe block says why it is sound (`// SAFETY: …`).
-#![warn(clippy::undocumented_unsafe_blocks)]
-
-pub mod analyze;
+pub use skinwire_core as skin;
+pub use skinwire_service::{
+    analyze, deployment, nats, refine, request, rig, service, store, streams, wire,
+};
 #[cfg(feature = "tools")]
-pub mod bench;
-pub mod fixtures;
-#[cfg(feature = "tools")]
-pub mod loadtest;
-pub mod nats;
-pub mod procedural;
-pub mod refine;
-#[cfg(feature = "tools")]
-pub mod report;
-pub mod request;
-pub mod rig;
-pub mod service;
-pub mod skin;
-#[cfg(feature = "tools")]
-pub mod soak;
-pub mod store;
-pub mod streams;
-pub mod wire;
+pub use skinwire_tools::{bench, fixtures, loadtest, procedural, report, soak};

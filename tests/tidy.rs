@@ -2,20 +2,23 @@
 //! the invariants `ARCHITECTURE.md` states about who may use whom, checked
 //! mechanically so that the map stays true.
 //!
-//! - The core (`src/skin`) uses no crate module outside itself, no
-//!   dependency but glam, rayon, thiserror and bytemuck, does no I/O, never
-//!   prints, and reads one environment variable, in one place.
-//! - Each top-level module uses only the modules `ALLOWED` gives it: the
-//!   table is the diagram in `ARCHITECTURE.md` ("Which module may use
-//!   which"), and a change to one is a change to the other.
-//! - No import circles among the files of `src/skin`, `src/rig` and
-//!   `src/service`.
+//! - The core (`crates/skinwire-core`, the module `skin` of the others)
+//!   depends on nothing but glam, rayon, thiserror and bytemuck, does no
+//!   I/O, never prints, and reads one environment variable, in one place.
+//! - Each top-level module of the library crates uses only the modules
+//!   `ALLOWED` gives it: the table is the diagram in `ARCHITECTURE.md`
+//!   ("Which module may use which"), and a change to one is a change to
+//!   the other. Cargo keeps the crates' own layering (core ← service ←
+//!   tools ← the binary).
+//! - No import circles among the files of the core, `rig` and `service`,
+//!   counting `lib.rs` and `mod.rs`.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-/// Which top-level modules each may use (the binary, `main.rs` and
-/// `src/cli`, may use any).
+/// Which top-level modules each may use (the binary, `src/main.rs` and
+/// `src/cli`, may use any). `skin` is the core crate; the service's
+/// modules come next, then the tools'.
 const ALLOWED: &[(&str, &[&str])] = &[
     ("skin", &[]),
     ("rig", &["skin"]),
@@ -30,6 +33,10 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ),
     ("fixtures", &[]),
     ("nats", &[]),
+    (
+        "deployment",
+        &["nats", "rig", "service", "store", "streams"],
+    ),
     ("store", &["nats"]),
     ("streams", &["nats"]),
     (
@@ -57,8 +64,31 @@ const ALLOWED: &[(&str, &[&str])] = &[
 /// The dependencies the core may name.
 const CORE_CRATES: &[&str] = &["glam", "rayon", "thiserror", "bytemuck"];
 
-fn src() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The core crate's sources: the module `skin` of the other crates.
+fn core_src() -> PathBuf {
+    root().join("crates/skinwire-core/src")
+}
+
+/// The library crates whose top-level modules `ALLOWED` names, each
+/// with the module its root is (the core is `skin`; the others' roots
+/// only gather their modules).
+fn library_srcs() -> Vec<(PathBuf, Option<&'static str>)> {
+    vec![
+        (core_src(), Some("skin")),
+        (root().join("crates/skinwire-service/src"), None),
+        (root().join("crates/skinwire-tools/src"), None),
+    ]
+}
+
+/// Every source folder: the library crates' and the binary's.
+fn all_srcs() -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = library_srcs().into_iter().map(|(p, _)| p).collect();
+    out.push(root().join("src"));
+    out
 }
 
 fn rust_files(dir: &Path) -> Vec<PathBuf> {
@@ -141,10 +171,9 @@ fn names_crate(code: &str, dep: &str) -> bool {
     })
 }
 
-/// The `[dependencies]` of Cargo.toml, with `-` as `_`.
-fn dependencies() -> Vec<String> {
-    let toml =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
+/// The `[dependencies]` of a Cargo.toml, with `-` as `_`.
+fn dependencies(manifest: &Path) -> Vec<String> {
+    let toml = std::fs::read_to_string(manifest).unwrap();
     let mut deps = Vec::new();
     let mut inside = false;
     for line in toml.lines() {
@@ -154,15 +183,24 @@ fn dependencies() -> Vec<String> {
             continue;
         }
         if inside && let Some((name, _)) = line.split_once('=') {
-            deps.push(name.trim().replace('-', "_"));
+            let name = name.trim().trim_end_matches(".workspace");
+            deps.push(name.replace('-', "_"));
         }
     }
-    assert!(deps.len() > 10, "Cargo.toml's [dependencies] not found");
+    assert!(
+        deps.len() > 2,
+        "{}: [dependencies] not found",
+        manifest.display()
+    );
     deps
 }
 
-fn top_module(path: &Path) -> String {
-    let rel = path.strip_prefix(src()).unwrap();
+/// The top-level module a file of a library crate belongs to.
+fn top_module(src: &Path, is: Option<&str>, path: &Path) -> String {
+    if let Some(name) = is {
+        return name.to_owned();
+    }
+    let rel = path.strip_prefix(src).unwrap();
     let first = rel
         .components()
         .next()
@@ -172,23 +210,42 @@ fn top_module(path: &Path) -> String {
     first.trim_end_matches(".rs").to_string()
 }
 
+/// The top-level modules a file of a library crate names: `crate::x`
+/// (outside the core, whose `crate::` is itself), `skinwire_core::` (the
+/// core) and `skinwire_service::x` / `skinwire_tools::x`.
+fn modules_named(code: &str, in_core: bool) -> BTreeSet<String> {
+    let mut out = if in_core {
+        BTreeSet::new()
+    } else {
+        named_after(code, "crate::")
+    };
+    if names_crate(code, "skinwire_core") {
+        out.insert("skin".to_owned());
+    }
+    for krate in ["skinwire_service::", "skinwire_tools::"] {
+        out.extend(named_after(code, krate));
+    }
+    out
+}
+
 #[test]
 fn the_core_uses_nothing_outside_itself_and_does_no_io() {
-    let deps = dependencies();
+    let deps = dependencies(&root().join("crates/skinwire-core/Cargo.toml"));
+    let extra: Vec<_> = deps
+        .iter()
+        .filter(|d| !CORE_CRATES.contains(&d.as_str()))
+        .collect();
+    assert!(extra.is_empty(), "the core depends on {extra:?}");
+    let service = dependencies(&root().join("crates/skinwire-service/Cargo.toml"));
     let mut files = 0;
-    for path in rust_files(&src().join("skin")) {
+    for path in rust_files(&core_src()) {
         let code = code(&path);
         let name = path.display();
         files += 1;
-        let outside: Vec<_> = named_after(&code, "crate::")
-            .into_iter()
-            .filter(|m| m != "skin")
-            .collect();
-        assert!(outside.is_empty(), "{name} uses crate::{outside:?}");
-        for dep in &deps {
-            if CORE_CRATES.contains(&dep.as_str()) {
-                continue;
-            }
+        for dep in service
+            .iter()
+            .filter(|d| !CORE_CRATES.contains(&d.as_str()))
+        {
             assert!(!names_crate(&code, dep), "{name} uses the crate {dep}");
         }
         for banned in [
@@ -205,44 +262,61 @@ fn the_core_uses_nothing_outside_itself_and_does_no_io() {
             assert!(!code.contains(banned), "{name} uses {banned}");
         }
         let env_reads = code.matches("std::env").count();
-        let allowed = usize::from(path.ends_with("skin/kernels/mod.rs"));
+        let allowed = usize::from(path.ends_with("src/kernels/mod.rs"));
         assert!(
             env_reads <= allowed,
             "{name} reads the environment ({env_reads}×); only kernels/mod.rs may (SKINWIRE_KERNELS)"
         );
     }
-    assert!(files > 20, "only {files} files under src/skin");
+    assert!(files > 20, "only {files} files in the core");
 }
 
 #[test]
 fn every_module_uses_only_what_the_architecture_allows() {
     let allowed: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
     let mut seen = BTreeSet::new();
-    for path in rust_files(&src()) {
-        let top = top_module(&path);
-        if top == "main" || top == "cli" || top == "lib" {
-            continue;
-        }
-        let may = allowed
-            .get(top.as_str())
-            .unwrap_or_else(|| panic!("module {top} is not in ALLOWED (and ARCHITECTURE.md)"));
-        seen.insert(top.clone());
-        for used in named_after(&code(&path), "crate::") {
-            assert!(
-                used == top || may.contains(&used.as_str()),
-                "{} (module {top}) uses crate::{used}, which ARCHITECTURE.md does not allow",
-                path.display()
-            );
+    for (src, is) in library_srcs() {
+        for path in rust_files(&src) {
+            if is.is_none() && path == src.join("lib.rs") {
+                continue;
+            }
+            check_uses(&allowed, &mut seen, &src, is, &path);
         }
     }
     let listed: BTreeSet<String> = allowed.keys().map(|k| k.to_string()).collect();
     assert_eq!(seen, listed, "ALLOWED lists a module that does not exist");
 }
 
-/// The files (or sub-directories) of `dir` and which of their siblings
-/// each names (`super::x`, `crate::<module>::x`).
-fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
-    let base = src().join(dir);
+/// One file's uses against `ALLOWED`.
+fn check_uses(
+    allowed: &BTreeMap<&str, &[&str]>,
+    seen: &mut BTreeSet<String>,
+    src: &Path,
+    is: Option<&str>,
+    path: &Path,
+) {
+    {
+        let top = top_module(src, is, path);
+        let may = allowed
+            .get(top.as_str())
+            .unwrap_or_else(|| panic!("module {top} is not in ALLOWED (and ARCHITECTURE.md)"));
+        seen.insert(top.clone());
+        for used in modules_named(&code(path), is.is_some()) {
+            assert!(
+                used == top || may.contains(&used.as_str()),
+                "{} (module {top}) uses {used}, which ARCHITECTURE.md does not allow",
+                path.display()
+            );
+        }
+    }
+}
+
+/// The files (or sub-directories) of the folder `base` and which of their
+/// siblings each names (`super::x`, `<prefix>x`). `prefix` is how code
+/// names the folder's module (`crate::rig::`, or `crate::` for a crate's
+/// root) and `parent` its own file (`mod` or `lib`).
+fn sibling_graph(base: &Path, prefix: &str, parent: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let base = base.to_path_buf();
     let mut names = BTreeSet::new();
     for e in std::fs::read_dir(&base).unwrap() {
         let p = e.unwrap().path();
@@ -265,20 +339,20 @@ fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
         for f in &files {
             let code = code(f);
             let direct = f.parent() == Some(base.as_path());
-            let mut named = named_after(&code, &format!("crate::{dir}::"));
+            let mut named = named_after(&code, prefix);
             // `crate::<dir>::Item` (not a module) is an item of `mod.rs`.
-            if n != "mod" && named.iter().any(|m| !names.contains(m)) {
-                named.insert("mod".to_owned());
+            if n != parent && named.iter().any(|m| !names.contains(m)) {
+                named.insert(parent.to_owned());
             }
             if direct {
                 let up = named_after(&code, "super::");
                 // `super::item` (not a sibling) is an item of `mod.rs`.
-                if n != "mod" && up.iter().any(|m| !names.contains(m) && m != "super") {
-                    named.insert("mod".to_owned());
+                if n != parent && up.iter().any(|m| !names.contains(m) && m != "super") {
+                    named.insert(parent.to_owned());
                 }
                 named.extend(up);
             }
-            if n == "mod" && direct {
+            if n == parent && direct {
                 // `mod.rs` names its children bare (`ws::stream`) or with
                 // `self::`; a child names it with `super::` and an item.
                 for child in &names {
@@ -299,8 +373,19 @@ fn sibling_graph(dir: &str) -> BTreeMap<String, BTreeSet<String>> {
 
 #[test]
 fn no_import_circles_in_the_core_the_importer_or_the_service() {
-    for dir in ["skin", "rig", "service"] {
-        let graph = sibling_graph(dir);
+    let service = root().join("crates/skinwire-service/src");
+    for (dir, base, prefix, parent) in [
+        ("skin", core_src(), "crate::", "lib"),
+        ("rig", service.join("rig"), "crate::rig::", "mod"),
+        (
+            "service",
+            service.join("service"),
+            "crate::service::",
+            "mod",
+        ),
+        ("wire", service.join("wire"), "crate::wire::", "mod"),
+    ] {
+        let graph = sibling_graph(&base, prefix, parent);
         assert!(graph.len() > 3, "{dir}: {graph:?}");
         for start in graph.keys() {
             // Depth-first from `start`: reaching it again is a circle.
@@ -323,21 +408,22 @@ fn no_import_circles_in_the_core_the_importer_or_the_service() {
 }
 
 fn architecture() -> String {
-    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("ARCHITECTURE.md")).unwrap()
+    std::fs::read_to_string(root().join("ARCHITECTURE.md")).unwrap()
 }
 
-/// Whether the map names module `stem` of folder `parent` (`src/<parent>`):
-/// as `` `stem` ``, `` `stem.rs` ``, `parent::stem` or its path.
-fn named_in(map: &str, parent: &str, stem: &str) -> bool {
+/// Whether the map names module `stem` of folder `parent` (relative to
+/// its crate's `src`, whose path from the root is `src`): as `` `stem` ``,
+/// `` `stem.rs` ``, `parent::stem` or its path.
+fn named_in(map: &str, src: &str, parent: &str, stem: &str) -> bool {
     let last = parent.rsplit('/').next().unwrap_or(parent);
     [
         format!("`{stem}`"),
         format!("`{stem}.rs`"),
         format!("{last}::{stem}"),
         if parent.is_empty() {
-            format!("src/{stem}.rs")
+            format!("{src}/{stem}.rs")
         } else {
-            format!("src/{parent}/{stem}.rs")
+            format!("{src}/{parent}/{stem}.rs")
         },
         format!("`{stem}` ("),
     ]
@@ -345,31 +431,37 @@ fn named_in(map: &str, parent: &str, stem: &str) -> bool {
     .any(|n| map.contains(n.as_str()))
 }
 
-/// The map names what exists: every module file of `src` and every test
-/// file of `tests` is named in `ARCHITECTURE.md`, so a new one enters the
-/// map the day it is written.
+/// The map names what exists: every module file of every crate and every
+/// test file of `tests` is named in `ARCHITECTURE.md`, so a new one
+/// enters the map the day it is written.
 #[test]
 fn the_map_names_every_module_and_test_file() {
     let map = architecture();
     let mut missing = Vec::new();
-    for f in rust_files(&src()) {
-        let stem = f.file_stem().unwrap().to_string_lossy().to_string();
-        if ["mod", "lib", "main"].contains(&stem.as_str()) {
-            continue;
-        }
-        let parent = f
-            .parent()
-            .unwrap()
-            .strip_prefix(src())
+    for src in all_srcs() {
+        let src_rel = src
+            .strip_prefix(root())
             .unwrap()
             .to_string_lossy()
             .to_string();
-        if !named_in(&map, &parent, &stem) {
-            missing.push(f.strip_prefix(src()).unwrap().display().to_string());
+        for f in rust_files(&src) {
+            let stem = f.file_stem().unwrap().to_string_lossy().to_string();
+            if ["mod", "lib", "main"].contains(&stem.as_str()) {
+                continue;
+            }
+            let parent = f
+                .parent()
+                .unwrap()
+                .strip_prefix(&src)
+                .unwrap()
+                .to_string_lossy()
+                .to_string();
+            if !named_in(&map, &src_rel, &parent, &stem) {
+                missing.push(f.strip_prefix(root()).unwrap().display().to_string());
+            }
         }
     }
-    let tests = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests");
-    for e in std::fs::read_dir(&tests).unwrap() {
+    for e in std::fs::read_dir(root().join("tests")).unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "rs") {
             let stem = p.file_stem().unwrap().to_string_lossy().to_string();
@@ -385,35 +477,41 @@ fn the_map_names_every_module_and_test_file() {
 }
 
 /// And every module the map names exists: the first column of a module
-/// table, and every `src/…` or `tests/…` path it gives.
+/// table under a heading that names a folder (`` ### `crates/x/src/rig/` ``),
+/// and every `src/…`, `crates/…` or `tests/…` path it gives.
 #[test]
 fn every_module_and_path_the_map_names_exists() {
     let map = architecture();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut gone = Vec::new();
-    let mut section: Option<String> = None;
+    let mut section: Option<PathBuf> = None;
     for line in map.lines() {
         if line.starts_with('#') {
             section = line
-                .strip_prefix("### `src/")
-                .and_then(|rest| rest.split('`').next())
-                .map(|s| s.trim_end_matches('/').to_owned());
+                .split('`')
+                .nth(1)
+                .filter(|p| p.ends_with('/'))
+                .map(|p| root().join(p));
         }
         if let (Some(dir), Some(cell)) = (&section, line.strip_prefix("| `")) {
             let name = cell.split('`').next().unwrap_or("");
-            if name != "mod.rs"
-                && !name.contains(' ')
-                && !(src().join(dir).join(format!("{name}.rs")).exists()
-                    || src().join(dir).join(name).is_dir())
-            {
-                gone.push(format!("src/{dir}/{name}"));
+            let name = name.trim_end_matches(".rs").trim_end_matches('/');
+            let exists = dir.join(format!("{name}.rs")).exists() || dir.join(name).is_dir();
+            if !(name.contains(' ') || exists) {
+                gone.push(format!(
+                    "{}{name}",
+                    dir.strip_prefix(root()).unwrap().display()
+                ));
             }
         }
         for word in line.split(['`', ' ', '(', ')']) {
             let word = word.trim_end_matches([',', '.', ':', ';']);
-            let is_path =
-                (word.starts_with("src/") || word.starts_with("tests/")) && word.ends_with(".rs");
-            if is_path && !root.join(word).exists() {
+            let rooted = ["src/", "tests/", "crates/"]
+                .iter()
+                .any(|r| word.starts_with(r));
+            if rooted
+                && (word.ends_with(".rs") || word.ends_with(".md"))
+                && !root().join(word).exists()
+            {
                 gone.push(word.to_owned());
             }
         }

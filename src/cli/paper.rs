@@ -4,7 +4,6 @@
 //! [`skinwire::analyze`], [`skinwire::report`]), as the API does.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use skinwire::refine::{self, Adaptive, has_configuration};
 use skinwire::request::{PoseSource, fill_pose};
@@ -16,14 +15,7 @@ use skinwire::skin::{MethodKind, Pose};
 use skinwire::wire::bones_blending::BonesBlendingJson;
 use skinwire::wire::pose::PoseJson;
 
-fn read(path: &Path) -> Result<Vec<u8>, String> {
-    std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
-}
-
-fn load_rig(path: &Path) -> Result<rig::Rig, String> {
-    rig::import(&read(path)?, &ImportLimits::default())
-        .map_err(|e| format!("{}: {e}", path.display()))
-}
+use super::rig::{load_rig, read};
 
 fn config(path: Option<&Path>) -> Result<BonesBlendingJson, String> {
     match path {
@@ -205,6 +197,7 @@ pub fn analyze(a: AnalyzeArgs) -> Result<(), String> {
 
 /// `skinwire report`.
 #[derive(clap::Args)]
+#[cfg(feature = "tools")]
 pub struct ReportArgs {
     /// A rig; default the built-in two-bone arm.
     #[arg(long)]
@@ -217,10 +210,11 @@ pub struct ReportArgs {
     out: PathBuf,
     /// Time per timed cell of Tables 1–2.
     #[arg(long, default_value = "400ms", value_parser = humantime::parse_duration)]
-    timing: Duration,
+    timing: std::time::Duration,
 }
 
 /// Runs the paper's experiments and writes the report.
+#[cfg(feature = "tools")]
 pub fn report(a: ReportArgs) -> Result<(), String> {
     let (rig, source) = match &a.rig {
         Some(p) => (load_rig(p)?, format!("`{}`", p.display())),

@@ -18,7 +18,7 @@ use glam::{Quat, Vec3};
 
 use super::frame::{Encoding, Q16Hint};
 use crate::skin::pose::{JointPose, UnitQuat};
-use crate::skin::{JointIndex, MethodKind, Pose};
+use crate::skin::{MethodKind, Pose};
 
 const MAGIC: &[u8; 4] = b"SKR1";
 const NORMALS: u8 = 1;
@@ -131,7 +131,7 @@ impl Cursor<'_> {
     /// the core's own, normalised ones; re-normalising could move a bit).
     fn unit(&mut self) -> Option<UnitQuat> {
         let q = Quat::from_array(self.floats()?);
-        ((q.length_squared() - 1.0).abs() < 1e-3).then(|| UnitQuat::from_unit(q))
+        UnitQuat::from_normalised(q)
     }
 }
 
@@ -179,7 +179,7 @@ pub fn decode(bytes: &[u8], pose: &mut Pose) -> Option<RecipeHead> {
                 j.scale = Some(Vec3::from_array(c.floats()?));
             }
             if write {
-                *pose.joint_mut(JointIndex::from_raw(i)) = j;
+                pose.as_mut_slice()[i] = j;
             }
         }
         if !c.0.is_empty() {
@@ -217,13 +217,13 @@ mod tests {
         // would make (unit, not exactly representable).
         let mut a = Pose::rest(5);
         let q = |angle: f32, axis: Vec3| {
-            UnitQuat::from_unit(Quat::from_axis_angle(axis.normalize(), angle))
+            UnitQuat::from_normalised(Quat::from_axis_angle(axis.normalize(), angle)).unwrap()
         };
-        a.joint_mut(JointIndex::from_raw(0)).rotation = Some(q(0.3, Vec3::new(1.0, 2.0, 3.0)));
-        a.joint_mut(JointIndex::from_raw(1)).delta_rotation = Some(q(1.1, Vec3::Y));
-        a.joint_mut(JointIndex::from_raw(1)).translation = Some(Vec3::new(0.1, -2.5, 1e-7));
-        a.joint_mut(JointIndex::from_raw(3)).scale = Some(Vec3::new(1.0, 0.5, 3.0));
-        a.joint_mut(JointIndex::from_raw(4)).rotation = Some(q(-2.0, Vec3::X));
+        a.as_mut_slice()[0].rotation = Some(q(0.3, Vec3::new(1.0, 2.0, 3.0)));
+        a.as_mut_slice()[1].delta_rotation = Some(q(1.1, Vec3::Y));
+        a.as_mut_slice()[1].translation = Some(Vec3::new(0.1, -2.5, 1e-7));
+        a.as_mut_slice()[3].scale = Some(Vec3::new(1.0, 0.5, 3.0));
+        a.as_mut_slice()[4].rotation = Some(q(-2.0, Vec3::X));
         for head in [
             head(),
             RecipeHead {
@@ -243,8 +243,8 @@ mod tests {
     #[test]
     fn damaged_recipes_are_refused_and_leave_the_pose_alone() {
         let mut a = Pose::rest(3);
-        a.joint_mut(JointIndex::from_raw(0)).rotation = Some(UnitQuat::from_unit(Quat::IDENTITY));
-        a.joint_mut(JointIndex::from_raw(2)).translation = Some(Vec3::new(1.0, 2.0, 3.0));
+        a.as_mut_slice()[0].rotation = Some(UnitQuat::from_normalised(Quat::IDENTITY).unwrap());
+        a.as_mut_slice()[2].translation = Some(Vec3::new(1.0, 2.0, 3.0));
         let mut msg = Vec::new();
         encode(&head(), &a, &mut msg);
         let untouched = Pose::rest(3);

@@ -439,7 +439,7 @@ pub(crate) unsafe fn dqs_k_for<const K: usize>(
 ) {
     if cache.any_stretch {
         // SAFETY: forwarded range contract.
-        unsafe { crate::skin::kernels::portable::dqs(cache, rows, start, end, out) };
+        unsafe { crate::kernels::portable::dqs(cache, rows, start, end, out) };
         return;
     }
     // SAFETY: forwarded contract.

@@ -6,9 +6,9 @@
 use glam::{Mat3A, Vec3A, Vec4};
 
 use super::{Out, Rows};
-use crate::skin::cache::{BlendJoint, JointCache, LineMat4, normal_matrix, rotate_half};
-use crate::skin::dual_quat::DualQuat;
-use crate::skin::lanes::{Block, LANES, NormalBlock};
+use crate::cache::{BlendJoint, JointCache, LineMat4, normal_matrix, rotate_half};
+use crate::dual_quat::DualQuat;
+use crate::lanes::{Block, LANES, NormalBlock};
 
 #[inline]
 fn load(p: &[f32; 3]) -> Vec3A {

@@ -11,7 +11,7 @@
 
 use std::arch::x86_64::*;
 
-use crate::skin::cache::LineMat4;
+use crate::cache::LineMat4;
 
 use super::{Out, Rows};
 

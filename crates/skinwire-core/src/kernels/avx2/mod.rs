@@ -43,12 +43,12 @@
 
 use std::arch::x86_64::*;
 
-use crate::skin::cache::LineMat4;
+use crate::cache::LineMat4;
 
 use super::{Out, Rows};
-use crate::skin::cache::{BlendJoint, JointCache};
-use crate::skin::lanes::{Block, LANES, NormalBlock};
-use crate::skin::lbs_groups::Lanes;
+use crate::cache::{BlendJoint, JointCache};
+use crate::lanes::{Block, LANES, NormalBlock};
+use crate::lbs_groups::Lanes;
 
 mod blend;
 mod grouped;

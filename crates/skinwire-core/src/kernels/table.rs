@@ -18,10 +18,10 @@
 //! `Backend::is_supported`, so holding a `&KernelSet` is the proof.
 
 use super::{Backend, Out, Rows, portable};
-use crate::skin::cache::{BlendJoint, JointCache};
-use crate::skin::lanes::{Block, NormalBlock};
-use crate::skin::lbs_groups::LbsGroups;
-use crate::skin::method::MethodKind;
+use crate::cache::{BlendJoint, JointCache};
+use crate::lanes::{Block, NormalBlock};
+use crate::lbs_groups::LbsGroups;
+use crate::method::MethodKind;
 
 // Calling any kernel of these types is unsafe for the contracts the `avx2`
 // module doc states ("Safety"): the set it came from runs on this CPU (so
@@ -186,8 +186,8 @@ mod x86 {
     //! (random K=1, 100k: 100 against 178 Mvert/s; docs/benchmarks.md).
 
     use super::*;
-    use crate::skin::kernels::{avx2, avx512};
-    use crate::skin::lbs_groups::Lanes;
+    use crate::kernels::{avx2, avx512};
+    use crate::lbs_groups::Lanes;
 
     /// # Safety
     /// The contract of the kernel it forwards to (the `avx2` module doc,

@@ -953,7 +953,7 @@ pub async fn deform_batch(
 pub async fn openapi() -> Response {
     (
         [(header::CONTENT_TYPE, "application/yaml")],
-        include_str!("../../openapi.yaml"),
+        include_str!("../../../../openapi.yaml"),
     )
         .into_response()
 }

@@ -42,7 +42,7 @@ macro_rules! own {
     ($path:literal, $file:literal, $ty:expr) => {
         Asset {
             path: $path,
-            bytes: include_bytes!(concat!("../../viewer/", $file)),
+            bytes: include_bytes!(concat!("../../../../viewer/", $file)),
             content_type: $ty,
             vendored: false,
         }
@@ -53,7 +53,7 @@ macro_rules! three {
     ($path:literal) => {
         Asset {
             path: concat!("vendor/three/", $path),
-            bytes: include_bytes!(concat!("../../viewer/vendor/three/", $path)),
+            bytes: include_bytes!(concat!("../../../../viewer/vendor/three/", $path)),
             content_type: JS,
             vendored: true,
         }
@@ -72,7 +72,7 @@ const ASSETS: &[Asset] = &[
     own!("posing.js", "posing.js", JS),
     Asset {
         path: "mq16.js",
-        bytes: include_bytes!("../../clients/js/mq16.js"),
+        bytes: include_bytes!("../../../../clients/js/mq16.js"),
         content_type: JS,
         vendored: false,
     },
@@ -85,7 +85,7 @@ const ASSETS: &[Asset] = &[
     three!("examples/jsm/libs/meshopt_decoder.module.js"),
     Asset {
         path: "vendor/three/LICENSE",
-        bytes: include_bytes!("../../viewer/vendor/three/LICENSE"),
+        bytes: include_bytes!("../../../../viewer/vendor/three/LICENSE"),
         content_type: "text/plain; charset=utf-8",
         vendored: true,
     },

@@ -11,7 +11,7 @@ pub enum QuatError {
     /// A component is NaN or infinite.
     #[error("quaternion has a non-finite component")]
     NonFinite,
-    /// The norm is below [`crate::skin::pose::MIN_QUAT_NORM`], so no direction can be recovered.
+    /// The norm is below [`crate::pose::MIN_QUAT_NORM`], so no direction can be recovered.
     #[error("quaternion norm {norm:e} is below 1e-6")]
     TooSmall {
         /// The norm that was found.
@@ -22,11 +22,11 @@ pub enum QuatError {
 /// Everything the skinning core can refuse.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum SkinError {
-    /// The caller stopped the computation ([`crate::skin::cancel::Cancel`]).
+    /// The caller stopped the computation ([`crate::cancel::Cancel`]).
     #[error(transparent)]
     Cancelled(#[from] super::cancel::Cancelled),
     /// An edge is shared by more triangles than the metrics take
-    /// ([`crate::skin::curvature::MAX_EDGE_TRIANGLES`]).
+    /// ([`crate::curvature::MAX_EDGE_TRIANGLES`]).
     #[error(
         "an edge (welded vertices {a} and {b}) is shared by {triangles} triangles, more than the limit of {max} (limit \"edge triangles\"); the mesh is degenerate there"
     )]

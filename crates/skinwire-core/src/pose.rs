@@ -58,6 +58,14 @@ impl UnitQuat {
         Self(q)
     }
 
+    /// Wraps a quaternion within 1e-3 of unit squared length as it is,
+    /// bit for bit (`None` otherwise): for quaternions the core normalised
+    /// itself and that come back (a stream's recipe), where normalising
+    /// again could move a bit.
+    pub fn from_normalised(q: Quat) -> Option<Self> {
+        (q.is_finite() && (q.length_squared() - 1.0).abs() < 1e-3).then_some(Self(q))
+    }
+
     /// The quaternion.
     #[inline]
     pub fn get(self) -> Quat {
@@ -147,6 +155,12 @@ impl Pose {
     /// All overrides, indexed by joint.
     pub fn as_slice(&self) -> &[JointPose] {
         &self.joints
+    }
+
+    /// The joints' poses, in joint order, to write (the length is the
+    /// skeleton's and stays so).
+    pub fn as_mut_slice(&mut self) -> &mut [JointPose] {
+        &mut self.joints
     }
 
     /// Copies another pose of the same size into this one, without allocating.

@@ -290,7 +290,7 @@ mod tests {
         // 13 two-joint sets in runs of 3, repeating through the mesh, so
         // every set's blocks span every region.
         let n = 50_000;
-        let mut b = crate::skin::bindings::InfluencesBuilder::new(16);
+        let mut b = crate::bindings::InfluencesBuilder::new(16);
         for v in 0..n {
             let j = (v / 3) % 13;
             b.push(&[(j, 0.75), (j + 1, 0.25)]).unwrap();

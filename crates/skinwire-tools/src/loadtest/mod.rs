@@ -514,19 +514,6 @@ pub(crate) async fn get_json(cfg: &LoadConfig, path: &str) -> Result<serde_json:
     serde_json::from_slice(&body).map_err(|e| e.to_string())
 }
 
-/// The status of `GET url` (for `skinwire probe`).
-pub async fn get_status(url: &str) -> Result<u16, String> {
-    let rest = url
-        .strip_prefix("http://")
-        .ok_or_else(|| format!("{url}: only http:// URLs are supported"))?;
-    let (host, path) = match rest.find('/') {
-        Some(i) => (&rest[..i], &rest[i..]),
-        None => (rest, "/"),
-    };
-    let mut conn = Conn::open(host, None).await?;
-    Ok(conn.send("GET", path, None, None, Bytes::new()).await?.0)
-}
-
 /// The server's `/metrics` text.
 async fn metrics_text(cfg: &LoadConfig) -> Result<String, String> {
     let host = host_port(&cfg.url)?;

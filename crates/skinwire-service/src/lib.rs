@@ -1,0 +1,24 @@
+//! skinwire's service: rigs in and out of glTF ([`rig`]), the wire
+//! encodings ([`wire`]), where rigs are kept ([`store`]), the channels
+//! streams post on ([`streams`]), the NATS link ([`nats`]), the pose-to-frame
+//! requests ([`request`]), the paper's subdivision and metrics on rigs
+//! ([`refine`], [`analyze`]) and the HTTP/WebSocket API ([`service`]).
+//!
+//! The skinning itself is [`skinwire_core`], re-exported as [`skin`]; this
+//! crate does no skinning math of its own. `ARCHITECTURE.md` is the map.
+
+// Every unsafe block says why it is sound (`// SAFETY: …`).
+#![warn(clippy::undocumented_unsafe_blocks)]
+
+pub use skinwire_core as skin;
+
+pub mod analyze;
+pub mod deployment;
+pub mod nats;
+pub mod refine;
+pub mod request;
+pub mod rig;
+pub mod service;
+pub mod store;
+pub mod streams;
+pub mod wire;

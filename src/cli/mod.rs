@@ -1,0 +1,7 @@
+//! The commands' flags and what each does with them.
+
+#[cfg(feature = "tools")]
+pub mod measure;
+pub mod paper;
+pub mod probe;
+pub mod rig;

@@ -1,0 +1,171 @@
+//! `skinwire inspect`, `export` and `deform`: one rig file in, its
+//! summary, its stored form or a posed frame out.
+
+use std::path::{Path, PathBuf};
+
+use clap::ValueEnum;
+use skinwire::request::{self, PoseSource};
+use skinwire::rig::{self, ImportLimits};
+use skinwire::skin::bones_blending::BonesBlendingBinding;
+use skinwire::skin::clip::Wrap;
+use skinwire::skin::{Frame, JointCache, MethodKind, Pose};
+use skinwire::wire::bones_blending::BonesBlendingJson;
+use skinwire::wire::frame::{self, JsonFrame};
+use skinwire::wire::pose::PoseJson;
+
+#[derive(Clone, Copy, ValueEnum)]
+/// A skinning method, as the CLI spells it.
+pub enum MethodArg {
+    /// Linear blend skinning (vertex blending).
+    Lbs,
+    /// Also spelled `bones_blending`, as in the API.
+    #[value(alias = "bones_blending")]
+    BonesBlending,
+    /// Dual quaternion skinning.
+    Dqs,
+    /// One joint per vertex.
+    Rigid,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+/// What `deform` writes.
+pub enum FormatArg {
+    /// The `SKW1` binary frame.
+    Frame,
+    /// `{"positions": [...], "normals": [...]}`.
+    Json,
+    /// The posed mesh as a static GLB.
+    Glb,
+}
+
+pub fn read(path: &Path) -> Result<Vec<u8>, String> {
+    std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+pub fn load_rig(path: &Path) -> Result<rig::Rig, String> {
+    let bytes = read(path)?;
+    rig::import(&bytes, &ImportLimits::default()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// `skinwire export`: the rig as skinwire stores it.
+pub fn export(file: &Path, out: &Path) -> Result<(), String> {
+    let rig = load_rig(file)?;
+    std::fs::write(out, rig::export::rig_glb(&rig)).map_err(|e| format!("{}: {e}", out.display()))
+}
+
+pub fn inspect(file: &Path) -> Result<(), String> {
+    let rig = load_rig(file)?;
+    let mut summary = serde_json::to_value(rig.summary()).map_err(|e| e.to_string())?;
+    // Which LBS path the mesh takes, and why (issue 11): the service makes
+    // the same choice when it loads the rig.
+    let layout = rig.mesh.set_layout();
+    let (path, why) = layout.choose();
+    let (positions_path, positions_why) = layout.choose_for(false);
+    summary["lbs_path"] = serde_json::json!({
+        "path": path.as_str(),
+        "why": why,
+        "positions_only": { "path": positions_path.as_str(), "why": positions_why },
+        "joint_sets": layout.sets,
+        "mean_run": layout.mean_run,
+        "fill": layout.fill,
+    });
+    let text = serde_json::to_string_pretty(&summary).map_err(|e| e.to_string())?;
+    println!("{text}");
+    Ok(())
+}
+
+/// `skinwire deform`.
+#[derive(clap::Args)]
+pub struct DeformArgs {
+    /// A GLB or self-contained glTF file.
+    #[arg(long)]
+    pub rig: PathBuf,
+    /// A pose: {"joints": {"<name or index>": {"rotation": [x,y,z,w], ...}}}.
+    #[arg(long, conflicts_with = "animation")]
+    pub pose: Option<PathBuf>,
+    /// A clip of the rig, by name or index.
+    #[arg(long, requires = "time")]
+    pub animation: Option<String>,
+    /// Seconds into the clip (clamped to its keys).
+    #[arg(long)]
+    pub time: Option<f32>,
+    /// Skinning method.
+    #[arg(long, value_enum, default_value = "lbs")]
+    pub method: MethodArg,
+    /// Bones-blending configuration: {"binding": "geometric"|"weights", "joints": [...]}.
+    #[arg(long)]
+    pub bones_blending: Option<PathBuf>,
+    /// Compute normals too.
+    #[arg(long)]
+    pub normals: bool,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "frame")]
+    pub format: FormatArg,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub fn deform(a: DeformArgs) -> Result<(), String> {
+    let rig = load_rig(&a.rig)?;
+    let skel = rig.mesh.skeleton();
+    let config = match &a.bones_blending {
+        Some(path) => BonesBlendingJson::from_slice(&read(path)?)
+            .map_err(|e| format!("{}: {e}", path.display()))?,
+        None => BonesBlendingJson::default(),
+    };
+    let resolved = config
+        .resolve(skel)
+        .map_err(|e| format!("bones blending: {e}"))?;
+    let binding = BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(|e| e.to_string())?;
+    let pose_json;
+    let source = match (&a.pose, &a.animation) {
+        (Some(path), _) => {
+            pose_json = PoseJson::from_slice(&read(path)?)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+            PoseSource::Pose(&pose_json)
+        }
+        (None, Some(clip)) => PoseSource::Clip {
+            clip: rig::ClipSel::NameOrIndex(clip),
+            time: a.time.unwrap_or(0.0),
+            wrap: Wrap::Clamp,
+        },
+        (None, None) => return Err("give --pose FILE or --animation NAME --time SECONDS".into()),
+    };
+    let kind = match a.method {
+        MethodArg::Lbs => MethodKind::Lbs,
+        MethodArg::BonesBlending => MethodKind::BonesBlending,
+        MethodArg::Dqs => MethodKind::Dqs,
+        MethodArg::Rigid => MethodKind::Rigid,
+    };
+    let mut pose = Pose::for_skeleton(skel);
+    let mut cache = JointCache::new(skel);
+    let mut frame = Frame::new(rig.mesh.vertex_count(), a.normals);
+    request::run(
+        &rig,
+        &binding,
+        source,
+        request::Settings::new(kind, a.normals),
+        &mut pose,
+        &mut cache,
+        &mut frame,
+    )
+    .map_err(|e| e.to_string())?;
+    if !matches!(a.format, FormatArg::Frame) && !frame::all_finite(&frame) {
+        return Err(
+            "the pose deforms vertices beyond f32 range (a scale or translation is too large); \
+                    --format frame carries them as IEEE floats"
+                .into(),
+        );
+    }
+    let bytes = match a.format {
+        FormatArg::Frame => {
+            let mut out = Vec::new();
+            frame::encode(0, &frame, &mut out);
+            out
+        }
+        FormatArg::Json => serde_json::to_vec(&JsonFrame::of(&frame)).map_err(|e| e.to_string())?,
+        FormatArg::Glb => rig::export::posed_glb(&rig, &frame),
+    };
+    std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))
+}
