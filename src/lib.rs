@@ -14,7 +14,7 @@
 
 pub use skinwire_core as skin;
 pub use skinwire_service::{
-    analyze, deployment, nats, refine, request, rig, service, store, streams, wire,
+    analyze, deployment, nats, pipeline, refine, rig, service, store, streams, wire,
 };
 #[cfg(feature = "tools")]
 pub use skinwire_tools::{bench, fixtures, loadtest, procedural, report, soak};

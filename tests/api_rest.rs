@@ -6,7 +6,7 @@ use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use common::service::*;
 use serde_json::json;
-use skinwire::request::{self, PoseSource};
+use skinwire::pipeline::{self, PoseSource};
 use skinwire::rig::{ImportLimits, import};
 use skinwire::service::{ROUTES, ServiceConfig, app};
 use skinwire::skin::bones_blending::BonesBlendingBinding;
@@ -36,20 +36,16 @@ fn core_frame(
     let rig = import(&fixture(name), &ImportLimits::default()).unwrap();
     let resolved = config.resolve(rig.mesh.skeleton()).unwrap();
     let binding = BonesBlendingBinding::build(&rig.mesh, &resolved).unwrap();
-    let mut pose = Pose::for_skeleton(rig.mesh.skeleton());
-    let mut cache = JointCache::new(rig.mesh.skeleton());
-    let mut frame = Frame::new(rig.mesh.vertex_count(), normals);
-    request::run(
+    let mut ws = pipeline::Workspace::new(rig.mesh.skeleton(), rig.mesh.vertex_count());
+    pipeline::deform(
         &rig,
         &binding,
         source,
-        request::Settings::new(kind, normals),
-        &mut pose,
-        &mut cache,
-        &mut frame,
+        pipeline::Settings::new(kind, normals),
+        &mut ws,
     )
     .unwrap();
-    frame
+    ws.frame
 }
 
 fn flat(v: &[[f32; 3]]) -> Vec<f32> {

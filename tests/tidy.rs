@@ -23,13 +23,13 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("skin", &[]),
     ("rig", &["skin"]),
     ("wire", &["skin"]),
-    ("request", &["rig", "skin", "wire"]),
-    ("refine", &["request", "rig", "skin", "wire"]),
-    ("analyze", &["request", "rig", "skin"]),
+    ("pipeline", &["rig", "skin", "wire"]),
+    ("refine", &["pipeline", "rig", "skin", "wire"]),
+    ("analyze", &["pipeline", "rig", "skin"]),
     ("procedural", &["rig", "skin"]),
     (
         "report",
-        &["analyze", "procedural", "request", "rig", "skin"],
+        &["analyze", "procedural", "pipeline", "rig", "skin"],
     ),
     ("fixtures", &[]),
     ("nats", &[]),
@@ -42,7 +42,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
     (
         "service",
         &[
-            "analyze", "refine", "request", "rig", "skin", "store", "streams", "wire",
+            "analyze", "refine", "pipeline", "rig", "skin", "store", "streams", "wire",
         ],
     ),
     (
@@ -50,6 +50,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
         &[
             "fixtures",
             "nats",
+            "pipeline",
             "procedural",
             "rig",
             "skin",

@@ -169,18 +169,15 @@ fn q16_refuses_values_it_cannot_represent() {
 
 #[test]
 fn f32_frames_written_into_a_used_buffer_are_exact_and_sized() {
-    // encode_with overwrites a reused buffer without zeroing it: whatever
+    // f32_arrays overwrites a reused buffer without zeroing it: whatever
     // it held before must not show through, longer or shorter.
     let positions: Vec<[f32; 3]> = (0..7).map(|i| [i as f32, 0.5, -1.0]).collect();
     let normals: Vec<[f32; 3]> = (0..7).map(|_| [0.0, 1.0, 0.0]).collect();
     for held in [0usize, 3, 200, 10_000] {
         let mut buf = BytesMut::from(&vec![0xABu8; held][..]);
-        frame::encode_with::<()>(5, 7, true, &mut buf, |pos, nrm| {
-            pos.copy_from_slice(&positions);
-            nrm.unwrap().copy_from_slice(&normals);
-            Ok(())
-        })
-        .unwrap();
+        let (pos, nrm) = frame::f32_arrays(5, 7, true, &mut buf).expect("an aligned buffer");
+        pos.copy_from_slice(&positions);
+        nrm.unwrap().copy_from_slice(&normals);
         assert_eq!(buf.len(), 16 + 7 * 24, "held {held}");
         let d = frame::decode(&buf).unwrap();
         assert_eq!((d.seq, d.encoding), (5, Encoding::F32));

@@ -52,14 +52,14 @@ fuzz_target!(|data: &[u8]| {
         } => {
             assert!(fps_ok(fps));
             assert!(speed.is_finite() && speed.abs() <= MAX_SPEED);
-            let _ = rig().select_clip(skinwire::request::clip_sel(&clip));
+            let _ = rig().select_clip(skinwire::pipeline::clip_sel(&clip));
         }
         StreamMessage::Direct { what, .. } => match what {
             DirectPose::Pose(p) => {
                 let _ = p.to_pose(skeleton);
             }
             DirectPose::Clip { key, .. } => {
-                let _ = rig().select_clip(skinwire::request::clip_sel(&key));
+                let _ = rig().select_clip(skinwire::pipeline::clip_sel(&key));
             }
         },
         StreamMessage::Stop => {}

@@ -5,8 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
+use skinwire::pipeline::{PoseSource, fill_pose};
 use skinwire::refine::{self, Adaptive, has_configuration};
-use skinwire::request::{PoseSource, fill_pose};
 use skinwire::rig::{self, ImportLimits};
 use skinwire::skin::bones_blending::BonesBlendingBinding;
 use skinwire::skin::clip::Wrap;

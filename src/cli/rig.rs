@@ -4,13 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
-use skinwire::request::{self, PoseSource};
+use skinwire::pipeline::{self, Document, EncodeError, PoseSource, Workspace};
 use skinwire::rig::{self, ImportLimits};
+use skinwire::skin::MethodKind;
 use skinwire::skin::bones_blending::BonesBlendingBinding;
 use skinwire::skin::clip::Wrap;
-use skinwire::skin::{Frame, JointCache, MethodKind, Pose};
 use skinwire::wire::bones_blending::BonesBlendingJson;
-use skinwire::wire::frame::{self, JsonFrame};
 use skinwire::wire::pose::PoseJson;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -138,34 +137,17 @@ pub fn deform(a: DeformArgs) -> Result<(), String> {
         MethodArg::Dqs => MethodKind::Dqs,
         MethodArg::Rigid => MethodKind::Rigid,
     };
-    let mut pose = Pose::for_skeleton(skel);
-    let mut cache = JointCache::new(skel);
-    let mut frame = Frame::new(rig.mesh.vertex_count(), a.normals);
-    request::run(
-        &rig,
-        &binding,
-        source,
-        request::Settings::new(kind, a.normals),
-        &mut pose,
-        &mut cache,
-        &mut frame,
-    )
-    .map_err(|e| e.to_string())?;
-    if !matches!(a.format, FormatArg::Frame) && !frame::all_finite(&frame) {
-        return Err(
-            "the pose deforms vertices beyond f32 range (a scale or translation is too large); \
-                    --format frame carries them as IEEE floats"
-                .into(),
-        );
-    }
-    let bytes = match a.format {
-        FormatArg::Frame => {
-            let mut out = Vec::new();
-            frame::encode(0, &frame, &mut out);
-            out
-        }
-        FormatArg::Json => serde_json::to_vec(&JsonFrame::of(&frame)).map_err(|e| e.to_string())?,
-        FormatArg::Glb => rig::export::posed_glb(&rig, &frame),
+    let mut ws = Workspace::new(skel, rig.mesh.vertex_count());
+    let settings = pipeline::Settings::new(kind, a.normals);
+    pipeline::deform(&rig, &binding, source, settings, &mut ws).map_err(|e| e.to_string())?;
+    let document = match a.format {
+        FormatArg::Frame => Document::Frame,
+        FormatArg::Json => Document::Json,
+        FormatArg::Glb => Document::Glb,
     };
+    let bytes = pipeline::encode_document(&rig, &ws.frame, document).map_err(|e| match e {
+        EncodeError::NotFinite(_) => format!("{e}; --format frame carries them as IEEE floats"),
+        e => e.to_string(),
+    })?;
     std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))
 }

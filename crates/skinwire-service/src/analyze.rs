@@ -18,8 +18,7 @@ use crate::skin::subdivision::{
     bound_joints, connected_joints, weld_by_position, welded_triangles,
 };
 use crate::skin::{
-    Cancel, Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform,
-    subdivision::Surface,
+    Cancel, Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, subdivision::Surface,
 };
 
 /// Maximum, mean and 95th percentile, in degrees or as a ratio.
@@ -210,13 +209,8 @@ pub fn analyze(
     let mut out = Vec::with_capacity(methods.len());
     for &kind in methods {
         cancel.check()?;
-        deform(
-            mesh,
-            pose,
-            crate::request::method(kind, binding),
-            &mut cache,
-            &mut frame,
-        )?;
+        let settings = crate::pipeline::Settings::new(kind, false);
+        crate::pipeline::deform_pose(mesh, binding, settings, pose, &mut cache, &mut frame)?;
         cancel.check()?;
         let posed = frame.positions();
         let posed_joints: Vec<Vec3> = skel

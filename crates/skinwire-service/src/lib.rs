@@ -16,7 +16,7 @@ pub mod analyze;
 pub mod deployment;
 pub mod nats;
 pub mod refine;
-pub mod request;
+pub mod pipeline;
 pub mod rig;
 pub mod service;
 pub mod store;

@@ -8,7 +8,7 @@ use thiserror::Error;
 use crate::rig::Rig;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::subdivision::{Mode, Plan, Scheme, SubdivisionError};
-use crate::skin::{Frame, JointCache, JointIndex, MethodKind, Pose, SkinError, deform};
+use crate::skin::{Frame, JointCache, JointIndex, MethodKind, Pose, SkinError};
 use crate::wire::WireError;
 use crate::wire::bones_blending::BonesBlendingJson;
 
@@ -151,13 +151,8 @@ pub fn refine(
             .expect("only the adaptive mode deforms");
         let mut f = Frame::new(m.vertex_count(), false);
         let mut cache = JointCache::new(m.skeleton());
-        deform(
-            m,
-            &a.pose,
-            crate::request::method(a.method, b),
-            &mut cache,
-            &mut f,
-        )?;
+        let settings = crate::pipeline::Settings::new(a.method, false);
+        crate::pipeline::deform_pose(m, b, settings, &a.pose, &mut cache, &mut f)?;
         Ok(f.positions().to_vec())
     };
     let mode = match &req.adaptive {

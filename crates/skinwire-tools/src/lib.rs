@@ -8,7 +8,7 @@
 
 // The service's modules under the names the tools' code uses
 // (`crate::rig::…`), as if they were siblings.
-use skinwire_service::{analyze, nats, request, rig, skin, streams, wire};
+use skinwire_service::{analyze, nats, pipeline, rig, skin, streams, wire};
 
 pub mod bench;
 pub mod fixtures;

@@ -1,10 +1,8 @@
 //! REST handlers. They parse and check input, hand CPU work to the state's
 //! compute gate, and encode results: no math happens here.
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
-use axum::body::{Body, Bytes};
 use axum::extract::rejection::QueryRejection;
 use axum::extract::{Query, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -14,227 +12,22 @@ use sha2::{Digest, Sha256};
 
 use super::cost::Work;
 use super::problem::Problem;
-use super::state::{AppState, LoadedRig, RigMeta};
-use super::tenant::{Caller, Quota, RigRef, Tenant, quota_problem};
-use crate::request::{self, PoseSource};
+use super::registry::RigMeta;
+use super::state::AppState;
+use super::tenant::{Caller, RigRef};
+use crate::pipeline::{self, PoseSource};
 use crate::rig::{export, import_with};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::wire::WireError;
 use crate::wire::bones_blending::BonesBlendingJson;
-use crate::wire::frame::{self, JsonFrame};
-use crate::wire::pose::PoseJson;
+use crate::wire::frame;
 
-/// The media type of `SKW1` frames.
-pub const OCTET: &str = "application/octet-stream";
-/// GLB.
-pub const GLB: &str = "model/gltf-binary";
-/// glTF JSON.
-pub const GLTF_JSON: &str = "model/gltf+json";
-
-/// Reads a body up to `limit` bytes: 413 past it, 408 when `idle` passes
-/// without a byte (a client that announces a body and sends none holds a
-/// connection, and an upload its budget, for no more than that). `received`
-/// hears the running total before each piece is kept.
-pub async fn read_body(
-    body: Body,
-    limit: usize,
-    what: &str,
-    idle: std::time::Duration,
-    mut received: impl FnMut(usize) -> Result<(), Problem>,
-) -> Result<Bytes, Problem> {
-    use http_body_util::BodyExt;
-    let mut body = body;
-    let mut buf = bytes::BytesMut::new();
-    loop {
-        let frame = match tokio::time::timeout(idle, body.frame()).await {
-            Err(_) => {
-                return Err(Problem::new(
-                    StatusCode::REQUEST_TIMEOUT,
-                    "body-timeout",
-                    "Body timeout",
-                    format!(
-                        "the {what} sent nothing for {} s (--body-idle-timeout) after {} bytes",
-                        idle.as_secs_f32(),
-                        buf.len()
-                    ),
-                ));
-            }
-            Ok(None) => break,
-            Ok(Some(Err(e))) => {
-                return Err(Problem::bad_request(format!(
-                    "could not read the request body: {e}"
-                )));
-            }
-            Ok(Some(Ok(frame))) => frame,
-        };
-        let Ok(data) = frame.into_data() else {
-            continue;
-        };
-        let total = buf.len() + data.len();
-        if total > limit {
-            return Err(too_large(what, limit, None));
-        }
-        received(total)?;
-        buf.extend_from_slice(&data);
-    }
-    Ok(buf.freeze())
-}
-
-/// 413 at once when `Content-Length` announces more than `limit`: the body
-/// is never read (a 300 MiB upload was read up to the limit before).
-pub fn check_declared_length(headers: &HeaderMap, limit: usize, what: &str) -> Result<(), Problem> {
-    match declared_length(headers) {
-        Some(n) if n > limit as u64 => Err(too_large(what, limit, Some(n))),
-        _ => Ok(()),
-    }
-}
-
-/// The body length `Content-Length` announces, if it does.
-pub fn declared_length(headers: &HeaderMap) -> Option<u64> {
-    headers
-        .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok())
-}
-
-fn too_large(what: &str, limit: usize, declared: Option<u64>) -> Problem {
-    Problem::new(
-        StatusCode::PAYLOAD_TOO_LARGE,
-        "payload-too-large",
-        "Payload too large",
-        match declared {
-            Some(n) => format!(
-                "the {what} is announced as {n} bytes, more than the limit of {limit} bytes"
-            ),
-            None => format!("the {what} is larger than the limit of {limit} bytes"),
-        },
-    )
-}
-
-/// Whether a media type is JSON: `application/json` or any `+json`.
-pub fn is_json(media_type: &str) -> bool {
-    media_type == "application/json"
-        || media_type
-            .split_once('/')
-            .is_some_and(|(_, sub)| sub.ends_with("+json"))
-}
-
-/// The bytes of a JSON request body under `--max-body`: 415 unless its
-/// `Content-Type` is JSON (a page on another site can send `text/plain`
-/// without asking, never `application/json`), 413 past the limit.
-pub async fn json_bytes(s: &AppState, request: Request) -> Result<Bytes, Problem> {
-    let ty = media_type(request.headers());
-    if !ty.as_deref().is_some_and(is_json) {
-        return Err(Problem::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported-media-type",
-            "Unsupported media type",
-            format!(
-                "Content-Type {:?} is not accepted; this route takes JSON: send \
-                 Content-Type: application/json (curl --json does)",
-                ty.as_deref().unwrap_or("(none)")
-            ),
-        ));
-    }
-    check_declared_length(request.headers(), s.config.max_body, "request body")?;
-    let idle = s.config.body_idle_timeout;
-    read_body(
-        request.into_body(),
-        s.config.max_body,
-        "request body",
-        idle,
-        |_| Ok(()),
-    )
-    .await
-}
-
-/// Reads a JSON request body under `--max-body` into `T`: 415 when it is
-/// not sent as JSON, 413 past the limit, 400 with serde's message when it
-/// is not the documented shape.
-pub async fn json_body<T: serde::de::DeserializeOwned>(
-    s: &AppState,
-    request: Request,
-) -> Result<T, Problem> {
-    let body = json_bytes(s, request).await?;
-    serde_json::from_slice(&body)
-        .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))
-}
-
-/// Runs a store operation on the blocking pool; a failure is a logged 500.
-pub(crate) async fn store_op<T: Send + 'static>(
-    what: &'static str,
-    op: impl FnOnce() -> Result<T, crate::store::StoreError> + Send + 'static,
-) -> Result<T, Problem> {
-    tokio::task::spawn_blocking(op)
-        .await
-        .map_err(|e| Problem::internal(what, e))?
-        .map_err(|e| store_problem(what, e))
-}
-
-/// A store failure as an answer: 507 when the disk or quota is full, 503
-/// when the data folder is read-only (an operator must act; the client may
-/// retry later), 500 otherwise. The detail names the operation, not paths.
-pub fn store_problem(what: &'static str, e: crate::store::StoreError) -> Problem {
-    use crate::store::StoreFault;
-    match e.fault() {
-        StoreFault::Full => Problem::new(
-            StatusCode::INSUFFICIENT_STORAGE,
-            "insufficient-storage",
-            "Insufficient storage",
-            format!("{what}: the data folder is full; nothing was stored"),
-        ),
-        StoreFault::ReadOnly => Problem::unavailable(
-            "store-read-only",
-            "Store read-only",
-            format!(
-                "{what}: the data folder cannot be written (read-only or no permission); nothing was stored"
-            ),
-            30,
-        ),
-        StoreFault::Unavailable => Problem::unavailable(
-            "store-unavailable",
-            "Store unavailable",
-            format!("{what}: the shared store (NATS) cannot be reached; nothing was stored"),
-            5,
-        ),
-        StoreFault::Other => Problem::internal(what, e),
-    }
-}
-
-/// Runs a change to the store and the registry to its end even when the
-/// request that started it is cut (the deadline, a client that goes away):
-/// dropping the handler then drops only this wait, never a half-done
-/// change, so disk and memory agree whatever the client does.
-pub(crate) async fn committed<T: Send + 'static>(
-    change: impl std::future::Future<Output = Result<T, Problem>> + Send + 'static,
-) -> Result<T, Problem> {
-    tokio::spawn(change)
-        .await
-        .map_err(|e| Problem::internal("a store change", e))?
-}
-
-fn media_type(headers: &HeaderMap) -> Option<String> {
-    headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .map(|v| {
-            v.split(';')
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_ascii_lowercase()
-        })
-}
-
-/// A JSON body with `status`.
-pub fn json_response(status: StatusCode, value: &serde_json::Value) -> Response {
-    let mut res = (status, value.to_string()).into_response();
-    res.headers_mut().insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("application/json"),
-    );
-    res
-}
+use super::new_rig::{NewRig, metadata_fits, quota_room, store_new_rig};
+use super::request::{
+    ClipRef, Format, GLB, GLTF_JSON, OCTET, check_declared_length, committed, declared_length,
+    json_body, json_bytes, json_response, media_type, negotiate, read_body, source_of, store_op,
+};
+use crate::wire::body::{BatchBody, DeformBody};
 
 /// Query of `POST /v1/rigs`.
 #[derive(Debug, Deserialize)]
@@ -324,121 +117,6 @@ pub async fn create_rig(
     store_new_rig(&s, new, rig, binding, config).await
 }
 
-/// A rig about to be stored: its blobs and what its summary says of them.
-pub struct NewRig {
-    /// Whose it is.
-    pub tenant: Tenant,
-    /// The name given (the id when `None`).
-    pub name: Option<String>,
-    /// SHA-256 of `source`, hex.
-    pub content_sha256: String,
-    /// The media type of `source`.
-    pub content_type: String,
-    /// The bytes restart re-imports.
-    pub source: Bytes,
-    /// The canonical skinned GLB.
-    pub glb: Vec<u8>,
-    /// How it was derived from another rig, if it was.
-    pub derived_from: Option<serde_json::Value>,
-}
-
-/// Marks a rig this replica is storing, for as long as it lives, so the
-/// store's change feed does not load it a second time.
-struct LocalWrite<'a>(&'a AppState, String);
-
-impl<'a> LocalWrite<'a> {
-    fn new(s: &'a AppState, id: &str) -> Self {
-        s.local_writes
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(id.to_owned());
-        Self(s, id.to_owned())
-    }
-}
-
-impl Drop for LocalWrite<'_> {
-    fn drop(&mut self) {
-        self.0
-            .local_writes
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(&self.1);
-    }
-}
-
-/// Stores a decoded rig (source, GLB, then `meta.json`), registers it and
-/// answers 201 with its summary and `Location`.
-pub async fn store_new_rig(
-    s: &AppState,
-    new: NewRig,
-    rig: crate::rig::Rig,
-    binding: BonesBlendingBinding,
-    config: BonesBlendingJson,
-) -> Result<Response, Problem> {
-    let id = uuid::Uuid::new_v4().simple().to_string();
-    // RFC 3339 in UTC, to the microsecond (humantime, which the CLI uses
-    // for durations already, rather than a date library for one call).
-    let created_at = humantime::format_rfc3339_micros(std::time::SystemTime::now()).to_string();
-    let mut meta = RigMeta {
-        id: id.clone(),
-        tenant: new.tenant.as_str().to_owned(),
-        stored_bytes: 0,
-        name: new.name.unwrap_or_else(|| id.clone()),
-        created_at,
-        content_sha256: new.content_sha256,
-        content_type: new.content_type,
-        bones_blending: BonesBlendingJson::describe(&binding, rig.mesh.skeleton()),
-        bones_blending_config: config,
-        summary: rig.summary(),
-        derived_from: new.derived_from,
-    };
-    let meta_len = serde_json::to_vec_pretty(&meta)
-        .map_err(|e| Problem::internal("encoding meta.json", e))?
-        .len();
-    metadata_fits(s, meta_len)?;
-    // What the store will hold; the count itself adds a few digits.
-    meta.stored_bytes = (new.source.len() + new.glb.len() + meta_len + 24) as u64;
-    let reservation = reserve(s, &new.tenant, meta.stored_bytes)?;
-    let meta_json =
-        serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
-    let (source, glb) = (new.source, new.glb);
-    let state = s.clone();
-    let rid = id.clone();
-    let summary = committed(async move {
-        let store = Arc::clone(&state.store);
-        let _local = LocalWrite::new(&state, &rid);
-        let written = store_op("storing a rig", {
-            let (store, rid) = (Arc::clone(&store), rid.clone());
-            move || {
-                store.put(&rid, "source", &source)?;
-                store.put(&rid, "rig.glb", &glb)?;
-                // Written last: a rig exists once its meta.json does.
-                store.put(&rid, "meta.json", &meta_json)
-            }
-        })
-        .await;
-        if let Err(p) = written {
-            // Nothing half-written stays behind (a full disk, say).
-            let _ = store_op("cleaning a failed upload", move || store.delete(&rid)).await;
-            return Err(p);
-        }
-        let loaded = state.assemble(&rid, rig, binding);
-        let summary = meta.to_json();
-        state.register(meta, loaded);
-        // Registered, so counted by the registry: the place is its own now.
-        drop(reservation);
-        tracing::info!(rig = %rid, "rig stored");
-        Ok(summary)
-    })
-    .await?;
-    let mut res = json_response(StatusCode::CREATED, &summary);
-    res.headers_mut().insert(
-        header::LOCATION,
-        HeaderValue::from_str(&format!("/v1/rigs/{id}")).expect("ids are ASCII"),
-    );
-    Ok(res)
-}
-
 /// Rigs a page of `GET /v1/rigs` lists by default.
 pub const PAGE_DEFAULT: usize = 100;
 /// Most rigs one page lists.
@@ -507,39 +185,6 @@ pub async fn list_rigs(
         body["next_cursor"] = n.into();
     }
     Ok(json_response(StatusCode::OK, &body))
-}
-
-/// 429 when `tenant` could not store one more rig of `bytes`.
-pub(crate) fn quota_room(s: &AppState, tenant: &Tenant, bytes: u64) -> Result<(), Problem> {
-    drop(reserve(s, tenant, bytes)?);
-    Ok(())
-}
-
-/// A place in `tenant`'s quotas for a rig of `bytes`, or 429 naming the
-/// quota it would pass.
-fn reserve(
-    s: &AppState,
-    tenant: &Tenant,
-    bytes: u64,
-) -> Result<super::state::Reservation, Problem> {
-    let q = &s.config.quotas;
-    s.rigs.reserve(tenant.as_str(), bytes, q).map_err(|quota| {
-        let now = s.rigs.stored(tenant.as_str());
-        let (limit, detail) = match quota {
-            Quota::Rigs => (
-                q.rigs as u64,
-                format!("{} rigs are stored; delete one", now.rigs),
-            ),
-            _ => (
-                q.stored_bytes,
-                format!(
-                    "{} bytes are stored and this rig needs {bytes}; delete rigs to make room",
-                    now.bytes
-                ),
-            ),
-        };
-        quota_problem(&s.metrics, tenant, quota, limit, &detail)
-    })
 }
 
 /// `GET /v1/rigs/{id}`.
@@ -630,24 +275,6 @@ pub async fn get_bones_blending(
     Ok(json_response(StatusCode::OK, &config))
 }
 
-/// 422 `rig-limit` when a rig's `meta.json` would be over `--max-metadata`:
-/// it is kept in memory for the rig's life, so every route that grows it
-/// (an upload, a configuration) checks it.
-fn metadata_fits(s: &AppState, meta_len: usize) -> Result<(), Problem> {
-    if meta_len <= s.config.max_metadata_bytes {
-        return Ok(());
-    }
-    Err(Problem::unprocessable(
-        "rig-limit",
-        "Rig limit",
-        format!(
-            "the rig's metadata (joint, clip and node names, warnings, configuration) would be \
-             {meta_len} bytes, over the limit of {} (limit \"metadata bytes\", --max-metadata)",
-            s.config.max_metadata_bytes
-        ),
-    ))
-}
-
 /// `PUT /v1/rigs/{id}/bones-blending`: replace the configuration.
 pub async fn put_bones_blending(
     State(s): State<AppState>,
@@ -708,81 +335,6 @@ pub async fn put_bones_blending(
     Ok(json_response(StatusCode::OK, &summary))
 }
 
-use crate::wire::body::{BatchBody, DeformBody};
-pub use crate::wire::select::{ClipKey, ClipRef, MethodName};
-
-/// What `Accept` asked for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Format {
-    /// `SKW1`.
-    Frame,
-    /// JSON arrays.
-    Json,
-    /// Posed GLB.
-    Glb,
-}
-
-/// Content negotiation on `Accept` (first acceptable type in the header's
-/// order; `q=0` excludes). No header, or `*/*`, gives `SKW1`.
-pub fn negotiate(headers: &HeaderMap, allowed: &[Format]) -> Result<Format, Problem> {
-    let Some(accept) = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()) else {
-        return Ok(allowed[0]);
-    };
-    for item in accept.split(',') {
-        let mut parts = item.split(';');
-        let ty = parts.next().unwrap_or("").trim().to_ascii_lowercase();
-        if parts.any(|p| p.trim().replace(' ', "") == "q=0") {
-            continue;
-        }
-        let f = match ty.as_str() {
-            OCTET => Format::Frame,
-            "application/json" => Format::Json,
-            GLB => Format::Glb,
-            "*/*" | "application/*" => allowed[0],
-            _ => continue,
-        };
-        if allowed.contains(&f) {
-            return Ok(f);
-        }
-    }
-    Err(Problem::new(
-        StatusCode::NOT_ACCEPTABLE,
-        "not-acceptable",
-        "Not acceptable",
-        format!(
-            "this route answers {}; Accept was {accept:?}",
-            allowed
-                .iter()
-                .map(|f| match f {
-                    Format::Frame => OCTET,
-                    Format::Json => "application/json",
-                    Format::Glb => GLB,
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-    ))
-}
-
-/// Exactly one of a pose or a clip reference, as a request source.
-pub fn source_of<'a>(
-    pose: &'a Option<PoseJson>,
-    clip: &'a Option<ClipRef>,
-    key: &'a Option<ClipKey>,
-) -> Result<PoseSource<'a>, Problem> {
-    match (pose, clip, key) {
-        (Some(p), None, _) => Ok(PoseSource::Pose(p)),
-        (None, Some(c), Some(k)) => Ok(PoseSource::Clip {
-            clip: request::clip_sel(k),
-            time: c.time,
-            wrap: c.wrap(),
-        }),
-        _ => Err(Problem::bad_request(
-            "give exactly one of \"pose\" or \"clip\"",
-        )),
-    }
-}
-
 /// `POST /v1/rigs/{id}/deform`.
 pub async fn deform(
     State(s): State<AppState>,
@@ -809,22 +361,17 @@ pub async fn deform(
             move |_| -> Result<Vec<u8>, Problem> {
                 let source = source_of(&req.pose, &req.clip, &key)?;
                 let ws = &mut *ws;
-                let binding = l.binding();
-                let settings = request::Settings {
+                let settings = pipeline::Settings {
                     kind: req.method.kind(),
                     normals: req.normals,
                     options,
                 };
-                request::run(
+                pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
+                Ok(pipeline::encode_document(
                     &l.rig,
-                    &binding,
-                    source,
-                    settings,
-                    &mut ws.pose,
-                    &mut ws.cache,
-                    &mut ws.frame,
-                )?;
-                encode(&l, &ws.frame, format)
+                    &ws.frame,
+                    document(format),
+                )?)
             },
         )
         .await??;
@@ -841,27 +388,13 @@ pub async fn deform(
     Ok(([(header::CONTENT_TYPE, ct)], out).into_response())
 }
 
-fn encode(l: &LoadedRig, frame: &crate::skin::Frame, format: Format) -> Result<Vec<u8>, Problem> {
-    // JSON has no infinities and glTF requires finite bounds: a pose whose
-    // values overflow f32 (huge but finite scales or translations) is refused
-    // for those formats. SKW1 carries IEEE floats as they are.
-    if format != Format::Frame && !frame::all_finite(frame) {
-        return Err(Problem::unprocessable(
-            "invalid-pose",
-            "Invalid pose",
-            "the pose deforms vertices beyond f32 range (a scale or translation is too large)",
-        ));
+/// The pipeline's document for a negotiated format.
+fn document(format: Format) -> pipeline::Document {
+    match format {
+        Format::Frame => pipeline::Document::Frame,
+        Format::Json => pipeline::Document::Json,
+        Format::Glb => pipeline::Document::Glb,
     }
-    Ok(match format {
-        Format::Frame => {
-            // Straight into the response body: one copy of the vertices.
-            let mut out = Vec::with_capacity(frame::encoded_len(frame));
-            frame::encode(0, frame, &mut out);
-            out
-        }
-        Format::Json => serde_json::to_vec(&JsonFrame::of(frame)).unwrap_or_default(),
-        Format::Glb => export::posed_glb(&l.rig, frame),
-    })
 }
 
 /// `POST /v1/rigs/{id}/deform/batch`: frames one after another, `seq` = index.
@@ -903,7 +436,7 @@ pub async fn deform_batch(
     let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
     let n = req.poses.len();
-    let settings = request::Settings {
+    let settings = pipeline::Settings {
         kind: req.method.kind(),
         normals: req.normals,
         options: s.deform_options(),
@@ -918,20 +451,12 @@ pub async fn deform_batch(
                 let mut out = Vec::with_capacity(per * n);
                 for (i, pose) in req.poses.iter().enumerate() {
                     cancel.check().map_err(crate::skin::SkinError::from)?;
-                    request::run(
-                        &l.rig,
-                        &binding,
-                        PoseSource::Pose(pose),
-                        settings,
-                        &mut ws.pose,
-                        &mut ws.cache,
-                        &mut ws.frame,
-                    )
-                    .map_err(|e| {
-                        let mut p = Problem::from(e);
-                        p.detail = format!("pose {i}: {}", p.detail);
-                        p
-                    })?;
+                    pipeline::deform(&l.rig, &binding, PoseSource::Pose(pose), settings, ws)
+                        .map_err(|e| {
+                            let mut p = Problem::from(e);
+                            p.detail = format!("pose {i}: {}", p.detail);
+                            p
+                        })?;
                     frame::encode(i as u32, &ws.frame, &mut out);
                 }
                 Ok(out)
@@ -1062,6 +587,3 @@ pub async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri
         ),
     )
 }
-
-/// Query of the stream routes.
-pub type ChannelQuery = HashMap<String, String>;

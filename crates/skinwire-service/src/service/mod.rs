@@ -6,16 +6,19 @@
 pub mod api;
 pub mod browser;
 pub mod channel_codec;
+pub mod config;
 pub mod cost;
 pub mod delivery;
 pub mod frame_buffers;
-pub mod keyframes;
+pub mod gate;
 pub mod listener;
 pub mod metrics;
+pub mod new_rig;
 pub mod pool;
 pub mod problem;
+pub mod registry;
 pub mod relay;
-pub mod render;
+pub mod request;
 pub mod socket;
 pub mod state;
 pub mod subdivide;
@@ -37,7 +40,8 @@ use subtle::ConstantTimeEq;
 use tower_http::cors::{AllowOrigin, Any, CorsLayer};
 
 use problem::Problem;
-pub use state::{AppState, ServiceConfig};
+pub use config::ServiceConfig;
+pub use state::AppState;
 
 /// Every route and its methods: the contract `openapi.yaml` documents
 /// (a test checks that both are the same set).

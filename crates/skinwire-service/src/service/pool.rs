@@ -11,18 +11,8 @@ use std::sync::{Arc, Mutex};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 
 use super::metrics::Metrics;
-use crate::skin::{Frame, JointCache, Pose, Skeleton};
-
-/// Everything one frame needs.
-#[derive(Debug)]
-pub struct Workspace {
-    /// Forward kinematics and per-joint method data.
-    pub cache: JointCache,
-    /// The pose being deformed.
-    pub pose: Pose,
-    /// The deformed vertices.
-    pub frame: Frame,
-}
+use crate::pipeline::Workspace;
+use crate::skin::Skeleton;
 
 /// A bounded pool of workspaces for one rig.
 #[derive(Debug)]
@@ -83,13 +73,7 @@ impl WorkspacePool {
             }
             None => {
                 self.metrics.pool_misses.inc();
-                let ws = Workspace {
-                    cache: JointCache::new(&self.skeleton),
-                    pose: Pose::for_skeleton(&self.skeleton),
-                    // With room for normals, so a request that asks for them
-                    // does not grow it later.
-                    frame: Frame::new(self.vertices, true),
-                };
+                let ws = Workspace::new(&self.skeleton, self.vertices);
                 let b = (ws.cache.heap_bytes() + ws.frame.heap_bytes()) as i64;
                 // Looked up each time (a miss is rare): the series may have
                 // been removed since by an older pool of the rig.

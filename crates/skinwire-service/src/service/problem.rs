@@ -146,7 +146,7 @@ pub fn deadline_problem() -> Problem {
 // How each error of the layers below reads as a problem, so that handlers
 // use `?`.
 
-use crate::request::RequestError;
+use crate::pipeline::{EncodeError, FrameError, RequestError};
 use crate::rig::ImportError;
 use crate::skin::SkinError;
 use crate::wire::WireError;
@@ -182,14 +182,36 @@ impl From<RequestError> for Problem {
             RequestError::UnknownClip(_) => {
                 Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
             }
-            RequestError::BadTime(_) | RequestError::NotFinite(_) => {
+            RequestError::BadTime(_) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
             }
             RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => s.into(),
             RequestError::Wire(WireError::Invalid(m)) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", m)
             }
-            RequestError::Mq16(e) => Problem::internal("mq16 encoding", e),
+        }
+    }
+}
+
+/// A frame that cannot be encoded: values beyond f32 range are the pose's
+/// fault (422); an `mq16` refusal is ours (500).
+impl From<EncodeError> for Problem {
+    fn from(e: EncodeError) -> Self {
+        match e {
+            EncodeError::NotFinite(_) => {
+                Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
+            }
+            EncodeError::Mq16(e) => Problem::internal("mq16 encoding", e),
+        }
+    }
+}
+
+/// A frame error is its pose's, deformation's or encoding's.
+impl From<FrameError> for Problem {
+    fn from(e: FrameError) -> Self {
+        match e {
+            FrameError::Request(e) => e.into(),
+            FrameError::Encode(e) => e.into(),
         }
     }
 }

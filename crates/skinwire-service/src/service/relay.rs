@@ -2,7 +2,7 @@
 //! replica's poster sent ([`crate::streams::Relay`], `--fanout nats://`).
 //!
 //! A recipe is decoded into a pooled workspace of the rig and rendered
-//! by [`super::render::render`], the poster's own code, so the frame is
+//! by [`crate::pipeline::render`], the poster's own code, so the frame is
 //! the poster's bit for bit (the same core, the same pose, the same `q16`
 //! state). The work passes the compute gate like any frame: a replica at
 //! its limit skips the frame for its viewers (latest wins) instead of
@@ -14,9 +14,9 @@ use std::sync::{Arc, Weak};
 
 use bytes::{Bytes, BytesMut};
 
-use super::render::{FrameSpec, render};
 use super::state::{AppState, Inner};
 use super::tenant::{RigRef, Tenant};
+use crate::pipeline::{FrameSpec, render};
 use crate::streams::{ChannelKey, Relay};
 use crate::wire::recipe;
 
@@ -60,6 +60,7 @@ async fn make(s: &AppState, key: &ChannelKey, bytes: Bytes) -> Result<Bytes, Ski
     let cost = loaded.rig.mesh.vertex_count();
     s.compute_admitted(permit, cost, move |_| {
         let ws = &mut *ws;
+        // The recipe is the pose source: it writes the workspace's pose.
         let head = recipe::decode(&bytes, &mut ws.pose).ok_or(Skip::BadRecipe)?;
         let spec = FrameSpec {
             seq: head.seq,
@@ -70,9 +71,16 @@ async fn make(s: &AppState, key: &ChannelKey, bytes: Bytes) -> Result<Bytes, Ski
             options,
         };
         let mut hint = head.hint;
-        render(&loaded, ws, &spec, &mut hint, BytesMut::new())
-            .map(|(frame, _)| frame)
-            .map_err(|_| Skip::BadRecipe)
+        render(
+            &loaded.rig,
+            &loaded.binding(),
+            ws,
+            &spec,
+            &mut hint,
+            BytesMut::new(),
+        )
+        .map(|(frame, _)| frame)
+        .map_err(|_| Skip::BadRecipe)
     })
     .await
     .map_err(|_| Skip::Overloaded)?

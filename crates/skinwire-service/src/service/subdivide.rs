@@ -11,15 +11,14 @@ use axum::http::StatusCode;
 use axum::response::Response;
 use sha2::{Digest, Sha256};
 
-use super::api::{
-    ClipRef, GLB, MethodName, NewRig, json_body, json_response, source_of, store_new_rig,
-};
 use super::cost::Work;
+use super::new_rig::{NewRig, quota_room, store_new_rig};
 use super::problem::Problem;
+use super::request::{ClipRef, GLB, MethodName, json_body, json_response, source_of};
 use super::state::AppState;
 use super::tenant::RigRef;
+use crate::pipeline::fill_pose;
 use crate::refine::{self, Adaptive, RefineError, has_configuration};
-use crate::request::fill_pose;
 use crate::rig::{export, import_with};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::subdivision::{
@@ -187,7 +186,7 @@ pub async fn subdivide(
     } = check_subdivide(&s, &req)?;
     let (entry, loaded) = s.loaded(&rig).await?;
     // A tenant at its rig quota is told before the work is done.
-    super::api::quota_room(&s, &rig.tenant, 0)?;
+    quota_room(&s, &rig.tenant, 0)?;
     let meta = entry.meta();
     let config = meta.bones_blending_config.clone();
     let cfg = config.clone();

@@ -720,35 +720,48 @@ pub fn encode_q16_hinted(
     Ok(())
 }
 
-/// A `q16` frame straight from the core: `fused(positions, normals)` writes
-/// the 16-bit positions over a box of its choosing (and, if `normals`, the
-/// snorm16 normals) and returns the box and its witnesses' range
-/// ([`QuantisedFrame`]), or `None` where it cannot.
-/// `Ok(true)`: the frame is written. `Ok(false)`: the path does not apply,
-/// or the witnesses do not show the box to be at most twice the frame's
-/// bounds on every axis; encode from floats instead with
-/// [`encode_q16_hinted`] (`hint` has learnt the witnesses' bounds).
-pub fn encode_q16_fused<E: From<NotFinite>>(
+/// A frame's position records and, if it has them, its normal records,
+/// inside its outgoing buffer.
+pub type Arrays<'a, T> = (&'a mut [[T; 3]], Option<&'a mut [[T; 3]]>);
+
+/// The position (and, if `normals`, normal) records of a `q16` frame of
+/// `vertex_count` vertices in `out` ([`Encoding::frame_len`] bytes), for a
+/// kernel that quantises as it deforms (the core's fused LBS) to write
+/// into; then [`finish_q16_fused`] writes the head. `None` where the path
+/// does not apply (no vertices, a big-endian host, a buffer not 2-byte
+/// aligned): encode from floats with [`encode_q16_hinted`].
+pub fn q16_arrays(
+    vertex_count: usize,
+    normals: bool,
+    out: &mut [u8],
+) -> Option<Arrays<'_, u16>> {
+    let n = vertex_count;
+    assert_eq!(out.len(), Encoding::Q16.frame_len(n, normals));
+    if n == 0 || cfg!(target_endian = "big") {
+        return None;
+    }
+    let arrays = &mut out[HEADER_LEN + Q16_RANGE_LEN..];
+    let records = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays).ok()?;
+    let (pos, nrm) = records.split_at_mut(n);
+    Some((pos, normals.then_some(nrm)))
+}
+
+/// Completes the `q16` frame whose records a fused kernel wrote through
+/// [`q16_arrays`] over the box `f` it chose: `true` if the frame is
+/// written. `false` if the witnesses do not show the box to be at most
+/// twice the frame's bounds on every axis (the precision would suffer);
+/// encode from floats instead with [`encode_q16_hinted`]. Either way
+/// `hint` learns the witnesses' bounds.
+pub fn finish_q16_fused(
     seq: u32,
     vertex_count: usize,
     normals: bool,
     out: &mut [u8],
     hint: &mut Q16Hint,
-    fused: impl FnOnce(&mut [[u16; 3]], Option<&mut [[u16; 3]]>) -> Result<Option<QuantisedFrame>, E>,
-) -> Result<bool, E> {
+    f: &QuantisedFrame,
+) -> bool {
     let n = vertex_count;
     assert_eq!(out.len(), Encoding::Q16.frame_len(n, normals));
-    if n == 0 || cfg!(target_endian = "big") {
-        return Ok(false);
-    }
-    let (head, arrays) = out.split_at_mut(HEADER_LEN + Q16_RANGE_LEN);
-    let Ok(records) = bytemuck::try_cast_slice_mut::<u8, [u16; 3]>(arrays) else {
-        return Ok(false);
-    };
-    let (pos, nrm) = records.split_at_mut(n);
-    let Some(f) = fused(pos, normals.then_some(nrm))? else {
-        return Ok(false);
-    };
     let (origin, step) = (f.origin, f.step);
     // A witness with value q was within half a step of origin + q·step, so
     // this box lies inside the frame's bounds.
@@ -765,48 +778,37 @@ pub fn encode_q16_fused<E: From<NotFinite>>(
     hint.last = Some(inside);
     let top: [f32; 3] = std::array::from_fn(|a| origin[a] + 65535.0 * step[a]);
     if !fits(inside, (origin, top), 0.01, (2.0, 1.0)) {
-        return Ok(false);
+        return false;
     }
     let flags = FLAG_POSITIONS | FLAG_Q16 | if normals { FLAG_NORMALS } else { 0 };
+    let head = &mut out[..HEADER_LEN + Q16_RANGE_LEN];
     put_header(head, seq, n, flags);
     put_range(&mut head[HEADER_LEN..], origin, step);
-    Ok(true)
+    true
 }
 
-/// Writes a frame of `vertex_count` vertices into `buf`, replacing what it
-/// held, and lets `fill` write the positions (and normals, if `normals`)
-/// straight into it: no copy of the vertices. Bytes the buffer already
-/// holds are overwritten, not zeroed first, so a reused buffer costs no
-/// memset (on a 100k-vertex stream the zeroing was 8% of the server's time).
-/// Where the buffer is not 4-byte aligned, or the host is big-endian,
-/// `fill` writes into scratch arrays that are then encoded, with the same
-/// result.
-pub fn encode_with<E>(
+/// Writes the head of an `f32` frame of `vertex_count` vertices into
+/// `buf`, replacing what it held, and gives its position (and, if
+/// `normals`, normal) arrays for the deformation to write into: no copy of
+/// the vertices. Bytes the buffer already holds are overwritten, not
+/// zeroed first, so a reused buffer costs no memset (on a 100k-vertex
+/// stream the zeroing was 8% of the server's time). `None` where the
+/// buffer is not 4-byte aligned or the host is big-endian: deform into a
+/// [`Frame`] and [`encode`] it instead, with the same bytes.
+pub fn f32_arrays(
     seq: u32,
     vertex_count: usize,
     normals: bool,
     buf: &mut bytes::BytesMut,
-    fill: impl FnOnce(&mut [[f32; 3]], Option<&mut [[f32; 3]]>) -> Result<(), E>,
-) -> Result<(), E> {
+) -> Option<Arrays<'_, f32>> {
     let arrays = vertex_count * 12 * if normals { 2 } else { 1 };
     let flags = FLAG_POSITIONS | if normals { FLAG_NORMALS } else { 0 };
     let total = HEADER_LEN + arrays;
     put_header(sized(buf, total), seq, vertex_count, flags);
-    let body = HEADER_LEN;
-    let in_place = cfg!(target_endian = "little")
-        && bytemuck::try_cast_slice_mut::<u8, [f32; 3]>(&mut buf[body..]).is_ok();
-    if in_place {
-        let all: &mut [[f32; 3]] = bytemuck::cast_slice_mut(&mut buf[body..]);
-        let (pos, nrm) = all.split_at_mut(vertex_count);
-        return fill(pos, normals.then_some(nrm));
+    if cfg!(target_endian = "big") {
+        return None;
     }
-    let mut pos = vec![[0f32; 3]; vertex_count];
-    let mut nrm = vec![[0f32; 3]; if normals { vertex_count } else { 0 }];
-    fill(&mut pos, normals.then_some(&mut nrm[..]))?;
-    let mut at = body;
-    for v in pos.iter().chain(nrm.iter()).flatten() {
-        buf[at..at + 4].copy_from_slice(&v.to_le_bytes());
-        at += 4;
-    }
-    Ok(())
+    let all = bytemuck::try_cast_slice_mut::<u8, [f32; 3]>(&mut buf[HEADER_LEN..]).ok()?;
+    let (pos, nrm) = all.split_at_mut(vertex_count);
+    Some((pos, normals.then_some(nrm)))
 }

@@ -24,10 +24,14 @@ use futures_util::StreamExt;
 use serde::Serialize;
 
 use super::{LoadConfig, percentile};
+use crate::pipeline::{FrameSpec, PoseSource, Workspace, fill_pose, render};
 use crate::rig::{ImportLimits, Rig, import};
+use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::clip::Wrap;
-use crate::skin::{DeformOptions, JointCache, Method, Pose, Threads, deform_into};
+use crate::skin::{DeformOptions, MethodKind, Threads};
 use crate::streams::{ChannelKey, FanOut, InProcess, NatsFanOut};
+use crate::wire::bones_blending::BonesBlendingJson;
+use crate::wire::frame::{Encoding, Q16Hint};
 
 /// One design's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -82,20 +86,26 @@ pub struct DesignsReport {
     pub rows: Vec<DesignRow>,
 }
 
-/// A rig and the per-frame state to deform it: one replica's core.
+/// A rig and the per-frame state to deform it: one replica's frame
+/// pipeline.
 struct Deformer {
     rig: Rig,
-    pose: Pose,
-    cache: JointCache,
+    binding: BonesBlendingBinding,
+    ws: Workspace,
     buf: BytesMut,
 }
 
 impl Deformer {
     fn new(rig: Rig) -> Self {
         let skel = rig.mesh.skeleton();
+        // No joint blended: the designs are measured with LBS.
+        let binding = BonesBlendingJson::default()
+            .resolve(skel)
+            .and_then(|c| BonesBlendingBinding::build(&rig.mesh, &c).map_err(Into::into))
+            .expect("the empty bones-blending configuration binds any rig");
         Self {
-            pose: Pose::for_skeleton(skel),
-            cache: JointCache::new(skel),
+            ws: Workspace::new(skel, rig.mesh.vertex_count()),
+            binding,
             buf: BytesMut::new(),
             rig,
         }
@@ -103,25 +113,39 @@ impl Deformer {
 
     /// Samples the first clip at `time` into the pose.
     fn sample(&mut self, time: f32) {
-        self.rig.clips[0].sample_into(time, Wrap::Loop, &mut self.pose);
+        let source = PoseSource::ClipIndex {
+            index: 0,
+            time,
+            wrap: Wrap::Loop,
+        };
+        fill_pose(&self.rig, source, &mut self.ws.pose).expect("a finite time of clip 0");
     }
 
     /// Deforms the current pose into an f32 frame (positions), as a stream does.
     fn frame(&mut self, seq: u32) -> Result<Bytes, String> {
-        let opts = DeformOptions {
-            threads: Threads::Single,
-            ..DeformOptions::default()
-        };
-        let (rig, pose, cache) = (&self.rig, &self.pose, &mut self.cache);
-        crate::wire::frame::encode_with(
+        let spec = FrameSpec {
             seq,
-            rig.mesh.vertex_count(),
-            false,
-            &mut self.buf,
-            |p, n| deform_into(&rig.mesh, pose, Method::Lbs, cache, p, n, opts),
+            method: MethodKind::Lbs,
+            normals: false,
+            encoding: Encoding::F32,
+            bounds: false,
+            options: DeformOptions {
+                threads: Threads::Single,
+                ..DeformOptions::default()
+            },
+        };
+        let buf = std::mem::take(&mut self.buf);
+        let mut hint = Q16Hint::default();
+        let (frame, _) = render(
+            &self.rig,
+            &self.binding,
+            &mut self.ws,
+            &spec,
+            &mut hint,
+            buf,
         )
         .map_err(|e| e.to_string())?;
-        Ok(self.buf.split().freeze())
+        Ok(frame)
     }
 }
 
@@ -345,7 +369,7 @@ impl crate::streams::Relay for HarnessRelay {
     ) -> std::pin::Pin<Box<dyn std::future::Future<Output = Option<Bytes>> + Send>> {
         let t = Instant::now();
         let mut core = self.core.lock().unwrap_or_else(|e| e.into_inner());
-        let frame = crate::wire::recipe::decode(&recipe, &mut core.pose)
+        let frame = crate::wire::recipe::decode(&recipe, &mut core.ws.pose)
             .and_then(|head| core.frame(head.seq).ok());
         let done = Instant::now();
         if let Some(f) = &frame
@@ -411,7 +435,7 @@ async fn poses(url: &str, rig: Rig, fps: f64, duration: Duration) -> Result<Desi
             bounds: false,
             hint: Default::default(),
         };
-        crate::wire::recipe::encode(&head, &core.pose, &mut recipe);
+        crate::wire::recipe::encode(&head, &core.ws.pose, &mut recipe);
         a_micros.push(t.elapsed().as_secs_f64() * 1e6);
         // A's frame for its own viewers (not in A's figure: the frames
         // design makes it too), kept to check B's against.
@@ -470,7 +494,7 @@ pub async fn compare(
         bounds: false,
         hint: Default::default(),
     };
-    crate::wire::recipe::encode(&head, &probe.pose, &mut msg);
+    crate::wire::recipe::encode(&head, &probe.ws.pose, &mut msg);
     let p = poses(url, rig.clone(), fps, duration).await?;
     let f = frames(url, rig, fps, duration).await?;
     Ok(DesignsReport {

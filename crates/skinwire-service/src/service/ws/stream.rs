@@ -1,4 +1,4 @@
-//! WebSocket pose streams and viewer channels.
+//! `GET /v1/rigs/{id}/stream`: a pose stream.
 //!
 //! ## `GET /v1/rigs/{id}/stream[?channel=NAME][&encoding=f32|q16|mq16]`
 //! The server's first message is `{"type": "hello", "rig": summary}`. The
@@ -33,12 +33,6 @@
 //! - With `?encoding=mq16` the stream's socket gets those `q16` frames
 //!   compressed ([`crate::wire::mq16`]), each predicted from the frames
 //!   before it; its channel carries the `q16` frames.
-//!
-//! ## `GET /v1/rigs/{id}/watch?channel=NAME`
-//! A viewer: `{"type": "hello", "rig": summary, "channel": NAME}`, then the
-//! channel's current frame at once and every newer one it keeps up with.
-//! Latest-value-wins: a slow viewer skips frames and slows no one; one that
-//! accepts nothing for 30 s is closed.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -54,47 +48,23 @@ use bytes::Bytes;
 use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
-use super::api::ChannelQuery;
-use super::delivery::DeliveryWindow;
-use super::frame_buffers::FrameBuffers;
-use super::keyframes::KeyframeBuffer;
-use super::problem::Problem;
-use super::socket::{Inbox, Incoming, Limits, Out, Reader, Writer, WsUpgrade, close_code};
-use super::state::{AppState, LoadedRig};
-use super::tenant::{LiveQuota, Quota, RigRef, quota_problem};
-use crate::request::{self, PoseSource};
+use super::membership::Member;
+use super::session::{GaugeGuard, VIEWER_SEND_TIMEOUT, channel, error_message, limits};
+use crate::pipeline::keyframes::KeyframeBuffer;
+use crate::pipeline::{self, EncodeError, FrameError, FrameSpec, PoseSource};
+use crate::service::frame_buffers::FrameBuffers;
+use crate::service::problem::Problem;
+use crate::service::registry::LoadedRig;
+use crate::service::request::ChannelQuery;
+use crate::service::socket::{Inbox, Incoming, Out, Reader, Writer, WsUpgrade, close_code};
+use crate::service::state::AppState;
+use crate::service::tenant::RigRef;
 use crate::skin::clip::Wrap;
 use crate::skin::{MethodKind, Pose};
-use crate::streams::{ChannelKey, valid_channel_name};
 use crate::wire::WireError;
 use crate::wire::frame::{self, Encoding};
 use crate::wire::pose::PoseJson;
 use crate::wire::stream::{DirectPose, MessageLimits, StreamMessage};
-
-/// A viewer that accepts nothing for this long is closed.
-pub const VIEWER_SEND_TIMEOUT: Duration = Duration::from_secs(30);
-
-fn limits(s: &AppState) -> Limits {
-    Limits {
-        max_message: s.config.ws_max_message,
-        max_frame: s.config.ws_max_frame,
-    }
-}
-
-fn channel(q: &ChannelQuery, rig: &RigRef, required: bool) -> Result<Option<ChannelKey>, Problem> {
-    match q.get("channel") {
-        Some(name) if valid_channel_name(name) => Ok(Some(ChannelKey {
-            tenant: rig.tenant.as_str().to_owned(),
-            rig: rig.id.clone(),
-            name: name.clone(),
-        })),
-        Some(name) => Err(Problem::bad_request(format!(
-            "channel {name:?} must be 1 to 64 letters, digits, '-', '_' or '.'"
-        ))),
-        None if required => Err(Problem::bad_request("give ?channel=NAME")),
-        None => Ok(None),
-    }
-}
 
 /// `GET /v1/rigs/{id}/stream`.
 pub async fn stream(
@@ -151,7 +121,7 @@ pub async fn stream(
     let ws = ws?;
     let (entry, loaded) = s.loaded(&rig).await?;
     // Every frame of the stream costs at least this much.
-    s.afford(super::cost::Work::frame(&loaded.rig, false))?;
+    s.afford(crate::service::cost::Work::frame(&loaded.rig, false))?;
     let slot = s.websocket_slot(&rig.tenant)?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     // Joined before the upgrade, so that a full server refuses it with 503.
@@ -170,290 +140,6 @@ pub async fn stream(
     }))
 }
 
-/// `GET /v1/rigs/{id}/watch`.
-pub async fn watch(
-    State(s): State<AppState>,
-    rig: RigRef,
-    query: Result<Query<ChannelQuery>, QueryRejection>,
-    ws: Result<WsUpgrade, Problem>,
-) -> Result<Response, Problem> {
-    let Query(q) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
-    let Some(key) = channel(&q, &rig, true)? else {
-        return Err(Problem::bad_request("give ?channel=NAME"));
-    };
-    let mq16 = match q.get("encoding").map(String::as_str) {
-        None => false,
-        Some("mq16") => true,
-        Some(e) => {
-            return Err(Problem::bad_request(format!(
-                "encoding {e:?}: viewers receive frames in the poster's encoding \
-                 (GET …/stream?encoding=), or \"mq16\" compressed from it; \
-                 the flags of each frame say which"
-            )));
-        }
-    };
-    let ws = ws?;
-    let entry = s.entry(&rig).await?;
-    let slot = s.websocket_slot(&rig.tenant)?;
-    let hello =
-        serde_json::json!({"type": "hello", "rig": entry.meta().to_json(), "channel": key.name})
-            .to_string();
-    let codec = mq16.then(|| s.channel_codecs.get(&key));
-    let member = Member::viewer(&s, key)?;
-    let sessions = s.sessions.clone();
-    Ok(ws.on_upgrade(limits(&s), move |reader, writer| {
-        sessions.track_future(async move {
-            let _slot = slot;
-            let _open = GaugeGuard::new(&s.metrics.viewers);
-            view(s.clone(), member, codec, reader, writer, hello).await;
-        })
-    }))
-}
-
-/// Counts a session in a gauge for as long as it lives, unwinding included,
-/// so that a panic cannot leave the gauge high.
-struct GaugeGuard(prometheus::IntGauge);
-
-impl GaugeGuard {
-    fn new(g: &prometheus::IntGauge) -> Self {
-        g.inc();
-        Self(g.clone())
-    }
-}
-
-impl Drop for GaugeGuard {
-    fn drop(&mut self) {
-        self.0.dec();
-    }
-}
-
-fn error_message(p: &Problem) -> Out {
-    // A stream has no response for the HTTP middleware to log a 500 from.
-    if let Some(cause) = &p.cause {
-        tracing::error!(%cause, "internal error on a stream");
-    }
-    Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
-}
-
-/// A poster or viewer on a channel, for as long as it is there: leaving
-/// (dropping it, unwinding included) lets the last one out free the channel.
-pub struct Member {
-    s: AppState,
-    key: ChannelKey,
-    rx: Option<tokio::sync::watch::Receiver<crate::streams::Latest>>,
-    /// A poster's place in its tenant's channel quota.
-    _quota: Option<super::tenant::Held>,
-}
-
-impl Member {
-    fn poster(s: &AppState, rig: &RigRef, key: ChannelKey) -> Result<Self, Problem> {
-        let limit = s.config.quotas.channels;
-        let quota = s
-            .usage
-            .take(&rig.tenant, LiveQuota::Channels, limit)
-            .map_err(|n| {
-                quota_problem(
-                    &s.metrics,
-                    &rig.tenant,
-                    Quota::Channels,
-                    limit as u64,
-                    &format!("it posts on {n} channels; stop one"),
-                )
-            })?;
-        s.fanout.join(&key)?;
-        Ok(Self {
-            s: s.clone(),
-            key,
-            rx: None,
-            _quota: Some(quota),
-        })
-    }
-
-    fn viewer(s: &AppState, key: ChannelKey) -> Result<Self, Problem> {
-        let rx = s.fanout.subscribe(&key)?;
-        Ok(Self {
-            s: s.clone(),
-            key,
-            rx: Some(rx),
-            _quota: None,
-        })
-    }
-}
-
-impl Drop for Member {
-    fn drop(&mut self) {
-        let poster = self.rx.take().is_none();
-        self.s.fanout.leave(&self.key, poster);
-    }
-}
-
-/// The channel's `mq16` encoder, shared by its `mq16` viewers.
-type SharedCodec = Arc<std::sync::Mutex<super::channel_codec::ChannelCodec>>;
-
-/// The sequence numbers of the last two frames a viewer was sent, oldest
-/// first: `Copy`, so handing it to the encoder's thread allocates nothing.
-#[derive(Debug, Clone, Copy, Default)]
-struct Held {
-    seqs: [u32; 2],
-    len: usize,
-}
-
-impl Held {
-    fn as_slice(&self) -> &[u32] {
-        &self.seqs[..self.len]
-    }
-
-    fn push(&mut self, seq: u32) {
-        if self.len == 2 {
-            self.seqs[0] = self.seqs[1];
-            self.seqs[1] = seq;
-        } else {
-            self.seqs[self.len] = seq;
-            self.len += 1;
-        }
-    }
-}
-
-/// The `mq16` form of channel frame `f` for a viewer holding `held`, encoded
-/// off the runtime's threads (a 100k-vertex frame takes milliseconds).
-/// Updates `held`; `None` if the frame cannot be encoded (logged).
-async fn mq16_for(s: &AppState, codec: &SharedCodec, f: Bytes, held: &mut Held) -> Option<Bytes> {
-    let codec = codec.clone();
-    let have = *held;
-    let seq = frame_seq(&f);
-    let sent = tokio::task::spawn_blocking(move || {
-        codec
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .encode_for(&f, have.as_slice())
-    })
-    .await;
-    match sent {
-        Ok(Ok(sent)) => {
-            let form = match sent.form {
-                crate::wire::mq16::Prediction::Key => "key",
-                crate::wire::mq16::Prediction::Previous => "previous",
-                crate::wire::mq16::Prediction::Linear => "linear",
-            };
-            s.metrics.mq16_frames.with_label_values(&[form]).inc();
-            if sent.stray {
-                *held = Held::default();
-            } else if let Some(seq) = seq {
-                held.push(seq);
-            }
-            Some(sent.bytes)
-        }
-        Ok(Err(e)) => {
-            tracing::warn!(error = %e, "mq16: a channel frame could not be encoded; skipped");
-            None
-        }
-        Err(e) => {
-            tracing::error!(error = %e, "mq16: the encoder task failed");
-            None
-        }
-    }
-}
-
-async fn view(
-    s: AppState,
-    mut member: Member,
-    codec: Option<SharedCodec>,
-    reader: Reader,
-    mut w: Writer,
-    hello: String,
-) {
-    let mut held = Held::default();
-    let mut last_flags = 0u32;
-    if w.send(&Out::Text(hello)).await.is_err() {
-        return;
-    }
-    let mut incoming = reader.spawn();
-    let rx = member.rx.as_mut().expect("a viewer has a receiver");
-    let mut last_seq: Option<u32> = None;
-    let mut window = DeliveryWindow::new(std::time::Instant::now());
-    let mut window_tick = tokio::time::interval(super::delivery::WINDOW);
-    window_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    // A viewer whose channel has had no frame (no poster) for this long
-    // holds a session for nothing.
-    let idle = s.config.ws_idle_timeout;
-    let mut last_frame = Instant::now();
-    let bye = loop {
-        if let Some(rate) = window.close(std::time::Instant::now()) {
-            let encoding = if codec.is_some() {
-                "mq16"
-            } else {
-                frame_encoding(last_flags)
-            };
-            s.metrics
-                .viewer_fps
-                .with_label_values(&[encoding])
-                .observe(rate.frames_per_s);
-            s.metrics
-                .viewer_bytes_per_s
-                .with_label_values(&[encoding])
-                .observe(rate.bytes_per_s);
-        }
-        tokio::select! {
-            _ = s.shutdown.cancelled() => break Some((close_code::AWAY, "server shutting down")),
-            _ = tokio::time::sleep_until(last_frame + idle) => {
-                s.metrics.ws_idle_closed.with_label_values(&["viewer"]).inc();
-                break Some((close_code::IDLE, "idle: the channel had no poster within --ws-idle-timeout"));
-            }
-            _ = window_tick.tick() => {}
-            changed = rx.changed() => {
-                last_frame = Instant::now();
-                if changed.is_err() {
-                    break Some((close_code::AWAY, "channel closed"));
-                }
-                let Some(f) = rx.borrow_and_update().clone() else { continue };
-                window.offered();
-                last_flags = frame_flags(&f);
-                if let Some(d) = frame_seq(&f) {
-                    if let Some(prev) = last_seq && d > prev.wrapping_add(1) {
-                        s.metrics.viewer_skipped.inc_by(u64::from(d - prev - 1));
-                    }
-                    last_seq = Some(d);
-                }
-                let f = match &codec {
-                    None => f,
-                    Some(c) => match mq16_for(&s, c, f, &mut held).await {
-                        Some(b) => b,
-                        None => continue,
-                    },
-                };
-                let len = f.len();
-                let frame = Out::Binary(f);
-                tokio::select! {
-                    sent = tokio::time::timeout(VIEWER_SEND_TIMEOUT, w.send(&frame)) => match sent {
-                        Ok(Ok(())) => {
-                            s.metrics.frame_bytes.with_label_values(&["viewer"]).inc_by(len as u64);
-                            window.sent(len);
-                        }
-                        _ => return,
-                    },
-                    _ = s.shutdown.cancelled() => return,
-                }
-            }
-            msg = incoming.recv() => match msg {
-                Some(Incoming::Control(out)) => {
-                    if w.send(&out).await.is_err() {
-                        return;
-                    }
-                }
-                None | Some(Incoming::Closed) => break None,
-                Some(Incoming::Failed(code)) => break code.map(|c| (c, "protocol error")),
-                Some(Incoming::Binary) => break Some((close_code::UNSUPPORTED, "viewers send no binary messages")),
-                Some(Incoming::Text(_)) => {}
-            },
-        }
-    };
-    if let Some((code, reason)) = bye {
-        let _ =
-            tokio::time::timeout(Duration::from_secs(1), w.send(&Out::Close(code, reason))).await;
-    }
-}
-
-/// The `mq16` form of a poster's `q16` frame `q16` (sequence `seq`): its
 /// socket has every earlier frame of the stream, so the frame is predicted
 /// linearly from the two before it when the client's sequence numbers
 /// follow each other, else from the previous frame whatever its number (a
@@ -462,7 +148,7 @@ fn poster_mq16(
     enc: &mut crate::wire::mq16::Mq16Encoder,
     q16: &[u8],
     seq: u32,
-) -> Result<Bytes, request::RequestError> {
+) -> Result<Bytes, EncodeError> {
     use crate::wire::mq16::Prediction;
     let newest = enc.newest_seq();
     let form = if newest == Some(seq.wrapping_sub(1)) && enc.can_predict(Prediction::Linear) {
@@ -476,23 +162,6 @@ fn poster_mq16(
     enc.encode(q16, form, &mut out)?;
     enc.commit();
     Ok(Bytes::from(out))
-}
-
-fn frame_seq(f: &[u8]) -> Option<u32> {
-    frame::header(f).map(|(seq, _, _)| seq)
-}
-
-fn frame_flags(f: &[u8]) -> u32 {
-    frame::header(f).map_or(0, |(_, _, flags)| flags)
-}
-
-/// The metric label of a channel frame's encoding, from its flags.
-fn frame_encoding(flags: u32) -> &'static str {
-    if flags & frame::FLAG_Q16 != 0 {
-        "q16"
-    } else {
-        "f32"
-    }
 }
 
 /// What the output clock produces.
@@ -724,14 +393,10 @@ impl Stream {
             Produce::Clip { index, time, wrap } => JobInput::Clip(index, time, wrap),
             Produce::Pose(p) => {
                 ws.pose.copy_from(p);
-                JobInput::Ready
+                JobInput::Posed
             }
         };
-        let settings = request::Settings {
-            kind: method,
-            normals,
-            options: self.s.deform_options(),
-        };
+        let options = self.s.deform_options();
         let cost = self.rig.rig.mesh.vertex_count();
         let encoding = self.encoding;
         let with_bounds = self.bounds;
@@ -742,19 +407,18 @@ impl Stream {
             .s
             .compute_admitted(permit, cost, move |_| {
                 let ws = &mut *ws;
+                let source = match &input {
+                    JobInput::Json(p) => PoseSource::Pose(p),
+                    JobInput::Clip(index, time, wrap) => PoseSource::ClipIndex {
+                        index: *index,
+                        time: *time,
+                        wrap: *wrap,
+                    },
+                    JobInput::Posed => PoseSource::Posed,
+                };
                 // Pose first, then deform straight into the bytes that go on
                 // the wire.
-                let posed = match &input {
-                    JobInput::Json(p) => {
-                        request::fill_pose(&rig.rig, PoseSource::Pose(p), &mut ws.pose)
-                    }
-                    JobInput::Clip(i, t, w) if t.is_finite() => {
-                        rig.rig.clips[*i].sample_into(*t, *w, &mut ws.pose);
-                        Ok(())
-                    }
-                    JobInput::Clip(_, t, _) => Err(request::RequestError::BadTime(*t)),
-                    JobInput::Ready => Ok(()),
-                };
+                let posed = pipeline::fill_pose(&rig.rig, source, &mut ws.pose);
                 // Another replica makes this frame from its recipe: the
                 // pose as deformed, and the q16 hint before this frame.
                 if let Some(r) = recipe.as_mut()
@@ -770,15 +434,18 @@ impl Stream {
                     };
                     crate::wire::recipe::encode(&head, &ws.pose, r);
                 }
-                let spec = super::render::FrameSpec {
+                let spec = FrameSpec {
                     seq,
                     method,
                     normals,
                     encoding,
                     bounds: with_bounds,
-                    options: settings.options,
+                    options,
                 };
-                let r = posed.and_then(|()| super::render::render(&rig, ws, &spec, &mut hint, buf));
+                let binding = rig.binding();
+                let r = posed
+                    .map_err(FrameError::from)
+                    .and_then(|()| pipeline::render(&rig.rig, &binding, ws, &spec, &mut hint, buf));
                 // The poster's own compressed frame, from the q16 one; the
                 // channel carries the q16 frame.
                 let r = r.and_then(|(bytes, fused)| {
@@ -875,11 +542,11 @@ impl Stream {
                 method,
                 normals,
             } => {
-                let Some((index, _)) = self.rig.rig.select_clip(request::clip_sel(&clip)) else {
+                let Some((index, _)) = self.rig.rig.select_clip(pipeline::clip_sel(&clip)) else {
                     return Err(Problem::unprocessable(
                         "unknown-clip",
                         "Unknown clip",
-                        format!("the rig has no clip {}", request::clip_sel(&clip)),
+                        format!("the rig has no clip {}", pipeline::clip_sel(&clip)),
                     ));
                 };
                 self.output = Some(Output {
@@ -912,10 +579,10 @@ impl Stream {
                         let (index, _) = self
                             .rig
                             .rig
-                            .select_clip(request::clip_sel(key))
+                            .select_clip(pipeline::clip_sel(key))
                             .ok_or_else(|| {
-                                Problem::from(request::RequestError::UnknownClip(
-                                    request::clip_sel(key).to_string(),
+                                Problem::from(pipeline::RequestError::UnknownClip(
+                                    pipeline::clip_sel(key).to_string(),
                                 ))
                             })?;
                         Produce::Clip {
@@ -948,7 +615,7 @@ impl Stream {
             } => {
                 let (index, speed, wrap) = (*clip, *speed, *wrap);
                 let start = self.rig.rig.clips[index].start();
-                let time = start + speed * started.elapsed().as_secs_f32();
+                let time = pipeline::playback_time(start, speed, started.elapsed().as_secs_f32());
                 let what = Produce::Clip { index, time, wrap };
                 (
                     self.produce(what, method, normals, seq, "playback").await,
@@ -1001,7 +668,8 @@ enum JobInput {
     Json(PoseJson),
     /// A clip of the rig by index (checked), a time and a wrap.
     Clip(usize, f32, Wrap),
-    Ready,
+    /// The pose is in the workspace already.
+    Posed,
 }
 
 fn ticker(fps: f32) -> tokio::time::Interval {

@@ -1,0 +1,94 @@
+//! Where a frame's pose comes from: a JSON pose, a stored clip at a time
+//! (by name or by an index already checked), or a pose already in the
+//! workspace (a keyframe stream's sample, a relayed recipe, a copy).
+
+use crate::rig::{ClipSel, Rig};
+use crate::skin::Pose;
+use crate::skin::clip::Wrap;
+use crate::wire::pose::PoseJson;
+
+use super::RequestError;
+
+/// Where the pose comes from.
+#[derive(Debug, Clone, Copy)]
+pub enum PoseSource<'a> {
+    /// Explicit joint overrides.
+    Pose(&'a PoseJson),
+    /// A stored clip, by name or index, sampled at `time` seconds.
+    Clip {
+        /// The clip, by name or index.
+        clip: ClipSel<'a>,
+        /// Seconds.
+        time: f32,
+        /// Clamp or loop outside the clip.
+        wrap: Wrap,
+    },
+    /// A clip of the rig by an index checked against it (a stream's
+    /// playback), sampled at `time` seconds.
+    ClipIndex {
+        /// Index into the rig's clips.
+        index: usize,
+        /// Seconds.
+        time: f32,
+        /// Clamp or loop outside the clip.
+        wrap: Wrap,
+    },
+    /// The workspace's pose as it is: sampled from keyframes, decoded
+    /// from a recipe or copied in by the caller.
+    Posed,
+}
+
+/// The rig's selector for a clip a request names (`wire` and `rig` do not
+/// know each other; the pipeline joins them).
+pub fn clip_sel(key: &crate::wire::select::ClipKey) -> ClipSel<'_> {
+    match key {
+        crate::wire::select::ClipKey::Name(n) => ClipSel::Name(n),
+        crate::wire::select::ClipKey::Index(i) => ClipSel::Index(*i),
+    }
+}
+
+/// Fills `pose` from `source` (sized for the rig's skeleton).
+pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(), RequestError> {
+    let finite = |time: f32| {
+        if time.is_finite() {
+            Ok(time)
+        } else {
+            Err(RequestError::BadTime(time))
+        }
+    };
+    match source {
+        PoseSource::Pose(p) => p.apply(rig.mesh.skeleton(), pose)?,
+        PoseSource::Clip { clip, time, wrap } => {
+            let time = finite(time)?;
+            let (_, c) = rig
+                .select_clip(clip)
+                .ok_or_else(|| RequestError::UnknownClip(clip.to_string()))?;
+            resize(rig, pose);
+            c.sample_into(time, wrap, pose);
+        }
+        PoseSource::ClipIndex { index, time, wrap } => {
+            let time = finite(time)?;
+            let c = rig
+                .clips
+                .get(index)
+                .ok_or_else(|| RequestError::UnknownClip(index.to_string()))?;
+            resize(rig, pose);
+            c.sample_into(time, wrap, pose);
+        }
+        PoseSource::Posed => {}
+    }
+    Ok(())
+}
+
+/// A pose for the rig's skeleton: a clip writes every joint it animates.
+fn resize(rig: &Rig, pose: &mut Pose) {
+    if pose.len() != rig.mesh.skeleton().len() {
+        *pose = Pose::for_skeleton(rig.mesh.skeleton());
+    }
+}
+
+/// The time of a clip played from its start at `speed` for `elapsed`
+/// seconds (a stream's playback clock).
+pub fn playback_time(clip_start: f32, speed: f32, elapsed: f32) -> f32 {
+    clip_start + speed * elapsed
+}
