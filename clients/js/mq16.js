@@ -1,4 +1,4 @@
-// Decoder for skinwire's `mq16` frames (see src/wire/mq16.rs and
+// Decoder for skinwire's `mq16` frames (see crates/skinwire-service/src/wire/mq16.rs and
 // openapi.yaml): q16 frames compressed with meshoptimizer's vertex codec,
 // as key frames or residuals against the frames this decoder decoded last.
 //

@@ -1,5 +1,5 @@
 """Decoder for skinwire's `mq16` frames (layout in openapi.yaml and
-src/wire/mq16.rs), on PyPI's `meshopt` (meshoptimizer's vertex codec) and
+crates/skinwire-service/src/wire/mq16.rs), on PyPI's `meshopt` (meshoptimizer's vertex codec) and
 numpy.
 
     from mq16 import Mq16Decoder, read_q16
