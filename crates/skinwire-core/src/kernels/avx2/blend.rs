@@ -3,7 +3,13 @@
 //!
 //! Every function's contract is the `avx2` module's (its doc, "Safety").
 
-use super::*;
+use std::arch::x86_64::*;
+
+use super::grouped::store_lanes;
+use super::normalize_soa;
+use crate::cache::BlendJoint;
+use crate::kernels::Out;
+use crate::lanes::{Block, NormalBlock};
 
 /// Eight lanes of `sin(h)` and `cos(h)` for `h ∈ [0, π/2]`: Taylor series in
 /// `h²` by Horner's rule, truncation error below 6e-8 on the interval.

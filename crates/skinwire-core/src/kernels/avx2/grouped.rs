@@ -4,7 +4,14 @@
 //!
 //! Every function's contract is the `avx2` module's (its doc, "Safety").
 
-use super::*;
+use std::arch::x86_64::*;
+
+use super::vertex::dq_apply_soa;
+use super::{Rows8, SIGN, cross_soa, normalize_soa, prefetch_lines, store_soa8};
+use crate::cache::{JointCache, LineMat4};
+use crate::kernels::Out;
+use crate::lanes::{LANES, NormalBlock};
+use crate::lbs_groups::Lanes;
 
 /// The first vertex of a block whose eight lanes are eight consecutive
 /// vertices below `len` (then one wide store serves them), else `None`.

@@ -43,22 +43,18 @@
 
 use std::arch::x86_64::*;
 
-use crate::cache::LineMat4;
-
-use super::{Out, Rows};
-use crate::cache::{BlendJoint, JointCache};
-use crate::lanes::{Block, LANES, NormalBlock};
-use crate::lbs_groups::Lanes;
+use super::Rows;
+use crate::lanes::LANES;
 
 mod blend;
 mod grouped;
 mod quantised;
 mod vertex;
 
-pub(crate) use blend::*;
-pub(crate) use grouped::*;
-pub(crate) use quantised::*;
-pub(crate) use vertex::*;
+pub(crate) use blend::blend;
+pub(crate) use grouped::{dqs_group, lbs_group};
+pub(crate) use quantised::{QuantOut, lbs_group_quantised};
+pub(crate) use vertex::{dqs_k_for, lbs_k, rigid, rigid_normals};
 
 /// The sign bit of an f32 lane.
 const SIGN: f32 = -0.0;

@@ -4,7 +4,13 @@
 //!
 //! Every function's contract is the `avx2` module's (its doc, "Safety").
 
-use super::*;
+use std::arch::x86_64::*;
+
+use super::grouped::{LaneSink, consecutive_run, lbs_blocks};
+use super::{SIGN, prefetch_lines};
+use crate::cache::LineMat4;
+use crate::lanes::{LANES, NormalBlock};
+use crate::lbs_groups::Lanes;
 
 /// 16-bit positions over a box, the `q16` wire layout's arrays:
 /// `q = trunc(clamp((p − origin)·scale + 0.5, 0, 65535))`, the same

@@ -3,7 +3,15 @@
 //!
 //! Every function's contract is the `avx2` module's (its doc, "Safety").
 
-use super::*;
+use std::arch::x86_64::*;
+
+use super::{
+    PREFETCH_AHEAD, Rows8, SIGN, load_batch, normalize_soa, normalize_soa_signed, prefetch_lines,
+    prefetch_rows, store_batch, store3, transpose4_in_halves, transpose8,
+};
+use crate::cache::{JointCache, LineMat4};
+use crate::kernels::{Out, Rows};
+use crate::lanes::LANES;
 
 /// Blended columns `[c0|c1]`, `[c2|c3]` applied to vertex `v`'s position,
 /// stored with a 16-byte store that spills into vertex `v + 1` when
