@@ -522,3 +522,65 @@ fn every_module_and_path_the_map_names_exists() {
         "ARCHITECTURE.md names what does not exist: {gone:?}"
     );
 }
+
+/// Units a reader can hold: no function of the crates' sources is longer
+/// than 150 lines, from its `fn` line to its closing brace (rustfmt's
+/// layout: the brace at the `fn`'s own indent).
+#[test]
+fn no_function_is_longer_than_150_lines() {
+    const LIMIT: usize = 150;
+    let mut long = Vec::new();
+    let mut functions = 0;
+    for src in all_srcs() {
+        for path in rust_files(&src) {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let lines: Vec<&str> = text.lines().collect();
+            for (i, line) in lines.iter().enumerate() {
+                let Some(name) = fn_name(line) else { continue };
+                let indent = &line[..line.len() - line.trim_start().len()];
+                // The signature ends at its `{` (a body) or `;` (a trait
+                // method without one).
+                let Some(open) = (i..lines.len()).find(|&j| {
+                    let l = lines[j].trim_end();
+                    l.ends_with('{') || l.ends_with(';')
+                }) else {
+                    continue;
+                };
+                if lines[open].trim_end().ends_with(';') {
+                    continue;
+                }
+                let close = (open + 1..lines.len())
+                    .find(|&k| lines[k] == format!("{indent}}}"))
+                    .unwrap_or_else(|| {
+                        panic!("{}: fn {name} has no closing brace", path.display())
+                    });
+                functions += 1;
+                let n = close - i + 1;
+                if n > LIMIT {
+                    long.push(format!("{}: fn {name} is {n} lines", path.display()));
+                }
+            }
+        }
+    }
+    assert!(functions > 1000, "only {functions} functions found");
+    assert!(long.is_empty(), "over {LIMIT} lines: {long:#?}");
+}
+
+/// The name of the function a line declares (`fn`, with `pub`, `async`,
+/// `unsafe`, `const` before it), if it declares one.
+fn fn_name(line: &str) -> Option<&str> {
+    let mut rest = line.trim_start();
+    loop {
+        let word = rest.split_whitespace().next()?;
+        let keyword = word == "pub"
+            || word.starts_with("pub(")
+            || ["async", "unsafe", "const", "extern"].contains(&word);
+        if !keyword {
+            break;
+        }
+        rest = rest[word.len()..].trim_start();
+    }
+    let name = rest.strip_prefix("fn ")?;
+    let end = name.find(|c: char| !(c.is_alphanumeric() || c == '_'))?;
+    Some(&name[..end])
+}
