@@ -20,7 +20,7 @@ use serde::Serialize;
 use tokio_tungstenite::tungstenite::Message;
 
 use crate::fixtures::CESIUM_MAN;
-use crate::loadtest::{LoadConfig, pose_message, upload, ws_connect};
+use crate::loadtest::{LoadConfig, Ws, pose_message, upload, ws_connect};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -181,38 +181,9 @@ pub fn peak_rss(pid: u32) -> Option<u64> {
 
 /// Runs the soak.
 pub async fn run(cfg: &SoakConfig, mut progress: impl FnMut(&str)) -> Result<SoakReport, String> {
-    if cfg.stuck > cfg.viewers {
-        return Err(format!(
-            "--stuck {} is more than --viewers {}",
-            cfg.stuck, cfg.viewers
-        ));
-    }
-    if cfg.posters == 0 || !(cfg.fps > 0.0 && cfg.fps <= 240.0) {
-        return Err("give at least one poster and an fps in (0, 240]".into());
-    }
-    let load = LoadConfig {
-        url: cfg.url.clone(),
-        rigs: Vec::new(),
-        token: cfg.token.clone(),
-        duration: cfg.duration,
-        clients: Vec::new(),
-        synthetic_vertices: 0,
-        viewers: 0,
-        fanout_fps: cfg.fps,
-    };
-    let rig = match &cfg.rig {
-        Some(r) => r.clone(),
-        None => {
-            progress("uploading CesiumMan");
-            upload(
-                &load,
-                CESIUM_MAN.to_vec(),
-                "model/gltf+json",
-                "CesiumMan-soak",
-            )
-            .await?
-        }
-    };
+    check(cfg)?;
+    let load = load_config(cfg);
+    let rig = soak_rig(cfg, &load, &mut progress).await?;
     let readers = cfg.viewers - cfg.stuck;
     let clock = Arc::new(Clock {
         phase: AtomicU64::new(0),
@@ -226,98 +197,28 @@ pub async fn run(cfg: &SoakConfig, mut progress: impl FnMut(&str)) -> Result<Soa
     let mut tasks = Vec::new();
     for r in 0..readers {
         let ch = r % cfg.posters;
-        let mut ws = ws_connect(
+        let ws = ws_connect(
             &load,
             &format!("/v1/rigs/{rig}/watch?channel={}", channel(ch)),
         )
         .await?;
         let (clock, sent) = (Arc::clone(&clock), Arc::clone(&sent));
-        tasks.push(tokio::spawn(async move {
-            loop {
-                let next = tokio::time::timeout(Duration::from_millis(250), ws.next()).await;
-                if clock.stopping() {
-                    return;
-                }
-                match next {
-                    Err(_) => {}
-                    Ok(Some(Ok(Message::Binary(b)))) => {
-                        let Some(t) = clock.tally() else { continue };
-                        t.viewer_frames.fetch_add(1, Ordering::Relaxed);
-                        if let Some(at) = frame_seq(&b).and_then(|s| sent[ch].get(s)) {
-                            t.latencies_ms
-                                .lock()
-                                .unwrap_or_else(|e| e.into_inner())
-                                .push(at.elapsed().as_secs_f32() * 1000.0);
-                        }
-                    }
-                    Ok(Some(Ok(_))) => {}
-                    Ok(_) => {
-                        if let Some(t) = clock.tally() {
-                            t.errors.fetch_add(1, Ordering::Relaxed);
-                        }
-                        return;
-                    }
-                }
-            }
-        }));
+        tasks.push(tokio::spawn(read_frames(ws, ch, clock, sent)));
     }
     progress(&format!("{} posters at {} fps", cfg.posters, cfg.fps));
     let mut vertices = 0u64;
     for p in 0..cfg.posters {
-        let mut ws = ws_connect(
+        let ws = ws_connect(
             &load,
             &format!("/v1/rigs/{rig}/stream?channel={}", channel(p)),
         )
         .await?;
         let (clock, sent) = (Arc::clone(&clock), Arc::clone(&sent));
-        let fps = cfg.fps;
         if p == 0 {
             let host = crate::loadtest::get_json(&load, &format!("/v1/rigs/{rig}")).await?;
             vertices = host["vertex_count"].as_u64().unwrap_or(0);
         }
-        tasks.push(tokio::spawn(async move {
-            let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps));
-            pace.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-            let mut seq = 0u32;
-            loop {
-                pace.tick().await;
-                if clock.stopping() {
-                    return;
-                }
-                sent[p].record(seq, Instant::now());
-                if ws.send(pose_message(u64::from(seq), 1.0)).await.is_err() {
-                    if let Some(t) = clock.tally() {
-                        t.errors.fetch_add(1, Ordering::Relaxed);
-                    }
-                    return;
-                }
-                seq = seq.wrapping_add(1);
-                loop {
-                    match ws.next().await {
-                        Some(Ok(Message::Binary(_))) => {
-                            if let Some(t) = clock.tally() {
-                                t.poster_frames.fetch_add(1, Ordering::Relaxed);
-                            }
-                            break;
-                        }
-                        Some(Ok(Message::Text(_))) => {
-                            // An error message: the pose was refused.
-                            if let Some(t) = clock.tally() {
-                                t.errors.fetch_add(1, Ordering::Relaxed);
-                            }
-                            break;
-                        }
-                        Some(Ok(_)) => {}
-                        _ => {
-                            if let Some(t) = clock.tally() {
-                                t.errors.fetch_add(1, Ordering::Relaxed);
-                            }
-                            return;
-                        }
-                    }
-                }
-            }
-        }));
+        tasks.push(tokio::spawn(post_poses(ws, p, cfg.fps, clock, sent)));
     }
 
     progress(&format!("baseline: {} s", cfg.baseline.as_secs_f64()));
@@ -354,6 +255,157 @@ pub async fn run(cfg: &SoakConfig, mut progress: impl FnMut(&str)) -> Result<Soa
     let soak = phase_of(&clock.tallies[1], soak_s, readers);
     let rate_ratio = soak.viewer_fps / baseline.viewer_fps.max(1e-9);
     let peak_rss_bytes = cfg.server_pid.and_then(peak_rss);
+    let failures = failures(cfg, &baseline, &soak, rate_ratio, peak_rss_bytes);
+    Ok(SoakReport {
+        vertices,
+        posters: cfg.posters,
+        readers,
+        stuck: cfg.stuck,
+        baseline,
+        soak,
+        rate_ratio,
+        peak_rss_bytes,
+        passed: failures.is_empty(),
+        failures,
+    })
+}
+
+/// Refuses more stuck viewers than viewers, no poster, or an fps outside
+/// (0, 240].
+fn check(cfg: &SoakConfig) -> Result<(), String> {
+    if cfg.stuck > cfg.viewers {
+        return Err(format!(
+            "--stuck {} is more than --viewers {}",
+            cfg.stuck, cfg.viewers
+        ));
+    }
+    if cfg.posters == 0 || !(cfg.fps > 0.0 && cfg.fps <= 240.0) {
+        return Err("give at least one poster and an fps in (0, 240]".into());
+    }
+    Ok(())
+}
+
+/// The load test's settings the soak's clients connect with.
+fn load_config(cfg: &SoakConfig) -> LoadConfig {
+    LoadConfig {
+        url: cfg.url.clone(),
+        rigs: Vec::new(),
+        token: cfg.token.clone(),
+        duration: cfg.duration,
+        clients: Vec::new(),
+        synthetic_vertices: 0,
+        viewers: 0,
+        fanout_fps: cfg.fps,
+    }
+}
+
+/// The rig to soak: `cfg.rig`, or CesiumMan uploaded.
+async fn soak_rig(
+    cfg: &SoakConfig,
+    load: &LoadConfig,
+    progress: &mut impl FnMut(&str),
+) -> Result<String, String> {
+    Ok(match &cfg.rig {
+        Some(r) => r.clone(),
+        None => {
+            progress("uploading CesiumMan");
+            upload(
+                load,
+                CESIUM_MAN.to_vec(),
+                "model/gltf+json",
+                "CesiumMan-soak",
+            )
+            .await?
+        }
+    })
+}
+
+/// A reading viewer of channel `ch`: counts its frames and their latency
+/// from the poster's send, until the soak stops or the server cuts it off.
+async fn read_frames(mut ws: Ws, ch: usize, clock: Arc<Clock>, sent: Arc<Vec<SentTimes>>) {
+    loop {
+        let next = tokio::time::timeout(Duration::from_millis(250), ws.next()).await;
+        if clock.stopping() {
+            return;
+        }
+        match next {
+            Err(_) => {}
+            Ok(Some(Ok(Message::Binary(b)))) => {
+                let Some(t) = clock.tally() else { continue };
+                t.viewer_frames.fetch_add(1, Ordering::Relaxed);
+                if let Some(at) = frame_seq(&b).and_then(|s| sent[ch].get(s)) {
+                    t.latencies_ms
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push(at.elapsed().as_secs_f32() * 1000.0);
+                }
+            }
+            Ok(Some(Ok(_))) => {}
+            Ok(_) => {
+                if let Some(t) = clock.tally() {
+                    t.errors.fetch_add(1, Ordering::Relaxed);
+                }
+                return;
+            }
+        }
+    }
+}
+
+/// Poster `p`: sends a pose at `fps` on its channel, recording each send
+/// time, and waits for each frame back, until the soak stops or the
+/// server cuts it off.
+async fn post_poses(mut ws: Ws, p: usize, fps: f64, clock: Arc<Clock>, sent: Arc<Vec<SentTimes>>) {
+    let mut pace = tokio::time::interval(Duration::from_secs_f64(1.0 / fps));
+    pace.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut seq = 0u32;
+    loop {
+        pace.tick().await;
+        if clock.stopping() {
+            return;
+        }
+        sent[p].record(seq, Instant::now());
+        if ws.send(pose_message(u64::from(seq), 1.0)).await.is_err() {
+            if let Some(t) = clock.tally() {
+                t.errors.fetch_add(1, Ordering::Relaxed);
+            }
+            return;
+        }
+        seq = seq.wrapping_add(1);
+        loop {
+            match ws.next().await {
+                Some(Ok(Message::Binary(_))) => {
+                    if let Some(t) = clock.tally() {
+                        t.poster_frames.fetch_add(1, Ordering::Relaxed);
+                    }
+                    break;
+                }
+                Some(Ok(Message::Text(_))) => {
+                    // An error message: the pose was refused.
+                    if let Some(t) = clock.tally() {
+                        t.errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                    break;
+                }
+                Some(Ok(_)) => {}
+                _ => {
+                    if let Some(t) = clock.tally() {
+                        t.errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                    return;
+                }
+            }
+        }
+    }
+}
+
+/// Every figure of the two phases outside its bound, described.
+fn failures(
+    cfg: &SoakConfig,
+    baseline: &Phase,
+    soak: &Phase,
+    rate_ratio: f64,
+    peak_rss_bytes: Option<u64>,
+) -> Vec<String> {
     let mut failures = Vec::new();
     if baseline.errors + soak.errors > 0 {
         failures.push(format!(
@@ -379,18 +431,7 @@ pub async fn run(cfg: &SoakConfig, mut progress: impl FnMut(&str)) -> Result<Soa
             cfg.max_rss >> 20
         ));
     }
-    Ok(SoakReport {
-        vertices,
-        posters: cfg.posters,
-        readers,
-        stuck: cfg.stuck,
-        baseline,
-        soak,
-        rate_ratio,
-        peak_rss_bytes,
-        passed: failures.is_empty(),
-        failures,
-    })
+    failures
 }
 
 /// The report as a short table.

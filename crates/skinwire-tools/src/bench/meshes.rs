@@ -78,6 +78,13 @@ fn median(s: &mut [f64]) -> f64 {
     s[s.len() / 2]
 }
 
+/// A reference result: `(influences, method, normals)`, then the positions
+/// and (when asked) normals.
+type Reference = (
+    (usize, MethodKind, bool),
+    (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>),
+);
+
 /// Runs the rows. Fails if a row disagrees with the reference by more
 /// than `agreement` of the bbox diagonal.
 pub fn run(
@@ -90,55 +97,16 @@ pub fn run(
     let mut out = Vec::new();
     for &n in &cfg.sizes {
         for &kind in &cfg.kinds {
-            let meshes: Vec<(usize, SkinnedMesh)> = [1usize, 2, 4]
-                .into_iter()
-                .map(|k| {
-                    kind.build(n, 64, k)
-                        .map(|m| (k, m))
-                        .map_err(|e| e.to_string())
-                })
-                .collect::<Result<_, _>>()?;
+            let meshes = kind_meshes(kind, n)?;
             // One pose per kind (same skeleton for every K).
             let pose = pose_for(&meshes[0].1);
-            let mut refs = Vec::new();
-            for (k, mesh) in &meshes {
-                for method in [MethodKind::Lbs, MethodKind::Dqs] {
-                    for normals in [false, true] {
-                        let m = if method == MethodKind::Lbs {
-                            Method::Lbs
-                        } else {
-                            Method::Dqs
-                        };
-                        let r = reference::deform(mesh, &pose, m, normals)
-                            .map_err(|e| e.to_string())?;
-                        refs.push(((*k, method, normals), (r.positions, r.normals)));
-                    }
-                }
-            }
+            let refs = references(&meshes, &pose)?;
             for &threads in &cfg.threads {
                 let pool = rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
                     .build()
                     .map_err(|e| e.to_string())?;
-                let mut rows: Vec<Row> = Vec::new();
-                for (k, mesh) in &meshes {
-                    for method in [MethodKind::Lbs, MethodKind::Dqs] {
-                        for normals in [false, true] {
-                            for path in [Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None] {
-                                rows.push(Row {
-                                    method,
-                                    influences: *k,
-                                    normals,
-                                    mesh,
-                                    path,
-                                    cache: JointCache::new(mesh.skeleton()),
-                                    frame: Frame::new(n, normals),
-                                    samples: Vec::new(),
-                                });
-                            }
-                        }
-                    }
-                }
+                let mut rows = timed_rows(&meshes, n);
                 progress(&format!(
                     "{} n={n} threads={threads}: {} rows, interleaved",
                     kind.as_str(),
@@ -146,94 +114,197 @@ pub fn run(
                 ));
                 let src = vec![1u8; n * 24];
                 let mut dst = vec![0u8; n * 24];
-                let mut memcpy_samples = Vec::new();
                 let burst = cfg.min_time / ROUNDS;
-                let opts_of = |path: Option<LbsPath>| DeformOptions {
-                    threads: if threads == 1 {
-                        Threads::Single
-                    } else {
-                        Threads::Auto
-                    },
-                    backend: if path.is_some() {
-                        backend
-                    } else {
-                        Backend::Portable
-                    },
-                    path: path.or(Some(LbsPath::PerVertex)),
+                let timing = Timing {
+                    threads,
+                    backend,
+                    burst,
                 };
-                pool.install(|| -> Result<(), String> {
-                    for _ in 0..ROUNDS {
-                        let start = Instant::now();
-                        while memcpy_samples.len() < 3 || start.elapsed() < burst {
-                            let t = Instant::now();
-                            super::copy_bytes(threads, &src, &mut dst);
-                            memcpy_samples.push(t.elapsed().as_secs_f64());
-                        }
-                        for r in rows.iter_mut() {
-                            let m = if r.method == MethodKind::Lbs {
-                                Method::Lbs
-                            } else {
-                                Method::Dqs
-                            };
-                            let opts = opts_of(r.path);
-                            let once = |r: &mut Row| {
-                                deform_with(r.mesh, &pose, m, &mut r.cache, &mut r.frame, opts)
-                                    .map_err(|e| e.to_string())
-                            };
-                            once(r)?;
-                            let start = Instant::now();
-                            let mut i = 0;
-                            while i < 3 || start.elapsed() < burst {
-                                let t = Instant::now();
-                                once(r)?;
-                                r.samples.push(t.elapsed().as_secs_f64());
-                                i += 1;
-                            }
-                        }
-                    }
-                    Ok(())
-                })?;
+                let mut memcpy_samples =
+                    pool.install(|| time_interleaved(&timing, &pose, &src, &mut dst, &mut rows))?;
                 let memcpy = n as f64 / median(&mut memcpy_samples) / 1e6;
                 for r in rows.iter_mut() {
-                    let want = &refs
-                        .iter()
-                        .find(|(key, _)| *key == (r.influences, r.method, r.normals))
-                        .expect("computed above")
-                        .1;
-                    let err = super::max_rel_error(r.frame.positions(), &want.0);
-                    let nerr = super::max_normal_error(r.frame.normals(), want.1.as_deref());
-                    if err > agreement || nerr > super::NORMAL_AGREEMENT {
-                        return Err(format!(
-                            "{} {} k={} n={n} normals={} path={:?}: positions {err:e} of the bbox diagonal, normals {nerr:e}, from the reference",
-                            kind.as_str(),
-                            r.method.as_str(),
-                            r.influences,
-                            r.normals,
-                            r.path
-                        ));
-                    }
-                    let layout = r.mesh.set_layout();
-                    let mvps = n as f64 / median(&mut r.samples) / 1e6;
-                    out.push(MeshRow {
-                        mesh: kind.as_str().into(),
-                        sets: layout.sets,
-                        mean_run: layout.mean_run,
-                        method: r.method.as_str().into(),
-                        influences: r.influences,
-                        vertices: n,
-                        threads,
-                        normals: r.normals,
-                        path: r.path.map_or("portable", LbsPath::as_str).into(),
-                        chosen: r.path == Some(r.mesh.lbs_path_for(r.normals)),
-                        mvert_per_s: mvps,
-                        vs_memcpy: mvps / memcpy,
-                        max_rel_error: err,
-                    });
+                    out.push(mesh_row(kind, r, &refs, n, threads, memcpy, agreement)?);
                 }
             }
         }
     }
     Ok(out)
+}
+
+/// The meshes of `kind` with `n` vertices and 1, 2 and 4 influences.
+fn kind_meshes(kind: MeshKind, n: usize) -> Result<Vec<(usize, SkinnedMesh)>, String> {
+    [1usize, 2, 4]
+        .into_iter()
+        .map(|k| {
+            kind.build(n, 64, k)
+                .map(|m| (k, m))
+                .map_err(|e| e.to_string())
+        })
+        .collect::<Result<_, _>>()
+}
+
+/// LBS or DQS, the two methods of these rows.
+fn lbs_or_dqs(method: MethodKind) -> Method<'static> {
+    if method == MethodKind::Lbs {
+        Method::Lbs
+    } else {
+        Method::Dqs
+    }
+}
+
+/// The scalar reference of LBS and DQS on every mesh, without and with
+/// normals.
+fn references(meshes: &[(usize, SkinnedMesh)], pose: &Pose) -> Result<Vec<Reference>, String> {
+    let mut refs = Vec::new();
+    for (k, mesh) in meshes {
+        for method in [MethodKind::Lbs, MethodKind::Dqs] {
+            for normals in [false, true] {
+                let r = reference::deform(mesh, pose, lbs_or_dqs(method), normals)
+                    .map_err(|e| e.to_string())?;
+                refs.push(((*k, method, normals), (r.positions, r.normals)));
+            }
+        }
+    }
+    Ok(refs)
+}
+
+/// One row with its own workspace per mesh, method, normals choice and
+/// path (grouped, per vertex, the portable kernels).
+fn timed_rows(meshes: &[(usize, SkinnedMesh)], n: usize) -> Vec<Row<'_>> {
+    let mut rows: Vec<Row> = Vec::new();
+    for (k, mesh) in meshes {
+        for method in [MethodKind::Lbs, MethodKind::Dqs] {
+            for normals in [false, true] {
+                for path in [Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None] {
+                    rows.push(Row {
+                        method,
+                        influences: *k,
+                        normals,
+                        mesh,
+                        path,
+                        cache: JointCache::new(mesh.skeleton()),
+                        frame: Frame::new(n, normals),
+                        samples: Vec::new(),
+                    });
+                }
+            }
+        }
+    }
+    rows
+}
+
+/// How the rows are timed: threads, the detected kernels, time per burst.
+struct Timing {
+    threads: usize,
+    backend: Backend,
+    burst: Duration,
+}
+
+impl Timing {
+    /// The options of a row on `path` (`None`: the portable kernels, per
+    /// vertex).
+    fn options(&self, path: Option<LbsPath>) -> DeformOptions {
+        DeformOptions {
+            threads: if self.threads == 1 {
+                Threads::Single
+            } else {
+                Threads::Auto
+            },
+            backend: if path.is_some() {
+                self.backend
+            } else {
+                Backend::Portable
+            },
+            path: path.or(Some(LbsPath::PerVertex)),
+        }
+    }
+}
+
+/// Times memcpy of `src` into `dst` and every row in `ROUNDS` turns of a
+/// burst each; returns the memcpy samples (each row keeps its own).
+fn time_interleaved(
+    timing: &Timing,
+    pose: &Pose,
+    src: &[u8],
+    dst: &mut [u8],
+    rows: &mut [Row],
+) -> Result<Vec<f64>, String> {
+    let burst = timing.burst;
+    let mut memcpy_samples = Vec::new();
+    for _ in 0..ROUNDS {
+        let start = Instant::now();
+        while memcpy_samples.len() < 3 || start.elapsed() < burst {
+            let t = Instant::now();
+            super::copy_bytes(timing.threads, src, dst);
+            memcpy_samples.push(t.elapsed().as_secs_f64());
+        }
+        for r in rows.iter_mut() {
+            let m = lbs_or_dqs(r.method);
+            let opts = timing.options(r.path);
+            let once = |r: &mut Row| {
+                deform_with(r.mesh, pose, m, &mut r.cache, &mut r.frame, opts)
+                    .map_err(|e| e.to_string())
+            };
+            once(r)?;
+            let start = Instant::now();
+            let mut i = 0;
+            while i < 3 || start.elapsed() < burst {
+                let t = Instant::now();
+                once(r)?;
+                r.samples.push(t.elapsed().as_secs_f64());
+                i += 1;
+            }
+        }
+    }
+    Ok(memcpy_samples)
+}
+
+/// The table row of one timed row of `kind`, once its last frame agrees
+/// with the reference within `agreement`.
+fn mesh_row(
+    kind: MeshKind,
+    r: &mut Row,
+    refs: &[Reference],
+    n: usize,
+    threads: usize,
+    memcpy: f64,
+    agreement: f64,
+) -> Result<MeshRow, String> {
+    let want = &refs
+        .iter()
+        .find(|(key, _)| *key == (r.influences, r.method, r.normals))
+        .expect("computed above")
+        .1;
+    let err = super::max_rel_error(r.frame.positions(), &want.0);
+    let nerr = super::max_normal_error(r.frame.normals(), want.1.as_deref());
+    if err > agreement || nerr > super::NORMAL_AGREEMENT {
+        return Err(format!(
+            "{} {} k={} n={n} normals={} path={:?}: positions {err:e} of the bbox diagonal, normals {nerr:e}, from the reference",
+            kind.as_str(),
+            r.method.as_str(),
+            r.influences,
+            r.normals,
+            r.path
+        ));
+    }
+    let layout = r.mesh.set_layout();
+    let mvps = n as f64 / median(&mut r.samples) / 1e6;
+    Ok(MeshRow {
+        mesh: kind.as_str().into(),
+        sets: layout.sets,
+        mean_run: layout.mean_run,
+        method: r.method.as_str().into(),
+        influences: r.influences,
+        vertices: n,
+        threads,
+        normals: r.normals,
+        path: r.path.map_or("portable", LbsPath::as_str).into(),
+        chosen: r.path == Some(r.mesh.lbs_path_for(r.normals)),
+        mvert_per_s: mvps,
+        vs_memcpy: mvps / memcpy,
+        max_rel_error: err,
+    })
 }
 
 /// The rows as a table.

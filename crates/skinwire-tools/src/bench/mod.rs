@@ -157,7 +157,7 @@ const CASES: [Case; 6] = [
     },
 ];
 
-/// Bursts per row; see `run`.
+/// Bursts per row; see `time_interleaved`.
 const ROUNDS: u32 = 3;
 
 /// Agreement bound between fast and reference, relative to the bbox diagonal.
@@ -291,271 +291,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     let backend = Backend::detect();
     let mut rows = Vec::new();
     for &n in &config.sizes {
-        let meshes: Vec<(usize, SkinnedMesh)> = [1, 2, 4]
-            .into_iter()
-            .map(|k| {
-                bench_mesh(n, config.joints, k)
-                    .map(|m| (k, m))
-                    .map_err(|e| e.to_string())
-            })
-            .collect::<Result<_, _>>()?;
-        let mesh_for = |k: usize| {
-            &meshes
-                .iter()
-                .find(|(kk, _)| *kk == k)
-                .expect("built above")
-                .1
-        };
-        let binding = worst_case_binding(mesh_for(4))?;
-        let pose = bench_pose(mesh_for(4));
-        // Reference results (and timings) once per method and normals choice.
-        let mut refs: Vec<RefResult> = Vec::new();
-        for case in &CASES {
-            for normals in [false, true] {
-                let mesh = mesh_for(case.influences);
-                let method = method_of(case.kind, &binding);
-                progress(&format!(
-                    "reference {} k={} n={n} normals={normals}",
-                    case.kind.as_str(),
-                    case.influences
-                ));
-                let t0 = Instant::now();
-                let r =
-                    reference::deform(mesh, &pose, method, normals).map_err(|e| e.to_string())?;
-                let secs = t0.elapsed().as_secs_f64();
-                refs.push((
-                    case.kind,
-                    case.influences,
-                    normals,
-                    (r.positions, r.normals),
-                    secs,
-                ));
-            }
-        }
-        for &threads in &config.threads {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .map_err(|e| e.to_string())?;
-            let opts = DeformOptions {
-                threads: if threads == 1 {
-                    Threads::Single
-                } else {
-                    Threads::Auto
-                },
-                backend,
-                // The chain's own choice (grouped): these rows are the
-                // chain's; `meshes` compares the paths.
-                path: None,
-            };
-            // memcpy baseline: 24 bytes per vertex copied.
-            let src = vec![1u8; n * 24];
-            let mut dst = vec![0u8; n * 24];
-            let mut memcpy = || copy_bytes(threads, &src, &mut dst);
-            // The wire encoding of one LBS frame, timed on one thread only.
-            let wire_frame = {
-                let mesh = mesh_for(4);
-                let mut f = Frame::new(n, false);
-                deform_with(
-                    mesh,
-                    &pose,
-                    Method::Lbs,
-                    &mut JointCache::new(mesh.skeleton()),
-                    &mut f,
-                    opts,
-                )
-                .map_err(|e| e.to_string())?;
-                f
-            };
-            let mut q16_out = vec![0u8; Encoding::Q16.frame_len(n, false)];
-            let mut hint = Q16Hint::default();
-            let mut encode = |stream: bool| -> Result<(), String> {
-                let r = if stream {
-                    encode_q16_hinted(0, &wire_frame, &mut q16_out, &mut hint)
-                } else {
-                    encode_q16(0, &wire_frame, &mut q16_out)
-                };
-                std::hint::black_box(&mut q16_out);
-                r.map_err(|e| e.to_string())
-            };
-            let mut fused_q = vec![[0u16; 3]; n];
-            let mut fused_cache = JointCache::new(mesh_for(4).skeleton());
-            let mut fused = || -> Result<(), String> {
-                crate::skin::deform_lbs_quantised(
-                    mesh_for(4),
-                    &pose,
-                    &mut fused_cache,
-                    backend,
-                    &mut fused_q,
-                    None,
-                )
-                .map_err(|e| e.to_string())?;
-                std::hint::black_box(&mut fused_q);
-                Ok(())
-            };
-            let mut encode_samples = [Vec::new(), Vec::new(), Vec::new()];
-            let mut runs: Vec<Run> = Vec::new();
-            for case in &CASES {
-                for normals in [false, true] {
-                    let mesh = mesh_for(case.influences);
-                    runs.push(Run {
-                        kind: case.kind,
-                        influences: case.influences,
-                        normals,
-                        mesh,
-                        cache: JointCache::new(mesh.skeleton()),
-                        frame: Frame::new(n, normals),
-                        samples: Vec::new(),
-                    });
-                }
-            }
-            progress(&format!(
-                "n={n} threads={threads}: {} rows, interleaved",
-                runs.len() + 1
-            ));
-            // Rows take turns in bursts: each burst starts with one untimed
-            // frame (so the row's data is as warm as in steady use), and the
-            // rounds spread a slow spell of the shared machine over every row.
-            let mut memcpy_samples = Vec::new();
-            let burst = config.min_time / ROUNDS;
-            pool.install(|| -> Result<(), String> {
-                for _ in 0..ROUNDS {
-                    memcpy();
-                    let start = Instant::now();
-                    while memcpy_samples.len() < 3 || start.elapsed() < burst {
-                        let t = Instant::now();
-                        memcpy();
-                        memcpy_samples.push(t.elapsed().as_secs_f64());
-                    }
-                    for (stream, samples) in encode_samples.iter_mut().enumerate() {
-                        if threads != 1 {
-                            break;
-                        }
-                        let mut once = || {
-                            if stream == 2 {
-                                fused()
-                            } else {
-                                encode(stream == 1)
-                            }
-                        };
-                        once()?;
-                        let start = Instant::now();
-                        while samples.len() < 3 || start.elapsed() < burst {
-                            let t = Instant::now();
-                            once()?;
-                            samples.push(t.elapsed().as_secs_f64());
-                        }
-                    }
-                    for r in runs.iter_mut() {
-                        r.frame_once(&pose, &binding, opts)?;
-                        let start = Instant::now();
-                        let mut k = 0;
-                        while k < 3 || start.elapsed() < burst {
-                            let t = Instant::now();
-                            r.frame_once(&pose, &binding, opts)?;
-                            r.samples.push(t.elapsed().as_secs_f64());
-                            k += 1;
-                        }
-                    }
-                }
-                Ok(())
-            })?;
-            let memcpy = n as f64 / median(&mut memcpy_samples) / 1e6;
-            rows.push(BenchRow {
-                method: "memcpy".into(),
-                influences: 0,
-                vertices: n,
-                threads,
-                normals: false,
-                mvert_per_s: memcpy,
-                vs_memcpy: Some(1.0),
-                vs_reference: None,
-                max_rel_error: None,
-                mtri_per_s: None,
-                vs_lbs: None,
-            });
-            for (name, samples) in ["encode_q16", "encode_q16_stream", "lbs_into_q16"]
-                .iter()
-                .zip(encode_samples.iter_mut())
-            {
-                if samples.is_empty() {
-                    continue;
-                }
-                let mvps = n as f64 / median(samples) / 1e6;
-                rows.push(BenchRow {
-                    method: (*name).into(),
-                    influences: 0,
-                    vertices: n,
-                    threads,
-                    normals: false,
-                    mvert_per_s: mvps,
-                    vs_memcpy: Some(mvps / memcpy),
-                    vs_reference: None,
-                    max_rel_error: None,
-                    mtri_per_s: None,
-                    vs_lbs: None,
-                });
-            }
-            for r in runs.iter_mut() {
-                let (_, _, _, want, _) = refs
-                    .iter()
-                    .find(|x| x.0 == r.kind && x.1 == r.influences && x.2 == r.normals)
-                    .expect("reference computed above");
-                let err = max_rel_error(r.frame.positions(), &want.0);
-                let nerr = max_normal_error(r.frame.normals(), want.1.as_deref());
-                if err > AGREEMENT || nerr > NORMAL_AGREEMENT {
-                    return Err(format!(
-                        "{} ({} influences, {n} vertices) disagrees with the reference: positions {err:e} of the bbox diagonal, normals {nerr:e}",
-                        r.kind.as_str(),
-                        r.influences
-                    ));
-                }
-                let mvps = n as f64 / median(&mut r.samples) / 1e6;
-                rows.push(BenchRow {
-                    method: r.kind.as_str().into(),
-                    influences: if r.kind == MethodKind::Rigid {
-                        1
-                    } else {
-                        r.influences
-                    },
-                    vertices: n,
-                    threads,
-                    normals: r.normals,
-                    mvert_per_s: mvps,
-                    vs_memcpy: Some(mvps / memcpy),
-                    vs_reference: None,
-                    max_rel_error: Some(err),
-                    mtri_per_s: None,
-                    vs_lbs: None,
-                });
-            }
-        }
-        if config.reference {
-            for (kind, k, normals, _, secs) in &refs {
-                let mvps = n as f64 / secs / 1e6;
-                for row in rows.iter_mut().filter(|r| {
-                    r.vertices == n
-                        && r.method == kind.as_str()
-                        && r.normals == *normals
-                        && (r.influences == *k || *kind == MethodKind::Rigid)
-                }) {
-                    row.vs_reference = Some(row.mvert_per_s / mvps);
-                }
-                rows.push(BenchRow {
-                    method: format!("scalar_reference_{}", kind.as_str()),
-                    influences: if *kind == MethodKind::Rigid { 1 } else { *k },
-                    vertices: n,
-                    threads: 1,
-                    normals: *normals,
-                    mvert_per_s: mvps,
-                    vs_memcpy: None,
-                    vs_reference: Some(1.0),
-                    max_rel_error: Some(0.0),
-                    mtri_per_s: None,
-                    vs_lbs: None,
-                });
-            }
-        }
+        chain_rows(config, backend, n, &mut rows, &mut progress)?;
     }
     if config.paper {
         progress("paper: subdivision and the Tables 1-2 arms");
@@ -589,6 +325,417 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
         meshes,
         codec,
     })
+}
+
+/// The chain meshes of one size (1, 2 and 4 influences per vertex), with
+/// the pose and the bones blending binding every row on them shares.
+struct Chain {
+    n: usize,
+    meshes: Vec<(usize, SkinnedMesh)>,
+    binding: BonesBlendingBinding,
+    pose: Pose,
+}
+
+impl Chain {
+    /// Builds the chain meshes of `n` vertices over `joints` joints.
+    fn build(n: usize, joints: usize) -> Result<Self, String> {
+        let meshes: Vec<(usize, SkinnedMesh)> = [1, 2, 4]
+            .into_iter()
+            .map(|k| {
+                bench_mesh(n, joints, k)
+                    .map(|m| (k, m))
+                    .map_err(|e| e.to_string())
+            })
+            .collect::<Result<_, _>>()?;
+        let binding = worst_case_binding(mesh_with(&meshes, 4))?;
+        let pose = bench_pose(mesh_with(&meshes, 4));
+        Ok(Self {
+            n,
+            meshes,
+            binding,
+            pose,
+        })
+    }
+
+    /// The mesh with `k` influences per vertex.
+    fn mesh(&self, k: usize) -> &SkinnedMesh {
+        mesh_with(&self.meshes, k)
+    }
+}
+
+/// The mesh of `meshes` with `k` influences per vertex.
+fn mesh_with(meshes: &[(usize, SkinnedMesh)], k: usize) -> &SkinnedMesh {
+    &meshes
+        .iter()
+        .find(|(kk, _)| *kk == k)
+        .expect("built above")
+        .1
+}
+
+/// Appends the rows of one size: the chain's on each thread count, then
+/// (with `config.reference`) the scalar reference's.
+fn chain_rows(
+    config: &BenchConfig,
+    backend: Backend,
+    n: usize,
+    rows: &mut Vec<BenchRow>,
+    progress: &mut impl FnMut(&str),
+) -> Result<(), String> {
+    let chain = Chain::build(n, config.joints)?;
+    let refs = reference_results(&chain, progress)?;
+    for &threads in &config.threads {
+        thread_rows(config, backend, &chain, &refs, threads, rows, progress)?;
+    }
+    if config.reference {
+        scalar_reference_rows(n, &refs, rows);
+    }
+    Ok(())
+}
+
+/// The scalar reference's result and time for every case, without and
+/// with normals.
+fn reference_results(
+    chain: &Chain,
+    progress: &mut impl FnMut(&str),
+) -> Result<Vec<RefResult>, String> {
+    let n = chain.n;
+    // Reference results (and timings) once per method and normals choice.
+    let mut refs: Vec<RefResult> = Vec::new();
+    for case in &CASES {
+        for normals in [false, true] {
+            let mesh = chain.mesh(case.influences);
+            let method = method_of(case.kind, &chain.binding);
+            progress(&format!(
+                "reference {} k={} n={n} normals={normals}",
+                case.kind.as_str(),
+                case.influences
+            ));
+            let t0 = Instant::now();
+            let r =
+                reference::deform(mesh, &chain.pose, method, normals).map_err(|e| e.to_string())?;
+            let secs = t0.elapsed().as_secs_f64();
+            refs.push((
+                case.kind,
+                case.influences,
+                normals,
+                (r.positions, r.normals),
+                secs,
+            ));
+        }
+    }
+    Ok(refs)
+}
+
+/// Appends the chain's rows on `threads` threads: memcpy, the q16 codec
+/// rows (one thread only), then every case, each checked against the
+/// reference.
+fn thread_rows(
+    config: &BenchConfig,
+    backend: Backend,
+    chain: &Chain,
+    refs: &[RefResult],
+    threads: usize,
+    rows: &mut Vec<BenchRow>,
+    progress: &mut impl FnMut(&str),
+) -> Result<(), String> {
+    let n = chain.n;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let opts = DeformOptions {
+        threads: if threads == 1 {
+            Threads::Single
+        } else {
+            Threads::Auto
+        },
+        backend,
+        // The chain's own choice (grouped): these rows are the
+        // chain's; `meshes` compares the paths.
+        path: None,
+    };
+    let mut baselines = Baselines::new(chain, threads, opts, backend)?;
+    let mut runs = chain_runs(chain);
+    progress(&format!(
+        "n={n} threads={threads}: {} rows, interleaved",
+        runs.len() + 1
+    ));
+    let burst = config.min_time / ROUNDS;
+    let (mut memcpy_samples, mut codec_samples) =
+        pool.install(|| time_interleaved(chain, opts, burst, &mut baselines, &mut runs))?;
+    let memcpy = n as f64 / median(&mut memcpy_samples) / 1e6;
+    rows.push(baseline_row("memcpy", n, threads, memcpy, 1.0));
+    for (name, samples) in CODEC_ROWS.iter().zip(codec_samples.iter_mut()) {
+        if samples.is_empty() {
+            continue;
+        }
+        let mvps = n as f64 / median(samples) / 1e6;
+        rows.push(baseline_row(name, n, threads, mvps, mvps / memcpy));
+    }
+    for r in runs.iter_mut() {
+        rows.push(case_row(r, refs, n, threads, memcpy)?);
+    }
+    Ok(())
+}
+
+/// The codec rows' names, in the order `Baselines::codec_once` numbers them.
+const CODEC_ROWS: [&str; 3] = ["encode_q16", "encode_q16_stream", "lbs_into_q16"];
+
+/// What the chain's rows are measured against: memcpy of 24 bytes per
+/// vertex, and the q16 wire encoding of one LBS frame.
+struct Baselines<'c> {
+    threads: usize,
+    backend: Backend,
+    mesh: &'c SkinnedMesh,
+    pose: &'c Pose,
+    src: Vec<u8>,
+    dst: Vec<u8>,
+    wire_frame: Frame,
+    q16_out: Vec<u8>,
+    hint: Q16Hint,
+    fused_q: Vec<[u16; 3]>,
+    fused_cache: JointCache,
+}
+
+impl<'c> Baselines<'c> {
+    /// The buffers of the baselines, and the LBS frame the codec rows encode.
+    fn new(
+        chain: &'c Chain,
+        threads: usize,
+        opts: DeformOptions,
+        backend: Backend,
+    ) -> Result<Self, String> {
+        let n = chain.n;
+        let mesh = chain.mesh(4);
+        // memcpy baseline: 24 bytes per vertex copied.
+        let src = vec![1u8; n * 24];
+        let dst = vec![0u8; n * 24];
+        // The wire encoding of one LBS frame, timed on one thread only.
+        let wire_frame = {
+            let mut f = Frame::new(n, false);
+            deform_with(
+                mesh,
+                &chain.pose,
+                Method::Lbs,
+                &mut JointCache::new(mesh.skeleton()),
+                &mut f,
+                opts,
+            )
+            .map_err(|e| e.to_string())?;
+            f
+        };
+        Ok(Self {
+            threads,
+            backend,
+            mesh,
+            pose: &chain.pose,
+            src,
+            dst,
+            wire_frame,
+            q16_out: vec![0u8; Encoding::Q16.frame_len(n, false)],
+            hint: Q16Hint::default(),
+            fused_q: vec![[0u16; 3]; n],
+            fused_cache: JointCache::new(mesh.skeleton()),
+        })
+    }
+
+    /// Copies the memcpy baseline's bytes once.
+    fn memcpy(&mut self) {
+        copy_bytes(self.threads, &self.src, &mut self.dst);
+    }
+
+    /// Encodes the LBS frame as q16 once: in one pass over the last frame's
+    /// box when `stream`, else bounds then quantise.
+    fn encode(&mut self, stream: bool) -> Result<(), String> {
+        let r = if stream {
+            encode_q16_hinted(0, &self.wire_frame, &mut self.q16_out, &mut self.hint)
+        } else {
+            encode_q16(0, &self.wire_frame, &mut self.q16_out)
+        };
+        std::hint::black_box(&mut self.q16_out);
+        r.map_err(|e| e.to_string())
+    }
+
+    /// Deforms with LBS straight into q16 positions once, as a stream does.
+    fn fused(&mut self) -> Result<(), String> {
+        crate::skin::deform_lbs_quantised(
+            self.mesh,
+            self.pose,
+            &mut self.fused_cache,
+            self.backend,
+            &mut self.fused_q,
+            None,
+        )
+        .map_err(|e| e.to_string())?;
+        std::hint::black_box(&mut self.fused_q);
+        Ok(())
+    }
+
+    /// Runs the codec row numbered `row` of `CODEC_ROWS` once.
+    fn codec_once(&mut self, row: usize) -> Result<(), String> {
+        if row == 2 {
+            self.fused()
+        } else {
+            self.encode(row == 1)
+        }
+    }
+}
+
+/// One run with its own workspace per case, without and with normals.
+fn chain_runs(chain: &Chain) -> Vec<Run<'_>> {
+    let mut runs: Vec<Run> = Vec::new();
+    for case in &CASES {
+        for normals in [false, true] {
+            let mesh = chain.mesh(case.influences);
+            runs.push(Run {
+                kind: case.kind,
+                influences: case.influences,
+                normals,
+                mesh,
+                cache: JointCache::new(mesh.skeleton()),
+                frame: Frame::new(chain.n, normals),
+                samples: Vec::new(),
+            });
+        }
+    }
+    runs
+}
+
+/// Times memcpy, the codec rows (one thread only) and every run in
+/// `ROUNDS` turns of `burst` each; returns the memcpy and codec samples
+/// (each run keeps its own).
+fn time_interleaved(
+    chain: &Chain,
+    opts: DeformOptions,
+    burst: Duration,
+    baselines: &mut Baselines,
+    runs: &mut [Run],
+) -> Result<(Vec<f64>, [Vec<f64>; 3]), String> {
+    // Rows take turns in bursts: each burst starts with one untimed
+    // frame (so the row's data is as warm as in steady use), and the
+    // rounds spread a slow spell of the shared machine over every row.
+    let mut memcpy_samples = Vec::new();
+    let mut codec_samples = [Vec::new(), Vec::new(), Vec::new()];
+    for _ in 0..ROUNDS {
+        baselines.memcpy();
+        let start = Instant::now();
+        while memcpy_samples.len() < 3 || start.elapsed() < burst {
+            let t = Instant::now();
+            baselines.memcpy();
+            memcpy_samples.push(t.elapsed().as_secs_f64());
+        }
+        for (row, samples) in codec_samples.iter_mut().enumerate() {
+            if baselines.threads != 1 {
+                break;
+            }
+            baselines.codec_once(row)?;
+            let start = Instant::now();
+            while samples.len() < 3 || start.elapsed() < burst {
+                let t = Instant::now();
+                baselines.codec_once(row)?;
+                samples.push(t.elapsed().as_secs_f64());
+            }
+        }
+        for r in runs.iter_mut() {
+            r.frame_once(&chain.pose, &chain.binding, opts)?;
+            let start = Instant::now();
+            let mut k = 0;
+            while k < 3 || start.elapsed() < burst {
+                let t = Instant::now();
+                r.frame_once(&chain.pose, &chain.binding, opts)?;
+                r.samples.push(t.elapsed().as_secs_f64());
+                k += 1;
+            }
+        }
+    }
+    Ok((memcpy_samples, codec_samples))
+}
+
+/// A memcpy or codec row: no influences, normals or reference.
+fn baseline_row(method: &str, n: usize, threads: usize, mvps: f64, vs_memcpy: f64) -> BenchRow {
+    BenchRow {
+        method: method.into(),
+        influences: 0,
+        vertices: n,
+        threads,
+        normals: false,
+        mvert_per_s: mvps,
+        vs_memcpy: Some(vs_memcpy),
+        vs_reference: None,
+        max_rel_error: None,
+        mtri_per_s: None,
+        vs_lbs: None,
+    }
+}
+
+/// The row of one timed case, once its last frame agrees with the reference.
+fn case_row(
+    r: &mut Run,
+    refs: &[RefResult],
+    n: usize,
+    threads: usize,
+    memcpy: f64,
+) -> Result<BenchRow, String> {
+    let (_, _, _, want, _) = refs
+        .iter()
+        .find(|x| x.0 == r.kind && x.1 == r.influences && x.2 == r.normals)
+        .expect("reference computed above");
+    let err = max_rel_error(r.frame.positions(), &want.0);
+    let nerr = max_normal_error(r.frame.normals(), want.1.as_deref());
+    if err > AGREEMENT || nerr > NORMAL_AGREEMENT {
+        return Err(format!(
+            "{} ({} influences, {n} vertices) disagrees with the reference: positions {err:e} of the bbox diagonal, normals {nerr:e}",
+            r.kind.as_str(),
+            r.influences
+        ));
+    }
+    let mvps = n as f64 / median(&mut r.samples) / 1e6;
+    Ok(BenchRow {
+        method: r.kind.as_str().into(),
+        influences: if r.kind == MethodKind::Rigid {
+            1
+        } else {
+            r.influences
+        },
+        vertices: n,
+        threads,
+        normals: r.normals,
+        mvert_per_s: mvps,
+        vs_memcpy: Some(mvps / memcpy),
+        vs_reference: None,
+        max_rel_error: Some(err),
+        mtri_per_s: None,
+        vs_lbs: None,
+    })
+}
+
+/// Appends the scalar reference's rows of size `n`, and fills the
+/// `/scalar` column of the fast rows of the same method, size and normals.
+fn scalar_reference_rows(n: usize, refs: &[RefResult], rows: &mut Vec<BenchRow>) {
+    for (kind, k, normals, _, secs) in refs {
+        let mvps = n as f64 / secs / 1e6;
+        for row in rows.iter_mut().filter(|r| {
+            r.vertices == n
+                && r.method == kind.as_str()
+                && r.normals == *normals
+                && (r.influences == *k || *kind == MethodKind::Rigid)
+        }) {
+            row.vs_reference = Some(row.mvert_per_s / mvps);
+        }
+        rows.push(BenchRow {
+            method: format!("scalar_reference_{}", kind.as_str()),
+            influences: if *kind == MethodKind::Rigid { 1 } else { *k },
+            vertices: n,
+            threads: 1,
+            normals: *normals,
+            mvert_per_s: mvps,
+            vs_memcpy: None,
+            vs_reference: Some(1.0),
+            max_rel_error: Some(0.0),
+            mtri_per_s: None,
+            vs_lbs: None,
+        });
+    }
 }
 
 /// The median of `f` over bursts filling `min_time` (at least three runs).

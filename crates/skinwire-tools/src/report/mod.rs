@@ -297,7 +297,7 @@ fn posed(s: &Subject, v: Variant, pose: &Pose) -> Result<(Frame, JointCache), Re
     let mesh = &s.rig.mesh;
     let mut frame = Frame::new(mesh.vertex_count(), true);
     let mut cache = JointCache::new(mesh.skeleton());
-    let method = crate::request::method(v.method(), s.binding(v));
+    let method = crate::pipeline::method(v.method(), s.binding(v));
     deform(mesh, pose, method, &mut cache, &mut frame)?;
     Ok((frame, cache))
 }
@@ -346,7 +346,7 @@ fn time_frame(s: &Subject, v: Variant, pose: &Pose, budget: Duration) -> Result<
     let mesh = &s.rig.mesh;
     let mut frame = Frame::new(mesh.vertex_count(), false);
     let mut cache = JointCache::new(mesh.skeleton());
-    let method = crate::request::method(v.method(), s.binding(v));
+    let method = crate::pipeline::method(v.method(), s.binding(v));
     deform(mesh, pose, method, &mut cache, &mut frame)?;
     let start = Instant::now();
     let mut best = f64::INFINITY;
@@ -572,6 +572,19 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
         source,
     })?;
     let mut md = String::new();
+    write_intro(&mut md, e, source);
+    write_fig8(&mut md, e, dir)?;
+    write_fig9(&mut md, e, dir)?;
+    write_tables(&mut md, e, dir)?;
+    write_fig11(&mut md, e, dir)?;
+    for (name, bytes) in &e.glbs {
+        write_file(dir, name, bytes)?;
+    }
+    write_file(dir, "report.md", md.as_bytes())
+}
+
+/// The report's title, what it measured on which rig, and the mesh sizes.
+fn write_intro(md: &mut String, e: &Experiments, source: &str) {
     let _ = writeln!(md, "# The paper's experiments, reproduced\n");
     let _ = writeln!(
         md,
@@ -594,10 +607,13 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
         "Mesh sizes: original {} vertices and {} triangles; 1:4 {} vertices and {} triangles.\n",
         e.sizes[0].0, e.sizes[0].1, e.sizes[1].0, e.sizes[1].1
     );
+}
 
-    // Fig. 8.
+/// Fig. 8's section of `report.md`, and `fig8.csv`, `fig8_profile.csv` and
+/// `fig8.svg` in `dir`.
+fn write_fig8(md: &mut String, e: &Experiments, dir: &Path) -> Result<(), ReportError> {
     let _ = writeln!(md, "## Fig. 8: the joint twisted 180°\n");
-    measure_table(&mut md, &e.fig8);
+    measure_table(md, &e.fig8);
     let lbs = e.fig8.iter().find(|m| m.variant == Variant::Lbs);
     let bb = e.fig8.iter().find(|m| m.variant == Variant::BonesBlending);
     if let (Some(l), Some(b)) = (lbs, bb) {
@@ -634,9 +650,12 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
             &series,
         )
         .as_bytes(),
-    )?;
+    )
+}
 
-    // Fig. 9.
+/// Fig. 9's section of `report.md` (every third bend of its table, and
+/// the last), and `fig9.csv` (every bend) and `fig9.svg` in `dir`.
+fn write_fig9(md: &mut String, e: &Experiments, dir: &Path) -> Result<(), ReportError> {
     let _ = writeln!(md, "## Fig. 9: curvature against bend angle\n");
     let _ = writeln!(md, "![Fig. 9](fig9.svg)\n");
     let mut csv = String::from("bend_deg");
@@ -702,9 +721,12 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
             &series,
         )
         .as_bytes(),
-    )?;
+    )
+}
 
-    // Tables 1 and 2.
+/// The section of Tables 1 and 2 in `report.md`, beside the paper's
+/// figures, and `tables.csv` and `tables.svg` in `dir`.
+fn write_tables(md: &mut String, e: &Experiments, dir: &Path) -> Result<(), ReportError> {
     let _ = writeln!(md, "## Tables 1 and 2: time per frame and mesh size\n");
     let _ = writeln!(
         md,
@@ -750,14 +772,17 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
         dir,
         "tables.svg",
         plot::bar_chart("Tables 1–2: time per frame", "µs per frame", &bars).as_bytes(),
-    )?;
+    )
+}
 
-    // Fig. 11.
+/// Fig. 11's section of `report.md`, and `fig11.csv` and `fig11.svg` in
+/// `dir`.
+fn write_fig11(md: &mut String, e: &Experiments, dir: &Path) -> Result<(), ReportError> {
     let _ = writeln!(
         md,
         "## Fig. 11: the fencing posture (90° twist with a 60° bend)\n"
     );
-    measure_table(&mut md, &e.fig11);
+    measure_table(md, &e.fig11);
     let _ = writeln!(
         md,
         "\nThe paper's posture twists the shoulder against the torso; the built-in arm has no \
@@ -795,9 +820,5 @@ pub fn write(e: &Experiments, source: &str, dir: &Path) -> Result<(), ReportErro
         dir,
         "fig11.svg",
         plot::bar_chart(title, axis, &bars).as_bytes(),
-    )?;
-    for (name, bytes) in &e.glbs {
-        write_file(dir, name, bytes)?;
-    }
-    write_file(dir, "report.md", md.as_bytes())
+    )
 }
