@@ -110,11 +110,22 @@ fn rust_files(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// The code of a file without its comments (doc links name modules the
-/// code does not use) and string literals.
+/// code does not use), string literals and unit-test module.
 fn code(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap();
     let mut out = String::with_capacity(text.len());
-    for line in text.lines() {
+    let mut lines = text.lines().peekable();
+    while let Some(line) = lines.next() {
+        // A file's unit tests (`#[cfg(test)] mod … { … }` at the top level)
+        // are not its code: they may use what the code may not.
+        if line == "#[cfg(test)]" && lines.peek().is_some_and(|l| l.starts_with("mod ")) {
+            for l in lines.by_ref() {
+                if l == "}" {
+                    break;
+                }
+            }
+            continue;
+        }
         let mut in_str = false;
         let mut prev = ' ';
         let mut kept = String::new();
@@ -139,8 +150,16 @@ fn code(path: &Path) -> String {
     out
 }
 
-/// Identifiers `x` that appear as `<prefix>x` in `code`.
+/// Identifiers `x` that appear as `<prefix>x` in `code`, or inside a use
+/// list `<prefix>{x, y::z, …}` (each element's first identifier; `self`
+/// is left out, as it names the prefix's own module).
 fn named_after(code: &str, prefix: &str) -> BTreeSet<String> {
+    let ident = |s: &str| -> String {
+        s.trim_start()
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect()
+    };
     let mut out = BTreeSet::new();
     let mut rest = code;
     while let Some(i) = rest.find(prefix) {
@@ -149,14 +168,30 @@ fn named_after(code: &str, prefix: &str) -> BTreeSet<String> {
         if before.is_some_and(|c| c.is_alphanumeric() || c == '_') {
             continue;
         }
-        let name: String = rest
-            .chars()
-            .take_while(|c| c.is_alphanumeric() || *c == '_')
-            .collect();
-        if !name.is_empty() {
-            out.insert(name);
+        if let Some(list) = rest.strip_prefix('{') {
+            // The list's top-level elements, up to its closing brace.
+            let (mut depth, mut start) = (0usize, 0usize);
+            for (k, c) in list.char_indices() {
+                match c {
+                    '{' => depth += 1,
+                    '}' if depth == 0 => {
+                        out.insert(ident(&list[start..k]));
+                        break;
+                    }
+                    '}' => depth -= 1,
+                    ',' if depth == 0 => {
+                        out.insert(ident(&list[start..k]));
+                        start = k + 1;
+                    }
+                    _ => {}
+                }
+            }
+            continue;
         }
+        out.insert(ident(rest));
     }
+    out.remove("");
+    out.remove("self");
     out
 }
 

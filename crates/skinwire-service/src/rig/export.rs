@@ -19,7 +19,8 @@ use gltf::json::validation::{Checked, USize64};
 use json::accessor::{ComponentType, GenericComponentType, Type};
 use json::buffer::Target;
 
-use super::{Rig, glb};
+use super::glb;
+use super::model::Rig;
 use crate::skin::Frame;
 use crate::skin::clip::{Interpolation, Property};
 
@@ -225,7 +226,7 @@ fn unit_normals(normals: &[[f32; 3]]) -> Vec<[f32; 3]> {
 
 fn primitive(
     w: &mut Writer,
-    p: &super::Primitive,
+    p: &super::model::Primitive,
     positions: &[[f32; 3]],
     normals: Option<&[[f32; 3]]>,
 ) -> json::mesh::Primitive {
@@ -247,11 +248,11 @@ fn primitive(
     let (mut next_uv, mut next_colour) = (u32::from(p.texcoords.is_some()), 0u32);
     for a in &p.attributes {
         let (ty, semantic) = match a.semantic {
-            super::AttributeSemantic::TexCoord(_) => {
+            super::model::AttributeSemantic::TexCoord(_) => {
                 next_uv += 1;
                 (Type::Vec2, json::mesh::Semantic::TexCoords(next_uv - 1))
             }
-            super::AttributeSemantic::Color(_) => {
+            super::model::AttributeSemantic::Color(_) => {
                 next_colour += 1;
                 (Type::Vec4, json::mesh::Semantic::Colors(next_colour - 1))
             }

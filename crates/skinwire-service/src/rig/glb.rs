@@ -3,7 +3,7 @@
 //! broken container gets an error that says exactly what is wrong.
 
 /// Why a GLB container is broken; the message says exactly what is wrong
-/// (wrapped by [`super::ImportError::Container`]).
+/// (wrapped by [`super::import::ImportError::Container`]).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
 pub struct GlbError(pub String);

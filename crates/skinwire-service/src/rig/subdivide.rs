@@ -8,7 +8,7 @@
 //! [`Attribute`]s (zero where a primitive lacks one). A primitive keeps
 //! exactly the attributes it had.
 
-use super::{AttributeSemantic, Primitive, Rig, VertexAttribute};
+use super::model::{AttributeSemantic, Primitive, Rig, VertexAttribute};
 use crate::skin::subdivision::{
     self, Attribute, Part, Plan, Subdivided, SubdivisionError, Surface,
 };

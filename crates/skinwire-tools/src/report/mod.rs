@@ -297,8 +297,8 @@ fn posed(s: &Subject, v: Variant, pose: &Pose) -> Result<(Frame, JointCache), Re
     let mesh = &s.rig.mesh;
     let mut frame = Frame::new(mesh.vertex_count(), true);
     let mut cache = JointCache::new(mesh.skeleton());
-    let method = crate::pipeline::method(v.method(), s.binding(v));
-    deform(mesh, pose, method, &mut cache, &mut frame)?;
+    let settings = crate::pipeline::Settings::new(v.method(), true);
+    crate::pipeline::deform_pose(mesh, s.binding(v), settings, pose, &mut cache, &mut frame)?;
     Ok((frame, cache))
 }
 

@@ -10,10 +10,10 @@ use super::accessors::{check_count, expect_type, primitive_decoded_bytes};
 use super::builder::Builder;
 use super::error::{ImportError, layout};
 use super::skins::MeshNode;
-use crate::rig::AttributeSemantic;
-use crate::rig::MAX_EXTRA_ATTRIBUTES;
-use crate::rig::Primitive;
-use crate::rig::VertexAttribute;
+use crate::rig::model::AttributeSemantic;
+use crate::rig::model::MAX_EXTRA_ATTRIBUTES;
+use crate::rig::model::Primitive;
+use crate::rig::model::VertexAttribute;
 use crate::skin::bindings::InfluencesBuilder;
 use crate::skin::{Skeleton, SkinError, SkinnedMesh};
 

@@ -4,8 +4,8 @@
 
 use super::buffers::{classify_external, decode_data_uri};
 use super::error::ImportError;
-use crate::rig::Image;
-use crate::rig::MaterialSet;
+use crate::rig::model::Image;
+use crate::rig::model::MaterialSet;
 
 /// Extensions whose data skinwire can carry without interpreting it.
 pub(super) const CARRIED_EXTENSIONS: &[&str] = &[

@@ -71,8 +71,8 @@ use self::document::read_document;
 use self::hierarchy::Graph;
 use self::materials::{load_images, material_set};
 use self::skins::Bones;
-use crate::rig::Image;
-use crate::rig::Rig;
+use crate::rig::model::Image;
+use crate::rig::model::Rig;
 use crate::skin::Cancel;
 
 pub use self::error::ImportError;
