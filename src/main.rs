@@ -97,7 +97,7 @@ fn main() -> ExitCode {
     }
 }
 
-/// `skinwire serve`: logs to stderr in the format asked for, then runs
+/// `skinwire serve`: logs to stdout in the format asked for, then runs
 /// the service the library composes.
 fn serve(options: &ServeOptions) -> Result<(), String> {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {

@@ -408,39 +408,69 @@ fn sibling_graph(base: &Path, prefix: &str, parent: &str) -> BTreeMap<String, BT
 }
 
 #[test]
-fn no_import_circles_in_the_core_the_importer_or_the_service() {
-    let service = root().join("crates/skinwire-service/src");
-    for (dir, base, prefix, parent) in [
-        ("skin", core_src(), "crate::", "lib"),
-        ("rig", service.join("rig"), "crate::rig::", "mod"),
-        (
-            "service",
-            service.join("service"),
-            "crate::service::",
-            "mod",
-        ),
-        ("wire", service.join("wire"), "crate::wire::", "mod"),
-    ] {
-        let graph = sibling_graph(&base, prefix, parent);
-        assert!(graph.len() > 3, "{dir}: {graph:?}");
-        for start in graph.keys() {
-            // Depth-first from `start`: reaching it again is a circle.
-            let mut stack: Vec<(String, Vec<String>)> = vec![(start.clone(), vec![start.clone()])];
-            let mut done = BTreeSet::new();
-            while let Some((at, path)) = stack.pop() {
-                for next in &graph[&at] {
-                    if next == start {
-                        panic!("{dir}: import circle {} → {start}", path.join(" → "));
-                    }
-                    if done.insert(next.clone()) {
-                        let mut p = path.clone();
-                        p.push(next.clone());
-                        stack.push((next.clone(), p));
-                    }
+fn no_import_circles_in_any_folder_of_the_crates() {
+    let mut circles = Vec::new();
+    let mut folders = 0;
+    for (src, is) in library_srcs() {
+        let mut dirs = vec![src.clone()];
+        let mut k = 0;
+        while k < dirs.len() {
+            for e in std::fs::read_dir(&dirs[k]).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    dirs.push(p);
+                }
+            }
+            k += 1;
+        }
+        for dir in dirs {
+            let rel = dir
+                .strip_prefix(&src)
+                .unwrap()
+                .to_string_lossy()
+                .replace('/', "::");
+            let (prefix, parent) = match (rel.is_empty(), is) {
+                // The core's root: its modules and lib.rs.
+                (true, Some(_)) => ("crate::".to_owned(), "lib"),
+                // Another crate's root: its top-level modules, whose uses
+                // `ALLOWED` checks.
+                (true, None) => continue,
+                (false, _) => (format!("crate::{rel}::"), "mod"),
+            };
+            folders += 1;
+            let graph = sibling_graph(&dir, &prefix, parent);
+            if let Some(c) = circle(&graph) {
+                circles.push(format!(
+                    "{}: {c}",
+                    dir.strip_prefix(root()).unwrap().display()
+                ));
+            }
+        }
+    }
+    assert!(folders >= 12, "only {folders} folders");
+    assert!(circles.is_empty(), "import circles: {circles:#?}");
+}
+
+/// A circle of `graph`, as `a → b → a`, if it has one.
+fn circle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<String> {
+    for start in graph.keys() {
+        // Depth-first from `start`: reaching it again is a circle.
+        let mut stack: Vec<(String, Vec<String>)> = vec![(start.clone(), vec![start.clone()])];
+        let mut done = BTreeSet::new();
+        while let Some((at, path)) = stack.pop() {
+            for next in &graph[&at] {
+                if next == start {
+                    return Some(format!("{} → {start}", path.join(" → ")));
+                }
+                if done.insert(next.clone()) {
+                    let mut p = path.clone();
+                    p.push(next.clone());
+                    stack.push((next.clone(), p));
                 }
             }
         }
     }
+    None
 }
 
 fn architecture() -> String {
@@ -618,4 +648,56 @@ fn fn_name(line: &str) -> Option<&str> {
     let name = rest.strip_prefix("fn ")?;
     let end = name.find(|c: char| !(c.is_alphanumeric() || c == '_'))?;
     Some(&name[..end])
+}
+
+/// The diagram in `ARCHITECTURE.md` ("Which module may use which") is
+/// `ALLOWED`, edge for edge: one `a ──► b, c` per module (two may share a
+/// line, apart by spaces), `nothing` for none, the binary left out.
+#[test]
+fn the_diagram_is_the_allowed_table() {
+    let map = architecture();
+    let section = map
+        .split("## Which module may use which")
+        .nth(1)
+        .expect("the map has its diagram section");
+    let block = section
+        .split("```")
+        .nth(1)
+        .expect("the diagram is a code block");
+    let mut drawn: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for line in block.lines().filter(|l| l.contains('►')) {
+        let mut segments = Vec::new();
+        let mut rest = line.trim();
+        // A second "x ──► …" on the line starts after a run of spaces.
+        while let Some(at) = rest.find("   ") {
+            let (a, b) = rest.split_at(at);
+            segments.push(a.trim());
+            rest = b.trim();
+        }
+        segments.push(rest);
+        for seg in segments {
+            let (from, to) = seg.split_once("──►").expect("an arrow");
+            let from = from.split_whitespace().next().unwrap().to_owned();
+            if from == "the" {
+                continue; // the binary may use any
+            }
+            let uses: BTreeSet<String> = to
+                .split(',')
+                .map(|t| t.split_whitespace().next().unwrap_or("").to_owned())
+                .filter(|t| !t.is_empty() && t != "nothing")
+                .collect();
+            assert!(
+                drawn.insert(from.clone(), uses).is_none(),
+                "{from} is drawn twice"
+            );
+        }
+    }
+    let allowed: BTreeMap<String, BTreeSet<String>> = ALLOWED
+        .iter()
+        .map(|(m, uses)| (m.to_string(), uses.iter().map(|u| u.to_string()).collect()))
+        .collect();
+    assert_eq!(
+        drawn, allowed,
+        "ARCHITECTURE.md's diagram and tidy's ALLOWED differ"
+    );
 }

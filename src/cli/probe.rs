@@ -34,7 +34,11 @@ async fn get_status(url: &str) -> Result<u16, String> {
         .ok_or_else(|| format!("{url}: no host"))?
         .clone();
     let port = authority.port_u16().unwrap_or(80);
-    let tcp = tokio::net::TcpStream::connect((authority.host(), port))
+    // `host()` keeps an IPv6 literal's brackets, which a socket address
+    // does not take.
+    let host = authority.host();
+    let bare = host.trim_start_matches('[').trim_end_matches(']');
+    let tcp = tokio::net::TcpStream::connect((bare, port))
         .await
         .map_err(|e| format!("{url}: {e}"))?;
     let (mut sender, conn) = hyper::client::conn::http1::handshake(TokioIo::new(tcp))
@@ -43,7 +47,7 @@ async fn get_status(url: &str) -> Result<u16, String> {
     tokio::spawn(conn);
     let path = uri.path_and_query().map_or("/", |p| p.as_str());
     let request = hyper::Request::get(path)
-        .header(hyper::header::HOST, authority.as_str())
+        .header(hyper::header::HOST, format!("{host}:{port}"))
         .body(Empty::<Bytes>::new())
         .map_err(|e| format!("{url}: {e}"))?;
     let response = sender

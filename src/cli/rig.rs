@@ -37,10 +37,12 @@ pub enum FormatArg {
     Glb,
 }
 
+/// A file's bytes, or an error naming it.
 pub fn read(path: &Path) -> Result<Vec<u8>, String> {
     std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// A rig file imported under the default limits.
 pub fn load_rig(path: &Path) -> Result<rig::Rig, String> {
     let bytes = read(path)?;
     rig::import(&bytes, &ImportLimits::default()).map_err(|e| format!("{}: {e}", path.display()))
@@ -52,6 +54,7 @@ pub fn export(file: &Path, out: &Path) -> Result<(), String> {
     std::fs::write(out, rig::export::rig_glb(&rig)).map_err(|e| format!("{}: {e}", out.display()))
 }
 
+/// `skinwire inspect`: the rig's summary and its LBS path, as JSON.
 pub fn inspect(file: &Path) -> Result<(), String> {
     let rig = load_rig(file)?;
     let mut summary = serde_json::to_value(rig.summary()).map_err(|e| e.to_string())?;
@@ -105,6 +108,7 @@ pub struct DeformArgs {
     pub out: PathBuf,
 }
 
+/// `skinwire deform`: one frame through the pipeline, written as asked.
 pub fn deform(a: DeformArgs) -> Result<(), String> {
     let rig = load_rig(&a.rig)?;
     let skel = rig.mesh.skeleton();

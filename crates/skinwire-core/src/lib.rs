@@ -2,8 +2,8 @@
 //!
 //! It works on validated data: a [`Skeleton`], a [`Pose`], per-vertex
 //! [`Influences`] and bind-space vertices ([`SkinnedMesh`]), and writes a
-//! [`Frame`]. Every edge of the product (REST, WebSocket, CLI, bench) calls
-//! [`deform`].
+//! [`Frame`]. skinwire's service reaches it through one frame pipeline
+//! (`skinwire_service::pipeline`); a game loop calls [`deform`] directly.
 //!
 //! ## Semantics
 //! - **Forward kinematics.** `F(j) = F(p(j))·L(j)` in one pass in joint

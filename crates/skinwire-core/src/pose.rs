@@ -58,12 +58,12 @@ impl UnitQuat {
         Self(q)
     }
 
-    /// Wraps a quaternion within 1e-3 of unit squared length as it is,
-    /// bit for bit (`None` otherwise): for quaternions the core normalised
-    /// itself and that come back (a stream's recipe), where normalising
-    /// again could move a bit.
+    /// Wraps a quaternion that is unit to f32 rounding (squared length
+    /// within 1e-5 of 1) as it is, bit for bit, and `None` otherwise: for
+    /// quaternions the core normalised itself and that come back (a
+    /// stream's recipe), where normalising again could move a bit.
     pub fn from_normalised(q: Quat) -> Option<Self> {
-        (q.is_finite() && (q.length_squared() - 1.0).abs() < 1e-3).then_some(Self(q))
+        (q.is_finite() && (q.length_squared() - 1.0).abs() < 1e-5).then_some(Self(q))
     }
 
     /// The quaternion.

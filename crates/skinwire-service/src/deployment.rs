@@ -438,7 +438,10 @@ impl Composed {
 }
 
 /// Composes the service the options describe: reads the configuration,
-/// opens the store and connects to NATS where the options say.
+/// opens the store and connects to NATS where the options say. Call it
+/// outside a tokio runtime: a NATS link connects on a runtime of its own
+/// and blocks until it is up (or its start wait passes); then make the
+/// state with [`Composed::into_state`] inside the runtime that serves.
 pub fn start(options: &ServeOptions) -> Result<Composed, ServeError> {
     let a = options;
     let config = a.config()?;

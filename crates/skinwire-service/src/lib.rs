@@ -1,8 +1,9 @@
-//! skinwire's service: rigs in and out of glTF ([`rig`]), the wire
-//! encodings ([`wire`]), where rigs are kept ([`store`]), the channels
-//! streams post on ([`streams`]), the NATS link ([`nats`]), the pose-to-frame
-//! requests ([`request`]), the paper's subdivision and metrics on rigs
-//! ([`refine`], [`analyze`]) and the HTTP/WebSocket API ([`service`]).
+//! skinwire's service: rigs in and out of glTF ([`rig`]), the frame
+//! pipeline that makes every frame ([`pipeline`]), the wire encodings
+//! ([`wire`]), where rigs are kept ([`store`]), the channels streams post
+//! on ([`streams`]), the NATS link ([`nats`]), the paper's subdivision and
+//! metrics on rigs ([`refine`], [`analyze`]), the HTTP/WebSocket API
+//! ([`service`]) and its composition ([`deployment`]).
 //!
 //! The skinning itself is [`skinwire_core`], re-exported as [`skin`]; this
 //! crate does no skinning math of its own. `ARCHITECTURE.md` is the map.
@@ -15,8 +16,8 @@ pub use skinwire_core as skin;
 pub mod analyze;
 pub mod deployment;
 pub mod nats;
-pub mod refine;
 pub mod pipeline;
+pub mod refine;
 pub mod rig;
 pub mod service;
 pub mod store;

@@ -185,7 +185,12 @@ mod x86 {
     //! the 512-bit blend for the normal code cost more than it saved
     //! (random K=1, 100k: 100 against 178 Mvert/s; docs/benchmarks.md).
 
-    use super::*;
+    use super::{KernelSet, RangeKernel, skin, with_normal_matrices};
+    use crate::cache::{BlendJoint, JointCache};
+    use crate::kernels::{Out, Rows, portable};
+    use crate::lanes::{Block, NormalBlock};
+    use crate::lbs_groups::LbsGroups;
+
     use crate::kernels::{avx2, avx512};
     use crate::lbs_groups::Lanes;
 

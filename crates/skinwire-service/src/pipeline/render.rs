@@ -5,7 +5,9 @@
 
 use bytes::{Bytes, BytesMut};
 
-use super::{FrameError, Workspace, method};
+use super::deform::method;
+use super::error::FrameError;
+use super::workspace::Workspace;
 use crate::rig::Rig;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::{

@@ -7,7 +7,7 @@ use crate::skin::Pose;
 use crate::skin::clip::Wrap;
 use crate::wire::pose::PoseJson;
 
-use super::RequestError;
+use super::error::RequestError;
 
 /// Where the pose comes from.
 #[derive(Debug, Clone, Copy)]

@@ -39,8 +39,8 @@ use axum::routing::{get, post};
 use subtle::ConstantTimeEq;
 use tower_http::cors::{AllowOrigin, Any, CorsLayer};
 
-use problem::Problem;
 pub use config::ServiceConfig;
+use problem::Problem;
 pub use state::AppState;
 
 /// Every route and its methods: the contract `openapi.yaml` documents

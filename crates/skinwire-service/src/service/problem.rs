@@ -202,6 +202,7 @@ impl From<EncodeError> for Problem {
                 Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
             }
             EncodeError::Mq16(e) => Problem::internal("mq16 encoding", e),
+            EncodeError::Json(e) => Problem::internal("JSON frame encoding", e),
         }
     }
 }

@@ -8,7 +8,7 @@ use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::{RigStore, StoreError, valid_key};
+use super::contract::{Blob, RigStore, StoreError, valid_key};
 
 /// Rigs in a data folder.
 #[derive(Debug, Clone)]
@@ -141,12 +141,12 @@ impl RigStore for FsStore {
         }
     }
 
-    fn open(&self, rig: &str, key: &str) -> Result<Option<super::Blob>, StoreError> {
+    fn open(&self, rig: &str, key: &str) -> Result<Option<Blob>, StoreError> {
         let path = self.blob(rig, key)?;
         match File::open(&path) {
             Ok(f) => {
                 let len = f.metadata().map_err(io("stat", &path))?.len();
-                Ok(Some(super::Blob {
+                Ok(Some(Blob {
                     len,
                     reader: Box::new(f),
                 }))

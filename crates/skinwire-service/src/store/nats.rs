@@ -14,7 +14,8 @@ use std::sync::{Arc, Mutex, OnceLock};
 use futures_util::StreamExt;
 use tokio::io::AsyncReadExt;
 
-use super::{Blob, RigStore, StoreError, snapshot, valid_key};
+use super::contract::{Blob, RigStore, StoreError, valid_key};
+use super::snapshot;
 use crate::nats::{NatsError, NatsLink};
 
 /// Rigs on NATS JetStream.

@@ -25,7 +25,7 @@ use bytes::Bytes;
 use futures_util::{FutureExt, StreamExt};
 use tokio::sync::watch;
 
-use super::{ChannelKey, FanOut, FanOutError, InProcess, Latest, Relay};
+use super::channels::{ChannelKey, FanOut, FanOutError, InProcess, Latest, Relay};
 use crate::nats::NatsLink;
 
 const REPLICA: &str = "Skinwire-Replica";

@@ -730,11 +730,7 @@ pub type Arrays<'a, T> = (&'a mut [[T; 3]], Option<&'a mut [[T; 3]]>);
 /// into; then [`finish_q16_fused`] writes the head. `None` where the path
 /// does not apply (no vertices, a big-endian host, a buffer not 2-byte
 /// aligned): encode from floats with [`encode_q16_hinted`].
-pub fn q16_arrays(
-    vertex_count: usize,
-    normals: bool,
-    out: &mut [u8],
-) -> Option<Arrays<'_, u16>> {
+pub fn q16_arrays(vertex_count: usize, normals: bool, out: &mut [u8]) -> Option<Arrays<'_, u16>> {
     let n = vertex_count;
     assert_eq!(out.len(), Encoding::Q16.frame_len(n, normals));
     if n == 0 || cfg!(target_endian = "big") {

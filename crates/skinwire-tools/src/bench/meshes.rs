@@ -236,7 +236,7 @@ fn time_interleaved(
         let start = Instant::now();
         while memcpy_samples.len() < 3 || start.elapsed() < burst {
             let t = Instant::now();
-            super::copy_bytes(timing.threads, src, dst);
+            super::measure::copy_bytes(timing.threads, src, dst);
             memcpy_samples.push(t.elapsed().as_secs_f64());
         }
         for r in rows.iter_mut() {
@@ -276,9 +276,9 @@ fn mesh_row(
         .find(|(key, _)| *key == (r.influences, r.method, r.normals))
         .expect("computed above")
         .1;
-    let err = super::max_rel_error(r.frame.positions(), &want.0);
-    let nerr = super::max_normal_error(r.frame.normals(), want.1.as_deref());
-    if err > agreement || nerr > super::NORMAL_AGREEMENT {
+    let err = super::measure::max_rel_error(r.frame.positions(), &want.0);
+    let nerr = super::measure::max_normal_error(r.frame.normals(), want.1.as_deref());
+    if err > agreement || nerr > super::measure::NORMAL_AGREEMENT {
         return Err(format!(
             "{} {} k={} n={n} normals={} path={:?}: positions {err:e} of the bbox diagonal, normals {nerr:e}, from the reference",
             kind.as_str(),

@@ -21,12 +21,15 @@
 //! (`lbs_into_q16`, as a stream does), against the same memcpy.
 
 pub mod codec;
+pub mod measure;
 pub mod meshes;
+
+pub use measure::NORMAL_AGREEMENT;
+use measure::{copy_bytes, max_normal_error, max_rel_error};
 
 use std::time::{Duration, Instant};
 
 use glam::{Quat, Vec3};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::procedural::{SplitMix, bench_mesh};
@@ -240,50 +243,6 @@ impl Run<'_> {
 fn median(samples: &mut [f64]) -> f64 {
     samples.sort_by(f64::total_cmp);
     samples[samples.len() / 2]
-}
-
-pub(crate) fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
-    let diag = crate::skin::reference::bbox_diagonal(b).max(1e-12) as f64;
-    a.iter()
-        .zip(b)
-        .map(|(p, q)| Vec3::from_array(*p).distance(Vec3::from_array(*q)) as f64)
-        .fold(0.0, f64::max)
-        / diag
-}
-
-/// The largest distance between matching unit normals (0 without normals).
-/// Normals are directions, so the error is absolute, not over a diagonal.
-pub(crate) fn max_normal_error(a: Option<&[[f32; 3]]>, b: Option<&[[f32; 3]]>) -> f64 {
-    match (a, b) {
-        (Some(a), Some(b)) => a
-            .iter()
-            .zip(b)
-            .map(|(p, q)| Vec3::from_array(*p).distance(Vec3::from_array(*q)) as f64)
-            .fold(0.0, f64::max),
-        (None, None) => 0.0,
-        _ => f64::INFINITY,
-    }
-}
-
-/// Largest normal error a fast path may show against the reference (unit
-/// vectors, 0.06°). The kernels reorder the cofactor arithmetic and use
-/// FMA, and uniform random weights over four random joints make nearly
-/// singular blended matrices whose cofactor direction amplifies rounding:
-/// the grouped path showed 1.6e-4 on the 1M `random` mesh, LBS-4. A wrong
-/// kernel is off by far more (an unchanged bind normal: about 1).
-pub const NORMAL_AGREEMENT: f64 = 1e-3;
-
-/// The memcpy baseline: `src` into `dst`, on one thread or in 1 MiB
-/// chunks across the pool.
-pub(crate) fn copy_bytes(threads: usize, src: &[u8], dst: &mut [u8]) {
-    if threads == 1 {
-        dst.copy_from_slice(src);
-    } else {
-        dst.par_chunks_mut(1 << 20)
-            .zip(src.par_chunks(1 << 20))
-            .for_each(|(d, s)| d.copy_from_slice(s));
-    }
-    std::hint::black_box(dst);
 }
 
 /// Runs the benchmark. Fails if any fast path disagrees with the reference.

@@ -6,7 +6,7 @@
 use std::arch::x86_64::*;
 
 use super::grouped::store_lanes;
-use super::normalize_soa;
+use super::simd::normalize_soa;
 use crate::cache::BlendJoint;
 use crate::kernels::Out;
 use crate::lanes::{Block, NormalBlock};

@@ -6,8 +6,8 @@
 
 use std::arch::x86_64::*;
 
+use super::simd::{Rows8, SIGN, cross_soa, normalize_soa, prefetch_lines, store_soa8};
 use super::vertex::dq_apply_soa;
-use super::{Rows8, SIGN, cross_soa, normalize_soa, prefetch_lines, store_soa8};
 use crate::cache::{JointCache, LineMat4};
 use crate::kernels::Out;
 use crate::lanes::{LANES, NormalBlock};

@@ -7,7 +7,7 @@
 use std::arch::x86_64::*;
 
 use super::grouped::{LaneSink, consecutive_run, lbs_blocks};
-use super::{SIGN, prefetch_lines};
+use super::simd::{SIGN, prefetch_lines};
 use crate::cache::LineMat4;
 use crate::lanes::{LANES, NormalBlock};
 use crate::lbs_groups::Lanes;

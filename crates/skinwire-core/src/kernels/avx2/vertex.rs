@@ -5,7 +5,7 @@
 
 use std::arch::x86_64::*;
 
-use super::{
+use super::simd::{
     PREFETCH_AHEAD, Rows8, SIGN, load_batch, normalize_soa, normalize_soa_signed, prefetch_lines,
     prefetch_rows, store_batch, store3, transpose4_in_halves, transpose8,
 };

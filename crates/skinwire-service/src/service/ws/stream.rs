@@ -718,7 +718,11 @@ mod tests {
             Arc::new(InProcess::default()),
         );
         s.load().await;
-        let path = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
+        // The workspace's fixtures, at its root.
+        let path = format!(
+            "{}/../../tests/fixtures/{fixture}",
+            env!("CARGO_MANIFEST_DIR")
+        );
         let upload = Request::post("/v1/rigs")
             .header("content-type", "model/gltf-binary")
             .body(Body::from(std::fs::read(path).unwrap()))
