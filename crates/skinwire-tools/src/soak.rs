@@ -144,14 +144,6 @@ impl Clock {
     }
 }
 
-fn percentile(sorted: &[f32], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    f64::from(sorted[i])
-}
-
 fn frame_seq(bytes: &[u8]) -> Option<u32> {
     crate::wire::frame::header(bytes).map(|(seq, _, _)| seq)
 }
@@ -165,8 +157,8 @@ fn phase_of(t: &Tally, seconds: f64, readers: usize) -> Phase {
         poster_frames: t.poster_frames.load(Ordering::Relaxed),
         viewer_frames,
         viewer_fps: viewer_frames as f64 / seconds.max(1e-9) / readers.max(1) as f64,
-        latency_p50_ms: percentile(&lat, 0.5),
-        latency_p99_ms: percentile(&lat, 0.99),
+        latency_p50_ms: crate::loadtest::percentile(&lat, 0.5),
+        latency_p99_ms: crate::loadtest::percentile(&lat, 0.99),
         errors: t.errors.load(Ordering::Relaxed),
     }
 }

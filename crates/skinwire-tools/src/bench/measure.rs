@@ -1,8 +1,35 @@
-//! What the bench's row families share: the memcpy baseline and the
-//! agreement checks against the scalar reference.
+//! What the bench's row families share: how a row is timed (rounds of
+//! bursts), the memcpy baseline and the agreement checks against the
+//! scalar reference.
+
+use std::time::{Duration, Instant};
 
 use glam::Vec3;
 use rayon::prelude::*;
+
+/// Bursts per row: the rows take turns, so a slow spell of the shared
+/// machine is spread over every row instead of landing on one.
+pub(super) const ROUNDS: u32 = 3;
+
+/// One burst of a row: one untimed call (so its data is as warm as in
+/// steady use), then timed calls, at least three and for at least `burst`,
+/// each call's seconds pushed to `samples`.
+pub(super) fn time_burst<E>(
+    burst: Duration,
+    samples: &mut Vec<f64>,
+    mut once: impl FnMut() -> Result<(), E>,
+) -> Result<(), E> {
+    once()?;
+    let start = Instant::now();
+    let mut k = 0;
+    while k < 3 || start.elapsed() < burst {
+        let t = Instant::now();
+        once()?;
+        samples.push(t.elapsed().as_secs_f64());
+        k += 1;
+    }
+    Ok(())
+}
 
 pub(crate) fn max_rel_error(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     let diag = crate::skin::reference::bbox_diagonal(b).max(1e-12) as f64;

@@ -5,10 +5,11 @@
 //! mean run, and the path it took; the row of the mesh's own choice is
 //! marked, so a wrong choice shows as a faster unmarked row beside it.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde::Serialize;
 
+use super::measure::{ROUNDS, copy_bytes, time_burst};
 use crate::procedural::MeshKind;
 use crate::skin::{
     Backend, DeformOptions, Frame, JointCache, LbsPath, Method, MethodKind, Pose, SkinnedMesh,
@@ -58,8 +59,6 @@ pub struct MeshBench {
     /// Time per row, over all bursts.
     pub min_time: Duration,
 }
-
-const ROUNDS: u32 = 3;
 
 struct Row<'m> {
     method: MethodKind,
@@ -233,28 +232,19 @@ fn time_interleaved(
     let burst = timing.burst;
     let mut memcpy_samples = Vec::new();
     for _ in 0..ROUNDS {
-        let start = Instant::now();
-        while memcpy_samples.len() < 3 || start.elapsed() < burst {
-            let t = Instant::now();
-            super::measure::copy_bytes(timing.threads, src, dst);
-            memcpy_samples.push(t.elapsed().as_secs_f64());
-        }
+        time_burst(burst, &mut memcpy_samples, || {
+            copy_bytes(timing.threads, src, dst);
+            Ok::<(), String>(())
+        })?;
         for r in rows.iter_mut() {
             let m = lbs_or_dqs(r.method);
             let opts = timing.options(r.path);
-            let once = |r: &mut Row| {
+            let mut samples = std::mem::take(&mut r.samples);
+            time_burst(burst, &mut samples, || {
                 deform_with(r.mesh, pose, m, &mut r.cache, &mut r.frame, opts)
                     .map_err(|e| e.to_string())
-            };
-            once(r)?;
-            let start = Instant::now();
-            let mut i = 0;
-            while i < 3 || start.elapsed() < burst {
-                let t = Instant::now();
-                once(r)?;
-                r.samples.push(t.elapsed().as_secs_f64());
-                i += 1;
-            }
+            })?;
+            r.samples = samples;
         }
     }
     Ok(memcpy_samples)

@@ -25,7 +25,7 @@ pub mod measure;
 pub mod meshes;
 
 pub use measure::NORMAL_AGREEMENT;
-use measure::{copy_bytes, max_normal_error, max_rel_error};
+use measure::{ROUNDS, copy_bytes, max_normal_error, max_rel_error, time_burst};
 
 use std::time::{Duration, Instant};
 
@@ -159,9 +159,6 @@ const CASES: [Case; 6] = [
         influences: 4,
     },
 ];
-
-/// Bursts per row; see `time_interleaved`.
-const ROUNDS: u32 = 3;
 
 /// Agreement bound between fast and reference, relative to the bbox diagonal.
 pub const AGREEMENT: f64 = 1e-5;
@@ -576,35 +573,22 @@ fn time_interleaved(
     let mut memcpy_samples = Vec::new();
     let mut codec_samples = [Vec::new(), Vec::new(), Vec::new()];
     for _ in 0..ROUNDS {
-        baselines.memcpy();
-        let start = Instant::now();
-        while memcpy_samples.len() < 3 || start.elapsed() < burst {
-            let t = Instant::now();
+        time_burst(burst, &mut memcpy_samples, || {
             baselines.memcpy();
-            memcpy_samples.push(t.elapsed().as_secs_f64());
-        }
+            Ok::<(), String>(())
+        })?;
         for (row, samples) in codec_samples.iter_mut().enumerate() {
             if baselines.threads != 1 {
                 break;
             }
-            baselines.codec_once(row)?;
-            let start = Instant::now();
-            while samples.len() < 3 || start.elapsed() < burst {
-                let t = Instant::now();
-                baselines.codec_once(row)?;
-                samples.push(t.elapsed().as_secs_f64());
-            }
+            time_burst(burst, samples, || baselines.codec_once(row))?;
         }
         for r in runs.iter_mut() {
-            r.frame_once(&chain.pose, &chain.binding, opts)?;
-            let start = Instant::now();
-            let mut k = 0;
-            while k < 3 || start.elapsed() < burst {
-                let t = Instant::now();
-                r.frame_once(&chain.pose, &chain.binding, opts)?;
-                r.samples.push(t.elapsed().as_secs_f64());
-                k += 1;
-            }
+            let mut samples = std::mem::take(&mut r.samples);
+            time_burst(burst, &mut samples, || {
+                r.frame_once(&chain.pose, &chain.binding, opts)
+            })?;
+            r.samples = samples;
         }
     }
     Ok((memcpy_samples, codec_samples))

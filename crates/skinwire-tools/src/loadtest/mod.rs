@@ -205,11 +205,12 @@ impl Conn {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
+/// The `p` quantile (0..=1) of sorted samples, the nearest rank; 0 for none.
+pub(crate) fn percentile<T: Copy + Into<f64>>(sorted: &[T], p: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
     }
-    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize].into()
 }
 
 /// A body for request `i`: the rig's first clip at a time that varies.
