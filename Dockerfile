@@ -14,14 +14,16 @@ COPY benches benches
 COPY viewer viewer
 COPY clients/js clients/js
 # One portable binary: kernels are chosen at run time, so no target-cpu here.
-RUN cargo build --release --locked --bin skinwire \
- && strip target/release/skinwire
+# The dist profile: release with thin LTO, so the core inlines into the
+# service across their crates (Cargo.toml says why).
+RUN cargo build --profile dist --locked --bin skinwire \
+ && strip target/dist/skinwire
 
 FROM debian:bookworm-slim
 RUN useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin skinwire \
  && mkdir -p /data \
  && chown skinwire /data
-COPY --from=build /src/target/release/skinwire /usr/local/bin/skinwire
+COPY --from=build /src/target/dist/skinwire /usr/local/bin/skinwire
 USER skinwire
 ENV SKINWIRE_ADDR=0.0.0.0:8080 \
     SKINWIRE_DATA=/data
