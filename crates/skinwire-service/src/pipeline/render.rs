@@ -5,14 +5,12 @@
 
 use bytes::{Bytes, BytesMut};
 
-use super::deform::method;
+use super::deform::{Settings, deform_pose, method};
 use super::error::FrameError;
 use super::workspace::Workspace;
 use crate::rig::Rig;
 use crate::skin::bones_blending::BonesBlendingBinding;
-use crate::skin::{
-    DeformOptions, Method, MethodKind, deform_into, deform_lbs_quantised, deform_with,
-};
+use crate::skin::{DeformOptions, Method, MethodKind, deform_into, deform_lbs_quantised};
 use crate::wire::frame::{self, Encoding, Q16Hint};
 
 /// How one frame is made from a posed workspace.
@@ -80,15 +78,7 @@ fn q16(
     {
         return Ok(true);
     }
-    ws.frame.reshape(n, normals);
-    deform_with(
-        mesh,
-        &ws.pose,
-        method,
-        &mut ws.cache,
-        &mut ws.frame,
-        spec.options,
-    )?;
+    into_workspace(rig, binding, ws, spec)?;
     frame::encode_q16_hinted(spec.seq, &ws.frame, out, hint)?;
     Ok(false)
 }
@@ -116,18 +106,34 @@ fn f32(
             )?;
         }
         None => {
-            ws.frame.reshape(n, normals);
-            deform_with(
-                mesh,
-                &ws.pose,
-                method,
-                &mut ws.cache,
-                &mut ws.frame,
-                spec.options,
-            )?;
+            into_workspace(rig, binding, ws, spec)?;
             buf.clear();
             frame::encode(spec.seq, &ws.frame, buf);
         }
     }
+    Ok(())
+}
+
+/// The fallback of both encodings: the pose deformed into the workspace's
+/// frame, through the pipeline's own last step.
+fn into_workspace(
+    rig: &Rig,
+    binding: &BonesBlendingBinding,
+    ws: &mut Workspace,
+    spec: &FrameSpec,
+) -> Result<(), FrameError> {
+    let settings = Settings {
+        kind: spec.method,
+        normals: spec.normals,
+        options: spec.options,
+    };
+    deform_pose(
+        &rig.mesh,
+        binding,
+        settings,
+        &ws.pose,
+        &mut ws.cache,
+        &mut ws.frame,
+    )?;
     Ok(())
 }
