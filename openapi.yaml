@@ -40,6 +40,7 @@ info:
     | `rig-limit` | 422 | the rig exceeds an import limit (named in `detail`) |
     | `invalid-pose` | 422 | unknown joint, bad quaternion, non-finite value |
     | `unknown-clip` | 422 | the rig has no such clip |
+    | `invalid-morph` | 422 | a pose's `morph` names no mesh (or several), a target the mesh lacks, the wrong number of weights, or a weight beyond f32 range; or the rig has no morph targets |
     | `invalid-bones-blending` | 422 | the configuration does not fit the rig |
     | `not-deformable` | 422 | the method needs rotations the pose does not give |
     | `batch-too-large` | 422 | too many poses, or too many bytes, in a batch |
@@ -839,7 +840,7 @@ components:
         start: { type: number, description: Time of the first key. }
     RigSummary:
       type: object
-      required: [id, name, vertex_count, triangle_count, joints, clips, bones_blending, warnings, content_sha256, created_at]
+      required: [id, name, vertex_count, triangle_count, joints, clips, morph, bones_blending, warnings, content_sha256, created_at]
       properties:
         id: { type: string }
         name: { type: string }
@@ -848,11 +849,31 @@ components:
         max_influences: { type: integer }
         joints: { type: array, items: { $ref: "#/components/schemas/Joint" } }
         clips: { type: array, items: { $ref: "#/components/schemas/Clip" } }
+        morph:
+          type: array
+          description: The meshes with morph targets, one entry per node that instances one (empty for a rig without).
+          items: { $ref: "#/components/schemas/MorphMesh" }
         bones_blending: { $ref: "#/components/schemas/BonesBlendingState" }
         warnings: { type: array, items: { type: string } }
         content_sha256: { type: string, description: SHA-256 of the uploaded bytes. }
         created_at: { type: string, format: date-time }
         derived_from: { $ref: "#/components/schemas/Derivation" }
+    MorphMesh:
+      type: object
+      required: [mesh, node, keys, targets, target_count, weights]
+      properties:
+        mesh: { type: integer, description: The glTF mesh index. }
+        node: { type: integer, description: The glTF node that instances it. }
+        keys:
+          type: array
+          items: { type: string }
+          description: "What a pose's `morph` may name it by: the mesh's name, the node's name, the mesh index in decimal."
+        targets:
+          type: array
+          items: { type: string }
+          description: "Target names from `mesh.extras.targetNames`; empty if the file has none (then name targets by decimal index)."
+        target_count: { type: integer }
+        weights: { type: array, items: { type: number }, description: "Default weights: the node's, else the mesh's, else zero." }
     BonesBlendingState:
       type: object
       description: The configuration as resolved, with the values used and the vertices bound.
@@ -929,6 +950,19 @@ components:
           type: object
           description: Overrides keyed by joint name or decimal index; other joints keep their rest transform.
           additionalProperties: { $ref: "#/components/schemas/JointPose" }
+        morph:
+          type: object
+          description: |
+            Morph-target weights keyed by mesh: the mesh's name, the name of a
+            node that instances it, or its index in decimal (a key that names
+            more than one mesh is 422). A list gives one weight per target; an
+            object sets targets by name (or decimal index) and leaves the rest
+            at their defaults. Meshes not named keep their default weights.
+            Morphing is in bind space, before skinning, for every method.
+          additionalProperties:
+            oneOf:
+              - { type: array, items: { type: number } }
+              - { type: object, additionalProperties: { type: number } }
     ClipRef:
       type: object
       additionalProperties: false

@@ -193,6 +193,8 @@ fn deform_by_pose_with_bones_blending_config() {
 #[test]
 fn errors_are_one_line_on_stderr_with_a_failure_code() {
     let tmp = scratch();
+    let bad_morph = tmp.path().join("bad-morph.json");
+    std::fs::write(&bad_morph, r#"{"morph": {"0": {"smile": 1.0}}}"#).unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             vec!["inspect".into(), fixture("bad/external-uri.gltf")],
@@ -215,6 +217,18 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
                 tmp.path().join("x").display().to_string(),
             ],
             "no clip \"walk\"",
+        ),
+        (
+            vec![
+                "deform".into(),
+                "--rig".into(),
+                fixture("SimpleMorph.gltf"),
+                "--pose".into(),
+                bad_morph.display().to_string(),
+                "--out".into(),
+                tmp.path().join("y").display().to_string(),
+            ],
+            "morph \"0\": no target \"smile\"",
         ),
     ];
     for (args, needle) in cases {

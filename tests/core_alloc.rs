@@ -9,7 +9,8 @@ use glam::Quat;
 use skinwire::procedural::bench_mesh;
 use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
 use skinwire::skin::{
-    BonesBlendingBinding, BonesBlendingConfig, Frame, JointCache, Method, Pose, deform,
+    BonesBlendingBinding, BonesBlendingConfig, Frame, JointCache, Method, Pose, SkinnedMesh,
+    SparseTarget, deform,
 };
 
 struct Counting;
@@ -115,6 +116,72 @@ fn run_frames() {
                 );
                 assert_eq!(after - before, 0, "{} allocated", method.kind().as_str());
             }
+        }
+        morphed_frames(&mesh, &binding, &clip);
+    }
+}
+
+/// The same with morph targets: weights that change every frame, and
+/// targets that turn on and off (more or fewer spans), allocate nothing
+/// after the first morphed frame.
+fn morphed_frames(mesh: &SkinnedMesh, binding: &BonesBlendingBinding, clip: &Clip) {
+    let n = mesh.vertex_count() as u32;
+    let target = |start: u32, step: usize| {
+        let vertices: Vec<u32> = (start..n).step_by(step).collect();
+        SparseTarget {
+            positions: vertices
+                .iter()
+                .map(|v| [0.01 * (*v % 7) as f32, 0.0, 0.02])
+                .collect(),
+            normals: Some(vertices.iter().map(|_| [0.0, 0.1, 0.0]).collect()),
+            vertices,
+        }
+    };
+    let targets = [target(0, 3), target(n / 2, 1), target(5, 40)];
+    let mesh = mesh.clone().with_morph_targets(&targets).unwrap();
+    let skel = mesh.skeleton();
+    let mut cache = JointCache::new(skel);
+    let mut pose = Pose::for_skeleton(skel);
+    pose.set_morph_weights(&[0.0; 3]);
+    let weights = |i: usize| {
+        [
+            (i % 3) as f32 * 0.5,
+            if i.is_multiple_of(2) { 0.7 } else { 0.0 },
+            1.0,
+        ]
+    };
+    for normals in [false, true] {
+        let mut frame = Frame::new(mesh.vertex_count(), normals);
+        for method in [
+            Method::Rigid,
+            Method::Lbs,
+            Method::Dqs,
+            Method::BonesBlending(binding),
+        ] {
+            for i in 0..3 {
+                clip.sample_into(i as f32 * 0.1, Wrap::Loop, &mut pose);
+                pose.morph_weights_mut().copy_from_slice(&weights(i));
+                deform(&mesh, &pose, method, &mut cache, &mut frame).unwrap();
+            }
+            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            for i in 0..300 {
+                clip.sample_into(i as f32 / 60.0, Wrap::Loop, &mut pose);
+                pose.morph_weights_mut().copy_from_slice(&weights(i));
+                deform(&mesh, &pose, method, &mut cache, &mut frame).unwrap();
+            }
+            let after = ALLOCATIONS.load(Ordering::SeqCst);
+            println!(
+                "{} vertices, morphed {}, normals {normals}: {} allocations in 300 frames",
+                mesh.vertex_count(),
+                method.kind().as_str(),
+                after - before
+            );
+            assert_eq!(
+                after - before,
+                0,
+                "morphed {} allocated",
+                method.kind().as_str()
+            );
         }
     }
 }

@@ -3,7 +3,7 @@
 
 use glam::{Mat3, Quat, Vec3, Vec4};
 use proptest::prelude::*;
-use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, Wrap};
+use skinwire::skin::clip::{Channel, Clip, Interpolation, Property, WeightChannel, Wrap};
 use skinwire::skin::rotation::{axis_angle_from_mat3, matrix_slerp};
 use skinwire::skin::skeleton::{JointDesc, Transform};
 use skinwire::skin::{JointIndex, Pose, Skeleton, SkinError};
@@ -226,4 +226,85 @@ proptest! {
         let err = (m - back).to_cols_array().iter().fold(0f32, |e, x| e.max(x.abs()));
         prop_assert!(err < 2e-5, "angle {} err {}", angle, err);
     }
+}
+
+/// Morph-weight channels: two targets from target 1 of a pose of four
+/// weights, keys at 0, 1 and 3 s, in all three interpolations, against the
+/// formulas written out here (glTF's Hermite for CUBICSPLINE, tangents
+/// scaled by the key interval). The weights it does not drive keep theirs.
+#[test]
+fn weight_channels_sample_in_all_three_interpolations() {
+    let (skel, _) = j0();
+    let times = vec![0.0, 1.0, 3.0];
+    // Per key: target 1, target 2.
+    let keys = [[0.0f32, 1.0], [1.0, 0.5], [0.25, 0.0]];
+    // Cubic: per key in-tangents, values, out-tangents.
+    let ins = [[0.0f32, 0.0], [0.5, -1.0], [1.0, 0.0]];
+    let outs = [[2.0f32, 0.0], [-0.5, 1.0], [0.0, 0.0]];
+    let flat = |k: &[[f32; 2]]| k.iter().flatten().copied().collect::<Vec<f32>>();
+    let mut cubic = Vec::new();
+    for k in 0..3 {
+        cubic.extend(ins[k]);
+        cubic.extend(keys[k]);
+        cubic.extend(outs[k]);
+    }
+    for (interp, values) in [
+        (Interpolation::Linear, flat(&keys)),
+        (Interpolation::Step, flat(&keys)),
+        (Interpolation::CubicSpline, cubic),
+    ] {
+        let ch = WeightChannel::new(1, 2, interp, times.clone(), values).unwrap();
+        let clip = Clip::with_weights("w", Vec::new(), vec![ch]);
+        assert_eq!((clip.start(), clip.end()), (0.0, 3.0));
+        for t in [-1.0f32, 0.0, 0.25, 1.0, 2.2, 3.0, 7.0] {
+            let mut pose = Pose::for_skeleton(&skel);
+            pose.set_morph_weights(&[9.0, 9.0, 9.0, 9.0]);
+            clip.sample_into(t, Wrap::Clamp, &mut pose);
+            let (k0, k1, u) = match t {
+                t if t <= 0.0 => (0, 0, 0.0),
+                t if t < 1.0 => (0, 1, t),
+                t if t < 3.0 => (1, 2, (t - 1.0) / 2.0),
+                _ => (2, 2, 0.0),
+            };
+            let dt = times[k1] - times[k0];
+            let want: Vec<f32> = (0..2)
+                .map(|w| {
+                    let (a, b) = (keys[k0][w], keys[k1][w]);
+                    match interp {
+                        Interpolation::Step => a,
+                        Interpolation::Linear => a + (b - a) * u,
+                        Interpolation::CubicSpline => {
+                            let h00 = 2.0 * u.powi(3) - 3.0 * u * u + 1.0;
+                            let h10 = u.powi(3) - 2.0 * u * u + u;
+                            let h01 = -2.0 * u.powi(3) + 3.0 * u * u;
+                            let h11 = u.powi(3) - u * u;
+                            h00 * a + h10 * dt * outs[k0][w] + h01 * b + h11 * dt * ins[k1][w]
+                        }
+                    }
+                })
+                .collect();
+            let got = pose.morph_weights();
+            assert_eq!(
+                (got[0], got[3]),
+                (9.0, 9.0),
+                "{interp:?} at {t}: undriven weights"
+            );
+            for w in 0..2 {
+                assert!(
+                    (got[1 + w] - want[w]).abs() < 1e-6,
+                    "{interp:?} at {t}: weight {w} is {}, expected {}",
+                    got[1 + w],
+                    want[w]
+                );
+            }
+        }
+    }
+    // A channel's own rules.
+    let bad = WeightChannel::new(0, 2, Interpolation::Linear, vec![0.0, 1.0], vec![0.0; 3]);
+    assert!(
+        matches!(bad, Err(SkinError::BadWeightChannel { first: 0, .. })),
+        "{bad:?}"
+    );
+    let nan = WeightChannel::new(0, 1, Interpolation::Step, vec![0.0], vec![f32::NAN]);
+    assert!(nan.is_err());
 }

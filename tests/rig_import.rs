@@ -272,9 +272,11 @@ fn unskinned_mesh_under_a_joint_moves_rigidly() {
     }
 }
 
-/// Morph targets are applied at their default weights before skinning.
+/// Morph targets are kept as targets, not baked: the bind vertices are the
+/// file's, the target and its default weight are the rig's, and the mesh
+/// morphed at that weight is the file's POSITION plus half the delta.
 #[test]
-fn morph_targets_apply_at_default_weights() {
+fn morph_targets_are_kept_with_their_default_weights() {
     let mut doc = simple_skin_json();
     let delta: Vec<f32> = (0..10).flat_map(|_| [0.0, 0.0, 1.0]).collect();
     let t = add_accessor(
@@ -289,13 +291,18 @@ fn morph_targets_apply_at_default_weights() {
     doc["meshes"][0]["weights"] = json!([0.5]);
     let rig = load(&serde_json::to_vec(&doc).unwrap());
     let base = load(&fixture("SimpleSkin.gltf"));
-    for (a, b) in rig.mesh.positions().iter().zip(base.mesh.positions()) {
+    assert_eq!(rig.mesh.positions(), base.mesh.positions());
+    assert_eq!(rig.morph.defaults, vec![0.5]);
+    let targets = rig.mesh.morph_targets().unwrap();
+    assert_eq!((targets.target_count(), targets.moved_vertices()), (1, 10));
+    let (morphed, _) = targets.morphed_bind(rig.mesh.positions(), None, &rig.morph.defaults);
+    for (a, b) in morphed.iter().zip(base.mesh.positions()) {
         assert_eq!([a[0], a[1], a[2] - 0.5], *b);
     }
     assert!(
+        !rig.warnings.iter().any(|w| w.contains("morph")),
+        "{:?}",
         rig.warnings
-            .iter()
-            .any(|w| w.contains("morph targets applied"))
     );
 }
 

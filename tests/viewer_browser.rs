@@ -80,6 +80,7 @@ fn viewer_in_a_real_browser() {
         .env("ARM_GLB", &arm_path)
         .env("CESIUM", root.join("tests/fixtures/CesiumMan.gltf"))
         .env("HOSTILE", &hostile_path)
+        .env("MORPH", root.join("tests/fixtures/MorphArm.gltf"))
         .env("SHOTS", &shots)
         .env("CHROMIUM", &chromium)
         .env("SKINWIRE_BIN", env!("CARGO_BIN_EXE_skinwire"))

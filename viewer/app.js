@@ -27,6 +27,7 @@ const state = {
   split: false,
   watch: params.get('channel'),
   angles: new Map(), // joint name → { swing1, swing2, twist } in degrees
+  morph: new Map(), // mesh index (decimal) → weights, for meshes whose sliders moved
   selected: null,
   clip: { index: null, playing: false, time: 0, speed: 1, last: 0 },
   messages: [],
@@ -190,6 +191,7 @@ function sendPose() {
     } else {
       for (const j of v.joints) j.angles = anglesOf(j.name);
       const pose = poseOf(v.joints);
+      if (state.morph.size) pose.morph = Object.fromEntries(state.morph);
       s.send((seq) => ({ seq, method, normals: true, pose }));
       v.poseGizmos((j) => deltaRotation(j.axes, j.angles));
     }
@@ -244,6 +246,47 @@ function buildJoints() {
   }
 }
 
+// Morph weights by mesh index (a key every morphable mesh has), only for
+// meshes whose sliders were moved: the others keep their defaults.
+function buildMorph() {
+  const sets = views[0].rig?.morph ?? [];
+  $('morph-section').hidden = !sets.length;
+  const sel = $('morph-mesh');
+  const keep = sel.value;
+  sel.replaceChildren(...sets.map((m, i) => new Option(`${m.keys[0]} (${m.target_count})`, String(i))));
+  if (keep && Number(keep) < sets.length) sel.value = keep;
+  sel.onchange = () => buildMorphSliders(sets[Number(sel.value)]);
+  buildMorphSliders(sets[Number(sel.value || 0)]);
+}
+
+function buildMorphSliders(set) {
+  const box = $('morph');
+  box.replaceChildren();
+  if (!set) return;
+  const key = String(set.mesh);
+  for (let t = 0; t < set.target_count; t++) {
+    const row = document.createElement('label');
+    row.className = 'morph-target';
+    row.append(set.targets[t] ?? `target ${t}`);
+    const input = document.createElement('input');
+    input.type = 'range';
+    input.min = '0';
+    input.max = '1';
+    input.step = '0.01';
+    input.id = `morph-${set.mesh}-${t}`;
+    input.value = String((state.morph.get(key) ?? set.weights)[t]);
+    input.oninput = () => {
+      const w = (state.morph.get(key) ?? set.weights).slice();
+      w[t] = Number(input.value);
+      state.morph.set(key, w);
+      stopClip();
+      sendPose();
+    };
+    row.append(input);
+    box.append(row);
+  }
+}
+
 function selectJoint(name) {
   state.selected = name;
   for (const row of document.querySelectorAll('.joint')) row.classList.toggle('selected', row.dataset.joint === name);
@@ -254,6 +297,8 @@ function selectJoint(name) {
 
 function resetPose() {
   state.angles.clear();
+  state.morph.clear();
+  buildMorph();
   stopClip();
   buildJoints();
   sendPose();
@@ -310,7 +355,9 @@ async function useRig(id, right = id) {
   try {
     stopClip();
     if (!(await loadView(0, id, gen)) || !(await loadView(1, right, gen))) return;
+    state.morph.clear();
     buildJoints();
+    buildMorph();
     buildClips();
     buildBonesBlending();
     selectJoint(views[0].joints.some((j) => j.name === state.selected) ? state.selected : null);

@@ -17,6 +17,7 @@ const LIMITS: ImportLimits = ImportLimits {
     influences: 16,
     nodes: 4096,
     depth: 64,
+    morph_deltas: 1 << 20,
 };
 
 /// Vertices, triangles, joints (name, parent) and clip names.
@@ -28,7 +29,13 @@ fn shape(r: &Rig) -> Shape {
         s.vertex_count,
         s.triangle_count,
         s.joints.into_iter().map(|j| (j.name, j.parent)).collect(),
-        s.clips.into_iter().map(|c| c.name).collect(),
+        // What export writes: clips with a joint channel (glTF needs one;
+        // the rig's GLB carries no morph targets, so no weight channels).
+        r.clips
+            .iter()
+            .filter(|c| !c.channels().is_empty())
+            .map(|c| c.name().to_owned())
+            .collect(),
     )
 }
 

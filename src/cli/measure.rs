@@ -120,7 +120,7 @@ pub struct BenchArgs {
     /// Threads; default runs 1 and all.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Print JSON: `{backend, cpu, rows, meshes}`, one object per row.
+    /// Print JSON: `{backend, cpu, rows, meshes, codec, morph}`, one object per row.
     #[arg(long)]
     pub json: bool,
     /// Minimum milliseconds per row.

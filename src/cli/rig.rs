@@ -82,7 +82,7 @@ pub struct DeformArgs {
     /// A GLB or self-contained glTF file.
     #[arg(long)]
     pub rig: PathBuf,
-    /// A pose: {"joints": {"<name or index>": {"rotation": [x,y,z,w], ...}}}.
+    /// A pose: {"joints": {"<name or index>": {"rotation": [x,y,z,w], ...}}, "morph": {"<mesh>": [w, ...]}}.
     #[arg(long, conflicts_with = "animation")]
     pub pose: Option<PathBuf>,
     /// A clip of the rig, by name or index.

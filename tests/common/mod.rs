@@ -4,6 +4,9 @@
 /// Positions and, when asked for, normals.
 pub type Output = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>);
 
+/// Positions and normals.
+pub type Output2 = (Vec<[f32; 3]>, Vec<[f32; 3]>);
+
 use glam::Vec3;
 use skinwire::skin::{
     Backend, DeformOptions, Frame, JointCache, Method, Pose, SkinError, SkinnedMesh, Threads,

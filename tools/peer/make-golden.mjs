@@ -36,6 +36,9 @@ const names = fs.readdirSync(fixtures).filter((f) => /\.(gltf|glb)$/.test(f)).so
 for (const name of names) {
   const gltf = await parse(loadable(path.join(fixtures, name)));
   const meshes = skinnedMeshes(gltf);
+  // Fixtures without a skin (the morph samples) have golden files of
+  // their own (make-morph-golden.mjs).
+  if (!meshes.length) continue;
   gltf.scene.updateMatrixWorld(true);
   const samples = [{ clip: -1, time: null, positions: positions(meshes) }];
   normaliseKeys(gltf);

@@ -6,6 +6,7 @@
 //   VIEWER_TOKEN        that token
 //   ARM_GLB, CESIUM     the two rigs to upload
 //   HOSTILE             RiggedSimple with a joint named like markup
+//   MORPH               MorphArm, a skinned and morphing rig
 //   SHOTS               a folder for the screenshots the checks take
 //   PEER                tools/peer, where playwright-core is pinned
 //   SKINWIRE_BIN        the binary, for a server this script restarts
@@ -29,6 +30,7 @@ const TOKEN = env('VIEWER_TOKEN');
 const ARM = env('ARM_GLB');
 const CESIUM = env('CESIUM');
 const HOSTILE = env('HOSTILE');
+const MORPH = env('MORPH');
 const SHOTS = env('SHOTS');
 const { chromium } = createRequire(join(env('PEER'), 'package.json'))('playwright-core');
 
@@ -264,15 +266,49 @@ try {
   check(shown.imgs === 0 && dialogs === 0 && shown.header === PAYLOAD && shown.button === PAYLOAD && shown.selected === PAYLOAD,
     'a joint named <img src=x onerror=alert(1)> shows as text', JSON.stringify({ ...shown, dialogs }));
 
+  // 3e. Morph targets: the selected mesh's sliders change the frames.
+  const morph = await uploadThroughPage(page, MORPH);
+  await pick(page, morph.id);
+  const sliders = await page.evaluate(() => ({
+    shown: !document.getElementById('morph-section').hidden,
+    meshes: [...document.querySelectorAll('#morph-mesh option')].map((o) => o.textContent),
+    targets: [...document.querySelectorAll('#morph .morph-target')].map((l) => l.textContent),
+  }));
+  check(sliders.shown && sliders.meshes.length === 2 && sliders.targets.join(',') === 'bulge,twist',
+    'a morphing rig shows its meshes and the first one\'s target sliders', JSON.stringify(sliders));
+  const leftSum = () => page.evaluate(() => {
+    const a = window.skinwire.views[0].parts[0].mesh.geometry.attributes.position.array;
+    let s = 0;
+    for (let i = 0; i < a.length; i++) s += Math.abs(a[i]);
+    return s;
+  });
+  await page.waitForTimeout(300);
+  const flat = await leftSum();
+  await framesAfter(page, [0], 'f32', () => page.evaluate(() => {
+    const input = document.getElementById('morph-0-0');
+    input.value = '1';
+    input.dispatchEvent(new Event('input'));
+  }), 'frames after moving the bulge slider');
+  await page.waitForTimeout(300);
+  const bulged = await leftSum();
+  check(bulged > flat + 0.1, 'the bulge slider pushes the arm out', `Σ|p| ${flat.toFixed(3)} → ${bulged.toFixed(3)}`);
+
   // 4. CesiumMan's clip keeps frames coming.
   await pick(page, cesium.id);
   await page.selectOption('#clip', '0');
   await page.click('#play');
   await page.waitForTimeout(500);
   const f0 = await page.evaluate(() => window.skinwire.views[0].stats.frames);
-  await page.waitForTimeout(1500);
-  const f1 = await page.evaluate(() => ({ frames: window.skinwire.views[0].stats.frames, time: window.skinwire.state.clip.time }));
-  check(f1.frames - f0 >= 15, 'a playing clip keeps frames coming', `${f1.frames - f0} frames in 1.5 s, clip time ${f1.time.toFixed(2)} s`);
+  // Fifteen more frames, within 6 s: a stalled stream fails, a machine
+  // busy with other builds (CI's, whose frame rate varies) does not.
+  const started = Date.now();
+  let f1;
+  do {
+    await page.waitForTimeout(100);
+    f1 = await page.evaluate(() => ({ frames: window.skinwire.views[0].stats.frames, time: window.skinwire.state.clip.time }));
+  } while (f1.frames - f0 < 15 && Date.now() - started < 6000);
+  const took = ((Date.now() - started) / 1000).toFixed(1);
+  check(f1.frames - f0 >= 15, 'a playing clip keeps frames coming', `${f1.frames - f0} frames in ${took} s, clip time ${f1.time.toFixed(2)} s`);
   await page.screenshot({ path: join(SHOTS, 'cesium-clip.png') });
   check(problems.length === 0, 'no console errors and no failed requests', problems.join('; '));
   await page.close();

@@ -73,6 +73,8 @@ pub struct JointCache {
     /// this frame, so the DQS sign test would flip nothing and is skipped.
     pub(crate) dq_sign_free: bool,
     pub(crate) blend: Vec<BlendJoint>,
+    /// The morph pass's arrays (`morph`), sized on the first morphed frame.
+    pub(crate) morph: crate::morph::MorphScratch,
 }
 
 impl JointCache {
@@ -88,6 +90,7 @@ impl JointCache {
             any_stretch: false,
             dq_sign_free: false,
             blend: Vec::new(),
+            morph: Default::default(),
         }
     }
 
@@ -109,7 +112,9 @@ impl JointCache {
     /// Bytes held, for memory accounting.
     pub fn heap_bytes(&self) -> usize {
         let n = self.skin.len();
-        n * (2 * 64 + 48 + 32 + 36) + self.blend.capacity() * std::mem::size_of::<BlendJoint>()
+        n * (2 * 64 + 48 + 32 + 36)
+            + self.blend.capacity() * std::mem::size_of::<BlendJoint>()
+            + self.morph.heap_bytes()
     }
 
     /// Forward kinematics in one pass in joint order: `F(j) = F(p(j))·L(j)`,

@@ -187,4 +187,36 @@ pub enum SkinError {
         /// What is wrong.
         reason: String,
     },
+    /// A morph-weight channel is malformed.
+    #[error("morph-weight channel of targets from {first}: {reason}")]
+    BadWeightChannel {
+        /// The first target it drives.
+        first: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A morph target is malformed (given to [`crate::SkinnedMesh::with_morph_targets`]).
+    #[error("morph target {target}: {reason}")]
+    BadMorphTarget {
+        /// The target's index.
+        target: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A frame's morph weights are not one per target.
+    #[error("{got} morph weights for {expected} morph targets")]
+    MorphWeightCount {
+        /// Weights given.
+        got: usize,
+        /// Targets the mesh has.
+        expected: usize,
+    },
+    /// A morph weight is NaN, infinite, or past ±[`crate::morph::MAX_WEIGHT`].
+    #[error("morph target {target}: weight {weight} is not a finite number within ±10000")]
+    BadMorphWeight {
+        /// The target's index.
+        target: usize,
+        /// The weight.
+        weight: f32,
+    },
 }

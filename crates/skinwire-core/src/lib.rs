@@ -47,6 +47,8 @@ pub mod lanes;
 pub mod lbs_groups;
 pub mod mesh;
 pub mod method;
+pub mod morph;
+mod morph_pass;
 pub mod path;
 pub mod pose;
 pub mod quality;
@@ -68,6 +70,7 @@ pub use error::{QuatError, SkinError};
 pub use kernels::Backend;
 pub use mesh::SkinnedMesh;
 pub use method::{Method, MethodKind};
+pub use morph::{MorphTargets, SparseTarget};
 pub use path::{LbsPath, SetLayout};
 pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
@@ -250,6 +253,13 @@ pub fn deform_into(
     options: DeformOptions,
 ) -> Result<(), SkinError> {
     let normals = check_outputs(mesh, positions, out_normals.as_deref())?;
+    // Morph targets at the pose's weights (none given: none applied).
+    let morph_targets = mesh
+        .morph_targets()
+        .filter(|_| !pose.morph_weights().is_empty());
+    if let Some(t) = morph_targets {
+        t.check_weights(pose.morph_weights())?;
+    }
     let want_normals = normals.is_some();
     let skel = mesh.skeleton();
     cache.pose(skel, pose)?;
@@ -267,7 +277,15 @@ pub fn deform_into(
     let kind = method.kind();
     let per_vertex = table.range(kind, infl.stride(), want_normals);
     prepare(cache, mesh, method, per_vertex.prep)?;
-    let cache = &*cache;
+    let morph_kernel = morph_targets.map(|t| table.range(kind, t.stride(), want_normals));
+    if morph_kernel.is_some_and(|k| k.prep == Prep::NormalMatrices) {
+        cache.prepare_normals();
+    }
+    // Out of the cache for the frame, so that the cache can be read while
+    // the scratch is written (moving a `Vec` does not allocate).
+    let mut morph_scratch = std::mem::take(&mut cache.morph);
+    let cache_mut = cache;
+    let cache = &*cache_mut;
     // The grouped path where the mesh's layout chose it (`path`) and the
     // backend has it; DQS only on sign-free frames (known now that the
     // cache has the frame's dual quaternions).
@@ -293,6 +311,31 @@ pub fn deform_into(
         (_, Some(group)) => job.grouped(mesh.lbs_groups(), group),
         (_, None) => job.per_vertex(),
     }
+    if let (Some(targets), Some(kernel)) = (morph_targets, morph_kernel) {
+        let mut m = morph_pass::Morph {
+            targets,
+            weights: pose.morph_weights(),
+            scratch: &mut morph_scratch,
+        };
+        let fix = |infl: &Influences,
+                   rows: &Rows<'_>,
+                   which: &mut dyn Iterator<Item = usize>,
+                   o: &Out| { fix_wide(kind, cache, infl, rows, which, o) };
+        let pass = morph_pass::Pass {
+            fix_wide: (kind != MethodKind::Rigid).then_some(&fix as morph_pass::FixWide<'_>),
+            cache,
+            kernel,
+            binding: match method {
+                Method::BonesBlending(b) => Some(b as &dyn morph_pass::BoundLanes),
+                _ => None,
+            },
+            normals: want_normals,
+        };
+        // SAFETY: after the frame's parallel passes, on this thread; the
+        // kernel is from this CPU's table and the cache was prepared for it.
+        unsafe { m.skin_touched(&pass, &out) };
+    }
+    cache_mut.morph = morph_scratch;
     Ok(())
 }
 
@@ -546,9 +589,12 @@ pub fn deform_lbs_quantised(
         }
     }
     // It is the grouped path's kernel: a mesh that takes the per-vertex
-    // path deforms into floats and is quantised from those instead.
+    // path deforms into floats and is quantised from those instead, as
+    // does a morphed frame (its vertices leave the joints' rest boxes).
+    let morphed = mesh.morph_targets().is_some() && pose.morph_weights().iter().any(|w| *w != 0.0);
     #[cfg(target_arch = "x86_64")]
     if let Some(kernel) = KernelSet::of(backend).quantised
+        && !morphed
         && mesh.lbs_path_for(normals.is_some()) == LbsPath::Grouped
         && mesh.influences().wide_vertices().is_empty()
         && n > 0
@@ -602,12 +648,25 @@ pub fn deform_lbs_quantised(
             witness_range: range,
         }));
     }
-    let _ = (pose, cache, backend, normals);
+    let _ = (pose, cache, backend, normals, morphed);
     Ok(None)
 }
 
+/// The morph pass skins a bound vertex again with its lane's joint and `t`
+/// (here, at the root, because `morph` may not know `bones_blending`).
+impl morph_pass::BoundLanes for BonesBlendingBinding {
+    fn group_count(&self) -> usize {
+        self.groups().len()
+    }
+
+    fn group_blocks(&self, g: usize) -> &[lanes::Block] {
+        let group = &self.groups()[g];
+        &self.blocks()[group.start as usize..group.end as usize]
+    }
+}
+
 /// Recomputes the vertices with more influences than the fixed row holds.
-fn fix_wide(
+pub(crate) fn fix_wide(
     kind: MethodKind,
     cache: &JointCache,
     infl: &Influences,

@@ -8,6 +8,7 @@ use super::error::SkinError;
 use std::sync::OnceLock;
 
 use super::lbs_groups::LbsGroups;
+use super::morph::{Base, MorphTargets, SparseTarget};
 use super::path::{LbsPath, SetLayout};
 use super::skeleton::Skeleton;
 
@@ -28,6 +29,8 @@ pub struct SkinnedMesh {
     /// grouped path, otherwise only if a caller forces that path (a random
     /// 1M-vertex mesh's blocks would hold 256 MB of padding).
     groups: OnceLock<LbsGroups>,
+    /// Morph targets, if the mesh has any.
+    morph: Option<MorphTargets>,
 }
 
 /// Meshes are equal when their data are; the derived layouts follow.
@@ -37,6 +40,7 @@ impl PartialEq for SkinnedMesh {
             && self.positions == o.positions
             && self.normals == o.normals
             && self.influences == o.influences
+            && self.morph == o.morph
     }
 }
 
@@ -120,7 +124,30 @@ impl SkinnedMesh {
             layout,
             path,
             groups,
+            morph: None,
         })
+    }
+
+    /// The mesh with these morph targets, each checked against it
+    /// (vertices in range and strictly ascending, one delta per vertex,
+    /// every delta finite); none leaves it without.
+    pub fn with_morph_targets(mut self, targets: &[SparseTarget]) -> Result<Self, SkinError> {
+        self.morph = None;
+        if !targets.is_empty() {
+            let base = Base {
+                positions: &self.positions,
+                normals: self.normals.as_deref(),
+                influences: &self.influences,
+                joint_count: self.skeleton.len(),
+            };
+            self.morph = Some(MorphTargets::new(&base, targets)?);
+        }
+        Ok(self)
+    }
+
+    /// Its morph targets, if any.
+    pub fn morph_targets(&self) -> Option<&MorphTargets> {
+        self.morph.as_ref()
     }
 
     /// The skeleton.
@@ -179,5 +206,6 @@ impl SkinnedMesh {
             + self.normals.as_ref().map_or(0, |n| n.capacity() * 12)
             + self.influences.heap_bytes()
             + self.groups.get().map_or(0, LbsGroups::heap_bytes)
+            + self.morph.as_ref().map_or(0, MorphTargets::heap_bytes)
     }
 }

@@ -110,6 +110,9 @@ impl JointPose {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pose {
     joints: Vec<JointPose>,
+    /// Morph-target weights, one per target of the mesh (`MorphTargets`),
+    /// or none: a pose without weights leaves every target at zero.
+    morph: Vec<f32>,
 }
 
 impl Pose {
@@ -117,6 +120,7 @@ impl Pose {
     pub fn rest(joint_count: usize) -> Self {
         Self {
             joints: vec![JointPose::default(); joint_count],
+            morph: Vec::new(),
         }
     }
 
@@ -135,9 +139,34 @@ impl Pose {
         self.joints.is_empty()
     }
 
-    /// Clears every override, back to the rest pose, without freeing.
+    /// Clears every joint override, back to the rest pose, without
+    /// freeing. Morph weights are left as they are: a clip writes the
+    /// weights it animates over the mesh's defaults (glTF's rule), so the
+    /// caller sets those.
     pub fn reset(&mut self) {
         self.joints.fill(JointPose::default());
+    }
+
+    /// The morph-target weights (empty: none given).
+    pub fn morph_weights(&self) -> &[f32] {
+        &self.morph
+    }
+
+    /// The morph-target weights to write.
+    pub fn morph_weights_mut(&mut self) -> &mut [f32] {
+        &mut self.morph
+    }
+
+    /// Sizes the morph-target weights to `n` (new ones zero), reusing the
+    /// memory held.
+    pub fn resize_morph_weights(&mut self, n: usize) {
+        self.morph.resize(n, 0.0);
+    }
+
+    /// Sets the morph-target weights, reusing the memory held.
+    pub fn set_morph_weights(&mut self, weights: &[f32]) {
+        self.morph.clear();
+        self.morph.extend_from_slice(weights);
     }
 
     /// The override for joint `j`.
@@ -166,13 +195,16 @@ impl Pose {
     /// Copies another pose of the same size into this one, without allocating.
     pub fn copy_from(&mut self, other: &Pose) {
         self.joints.copy_from_slice(&other.joints);
+        self.set_morph_weights(&other.morph);
     }
 
     /// Writes into `out` the pose a fraction `u` of the way from `self` to
     /// `other`: rotations (replacing and delta) by shortest-path slerp,
     /// translations and scales linearly. A component one side leaves out is
     /// taken from the rest transform (the identity for a delta rotation).
-    /// Allocates nothing when `out` is already sized for `skeleton`.
+    /// Morph weights are interpolated linearly (a side without weights
+    /// counts as zeros). Allocates nothing when `out` is already sized for
+    /// `skeleton` and its weights.
     pub fn interpolate_into(&self, other: &Pose, u: f32, skeleton: &Skeleton, out: &mut Pose) {
         if out.len() != skeleton.len() {
             *out = Pose::for_skeleton(skeleton);
@@ -202,6 +234,13 @@ impl Pose {
                 translation: vec(a.translation, b.translation, rest.translation),
                 scale: vec(a.scale, b.scale, rest.scale),
             };
+        }
+        let n = self.morph.len().max(other.morph.len());
+        out.morph.resize(n, 0.0);
+        for (t, w) in out.morph.iter_mut().enumerate() {
+            let (a, b) = (self.morph.get(t), other.morph.get(t));
+            let (a, b) = (a.copied().unwrap_or(0.0), b.copied().unwrap_or(0.0));
+            *w = a + (b - a) * u;
         }
     }
 

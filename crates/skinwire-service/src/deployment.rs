@@ -198,6 +198,9 @@ pub struct ServeOptions {
     /// Import limit: hierarchy depth.
     #[arg(long, env = "SKINWIRE_MAX_DEPTH", default_value_t = ImportLimits::default().depth)]
     pub max_depth: usize,
+    /// Import limit: morph-target deltas per rig (targets × vertices).
+    #[arg(long, env = "SKINWIRE_MAX_MORPH_DELTAS", default_value_t = ImportLimits::default().morph_deltas)]
+    pub max_morph_deltas: usize,
     /// Most triangles a rig made by `POST …/subdivide` may have.
     #[arg(long, env = "SKINWIRE_MAX_SUBDIVIDE_TRIANGLES", default_value_t = ServiceConfig::default().max_subdivide_triangles)]
     pub max_subdivide_triangles: usize,
@@ -307,6 +310,7 @@ impl ServeOptions {
                 influences: self.max_influences,
                 nodes: self.max_nodes,
                 depth: self.max_depth,
+                morph_deltas: self.max_morph_deltas,
             },
             max_subdivide_triangles: self.max_subdivide_triangles.max(1),
             max_job_cost: self.max_job_cost.max(1),

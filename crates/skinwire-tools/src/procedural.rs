@@ -265,6 +265,7 @@ fn rig_of(mesh: SkinnedMesh, clip: crate::skin::clip::Clip) -> crate::rig::Rig {
         joint_nodes,
         materials: Default::default(),
         warnings: Vec::new(),
+        morph: Default::default(),
         mesh,
     }
 }
@@ -333,6 +334,7 @@ pub fn paper_arm(spec: ArmSpec) -> Result<crate::rig::Rig, SkinError> {
         joint_nodes: (0..mesh.skeleton().len()).collect(),
         materials: Default::default(),
         warnings: Vec::new(),
+        morph: Default::default(),
         mesh,
     })
 }

@@ -135,8 +135,9 @@ pub(crate) struct Rows<'a> {
 /// Raw pointers because tasks write disjoint but non-contiguous sets of
 /// vertices (bones-blending blocks scatter to their vertex indices), which
 /// `split_at_mut` cannot express. The invariant every caller upholds: each
-/// vertex index is written by exactly one task, and every index is below
-/// `len`. The lifetime ties `Out` to the borrow of the arrays it was made
+/// vertex index is written by exactly one task while tasks run, and every
+/// index is below `len`. (The morph pass writes some vertices a second
+/// time, after the tasks have ended, on the calling thread alone.) The lifetime ties `Out` to the borrow of the arrays it was made
 /// from, so it cannot outlive them or alias a second borrow of them.
 pub(crate) struct Out<'a> {
     pos: *mut [f32; 3],

@@ -22,6 +22,9 @@ pub enum RequestError {
     /// A time that is not a finite number.
     #[error("time {0} is not a finite number of seconds")]
     BadTime(f32),
+    /// The pose's morph weights were refused.
+    #[error(transparent)]
+    Morph(#[from] super::morph::MorphError),
 }
 
 /// Why a deformed frame could not be encoded.

@@ -66,7 +66,8 @@ impl KeyframeBuffer {
 
     /// Writes the pose at playback time `tau` into `out`: the interpolation
     /// of the keyframes around it, the first before the first, the last
-    /// after the last, the rest pose if there is none. Then forgets the
+    /// after the last, the rest pose (joints; weights as `out` holds them)
+    /// if there is none. Then forgets the
     /// keyframes before the newest one at or before `tau`, which no later
     /// time needs (a late keyframe is still used: it sorts in after).
     pub fn sample_into(&mut self, tau: f64, skeleton: &Skeleton, out: &mut Pose) {

@@ -6,7 +6,8 @@
 //! layers) is added here once.
 //!
 //! - [`source`]: where the pose comes from ([`PoseSource`]); [`keyframes`]
-//!   holds a stream's timestamped poses.
+//!   holds a stream's timestamped poses; [`morph`] resolves a pose's
+//!   morph weights against the rig's meshes.
 //! - [`deform()`] poses and deforms a rig into a [`Workspace`];
 //!   [`deform_pose`] is its last step, for callers that hold a pose
 //!   ([`mod@deform`] also holds [`encode_document`]).
@@ -20,12 +21,14 @@
 pub mod deform;
 pub mod error;
 pub mod keyframes;
+pub mod morph;
 pub mod render;
 pub mod source;
 pub mod workspace;
 
 pub use deform::{Document, Settings, deform, deform_pose, encode_document, method};
 pub use error::{EncodeError, FrameError, RequestError};
+pub use morph::{MorphError, default_morph, fill_morph};
 pub use render::{FrameSpec, render};
 pub use source::{PoseSource, clip_sel, fill_pose, playback_time};
 pub use workspace::Workspace;

@@ -8,6 +8,7 @@ use crate::skin::clip::Wrap;
 use crate::wire::pose::PoseJson;
 
 use super::error::RequestError;
+use super::morph::{default_morph, fill_morph};
 
 /// Where the pose comes from.
 #[derive(Debug, Clone, Copy)]
@@ -57,13 +58,17 @@ pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(
         }
     };
     match source {
-        PoseSource::Pose(p) => p.apply(rig.mesh.skeleton(), pose)?,
+        PoseSource::Pose(p) => {
+            p.apply(rig.mesh.skeleton(), pose)?;
+            fill_morph(rig, &p.morph, pose)?;
+        }
         PoseSource::Clip { clip, time, wrap } => {
             let time = finite(time)?;
             let (_, c) = rig
                 .select_clip(clip)
                 .ok_or_else(|| RequestError::UnknownClip(clip.to_string()))?;
             resize(rig, pose);
+            default_morph(rig, pose);
             c.sample_into(time, wrap, pose);
         }
         PoseSource::ClipIndex { index, time, wrap } => {
@@ -73,6 +78,7 @@ pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(
                 .get(index)
                 .ok_or_else(|| RequestError::UnknownClip(index.to_string()))?;
             resize(rig, pose);
+            default_morph(rig, pose);
             c.sample_into(time, wrap, pose);
         }
         PoseSource::Posed => {}

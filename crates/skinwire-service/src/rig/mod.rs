@@ -13,6 +13,7 @@ pub mod export;
 pub mod glb;
 pub mod import;
 pub mod model;
+pub mod morph;
 pub mod subdivide;
 
 pub use import::{ImportError, ImportLimits, import, import_with};
@@ -20,3 +21,4 @@ pub use model::{
     AttributeSemantic, ClipSel, ClipSummary, Image, JointSummary, MAX_EXTRA_ATTRIBUTES,
     MaterialSet, Primitive, Rig, RigSummary, VertexAttribute,
 };
+pub use morph::{MorphKeyError, MorphSet, MorphSets, MorphSummary};

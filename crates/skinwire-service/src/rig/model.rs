@@ -5,6 +5,8 @@
 use gltf::json;
 use serde::{Deserialize, Serialize};
 
+use super::morph::{MorphSets, MorphSummary};
+
 use crate::skin::SkinnedMesh;
 use crate::skin::clip::Clip;
 
@@ -116,6 +118,9 @@ pub struct Rig {
     pub materials: MaterialSet,
     /// What import changed or left out.
     pub warnings: Vec<String>,
+    /// The morphable mesh instances and their default weights (the
+    /// targets' deltas are on `mesh`).
+    pub morph: MorphSets,
 }
 
 /// How a request names a clip. The API's typed `name` and `index` never
@@ -180,6 +185,10 @@ pub struct RigSummary {
     pub joints: Vec<JointSummary>,
     /// Clips.
     pub clips: Vec<ClipSummary>,
+    /// Meshes with morph targets: their keys, target names, default weights
+    /// (absent from summaries stored before morph targets: none).
+    #[serde(default)]
+    pub morph: Vec<MorphSummary>,
     /// Import warnings.
     pub warnings: Vec<String>,
 }
@@ -218,6 +227,7 @@ impl Rig {
                     start: c.start(),
                 })
                 .collect(),
+            morph: self.morph.summary(),
             warnings: self.warnings.clone(),
         }
     }

@@ -144,6 +144,9 @@ pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Refinement), Subdiv
         primitives,
         materials: rig.materials.clone(),
         warnings: rig.warnings.clone(),
+        // Subdivision does not carry morph targets yet: the refined mesh
+        // is built without them, so it lists none.
+        morph: Default::default(),
     };
     Ok((
         out,

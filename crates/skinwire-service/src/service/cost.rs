@@ -31,7 +31,7 @@ pub const DEFAULT_MAX_JOB_COST: u64 = 1 << 30;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Work {
     /// One frame (`deform`, a stream frame): every vertex's influences,
-    /// twice with normals.
+    /// twice with normals, plus its morph targets at most.
     Frame {
         /// Vertices of the rig.
         vertices: usize,
@@ -39,6 +39,8 @@ pub enum Work {
         influences: usize,
         /// Whether normals are skinned too.
         normals: bool,
+        /// The most morphing adds ([`morph_units`]).
+        morph: u64,
     },
     /// `deform/batch`: `poses` frames.
     Batch {
@@ -50,6 +52,8 @@ pub enum Work {
         influences: usize,
         /// Whether normals are skinned too.
         normals: bool,
+        /// The most morphing adds to each frame ([`morph_units`]).
+        morph: u64,
     },
     /// A bones-blending binding (`PUT bones-blending`): the geometric
     /// binding visits every vertex once per configured joint, the weights
@@ -102,6 +106,21 @@ fn frame_units(vertices: usize, influences: usize, normals: bool) -> u64 {
         .saturating_mul(if normals { 2 } else { 1 })
 }
 
+/// What morph targets add to one frame of `rig` with every target active:
+/// each weight checked and each stored delta added once (twice with
+/// normals), and the moved vertices skinned again. Zero for a rig without
+/// targets.
+pub fn morph_units(rig: &Rig, normals: bool) -> u64 {
+    rig.mesh.morph_targets().map_or(0, |t| {
+        let k = rig.mesh.influences().max_influences();
+        let twice = if normals { 2 } else { 1 };
+        (t.delta_count() as u64)
+            .saturating_mul(twice)
+            .saturating_add(t.target_count() as u64)
+            .saturating_add(frame_units(t.moved_vertices(), k, normals))
+    })
+}
+
 impl Work {
     /// One frame of `rig`.
     pub fn frame(rig: &Rig, normals: bool) -> Self {
@@ -109,6 +128,7 @@ impl Work {
             vertices: rig.mesh.vertex_count(),
             influences: rig.mesh.influences().max_influences(),
             normals,
+            morph: morph_units(rig, normals),
         }
     }
 
@@ -119,6 +139,7 @@ impl Work {
             vertices: rig.mesh.vertex_count(),
             influences: rig.mesh.influences().max_influences(),
             normals,
+            morph: morph_units(rig, normals),
         }
     }
 
@@ -149,13 +170,17 @@ impl Work {
                 vertices,
                 influences,
                 normals,
-            } => frame_units(vertices, influences, normals),
+                morph,
+            } => frame_units(vertices, influences, normals).saturating_add(morph),
             Work::Batch {
                 poses,
                 vertices,
                 influences,
                 normals,
-            } => frame_units(vertices, influences, normals).saturating_mul(poses as u64),
+                morph,
+            } => frame_units(vertices, influences, normals)
+                .saturating_add(morph)
+                .saturating_mul(poses as u64),
             Work::Binding {
                 vertices,
                 influences,
@@ -204,6 +229,7 @@ impl Work {
                 vertices,
                 influences,
                 normals,
+                ..
             } => (
                 "deform",
                 format!(
@@ -301,6 +327,7 @@ mod tests {
             vertices: 1000,
             influences: 4,
             normals,
+            morph: 0,
         };
         assert_eq!(f(false).units(), 4000);
         assert_eq!(f(true).units(), 8000);
@@ -309,8 +336,9 @@ mod tests {
             vertices: 1000,
             influences: 4,
             normals: true,
+            morph: 500,
         };
-        assert_eq!(b.units(), 24_000);
+        assert_eq!(b.units(), 3 * 8500);
     }
 
     #[test]
@@ -320,6 +348,7 @@ mod tests {
             vertices: v,
             influences: k,
             normals: true,
+            morph: 0,
         };
         assert_eq!(frame.units(), 1 << 27);
         assert!(frame.units() <= DEFAULT_MAX_JOB_COST);
@@ -357,6 +386,7 @@ mod tests {
             vertices: usize::MAX,
             influences: usize::MAX,
             normals: true,
+            morph: u64::MAX,
         };
         assert_eq!(huge.units(), u64::MAX, "saturates, never wraps");
     }

@@ -185,6 +185,9 @@ impl From<RequestError> for Problem {
             RequestError::BadTime(_) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string())
             }
+            RequestError::Morph(_) => {
+                Problem::unprocessable("invalid-morph", "Invalid morph weights", e.to_string())
+            }
             RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => s.into(),
             RequestError::Wire(WireError::Invalid(m)) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", m)
@@ -235,6 +238,9 @@ impl From<SkinError> for Problem {
                 "Invalid bones-blending configuration",
                 e.to_string(),
             ),
+            SkinError::BadMorphWeight { .. } | SkinError::MorphWeightCount { .. } => {
+                Problem::unprocessable("invalid-morph", "Invalid morph weights", e.to_string())
+            }
             _ => Problem::unprocessable("invalid-pose", "Invalid pose", e.to_string()),
         }
     }

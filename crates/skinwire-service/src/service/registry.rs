@@ -67,6 +67,7 @@ impl RigMeta {
             "max_influences": s.max_influences,
             "joints": s.joints,
             "clips": s.clips,
+            "morph": s.morph,
             "bones_blending": self.bones_blending,
             "warnings": s.warnings,
             "content_sha256": self.content_sha256,

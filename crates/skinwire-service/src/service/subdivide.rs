@@ -211,6 +211,10 @@ pub async fn subdivide(
                     let mut pose = Pose::for_skeleton(l.rig.mesh.skeleton());
                     let src = source_of(&a.pose, &a.clip, &clip_key)?;
                     fill_pose(&l.rig, src, &mut pose)?;
+                    // The test pose measures the curvature skinning adds;
+                    // morph weights would count a shape's change as the
+                    // pose's (and the refined levels carry no targets).
+                    pose.set_morph_weights(&[]);
                     Some(Adaptive {
                         max_curvature_deg: a.max_curvature_deg,
                         pose,
@@ -306,6 +310,9 @@ pub async fn analyze(
             let mut pose = Pose::for_skeleton(skel);
             let src = source_of(&req.pose, &req.clip, &clip_key)?;
             fill_pose(&l.rig, src, &mut pose)?;
+            // Skinning is measured against the rest mesh: a morphed pose
+            // would score the shape's change as the method's error.
+            pose.set_morph_weights(&[]);
             let binding = l.binding();
             crate::analyze::analyze(
                 &l.rig,

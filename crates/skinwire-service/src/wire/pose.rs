@@ -1,5 +1,7 @@
 //! `POSE`: `{"joints": {"<name or index>": {"rotation"|"delta_rotation": [x,y,z,w],
-//! "translation": [x,y,z], "scale": [x,y,z]}}}`.
+//! "translation": [x,y,z], "scale": [x,y,z]}}, "morph": {"<mesh key>": [w0, w1, …]
+//! or {"<target name>": w}}}`. The morph keys and names are resolved
+//! against the rig by the pipeline (`pipeline::morph`), which knows both.
 
 use std::collections::BTreeMap;
 
@@ -28,13 +30,30 @@ pub struct JointPoseJson {
     pub scale: Option<[f32; 3]>,
 }
 
-/// A pose as JSON: overrides keyed by joint name or decimal index.
+/// A pose as JSON: overrides keyed by joint name or decimal index, and
+/// morph-target weights keyed by mesh.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseJson {
     /// The overrides. Joints not named keep their rest transform.
     #[serde(default)]
     pub joints: BTreeMap<String, JointPoseJson>,
+    /// Morph weights by mesh key (the mesh's name, the name of a node that
+    /// instances it, or its index in decimal). Meshes not named keep their
+    /// default weights.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub morph: BTreeMap<String, MorphWeightsJson>,
+}
+
+/// One mesh's morph weights: one per target in order, or by target name
+/// (or decimal index), the others keeping their defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum MorphWeightsJson {
+    /// `[w0, w1, …]`, exactly one per target.
+    List(Vec<f32>),
+    /// `{"jawOpen": 0.4}`.
+    Named(BTreeMap<String, f32>),
 }
 
 impl PoseJson {

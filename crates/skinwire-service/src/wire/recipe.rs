@@ -12,7 +12,9 @@
 //! 4 bounds trailer), `hint` ([`Q16Hint::to_bytes`], `q16` only),
 //! `joints: u16`, then per joint a byte of which overrides follow
 //! (1 rotation, 2 delta rotation, 4 translation, 8 scale) and their `f32`
-//! components, bit for bit.
+//! components, bit for bit; then, with flag 8, the pose's morph weights:
+//! `count: u32` and `count` `f32`s. (A replica from before morph targets
+//! refuses a recipe with weights, as it refuses any it cannot read.)
 
 use glam::{Quat, Vec3};
 
@@ -24,6 +26,7 @@ const MAGIC: &[u8; 4] = b"SKR1";
 const NORMALS: u8 = 1;
 const Q16: u8 = 2;
 const BOUNDS: u8 = 4;
+const MORPH: u8 = 8;
 const HAS_ROTATION: u8 = 1;
 const HAS_DELTA: u8 = 2;
 const HAS_TRANSLATION: u8 = 4;
@@ -74,7 +77,13 @@ pub fn encode(head: &RecipeHead, pose: &Pose, out: &mut Vec<u8>) {
     out.push(method_code(head.method));
     let q16 = head.encoding == Encoding::Q16;
     let bit = |on: bool, flag: u8| if on { flag } else { 0 };
-    out.push(bit(head.normals, NORMALS) | bit(q16, Q16) | bit(head.bounds, BOUNDS));
+    let weights = pose.morph_weights();
+    out.push(
+        bit(head.normals, NORMALS)
+            | bit(q16, Q16)
+            | bit(head.bounds, BOUNDS)
+            | bit(!weights.is_empty(), MORPH),
+    );
     if q16 {
         out.extend_from_slice(&head.hint.to_bytes());
     }
@@ -103,6 +112,10 @@ pub fn encode(head: &RecipeHead, pose: &Pose, out: &mut Vec<u8>) {
         if let Some(v) = j.scale {
             put(&v.to_array(), out);
         }
+    }
+    if !weights.is_empty() {
+        out.extend_from_slice(&(weights.len() as u32).to_le_bytes());
+        put(weights, out);
     }
 }
 
@@ -182,8 +195,23 @@ pub fn decode(bytes: &[u8], pose: &mut Pose) -> Option<RecipeHead> {
                 pose.as_mut_slice()[i] = j;
             }
         }
-        if !c.0.is_empty() {
+        let count = if flags & MORPH != 0 {
+            u32::from_le_bytes(c.take()?) as usize
+        } else {
+            0
+        };
+        // Four bytes a weight must follow before anything is sized by `count`.
+        if c.0.len() != count.checked_mul(4)? {
             return None;
+        }
+        if write {
+            pose.resize_morph_weights(count);
+        }
+        for k in 0..count {
+            let [w] = c.floats::<1>()?;
+            if write {
+                pose.morph_weights_mut()[k] = w;
+            }
         }
     }
     Some(RecipeHead {
@@ -224,19 +252,21 @@ mod tests {
         a.as_mut_slice()[1].translation = Some(Vec3::new(0.1, -2.5, 1e-7));
         a.as_mut_slice()[3].scale = Some(Vec3::new(1.0, 0.5, 3.0));
         a.as_mut_slice()[4].rotation = Some(q(-2.0, Vec3::X));
-        for head in [
-            head(),
-            RecipeHead {
-                encoding: Encoding::Q16,
-                hint: Q16Hint::sticky(),
-                ..head()
-            },
-        ] {
+        let mut morphed = a.clone();
+        morphed.set_morph_weights(&[0.25, -1.5, 1e-9]);
+        let q16 = RecipeHead {
+            encoding: Encoding::Q16,
+            hint: Q16Hint::sticky(),
+            ..head()
+        };
+        for (head, a) in [(head(), &morphed), (head(), &a), (q16, &a), (q16, &morphed)] {
             let mut msg = Vec::new();
-            encode(&head, &a, &mut msg);
+            encode(&head, a, &mut msg);
+            // A pose that held other weights takes the recipe's, or none.
             let mut b = Pose::rest(5);
+            b.set_morph_weights(&[9.0; 7]);
             assert_eq!(decode(&msg, &mut b), Some(head));
-            assert_eq!(a, b);
+            assert_eq!(*a, b);
         }
     }
 
@@ -265,6 +295,20 @@ mod tests {
         let mut magic = msg.clone();
         magic[0] = b'X';
         bad.push(magic);
+        // Weights: a count past the bytes that follow, or a NaN weight.
+        let mut weighted = a.clone();
+        weighted.set_morph_weights(&[0.5, 0.5]);
+        let mut wmsg = Vec::new();
+        encode(&head(), &weighted, &mut wmsg);
+        let count_at = wmsg.len() - 12;
+        let mut huge = wmsg.clone();
+        huge[count_at..count_at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        bad.push(huge);
+        let mut nan_weight = wmsg.clone();
+        let last = nan_weight.len() - 4;
+        nan_weight[last..].copy_from_slice(&f32::NAN.to_le_bytes());
+        bad.push(nan_weight);
+        bad.push(wmsg[..wmsg.len() - 4].to_vec());
         for m in &bad {
             assert_eq!(decode(m, &mut b), None);
             assert_eq!(b, untouched);

@@ -23,6 +23,7 @@
 pub mod codec;
 pub mod measure;
 pub mod meshes;
+pub mod morph;
 
 pub use measure::NORMAL_AGREEMENT;
 use measure::{ROUNDS, copy_bytes, max_normal_error, max_rel_error, time_burst};
@@ -59,6 +60,8 @@ pub struct BenchConfig {
     pub mesh_kinds: Vec<crate::procedural::MeshKind>,
     /// Also run the stream codec rows (`codec`).
     pub codec: bool,
+    /// Also run the morph-target rows (`morph`).
+    pub morph: bool,
 }
 
 impl BenchConfig {
@@ -78,6 +81,7 @@ impl BenchConfig {
             paper: true,
             mesh_kinds: crate::procedural::MeshKind::ALL.to_vec(),
             codec: true,
+            morph: true,
         }
     }
 }
@@ -126,6 +130,8 @@ pub struct BenchReport {
     pub meshes: Vec<meshes::MeshRow>,
     /// Stream codecs over clips in motion.
     pub codec: Vec<codec::CodecRow>,
+    /// LBS-4 with morph targets active.
+    pub morph: Vec<morph::MorphRow>,
 }
 
 struct Case {
@@ -274,12 +280,19 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     } else {
         Vec::new()
     };
+    let morph = if config.morph {
+        progress("morph: LBS-4 with 0, 8 and 52 of 52 sparse targets active");
+        morph::run(bench_pose, &config.threads, config.min_time)?
+    } else {
+        Vec::new()
+    };
     Ok(BenchReport {
         backend: backend.as_str().into(),
         cpu: cpu_model(),
         rows,
         meshes,
         codec,
+        morph,
     })
 }
 
@@ -881,6 +894,9 @@ impl BenchReport {
         }
         if !self.codec.is_empty() {
             s += &codec::table(&self.codec);
+        }
+        if !self.morph.is_empty() {
+            s += &morph::table(&self.morph);
         }
         s
     }

@@ -1,6 +1,6 @@
 //! Meshes and primitives: every triangle primitive of the mesh nodes, in
-//! the rig's vertex order (step 4): positions with morph targets applied,
-//! rigid meshes moved into bind space, normals (computed where missing),
+//! the rig's vertex order (step 4): positions (their morph targets read
+//! beside them, `morphs`), rigid meshes moved into bind space, normals (computed where missing),
 //! indices, UV sets and colours, and the skinned mesh they make.
 
 use glam::{Mat3, Vec3};
@@ -9,11 +9,13 @@ use gltf::accessor::{DataType, Dimensions};
 use super::accessors::{check_count, expect_type, primitive_decoded_bytes};
 use super::builder::Builder;
 use super::error::{ImportError, layout};
+use super::morphs::{DeltaSpace, Morphs};
 use super::skins::MeshNode;
 use crate::rig::model::AttributeSemantic;
 use crate::rig::model::MAX_EXTRA_ATTRIBUTES;
 use crate::rig::model::Primitive;
 use crate::rig::model::VertexAttribute;
+use crate::rig::morph::MorphSets;
 use crate::skin::bindings::InfluencesBuilder;
 use crate::skin::{Skeleton, SkinError, SkinnedMesh};
 
@@ -65,7 +67,7 @@ impl Builder<'_> {
         mesh_nodes: &[(usize, MeshNode)],
         skeleton: Skeleton,
         joint_of: &[Option<usize>],
-    ) -> Result<(SkinnedMesh, Vec<Primitive>), ImportError> {
+    ) -> Result<(SkinnedMesh, Vec<Primitive>, MorphSets), ImportError> {
         let (doc, graph) = (self.doc, self.graph);
         let skins: Vec<gltf::Skin> = doc.skins().collect();
         let total = self.vertex_budget(nodes, mesh_nodes)?;
@@ -76,14 +78,11 @@ impl Builder<'_> {
         let mut zero_weight = 0usize;
         let mut computed_normals = 0usize;
         let mut list: Vec<(usize, f32)> = Vec::new();
+        let mut morphs = Morphs::default();
         for (node_index, kind) in mesh_nodes {
             let node = &nodes[*node_index];
             let mesh = node.mesh().expect("mesh nodes have meshes");
-            let morph_weights: Vec<f32> = node
-                .weights()
-                .or_else(|| mesh.weights())
-                .map(<[f32]>::to_vec)
-                .unwrap_or_default();
+            let first_target = self.begin_morph_set(&mut morphs, node, &mesh)?;
             for prim in mesh.primitives() {
                 self.cancel.check()?;
                 if prim.mode() != gltf::mesh::Mode::Triangles {
@@ -101,7 +100,7 @@ impl Builder<'_> {
                     texcoords,
                     attributes,
                     indices,
-                } = self.read_primitive(&mesh, &prim, &morph_weights)?;
+                } = self.read_primitive(&mesh, &prim)?;
                 let vcount = pos.len();
                 let mut nrm = match nrm {
                     Some(n) => n,
@@ -110,11 +109,19 @@ impl Builder<'_> {
                         vertex_normals(&pos, &indices)
                     }
                 };
+                // Bind space for a rigid mesh is its node's rest world space.
+                let a = graph.world[*node_index];
+                let na = Mat3::from_mat4(a).inverse().transpose();
+                if let Some(first_target) = first_target {
+                    let space = DeltaSpace {
+                        rigid: matches!(kind, MeshNode::Rigid).then(|| (Mat3::from_mat4(a), na)),
+                        normals: &nrm,
+                    };
+                    let at = positions.len();
+                    self.read_morph_deltas(&mut morphs, &prim, first_target, at, space)?;
+                }
                 match kind {
                     MeshNode::Rigid => {
-                        // Bind space for a rigid mesh is its node's rest world space.
-                        let a = graph.world[*node_index];
-                        let na = Mat3::from_mat4(a).inverse().transpose();
                         let j = joint_of[*node_index].expect("rigid mesh nodes are joints");
                         for (p, q) in pos.iter_mut().zip(nrm.iter_mut()) {
                             *p = a.transform_point3(Vec3::from_array(*p)).to_array();
@@ -182,18 +189,19 @@ impl Builder<'_> {
                     )),
                     other => ImportError::Skin(other),
                 })?;
-        Ok((mesh, primitives))
+        let mesh = mesh
+            .with_morph_targets(&morphs.targets)
+            .map_err(ImportError::Skin)?;
+        Ok((mesh, primitives, morphs.sets))
     }
 
-    /// One triangle primitive's arrays as stored, its morph targets applied
-    /// at their default weights: positions, normals if it has them,
+    /// One triangle primitive's arrays as stored: positions, normals if it has them,
     /// texture coordinates, extra attributes and indices, each checked
     /// against the accessor rules and the vertex count.
     fn read_primitive(
         &mut self,
         mesh: &gltf::Mesh,
         prim: &gltf::Primitive,
-        morph_weights: &[f32],
     ) -> Result<PrimitiveData, ImportError> {
         let pos_acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| {
             ImportError::Content(format!(
@@ -210,13 +218,13 @@ impl Builder<'_> {
             false,
         )?;
         let reader = prim.reader(self.data());
-        let mut pos: Vec<[f32; 3]> = reader
+        let pos: Vec<[f32; 3]> = reader
             .read_positions()
             .map(Iterator::collect)
             .unwrap_or_else(|| vec![[0.0; 3]; pos_acc.count()]);
         let vcount = pos.len();
         self.cancel.check()?;
-        let mut nrm: Option<Vec<[f32; 3]>> = match prim.get(&gltf::Semantic::Normals) {
+        let nrm: Option<Vec<[f32; 3]>> = match prim.get(&gltf::Semantic::Normals) {
             Some(acc) => {
                 expect_type(&acc, "NORMAL", Dimensions::Vec3, &[DataType::F32], false)?;
                 check_count(&acc, vcount, "NORMAL")?;
@@ -243,37 +251,6 @@ impl Builder<'_> {
         self.cancel.check()?;
         let indices = primitive_indices(mesh, prim, &reader, vcount)?;
         self.cancel.check()?;
-        // Morph targets at their default weights, before skinning.
-        let mut morphed = false;
-        for (t, target) in reader.read_morph_targets().enumerate() {
-            let w = morph_weights.get(t).copied().unwrap_or(0.0);
-            if w == 0.0 {
-                continue;
-            }
-            let (dp, dn, _) = target;
-            if let Some(dp) = dp {
-                for (p, d) in pos.iter_mut().zip(dp) {
-                    for c in 0..3 {
-                        p[c] += w * d[c];
-                    }
-                }
-            }
-            if let (Some(dn), Some(nrm)) = (dn, nrm.as_mut()) {
-                for (p, d) in nrm.iter_mut().zip(dn) {
-                    for c in 0..3 {
-                        p[c] += w * d[c];
-                    }
-                }
-            }
-            morphed = true;
-        }
-        if morphed {
-            self.warnings.push(format!(
-                "mesh {} primitive {}: morph targets applied at their default weights before skinning",
-                mesh.index(),
-                prim.index()
-            ));
-        }
         Ok(PrimitiveData {
             pos,
             nrm,

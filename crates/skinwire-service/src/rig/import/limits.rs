@@ -1,5 +1,5 @@
 //! What a file may make: [`ImportLimits`] (vertices, joints, influences,
-//! nodes, depth) and the budget of bytes its accessors may decode to.
+//! nodes, depth, morph deltas) and the budget of bytes its accessors may decode to.
 
 /// Import limits. Every limit error names the limit it hit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -14,12 +14,16 @@ pub struct ImportLimits {
     pub nodes: usize,
     /// Depth of the node hierarchy (a root alone is 1).
     pub depth: usize,
+    /// Morph-target deltas over all primitives: targets × vertices, what
+    /// reading every target of every morphing primitive costs.
+    pub morph_deltas: usize,
 }
 
 impl Default for ImportLimits {
     /// 4M vertices (48 MiB of positions), 1,024 joints (four times the
     /// largest production character rigs), 16 influences (four
-    /// `JOINTS_n` sets), 65,536 nodes, depth 256: generous for any
+    /// `JOINTS_n` sets), 65,536 nodes, depth 256, 16M morph deltas (52
+    /// ARKit face shapes on a 300k-vertex body): generous for any
     /// real-time asset, small enough that a hostile file cannot exhaust
     /// memory or recursion.
     fn default() -> Self {
@@ -29,6 +33,7 @@ impl Default for ImportLimits {
             influences: 16,
             nodes: 65_536,
             depth: 256,
+            morph_deltas: 16 * 1024 * 1024,
         }
     }
 }

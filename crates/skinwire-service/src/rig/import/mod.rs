@@ -35,9 +35,10 @@
 //! ## Animations
 //! Each animation becomes a clip named from the file, or `animation_<i>`.
 //! Channels on non-joint ancestors count, because they move the joints
-//! below. Morph-target weight channels are ignored with a warning; morph
-//! targets themselves are applied at their default weights before skinning.
-//! Non-triangle primitives are skipped with a warning.
+//! below. Morph-weight channels of morphable mesh nodes become the clip's
+//! weight channels (one that breaks glTF's rules is left out, with a
+//! warning). Morph targets are kept as targets (`morphs`), their default
+//! weights as the rig's. Non-triangle primitives are skipped with a warning.
 //!
 //! ## The stages
 //! [`import`] runs them in order, each in the file named for it:
@@ -59,6 +60,7 @@ mod geometry;
 mod hierarchy;
 mod limits;
 mod materials;
+mod morphs;
 mod skins;
 mod weights;
 
@@ -144,8 +146,8 @@ impl Builder<'_> {
             order,
             joint_of,
         } = self.skeleton(&nodes, &joints, &mesh_nodes)?;
-        let (mesh, primitives) = self.vertices(&nodes, &mesh_nodes, skeleton, &joint_of)?;
-        let clips = self.read_clips(&joint_of, mesh.skeleton())?;
+        let (mesh, primitives, morph) = self.vertices(&nodes, &mesh_nodes, skeleton, &joint_of)?;
+        let clips = self.read_clips(&joint_of, mesh.skeleton(), &morph)?;
         let materials = material_set(doc, images);
         Ok(Rig {
             mesh,
@@ -154,6 +156,7 @@ impl Builder<'_> {
             primitives,
             materials,
             warnings: self.warnings,
+            morph,
         })
     }
 }

@@ -132,6 +132,12 @@ impl Builder<'_> {
             match nd.skin() {
                 Some(s) => mesh_nodes.push((i, MeshNode::Skinned(s.index()))),
                 None if graph.has_ancestor_in(i, is_joint) || is_joint[i] => mesh_nodes.push((i, MeshNode::Rigid)),
+                // A mesh with morph targets and nothing above to move it
+                // still morphs: its node becomes a joint of its own (a
+                // pose may move it), and the mesh is rigid to it.
+                None if nd.mesh().is_some_and(|m| m.primitives().any(|p| p.morph_targets().len() > 0)) => {
+                    mesh_nodes.push((i, MeshNode::Rigid))
+                }
                 None => self.warnings.push(format!(
                     "mesh node {i} has no skin and no joint above it, so nothing moves it; it is left out"
                 )),
@@ -139,7 +145,7 @@ impl Builder<'_> {
         }
         if mesh_nodes.is_empty() {
             return Err(ImportError::Content(
-                "the scene has no skinned mesh (no node with both a mesh and a skin, nor a mesh under a joint)".into(),
+                "the scene has no skinned mesh (no node with both a mesh and a skin, nor a mesh under a joint or with morph targets)".into(),
             ));
         }
 

@@ -504,7 +504,9 @@ impl Stream {
     async fn dispatch(&mut self, msg: StreamMessage) -> Result<Vec<Out>, Problem> {
         match msg {
             StreamMessage::Keyframe { time, pose } => {
-                let pose = pose.to_pose(self.rig.rig.mesh.skeleton())?;
+                let mut posed = Pose::for_skeleton(self.rig.rig.mesh.skeleton());
+                pipeline::fill_pose(&self.rig.rig, PoseSource::Pose(&pose), &mut posed)?;
+                let pose = posed;
                 if self.t0.is_none() {
                     // Within MAX_KEYFRAME_TIME; an uptime shorter than the
                     // time starts the clock now rather than before the epoch.
