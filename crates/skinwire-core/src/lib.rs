@@ -322,6 +322,7 @@ pub fn deform_into(
                    which: &mut dyn Iterator<Item = usize>,
                    o: &Out| { fix_wide(kind, cache, infl, rows, which, o) };
         let pass = morph_pass::Pass {
+            axpy: table.axpy,
             fix_wide: (kind != MethodKind::Rigid).then_some(&fix as morph_pass::FixWide<'_>),
             cache,
             kernel,

@@ -11,7 +11,7 @@ use glam::Vec3A;
 
 use super::bindings::Influences;
 use super::cache::JointCache;
-use super::kernels::table::RangeKernel;
+use super::kernels::table::{AxpyFn, RangeKernel};
 use super::kernels::{Out, Rows, portable};
 use super::lanes::{Block, LANES};
 use super::morph::{MorphScratch, MorphTargets, NONE};
@@ -48,6 +48,8 @@ pub(crate) struct Pass<'a> {
     pub fix_wide: Option<FixWide<'a>>,
     pub cache: &'a JointCache,
     pub kernel: RangeKernel,
+    /// The backend's accumulation (`KernelSet::axpy`).
+    pub axpy: AxpyFn,
     pub binding: Option<&'a dyn BoundLanes>,
     pub normals: bool,
 }
@@ -85,8 +87,11 @@ impl Morph<'_> {
     }
 
     /// The morphed bind vertices of the spans: bind, then each active
-    /// target's runs added (dense loops the compiler vectorises).
-    fn accumulate(&mut self, normals: bool) {
+    /// target's runs added with the backend's `axpy`.
+    ///
+    /// # Safety
+    /// `axpy` comes from the `KernelSet` of this CPU.
+    unsafe fn accumulate(&mut self, normals: bool, axpy: AxpyFn) {
         let (m, s) = (self.targets, &mut *self.scratch);
         let k = m.moved.len();
         s.positions.resize(k, [0.0; 3]);
@@ -107,17 +112,20 @@ impl Morph<'_> {
             let (a, b) = m.target_runs[t];
             for r in &m.runs[a as usize..b as usize] {
                 let (at, d, len) = (r.start as usize, r.delta as usize, r.len as usize);
-                axpy(
-                    w,
-                    &m.delta_positions[d..d + len],
-                    &mut s.positions[at..at + len],
-                );
-                if normals && m.has_normals() {
+                // SAFETY: the function's contract; the slices are in range.
+                unsafe {
                     axpy(
                         w,
-                        &m.delta_normals[d..d + len],
-                        &mut s.normals[at..at + len],
+                        m.delta_positions[d..d + len].as_flattened(),
+                        s.positions[at..at + len].as_flattened_mut(),
                     );
+                    if normals && m.has_normals() {
+                        axpy(
+                            w,
+                            m.delta_normals[d..d + len].as_flattened(),
+                            s.normals[at..at + len].as_flattened_mut(),
+                        );
+                    }
                 }
             }
         }
@@ -134,7 +142,8 @@ impl Morph<'_> {
         if !self.mark() {
             return;
         }
-        self.accumulate(pass.normals);
+        // SAFETY: this function's contract (the table is this CPU's).
+        unsafe { self.accumulate(pass.normals, pass.axpy) };
         let (m, s) = (self.targets, &mut *self.scratch);
         let (joints, weights) = m.influences.rows();
         let normals = pass.normals && !m.bind_normals.is_empty();
@@ -213,14 +222,6 @@ fn blend_touched(
                 unsafe { out.write(c, pos, n.map(|_| nrm)) };
             }
         }
-    }
-}
-
-/// `y += w·x`, element by element.
-fn axpy(w: f32, x: &[[f32; 3]], y: &mut [[f32; 3]]) {
-    let (x, y) = (x.as_flattened(), y.as_flattened_mut());
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += w * x;
     }
 }
 

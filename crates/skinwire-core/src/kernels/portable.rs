@@ -224,3 +224,16 @@ pub(crate) unsafe fn blend(
         }
     }
 }
+
+/// `y += w·x` element by element, over the shorter of the two: the morph
+/// pass's accumulation (the AVX2 one's reference).
+///
+/// # Safety
+/// None beyond the arguments' (it is `unsafe` only to share the table's type).
+pub(crate) unsafe fn axpy(w: f32, x: &[f32], y: &mut [f32]) {
+    // A multiply and an add, not `mul_add`: without FMA in the baseline
+    // target that would be a call to the C library's `fmaf`.
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += w * x;
+    }
+}

@@ -35,6 +35,8 @@ pub(crate) type RangeFn = unsafe fn(&JointCache, &Rows, usize, usize, &Out);
 pub(crate) type GroupFn = unsafe fn(&JointCache, &LbsGroups, (u32, u32, u32), bool, &Out);
 /// A bones-blending kernel over one joint's blocks.
 pub(crate) type BlocksFn = unsafe fn(&BlendJoint, &[Block], Option<&[NormalBlock]>, &Out);
+/// The morph pass's accumulation, `y += w·x` over flat floats.
+pub(crate) type AxpyFn = unsafe fn(f32, &[f32], &mut [f32]);
 /// The grouped LBS kernel writing 16-bit positions (and normals).
 #[cfg(target_arch = "x86_64")]
 pub(crate) type QuantisedFn =
@@ -70,6 +72,8 @@ pub(crate) struct KernelSet {
     group_names: [&'static str; 2],
     /// Bones blending.
     pub blocks: BlocksFn,
+    /// The morph pass's accumulation.
+    pub axpy: AxpyFn,
     /// Grouped LBS into 16-bit positions, where the backend has it.
     #[cfg(target_arch = "x86_64")]
     pub quantised: Option<QuantisedFn>,
@@ -174,6 +178,7 @@ static PORTABLE: KernelSet = KernelSet {
     group: [None, None],
     group_names: ["-", "-"],
     blocks: portable::blend,
+    axpy: portable::axpy,
     #[cfg(target_arch = "x86_64")]
     quantised: None,
 };
@@ -335,6 +340,7 @@ mod x86 {
         group: [Some(lbs_group), Some(dqs_group)],
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,
+        axpy: avx2::axpy,
         quantised: Some(quantised),
     };
 
@@ -343,6 +349,7 @@ mod x86 {
         group: [Some(lbs_group), Some(dqs_group)],
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,
+        axpy: avx2::axpy,
         quantised: Some(quantised),
     };
 }

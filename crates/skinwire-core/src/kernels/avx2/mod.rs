@@ -1,6 +1,7 @@
 //! AVX2 + FMA kernels, one file per kind: `vertex` (LBS, rigid and DQS
 //! one vertex at a time), `blend` (bones blending), `grouped` (LBS and DQS
-//! by joint set) and `quantised` (grouped LBS written as `q16`). `simd`
+//! by joint set), `quantised` (grouped LBS written as `q16`) and `morph`
+//! (the morph pass's accumulation). `simd`
 //! holds the lane helpers they share; this file, the contracts they all keep.
 //!
 //! - **LBS and rigid** work one vertex at a time on whole matrices: a
@@ -43,12 +44,14 @@
 
 mod blend;
 mod grouped;
+mod morph;
 mod quantised;
 mod simd;
 mod vertex;
 
 pub(crate) use blend::blend;
 pub(crate) use grouped::{dqs_group, lbs_group};
+pub(crate) use morph::axpy;
 pub(crate) use quantised::{QuantOut, lbs_group_quantised};
 pub(crate) use simd::{PREFETCH_AHEAD, prefetch_rows};
 pub(crate) use vertex::{dqs_k_for, lbs_k, rigid, rigid_normals};
