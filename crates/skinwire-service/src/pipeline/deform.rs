@@ -52,6 +52,19 @@ pub fn deform(
     ws: &mut Workspace,
 ) -> Result<(), RequestError> {
     fill_pose(rig, source, &mut ws.pose)?;
+    deform_posed(rig, binding, settings, ws)?;
+    Ok(())
+}
+
+/// Deforms the workspace's pose into its frame (reshaped for the normals
+/// choice): [`deform`] after the pose is made, and a stream frame's
+/// fallback (`render`).
+pub fn deform_posed(
+    rig: &Rig,
+    binding: &BonesBlendingBinding,
+    settings: Settings,
+    ws: &mut Workspace,
+) -> Result<(), SkinError> {
     deform_pose(
         &rig.mesh,
         binding,
@@ -59,8 +72,7 @@ pub fn deform(
         &ws.pose,
         &mut ws.cache,
         &mut ws.frame,
-    )?;
-    Ok(())
+    )
 }
 
 /// Deforms `mesh` at `pose` into `frame` (reshaped for the normals

@@ -26,7 +26,7 @@ pub mod render;
 pub mod source;
 pub mod workspace;
 
-pub use deform::{Document, Settings, deform, deform_pose, encode_document, method};
+pub use deform::{Document, Settings, deform, deform_pose, deform_posed, encode_document, method};
 pub use error::{EncodeError, FrameError, RequestError};
 pub use morph::{MorphError, default_morph, fill_morph};
 pub use render::{FrameSpec, render};

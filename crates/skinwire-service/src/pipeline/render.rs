@@ -5,7 +5,7 @@
 
 use bytes::{Bytes, BytesMut};
 
-use super::deform::{Settings, deform_pose, method};
+use super::deform::{Settings, deform_posed, method};
 use super::error::FrameError;
 use super::workspace::Workspace;
 use crate::rig::Rig;
@@ -127,13 +127,6 @@ fn into_workspace(
         normals: spec.normals,
         options: spec.options,
     };
-    deform_pose(
-        &rig.mesh,
-        binding,
-        settings,
-        &ws.pose,
-        &mut ws.cache,
-        &mut ws.frame,
-    )?;
+    deform_posed(rig, binding, settings, ws)?;
     Ok(())
 }

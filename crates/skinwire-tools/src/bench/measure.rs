@@ -74,3 +74,24 @@ pub(crate) fn copy_bytes(threads: usize, src: &[u8], dst: &mut [u8]) {
     }
     std::hint::black_box(dst);
 }
+
+/// A pool of `threads` threads for a row family, and the core's threading
+/// for it (one thread: the calling thread only).
+pub(super) fn pool_of(threads: usize) -> Result<(rayon::ThreadPool, crate::skin::Threads), String> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let mode = if threads == 1 {
+        crate::skin::Threads::Single
+    } else {
+        crate::skin::Threads::Auto
+    };
+    Ok((pool, mode))
+}
+
+/// The median of `samples` (sorted in place).
+pub(super) fn median(samples: &mut [f64]) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}

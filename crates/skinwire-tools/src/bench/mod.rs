@@ -26,7 +26,7 @@ pub mod meshes;
 pub mod morph;
 
 pub use measure::NORMAL_AGREEMENT;
-use measure::{ROUNDS, copy_bytes, max_normal_error, max_rel_error, time_burst};
+use measure::{ROUNDS, copy_bytes, max_normal_error, max_rel_error, median, pool_of, time_burst};
 
 use std::time::{Duration, Instant};
 
@@ -243,11 +243,6 @@ impl Run<'_> {
     }
 }
 
-fn median(samples: &mut [f64]) -> f64 {
-    samples.sort_by(f64::total_cmp);
-    samples[samples.len() / 2]
-}
-
 /// Runs the benchmark. Fails if any fast path disagrees with the reference.
 pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<BenchReport, String> {
     let backend = Backend::detect();
@@ -408,16 +403,9 @@ fn thread_rows(
     progress: &mut impl FnMut(&str),
 ) -> Result<(), String> {
     let n = chain.n;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| e.to_string())?;
+    let (pool, mode) = pool_of(threads)?;
     let opts = DeformOptions {
-        threads: if threads == 1 {
-            Threads::Single
-        } else {
-            Threads::Auto
-        },
+        threads: mode,
         backend,
         // The chain's own choice (grouped): these rows are the
         // chain's; `meshes` compares the paths.

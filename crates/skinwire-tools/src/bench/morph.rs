@@ -15,11 +15,11 @@ use std::time::Duration;
 
 use serde::Serialize;
 
-use super::measure::{ROUNDS, max_rel_error, time_burst};
+use super::measure::{ROUNDS, max_rel_error, median, pool_of, time_burst};
 use crate::procedural::{SplitMix, bench_mesh};
 use crate::skin::{
-    DeformOptions, Frame, JointCache, Method, Pose, SkinnedMesh, SparseTarget, Threads,
-    deform_with, reference,
+    DeformOptions, Frame, JointCache, Method, Pose, SkinnedMesh, SparseTarget, deform_with,
+    reference,
 };
 
 /// Vertices of the morph rows' mesh.
@@ -188,16 +188,9 @@ fn time_threads(
     threads: usize,
     min_time: Duration,
 ) -> Result<Vec<MorphRow>, String> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| e.to_string())?;
+    let (pool, mode) = pool_of(threads)?;
     let opts = DeformOptions {
-        threads: if threads == 1 {
-            Threads::Single
-        } else {
-            Threads::Auto
-        },
+        threads: mode,
         ..DeformOptions::default()
     };
     let burst = min_time / ROUNDS;
@@ -214,11 +207,7 @@ fn time_threads(
         }
         Ok::<(), String>(())
     })?;
-    let median = |s: &[f64]| {
-        let mut s = s.to_vec();
-        s.sort_by(f64::total_cmp);
-        s[s.len() / 2]
-    };
+    let median = |s: &[f64]| median(&mut s.to_vec());
     let base = median(&cases[0].0.samples);
     Ok(cases
         .iter()
