@@ -195,6 +195,14 @@ pub enum SkinError {
         /// What is wrong.
         reason: String,
     },
+    /// A clip layer is malformed (given to [`crate::layer::blend_layers`]).
+    #[error("layer {layer}: {reason}")]
+    BadLayer {
+        /// The layer's index.
+        layer: usize,
+        /// What is wrong.
+        reason: String,
+    },
     /// A morph target is malformed (given to [`crate::SkinnedMesh::with_morph_targets`]).
     #[error("morph target {target}: {reason}")]
     BadMorphTarget {

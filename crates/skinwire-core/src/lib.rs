@@ -44,6 +44,7 @@ pub mod dual_quat;
 pub mod error;
 pub mod kernels;
 pub mod lanes;
+pub mod layer;
 pub mod lbs_groups;
 pub mod mesh;
 pub mod method;

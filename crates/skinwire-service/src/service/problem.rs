@@ -238,6 +238,9 @@ impl From<SkinError> for Problem {
                 "Invalid bones-blending configuration",
                 e.to_string(),
             ),
+            SkinError::BadLayer { .. } => {
+                Problem::unprocessable("invalid-layer", "Invalid clip layer", e.to_string())
+            }
             SkinError::BadMorphWeight { .. } | SkinError::MorphWeightCount { .. } => {
                 Problem::unprocessable("invalid-morph", "Invalid morph weights", e.to_string())
             }

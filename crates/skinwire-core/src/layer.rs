@@ -1,0 +1,395 @@
+//! Clip layers: several clips sampled at their own times and blended into
+//! one pose, with weights, joint masks and additive layers.
+//!
+//! The rule, per joint (ozz-animation's `BlendingJob` with a threshold of
+//! one, and Unreal's additive layers):
+//! - **Override layers** that cover the joint are averaged by weight. When
+//!   their weights sum to less than one, the rest pose fills the remainder,
+//!   so a single layer at 0.3 is 30% of the way from rest to its clip.
+//!   Rotations: with two contributors (rest included) the exact slerp
+//!   `slerp(a, b, w_b / (w_a + w_b))`; with more, the normalised weighted
+//!   sum with every quaternion turned into the first one's hemisphere
+//!   (nlerp), which is order-independent and within a few tenths of a
+//!   degree of the iterated slerp for the angles clips hold. Translations
+//!   and scales: the weighted mean.
+//! - **Additive layers** then add, in order, the clip's difference from a
+//!   reference sample (by default the clip's first key): the rotation
+//!   `q · slerp(1, q_ref⁻¹ q_clip, w)` (the difference in the joint's local
+//!   frame), the translation `t + w (t_clip − t_ref)`, the scale
+//!   `s ⊙ (1 + w (s_clip ⊘ s_ref − 1))` (a zero reference component adds
+//!   nothing).
+//! - **Masks** limit a layer to some joints and their descendants.
+//! - **Morph weights** blend the same way (override: weighted mean with the
+//!   mesh's defaults filling; additive: `m + w (m_clip − m_ref)`); masks
+//!   name joints and do not limit them.
+//!
+//! Blending writes a full local transform for every joint some layer
+//! touches; the others stay at rest. It allocates nothing once a
+//! [`LayerScratch`] has blended one pose of the skeleton.
+
+use glam::{Quat, Vec3, Vec4};
+
+use super::clip::{Clip, Wrap};
+use super::error::SkinError;
+use super::morph::MAX_WEIGHT;
+use super::pose::{JointPose, Pose, UnitQuat};
+use super::skeleton::{JointIndex, Skeleton, Transform};
+
+/// The most layers one pose blends (a request limit the API shares).
+pub const MAX_LAYERS: usize = 16;
+
+/// The joints a layer covers: the named joints and their descendants.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JointMask {
+    covered: Vec<bool>,
+}
+
+impl JointMask {
+    /// The mask of `roots` and every joint below them in `skeleton`
+    /// (joints come parent before child, so one pass suffices).
+    pub fn new(skeleton: &Skeleton, roots: &[JointIndex]) -> Self {
+        let mut covered = vec![false; skeleton.len()];
+        for r in roots {
+            covered[r.get()] = true;
+        }
+        for j in skeleton.joints() {
+            if let Some(p) = skeleton.parent(j)
+                && covered[p.get()]
+            {
+                covered[j.get()] = true;
+            }
+        }
+        Self { covered }
+    }
+
+    /// Whether joint `j` is covered.
+    #[inline]
+    pub fn covers(&self, j: JointIndex) -> bool {
+        self.covered.get(j.get()).copied().unwrap_or(false)
+    }
+
+    /// How many joints are covered.
+    pub fn count(&self) -> usize {
+        self.covered.iter().filter(|c| **c).count()
+    }
+}
+
+/// A clip at a time.
+#[derive(Debug, Clone, Copy)]
+pub struct ClipSample<'a> {
+    /// The clip.
+    pub clip: &'a Clip,
+    /// Seconds.
+    pub time: f32,
+    /// Loop or clamp outside the clip's keys.
+    pub wrap: Wrap,
+}
+
+impl<'a> ClipSample<'a> {
+    /// The clip's first key: an additive layer's default reference.
+    pub fn first_key(clip: &'a Clip) -> Self {
+        Self {
+            clip,
+            time: clip.start(),
+            wrap: Wrap::Clamp,
+        }
+    }
+}
+
+/// How a layer combines with the layers before it.
+#[derive(Debug, Clone, Copy)]
+pub enum Blend<'a> {
+    /// Weighted average with the other override layers (and rest).
+    Override,
+    /// Adds the clip's difference from `reference`.
+    Additive {
+        /// The pose the difference is taken from.
+        reference: ClipSample<'a>,
+    },
+}
+
+/// One layer.
+#[derive(Debug, Clone, Copy)]
+pub struct Layer<'a> {
+    /// The clip and time sampled.
+    pub sample: ClipSample<'a>,
+    /// In `[0, 1]`.
+    pub weight: f32,
+    /// Override or additive.
+    pub blend: Blend<'a>,
+    /// The joints it touches; every joint when `None`.
+    pub mask: Option<&'a JointMask>,
+}
+
+impl Layer<'_> {
+    fn covers(&self, j: JointIndex) -> bool {
+        self.mask.is_none_or(|m| m.covers(j))
+    }
+}
+
+/// One joint's running blend.
+#[derive(Debug, Clone, Copy)]
+struct Accumulator {
+    /// Total override weight that covers the joint (first pass).
+    cover: f32,
+    weight: f32,
+    contributors: u32,
+    /// The iterated slerp (exact for two contributors).
+    slerp: Quat,
+    /// The hemisphere-aligned weighted sum (nlerp, for more).
+    sum: Vec4,
+    translation: Vec3,
+    scale: Vec3,
+    touched: bool,
+}
+
+impl Default for Accumulator {
+    fn default() -> Self {
+        Self {
+            cover: 0.0,
+            weight: 0.0,
+            contributors: 0,
+            slerp: Quat::IDENTITY,
+            sum: Vec4::ZERO,
+            translation: Vec3::ZERO,
+            scale: Vec3::ZERO,
+            touched: false,
+        }
+    }
+}
+
+impl Accumulator {
+    fn add(&mut self, t: &Transform, w: f32) {
+        if w <= 0.0 {
+            return;
+        }
+        let q = t.rotation;
+        if self.contributors == 0 {
+            self.slerp = q;
+            self.sum = Vec4::from(q) * w;
+        } else {
+            let first = Quat::from_vec4(self.sum);
+            let aligned = if first.dot(q) < 0.0 { -q } else { q };
+            self.sum += Vec4::from(aligned) * w;
+            self.slerp = self.slerp.slerp(q, w / (self.weight + w));
+        }
+        self.translation += t.translation * w;
+        self.scale += t.scale * w;
+        self.weight += w;
+        self.contributors += 1;
+    }
+
+    fn result(&self, rest: &Transform) -> Transform {
+        if self.contributors == 0 {
+            return *rest;
+        }
+        let rotation = if self.contributors <= 2 {
+            self.slerp.normalize()
+        } else {
+            let q = Quat::from_vec4(self.sum);
+            // Opposite quaternions of equal weight cancel: no rotation is
+            // preferred, so the first contributor's stands.
+            if q.length_squared() > 1e-12 {
+                q.normalize()
+            } else {
+                self.slerp.normalize()
+            }
+        };
+        Transform {
+            translation: self.translation / self.weight,
+            rotation,
+            scale: self.scale / self.weight,
+        }
+    }
+}
+
+/// What blending needs between calls: two sampled poses and the running
+/// sums, reused pose after pose.
+#[derive(Debug, Clone, Default)]
+pub struct LayerScratch {
+    sample: Option<Pose>,
+    reference: Option<Pose>,
+    joints: Vec<Accumulator>,
+    blended: Vec<Transform>,
+    morph_sum: Vec<f32>,
+}
+
+/// Blends `layers` into `out`: every joint some layer touches gets its full
+/// local transform, the others rest; the morph weights start from
+/// `defaults` (one per target, or empty). Refuses more than
+/// [`MAX_LAYERS`] layers and weights outside `[0, 1]`.
+pub fn blend_layers(
+    skeleton: &Skeleton,
+    layers: &[Layer<'_>],
+    defaults: &[f32],
+    scratch: &mut LayerScratch,
+    out: &mut Pose,
+) -> Result<(), SkinError> {
+    check(layers)?;
+    let n = skeleton.len();
+    scratch.joints.clear();
+    scratch.joints.resize(n, Accumulator::default());
+    let sample = pose_of(&mut scratch.sample, skeleton);
+    let mut morph_cover = 0.0f32;
+    // First pass: how much override weight covers each joint, so the rest
+    // pose's share is known before anything is added.
+    for l in layers.iter().filter(|l| matches!(l.blend, Blend::Override)) {
+        morph_cover += l.weight;
+        for j in skeleton.joints() {
+            if l.covers(j) {
+                scratch.joints[j.get()].cover += l.weight;
+            }
+        }
+    }
+    for j in skeleton.joints() {
+        let acc = &mut scratch.joints[j.get()];
+        acc.touched = acc.cover > 0.0;
+        if acc.touched {
+            acc.add(skeleton.rest(j), (1.0 - acc.cover).max(0.0));
+        }
+    }
+    let morph_rest = (1.0 - morph_cover).max(0.0);
+    scratch.morph_sum.clear();
+    scratch
+        .morph_sum
+        .extend(defaults.iter().map(|d| d * morph_rest));
+    for l in layers.iter().filter(|l| matches!(l.blend, Blend::Override)) {
+        sample_at(l.sample, defaults, sample);
+        for j in skeleton.joints() {
+            if l.covers(j) {
+                let local = sample.joint(j).apply(skeleton.rest(j));
+                scratch.joints[j.get()].add(&local, l.weight);
+            }
+        }
+        for (s, m) in scratch.morph_sum.iter_mut().zip(sample.morph_weights()) {
+            *s += l.weight * m;
+        }
+    }
+    let morph_total = morph_rest + morph_cover;
+    for s in &mut scratch.morph_sum {
+        *s /= morph_total;
+    }
+    scratch.blended.clear();
+    scratch.blended.extend(
+        skeleton
+            .joints()
+            .map(|j| scratch.joints[j.get()].result(skeleton.rest(j))),
+    );
+    add_layers(skeleton, layers, defaults, scratch);
+    write_pose(skeleton, scratch, out);
+    Ok(())
+}
+
+fn check(layers: &[Layer<'_>]) -> Result<(), SkinError> {
+    if layers.len() > MAX_LAYERS {
+        return Err(SkinError::BadLayer {
+            layer: MAX_LAYERS,
+            reason: format!("{} layers, over the limit of {MAX_LAYERS}", layers.len()),
+        });
+    }
+    for (i, l) in layers.iter().enumerate() {
+        if !(0.0..=1.0).contains(&l.weight) {
+            return Err(SkinError::BadLayer {
+                layer: i,
+                reason: format!("weight {} is not within [0, 1]", l.weight),
+            });
+        }
+        let times = [Some(l.sample.time), reference_time(l)];
+        if times.into_iter().flatten().any(|t| !t.is_finite()) {
+            return Err(SkinError::BadLayer {
+                layer: i,
+                reason: "a time is not a finite number of seconds".into(),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn reference_time(l: &Layer<'_>) -> Option<f32> {
+    match l.blend {
+        Blend::Override => None,
+        Blend::Additive { reference } => Some(reference.time),
+    }
+}
+
+/// The additive layers, in order, over the blended override result.
+fn add_layers(
+    skeleton: &Skeleton,
+    layers: &[Layer<'_>],
+    defaults: &[f32],
+    scratch: &mut LayerScratch,
+) {
+    for l in layers {
+        let Blend::Additive { reference } = l.blend else {
+            continue;
+        };
+        if l.weight == 0.0 {
+            continue;
+        }
+        let sample = pose_of(&mut scratch.sample, skeleton);
+        sample_at(l.sample, defaults, sample);
+        let refp = pose_of(&mut scratch.reference, skeleton);
+        sample_at(reference, defaults, refp);
+        let w = l.weight;
+        for j in skeleton.joints() {
+            if !l.covers(j) {
+                continue;
+            }
+            let rest = skeleton.rest(j);
+            let (c, r) = (sample.joint(j).apply(rest), refp.joint(j).apply(rest));
+            let b = &mut scratch.blended[j.get()];
+            let delta = (r.rotation.inverse() * c.rotation).normalize();
+            b.rotation = (b.rotation * Quat::IDENTITY.slerp(delta, w)).normalize();
+            b.translation += (c.translation - r.translation) * w;
+            let ratio = Vec3::select(r.scale.cmpeq(Vec3::ZERO), Vec3::ONE, c.scale / r.scale);
+            b.scale *= Vec3::ONE + (ratio - Vec3::ONE) * w;
+            scratch.joints[j.get()].touched = true;
+        }
+        let pairs = sample.morph_weights().iter().zip(refp.morph_weights());
+        for (s, (m, mr)) in scratch.morph_sum.iter_mut().zip(pairs) {
+            *s += w * (m - mr);
+        }
+    }
+}
+
+/// The scratch pose, sized for the skeleton.
+fn pose_of<'p>(slot: &'p mut Option<Pose>, skeleton: &Skeleton) -> &'p mut Pose {
+    let pose = slot.get_or_insert_with(|| Pose::for_skeleton(skeleton));
+    if pose.len() != skeleton.len() {
+        *pose = Pose::for_skeleton(skeleton);
+    }
+    pose
+}
+
+fn sample_at(s: ClipSample<'_>, defaults: &[f32], pose: &mut Pose) {
+    pose.set_morph_weights(defaults);
+    s.clip.sample_into(s.time, s.wrap, pose);
+}
+
+fn write_pose(skeleton: &Skeleton, scratch: &LayerScratch, out: &mut Pose) {
+    if out.len() != skeleton.len() {
+        *out = Pose::for_skeleton(skeleton);
+    }
+    for j in skeleton.joints() {
+        let b = &scratch.blended[j.get()];
+        *out.joint_mut(j) = if scratch.joints[j.get()].touched {
+            JointPose {
+                rotation: Some(UnitQuat::from_unit(b.rotation)),
+                delta_rotation: None,
+                translation: Some(b.translation),
+                scale: Some(b.scale),
+            }
+        } else {
+            JointPose::default()
+        };
+    }
+    out.set_morph_weights(&scratch.morph_sum);
+    for w in out.morph_weights_mut() {
+        // Additive layers can push a weight past the rule the pose keeps.
+        *w = if w.is_finite() {
+            w.clamp(-MAX_WEIGHT, MAX_WEIGHT)
+        } else {
+            0.0
+        };
+    }
+}
