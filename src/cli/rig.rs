@@ -4,12 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use clap::ValueEnum;
-use skinwire::pipeline::{self, Document, EncodeError, PoseSource, Workspace};
+use skinwire::pipeline::{self, Document, EncodeError, LayerPlan, PoseSource, Workspace};
 use skinwire::rig::{self, ImportLimits};
 use skinwire::skin::MethodKind;
 use skinwire::skin::bones_blending::BonesBlendingBinding;
 use skinwire::skin::clip::Wrap;
 use skinwire::wire::bones_blending::BonesBlendingJson;
+use skinwire::wire::layer::{LayerJson, check_layers};
 use skinwire::wire::pose::PoseJson;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -88,6 +89,10 @@ pub struct DeformArgs {
     /// A clip of the rig, by name or index.
     #[arg(long, requires = "time")]
     pub animation: Option<String>,
+    /// Clip layers: [{"clip": name|index, "time"?, "weight"?, "additive"?, "mask"?: [joint, ...]}];
+    /// a --pose is applied over them.
+    #[arg(long, conflicts_with = "animation")]
+    pub layers: Option<PathBuf>,
     /// Seconds into the clip (clamped to its keys).
     #[arg(long)]
     pub time: Option<f32>,
@@ -121,19 +126,37 @@ pub fn deform(a: DeformArgs) -> Result<(), String> {
         .resolve(skel)
         .map_err(|e| format!("bones blending: {e}"))?;
     let binding = BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(|e| e.to_string())?;
-    let pose_json;
-    let source = match (&a.pose, &a.animation) {
-        (Some(path), _) => {
-            pose_json = PoseJson::from_slice(&read(path)?)
-                .map_err(|e| format!("{}: {e}", path.display()))?;
-            PoseSource::Pose(&pose_json)
+    let pose_json = a
+        .pose
+        .as_ref()
+        .map(|p| PoseJson::from_slice(&read(p)?).map_err(|e| format!("{}: {e}", p.display())))
+        .transpose()?;
+    let plan;
+    let source = match (&pose_json, &a.animation, &a.layers) {
+        (pose, _, Some(path)) => {
+            let at = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+            let layers: Vec<LayerJson> =
+                serde_json::from_slice(&read(path)?).map_err(|e| at(&e))?;
+            check_layers(&layers).map_err(|e| at(&e))?;
+            plan = LayerPlan::resolve(&rig, &layers).map_err(|e| at(&e))?;
+            PoseSource::Layers {
+                plan: &plan,
+                advance: 0.0,
+                wrap: Wrap::Clamp,
+                pose: pose.as_ref(),
+            }
         }
-        (None, Some(clip)) => PoseSource::Clip {
+        (Some(pose), _, None) => PoseSource::Pose(pose),
+        (None, Some(clip), None) => PoseSource::Clip {
             clip: rig::ClipSel::NameOrIndex(clip),
             time: a.time.unwrap_or(0.0),
             wrap: Wrap::Clamp,
         },
-        (None, None) => return Err("give --pose FILE or --animation NAME --time SECONDS".into()),
+        (None, None, None) => {
+            return Err(
+                "give --pose FILE, --animation NAME --time SECONDS, or --layers FILE".into(),
+            );
+        }
     };
     let kind = match a.method {
         MethodArg::Lbs => MethodKind::Lbs,

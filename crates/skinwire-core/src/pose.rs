@@ -252,6 +252,34 @@ impl Pose {
         joint: &str,
         raw: &RawJointPose,
     ) -> Result<(), SkinError> {
+        let (j, entry) = self.parse_raw(skeleton, joint, raw)?;
+        self.joints[j.get()] = entry;
+        Ok(())
+    }
+
+    /// Replaces only the components `raw` gives of one joint's override,
+    /// keeping the others (a request's joints over its clip layers).
+    pub fn merge_raw(
+        &mut self,
+        skeleton: &Skeleton,
+        joint: &str,
+        raw: &RawJointPose,
+    ) -> Result<(), SkinError> {
+        let (j, entry) = self.parse_raw(skeleton, joint, raw)?;
+        let old = &mut self.joints[j.get()];
+        old.rotation = entry.rotation.or(old.rotation);
+        old.delta_rotation = entry.delta_rotation.or(old.delta_rotation);
+        old.translation = entry.translation.or(old.translation);
+        old.scale = entry.scale.or(old.scale);
+        Ok(())
+    }
+
+    fn parse_raw(
+        &self,
+        skeleton: &Skeleton,
+        joint: &str,
+        raw: &RawJointPose,
+    ) -> Result<(JointIndex, JointPose), SkinError> {
         let j = skeleton.resolve(joint)?;
         if self.joints.len() != skeleton.len() {
             return Err(SkinError::Mismatch {
@@ -285,8 +313,7 @@ impl Pose {
             translation: raw.translation.map(|v| vec(v, "translation")).transpose()?,
             scale: raw.scale.map(|v| vec(v, "scale")).transpose()?,
         };
-        self.joints[j.get()] = entry;
-        Ok(())
+        Ok((j, entry))
     }
 }
 

@@ -1,7 +1,7 @@
 //! Posing and deforming a rig, and a whole answer made of one frame.
 
 use super::error::{EncodeError, RequestError};
-use super::source::{PoseSource, fill_pose};
+use super::source::{PoseSource, fill_pose_with};
 use super::workspace::Workspace;
 use crate::rig::Rig;
 use crate::skin::bones_blending::BonesBlendingBinding;
@@ -51,7 +51,7 @@ pub fn deform(
     settings: Settings,
     ws: &mut Workspace,
 ) -> Result<(), RequestError> {
-    fill_pose(rig, source, &mut ws.pose)?;
+    fill_pose_with(rig, source, &mut ws.pose, &mut ws.layers)?;
     deform_posed(rig, binding, settings, ws)?;
     Ok(())
 }

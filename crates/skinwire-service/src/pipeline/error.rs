@@ -25,6 +25,9 @@ pub enum RequestError {
     /// The pose's morph weights were refused.
     #[error(transparent)]
     Morph(#[from] super::morph::MorphError),
+    /// The request's clip layers were refused.
+    #[error(transparent)]
+    Layer(#[from] super::layers::LayerError),
 }
 
 /// Why a deformed frame could not be encoded.

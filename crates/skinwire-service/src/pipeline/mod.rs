@@ -7,7 +7,8 @@
 //!
 //! - [`source`]: where the pose comes from ([`PoseSource`]); [`keyframes`]
 //!   holds a stream's timestamped poses; [`morph`] resolves a pose's
-//!   morph weights against the rig's meshes.
+//!   morph weights against the rig's meshes; [`layers`] resolves clip
+//!   layers once ([`LayerPlan`]) and blends them per frame.
 //! - [`deform()`] poses and deforms a rig into a [`Workspace`];
 //!   [`deform_pose`] is its last step, for callers that hold a pose
 //!   ([`mod@deform`] also holds [`encode_document`]).
@@ -21,6 +22,7 @@
 pub mod deform;
 pub mod error;
 pub mod keyframes;
+pub mod layers;
 pub mod morph;
 pub mod render;
 pub mod source;
@@ -28,7 +30,8 @@ pub mod workspace;
 
 pub use deform::{Document, Settings, deform, deform_pose, deform_posed, encode_document, method};
 pub use error::{EncodeError, FrameError, RequestError};
+pub use layers::{LayerError, LayerPlan};
 pub use morph::{MorphError, default_morph, fill_morph};
 pub use render::{FrameSpec, render};
-pub use source::{PoseSource, clip_sel, fill_pose, playback_time};
+pub use source::{PoseSource, clip_sel, fill_pose, fill_pose_with, playback_time};
 pub use workspace::Workspace;

@@ -61,6 +61,16 @@ pub fn fill_morph(
     pose: &mut Pose,
 ) -> Result<(), MorphError> {
     default_morph(rig, pose);
+    apply_morph(rig, morph, pose)
+}
+
+/// Writes what `morph` gives over `pose`'s weights as they are (the
+/// defaults, or a blend of clip layers).
+pub fn apply_morph(
+    rig: &Rig,
+    morph: &BTreeMap<String, MorphWeightsJson>,
+    pose: &mut Pose,
+) -> Result<(), MorphError> {
     if rig.morph.target_count() == 0 {
         return if morph.is_empty() {
             Ok(())

@@ -1,6 +1,7 @@
 //! Where a frame's pose comes from: a JSON pose, a stored clip at a time
-//! (by name or by an index already checked), or a pose already in the
-//! workspace (a keyframe stream's sample, a relayed recipe, a copy).
+//! (by name or by an index already checked), clip layers (with a JSON
+//! pose over them), or a pose already in the workspace (a keyframe
+//! stream's sample, a relayed recipe, a copy).
 
 use crate::rig::{ClipSel, Rig};
 use crate::skin::Pose;
@@ -8,7 +9,9 @@ use crate::skin::clip::Wrap;
 use crate::wire::pose::PoseJson;
 
 use super::error::RequestError;
-use super::morph::{default_morph, fill_morph};
+use super::layers::LayerPlan;
+use super::morph::{apply_morph, default_morph, fill_morph};
+use crate::skin::layer::LayerScratch;
 
 /// Where the pose comes from.
 #[derive(Debug, Clone, Copy)]
@@ -34,6 +37,18 @@ pub enum PoseSource<'a> {
         /// Clamp or loop outside the clip.
         wrap: Wrap,
     },
+    /// Clip layers blended (`pipeline::layers`), then a pose's joints and
+    /// morph weights written over the blend.
+    Layers {
+        /// The layers, resolved against the rig.
+        plan: &'a LayerPlan,
+        /// Seconds added to every layer's time (a playback's clock).
+        advance: f32,
+        /// The wrap of layers that do not give their own `loop`.
+        wrap: Wrap,
+        /// Applied last: the components it gives replace the blend's.
+        pose: Option<&'a PoseJson>,
+    },
     /// The workspace's pose as it is: sampled from keyframes, decoded
     /// from a recipe or copied in by the caller.
     Posed,
@@ -48,8 +63,20 @@ pub fn clip_sel(key: &crate::wire::select::ClipKey) -> ClipSel<'_> {
     }
 }
 
-/// Fills `pose` from `source` (sized for the rig's skeleton).
+/// Fills `pose` from `source` (sized for the rig's skeleton); layers get
+/// a scratch of their own (the frame pipeline's `Workspace` keeps one:
+/// [`fill_pose_with`]).
 pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(), RequestError> {
+    fill_pose_with(rig, source, pose, &mut LayerScratch::default())
+}
+
+/// Fills `pose` from `source`, blending layers in `scratch`.
+pub fn fill_pose_with(
+    rig: &Rig,
+    source: PoseSource<'_>,
+    pose: &mut Pose,
+    scratch: &mut LayerScratch,
+) -> Result<(), RequestError> {
     let finite = |time: f32| {
         if time.is_finite() {
             Ok(time)
@@ -80,6 +107,19 @@ pub fn fill_pose(rig: &Rig, source: PoseSource<'_>, pose: &mut Pose) -> Result<(
             resize(rig, pose);
             default_morph(rig, pose);
             c.sample_into(time, wrap, pose);
+        }
+        PoseSource::Layers {
+            plan,
+            advance,
+            wrap,
+            pose: over,
+        } => {
+            resize(rig, pose);
+            plan.blend_into(rig, finite(advance)?, wrap, scratch, pose)?;
+            if let Some(p) = over {
+                p.apply_over(rig.mesh.skeleton(), pose)?;
+                apply_morph(rig, &p.morph, pose)?;
+            }
         }
         PoseSource::Posed => {}
     }

@@ -1,5 +1,6 @@
 //! What one frame needs, reused frame after frame.
 
+use crate::skin::layer::LayerScratch;
 use crate::skin::{Frame, JointCache, Pose, Skeleton};
 
 /// Everything one frame needs, reused frame after frame (a service pools
@@ -12,6 +13,8 @@ pub struct Workspace {
     pub pose: Pose,
     /// The deformed vertices.
     pub frame: Frame,
+    /// Clip layers' sampled poses and sums.
+    pub layers: LayerScratch,
 }
 
 impl Workspace {
@@ -23,6 +26,7 @@ impl Workspace {
             // With room for normals, so a frame that asks for them does not
             // grow it later.
             frame: Frame::new(vertices, true),
+            layers: LayerScratch::default(),
         }
     }
 }

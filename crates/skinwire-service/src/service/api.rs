@@ -25,7 +25,8 @@ use crate::wire::frame;
 use super::new_rig::{NewRig, metadata_fits, quota_room, store_new_rig};
 use super::request::{
     ClipRef, Format, GLB, GLTF_JSON, OCTET, check_declared_length, committed, declared_length,
-    json_body, json_bytes, json_response, media_type, negotiate, read_body, source_of, store_op,
+    json_body, json_bytes, json_response, layered_source_of, media_type, negotiate, read_body,
+    store_op,
 };
 use crate::wire::body::{BatchBody, DeformBody};
 
@@ -345,9 +346,15 @@ pub async fn deform(
     let format = negotiate(&headers, &[Format::Frame, Format::Json, Format::Glb])?;
     let req: DeformBody = json_body(&s, request).await?;
     let key = req.clip.as_ref().map(ClipRef::key).transpose()?;
-    source_of(&req.pose, &req.clip, &key)?;
+    let layers = req.layers.as_deref();
+    layered_source_of(&req.pose, &req.clip, &key, layers, None)?;
     let (_, loaded) = s.loaded(&rig).await?;
-    s.afford(Work::frame(&loaded.rig, req.normals))?;
+    let n_layers = layers.map_or(0, <[_]>::len);
+    s.afford(Work::layered_frame(&loaded.rig, req.normals, n_layers))?;
+    let plan = layers
+        .map(|l| pipeline::LayerPlan::resolve(&loaded.rig, l))
+        .transpose()
+        .map_err(pipeline::RequestError::from)?;
     // Through the gate before waiting for a workspace: a hot rig answers
     // 503 rather than queueing to the deadline.
     let permit = s.admit()?;
@@ -359,7 +366,14 @@ pub async fn deform(
             permit,
             l.rig.mesh.vertex_count(),
             move |_| -> Result<Vec<u8>, Problem> {
-                let source = source_of(&req.pose, &req.clip, &key)?;
+                let source = layered_source_of(
+                    &req.pose,
+                    &req.clip,
+                    &key,
+                    req.layers.as_deref(),
+                    plan.as_ref(),
+                )?
+                .expect("a layered source once the plan is made");
                 let ws = &mut *ws;
                 let settings = pipeline::Settings {
                     kind: req.method.kind(),

@@ -41,6 +41,8 @@ pub enum Work {
         normals: bool,
         /// The most morphing adds ([`morph_units`]).
         morph: u64,
+        /// What blending clip layers adds ([`layer_units`]).
+        layers: u64,
     },
     /// `deform/batch`: `poses` frames.
     Batch {
@@ -121,14 +123,39 @@ pub fn morph_units(rig: &Rig, normals: bool) -> u64 {
     })
 }
 
+/// The cost of blending `layers` clip layers into a pose of `rig`: per
+/// layer two samples (the clip and an additive layer's reference), each
+/// every channel's key search and every joint's and weight's sum.
+pub fn layer_units(rig: &Rig, layers: usize) -> u64 {
+    let joints = rig.mesh.skeleton().len() as u64;
+    let weights = rig.morph.target_count() as u64;
+    let channels = rig
+        .clips
+        .iter()
+        .map(|c| (c.channels().len() + c.weight_channels().len()) as u64)
+        .max()
+        .unwrap_or(0);
+    let per_sample = channels
+        .saturating_mul(16)
+        .saturating_add(joints.saturating_mul(4))
+        .saturating_add(weights);
+    per_sample.saturating_mul(2 * layers as u64)
+}
+
 impl Work {
     /// One frame of `rig`.
     pub fn frame(rig: &Rig, normals: bool) -> Self {
+        Self::layered_frame(rig, normals, 0)
+    }
+
+    /// One frame of `rig` posed from `layers` clip layers.
+    pub fn layered_frame(rig: &Rig, normals: bool, layers: usize) -> Self {
         Work::Frame {
             vertices: rig.mesh.vertex_count(),
             influences: rig.mesh.influences().max_influences(),
             normals,
             morph: morph_units(rig, normals),
+            layers: layer_units(rig, layers),
         }
     }
 
@@ -171,7 +198,10 @@ impl Work {
                 influences,
                 normals,
                 morph,
-            } => frame_units(vertices, influences, normals).saturating_add(morph),
+                layers,
+            } => frame_units(vertices, influences, normals)
+                .saturating_add(morph)
+                .saturating_add(layers),
             Work::Batch {
                 poses,
                 vertices,
@@ -328,6 +358,7 @@ mod tests {
             influences: 4,
             normals,
             morph: 0,
+            layers: 0,
         };
         assert_eq!(f(false).units(), 4000);
         assert_eq!(f(true).units(), 8000);
@@ -349,6 +380,7 @@ mod tests {
             influences: k,
             normals: true,
             morph: 0,
+            layers: 0,
         };
         assert_eq!(frame.units(), 1 << 27);
         assert!(frame.units() <= DEFAULT_MAX_JOB_COST);

@@ -188,6 +188,12 @@ impl From<RequestError> for Problem {
             RequestError::Morph(_) => {
                 Problem::unprocessable("invalid-morph", "Invalid morph weights", e.to_string())
             }
+            RequestError::Layer(crate::pipeline::LayerError::UnknownClip { .. }) => {
+                Problem::unprocessable("unknown-clip", "Unknown clip", e.to_string())
+            }
+            RequestError::Layer(_) => {
+                Problem::unprocessable("invalid-layer", "Invalid clip layer", e.to_string())
+            }
             RequestError::Wire(WireError::Skin(s)) | RequestError::Skin(s) => s.into(),
             RequestError::Wire(WireError::Invalid(m)) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", m)

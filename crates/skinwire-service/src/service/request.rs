@@ -280,6 +280,34 @@ pub fn source_of<'a>(
     }
 }
 
+/// A deform's pose input: clip layers (with a pose over them, optionally)
+/// once they are resolved into `plan`, else exactly one of a pose or a
+/// clip. With `plan` absent it checks only the shape, before the rig is
+/// loaded: `layers` is checked by [`crate::wire::layer::check_layers`].
+pub fn layered_source_of<'a>(
+    pose: &'a Option<PoseJson>,
+    clip: &'a Option<ClipRef>,
+    key: &'a Option<ClipKey>,
+    layers: Option<&[crate::wire::layer::LayerJson]>,
+    plan: Option<&'a crate::pipeline::LayerPlan>,
+) -> Result<Option<PoseSource<'a>>, Problem> {
+    let Some(layers) = layers else {
+        return source_of(pose, clip, key).map(Some);
+    };
+    crate::wire::layer::check_layers(layers)?;
+    if clip.is_some() {
+        return Err(Problem::bad_request(
+            "give \"layers\" or \"clip\", not both (a clip is a layer: {\"clip\": …, \"time\": …})",
+        ));
+    }
+    Ok(plan.map(|plan| PoseSource::Layers {
+        plan,
+        advance: 0.0,
+        wrap: crate::skin::clip::Wrap::Clamp,
+        pose: pose.as_ref(),
+    }))
+}
+
 /// Query of the stream routes.
 pub type ChannelQuery = HashMap<String, String>;
 

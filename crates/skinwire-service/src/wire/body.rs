@@ -6,6 +6,7 @@
 use serde::Deserialize;
 
 use super::bones_blending::JointRef;
+use super::layer::LayerJson;
 use super::pose::PoseJson;
 use super::select::{ClipRef, MethodName};
 
@@ -16,10 +17,12 @@ pub struct DeformBody {
     /// The skinning method (LBS when absent).
     #[serde(default)]
     pub method: MethodName,
-    /// A pose, or
+    /// A pose (over the layers, when both are given), or
     pub pose: Option<PoseJson>,
-    /// a clip and time (exactly one of the two).
+    /// a clip and time, or
     pub clip: Option<ClipRef>,
+    /// clip layers blended.
+    pub layers: Option<Vec<LayerJson>>,
     /// Whether the frame carries normals.
     #[serde(default)]
     pub normals: bool,

@@ -40,7 +40,8 @@ pub enum JointRef {
 }
 
 impl JointRef {
-    fn key(&self) -> String {
+    /// The key `Skeleton::resolve` takes: the name, or the index in decimal.
+    pub fn key(&self) -> String {
         match self {
             JointRef::Index(i) => i.to_string(),
             JointRef::Name(s) => s.clone(),

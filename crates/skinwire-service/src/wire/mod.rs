@@ -10,6 +10,7 @@
 pub mod body;
 pub mod bones_blending;
 pub mod frame;
+pub mod layer;
 pub mod mq16;
 pub mod pose;
 pub mod recipe;

@@ -30,6 +30,17 @@ pub struct JointPoseJson {
     pub scale: Option<[f32; 3]>,
 }
 
+impl JointPoseJson {
+    fn raw(&self) -> RawJointPose {
+        RawJointPose {
+            rotation: self.rotation,
+            delta_rotation: self.delta_rotation,
+            translation: self.translation,
+            scale: self.scale,
+        }
+    }
+}
+
 /// A pose as JSON: overrides keyed by joint name or decimal index, and
 /// morph-target weights keyed by mesh.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -71,13 +82,17 @@ impl PoseJson {
             pose.reset();
         }
         for (key, j) in &self.joints {
-            let raw = RawJointPose {
-                rotation: j.rotation,
-                delta_rotation: j.delta_rotation,
-                translation: j.translation,
-                scale: j.scale,
-            };
-            pose.set_raw(skeleton, key, &raw)?;
+            pose.set_raw(skeleton, key, &j.raw())?;
+        }
+        Ok(())
+    }
+
+    /// Writes the components the overrides give over `pose` as it is (a
+    /// blend of clip layers), keeping the others. `pose` is sized for
+    /// `skeleton`.
+    pub fn apply_over(&self, skeleton: &Skeleton, pose: &mut Pose) -> Result<(), WireError> {
+        for (key, j) in &self.joints {
+            pose.merge_raw(skeleton, key, &j.raw())?;
         }
         Ok(())
     }

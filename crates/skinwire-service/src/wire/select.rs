@@ -50,7 +50,7 @@ pub struct ClipRef {
 }
 
 /// A clip named by a request: a name or an index, never one for the other.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(untagged)]
 pub enum ClipKey {
     /// By index (a JSON number).

@@ -8,6 +8,7 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use super::WireError;
+use super::layer::{LayerJson, check_layers};
 use super::pose::PoseJson;
 use super::select::{ClipKey, ClipRef, MethodName};
 use crate::skin::MethodKind;
@@ -23,6 +24,8 @@ pub const MIN_FPS: f32 = 0.1;
 pub const MAX_DELAY_MS: f64 = 60_000.0;
 /// The largest playback speed, either way.
 pub const MAX_SPEED: f32 = 1000.0;
+/// The longest crossfade between two playbacks, in milliseconds.
+pub const MAX_FADE_MS: f64 = 60_000.0;
 
 /// What the parser needs to know of the server's limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,10 +68,12 @@ pub enum StreamMessage {
         /// Whether each frame is preceded by its playback time.
         timestamps: bool,
     },
-    /// Play a stored clip.
+    /// Play a stored clip, or clip layers.
     Play {
-        /// Which clip.
-        clip: ClipKey,
+        /// Which clip, or which layers.
+        what: Playing,
+        /// The crossfade from the playback before (zero: a cut).
+        fade: Duration,
         /// Playback speed, within ±[`MAX_SPEED`].
         speed: f32,
         /// Loop or clamp at the end.
@@ -84,11 +89,27 @@ pub enum StreamMessage {
     Stop,
 }
 
+/// What a playback plays.
+#[derive(Debug, Clone)]
+pub enum Playing {
+    /// One clip from its first key.
+    Clip(ClipKey),
+    /// Clip layers, each from its own time.
+    Layers(Vec<LayerJson>),
+}
+
 /// The pose of a direct message.
 #[derive(Debug, Clone)]
 pub enum DirectPose {
     /// Joint rotations given in the message.
     Pose(PoseJson),
+    /// Clip layers, with a pose over them.
+    Layers {
+        /// The layers (shape-checked).
+        layers: Vec<LayerJson>,
+        /// Joints and morph weights written over the blend.
+        pose: Option<PoseJson>,
+    },
     /// A stored clip at a time.
     Clip {
         /// Which clip.
@@ -109,6 +130,7 @@ struct RawMessage {
     normals: Option<bool>,
     pose: Option<PoseJson>,
     clip: Option<ClipRef>,
+    layers: Option<Vec<LayerJson>>,
     keyframe: Option<RawKeyframe>,
     configure: Option<RawConfigure>,
     play: Option<RawPlay>,
@@ -135,7 +157,9 @@ struct RawConfigure {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPlay {
-    clip: ClipKey,
+    clip: Option<ClipKey>,
+    layers: Option<Vec<LayerJson>>,
+    fade_ms: Option<f64>,
     speed: Option<f32>,
     #[serde(rename = "loop")]
     looping: Option<bool>,
@@ -153,7 +177,7 @@ impl StreamMessage {
     pub fn parse(text: &str, limits: &MessageLimits) -> Result<Self, WireError> {
         let msg: RawMessage = serde_json::from_str(text)?;
         let kinds = [
-            msg.pose.is_some() || msg.clip.is_some(),
+            msg.pose.is_some() || msg.clip.is_some() || msg.layers.is_some(),
             msg.keyframe.is_some(),
             msg.configure.is_some(),
             msg.play.is_some(),
@@ -161,7 +185,7 @@ impl StreamMessage {
         ];
         if kinds.iter().filter(|k| **k).count() != 1 {
             return Err(shape(
-                "a message is exactly one of: a direct pose or clip (with seq), keyframe, configure, play, stop",
+                "a message is exactly one of: a direct pose, clip or layers (with seq), keyframe, configure, play, stop",
             ));
         }
         let method = |m: Option<MethodName>| m.unwrap_or_default().kind();
@@ -199,8 +223,23 @@ impl StreamMessage {
                     "speed must be a finite number within ±{MAX_SPEED}, not {speed}"
                 )));
             }
+            let fade = p.fade_ms.unwrap_or(0.0);
+            if !(0.0..=MAX_FADE_MS).contains(&fade) {
+                return Err(shape(format!(
+                    "fade_ms must be between 0 and {MAX_FADE_MS}, not {fade}"
+                )));
+            }
+            let what = match (p.clip, p.layers) {
+                (Some(c), None) => Playing::Clip(c),
+                (None, Some(l)) => {
+                    check_layers(&l)?;
+                    Playing::Layers(l)
+                }
+                _ => return Err(shape("play gives exactly one of \"clip\" or \"layers\"")),
+            };
             return Ok(Self::Play {
-                clip: p.clip,
+                what,
+                fade: Duration::from_secs_f64(fade / 1000.0),
                 speed,
                 wrap: if p.looping.unwrap_or(true) {
                     Wrap::Loop
@@ -218,14 +257,22 @@ impl StreamMessage {
         let seq = msg
             .seq
             .ok_or_else(|| shape("a direct pose or clip needs \"seq\""))?;
-        let what = match (msg.pose, msg.clip) {
-            (Some(p), None) => DirectPose::Pose(p),
-            (None, Some(c)) => DirectPose::Clip {
+        let what = match (msg.pose, msg.clip, msg.layers) {
+            (pose, None, Some(layers)) => {
+                check_layers(&layers)?;
+                DirectPose::Layers { layers, pose }
+            }
+            (Some(p), None, None) => DirectPose::Pose(p),
+            (None, Some(c), None) => DirectPose::Clip {
                 key: c.key()?,
                 time: c.time,
                 wrap: c.wrap(),
             },
-            _ => return Err(shape("give exactly one of \"pose\" or \"clip\"")),
+            _ => {
+                return Err(shape(
+                    "give exactly one of \"pose\", \"clip\" or \"layers\" (a pose may go with layers)",
+                ));
+            }
         };
         Ok(Self::Direct {
             seq,

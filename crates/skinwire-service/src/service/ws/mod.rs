@@ -4,6 +4,8 @@
 //!   keyframes or plays clips and gets frames back (and publishes them to a
 //!   channel).
 //! - [`watch`] (`GET /v1/rigs/{id}/watch`): a viewer of a channel.
+//! - `playback`: a stream's playback mode (a clip or clip layers) and its
+//!   crossfades.
 //! - [`membership`]: a poster's or viewer's place on a channel.
 //! - [`session`]: what both kinds of session share (limits, gauges, error
 //!   messages, the channel query).
@@ -11,6 +13,7 @@
 //! Frames are made by [`crate::pipeline`]; this module only moves them.
 
 pub mod membership;
+mod playback;
 pub mod session;
 pub mod stream;
 pub mod watch;

@@ -49,9 +49,10 @@ use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::membership::Member;
+use super::playback::{Fade, FadeScratch, Playback, Played};
 use super::session::{GaugeGuard, VIEWER_SEND_TIMEOUT, channel, error_message, limits};
 use crate::pipeline::keyframes::KeyframeBuffer;
-use crate::pipeline::{self, EncodeError, FrameError, FrameSpec, PoseSource};
+use crate::pipeline::{self, EncodeError, FrameError, FrameSpec, LayerPlan, PoseSource};
 use crate::service::frame_buffers::FrameBuffers;
 use crate::service::problem::Problem;
 use crate::service::registry::LoadedRig;
@@ -63,8 +64,9 @@ use crate::skin::clip::Wrap;
 use crate::skin::{MethodKind, Pose};
 use crate::wire::WireError;
 use crate::wire::frame::{self, Encoding};
+use crate::wire::layer::LayerJson;
 use crate::wire::pose::PoseJson;
-use crate::wire::stream::{DirectPose, MessageLimits, StreamMessage};
+use crate::wire::stream::{DirectPose, MessageLimits, Playing, StreamMessage};
 
 /// `GET /v1/rigs/{id}/stream`.
 pub async fn stream(
@@ -166,15 +168,8 @@ fn poster_mq16(
 
 /// What the output clock produces.
 enum Clock {
-    Keyframes {
-        delay: Duration,
-    },
-    Playback {
-        clip: usize,
-        speed: f32,
-        wrap: Wrap,
-        started: Instant,
-    },
+    Keyframes { delay: Duration },
+    Playback { now: Playback, fade: Option<Fade> },
 }
 
 struct Output {
@@ -207,6 +202,8 @@ struct Stream {
     output: Option<Output>,
     out_seq: u32,
     scratch: Pose,
+    /// A playback's crossfade poses.
+    fade: FadeScratch,
     /// With a fan-out that spans replicas, on a channel: the last frame's
     /// recipe ([`crate::wire::recipe`]), its buffer reused.
     recipe: Option<Vec<u8>>,
@@ -214,7 +211,17 @@ struct Stream {
 
 enum Produce<'a> {
     Json(&'a PoseJson),
-    Clip { index: usize, time: f32, wrap: Wrap },
+    Clip {
+        index: usize,
+        time: f32,
+        wrap: Wrap,
+    },
+    Layers {
+        plan: Arc<LayerPlan>,
+        advance: f32,
+        wrap: Wrap,
+        pose: Option<&'a PoseJson>,
+    },
     Pose(&'a Pose),
 }
 
@@ -245,6 +252,7 @@ impl Stream {
             output: None,
             out_seq: 0,
             scratch,
+            fade: FadeScratch::default(),
             recipe,
         }
     }
@@ -391,6 +399,12 @@ impl Stream {
         let input = match what {
             Produce::Json(p) => JobInput::Json(p.clone()),
             Produce::Clip { index, time, wrap } => JobInput::Clip(index, time, wrap),
+            Produce::Layers {
+                plan,
+                advance,
+                wrap,
+                pose,
+            } => JobInput::Layers(plan, advance, wrap, pose.cloned()),
             Produce::Pose(p) => {
                 ws.pose.copy_from(p);
                 JobInput::Posed
@@ -414,11 +428,18 @@ impl Stream {
                         time: *time,
                         wrap: *wrap,
                     },
+                    JobInput::Layers(plan, advance, wrap, pose) => PoseSource::Layers {
+                        plan,
+                        advance: *advance,
+                        wrap: *wrap,
+                        pose: pose.as_ref(),
+                    },
                     JobInput::Posed => PoseSource::Posed,
                 };
                 // Pose first, then deform straight into the bytes that go on
                 // the wire.
-                let posed = pipeline::fill_pose(&rig.rig, source, &mut ws.pose);
+                let posed =
+                    pipeline::fill_pose_with(&rig.rig, source, &mut ws.pose, &mut ws.layers);
                 // Another replica makes this frame from its recipe: the
                 // pose as deformed, and the q16 hint before this frame.
                 if let Some(r) = recipe.as_mut()
@@ -537,26 +558,46 @@ impl Stream {
                 Ok(Vec::new())
             }
             StreamMessage::Play {
-                clip,
+                what,
+                fade,
                 speed,
                 wrap,
                 fps,
                 method,
                 normals,
             } => {
-                let Some((index, _)) = self.rig.rig.select_clip(pipeline::clip_sel(&clip)) else {
-                    return Err(Problem::unprocessable(
-                        "unknown-clip",
-                        "Unknown clip",
-                        format!("the rig has no clip {}", pipeline::clip_sel(&clip)),
-                    ));
+                let played = match what {
+                    Playing::Clip(clip) => {
+                        let Some((index, _)) = self.rig.rig.select_clip(pipeline::clip_sel(&clip))
+                        else {
+                            return Err(Problem::from(pipeline::RequestError::UnknownClip(
+                                pipeline::clip_sel(&clip).to_string(),
+                            )));
+                        };
+                        Played::Clip(index)
+                    }
+                    Playing::Layers(layers) => Played::Layers(self.plan(&layers, normals)?),
+                };
+                let now = Instant::now();
+                // A fade starts from what is playing now (the target of a
+                // fade in progress); from anything else it is a cut.
+                let from = match self.output.take().map(|o| o.clock) {
+                    Some(Clock::Playback { now: before, .. }) if !fade.is_zero() => Some(Fade {
+                        from: before,
+                        started: now,
+                        length: fade,
+                    }),
+                    _ => None,
                 };
                 self.output = Some(Output {
                     clock: Clock::Playback {
-                        clip: index,
-                        speed,
-                        wrap,
-                        started: Instant::now(),
+                        now: Playback {
+                            played,
+                            speed,
+                            wrap,
+                            started: now,
+                        },
+                        fade: from,
                     },
                     method,
                     normals,
@@ -577,6 +618,12 @@ impl Stream {
             } => {
                 let what = match &what {
                     DirectPose::Pose(p) => Produce::Json(p),
+                    DirectPose::Layers { layers, pose } => Produce::Layers {
+                        plan: self.plan(layers, normals)?,
+                        advance: 0.0,
+                        wrap: Wrap::Clamp,
+                        pose: pose.as_ref(),
+                    },
                     DirectPose::Clip { key, time, wrap } => {
                         let (index, _) = self
                             .rig
@@ -600,6 +647,19 @@ impl Stream {
         }
     }
 
+    /// A message's layers resolved against the rig, once they fit the
+    /// cost budget of a frame.
+    fn plan(&self, layers: &[LayerJson], normals: bool) -> Result<Arc<LayerPlan>, Problem> {
+        let rig = &self.rig.rig;
+        self.s.afford(crate::service::cost::Work::layered_frame(
+            rig,
+            normals,
+            layers.len(),
+        ))?;
+        let plan = LayerPlan::resolve(rig, layers).map_err(pipeline::RequestError::from)?;
+        Ok(Arc::new(plan))
+    }
+
     /// One tick of the output clock: at most a timestamp and a frame, in
     /// an array, so a steady stream allocates no list per frame.
     async fn tick(&mut self) -> [Option<Out>; 2] {
@@ -609,20 +669,41 @@ impl Stream {
         let (method, normals, timestamps) = (out.method, out.normals, out.timestamps);
         let seq = self.out_seq;
         let (result, time) = match &out.clock {
-            Clock::Playback {
-                clip,
-                speed,
-                wrap,
-                started,
-            } => {
-                let (index, speed, wrap) = (*clip, *speed, *wrap);
-                let start = self.rig.rig.clips[index].start();
-                let time = pipeline::playback_time(start, speed, started.elapsed().as_secs_f32());
-                let what = Produce::Clip { index, time, wrap };
-                (
-                    self.produce(what, method, normals, seq, "playback").await,
-                    f64::from(time),
-                )
+            Clock::Playback { now, fade } => {
+                let at = Instant::now();
+                let time = now.time(&self.rig.rig, at);
+                let r = match fade.as_ref().and_then(|f| f.progress(at).map(|u| (f, u))) {
+                    Some((f, u)) => {
+                        let mut pose = std::mem::replace(&mut self.scratch, Pose::rest(0));
+                        let blended = self.fade.blend(&self.rig.rig, f, now, u, at, &mut pose);
+                        let r = match blended {
+                            Ok(()) => {
+                                self.produce(Produce::Pose(&pose), method, normals, seq, "playback")
+                                    .await
+                            }
+                            Err(e) => Err(Problem::from(e)),
+                        };
+                        self.scratch = pose;
+                        r
+                    }
+                    None => {
+                        let what = match &now.played {
+                            Played::Clip(index) => Produce::Clip {
+                                index: *index,
+                                time,
+                                wrap: now.wrap,
+                            },
+                            Played::Layers(plan) => Produce::Layers {
+                                plan: Arc::clone(plan),
+                                advance: time,
+                                wrap: now.wrap,
+                                pose: None,
+                            },
+                        };
+                        self.produce(what, method, normals, seq, "playback").await
+                    }
+                };
+                (r, f64::from(time))
             }
             Clock::Keyframes { delay } => {
                 let (Some(t0), false) = (self.t0, self.keyframes.is_empty()) else {
@@ -668,6 +749,8 @@ enum Replies {
 
 enum JobInput {
     Json(PoseJson),
+    /// Clip layers, advanced and wrapped, with a pose over them.
+    Layers(Arc<LayerPlan>, f32, Wrap, Option<PoseJson>),
     /// A clip of the rig by index (checked), a time and a wrap.
     Clip(usize, f32, Wrap),
     /// The pose is in the workspace already.
@@ -874,6 +957,119 @@ mod tests {
         // Stopped: the clock runs on and no frame comes.
         tokio::time::sleep(Duration::from_secs(1)).await;
         assert!(frames.try_recv().is_err(), "a frame after stop");
+        client.send(Incoming::Closed).await.unwrap();
+    }
+
+    /// A pose with every joint's full local transform.
+    fn full_pose(skel: &crate::skin::Skeleton, locals: &[crate::skin::Transform]) -> Pose {
+        let mut pose = Pose::for_skeleton(skel);
+        for (j, t) in skel.joints().zip(locals) {
+            *pose.joint_mut(j) = crate::skin::pose::JointPose {
+                rotation: Some(crate::skin::UnitQuat::new(t.rotation.to_array()).unwrap()),
+                delta_rotation: None,
+                translation: Some(t.translation),
+                scale: Some(t.scale),
+            };
+        }
+        pose
+    }
+
+    /// Slerp and lerp of two local transforms, written out.
+    fn mix(
+        a: &crate::skin::Transform,
+        b: &crate::skin::Transform,
+        u: f32,
+    ) -> crate::skin::Transform {
+        crate::skin::Transform {
+            translation: a.translation.lerp(b.translation, u),
+            rotation: a.rotation.slerp(b.rotation, u),
+            scale: a.scale.lerp(b.scale, u),
+        }
+    }
+
+    #[tokio::test]
+    async fn a_crossfade_blends_the_clip_playing_into_the_layers_played_next() {
+        let h = harness("RiggedSimple.glb").await;
+        tokio::time::pause();
+        let (client, mut frames) = open(&h);
+        let start = Instant::now();
+        say(&client, json!({"play": {"clip": 0, "fps": 30}})).await;
+        // Half of the clip half a second ahead, faded into over a second.
+        let layer = json!({"clip": 0, "time": h.loaded.rig.clips[0].start() + 0.5, "weight": 0.5});
+        say(
+            &client,
+            json!({"play": {"layers": [layer], "fade_ms": 1000, "fps": 30}}),
+        )
+        .await;
+        let skel = h.loaded.rig.mesh.skeleton();
+        let clip = &h.loaded.rig.clips[0];
+        let local_at = |t: f32| {
+            let mut p = Pose::for_skeleton(skel);
+            clip.sample_into(t, Wrap::Clamp, &mut p);
+            skel.joints()
+                .map(|j| p.joint(j).apply(skel.rest(j)))
+                .collect::<Vec<_>>()
+        };
+        let mut seen_mid_fade = false;
+        let mut seen_after = false;
+        while !seen_after {
+            let f = next_frame(&mut frames).await;
+            let at = (Instant::now() - start).as_secs_f32();
+            let a = local_at(clip.start() + at);
+            let b: Vec<_> = skel
+                .joints()
+                .zip(local_at(clip.start() + 0.5 + at))
+                .map(|(j, t)| mix(skel.rest(j), &t, 0.5))
+                .collect();
+            let u = at.min(1.0);
+            let want: Vec<_> = a.iter().zip(&b).map(|(a, b)| mix(a, b, u)).collect();
+            let err = max_dist(&f.positions, &expected(&h, &full_pose(skel, &want)));
+            assert!(err < 1e-4, "at {at} s (fade {u}): {err:e}");
+            seen_mid_fade |= (0.3..0.7).contains(&u);
+            seen_after = at > 1.1;
+        }
+        assert!(seen_mid_fade);
+        client.send(Incoming::Closed).await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn a_direct_layers_message_takes_its_pose_over_the_blend() {
+        let h = harness("RiggedSimple.glb").await;
+        let (client, mut frames) = open(&h);
+        let skel = h.loaded.rig.mesh.skeleton();
+        let clip = &h.loaded.rig.clips[0];
+        let j = skel.find("node_3").unwrap();
+        let q = Quat::from_rotation_x(0.9);
+        say(
+            &client,
+            json!({"seq": 7, "layers": [{"clip": 0, "time": clip.start() + 0.25}],
+                   "pose": {"joints": {"node_3": {"rotation": q.to_array()}}}}),
+        )
+        .await;
+        let f = next_frame(&mut frames).await;
+        assert_eq!(f.seq, 7);
+        let mut pose = Pose::for_skeleton(skel);
+        clip.sample_into(clip.start() + 0.25, Wrap::Clamp, &mut pose);
+        pose.joint_mut(j).rotation = Some(crate::skin::UnitQuat::new(q.to_array()).unwrap());
+        let err = max_dist(&f.positions, &expected(&h, &pose));
+        assert!(err < 1e-5, "{err:e}");
+        // A bad layer is an error message; the stream stays open.
+        say(
+            &client,
+            json!({"seq": 8, "layers": [{"clip": 0, "weight": 2.0}]}),
+        )
+        .await;
+        match frames.recv().await {
+            Some(Out::Text(t)) => {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                assert_eq!(
+                    v["problem"]["type"].as_str().unwrap().rsplit('/').next(),
+                    Some("invalid-layer"),
+                    "{t}"
+                );
+            }
+            other => panic!("expected an error, got {other:?}"),
+        }
         client.send(Incoming::Closed).await.unwrap();
     }
 }
