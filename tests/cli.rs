@@ -156,6 +156,69 @@ fn deform_by_clip_writes_the_core_result_in_every_format() {
 }
 
 #[test]
+fn deform_by_layers_is_the_slerp_from_rest_at_the_layer_weight() {
+    let tmp = scratch();
+    let rig = import(
+        &std::fs::read(fixture("RiggedFigure.gltf")).unwrap(),
+        &ImportLimits::default(),
+    )
+    .unwrap();
+    let skel = rig.mesh.skeleton();
+    let mut sampled = Pose::for_skeleton(skel);
+    rig.clips[0].sample_into(0.6, Wrap::Clamp, &mut sampled);
+    // A third of the way from rest, every component written out.
+    let mut pose = Pose::for_skeleton(skel);
+    for j in skel.joints() {
+        let (rest, to) = (skel.rest(j), sampled.joint(j).apply(skel.rest(j)));
+        let q = rest.rotation.slerp(to.rotation, 1.0 / 3.0);
+        *pose.joint_mut(j) = skinwire::skin::pose::JointPose {
+            rotation: Some(skinwire::skin::UnitQuat::new(q.to_array()).unwrap()),
+            delta_rotation: None,
+            translation: Some(rest.translation.lerp(to.translation, 1.0 / 3.0)),
+            scale: Some(rest.scale.lerp(to.scale, 1.0 / 3.0)),
+        };
+    }
+    let mut want = Frame::new(rig.mesh.vertex_count(), false);
+    deform(
+        &rig.mesh,
+        &pose,
+        Method::Lbs,
+        &mut JointCache::new(skel),
+        &mut want,
+    )
+    .unwrap();
+    let layers = tmp.path().join("layers.json");
+    std::fs::write(
+        &layers,
+        r#"[{"clip": 0, "time": 0.6, "weight": 0.3333333}]"#,
+    )
+    .unwrap();
+    let f = tmp.path().join("layered.skw");
+    let status = bin()
+        .args(["deform", "--rig", &fixture("RiggedFigure.gltf"), "--layers"])
+        .arg(&layers)
+        .arg("--out")
+        .arg(&f)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let d = frame::decode(&std::fs::read(&f).unwrap()).unwrap();
+    let v3 = |p: &[f32; 3]| glam::Vec3::from(*p);
+    let (lo, hi) = want.positions().iter().fold(
+        (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY),
+        |(lo, hi), p| (lo.min(v3(p)), hi.max(v3(p))),
+    );
+    let err = d
+        .positions
+        .iter()
+        .zip(want.positions())
+        .map(|(a, b)| v3(a).distance(v3(b)))
+        .fold(0.0, f32::max)
+        / lo.distance(hi);
+    assert!(err < 1e-5, "{err:e} of the diagonal");
+}
+
+#[test]
 fn deform_by_pose_with_bones_blending_config() {
     let tmp = scratch();
     let pose = tmp.path().join("pose.json");
@@ -195,6 +258,8 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
     let tmp = scratch();
     let bad_morph = tmp.path().join("bad-morph.json");
     std::fs::write(&bad_morph, r#"{"morph": {"0": {"smile": 1.0}}}"#).unwrap();
+    let bad_layers = tmp.path().join("bad-layers.json");
+    std::fs::write(&bad_layers, r#"[{"clip": 0, "mask": ["elbow"]}]"#).unwrap();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             vec!["inspect".into(), fixture("bad/external-uri.gltf")],
@@ -229,6 +294,18 @@ fn errors_are_one_line_on_stderr_with_a_failure_code() {
                 tmp.path().join("y").display().to_string(),
             ],
             "morph \"0\": no target \"smile\"",
+        ),
+        (
+            vec![
+                "deform".into(),
+                "--rig".into(),
+                fixture("RiggedSimple.glb"),
+                "--layers".into(),
+                bad_layers.display().to_string(),
+                "--out".into(),
+                tmp.path().join("z").display().to_string(),
+            ],
+            "layer 0: mask: ",
         ),
     ];
     for (args, needle) in cases {

@@ -118,7 +118,66 @@ fn run_frames() {
             }
         }
         morphed_frames(&mesh, &binding, &clip);
+        layered_frames(&mesh, &clip);
     }
+}
+
+/// Frames posed from clip layers (two override layers, one masked, and an
+/// additive one) blend and deform without allocating after the first.
+fn layered_frames(mesh: &SkinnedMesh, clip: &Clip) {
+    use skinwire::skin::layer::{Blend, ClipSample, JointMask, Layer, LayerScratch, blend_layers};
+    let skel = mesh.skeleton();
+    let mask = JointMask::new(skel, &[skel.index(skel.len() / 2).unwrap()]);
+    let mut scratch = LayerScratch::default();
+    let mut cache = JointCache::new(skel);
+    let mut pose = Pose::for_skeleton(skel);
+    let mut frame = Frame::new(mesh.vertex_count(), false);
+    let mut run = |i: usize| {
+        let at = |time| ClipSample {
+            clip,
+            time,
+            wrap: Wrap::Loop,
+        };
+        let t = i as f32 / 60.0;
+        let layers = [
+            Layer {
+                sample: at(t),
+                weight: 0.6,
+                blend: Blend::Override,
+                mask: None,
+            },
+            Layer {
+                sample: at(t + 0.3),
+                weight: 0.8,
+                blend: Blend::Override,
+                mask: Some(&mask),
+            },
+            Layer {
+                sample: at(t * 2.0),
+                weight: 0.5,
+                blend: Blend::Additive {
+                    reference: ClipSample::first_key(clip),
+                },
+                mask: None,
+            },
+        ];
+        blend_layers(skel, &layers, &[], &mut scratch, &mut pose).unwrap();
+        deform(mesh, &pose, Method::Lbs, &mut cache, &mut frame).unwrap();
+    };
+    for i in 0..3 {
+        run(i);
+    }
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for i in 0..300 {
+        run(i);
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    println!(
+        "{} vertices, layered lbs: {} allocations in 300 frames",
+        mesh.vertex_count(),
+        after - before
+    );
+    assert_eq!(after - before, 0, "layered frames allocated");
 }
 
 /// The same with morph targets: weights that change every frame, and
