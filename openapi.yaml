@@ -40,6 +40,7 @@ info:
     | `rig-limit` | 422 | the rig exceeds an import limit (named in `detail`) |
     | `invalid-pose` | 422 | unknown joint, bad quaternion, non-finite value |
     | `unknown-clip` | 422 | the rig has no such clip |
+    | `invalid-layer` | 422 | a clip layer's weight is outside [0, 1], a time is not finite, or its mask names a joint the rig lacks (`detail` names the layer) |
     | `invalid-morph` | 422 | a pose's `morph` names no mesh (or several), a target the mesh lacks, the wrong number of weights, or a weight beyond f32 range; or the rig has no morph targets |
     | `invalid-bones-blending` | 422 | the configuration does not fit the rig |
     | `not-deformable` | 422 | the method needs rotations the pose does not give |
@@ -537,8 +538,9 @@ paths:
         messages (`StreamMessage`); the server answers with binary `SKW1`
         frames.
 
-        - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": Pose}` or
-          `{"seq": n, "clip": ClipRef}` gives one frame with `seq` echoed.
+        - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": Pose}`,
+          `{"seq": n, "clip": ClipRef}` or `{"seq": n, "layers": Layers,
+          "pose"?: Pose}` gives one frame with `seq` echoed.
         - **Keyframes:** `{"keyframe": {"time": s, "pose": Pose}}` buffers
           timestamped poses; `{"configure": {"fps": 60, "delay_ms": 100,
           "method"?, "normals"?, "timestamps"?}}` starts output at `fps`. The
@@ -548,9 +550,12 @@ paths:
           Out-of-order keyframes are sorted in; late ones still serve later
           frames; at most 256 are buffered. With `timestamps`, each frame is
           preceded by `{"type": "frame", "seq", "time"}`.
-        - **Playback:** `{"play": {"clip", "speed"?: 1.0, "loop"?: true,
-          "fps"?: 60, "method"?, "normals"?}}` plays a stored clip;
-          `{"stop": {}}` stops playback and keyframe output.
+        - **Playback:** `{"play": {"clip" | "layers", "fade_ms"?: 0,
+          "speed"?: 1.0, "loop"?: true, "fps"?: 60, "method"?, "normals"?}}`
+          plays a stored clip, or layers each advancing from its own time;
+          with `fade_ms` it crossfades from what is playing (slerp of the two
+          poses by the fraction of the fade gone). `{"stop": {}}` stops
+          playback and keyframe output.
 
         A bad message gets the text `{"type": "error", "problem": Problem}`
         and the stream stays open. Close codes: 1001 server shutdown, 1003 a
@@ -980,12 +985,53 @@ components:
     DeformRequest:
       type: object
       additionalProperties: false
-      description: Exactly one of pose or clip (`null` counts as absent).
+      description: >-
+        Exactly one of pose, clip or layers (`null` counts as absent); a pose
+        may go with layers, and then its joints' components and morph
+        weights are written over the blend.
       properties:
         method: { $ref: "#/components/schemas/Method" }
         pose: { anyOf: [{ $ref: "#/components/schemas/Pose" }, { type: "null" }] }
         clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
+        layers: { anyOf: [{ $ref: "#/components/schemas/Layers" }, { type: "null" }] }
         normals: { type: boolean, default: false }
+    Layers:
+      type: array
+      minItems: 1
+      maxItems: 16
+      description: >-
+        Clip layers blended into one pose. Override layers are averaged by
+        weight per joint; where the weights covering a joint sum to less
+        than one the rest pose fills the remainder. Two contributors (rest
+        included) blend rotations by slerp, more by the normalised weighted
+        sum in the first one's hemisphere (nlerp); translations and scales
+        by the weighted mean. Additive layers then add, in order, their
+        clip's difference from `reference` in each joint's local frame,
+        scaled by the weight. A mask limits a layer to the joints named and
+        their descendants. Morph weights blend by the same rule from the
+        mesh defaults (masks do not limit them).
+      items: { $ref: "#/components/schemas/Layer" }
+    Layer:
+      type: object
+      additionalProperties: false
+      required: [clip]
+      properties:
+        clip: { oneOf: [{ type: string }, { type: integer, minimum: 0 }], description: A clip by name or index. }
+        time: { type: number, description: "Seconds; the clip's first key when absent. In playback, the time at the start." }
+        weight: { type: number, minimum: 0, maximum: 1, default: 1 }
+        additive: { type: boolean, default: false }
+        mask:
+          type: array
+          items: { $ref: "#/components/schemas/JointRef" }
+          description: The joints (and their descendants) the layer touches; every joint when absent.
+        loop: { type: boolean, description: "Wrap around the clip; default clamp (in playback, the play's `loop`)." }
+        reference:
+          type: object
+          additionalProperties: false
+          description: An additive layer's reference pose (only with `additive`).
+          properties:
+            clip: { oneOf: [{ type: string }, { type: integer, minimum: 0 }], description: "The layer's own clip when absent." }
+            time: { type: number, description: "The reference clip's first key when absent." }
     SubdivideRequest:
       type: object
       additionalProperties: false
@@ -1071,7 +1117,7 @@ components:
       properties:
         vertex_count: { type: integer }
         triangle_count: { type: integer }
-        closed: { type: boolean, description: Every welded edge in two triangles, so volume is defined. }
+        closed: { type: boolean, description: "Every welded edge in two triangles, so volume is defined." }
         connected_by: { enum: [bones_blending, dominant] }
         methods:
           type: array
@@ -1136,6 +1182,7 @@ components:
             normals: { type: boolean }
             pose: { $ref: "#/components/schemas/Pose" }
             clip: { $ref: "#/components/schemas/ClipRef" }
+            layers: { $ref: "#/components/schemas/Layers" }
         - type: object
           required: [keyframe]
           properties:
@@ -1161,9 +1208,11 @@ components:
           properties:
             play:
               type: object
-              required: [clip]
+              description: Exactly one of clip or layers.
               properties:
                 clip: { oneOf: [{ type: string }, { type: integer }] }
+                layers: { $ref: "#/components/schemas/Layers" }
+                fade_ms: { type: number, minimum: 0, maximum: 60000, default: 0, description: "Crossfade from the clip or layers playing now, each on its own clock (0: a cut)." }
                 speed: { type: number, default: 1 }
                 loop: { type: boolean, default: true }
                 fps: { type: number, default: 60 }

@@ -224,12 +224,35 @@ fn probe(rng: &mut Rng, t: &mut Targets, route: &str, verb: &str) -> Option<Prob
                 format!("{binding} binding of {} joints", list.len()),
             )
         }
-        ("/v1/rigs/{id}/deform", "POST") => json_probe(
-            "POST",
-            format!("/v1/rigs/{rig}/deform"),
-            json!({"method": method(rng), "normals": rng.range(0, 1) == 1, "pose": pose(rng, joints)}),
-            String::new(),
-        ),
+        ("/v1/rigs/{id}/deform", "POST") => {
+            let mut body = json!({"method": method(rng), "normals": rng.range(0, 1) == 1, "pose": pose(rng, joints)});
+            // Half the probes pose from clip layers (up to the limit of
+            // 16, masked and additive ones among them) under the pose.
+            let n = if rng.range(0, 1) == 1 {
+                rng.range(1, 16)
+            } else {
+                0
+            };
+            if n > 0 {
+                let layers: Vec<Value> = (0..n)
+                    .map(|_| {
+                        let mask: Vec<&str> = (0..rng.range(0, 3))
+                            .map(|_| joints[rng.range(0, joints.len() as u64 - 1) as usize])
+                            .collect();
+                        json!({"clip": 0, "time": rng.range(0, 4000) as f64 / 1000.0,
+                               "weight": rng.range(0, 100) as f64 / 100.0,
+                               "additive": rng.range(0, 3) == 0, "mask": mask})
+                    })
+                    .collect();
+                body["layers"] = json!(layers);
+            }
+            json_probe(
+                "POST",
+                format!("/v1/rigs/{rig}/deform"),
+                body,
+                format!("{n} layers"),
+            )
+        }
         ("/v1/rigs/{id}/deform/batch", "POST") => {
             // As many poses as fit in 4 KB: `{"joints":{}}` is 13 bytes.
             let n = rng.range(1, 290) as usize;

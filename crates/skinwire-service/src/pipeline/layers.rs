@@ -6,7 +6,7 @@
 
 use thiserror::Error;
 
-use crate::rig::Rig;
+use crate::rig::{ClipSel, Rig};
 use crate::skin::clip::Wrap;
 use crate::skin::layer::{
     Blend, ClipSample, JointMask, Layer, LayerScratch, MAX_LAYERS, blend_layers,
@@ -14,8 +14,6 @@ use crate::skin::layer::{
 use crate::skin::{Pose, SkinError};
 use crate::wire::layer::LayerJson;
 use crate::wire::select::ClipKey;
-
-use super::source::clip_sel;
 
 /// Why a request's layers were refused.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -213,4 +211,13 @@ fn plan_one(rig: &Rig, i: usize, l: &LayerJson) -> Result<PlannedLayer, LayerErr
         reference,
         mask,
     })
+}
+
+/// The rig's selector for a clip a request names (`wire` and `rig` do not
+/// know each other; the pipeline joins them).
+pub fn clip_sel(key: &ClipKey) -> ClipSel<'_> {
+    match key {
+        ClipKey::Name(n) => ClipSel::Name(n),
+        ClipKey::Index(i) => ClipSel::Index(*i),
+    }
 }

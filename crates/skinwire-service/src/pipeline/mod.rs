@@ -30,8 +30,8 @@ pub mod workspace;
 
 pub use deform::{Document, Settings, deform, deform_pose, deform_posed, encode_document, method};
 pub use error::{EncodeError, FrameError, RequestError};
-pub use layers::{LayerError, LayerPlan};
+pub use layers::{LayerError, LayerPlan, clip_sel};
 pub use morph::{MorphError, default_morph, fill_morph};
 pub use render::{FrameSpec, render};
-pub use source::{PoseSource, clip_sel, fill_pose, fill_pose_with, playback_time};
+pub use source::{PoseSource, fill_pose, fill_pose_with, playback_time};
 pub use workspace::Workspace;

@@ -54,15 +54,6 @@ pub enum PoseSource<'a> {
     Posed,
 }
 
-/// The rig's selector for a clip a request names (`wire` and `rig` do not
-/// know each other; the pipeline joins them).
-pub fn clip_sel(key: &crate::wire::select::ClipKey) -> ClipSel<'_> {
-    match key {
-        crate::wire::select::ClipKey::Name(n) => ClipSel::Name(n),
-        crate::wire::select::ClipKey::Index(i) => ClipSel::Index(*i),
-    }
-}
-
 /// Fills `pose` from `source` (sized for the rig's skeleton); layers get
 /// a scratch of their own (the frame pipeline's `Workspace` keeps one:
 /// [`fill_pose_with`]).

@@ -3,8 +3,9 @@
 //! ## `GET /v1/rigs/{id}/stream[?channel=NAME][&encoding=f32|q16|mq16]`
 //! The server's first message is `{"type": "hello", "rig": summary}`. The
 //! client sends JSON text; the server answers with binary `SKW1` frames.
-//! - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": POSE}` or
-//!   `{"seq": n, "clip": {"name"|"index", "time", "loop"?}}` → one frame, `seq` echoed.
+//! - **Direct:** `{"seq": n, "method"?, "normals"?, "pose": POSE}`,
+//!   `{"seq": n, "clip": {"name"|"index", "time", "loop"?}}` or
+//!   `{"seq": n, "layers": [LAYER…], "pose"?: POSE}` → one frame, `seq` echoed.
 //! - **Keyframes:** `{"keyframe": {"time": s, "pose": POSE}}` buffers a
 //!   timestamped pose; `{"configure": {"fps", "delay_ms", "method"?, "normals"?, "timestamps"?}}`
 //!   starts output at `fps`. Playback time is `now − t0 − delay`, where `t0`
@@ -18,8 +19,10 @@
 //!   it; past the buffer limit the oldest are dropped. With
 //!   `"timestamps": true` each frame is preceded by
 //!   `{"type": "frame", "seq", "time"}` giving its playback time.
-//! - **Playback:** `{"play": {"clip", "speed"?, "loop"?, "fps"?, "method"?, "normals"?}}`
-//!   plays a stored clip; `{"stop": {}}` stops playback and keyframe output.
+//! - **Playback:** `{"play": {"clip" | "layers", "fade_ms"?, "speed"?, "loop"?, "fps"?, "method"?, "normals"?}}`
+//!   plays a stored clip or clip layers, crossfading from what plays now
+//!   over `fade_ms` (`ws::playback`); `{"stop": {}}` stops playback
+//!   and keyframe output.
 //! - A bad message gets `{"type": "error", "problem": {…}}` and the stream
 //!   stays open. A binary message closes with 1003, an oversized one with
 //!   1009; shutdown closes with 1001.
