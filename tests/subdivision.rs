@@ -772,3 +772,83 @@ fn extra_uv_sets_and_colours_survive_export_and_interpolate_linearly() {
         }
     }
 }
+
+/// Two targets on the seamed arm, their deltas smooth functions of the
+/// position (so a seam's two copies move alike): one over the forearm
+/// with normal deltas, one scattered over every seventh vertex.
+fn morphing_arm() -> (Rig, Vec<skinwire::skin::SparseTarget>) {
+    let rig = seamed_arm();
+    let p = rig.mesh.positions();
+    let forearm: Vec<u32> = (0..p.len() as u32)
+        .filter(|&v| p[v as usize][0] > 3.5)
+        .collect();
+    let scattered: Vec<u32> = (0..p.len() as u32)
+        .filter(|&v| {
+            let [x, y, z] = p[v as usize];
+            ((x * 3.0 + y * 5.0 + z * 7.0).abs() as u32).is_multiple_of(7)
+        })
+        .collect();
+    let f = |v: &u32| {
+        let [x, y, z] = p[*v as usize];
+        [0.1 * x.sin(), 0.05 * x * y, 0.02 * z]
+    };
+    let g = |v: &u32| {
+        let [x, y, z] = p[*v as usize];
+        [0.03 * z, -0.04 * y, 0.06 * (x * 0.5).cos()]
+    };
+    let targets = vec![
+        skinwire::skin::SparseTarget {
+            positions: forearm.iter().map(f).collect(),
+            normals: Some(forearm.iter().map(g).collect()),
+            vertices: forearm,
+        },
+        skinwire::skin::SparseTarget {
+            positions: scattered.iter().map(g).collect(),
+            normals: None,
+            vertices: scattered,
+        },
+    ];
+    (rig, targets)
+}
+
+/// Morphing commutes with subdivision on positions: the refined mesh
+/// morphed at some weights equals the morphed mesh refined (a new vertex
+/// is a fixed combination of its parents, and so are its deltas).
+#[test]
+fn morph_targets_are_interpolated_so_that_morphing_commutes_with_subdivision() {
+    let (rig, targets) = morphing_arm();
+    let mut morphing = rig.clone();
+    morphing.mesh = rig.mesh.clone().with_morph_targets(&targets).unwrap();
+    let weights = [0.7, -0.4];
+    let t = morphing.mesh.morph_targets().unwrap();
+    let (bent, _) = t.morphed_bind(rig.mesh.positions(), rig.mesh.normals(), &weights);
+    let mut morphed = rig.clone();
+    morphed.mesh = skinwire::skin::SkinnedMesh::new(
+        rig.mesh.skeleton().clone(),
+        bent,
+        rig.mesh.normals().map(<[_]>::to_vec),
+        rig.mesh.influences().clone(),
+    )
+    .unwrap();
+    let joints = [elbow(&rig)];
+    let cfg = weights_config();
+    for scheme in [Scheme::Midpoint, Scheme::Centroid] {
+        let p = plan(&joints, scheme, 2, Some(&cfg));
+        let (a, _) = subdivide(&morphing, &p).unwrap();
+        let (b, _) = subdivide(&morphed, &p).unwrap();
+        assert_eq!(a.mesh.vertex_count(), b.mesh.vertex_count());
+        assert!(a.mesh.vertex_count() > rig.mesh.vertex_count());
+        let ta = a.mesh.morph_targets().expect("the refined mesh keeps its targets");
+        assert_eq!(ta.target_count(), 2);
+        assert!(ta.has_normals());
+        assert!(
+            ta.moved_vertices() > t.moved_vertices(),
+            "new vertices near moved ones move too"
+        );
+        let (got, _) = ta.morphed_bind(a.mesh.positions(), a.mesh.normals(), &weights);
+        let err = common::max_dist(&got, b.mesh.positions());
+        assert!(err < 1e-5, "{}: {err:e}", scheme.as_str());
+        // And the summary's morph list survives with the same targets.
+        assert_eq!(a.morph, morphing.morph);
+    }
+}

@@ -50,6 +50,7 @@ pub mod mesh;
 pub mod method;
 pub mod morph;
 mod morph_pass;
+mod morph_refine;
 pub mod path;
 pub mod pose;
 pub mod quality;

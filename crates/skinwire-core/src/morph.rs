@@ -67,6 +67,17 @@ impl SparseTarget {
     }
 }
 
+/// One vertex's deltas in one target ([`MorphTargets::deltas`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetDelta {
+    /// The mesh vertex.
+    pub vertex: u32,
+    /// Its position delta.
+    pub position: [f32; 3],
+    /// Its normal delta, where the targets have normals.
+    pub normal: Option<[f32; 3]>,
+}
+
 /// A target's deltas for `len` consecutive moved vertices from `start`
 /// (indices into [`MorphTargets`]' `moved`), at `delta` in the delta arrays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -225,6 +236,25 @@ impl MorphTargets {
             + self.runs.capacity() * std::mem::size_of::<Run>()
             + self.target_runs.capacity() * 8
             + self.influences.heap_bytes()
+    }
+
+    /// One target's deltas in vertex order: each vertex of its runs (the
+    /// zero deltas a run spans included), its position delta and, where
+    /// any target has them, its normal delta.
+    pub fn deltas(&self, t: usize) -> impl Iterator<Item = TargetDelta> + '_ {
+        let (first, end) = self.target_runs.get(t).copied().unwrap_or((0, 0));
+        self.runs[first as usize..end as usize]
+            .iter()
+            .flat_map(move |r| {
+                (0..r.len as usize).map(move |k| {
+                    let d = r.delta as usize + k;
+                    TargetDelta {
+                        vertex: self.moved[r.start as usize + k],
+                        position: self.delta_positions[d],
+                        normal: self.delta_normals.get(d).copied(),
+                    }
+                })
+            })
     }
 
     /// Checks one frame's weights: one per target, each finite and within

@@ -51,6 +51,7 @@ use super::bones_blending::{BonesBlendingBinding, BonesBlendingConfig};
 use super::cancel::Cancel;
 use super::error::SkinError;
 use super::mesh::SkinnedMesh;
+use super::morph_refine::Refining;
 use super::skeleton::JointIndex;
 
 /// The paper's two refinement rules.
@@ -689,19 +690,12 @@ impl Step {
         let mut old_to_new = vec![0u32; n_old];
         let mut positions = Vec::with_capacity(total);
         let mut normals = mesh.normals().map(|_| Vec::with_capacity(total));
-        let mut attributes: Vec<Attribute> = surface
-            .attributes
-            .iter()
-            .map(|a| Attribute {
-                name: a.name.clone(),
-                components: a.components,
-                data: Vec::with_capacity(total * a.components),
-            })
-            .collect();
+        let mut attributes = empty_attributes(surface, total);
         let infl = mesh.influences();
         let keep = infl.max_influences().max(1);
         let mut builder = InfluencesBuilder::new(mesh.skeleton().len());
         let mut lists: Vec<(usize, f32)> = Vec::new();
+        let mut refining = Refining::new(mesh.morph_targets().is_some());
         for (pi, part) in surface.parts.iter().enumerate() {
             let first = positions.len() as u32;
             for v in part.first_vertex..part.first_vertex + part.vertex_count {
@@ -735,6 +729,7 @@ impl Step {
                         (w.clone(), w)
                     }
                 };
+                refining.push(positions.len() as u32, &welded, &own);
                 push_vertex(
                     mesh,
                     surface,
@@ -758,21 +753,41 @@ impl Step {
                 triangles: pending_parts[pi].iter().map(|t| t.map(map)).collect(),
             });
         }
-        let mesh = SkinnedMesh::new_with(
+        let total = positions.len();
+        let refined = SkinnedMesh::new_with(
             mesh.skeleton().clone(),
             positions,
             normals,
             builder.finish_with(cancel).map_err(SkinError::from)?,
             cancel,
         )?;
+        let refined = match mesh.morph_targets() {
+            Some(t) => {
+                refined.with_morph_targets(&refining.targets(t, &old_to_new, total, cancel)?)?
+            }
+            None => refined,
+        };
         Ok((
-            mesh,
+            refined,
             Surface {
                 parts: out_parts,
                 attributes,
             },
         ))
     }
+}
+
+/// `surface`'s attributes without values, with room for `vertices`.
+fn empty_attributes(surface: &Surface, vertices: usize) -> Vec<Attribute> {
+    surface
+        .attributes
+        .iter()
+        .map(|a| Attribute {
+            name: a.name.clone(),
+            components: a.components,
+            data: Vec::with_capacity(vertices * a.components),
+        })
+        .collect()
 }
 
 /// A vertex of a triangle being built: an existing one, or the part's

@@ -6,7 +6,8 @@
 //! the rig's vertex order (node, primitive, accessor) still holds, and a
 //! primitive's `TEXCOORD_0`, further UV sets and colours travel as
 //! [`Attribute`]s (zero where a primitive lacks one). A primitive keeps
-//! exactly the attributes it had.
+//! exactly the attributes it had. Morph targets travel with the core's
+//! mesh (`skin::morph_refine` interpolates their deltas).
 
 use super::model::{AttributeSemantic, Primitive, Rig, VertexAttribute};
 use crate::skin::subdivision::{
@@ -144,9 +145,9 @@ pub fn subdivide(rig: &Rig, plan: &Plan<'_>) -> Result<(Rig, Refinement), Subdiv
         primitives,
         materials: rig.materials.clone(),
         warnings: rig.warnings.clone(),
-        // Subdivision does not carry morph targets yet: the refined mesh
-        // is built without them, so it lists none.
-        morph: Default::default(),
+        // The core carries the targets onto the refined mesh in their
+        // order, so the sets and defaults stand as they are.
+        morph: rig.morph.clone(),
     };
     Ok((
         out,

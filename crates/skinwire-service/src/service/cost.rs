@@ -93,6 +93,11 @@ pub enum Work {
         max_triangles: usize,
         /// Whether each level measures curvature (adaptive).
         adaptive: bool,
+        /// Morph-target deltas the rig stores (each level carries them
+        /// over to the new vertices: `skin::morph_refine`).
+        morph_deltas: usize,
+        /// Morph targets of the rig.
+        morph_targets: usize,
     },
 }
 
@@ -233,11 +238,16 @@ impl Work {
                 levels,
                 max_triangles,
                 adaptive,
+                morph_deltas,
+                morph_targets,
             } => {
                 // Each level's output is at most four times its input and
                 // never past the budget; the re-import is linear in it.
+                // The deltas grow as the vertices do, at most one per
+                // target and vertex, and each costs a few links.
                 let mut total: u64 = 0;
                 let mut t = triangles as u64;
+                let mut d = morph_deltas as u64;
                 for _ in 0..levels {
                     t = t.saturating_mul(4).min(max_triangles as u64);
                     let per = if adaptive {
@@ -246,6 +256,10 @@ impl Work {
                         8
                     };
                     total = total.saturating_add(t.saturating_mul(per));
+                    d = d
+                        .saturating_mul(4)
+                        .min(t.saturating_mul(morph_targets as u64));
+                    total = total.saturating_add(d.saturating_mul(8));
                 }
                 total.saturating_add(t.saturating_mul(16))
             }
@@ -409,10 +423,23 @@ mod tests {
             levels: 3,
             max_triangles: 2000,
             adaptive: false,
+            morph_deltas: 0,
+            morph_targets: 0,
         };
         // Levels make 400, 1600, then 2000 (the budget): 8 units each,
         // and the re-import 16 per final triangle.
         assert_eq!(w.units(), (400 + 1600 + 2000) * 8 + 2000 * 16);
+        // With 50 deltas of 2 targets: 200, 800, then 3,200 deltas
+        // (under 2 · 2000), 8 units each.
+        let m = Work::Subdivision {
+            triangles: 100,
+            levels: 3,
+            max_triangles: 2000,
+            adaptive: false,
+            morph_deltas: 50,
+            morph_targets: 2,
+        };
+        assert_eq!(m.units(), w.units() + (200 + 800 + 3200) * 8);
         let huge = Work::Batch {
             poses: usize::MAX,
             vertices: usize::MAX,

@@ -202,6 +202,12 @@ pub async fn subdivide(
         },
         max_triangles: budget,
         adaptive: req.adaptive.is_some(),
+        morph_deltas: loaded
+            .rig
+            .mesh
+            .morph_targets()
+            .map_or(0, |t| t.delta_count()),
+        morph_targets: loaded.rig.morph.target_count(),
     })?;
     let (refined_rig, binding, glb, derivation) = s
         .compute_long(&rig.tenant, move |cancel| -> Result<_, Problem> {

@@ -1,0 +1,120 @@
+//! Morph targets carried onto a refined mesh (subdivision): an old vertex
+//! keeps its deltas at its new index, and a new vertex gets its parents'
+//! deltas interpolated like every other attribute — positions by the
+//! welded parents' shares (as its position is, so the two sides of a
+//! welded seam move together), normals by its own side's.
+//!
+//! The work is one pass over each target's stored deltas and each moved
+//! vertex's children, so it is bounded by the deltas the rig holds
+//! (`ImportLimits::morph_deltas`) times a small constant, not by targets
+//! times vertices.
+
+use super::cancel::Cancel;
+use super::error::SkinError;
+use super::morph::{MorphTargets, SparseTarget};
+
+/// A parent's share of a new vertex.
+type Share = (u32, f32);
+
+/// How the new vertices of one refinement were made, recorded as they are
+/// (only when the mesh has morph targets).
+#[derive(Debug, Clone, Default)]
+pub struct Refining {
+    active: bool,
+    /// `(new vertex, parent, share of its position, share of its normal)`.
+    links: Vec<(u32, u32, f32, f32)>,
+}
+
+impl Refining {
+    /// Records nothing unless `active` (the mesh has targets).
+    pub fn new(active: bool) -> Self {
+        Self {
+            active,
+            links: Vec::new(),
+        }
+    }
+
+    /// Records new vertex `index`, made from `welded` (its position) and
+    /// `own` (its normal and attributes).
+    pub fn push(&mut self, index: u32, welded: &[Share], own: &[Share]) {
+        if !self.active {
+            return;
+        }
+        // A parent may appear in both lists (off a seam, always): one link
+        // with both shares.
+        for &(v, w) in welded {
+            let n = own.iter().find(|o| o.0 == v).map_or(0.0, |o| o.1);
+            self.links.push((index, v, w, n));
+        }
+        for &(v, n) in own.iter().filter(|o| !welded.iter().any(|w| w.0 == o.0)) {
+            self.links.push((index, v, 0.0, n));
+        }
+    }
+
+    /// The targets of the refined mesh of `vertex_count` vertices, where
+    /// old vertex `v` became `old_to_new[v]`.
+    pub fn targets(
+        mut self,
+        old: &MorphTargets,
+        old_to_new: &[u32],
+        vertex_count: usize,
+        cancel: &Cancel,
+    ) -> Result<Vec<SparseTarget>, SkinError> {
+        // Children of each old vertex, as a compressed list by parent.
+        self.links.sort_unstable_by_key(|l| l.1);
+        let mut start = vec![0u32; old_to_new.len() + 1];
+        for l in &self.links {
+            start[l.1 as usize + 1] += 1;
+        }
+        for v in 0..old_to_new.len() {
+            start[v + 1] += start[v];
+        }
+        let with_normals = old.has_normals();
+        let mut pos = vec![[0.0f32; 3]; vertex_count];
+        let mut nrm = vec![[0.0f32; 3]; if with_normals { vertex_count } else { 0 }];
+        let mut touched = vec![false; vertex_count];
+        let mut list: Vec<u32> = Vec::new();
+        let mut out = Vec::with_capacity(old.target_count());
+        let mut seen = 0usize;
+        for t in 0..old.target_count() {
+            for d in old.deltas(t) {
+                cancel.every(seen).map_err(SkinError::from)?;
+                seen += 1;
+                let v = d.vertex as usize;
+                let mut add = |k: usize, wp: f32, wn: f32| {
+                    if !touched[k] {
+                        touched[k] = true;
+                        list.push(k as u32);
+                    }
+                    for c in 0..3 {
+                        pos[k][c] += wp * d.position[c];
+                    }
+                    if let Some(n) = d.normal {
+                        for c in 0..3 {
+                            nrm[k][c] += wn * n[c];
+                        }
+                    }
+                };
+                add(old_to_new[v] as usize, 1.0, 1.0);
+                for l in &self.links[start[v] as usize..start[v + 1] as usize] {
+                    add(l.0 as usize, l.2, l.3);
+                }
+            }
+            list.sort_unstable();
+            out.push(SparseTarget {
+                positions: list.iter().map(|&k| pos[k as usize]).collect(),
+                normals: with_normals.then(|| list.iter().map(|&k| nrm[k as usize]).collect()),
+                vertices: list.clone(),
+            });
+            for &k in &list {
+                let k = k as usize;
+                (pos[k], touched[k]) = ([0.0; 3], false);
+                if with_normals {
+                    nrm[k] = [0.0; 3];
+                }
+            }
+            list.clear();
+        }
+        Ok(out)
+    }
+}
