@@ -86,12 +86,12 @@ impl Refining {
                         touched[k] = true;
                         list.push(k as u32);
                     }
-                    for c in 0..3 {
-                        pos[k][c] += wp * d.position[c];
+                    for (p, d) in pos[k].iter_mut().zip(d.position) {
+                        *p += wp * d;
                     }
                     if let Some(n) = d.normal {
-                        for c in 0..3 {
-                            nrm[k][c] += wn * n[c];
+                        for (o, d) in nrm[k].iter_mut().zip(n) {
+                            *o += wn * d;
                         }
                     }
                 };
