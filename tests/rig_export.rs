@@ -20,6 +20,10 @@ const FIXTURES: [&str; 5] = [
     "CesiumMan.gltf",
 ];
 
+/// Rigs with morph targets: the Khronos samples (no skin) and the
+/// procedural arm with a skinned and a rigid morphing part.
+const MORPHING: [&str; 3] = ["SimpleMorph.gltf", "AnimatedMorphCube.glb", "MorphArm.gltf"];
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -32,6 +36,7 @@ fn load(name: &str) -> Rig {
 fn posed(rig: &Rig, normals: bool) -> Frame {
     let skel = rig.mesh.skeleton();
     let mut pose = Pose::for_skeleton(skel);
+    pose.set_morph_weights(&rig.morph.defaults);
     let clip = &rig.clips[0];
     clip.sample_into(clip.start() + 0.4 * clip.duration(), Wrap::Clamp, &mut pose);
     let mut frame = Frame::new(rig.mesh.vertex_count(), normals);
@@ -56,7 +61,7 @@ fn exported_glbs_pass_the_khronos_validator() {
     let scratch = scratch();
     let dir = scratch.path();
     let mut files = Vec::new();
-    for name in FIXTURES {
+    for name in FIXTURES.iter().chain(&MORPHING) {
         let rig = load(name);
         let p = dir.join(format!("posed-{name}.glb"));
         std::fs::write(&p, export::posed_glb(&rig, &posed(&rig, true))).unwrap();
@@ -148,6 +153,84 @@ fn rig_glb_round_trips_to_the_same_deformation() {
             .unwrap();
             let e = max_dist(fa.positions(), fb.positions()) / bbox_diagonal(fa.positions());
             assert!(e < 1e-6, "{name} at {time}: {e:e}");
+        }
+    }
+}
+
+/// A morphing rig's GLB keeps its targets: the same morph list (keys by
+/// name, target names, default weights), and the same frames at poses
+/// with weights and along its clip's `weights` channels, under every
+/// method that morphs.
+#[test]
+fn rig_glb_keeps_morph_targets_their_names_defaults_and_weight_channels() {
+    for name in MORPHING {
+        let rig = load(name);
+        let again = import(&export::rig_glb(&rig), &ImportLimits::default()).unwrap();
+        assert!(again.warnings.is_empty(), "{name}: {:?}", again.warnings);
+        let list = |r: &Rig| {
+            let s = r.summary();
+            s.morph
+                .iter()
+                .map(|m| {
+                    (
+                        m.targets.clone(),
+                        m.weights.clone(),
+                        m.keys
+                            .iter()
+                            .filter(|k| k.parse::<usize>().is_err())
+                            .cloned()
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(list(&again), list(&rig), "{name}: morph list");
+        assert_eq!(again.morph.defaults, rig.morph.defaults, "{name}");
+        let t = rig.mesh.morph_targets().unwrap();
+        let ta = again.mesh.morph_targets().unwrap();
+        assert_eq!(ta.target_count(), t.target_count(), "{name}");
+        assert_eq!(ta.has_normals(), t.has_normals(), "{name}");
+        assert_eq!(
+            again.clips[0].weight_channels().len(),
+            rig.clips[0].weight_channels().len(),
+            "{name}: weight channels"
+        );
+        let clip = &rig.clips[0];
+        for (i, u) in [0.0, 0.3, 0.55, 1.0].into_iter().enumerate() {
+            let time = clip.start() + u * clip.duration();
+            let mut a = Pose::for_skeleton(rig.mesh.skeleton());
+            a.set_morph_weights(&rig.morph.defaults);
+            let mut b = a.clone();
+            clip.sample_into(time, Wrap::Clamp, &mut a);
+            again.clips[0].sample_into(time, Wrap::Clamp, &mut b);
+            assert_eq!(a.morph_weights(), b.morph_weights(), "{name} at {time}");
+            // Every other pose also sets weights of its own.
+            if i % 2 == 1 {
+                let w: Vec<f32> = (0..t.target_count())
+                    .map(|k| 0.2 + 0.3 * k as f32)
+                    .collect();
+                a.set_morph_weights(&w);
+                b.set_morph_weights(&w);
+            }
+            for method in [Method::Lbs, Method::Dqs, Method::Rigid] {
+                let frame = |r: &Rig, p: &Pose| {
+                    let mut f = Frame::new(r.mesh.vertex_count(), true);
+                    deform(
+                        &r.mesh,
+                        p,
+                        method,
+                        &mut JointCache::new(r.mesh.skeleton()),
+                        &mut f,
+                    )
+                    .unwrap();
+                    f
+                };
+                let (fa, fb) = (frame(&rig, &a), frame(&again, &b));
+                let e = max_dist(fa.positions(), fb.positions()) / bbox_diagonal(fa.positions());
+                assert!(e < 1e-6, "{name} at {time}: {e:e}");
+                let en = max_dist(fa.normals().unwrap(), fb.normals().unwrap());
+                assert!(en < 1e-5, "{name} normals at {time}: {en:e}");
+            }
         }
     }
 }

@@ -499,3 +499,95 @@ fn stream_frames_carry_the_morph_in_both_encodings() {
         }
     }
 }
+
+/// A subdivided morphing rig keeps its targets through the service: the
+/// derived rig lists the same morph meshes, its stored GLB (served by
+/// `/gltf`, re-read after a restart) carries them, and at given weights
+/// every old vertex lands where the source rig's does.
+#[tokio::test]
+async fn a_subdivided_rig_keeps_its_morph_targets_across_a_restart() {
+    let dir = TempDir::new("morph-subdivide");
+    let get = |uri: String| {
+        axum::http::Request::get(uri)
+            .body(axum::body::Body::empty())
+            .unwrap()
+    };
+    let (id, new, before) = {
+        let app = app(state_in(&dir, ServiceConfig::default()).await);
+        let id = upload(&app, "MorphArm.gltf").await;
+        let r = call(
+            &app,
+            post_json(
+                &format!("/v1/rigs/{id}/subdivide"),
+                json!({"joints": ["lower"], "levels": 1}),
+            ),
+        )
+        .await;
+        assert_eq!(
+            r.status.as_u16(),
+            201,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let new = r.json()["id"].as_str().unwrap().to_owned();
+        let before = call(&app, get(format!("/v1/rigs/{id}"))).await.json();
+        (id, new, before)
+    };
+    // A new server on the same data folder: the derived rig is re-read.
+    let app = app(state_in(&dir, ServiceConfig::default()).await);
+    let after = call(&app, get(format!("/v1/rigs/{new}"))).await.json();
+    // The same meshes, keys, targets and defaults; glTF node numbers
+    // follow the stored GLB's own numbering.
+    let without_nodes = |v: &serde_json::Value| {
+        let mut v = v["morph"].clone();
+        for m in v.as_array_mut().unwrap() {
+            m.as_object_mut().unwrap().remove("node");
+        }
+        v
+    };
+    assert_eq!(without_nodes(&after), without_nodes(&before), "{after}");
+    assert!(after["vertex_count"].as_u64() > before["vertex_count"].as_u64());
+    let glb = call(&app, get(format!("/v1/rigs/{new}/gltf"))).await.body;
+    let refined = import(&glb, &ImportLimits::default()).unwrap();
+    let source = load("MorphArm.gltf");
+    let t = refined
+        .mesh
+        .morph_targets()
+        .expect("the stored GLB has targets");
+    assert_eq!(t.target_count(), 3);
+    let body = json!({"pose": {"joints": {"lower": {"rotation": [0.0, 0.0, 0.3826834, 0.9238795]}},
+                               "morph": {"arm": [1.0, 0.5], "visor": [0.8]}}});
+    let frame_of = |id: String| {
+        let app = app.clone();
+        let body = body.clone();
+        async move {
+            let r = call(&app, post_json(&format!("/v1/rigs/{id}/deform"), body)).await;
+            assert_eq!(
+                r.status.as_u16(),
+                200,
+                "{}",
+                String::from_utf8_lossy(&r.body)
+            );
+            frame::decode(&r.body).unwrap().positions
+        }
+    };
+    let (a, b) = (frame_of(id).await, frame_of(new.clone()).await);
+    // Each part keeps its old vertices first, in order.
+    for (p, q) in source.primitives.iter().zip(&refined.primitives) {
+        let old = &a[p.first_vertex..p.first_vertex + p.vertex_count];
+        let kept = &b[q.first_vertex..q.first_vertex + p.vertex_count];
+        close(kept, old, 1e-5, "old vertices of the refined rig");
+    }
+    let unmorphed =
+        json!({"pose": {"joints": {"lower": {"rotation": [0.0, 0.0, 0.3826834, 0.9238795]}}}});
+    let r = call(
+        &app,
+        post_json(&format!("/v1/rigs/{new}/deform"), unmorphed),
+    )
+    .await;
+    let c = frame::decode(&r.body).unwrap().positions;
+    assert!(
+        common::max_dist(&b, &c) > 1e-3,
+        "the weights move the refined rig"
+    );
+}

@@ -838,7 +838,10 @@ fn morph_targets_are_interpolated_so_that_morphing_commutes_with_subdivision() {
         let (b, _) = subdivide(&morphed, &p).unwrap();
         assert_eq!(a.mesh.vertex_count(), b.mesh.vertex_count());
         assert!(a.mesh.vertex_count() > rig.mesh.vertex_count());
-        let ta = a.mesh.morph_targets().expect("the refined mesh keeps its targets");
+        let ta = a
+            .mesh
+            .morph_targets()
+            .expect("the refined mesh keeps its targets");
         assert_eq!(ta.target_count(), 2);
         assert!(ta.has_normals());
         assert!(

@@ -6,7 +6,12 @@
 //!   primitive, so a posed CesiumMan opens textured in any viewer.
 //! - [`rig_glb`]: the rig itself, skinned: joints as nodes with their rest
 //!   TRS, `JOINTS_n`/`WEIGHTS_n`, inverse bind matrices and clips. Importing
-//!   it again gives the same vertex order and the same deformation.
+//!   it again gives the same vertex order and the same deformation. Each
+//!   morphable mesh instance is a mesh and node of its own (glTF gives
+//!   every primitive of a mesh the same targets), with its targets as
+//!   sparse accessors, its default weights, its `targetNames` and its
+//!   clips' `weights` channels; the names stay, so a pose's morph keys by
+//!   name still select it (a key by mesh index follows the new numbering).
 //!
 //! Both pass the Khronos glTF-Validator with no errors (tested). A normal
 //! that deformed to zero length (a collapsed vertex) is written as +Z,
@@ -160,6 +165,75 @@ impl Writer {
             target,
             b,
         )
+    }
+
+    /// A VEC3 float accessor of `count` elements, zero but at the
+    /// ascending `indices`, where it holds `values` (a sparse accessor, or
+    /// none at all when nothing is moved); with bounds (a morph target's
+    /// POSITION needs them).
+    fn sparse_vec3(
+        &mut self,
+        count: usize,
+        indices: &[u32],
+        values: &[[f32; 3]],
+        bounds: bool,
+    ) -> json::Index<json::Accessor> {
+        let (min, max) = if bounds {
+            let zero = (indices.len() < count).then_some([0.0f32; 3]);
+            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+            for p in values.iter().chain(zero.iter()) {
+                for c in 0..3 {
+                    (lo[c], hi[c]) = (lo[c].min(p[c]), hi[c].max(p[c]));
+                }
+            }
+            (
+                Some(json::Value::from(lo.to_vec())),
+                Some(json::Value::from(hi.to_vec())),
+            )
+        } else {
+            (None, None)
+        };
+        let sparse = (!indices.is_empty()).then(|| {
+            let at = bytes_of(indices, |x, o| o.extend_from_slice(&x.to_le_bytes()));
+            let vals = bytes_of(values, |p, o| {
+                p.iter().for_each(|x| o.extend_from_slice(&x.to_le_bytes()))
+            });
+            json::accessor::sparse::Sparse {
+                count: USize64::from(indices.len()),
+                indices: json::accessor::sparse::Indices {
+                    buffer_view: self.view(&at, None),
+                    byte_offset: USize64(0),
+                    component_type: Checked::Valid(json::accessor::IndexComponentType(
+                        ComponentType::U32,
+                    )),
+                    extensions: None,
+                    extras: Default::default(),
+                },
+                values: json::accessor::sparse::Values {
+                    buffer_view: self.view(&vals, None),
+                    byte_offset: USize64(0),
+                    extensions: None,
+                    extras: Default::default(),
+                },
+                extensions: None,
+                extras: Default::default(),
+            }
+        });
+        self.root.accessors.push(json::Accessor {
+            buffer_view: None,
+            byte_offset: None,
+            count: USize64::from(count),
+            component_type: Checked::Valid(GenericComponentType(ComponentType::F32)),
+            extensions: None,
+            extras: Default::default(),
+            type_: Checked::Valid(Type::Vec3),
+            min,
+            max,
+            name: None,
+            normalized: false,
+            sparse,
+        });
+        json::Index::new(self.root.accessors.len() as u32 - 1)
     }
 
     fn indices(&mut self, data: &[u32]) -> json::Index<json::Accessor> {
@@ -324,7 +398,8 @@ pub fn posed_glb(rig: &Rig, frame: &Frame) -> Vec<u8> {
     w.finish()
 }
 
-/// The rig as a skinned GLB: skeleton, weights, inverse bind matrices, clips.
+/// The rig as a skinned GLB: skeleton, weights, inverse bind matrices,
+/// clips, morph targets.
 pub fn rig_glb(rig: &Rig) -> Vec<u8> {
     let mut w = Writer::new();
     w.materials(rig);
@@ -346,32 +421,119 @@ pub fn rig_glb(rig: &Rig) -> Vec<u8> {
         n.children = (!children.is_empty()).then_some(children);
         w.root.nodes.push(n);
     }
-    // Weights, four per set; unused slots are joint 0 with weight 0, as the
-    // validator expects (a zero weight on another joint draws a warning).
-    let infl = mesh.influences();
-    let sets = infl.max_influences().div_ceil(4).max(1);
-    let n = mesh.vertex_count();
-    let mut joints = vec![vec![0u16; n * 4]; sets];
-    let mut weights = vec![vec![0f32; n * 4]; sets];
-    for v in 0..n {
-        let list: Vec<(usize, f32)> = infl.vertex(v).collect();
-        for slot in 0..sets * 4 {
-            let (j, wt) = list.get(slot).copied().unwrap_or((0, 0.0));
-            joints[slot / 4][v * 4 + slot % 4] = j as u16;
-            weights[slot / 4][v * 4 + slot % 4] = wt;
-        }
-    }
     let ibm: Vec<f32> = skel
         .joints()
         .flat_map(|j| skel.inverse_bind(j).to_cols_array())
         .collect();
     let ibm_acc = w.floats(&ibm, Type::Mat4, 16, false, None);
-    let mut prims = Vec::new();
-    for p in &rig.primitives {
-        let mut prim = primitive(&mut w, p, mesh.positions(), mesh.normals());
+    w.root.skins.push(json::Skin {
+        extensions: None,
+        extras: Default::default(),
+        inverse_bind_matrices: Some(ibm_acc),
+        joints: (0..nj).map(|j| json::Index::new(j as u32)).collect(),
+        name: None,
+        skeleton: None,
+    });
+    let skin = SkinAttributes::of(rig);
+    // One mesh and skinned node per run of primitives with the same
+    // morphable instance (or none), in rig order, so import reads the
+    // vertices back in the same order.
+    let mut morph_nodes = Vec::new();
+    for (set, prims) in mesh_runs(rig) {
+        let mut out = Vec::new();
+        for p in &rig.primitives[prims] {
+            let mut prim = skin.primitive(&mut w, p, rig);
+            if let Some(set) = set {
+                prim.targets = Some(morph_targets(&mut w, rig, set, p));
+            }
+            out.push(prim);
+        }
+        let index = w.root.meshes.len() as u32;
+        let set_of = set.map(|s| &rig.morph.sets[s]);
+        w.root.meshes.push(json::Mesh {
+            extensions: None,
+            extras: set_of.and_then(target_names),
+            // A morphable instance keeps its names, and no others: names
+            // are the keys a pose selects it by.
+            name: match set_of {
+                Some(s) => s.mesh_name.clone(),
+                None => Some("skin".into()),
+            },
+            primitives: out,
+            weights: set_of.map(|s| rig.morph.defaults[s.first..s.first + s.count].to_vec()),
+        });
+        let mut mesh_node = node(match set_of {
+            Some(s) => s.node_name.clone(),
+            None => Some("skinned mesh".into()),
+        });
+        mesh_node.mesh = Some(json::Index::new(index));
+        mesh_node.skin = Some(json::Index::new(0));
+        if let Some(s) = set_of {
+            morph_nodes.push((s.first, w.root.nodes.len() as u32));
+        }
+        w.root.nodes.push(mesh_node);
+    }
+    for clip in &rig.clips {
+        write_clip(&mut w, clip, &morph_nodes);
+    }
+    let mut roots: Vec<_> = skel
+        .joints()
+        .filter(|j| skel.parent(*j).is_none())
+        .map(|j| json::Index::new(j.get() as u32))
+        .collect();
+    roots.extend((nj..w.root.nodes.len()).map(|n| json::Index::new(n as u32)));
+    w.root.scenes.push(json::Scene {
+        extensions: None,
+        extras: Default::default(),
+        name: None,
+        nodes: roots,
+    });
+    w.root.scene = Some(json::Index::new(0));
+    w.finish()
+}
+
+/// Each vertex's joints and weights as glTF `JOINTS_n`/`WEIGHTS_n` sets.
+struct SkinAttributes {
+    sets: usize,
+    joints: Vec<Vec<u16>>,
+    weights: Vec<Vec<f32>>,
+}
+
+impl SkinAttributes {
+    /// Four per set; unused slots are joint 0 with weight 0, as the
+    /// validator expects (a zero weight on another joint draws a warning).
+    fn of(rig: &Rig) -> Self {
+        let infl = rig.mesh.influences();
+        let sets = infl.max_influences().div_ceil(4).max(1);
+        let n = rig.mesh.vertex_count();
+        let mut joints = vec![vec![0u16; n * 4]; sets];
+        let mut weights = vec![vec![0f32; n * 4]; sets];
+        for v in 0..n {
+            let list: Vec<(usize, f32)> = infl.vertex(v).collect();
+            for slot in 0..sets * 4 {
+                let (j, wt) = list.get(slot).copied().unwrap_or((0, 0.0));
+                joints[slot / 4][v * 4 + slot % 4] = j as u16;
+                weights[slot / 4][v * 4 + slot % 4] = wt;
+            }
+        }
+        Self {
+            sets,
+            joints,
+            weights,
+        }
+    }
+
+    /// `p` with its bind positions and normals, and its skin attributes.
+    fn primitive(
+        &self,
+        w: &mut Writer,
+        p: &super::model::Primitive,
+        rig: &Rig,
+    ) -> json::mesh::Primitive {
+        let mut prim = primitive(w, p, rig.mesh.positions(), rig.mesh.normals());
         let range = p.first_vertex * 4..(p.first_vertex + p.vertex_count) * 4;
-        for s in 0..sets {
-            let jb = bytes_of(&joints[s][range.clone()], |x, o| {
+        for s in 0..self.sets {
+            let jb = bytes_of(&self.joints[s][range.clone()], |x, o| {
                 o.extend_from_slice(&x.to_le_bytes())
             });
             let ja = w.accessor(
@@ -383,7 +545,7 @@ pub fn rig_glb(rig: &Rig) -> Vec<u8> {
                 None,
             );
             let wa = w.floats(
-                &weights[s][range.clone()],
+                &self.weights[s][range.clone()],
                 Type::Vec4,
                 4,
                 false,
@@ -394,84 +556,146 @@ pub fn rig_glb(rig: &Rig) -> Vec<u8> {
             prim.attributes
                 .insert(Checked::Valid(json::mesh::Semantic::Weights(s as u32)), wa);
         }
-        prims.push(prim);
+        prim
     }
-    w.root.meshes.push(json::Mesh {
-        extensions: None,
-        extras: Default::default(),
-        name: Some("skin".into()),
-        primitives: prims,
-        weights: None,
-    });
-    w.root.skins.push(json::Skin {
-        extensions: None,
-        extras: Default::default(),
-        inverse_bind_matrices: Some(ibm_acc),
-        joints: (0..nj).map(|j| json::Index::new(j as u32)).collect(),
-        name: None,
-        skeleton: None,
-    });
-    let mut mesh_node = node(Some("skinned mesh".into()));
-    mesh_node.mesh = Some(json::Index::new(0));
-    mesh_node.skin = Some(json::Index::new(0));
-    w.root.nodes.push(mesh_node);
-    // glTF requires at least one channel per animation; a clip without any
-    // (all its channels targeted nodes that move nothing) is not written.
-    for clip in rig.clips.iter().filter(|c| !c.channels().is_empty()) {
-        let mut channels = Vec::new();
-        let mut samplers = Vec::new();
-        for ch in clip.channels() {
-            let input = w.floats(ch.times(), Type::Scalar, 1, true, None);
-            let (ty, per, path) = match ch.property() {
-                Property::Translation => (Type::Vec3, 3, json::animation::Property::Translation),
-                Property::Rotation => (Type::Vec4, 4, json::animation::Property::Rotation),
-                Property::Scale => (Type::Vec3, 3, json::animation::Property::Scale),
-            };
-            let output = w.floats(ch.values(), ty, per, false, None);
-            let interpolation = match ch.interpolation() {
-                Interpolation::Linear => json::animation::Interpolation::Linear,
-                Interpolation::Step => json::animation::Interpolation::Step,
-                Interpolation::CubicSpline => json::animation::Interpolation::CubicSpline,
-            };
-            samplers.push(json::animation::Sampler {
-                extensions: None,
-                extras: Default::default(),
-                input,
-                interpolation: Checked::Valid(interpolation),
-                output,
-            });
-            channels.push(json::animation::Channel {
-                sampler: json::Index::new(samplers.len() as u32 - 1),
-                target: json::animation::Target {
-                    extensions: None,
-                    extras: Default::default(),
-                    node: json::Index::new(ch.joint().get() as u32),
-                    path: Checked::Valid(path),
-                },
-                extensions: None,
-                extras: Default::default(),
-            });
+}
+
+/// The rig's primitives as runs of the same morphable instance (an index
+/// into `rig.morph.sets`) or of none, in order.
+fn mesh_runs(rig: &Rig) -> Vec<(Option<usize>, std::ops::Range<usize>)> {
+    let set_of = |p: &super::model::Primitive| {
+        rig.morph
+            .sets
+            .iter()
+            .position(|s| s.node == p.node && s.mesh == p.mesh)
+    };
+    let mut runs: Vec<(Option<usize>, std::ops::Range<usize>)> = Vec::new();
+    for (i, p) in rig.primitives.iter().enumerate() {
+        let set = set_of(p);
+        match runs.last_mut() {
+            Some((s, r)) if *s == set => r.end = i + 1,
+            _ => runs.push((set, i..i + 1)),
         }
-        w.root.animations.push(json::Animation {
+    }
+    runs
+}
+
+/// Primitive `p`'s targets of morphable instance `set`: each target's
+/// deltas over the primitive's vertices, as sparse accessors.
+fn morph_targets(
+    w: &mut Writer,
+    rig: &Rig,
+    set: usize,
+    p: &super::model::Primitive,
+) -> Vec<json::mesh::MorphTarget> {
+    let set = &rig.morph.sets[set];
+    let Some(targets) = rig.mesh.morph_targets() else {
+        return Vec::new();
+    };
+    let range = p.first_vertex as u32..(p.first_vertex + p.vertex_count) as u32;
+    (set.first..set.first + set.count)
+        .map(|t| {
+            let (mut at, mut pos, mut nrm) = (Vec::new(), Vec::new(), Vec::new());
+            for d in targets.deltas(t).filter(|d| range.contains(&d.vertex)) {
+                at.push(d.vertex - range.start);
+                pos.push(d.position);
+                nrm.push(d.normal.unwrap_or([0.0; 3]));
+            }
+            json::mesh::MorphTarget {
+                positions: Some(w.sparse_vec3(p.vertex_count, &at, &pos, true)),
+                normals: targets
+                    .has_normals()
+                    .then(|| w.sparse_vec3(p.vertex_count, &at, &nrm, false)),
+                tangents: None,
+            }
+        })
+        .collect()
+}
+
+/// `mesh.extras.targetNames`, where the instance has names.
+fn target_names(set: &super::morph::MorphSet) -> json::Extras {
+    if set.target_names.is_empty() {
+        return Default::default();
+    }
+    serde_json::value::to_raw_value(&serde_json::json!({ "targetNames": set.target_names })).ok()
+}
+
+/// One clip as a glTF animation: joint channels on the joint nodes, weight
+/// channels on the node of the instance whose targets they drive
+/// (`morph_nodes`: first target → node). glTF requires at least one
+/// channel, so a clip with none is not written.
+fn write_clip(w: &mut Writer, clip: &crate::skin::clip::Clip, morph_nodes: &[(usize, u32)]) {
+    let mut channels = Vec::new();
+    let mut samplers = Vec::new();
+    let interpolation = |i: Interpolation| match i {
+        Interpolation::Linear => json::animation::Interpolation::Linear,
+        Interpolation::Step => json::animation::Interpolation::Step,
+        Interpolation::CubicSpline => json::animation::Interpolation::CubicSpline,
+    };
+    let mut push = |w: &mut Writer, times: &[f32], output, interp, node: u32, path| {
+        let input = w.floats(times, Type::Scalar, 1, true, None);
+        samplers.push(json::animation::Sampler {
             extensions: None,
             extras: Default::default(),
-            channels,
-            name: Some(clip.name().to_owned()),
-            samplers,
+            input,
+            interpolation: Checked::Valid(interp),
+            output,
         });
+        channels.push(json::animation::Channel {
+            sampler: json::Index::new(samplers.len() as u32 - 1),
+            target: json::animation::Target {
+                extensions: None,
+                extras: Default::default(),
+                node: json::Index::new(node),
+                path: Checked::Valid(path),
+            },
+            extensions: None,
+            extras: Default::default(),
+        });
+    };
+    for ch in clip.channels() {
+        let (ty, per, path) = match ch.property() {
+            Property::Translation => (Type::Vec3, 3, json::animation::Property::Translation),
+            Property::Rotation => (Type::Vec4, 4, json::animation::Property::Rotation),
+            Property::Scale => (Type::Vec3, 3, json::animation::Property::Scale),
+        };
+        let output = w.floats(ch.values(), ty, per, false, None);
+        let node = ch.joint().get() as u32;
+        push(
+            w,
+            ch.times(),
+            output,
+            interpolation(ch.interpolation()),
+            node,
+            path,
+        );
     }
-    let mut roots: Vec<_> = skel
-        .joints()
-        .filter(|j| skel.parent(*j).is_none())
-        .map(|j| json::Index::new(j.get() as u32))
-        .collect();
-    roots.push(json::Index::new(nj as u32));
-    w.root.scenes.push(json::Scene {
+    for ch in clip.weight_channels() {
+        let Some(&(_, node)) = morph_nodes
+            .iter()
+            .find(|(first, _)| *first == ch.targets().0)
+        else {
+            continue;
+        };
+        let output = w.floats(ch.values(), Type::Scalar, 1, false, None);
+        let path = json::animation::Property::MorphTargetWeights;
+        push(
+            w,
+            ch.times(),
+            output,
+            interpolation(ch.interpolation()),
+            node,
+            path,
+        );
+    }
+    if channels.is_empty() {
+        return;
+    }
+    w.root.animations.push(json::Animation {
         extensions: None,
         extras: Default::default(),
-        name: None,
-        nodes: roots,
+        channels,
+        name: Some(clip.name().to_owned()),
+        samplers,
     });
-    w.root.scene = Some(json::Index::new(0));
-    w.finish()
 }
