@@ -982,6 +982,103 @@ async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encodi
     }
 }
 
+/// The next binary message of a socket.
+async fn next_binary<S, E>(socket: &mut S) -> Vec<u8>
+where
+    S: futures_util::Stream<Item = Result<Message, E>> + Unpin,
+    E: std::fmt::Debug,
+{
+    loop {
+        if let Message::Binary(f) = socket.next().await.unwrap().unwrap() {
+            return f.to_vec();
+        }
+    }
+}
+
+/// Morph weights and clip layers cross replicas in the recipe: on the
+/// morphing arm, direct messages with layers (an additive one among them)
+/// and a pose's weights over them, then a layered playback crossfading
+/// from a clip: every frame a viewer on B gets is the poster's on A for
+/// that `seq`, bit for bit, in `f32` and in `q16`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn layered_and_morphed_frames_cross_replicas_bit_for_bit() {
+    let Pair {
+        dir: _dir,
+        nats: _nats,
+        a,
+        b,
+        id,
+    } = pair("MorphArm.gltf").await;
+    let ws = |addr: &str, path: String| {
+        let url = format!("ws://{addr}{path}");
+        async move { connect_async(url).await.expect("upgrade").0 }
+    };
+    for encoding in ["f32", "q16"] {
+        let channel = format!("layers-{encoding}");
+        let mut viewer = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel={channel}")).await;
+        let _hello = viewer.next().await;
+        let mut poster = ws(
+            &a.addr,
+            format!("/v1/rigs/{id}/stream?channel={channel}&encoding={encoding}"),
+        )
+        .await;
+        let _hello = poster.next().await;
+        // Direct frames and the playback's both count `seq` from their
+        // start: a seq may name two frames.
+        let mut posted: std::collections::HashMap<u32, Vec<Vec<u8>>> = Default::default();
+        for k in 0..10u32 {
+            let t = k as f32 * 0.15;
+            let msg = serde_json::json!({"seq": k + 1, "normals": k % 2 == 0, "layers": [
+                {"clip": "wave", "time": t, "weight": 0.6},
+                {"clip": "wave", "time": t + 0.5, "additive": true, "weight": 0.5, "mask": ["lower"]}
+            ], "pose": {"morph": {"visor": [0.9 - 0.05 * k as f32]}}});
+            poster.send(Message::text(msg.to_string())).await.unwrap();
+            let f = next_binary(&mut poster).await;
+            posted.entry(seq_of(&f)).or_default().push(f);
+            tokio::time::sleep(Duration::from_millis(15)).await;
+        }
+        let play = |v: serde_json::Value| Message::text(serde_json::json!({"play": v}).to_string());
+        poster
+            .send(play(serde_json::json!({"clip": "wave", "fps": 30})))
+            .await
+            .unwrap();
+        poster
+            .send(play(serde_json::json!({"fps": 30, "fade_ms": 300,
+                "layers": [{"clip": "wave", "time": 1.0, "weight": 0.7}]})))
+            .await
+            .unwrap();
+        for _ in 0..20 {
+            let f = next_binary(&mut poster).await;
+            posted.entry(seq_of(&f)).or_default().push(f);
+        }
+        poster.send(Message::text(r#"{"stop": {}}"#)).await.unwrap();
+        // The frames made before the stop arrived.
+        while let Ok(f) =
+            tokio::time::timeout(Duration::from_millis(500), next_binary(&mut poster)).await
+        {
+            posted.entry(seq_of(&f)).or_default().push(f);
+        }
+        let (mut same, mut seen) = (0, 0);
+        while let Ok(Some(Ok(m))) =
+            tokio::time::timeout(Duration::from_secs(2), viewer.next()).await
+        {
+            if let Message::Binary(f) = m {
+                seen += 1;
+                let s = seq_of(&f);
+                if posted.get(&s).is_some_and(|fs| fs.contains(&f.to_vec())) {
+                    same += 1;
+                }
+            }
+        }
+        println!(
+            "{encoding}: {same} of {seen} frames seen on B equal A's ({} posted)",
+            posted.values().map(Vec::len).sum::<usize>()
+        );
+        assert!(seen >= 20, "{encoding}: only {seen} frames reached B");
+        assert_eq!(same, seen, "{encoding}: a frame on B differs from A's");
+    }
+}
+
 /// A message on a channel's subject that is not a recipe for the rig (a
 /// foreign publisher, a garbled one, another skeleton's) makes no frame:
 /// the viewer gets nothing from it and stays connected, the replica counts
