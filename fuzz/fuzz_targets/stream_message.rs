@@ -1,16 +1,21 @@
 //! The stream message parser on arbitrary text: it never panics, and
 //! every message it accepts has its numbers in the documented ranges; a
 //! pose it accepts resolves against a real skeleton or is refused with
-//! an error, never a panic.
+//! an error, never a panic, and so do clip layers, blended into a pose.
 #![no_main]
 
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
+use skinwire::pipeline::{LayerPlan, PoseSource, fill_pose};
 use skinwire::rig::Rig;
 use skinwire::rig::import::{ImportLimits, import};
+use skinwire::skin::clip::Wrap;
+use skinwire::wire::layer::LayerJson;
+use skinwire::wire::pose::PoseJson;
 use skinwire::wire::stream::{
-    DirectPose, MAX_DELAY_MS, MAX_KEYFRAME_TIME, MAX_SPEED, MIN_FPS, MessageLimits, StreamMessage,
+    DirectPose, MAX_DELAY_MS, MAX_FADE_MS, MAX_KEYFRAME_TIME, MAX_SPEED, MIN_FPS, MessageLimits,
+    Playing, StreamMessage,
 };
 
 const LIMITS: MessageLimits = MessageLimits { max_fps: 240.0 };
@@ -24,6 +29,23 @@ fn rig() -> &'static Rig {
         )
         .expect("the fixture imports")
     })
+}
+
+/// Layers the parser accepted resolve against the rig and blend, or are
+/// refused with an error.
+fn layers(layers: &[LayerJson], pose: Option<&PoseJson>, advance: f32) {
+    assert!((1..=skinwire::skin::layer::MAX_LAYERS).contains(&layers.len()));
+    let Ok(plan) = LayerPlan::resolve(rig(), layers) else {
+        return;
+    };
+    let mut out = skinwire::skin::Pose::for_skeleton(rig().mesh.skeleton());
+    let source = PoseSource::Layers {
+        plan: &plan,
+        advance,
+        wrap: Wrap::Loop,
+        pose,
+    };
+    let _ = fill_pose(rig(), source, &mut out);
 }
 
 fn fps_ok(fps: f32) -> bool {
@@ -48,11 +70,22 @@ fuzz_target!(|data: &[u8]| {
             assert!(delay.as_secs_f64() * 1000.0 <= MAX_DELAY_MS + 1e-6);
         }
         StreamMessage::Play {
-            fps, speed, clip, ..
+            fps,
+            speed,
+            what,
+            fade,
+            ..
         } => {
             assert!(fps_ok(fps));
             assert!(speed.is_finite() && speed.abs() <= MAX_SPEED);
-            let _ = rig().select_clip(skinwire::pipeline::clip_sel(&clip));
+            assert!(fade.as_secs_f64() * 1000.0 <= MAX_FADE_MS + 1e-6);
+            match what {
+                Playing::Clip(clip) => {
+                    let _ = rig().select_clip(skinwire::pipeline::clip_sel(&clip));
+                }
+                // A day of playback at the fastest speed.
+                Playing::Layers(l) => layers(&l, None, speed * 86_400.0),
+            }
         }
         StreamMessage::Direct { what, .. } => match what {
             DirectPose::Pose(p) => {
@@ -61,6 +94,7 @@ fuzz_target!(|data: &[u8]| {
             DirectPose::Clip { key, .. } => {
                 let _ = rig().select_clip(skinwire::pipeline::clip_sel(&key));
             }
+            DirectPose::Layers { layers: l, pose } => layers(&l, pose.as_ref(), 0.0),
         },
         StreamMessage::Stop => {}
     }
