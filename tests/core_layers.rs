@@ -1,8 +1,8 @@
 //! Clip layers (`skin::layer`) against results computed by hand: two
 //! override layers give the slerp of their rotations, one layer under
 //! weight one is that share of the way from rest, three give the
-//! normalised weighted sum, an additive layer of no motion changes
-//! nothing and one of known motion adds exactly it, a mask leaves the
+//! weighted mean rotation (whatever their order, and continuous in the
+//! weights), an additive layer of no motion changes nothing and one of known motion adds exactly it, a mask leaves the
 //! joints outside it at rest, and morph weights blend by the same rule.
 
 use glam::{Quat, Vec3};
@@ -116,38 +116,96 @@ fn one_layer_under_weight_one_is_that_share_of_the_way_from_rest() {
     assert_eq!(p.joint(j(&s, 1)).translation, Some(Vec3::Y));
 }
 
+/// The log map of a unit quaternion in f64, in its positive hemisphere:
+/// the rotation vector (axis times angle).
+fn log64(q: [f64; 4]) -> [f64; 3] {
+    let q = if q[3] < 0.0 { q.map(|c| -c) } else { q };
+    let s = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+    if s < 1e-15 {
+        return [0.0; 3];
+    }
+    let angle = 2.0 * s.atan2(q[3]);
+    [q[0] / s * angle, q[1] / s * angle, q[2] / s * angle]
+}
+
+/// `a⁻¹ b` in f64.
+fn between64(a: Quat, b: Quat) -> [f64; 4] {
+    let [ax, ay, az, aw] = a.to_array().map(f64::from);
+    let [bx, by, bz, bw] = b.to_array().map(f64::from);
+    let (ax, ay, az) = (-ax, -ay, -az);
+    [
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ]
+}
+
 #[test]
-fn three_layers_give_the_normalised_weighted_sum_in_one_hemisphere() {
+fn three_layers_give_the_weighted_mean_rotation_in_any_order() {
     let s = chain();
     let qs = [
         Quat::from_axis_angle(Vec3::X, 0.4),
-        // Written in the other hemisphere: it must be turned before summing.
+        // Written in the other hemisphere: the same rotation.
         -Quat::from_axis_angle(Vec3::Y, 0.8),
         Quat::from_axis_angle(Vec3::Z, 1.1),
     ];
-    let ws = [0.2f64, 0.5, 0.3];
+    let ws = [0.2f32, 0.5, 0.3];
     let clips: Vec<Clip> = qs.iter().map(|q| hold(&s, *q)).collect();
-    let layers: Vec<Layer> = clips
-        .iter()
-        .zip(ws)
-        .map(|(c, w)| over(c, w as f32))
-        .collect();
-    let p = blend(&s, &layers, &[]);
-    // In f64, the formula written out: flip each into the first's
-    // hemisphere, sum by weight, normalise.
-    let first = qs[0].to_array().map(f64::from);
-    let mut sum = [0f64; 4];
-    for (q, w) in qs.iter().zip(ws) {
-        let q = q.to_array().map(f64::from);
-        let dot: f64 = (0..4).map(|i| q[i] * first[i]).sum();
-        let sign = if dot < 0.0 { -1.0 } else { 1.0 };
-        for i in 0..4 {
-            sum[i] += sign * w * q[i];
+    let run = |order: [usize; 3]| {
+        let layers: Vec<Layer> = order.iter().map(|&i| over(&clips[i], ws[i])).collect();
+        rotation(&blend(&s, &layers, &[]), j(&s, 2))
+    };
+    let q = run([0, 1, 2]);
+    // The defining property, computed in f64 here: the weighted log maps
+    // of the rotations seen from the mean sum to zero.
+    let mut sum = [0f64; 3];
+    for (r, w) in qs.iter().zip(ws) {
+        let v = log64(between64(q, *r));
+        for c in 0..3 {
+            sum[c] += f64::from(w) * v[c];
         }
     }
-    let n = sum.iter().map(|c| c * c).sum::<f64>().sqrt();
-    let want = Quat::from_array(sum.map(|c| (c / n) as f32));
-    assert!(angle(rotation(&p, j(&s, 2)), want) < 1e-6);
+    let residual = sum.iter().map(|c| c * c).sum::<f64>().sqrt();
+    assert!(residual < 1e-6, "Σ w log(q⁻¹ qᵢ) = {sum:?}");
+    for order in [[2, 1, 0], [1, 0, 2], [0, 2, 1]] {
+        assert!(angle(run(order), q) < 1e-5, "order {order:?}");
+    }
+    // It is not the normalised weighted sum (nlerp), which differs here.
+    let first = qs[0];
+    let nl = qs.iter().zip(ws).fold(glam::Vec4::ZERO, |acc, (r, w)| {
+        let r = if r.dot(first) < 0.0 { -*r } else { *r };
+        acc + glam::Vec4::from(r) * w
+    });
+    assert!(angle(Quat::from_vec4(nl).normalize(), q) > 1e-4);
+}
+
+#[test]
+fn the_blend_is_continuous_as_weights_cross_one_and_a_layer_fades_in() {
+    let s = chain();
+    let (a, b, c) = (
+        hold(&s, Quat::IDENTITY),
+        hold(&s, Quat::from_axis_angle(Vec3::Z, 170f32.to_radians())),
+        hold(&s, Quat::from_axis_angle(Vec3::X, 1.2)),
+    );
+    let at = |layers: &[Layer]| rotation(&blend(&s, layers, &[]), j(&s, 1));
+    // Just under a sum of one the rest pose is a third contributor.
+    let under = at(&[over(&a, 0.25), over(&b, 0.749_99)]);
+    let exact = at(&[over(&a, 0.25), over(&b, 0.75)]);
+    assert!(
+        angle(under, exact) < 1e-3,
+        "{}°",
+        angle(under, exact).to_degrees()
+    );
+    let want = Quat::from_axis_angle(Vec3::Z, 0.75 * 170f32.to_radians());
+    assert!(angle(exact, want) < 1e-5);
+    // A third layer fading in from nothing.
+    let faint = at(&[over(&a, 0.25), over(&b, 0.75), over(&c, 1e-5)]);
+    assert!(
+        angle(faint, exact) < 1e-4,
+        "{}°",
+        angle(faint, exact).to_degrees()
+    );
 }
 
 #[test]

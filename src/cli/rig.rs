@@ -91,7 +91,7 @@ pub struct DeformArgs {
     pub animation: Option<String>,
     /// Clip layers: [{"clip": name|index, "time"?, "weight"?, "additive"?, "mask"?: [joint, ...]}];
     /// a --pose is applied over them.
-    #[arg(long, conflicts_with = "animation")]
+    #[arg(long, conflicts_with_all = ["animation", "time"])]
     pub layers: Option<PathBuf>,
     /// Seconds into the clip (clamped to its keys).
     #[arg(long)]

@@ -6,18 +6,20 @@
 //! - **Override layers** that cover the joint are averaged by weight. When
 //!   their weights sum to less than one, the rest pose fills the remainder,
 //!   so a single layer at 0.3 is 30% of the way from rest to its clip.
-//!   Rotations: with two contributors (rest included) the exact slerp
-//!   `slerp(a, b, w_b / (w_a + w_b))`; with more, the normalised weighted
-//!   sum with every quaternion turned into the first one's hemisphere
-//!   (nlerp), which is order-independent and within a few tenths of a
-//!   degree of the iterated slerp for the angles clips hold. Translations
-//!   and scales: the weighted mean.
+//!   Rotations: the weighted mean on the sphere of rotations (the Karcher
+//!   mean, `mean_rotation`), which for two contributors (rest included)
+//!   is exactly `slerp(a, b, w_b / (w_a + w_b))`, for more is independent
+//!   of their order, and is continuous in the weights: a layer fading in,
+//!   or the weights passing through a sum of one, never makes the pose
+//!   jump (a normalised weighted sum for three or more would: it differs
+//!   from the slerp of two by degrees at wide angles). Translations and
+//!   scales: the weighted mean.
 //! - **Additive layers** then add, in order, the clip's difference from a
 //!   reference sample (by default the clip's first key): the rotation
 //!   `q · slerp(1, q_ref⁻¹ q_clip, w)` (the difference in the joint's local
 //!   frame), the translation `t + w (t_clip − t_ref)`, the scale
-//!   `s ⊙ (1 + w (s_clip ⊘ s_ref − 1))` (a zero reference component adds
-//!   nothing).
+//!   `s ⊙ (1 + w (s_clip ⊘ s_ref − 1))` (a reference component under
+//!   1e-6 adds nothing).
 //! - **Masks** limit a layer to some joints and their descendants.
 //! - **Morph weights** blend the same way (override: weighted mean with the
 //!   mesh's defaults filling; additive: `m + w (m_clip − m_ref)`); masks
@@ -27,7 +29,7 @@
 //! touches; the others stay at rest. It allocates nothing once a
 //! [`LayerScratch`] has blended one pose of the skeleton.
 
-use glam::{Quat, Vec3, Vec4};
+use glam::{Quat, Vec3};
 
 use super::clip::{Clip, Wrap};
 use super::error::SkinError;
@@ -37,6 +39,10 @@ use super::skeleton::{JointIndex, Skeleton, Transform};
 
 /// The most layers one pose blends (a request limit the API shares).
 pub const MAX_LAYERS: usize = 16;
+
+/// An additive layer's reference scale components smaller than this add
+/// no scale (their ratio would overflow f32).
+const MIN_SCALE: f32 = 1e-6;
 
 /// The joints a layer covers: the named joints and their descendants.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -127,35 +133,16 @@ impl Layer<'_> {
     }
 }
 
-/// One joint's running blend.
-#[derive(Debug, Clone, Copy)]
+/// One joint's running blend (its rotations are kept apart, in
+/// [`LayerScratch`], for the mean).
+#[derive(Debug, Clone, Copy, Default)]
 struct Accumulator {
     /// Total override weight that covers the joint (first pass).
     cover: f32,
     weight: f32,
-    contributors: u32,
-    /// The iterated slerp (exact for two contributors).
-    slerp: Quat,
-    /// The hemisphere-aligned weighted sum (nlerp, for more).
-    sum: Vec4,
     translation: Vec3,
     scale: Vec3,
     touched: bool,
-}
-
-impl Default for Accumulator {
-    fn default() -> Self {
-        Self {
-            cover: 0.0,
-            weight: 0.0,
-            contributors: 0,
-            slerp: Quat::IDENTITY,
-            sum: Vec4::ZERO,
-            translation: Vec3::ZERO,
-            scale: Vec3::ZERO,
-            touched: false,
-        }
-    }
 }
 
 impl Accumulator {
@@ -163,44 +150,64 @@ impl Accumulator {
         if w <= 0.0 {
             return;
         }
-        let q = t.rotation;
-        if self.contributors == 0 {
-            self.slerp = q;
-            self.sum = Vec4::from(q) * w;
-        } else {
-            let first = Quat::from_vec4(self.sum);
-            let aligned = if first.dot(q) < 0.0 { -q } else { q };
-            self.sum += Vec4::from(aligned) * w;
-            self.slerp = self.slerp.slerp(q, w / (self.weight + w));
-        }
         self.translation += t.translation * w;
         self.scale += t.scale * w;
         self.weight += w;
-        self.contributors += 1;
     }
 
-    fn result(&self, rest: &Transform) -> Transform {
-        if self.contributors == 0 {
+    fn result(&self, rest: &Transform, rotation: Quat) -> Transform {
+        if self.weight <= 0.0 {
             return *rest;
         }
-        let rotation = if self.contributors <= 2 {
-            self.slerp.normalize()
-        } else {
-            let q = Quat::from_vec4(self.sum);
-            // Opposite quaternions of equal weight cancel: no rotation is
-            // preferred, so the first contributor's stands.
-            if q.length_squared() > 1e-12 {
-                q.normalize()
-            } else {
-                self.slerp.normalize()
-            }
-        };
         Transform {
             translation: self.translation / self.weight,
             rotation,
             scale: self.scale / self.weight,
         }
     }
+}
+
+/// Most refinements of the weighted mean of rotations (each a step of
+/// the mean of the log maps; clips' rotations converge in a few).
+const MEAN_STEPS: usize = 16;
+
+/// The weighted mean of unit quaternions, on the sphere of rotations:
+/// the rotation `q` where the weighted log maps `log(q⁻¹ qᵢ)` (each `qᵢ`
+/// in `q`'s hemisphere) sum to zero (the Karcher mean). For two it is
+/// their slerp, exactly; for any number it is independent of their order
+/// and continuous in the weights, so a layer fading in or the weights
+/// passing through a sum of one never make the pose jump. `None` when no
+/// weight is positive.
+fn mean_rotation(rotations: &[(Quat, f32)]) -> Option<Quat> {
+    let mut q: Option<Quat> = None;
+    let (mut total, mut count) = (0.0f32, 0usize);
+    // The iterated slerp: the answer for two, the start for more.
+    for &(r, w) in rotations.iter().filter(|r| r.1 > 0.0) {
+        q = Some(match q {
+            None => r,
+            Some(q) => q.slerp(r, w / (total + w)),
+        });
+        total += w;
+        count += 1;
+    }
+    let mut q = q?.normalize();
+    if count <= 2 {
+        return Some(q);
+    }
+    for _ in 0..MEAN_STEPS {
+        let mut step = Vec3::ZERO;
+        for &(r, w) in rotations.iter().filter(|r| r.1 > 0.0) {
+            let d = q.conjugate() * r;
+            let d = if d.w < 0.0 { -d } else { d };
+            step += d.to_scaled_axis() * w;
+        }
+        step /= total;
+        q = (q * Quat::from_scaled_axis(step)).normalize();
+        if step.length_squared() < 1e-14 {
+            break;
+        }
+    }
+    Some(q)
 }
 
 /// What blending needs between calls: two sampled poses and the running
@@ -210,6 +217,9 @@ pub struct LayerScratch {
     sample: Option<Pose>,
     reference: Option<Pose>,
     joints: Vec<Accumulator>,
+    /// Per joint, the rest rotation and each override layer's, with its
+    /// weight there (zero where its mask leaves the joint).
+    rotations: Vec<(Quat, f32)>,
     blended: Vec<Transform>,
     morph_sum: Vec<f32>,
 }
@@ -229,6 +239,12 @@ pub fn blend_layers(
     let n = skeleton.len();
     scratch.joints.clear();
     scratch.joints.resize(n, Accumulator::default());
+    let slots = 1 + layers
+        .iter()
+        .filter(|l| matches!(l.blend, Blend::Override))
+        .count();
+    scratch.rotations.clear();
+    scratch.rotations.resize(n * slots, (Quat::IDENTITY, 0.0));
     let sample = pose_of(&mut scratch.sample, skeleton);
     let mut morph_cover = 0.0f32;
     // First pass: how much override weight covers each joint, so the rest
@@ -245,7 +261,9 @@ pub fn blend_layers(
         let acc = &mut scratch.joints[j.get()];
         acc.touched = acc.cover > 0.0;
         if acc.touched {
-            acc.add(skeleton.rest(j), (1.0 - acc.cover).max(0.0));
+            let (rest, w) = (skeleton.rest(j), (1.0 - acc.cover).max(0.0));
+            acc.add(rest, w);
+            scratch.rotations[j.get() * slots] = (rest.rotation, w);
         }
     }
     let morph_rest = (1.0 - morph_cover).max(0.0);
@@ -253,12 +271,14 @@ pub fn blend_layers(
     scratch
         .morph_sum
         .extend(defaults.iter().map(|d| d * morph_rest));
-    for l in layers.iter().filter(|l| matches!(l.blend, Blend::Override)) {
+    let overrides = layers.iter().filter(|l| matches!(l.blend, Blend::Override));
+    for (slot, l) in (1..).zip(overrides) {
         sample_at(l.sample, defaults, sample);
         for j in skeleton.joints() {
             if l.covers(j) {
                 let local = sample.joint(j).apply(skeleton.rest(j));
                 scratch.joints[j.get()].add(&local, l.weight);
+                scratch.rotations[j.get() * slots + slot] = (local.rotation, l.weight);
             }
         }
         for (s, m) in scratch.morph_sum.iter_mut().zip(sample.morph_weights()) {
@@ -270,11 +290,12 @@ pub fn blend_layers(
         *s /= morph_total;
     }
     scratch.blended.clear();
-    scratch.blended.extend(
-        skeleton
-            .joints()
-            .map(|j| scratch.joints[j.get()].result(skeleton.rest(j))),
-    );
+    scratch.blended.extend(skeleton.joints().map(|j| {
+        let rest = skeleton.rest(j);
+        let rotations = &scratch.rotations[j.get() * slots..(j.get() + 1) * slots];
+        let rotation = mean_rotation(rotations).unwrap_or(rest.rotation);
+        scratch.joints[j.get()].result(rest, rotation)
+    }));
     add_layers(skeleton, layers, defaults, scratch);
     write_pose(skeleton, scratch, out);
     Ok(())
@@ -341,7 +362,10 @@ fn add_layers(
             let delta = (r.rotation.inverse() * c.rotation).normalize();
             b.rotation = (b.rotation * Quat::IDENTITY.slerp(delta, w)).normalize();
             b.translation += (c.translation - r.translation) * w;
-            let ratio = Vec3::select(r.scale.cmpeq(Vec3::ZERO), Vec3::ONE, c.scale / r.scale);
+            // A reference scale near zero has no ratio to speak of (and
+            // would overflow one): that component adds nothing.
+            let tiny = r.scale.abs().cmplt(Vec3::splat(MIN_SCALE));
+            let ratio = Vec3::select(tiny, Vec3::ONE, c.scale / r.scale);
             b.scale *= Vec3::ONE + (ratio - Vec3::ONE) * w;
             scratch.joints[j.get()].touched = true;
         }

@@ -1,8 +1,10 @@
 //! Morph targets carried onto a refined mesh (subdivision): an old vertex
-//! keeps its deltas at its new index, and a new vertex gets its parents'
-//! deltas interpolated like every other attribute — positions by the
-//! welded parents' shares (as its position is, so the two sides of a
-//! welded seam move together), normals by its own side's.
+//! keeps its deltas at its new index, and a new vertex gets its own
+//! side's parents' deltas interpolated like every other attribute (its
+//! UVs, its normal). Its position comes from the welded parents, but two
+//! parts welded at a seam need not share targets (an eyelid over an eye),
+//! so each side morphs by its own part's deltas; where the copies' deltas
+//! agree, as a mesh's seam duplicates do, the sides move together.
 //!
 //! The work is one pass over each target's stored deltas and each moved
 //! vertex's children, so it is bounded by the deltas the rig holds
@@ -34,20 +36,14 @@ impl Refining {
         }
     }
 
-    /// Records new vertex `index`, made from `welded` (its position) and
-    /// `own` (its normal and attributes).
-    pub fn push(&mut self, index: u32, welded: &[Share], own: &[Share]) {
+    /// Records new vertex `index`, made from its own side's parents
+    /// `own` (their shares).
+    pub fn push(&mut self, index: u32, own: &[Share]) {
         if !self.active {
             return;
         }
-        // A parent may appear in both lists (off a seam, always): one link
-        // with both shares.
-        for &(v, w) in welded {
-            let n = own.iter().find(|o| o.0 == v).map_or(0.0, |o| o.1);
-            self.links.push((index, v, w, n));
-        }
-        for &(v, n) in own.iter().filter(|o| !welded.iter().any(|w| w.0 == o.0)) {
-            self.links.push((index, v, 0.0, n));
+        for &(v, w) in own {
+            self.links.push((index, v, w, w));
         }
     }
 

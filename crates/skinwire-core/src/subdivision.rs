@@ -729,7 +729,7 @@ impl Step {
                         (w.clone(), w)
                     }
                 };
-                refining.push(positions.len() as u32, &welded, &own);
+                refining.push(positions.len() as u32, &own);
                 push_vertex(
                     mesh,
                     surface,

@@ -12,6 +12,7 @@ use crate::skin::layer::{
     Blend, ClipSample, JointMask, Layer, LayerScratch, MAX_LAYERS, blend_layers,
 };
 use crate::skin::{Pose, SkinError};
+use crate::wire::bones_blending::JointRef;
 use crate::wire::layer::LayerJson;
 use crate::wire::select::ClipKey;
 
@@ -190,9 +191,14 @@ fn plan_one(rig: &Rig, i: usize, l: &LayerJson) -> Result<PlannedLayer, LayerErr
         .mask
         .as_ref()
         .map(|joints| {
+            // By index without a string; a name is one scan of the
+            // skeleton (a mask has at most `MAX_MASK` entries).
             let roots = joints
                 .iter()
-                .map(|j| skeleton.resolve(&j.key()))
+                .map(|j| match j {
+                    JointRef::Index(i) => skeleton.index(*i),
+                    JointRef::Name(n) => skeleton.resolve(n),
+                })
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(|e| LayerError::UnknownJoint {
                     layer: i,

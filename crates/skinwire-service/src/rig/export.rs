@@ -168,9 +168,11 @@ impl Writer {
     }
 
     /// A VEC3 float accessor of `count` elements, zero but at the
-    /// ascending `indices`, where it holds `values` (a sparse accessor, or
-    /// none at all when nothing is moved); with bounds (a morph target's
-    /// POSITION needs them).
+    /// ascending `indices`, where it holds `values` (a sparse accessor;
+    /// with one explicit zero when nothing is moved, because the gltf
+    /// crate, and so our own import, refuses an accessor with neither a
+    /// buffer view nor sparse values, though glTF allows it); with bounds
+    /// (a morph target's POSITION needs them).
     fn sparse_vec3(
         &mut self,
         count: usize,
@@ -193,7 +195,12 @@ impl Writer {
         } else {
             (None, None)
         };
-        let sparse = (!indices.is_empty()).then(|| {
+        let (indices, values) = if indices.is_empty() {
+            (&[0u32][..], &[[0.0f32; 3]][..])
+        } else {
+            (indices, values)
+        };
+        let sparse = Some({
             let at = bytes_of(indices, |x, o| o.extend_from_slice(&x.to_le_bytes()));
             let vals = bytes_of(values, |p, o| {
                 p.iter().for_each(|x| o.extend_from_slice(&x.to_le_bytes()))

@@ -11,6 +11,10 @@ use super::bones_blending::JointRef;
 use super::select::ClipKey;
 use crate::skin::layer::MAX_LAYERS;
 
+/// The most joints one layer's mask may name (the import limit on a
+/// rig's joints: a longer mask repeats some).
+pub const MAX_MASK: usize = 1024;
+
 /// One layer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -62,6 +66,14 @@ pub fn check_layers(layers: &[LayerJson]) -> Result<(), WireError> {
         return Err(WireError::Shape(format!(
             "{} layers, over the limit of {MAX_LAYERS}",
             layers.len()
+        )));
+    }
+    if let Some(i) = layers
+        .iter()
+        .position(|l| l.mask.as_ref().is_some_and(|m| m.len() > MAX_MASK))
+    {
+        return Err(WireError::Shape(format!(
+            "layer {i}: a mask names at most {MAX_MASK} joints"
         )));
     }
     if let Some(i) = layers
