@@ -38,16 +38,22 @@ export class View {
     const bones = [];
     gltf.scene.traverse((o) => {
       const a = assoc.get(o);
-      if (o.isMesh && a && a.meshes === 0) skinned.push({ mesh: o, primitive: a.primitives ?? 0 });
+      // The rig's GLB writes its vertices in order over its meshes (one
+      // per morphable mesh instance, the rest in one), then primitives.
+      if (o.isMesh && a && a.meshes !== undefined) {
+        skinned.push({ mesh: o, index: a.meshes, primitive: a.primitives ?? 0 });
+      }
       if (a && a.nodes !== undefined && a.nodes < rig.joints.length) bones[a.nodes] = o;
     });
-    skinned.sort((x, y) => x.primitive - y.primitive);
+    skinned.sort((x, y) => x.index - y.index || x.primitive - y.primitive);
     this.clear();
     let offset = 0;
     for (const { mesh } of skinned) {
       const g = mesh.geometry;
       g.deleteAttribute('skinIndex');
       g.deleteAttribute('skinWeight');
+      // The server's frames are morphed already.
+      g.morphAttributes = {};
       const count = g.attributes.position.count;
       // Own arrays: the loader's may be views into the GLB's buffer.
       const pos = new BufferAttribute(new Float32Array(g.attributes.position.array), 3).setUsage(DynamicDrawUsage);
