@@ -591,3 +591,30 @@ async fn a_subdivided_rig_keeps_its_morph_targets_across_a_restart() {
         "the weights move the refined rig"
     );
 }
+
+/// Subdivision refuses, naming the limit, a refinement whose carried-over
+/// targets would pass `--max-morph-deltas` (the stored rig is imported
+/// again, and import counts targets × vertices).
+#[tokio::test]
+async fn subdividing_past_the_morph_delta_limit_is_refused_with_the_limit() {
+    let dir = TempDir::new("morph-limit");
+    let mut config = ServiceConfig::default();
+    // MorphArm holds 2 × 72 + 1 × 4 = 148 deltas as import counts them.
+    config.import_limits.morph_deltas = 200;
+    let app = app(state_in(&dir, config).await);
+    let id = upload(&app, "MorphArm.gltf").await;
+    let r = call(
+        &app,
+        post_json(
+            &format!("/v1/rigs/{id}/subdivide"),
+            json!({"joints": ["lower"], "levels": 1}),
+        ),
+    )
+    .await;
+    let p = r.assert_problem(422, "rig-limit");
+    let detail = p["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("past the limit of 200") && detail.contains("--max-morph-deltas"),
+        "{detail}"
+    );
+}

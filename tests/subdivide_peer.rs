@@ -25,6 +25,7 @@ fn refined(rig: &Rig, j: JointIndex, scheme: Scheme, levels: usize) -> Rig {
         binding: None,
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
+        max_morph_deltas: 16 << 20,
         cancel: &skinwire::skin::Cancel::never(),
     };
     subdivide(rig, &plan).unwrap().0

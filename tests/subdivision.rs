@@ -224,6 +224,7 @@ fn plan<'a>(
         binding,
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
+        max_morph_deltas: 16 << 20,
         cancel: &NEVER,
     }
 }

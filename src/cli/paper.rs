@@ -119,6 +119,7 @@ pub fn subdivide(a: SubdivideArgs) -> Result<(), String> {
         adaptive,
         max_triangles: a.max_triangles,
         max_vertices: ImportLimits::default().vertices,
+        max_morph_deltas: ImportLimits::default().morph_deltas,
         cancel: skinwire::skin::Cancel::never(),
     };
     let source = a.rig.display().to_string();

@@ -47,6 +47,26 @@ impl Refining {
         }
     }
 
+    /// At most how many deltas [`Refining::targets`] would make: each
+    /// stored delta, and one for each child of its vertex. Linear in the
+    /// links and the stored deltas, and allocates one count per parent.
+    pub fn bound(&self, old: &MorphTargets) -> usize {
+        let parents = self
+            .links
+            .iter()
+            .map(|l| l.1 as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut children = vec![0u32; parents];
+        for l in &self.links {
+            children[l.1 as usize] += 1;
+        }
+        (0..old.target_count())
+            .flat_map(|t| old.deltas(t))
+            .map(|d| 1 + children.get(d.vertex as usize).map_or(0, |&c| c as usize))
+            .fold(0usize, usize::saturating_add)
+    }
+
     /// The targets of the refined mesh of `vertex_count` vertices, where
     /// old vertex `v` became `old_to_new[v]`.
     pub fn targets(

@@ -184,6 +184,9 @@ pub struct Plan<'a> {
     pub max_triangles: usize,
     /// Most vertices the result may have.
     pub max_vertices: usize,
+    /// Most morph-target deltas the result may hold (its targets carried
+    /// over, `morph_refine`): checked before they are built.
+    pub max_morph_deltas: usize,
     /// Looked at between levels and within each level's passes.
     pub cancel: &'a Cancel,
 }
@@ -290,6 +293,19 @@ pub enum SubdivisionError {
     NothingConnected {
         /// The joints, labelled.
         joints: String,
+    },
+    /// The morph targets carried over would hold too many deltas.
+    #[error(
+        "level {level} would give the morph targets up to {deltas} deltas, past the limit of {max}"
+    )]
+    MorphDeltas {
+        /// The level (1-based).
+        level: usize,
+        /// The deltas it could make (a bound: each stored delta and its
+        /// vertex's new children).
+        deltas: usize,
+        /// The limit.
+        max: usize,
     },
     /// The surface does not match the mesh.
     #[error("the surface does not match the mesh: {0}")]
@@ -466,7 +482,7 @@ pub fn subdivide(
                 max_vertices: plan.max_vertices,
             });
         }
-        let (m, s) = step.apply(&cur_mesh, &cur_surface, plan.cancel)?;
+        let (m, s) = step.apply(&cur_mesh, &cur_surface, plan, level)?;
         reports.push(LevelReport {
             selected: step.selected,
             repaired: step.repaired,
@@ -635,8 +651,10 @@ impl Step {
         &self,
         mesh: &SkinnedMesh,
         surface: &Surface,
-        cancel: &Cancel,
+        plan: &Plan<'_>,
+        level: usize,
     ) -> Result<(SkinnedMesh, Surface), SubdivisionError> {
+        let cancel = plan.cancel;
         // New vertices per part, in creation order, and the local triangles
         // that refer to them as `old | NEW_BIT`-free placeholders.
         let mut out_parts = Vec::with_capacity(surface.parts.len());
@@ -763,6 +781,14 @@ impl Step {
         )?;
         let refined = match mesh.morph_targets() {
             Some(t) => {
+                let deltas = refining.bound(t);
+                if deltas > plan.max_morph_deltas {
+                    return Err(SubdivisionError::MorphDeltas {
+                        level,
+                        deltas,
+                        max: plan.max_morph_deltas,
+                    });
+                }
                 refined.with_morph_targets(&refining.targets(t, &old_to_new, total, cancel)?)?
             }
             None => refined,

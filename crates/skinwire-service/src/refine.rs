@@ -38,6 +38,9 @@ pub struct Request {
     pub max_triangles: usize,
     /// Most vertices the result may have.
     pub max_vertices: usize,
+    /// Most morph-target deltas the result may hold, as import counts
+    /// them (`ImportLimits::morph_deltas`).
+    pub max_morph_deltas: usize,
     /// Stops the refinement between and within levels.
     pub cancel: crate::skin::Cancel,
 }
@@ -169,9 +172,33 @@ pub fn refine(
         binding: selection,
         max_triangles: req.max_triangles,
         max_vertices: req.max_vertices,
+        max_morph_deltas: req.max_morph_deltas,
         cancel: &req.cancel,
     };
     let (out, done) = crate::rig::subdivide::subdivide(rig, &plan)?;
+    // Import counts a rig's morph deltas densely (targets × the vertices
+    // of their meshes), and the refined rig is imported again to be
+    // stored: refuse here, naming the limit, rather than there.
+    let dense = out
+        .primitives
+        .iter()
+        .filter_map(|p| {
+            let set = out
+                .morph
+                .sets
+                .iter()
+                .find(|s| s.node == p.node && s.mesh == p.mesh)?;
+            Some(set.count.saturating_mul(p.vertex_count))
+        })
+        .fold(0usize, usize::saturating_add);
+    if dense > req.max_morph_deltas {
+        return Err(SubdivisionError::MorphDeltas {
+            level: done.levels.len(),
+            deltas: dense,
+            max: req.max_morph_deltas,
+        }
+        .into());
+    }
     let deg = |r: f32| r.to_degrees();
     let derivation = Derivation {
         rig: source.to_owned(),

@@ -73,6 +73,13 @@ impl From<RefineError> for Problem {
             ) => {
                 Problem::unprocessable("budget-exceeded", "Triangle budget exceeded", s.to_string())
             }
+            RefineError::Subdivision(s @ SubdivisionError::MorphDeltas { .. }) => {
+                Problem::unprocessable(
+                    "rig-limit",
+                    "Rig limit",
+                    format!("{s} (--max-morph-deltas)"),
+                )
+            }
             RefineError::Subdivision(SubdivisionError::Skin(s)) => s.into(),
             RefineError::Subdivision(s) => {
                 Problem::unprocessable("invalid-subdivision", "Invalid subdivision", s.to_string())
@@ -219,7 +226,7 @@ pub async fn subdivide(
                     fill_pose(&l.rig, src, &mut pose)?;
                     // The test pose measures the curvature skinning adds;
                     // morph weights would count a shape's change as the
-                    // pose's (and the refined levels carry no targets).
+                    // pose's.
                     pose.set_morph_weights(&[]);
                     Some(Adaptive {
                         max_curvature_deg: a.max_curvature_deg,
@@ -235,6 +242,7 @@ pub async fn subdivide(
                 adaptive,
                 max_triangles: budget,
                 max_vertices: limits.vertices,
+                max_morph_deltas: limits.morph_deltas,
                 cancel: cancel.clone(),
             };
             let (refined, derivation) = refine::refine(&l.rig, &source_id, &cfg, &r)?;

@@ -737,6 +737,7 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
             binding: Some(&config),
             max_triangles: usize::MAX,
             max_vertices: usize::MAX,
+            max_morph_deltas: usize::MAX,
             cancel: &never,
         };
         let mut fine = None;

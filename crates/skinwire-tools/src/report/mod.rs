@@ -390,6 +390,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
         binding: by_binding.then_some(&linear),
         max_triangles: 4_000_000,
         max_vertices: 4_000_000,
+        max_morph_deltas: crate::rig::ImportLimits::default().morph_deltas,
         cancel: &never,
     };
     let (fine, _) = crate::rig::subdivide::subdivide(rig, &plan)?;
