@@ -74,6 +74,7 @@ fuzz_target!(|data: &[u8]| {
         binding: None,
         max_triangles,
         max_vertices,
+        max_morph_deltas: 1 << 20,
         cancel: &Cancel::never(),
     };
     let Ok((out, report)) = subdivide(&rig, &plan) else {
