@@ -129,22 +129,51 @@ pub fn morph_units(rig: &Rig, normals: bool) -> u64 {
 }
 
 /// The cost of blending `layers` clip layers into a pose of `rig`: per
-/// layer two samples (the clip and an additive layer's reference), each
-/// every channel's key search and every joint's and weight's sum.
+/// layer two samples (the clip and an additive layer's reference) of the
+/// costliest clip, each channel its key search (`log₂ keys`) and its
+/// values (a weight channel's width, three times for a cubic spline);
+/// every joint's and weight's sum; and per joint the mean rotation's
+/// refinements over the layers (`MEAN_STEPS` = 16 each).
 pub fn layer_units(rig: &Rig, layers: usize) -> u64 {
+    use crate::skin::clip::Interpolation;
+    if layers == 0 {
+        return 0;
+    }
     let joints = rig.mesh.skeleton().len() as u64;
     let weights = rig.morph.target_count() as u64;
-    let channels = rig
+    let spline = |i: Interpolation| {
+        if i == Interpolation::CubicSpline {
+            3
+        } else {
+            1
+        }
+    };
+    let sample = |c: &crate::skin::clip::Clip| {
+        let joint_channels = c
+            .channels()
+            .iter()
+            .map(|ch| log2(ch.times().len()) + 4 * spline(ch.interpolation()));
+        let weight_channels = c
+            .weight_channels()
+            .iter()
+            .map(|ch| log2(ch.times().len()) + ch.targets().1 as u64 * spline(ch.interpolation()));
+        joint_channels
+            .chain(weight_channels)
+            .map(|u| u + 8)
+            .fold(0u64, u64::saturating_add)
+    };
+    let per_sample = rig
         .clips
         .iter()
-        .map(|c| (c.channels().len() + c.weight_channels().len()) as u64)
+        .map(sample)
         .max()
-        .unwrap_or(0);
-    let per_sample = channels
-        .saturating_mul(16)
+        .unwrap_or(0)
         .saturating_add(joints.saturating_mul(4))
         .saturating_add(weights);
-    per_sample.saturating_mul(2 * layers as u64)
+    let layers = layers as u64;
+    per_sample
+        .saturating_mul(2 * layers)
+        .saturating_add(joints.saturating_mul(16 * (layers + 1)))
 }
 
 impl Work {

@@ -11,8 +11,9 @@ use super::bones_blending::JointRef;
 use super::select::ClipKey;
 use crate::skin::layer::MAX_LAYERS;
 
-/// The most joints one layer's mask may name (the import limit on a
-/// rig's joints: a longer mask repeats some).
+/// The most joints the masks of one request's layers may name together
+/// (the import limit on a rig's joints): each name is one scan of the
+/// skeleton, so this bounds the masks' cost to about a millisecond.
 pub const MAX_MASK: usize = 1024;
 
 /// One layer.
@@ -68,12 +69,14 @@ pub fn check_layers(layers: &[LayerJson]) -> Result<(), WireError> {
             layers.len()
         )));
     }
-    if let Some(i) = layers
+    let named: usize = layers
         .iter()
-        .position(|l| l.mask.as_ref().is_some_and(|m| m.len() > MAX_MASK))
-    {
+        .filter_map(|l| l.mask.as_ref())
+        .map(Vec::len)
+        .sum();
+    if named > MAX_MASK {
         return Err(WireError::Shape(format!(
-            "layer {i}: a mask names at most {MAX_MASK} joints"
+            "the layers' masks name {named} joints, over the limit of {MAX_MASK} together"
         )));
     }
     if let Some(i) = layers

@@ -6,7 +6,7 @@
 //! translations, scales and morph weights) by the fraction of the fade
 //! gone. The playback faded from keeps its own clock, so a walk fading
 //! into a run keeps walking while it fades. A new `play` during a fade
-//! fades from the playback being faded to.
+//! fades from the pose on screen then, held still, so nothing jumps.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -77,11 +77,20 @@ impl Playback {
     }
 }
 
-/// A crossfade from one playback into the one now playing.
+/// What a crossfade fades from.
+#[derive(Debug, Clone)]
+pub(super) enum FadeFrom {
+    /// A playback, on its own clock.
+    Playing(Playback),
+    /// The pose of a fade that a new `play` cut short, held still.
+    Still(Pose),
+}
+
+/// A crossfade from one playback (or a held pose) into the one now playing.
 #[derive(Debug, Clone)]
 pub(super) struct Fade {
-    /// The playback faded from, on its own clock.
-    pub from: Playback,
+    /// What it fades from.
+    pub from: FadeFrom,
     /// When the fade started.
     pub started: Instant,
     /// How long it lasts (more than zero).
@@ -118,10 +127,16 @@ impl FadeScratch {
         out: &mut Pose,
     ) -> Result<(), RequestError> {
         let skeleton = rig.mesh.skeleton();
-        let from = self
-            .from
-            .get_or_insert_with(|| Pose::for_skeleton(skeleton));
-        pipeline::fill_pose_with(rig, fade.from.source(rig, at), from, &mut self.layers)?;
+        let from = match &fade.from {
+            FadeFrom::Still(pose) => pose,
+            FadeFrom::Playing(p) => {
+                let from = self
+                    .from
+                    .get_or_insert_with(|| Pose::for_skeleton(skeleton));
+                pipeline::fill_pose_with(rig, p.source(rig, at), from, &mut self.layers)?;
+                &*from
+            }
+        };
         let to = self.to.get_or_insert_with(|| Pose::for_skeleton(skeleton));
         pipeline::fill_pose_with(rig, now.source(rig, at), to, &mut self.layers)?;
         from.interpolate_into(to, u, skeleton, out);

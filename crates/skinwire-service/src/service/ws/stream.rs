@@ -52,7 +52,7 @@ use futures_util::FutureExt;
 use tokio::time::{MissedTickBehavior, interval};
 
 use super::membership::Member;
-use super::playback::{Fade, FadeScratch, Playback, Played};
+use super::playback::{Fade, FadeFrom, FadeScratch, Playback, Played};
 use super::session::{GaugeGuard, VIEWER_SEND_TIMEOUT, channel, error_message, limits};
 use crate::pipeline::keyframes::KeyframeBuffer;
 use crate::pipeline::{self, EncodeError, FrameError, FrameSpec, LayerPlan, PoseSource};
@@ -582,16 +582,7 @@ impl Stream {
                     Playing::Layers(layers) => Played::Layers(self.plan(&layers, normals)?),
                 };
                 let now = Instant::now();
-                // A fade starts from what is playing now (the target of a
-                // fade in progress); from anything else it is a cut.
-                let from = match self.output.take().map(|o| o.clock) {
-                    Some(Clock::Playback { now: before, .. }) if !fade.is_zero() => Some(Fade {
-                        from: before,
-                        started: now,
-                        length: fade,
-                    }),
-                    _ => None,
-                };
+                let from = self.fade_from(now, fade)?;
                 self.output = Some(Output {
                     clock: Clock::Playback {
                         now: Playback {
@@ -648,6 +639,35 @@ impl Stream {
                 Ok(vec![Out::Binary(bytes)])
             }
         }
+    }
+
+    /// What a new `play` with a `fade` of this length fades from: what is
+    /// playing now, or, during a fade, the pose on screen, held still;
+    /// from keyframes or nothing it is a cut.
+    fn fade_from(&mut self, at: Instant, fade: Duration) -> Result<Option<Fade>, Problem> {
+        let Some(Clock::Playback { now, fade: current }) = self.output.take().map(|o| o.clock)
+        else {
+            return Ok(None);
+        };
+        if fade.is_zero() {
+            return Ok(None);
+        }
+        let from = match current
+            .as_ref()
+            .and_then(|f| f.progress(at).map(|u| (f, u)))
+        {
+            Some((f, u)) => {
+                let mut pose = Pose::for_skeleton(self.rig.rig.mesh.skeleton());
+                self.fade.blend(&self.rig.rig, f, &now, u, at, &mut pose)?;
+                FadeFrom::Still(pose)
+            }
+            None => FadeFrom::Playing(now),
+        };
+        Ok(Some(Fade {
+            from,
+            started: at,
+            length: fade,
+        }))
     }
 
     /// A message's layers resolved against the rig, once they fit the
@@ -1073,6 +1093,39 @@ mod tests {
             }
             other => panic!("expected an error, got {other:?}"),
         }
+        client.send(Incoming::Closed).await.unwrap();
+    }
+
+    #[tokio::test]
+    async fn a_play_during_a_fade_fades_from_the_pose_on_screen() {
+        let h = harness("RiggedSimple.glb").await;
+        tokio::time::pause();
+        let (client, mut frames) = open(&h);
+        let start = h.loaded.rig.clips[0].start();
+        // Held still: speed 0, so any motion is the fade's.
+        let still = |t: f32| json!({"play": {"layers": [{"clip": 0, "time": start + t}], "speed": 0.0, "fps": 30, "fade_ms": 1000}});
+        say(&client, still(0.0)).await;
+        say(&client, still(1.0)).await;
+        let mut last: Option<Vec<[f32; 3]>> = None;
+        let mut steps = Vec::new();
+        for k in 0..30 {
+            if k == 15 {
+                // Half way through the fade to 1.0, a new fade to 0.5.
+                say(&client, still(0.5)).await;
+            }
+            let f = next_frame(&mut frames).await;
+            if let Some(l) = &last {
+                steps.push(max_dist(l, &f.positions));
+            }
+            last = Some(f.positions);
+        }
+        let typical = steps[..10].iter().copied().fold(0.0, f32::max);
+        let worst = steps.iter().copied().fold(0.0, f32::max);
+        assert!(typical > 0.0, "the first fade moves");
+        assert!(
+            worst < 3.0 * typical,
+            "a jump of {worst} against steps of {typical}"
+        );
         client.send(Incoming::Closed).await.unwrap();
     }
 }
