@@ -264,7 +264,10 @@ paths:
       description: |
         The canonical GLB skinwire wrote at upload: joints with their rest
         transforms, weights, inverse bind matrices, clips, materials and
-        textures. Byte-identical across restarts.
+        textures, and morph targets (each morphable mesh instance as a mesh
+        and node of its own, with sparse accessors, default weights,
+        `targetNames` and its clips' `weights` channels). Byte-identical
+        across restarts.
       responses:
         "200":
           description: The GLB.
@@ -1000,12 +1003,13 @@ components:
       minItems: 1
       maxItems: 16
       description: >-
-        Clip layers blended into one pose. Override layers are averaged by
+        Clip layers blended into one pose (their masks name at most 1,024
+        joints together). Override layers are averaged by
         weight per joint; where the weights covering a joint sum to less
-        than one the rest pose fills the remainder. Two contributors (rest
-        included) blend rotations by slerp, more by the normalised weighted
-        sum in the first one's hemisphere (nlerp); translations and scales
-        by the weighted mean. Additive layers then add, in order, their
+        than one the rest pose fills the remainder. Rotations blend by their
+        weighted mean on the sphere of rotations (Karcher): the slerp for two
+        contributors (rest included), order-independent for more, continuous
+        in the weights; translations and scales by the weighted mean. Additive layers then add, in order, their
         clip's difference from `reference` in each joint's local frame,
         scaled by the weight. A mask limits a layer to the joints named and
         their descendants. Morph weights blend by the same rule from the
