@@ -771,7 +771,6 @@ impl Step {
                 triangles: pending_parts[pi].iter().map(|t| t.map(map)).collect(),
             });
         }
-        let total = positions.len();
         let refined = SkinnedMesh::new_with(
             mesh.skeleton().clone(),
             positions,
@@ -779,20 +778,7 @@ impl Step {
             builder.finish_with(cancel).map_err(SkinError::from)?,
             cancel,
         )?;
-        let refined = match mesh.morph_targets() {
-            Some(t) => {
-                let deltas = refining.bound(t);
-                if deltas > plan.max_morph_deltas {
-                    return Err(SubdivisionError::MorphDeltas {
-                        level,
-                        deltas,
-                        max: plan.max_morph_deltas,
-                    });
-                }
-                refined.with_morph_targets(&refining.targets(t, &old_to_new, total, cancel)?)?
-            }
-            None => refined,
-        };
+        let refined = carry_morph(mesh, refined, refining, &old_to_new, plan, level)?;
         Ok((
             refined,
             Surface {
@@ -801,6 +787,32 @@ impl Step {
             },
         ))
     }
+}
+
+/// `refined` with `mesh`'s morph targets carried over (`morph_refine`),
+/// once their bound is within the plan's limit.
+fn carry_morph(
+    mesh: &SkinnedMesh,
+    refined: SkinnedMesh,
+    refining: Refining,
+    old_to_new: &[u32],
+    plan: &Plan<'_>,
+    level: usize,
+) -> Result<SkinnedMesh, SubdivisionError> {
+    let Some(t) = mesh.morph_targets() else {
+        return Ok(refined);
+    };
+    let deltas = refining.bound(t);
+    if deltas > plan.max_morph_deltas {
+        return Err(SubdivisionError::MorphDeltas {
+            level,
+            deltas,
+            max: plan.max_morph_deltas,
+        });
+    }
+    let n = refined.vertex_count();
+    let targets = refining.targets(t, old_to_new, n, plan.cancel)?;
+    Ok(refined.with_morph_targets(&targets)?)
 }
 
 /// `surface`'s attributes without values, with room for `vertices`.
