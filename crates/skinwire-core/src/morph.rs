@@ -372,9 +372,6 @@ pub(crate) struct MorphScratch {
     pub(crate) out_normals: Vec<[f32; 3]>,
     pub(crate) touched: Vec<u64>,
     pub(crate) spans: Vec<(u32, u32)>,
-    /// Per active target: its weight, its next run and its runs' end (the
-    /// tiled accumulation's cursors).
-    pub(crate) cursors: Vec<(f32, u32, u32)>,
 }
 
 impl MorphScratch {
@@ -387,7 +384,6 @@ impl MorphScratch {
             * 12
             + self.touched.capacity() * 8
             + self.spans.capacity() * 8
-            + self.cursors.capacity() * 12
     }
 }
 

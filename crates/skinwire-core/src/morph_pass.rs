@@ -16,10 +16,6 @@ use super::kernels::{Out, Rows, portable};
 use super::lanes::{Block, LANES};
 use super::morph::{MorphScratch, MorphTargets, NONE};
 
-/// Moved vertices per tile of the accumulation: 6 KiB of positions (and
-/// as much of normals), well inside L1.
-const TILE: usize = 512;
-
 /// What the morph pass needs of a bones-blending binding: its joint groups
 /// and each group's blocks (`BonesBlendingBinding` implements it).
 pub(crate) trait BoundLanes {
@@ -112,53 +108,26 @@ impl Morph<'_> {
                 s.normals[a..b].copy_from_slice(&m.bind_normals[a..b]);
             }
         }
-        // Tile by tile, every active target adds its runs' pieces in the
-        // tile: the tile's sums stay in L1 while the targets stream their
-        // deltas once, instead of each target sweeping the whole moved
-        // range through L2 (52 face targets read and wrote it 52 times).
-        s.cursors.clear();
-        s.cursors.reserve(m.target_runs.len());
         for (t, &w) in self.weights.iter().enumerate().filter(|(_, w)| **w != 0.0) {
             let (a, b) = m.target_runs[t];
-            s.cursors.push((w, a, b));
-        }
-        let normals = normals && m.has_normals();
-        let mut lo = 0;
-        while lo < k {
-            let hi = (lo + TILE).min(k);
-            for c in &mut s.cursors {
-                let (w, next, end) = c;
-                while *next < *end {
-                    let r = m.runs[*next as usize];
-                    let (start, stop) = (r.start as usize, (r.start + r.len) as usize);
-                    if start >= hi {
-                        break;
-                    }
-                    let (from, to) = (start.max(lo), stop.min(hi));
-                    let d = r.delta as usize + (from - start);
-                    let n = to - from;
-                    // SAFETY: the function's contract; the slices are in range.
-                    unsafe {
+            for r in &m.runs[a as usize..b as usize] {
+                let (at, d, len) = (r.start as usize, r.delta as usize, r.len as usize);
+                // SAFETY: the function's contract; the slices are in range.
+                unsafe {
+                    axpy(
+                        w,
+                        m.delta_positions[d..d + len].as_flattened(),
+                        s.positions[at..at + len].as_flattened_mut(),
+                    );
+                    if normals && m.has_normals() {
                         axpy(
-                            *w,
-                            m.delta_positions[d..d + n].as_flattened(),
-                            s.positions[from..to].as_flattened_mut(),
+                            w,
+                            m.delta_normals[d..d + len].as_flattened(),
+                            s.normals[at..at + len].as_flattened_mut(),
                         );
-                        if normals {
-                            axpy(
-                                *w,
-                                m.delta_normals[d..d + n].as_flattened(),
-                                s.normals[from..to].as_flattened_mut(),
-                            );
-                        }
                     }
-                    if stop > hi {
-                        break;
-                    }
-                    *next += 1;
                 }
             }
-            lo = hi;
         }
     }
 
