@@ -1008,7 +1008,8 @@ components:
         weight per joint; where the weights covering a joint sum to less
         than one the rest pose fills the remainder. Rotations blend by their
         weighted mean on the sphere of rotations (Karcher): the slerp for two
-        contributors (rest included), order-independent for more, continuous
+        contributors (rest included); for more, where the mean is unique
+        (contributors within about 90°), order-independent and continuous
         in the weights; translations and scales by the weighted mean. Additive layers then add, in order, their
         clip's difference from `reference` in each joint's local frame,
         scaled by the weight. A mask limits a layer to the joints named and

@@ -430,3 +430,29 @@ fn bad_layers_are_refused_with_their_index() {
     }
     assert!(run(&vec![over(&c, 1.0); MAX_LAYERS]).is_ok());
 }
+
+#[test]
+fn additive_layers_of_huge_values_leave_the_pose_finite() {
+    let s = chain();
+    let mid = j(&s, 1);
+    // A scale from 1 to 1e30 over a second, and 16 such layers: their
+    // product overflows f32; the component stays at rest instead.
+    let huge = Clip::new(
+        "huge",
+        vec![
+            Channel::new(
+                mid,
+                Property::Scale,
+                Interpolation::Linear,
+                vec![0.0, 1.0],
+                vec![1.0, 1.0, 1.0, 1e30, 1e30, 1e30],
+            )
+            .unwrap(),
+        ],
+    );
+    let layers = vec![additive(&huge, 1.0, 1.0); MAX_LAYERS];
+    let p = blend(&s, &layers, &[]);
+    let jp = p.joint(mid);
+    assert!(jp.scale.unwrap().is_finite() && jp.translation.unwrap().is_finite());
+    assert_eq!(jp.scale, Some(Vec3::ONE), "the rest scale");
+}

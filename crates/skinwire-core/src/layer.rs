@@ -8,8 +8,9 @@
 //!   so a single layer at 0.3 is 30% of the way from rest to its clip.
 //!   Rotations: the weighted mean on the sphere of rotations (the Karcher
 //!   mean, `mean_rotation`), which for two contributors (rest included)
-//!   is exactly `slerp(a, b, w_b / (w_a + w_b))`, for more is independent
-//!   of their order, and is continuous in the weights: a layer fading in,
+//!   is exactly `slerp(a, b, w_b / (w_a + w_b))`, and for more, where the
+//!   mean is unique (contributors within about 90°), is independent of
+//!   their order and continuous in the weights: a layer fading in,
 //!   or the weights passing through a sum of one, never makes the pose
 //!   jump (a normalised weighted sum for three or more would: it differs
 //!   from the slerp of two by degrees at wide angles). Translations and
@@ -169,15 +170,18 @@ impl Accumulator {
 
 /// Most refinements of the weighted mean of rotations (each a step of
 /// the mean of the log maps; clips' rotations converge in a few).
-const MEAN_STEPS: usize = 16;
+pub const MEAN_STEPS: usize = 16;
 
 /// The weighted mean of unit quaternions, on the sphere of rotations:
 /// the rotation `q` where the weighted log maps `log(q⁻¹ qᵢ)` (each `qᵢ`
 /// in `q`'s hemisphere) sum to zero (the Karcher mean). For two it is
 /// their slerp, exactly; for any number it is independent of their order
 /// and continuous in the weights, so a layer fading in or the weights
-/// passing through a sum of one never make the pose jump. `None` when no
-/// weight is positive.
+/// passing through a sum of one never make the pose jump. All of that
+/// holds where the mean is unique: contributors within about 90° of each
+/// other, as a joint's clips are; for rotations spread around a circle
+/// (0°, ±120° at equal weights) every one is a mean and the start decides.
+/// `None` when no weight is positive.
 fn mean_rotation(rotations: &[(Quat, f32)]) -> Option<Quat> {
     let mut q: Option<Quat> = None;
     let (mut total, mut count) = (0.0f32, 0usize);
@@ -203,7 +207,8 @@ fn mean_rotation(rotations: &[(Quat, f32)]) -> Option<Quat> {
         }
         step /= total;
         q = (q * Quat::from_scaled_axis(step)).normalize();
-        if step.length_squared() < 1e-14 {
+        // Steps under 1e-6 rad are f32's rounding in the log maps.
+        if step.length_squared() < 1e-12 {
             break;
         }
     }
@@ -244,6 +249,9 @@ pub fn blend_layers(
         .filter(|l| matches!(l.blend, Blend::Override))
         .count();
     scratch.rotations.clear();
+    // Room for the most layers once, so a later pose with more override
+    // layers does not grow it.
+    scratch.rotations.reserve(n * (MAX_LAYERS + 1));
     scratch.rotations.resize(n * slots, (Quat::IDENTITY, 0.0));
     let sample = pose_of(&mut scratch.sample, skeleton);
     let mut morph_cover = 0.0f32;
@@ -396,12 +404,17 @@ fn write_pose(skeleton: &Skeleton, scratch: &LayerScratch, out: &mut Pose) {
     }
     for j in skeleton.joints() {
         let b = &scratch.blended[j.get()];
+        let rest = skeleton.rest(j);
+        // Additive layers of huge but finite clip values can overflow a
+        // translation or a scale: that component stays at rest rather
+        // than making a frame of NaN.
+        let finite = |v: Vec3, rest: Vec3| if v.is_finite() { v } else { rest };
         *out.joint_mut(j) = if scratch.joints[j.get()].touched {
             JointPose {
                 rotation: Some(UnitQuat::from_unit(b.rotation)),
                 delta_rotation: None,
-                translation: Some(b.translation),
-                scale: Some(b.scale),
+                translation: Some(finite(b.translation, rest.translation)),
+                scale: Some(finite(b.scale, rest.scale)),
             }
         } else {
             JointPose::default()

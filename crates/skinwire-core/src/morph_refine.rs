@@ -7,13 +7,19 @@
 //! agree, as a mesh's seam duplicates do, the sides move together.
 //!
 //! The work is one pass over each target's stored deltas and each moved
-//! vertex's children, so it is bounded by the deltas the rig holds
-//! (`ImportLimits::morph_deltas`) times a small constant, not by targets
-//! times vertices.
+//! vertex's children: a vertex of high valence has many, so the result is
+//! bounded first ([`Refining::bound`], checked against the plan's
+//! `max_morph_deltas`) and built only if it fits. The zero deltas that
+//! fill the gaps of a target's runs carry nothing and are skipped.
 
 use super::cancel::Cancel;
 use super::error::SkinError;
-use super::morph::{MorphTargets, SparseTarget};
+use super::morph::{MorphTargets, SparseTarget, TargetDelta};
+
+/// Whether a delta moves anything (a run's gap filler does not).
+fn moves(d: &TargetDelta) -> bool {
+    d.position != [0.0; 3] || d.normal.is_some_and(|n| n != [0.0; 3])
+}
 
 /// A parent's share of a new vertex.
 type Share = (u32, f32);
@@ -63,6 +69,7 @@ impl Refining {
         }
         (0..old.target_count())
             .flat_map(|t| old.deltas(t))
+            .filter(moves)
             .map(|d| 1 + children.get(d.vertex as usize).map_or(0, |&c| c as usize))
             .fold(0usize, usize::saturating_add)
     }
@@ -93,7 +100,7 @@ impl Refining {
         let mut out = Vec::with_capacity(old.target_count());
         let mut seen = 0usize;
         for t in 0..old.target_count() {
-            for d in old.deltas(t) {
+            for d in old.deltas(t).filter(moves) {
                 cancel.every(seen).map_err(SkinError::from)?;
                 seen += 1;
                 let v = d.vertex as usize;

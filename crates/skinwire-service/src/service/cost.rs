@@ -170,10 +170,11 @@ pub fn layer_units(rig: &Rig, layers: usize) -> u64 {
         .unwrap_or(0)
         .saturating_add(joints.saturating_mul(4))
         .saturating_add(weights);
-    let layers = layers as u64;
+    let layers = layers.min(crate::skin::layer::MAX_LAYERS) as u64;
+    let steps = crate::skin::layer::MEAN_STEPS as u64;
     per_sample
         .saturating_mul(2 * layers)
-        .saturating_add(joints.saturating_mul(16 * (layers + 1)))
+        .saturating_add(joints.saturating_mul(steps * (layers + 1)))
 }
 
 impl Work {

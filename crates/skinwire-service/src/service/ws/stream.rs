@@ -582,7 +582,7 @@ impl Stream {
                     Playing::Layers(layers) => Played::Layers(self.plan(&layers, normals)?),
                 };
                 let now = Instant::now();
-                let from = self.fade_from(now, fade)?;
+                let from = self.fade_from(now, fade);
                 self.output = Some(Output {
                     clock: Clock::Playback {
                         now: Playback {
@@ -644,13 +644,13 @@ impl Stream {
     /// What a new `play` with a `fade` of this length fades from: what is
     /// playing now, or, during a fade, the pose on screen, held still;
     /// from keyframes or nothing it is a cut.
-    fn fade_from(&mut self, at: Instant, fade: Duration) -> Result<Option<Fade>, Problem> {
+    fn fade_from(&mut self, at: Instant, fade: Duration) -> Option<Fade> {
         let Some(Clock::Playback { now, fade: current }) = self.output.take().map(|o| o.clock)
         else {
-            return Ok(None);
+            return None;
         };
         if fade.is_zero() {
-            return Ok(None);
+            return None;
         }
         let from = match current
             .as_ref()
@@ -658,16 +658,20 @@ impl Stream {
         {
             Some((f, u)) => {
                 let mut pose = Pose::for_skeleton(self.rig.rig.mesh.skeleton());
-                self.fade.blend(&self.rig.rig, f, &now, u, at, &mut pose)?;
-                FadeFrom::Still(pose)
+                // A pose that cannot be blended (a time past f32 range)
+                // fades from the playback being faded to instead.
+                match self.fade.blend(&self.rig.rig, f, &now, u, at, &mut pose) {
+                    Ok(()) => FadeFrom::Still(pose),
+                    Err(_) => FadeFrom::Playing(now),
+                }
             }
             None => FadeFrom::Playing(now),
         };
-        Ok(Some(Fade {
+        Some(Fade {
             from,
             started: at,
             length: fade,
-        }))
+        })
     }
 
     /// A message's layers resolved against the rig, once they fit the
