@@ -273,8 +273,12 @@ impl Work {
             } => {
                 // Each level's output is at most four times its input and
                 // never past the budget; the re-import is linear in it.
-                // The deltas grow as the vertices do, at most one per
-                // target and vertex, and each costs a few links.
+                // A level's deltas: a vertex of high valence gives one to
+                // each new neighbour, so no multiple of the deltas before
+                // bounds them; every target over every vertex (about half
+                // the triangles) does. Each costs a few links. (Memory is
+                // bounded apart: the refinement's own bound is checked
+                // against --max-morph-deltas before anything is built.)
                 let mut total: u64 = 0;
                 let mut t = triangles as u64;
                 let mut d = morph_deltas as u64;
@@ -286,9 +290,11 @@ impl Work {
                         8
                     };
                     total = total.saturating_add(t.saturating_mul(per));
-                    d = d
-                        .saturating_mul(4)
-                        .min(t.saturating_mul(morph_targets as u64));
+                    d = if d == 0 {
+                        0
+                    } else {
+                        t.saturating_mul(morph_targets as u64)
+                    };
                     total = total.saturating_add(d.saturating_mul(8));
                 }
                 total.saturating_add(t.saturating_mul(16))
@@ -459,8 +465,8 @@ mod tests {
         // Levels make 400, 1600, then 2000 (the budget): 8 units each,
         // and the re-import 16 per final triangle.
         assert_eq!(w.units(), (400 + 1600 + 2000) * 8 + 2000 * 16);
-        // With 50 deltas of 2 targets: 200, 800, then 3,200 deltas
-        // (under 2 · 2000), 8 units each.
+        // With 50 deltas of 2 targets: every target over every vertex of
+        // each level, 2 · 400, 2 · 1600, then 2 · 2000, 8 units each.
         let m = Work::Subdivision {
             triangles: 100,
             levels: 3,
@@ -469,7 +475,7 @@ mod tests {
             morph_deltas: 50,
             morph_targets: 2,
         };
-        assert_eq!(m.units(), w.units() + (200 + 800 + 3200) * 8);
+        assert_eq!(m.units(), w.units() + (800 + 3200 + 4000) * 8);
         let huge = Work::Batch {
             poses: usize::MAX,
             vertices: usize::MAX,
