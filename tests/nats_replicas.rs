@@ -910,6 +910,36 @@ async fn pair(fixture: &'static str) -> Pair {
     }
 }
 
+/// A socket opened and past its hello.
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A viewer of `channel` on B and a poster on A streaming `id` into it in
+/// `encoding`, each past its hello.
+async fn viewer_and_poster(
+    a: &Process,
+    b: &Process,
+    id: &str,
+    channel: &str,
+    encoding: &str,
+) -> (Socket, Socket) {
+    let open = |addr: &str, path: String| {
+        let url = format!("ws://{addr}{path}");
+        async move {
+            let mut s = connect_async(url).await.expect("upgrade").0;
+            let _hello = s.next().await;
+            s
+        }
+    };
+    let viewer = open(&b.addr, format!("/v1/rigs/{id}/watch?channel={channel}")).await;
+    let poster = open(
+        &a.addr,
+        format!("/v1/rigs/{id}/stream?channel={channel}&encoding={encoding}"),
+    )
+    .await;
+    (viewer, poster)
+}
+
 /// Every method, with and without normals, in `f32` and in `q16` (whose
 /// box depends on the frames before): each frame a viewer on B gets is
 /// the frame the poster on A got for the same `seq`, bit for bit, though
@@ -923,20 +953,9 @@ async fn replicas_make_the_posters_frames_bit_for_bit_in_every_method_and_encodi
         b,
         id,
     } = pair("RiggedFigure.gltf").await;
-    let ws = |addr: &str, path: String| {
-        let url = format!("ws://{addr}{path}");
-        async move { connect_async(url).await.expect("upgrade").0 }
-    };
     for encoding in ["f32", "q16"] {
-        let channel = format!("all-{encoding}");
-        let mut viewer = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel={channel}")).await;
-        let _hello = viewer.next().await;
-        let mut poster = ws(
-            &a.addr,
-            format!("/v1/rigs/{id}/stream?channel={channel}&encoding={encoding}"),
-        )
-        .await;
-        let _hello = poster.next().await;
+        let (mut viewer, mut poster) =
+            viewer_and_poster(&a, &b, &id, &format!("all-{encoding}"), encoding).await;
         let mut posted = std::collections::HashMap::new();
         let mut seq = 0u32;
         for method in ["rigid", "lbs", "dqs", "bones_blending"] {
@@ -1009,20 +1028,9 @@ async fn layered_and_morphed_frames_cross_replicas_bit_for_bit() {
         b,
         id,
     } = pair("MorphArm.gltf").await;
-    let ws = |addr: &str, path: String| {
-        let url = format!("ws://{addr}{path}");
-        async move { connect_async(url).await.expect("upgrade").0 }
-    };
     for encoding in ["f32", "q16"] {
-        let channel = format!("layers-{encoding}");
-        let mut viewer = ws(&b.addr, format!("/v1/rigs/{id}/watch?channel={channel}")).await;
-        let _hello = viewer.next().await;
-        let mut poster = ws(
-            &a.addr,
-            format!("/v1/rigs/{id}/stream?channel={channel}&encoding={encoding}"),
-        )
-        .await;
-        let _hello = poster.next().await;
+        let (mut viewer, mut poster) =
+            viewer_and_poster(&a, &b, &id, &format!("layers-{encoding}"), encoding).await;
         // Direct frames and the playback's both count `seq` from their
         // start: a seq may name two frames.
         let mut posted: std::collections::HashMap<u32, Vec<Vec<u8>>> = Default::default();
