@@ -2,7 +2,8 @@
 //! path equals the reference skinning of a mesh whose bind vertices were
 //! morphed densely, here, from the targets' own lists (glTF's order:
 //! morph in bind space, then skin); zero weights change nothing, bit for
-//! bit; bad targets and weights are refused.
+//! bit; bad targets and weights are refused; compact (16-bit) deltas stay
+//! within `DELTA_TOLERANCE` of the f32 sum, and large deltas stay exact.
 
 mod common;
 
@@ -10,8 +11,8 @@ use common::{backends, bbox_diagonal, max_dist};
 use glam::{Quat, Vec3};
 use skinwire::procedural::{SplitMix, bench_mesh};
 use skinwire::skin::{
-    BonesBlendingBinding, BonesBlendingConfig, DeformOptions, Frame, JointCache, LbsPath, Method,
-    Pose, SkinError, SkinnedMesh, SparseTarget, Threads, deform_with, reference,
+    BonesBlendingBinding, BonesBlendingConfig, DELTA_TOLERANCE, DeformOptions, Frame, JointCache,
+    LbsPath, Method, Pose, SkinError, SkinnedMesh, SparseTarget, Threads, deform_with, reference,
 };
 
 /// Three overlapping targets: a dense block with normal deltas, one in ten
@@ -177,6 +178,85 @@ fn zero_weights_change_nothing() {
             )
             .unwrap();
             assert_eq!(frame, plain, "{} {weights:?}", method.kind().as_str());
+        }
+    }
+}
+
+/// At the rest pose a frame is the morphed bind mesh itself, so the morph
+/// pass's error can be read against the sum written out in f64: a target
+/// of deltas just small enough for the compact layout is off by at most
+/// its weight times the tolerance (and by more than rounding, so the
+/// layout was used); a target of deltas too large for it is as exact as
+/// f32 addition.
+#[test]
+fn compact_deltas_stay_within_the_tolerance_and_large_ones_stay_exact() {
+    let n = 3_000;
+    let mesh = bench_mesh(n, 16, 4).unwrap();
+    let tol = DELTA_TOLERANCE as f64 * bbox_diagonal(mesh.positions()) as f64;
+    // Compact needs max|d|/32767/2 <= tol: 0.9 of that bound, and 3x it.
+    let (small, large) = (0.9 * 65534.0 * tol, 3.0 * 65534.0 * tol);
+    let mut rng = SplitMix(11);
+    let mut target = |a: u32, b: u32, size: f64| {
+        let vertices: Vec<u32> = (a..b).collect();
+        let positions = vertices
+            .iter()
+            .map(|_| [0; 3].map(|_: i32| (rng.signed() as f64 * size) as f32))
+            .collect();
+        SparseTarget {
+            vertices,
+            positions,
+            normals: None,
+        }
+    };
+    let list = vec![target(0, 1_000, small), target(500, 1_500, large)];
+    let weights = [0.7f32, -1.3];
+    let mesh = mesh.with_morph_targets(&list).unwrap();
+    let mut want: Vec<[f64; 3]> = mesh.positions().iter().map(|p| p.map(f64::from)).collect();
+    for (t, w) in list.iter().zip(weights) {
+        for (k, &v) in t.vertices.iter().enumerate() {
+            (0..3).for_each(|c| want[v as usize][c] += w as f64 * t.positions[k][c] as f64);
+        }
+    }
+    let reach = mesh
+        .positions()
+        .iter()
+        .flatten()
+        .fold(0f32, |m, c| m.max(c.abs()));
+    let rounding = 8.0 * f32::EPSILON as f64 * reach as f64;
+    let mut pose = Pose::for_skeleton(mesh.skeleton());
+    pose.set_morph_weights(&weights);
+    for backend in backends() {
+        for path in [Some(LbsPath::PerVertex), Some(LbsPath::Grouped)] {
+            let mut frame = Frame::new(n, false);
+            let mut cache = JointCache::new(mesh.skeleton());
+            let options = DeformOptions {
+                threads: Threads::Single,
+                backend,
+                path,
+            };
+            deform_with(&mesh, &pose, Method::Lbs, &mut cache, &mut frame, options).unwrap();
+            let err = |range: std::ops::Range<usize>| {
+                range
+                    .flat_map(|v| (0..3).map(move |c| (v, c)))
+                    .map(|(v, c)| (frame.positions()[v][c] as f64 - want[v][c]).abs())
+                    .fold(0f64, f64::max)
+            };
+            let label = format!("{backend:?} {path:?}");
+            let (compact, both, exact) = (err(0..500), err(500..1_000), err(1_000..1_500));
+            assert!(
+                compact <= 0.7 * tol + rounding,
+                "{label}: compact off by {compact}"
+            );
+            assert!(
+                compact > 0.05 * 0.7 * tol,
+                "{label}: compact layout unused ({compact})"
+            );
+            assert!(
+                both <= 0.7 * tol + rounding,
+                "{label}: overlap off by {both}"
+            );
+            assert!(exact <= rounding, "{label}: large deltas off by {exact}");
+            assert!(err(1_500..n) <= rounding, "{label}: unmoved vertices moved");
         }
     }
 }

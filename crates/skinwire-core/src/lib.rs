@@ -49,6 +49,7 @@ pub mod lbs_groups;
 pub mod mesh;
 pub mod method;
 pub mod morph;
+mod morph_compact;
 mod morph_pass;
 mod morph_refine;
 pub mod path;
@@ -73,6 +74,7 @@ pub use kernels::Backend;
 pub use mesh::SkinnedMesh;
 pub use method::{Method, MethodKind};
 pub use morph::{MorphTargets, SparseTarget};
+pub use morph_compact::DELTA_TOLERANCE;
 pub use path::{LbsPath, SetLayout};
 pub use pose::{Pose, UnitQuat};
 pub use skeleton::{JointIndex, Skeleton, Transform};
@@ -324,7 +326,10 @@ pub fn deform_into(
                    which: &mut dyn Iterator<Item = usize>,
                    o: &Out| { fix_wide(kind, cache, infl, rows, which, o) };
         let pass = morph_pass::Pass {
-            axpy: table.axpy,
+            axpy: morph_pass::Axpy {
+                exact: table.axpy,
+                compact: table.axpy_i16,
+            },
             fix_wide: (kind != MethodKind::Rigid).then_some(&fix as morph_pass::FixWide<'_>),
             cache,
             kernel,

@@ -22,6 +22,7 @@
 
 use super::bindings::{Influences, InfluencesBuilder};
 use super::error::SkinError;
+use super::morph_compact::{CompactDeltas, DELTA_TOLERANCE, diagonal};
 
 /// The mesh data the targets are laid out against (`SkinnedMesh`'s, which
 /// builds them: this module does not know the mesh).
@@ -119,6 +120,10 @@ pub struct MorphTargets {
     pub(crate) delta_positions: Vec<[f32; 3]>,
     /// Empty when no target has normal deltas.
     pub(crate) delta_normals: Vec<[f32; 3]>,
+    /// The deltas as the frame reads them (`morph_compact`), index for
+    /// index with the f32 arrays, which stay the targets' own.
+    pub(crate) compact_positions: CompactDeltas,
+    pub(crate) compact_normals: CompactDeltas,
 }
 
 impl MorphTargets {
@@ -151,11 +156,16 @@ impl MorphTargets {
             runs: Vec::new(),
             delta_positions: Vec::new(),
             delta_normals: Vec::new(),
+            compact_positions: CompactDeltas::default(),
+            compact_normals: CompactDeltas::default(),
         };
         let with_normals = targets.iter().any(|t| t.normals.is_some());
         for target in targets {
             out.push_runs(target, with_normals);
         }
+        let tolerance = DELTA_TOLERANCE * diagonal(mesh.positions);
+        out.compact_positions = CompactDeltas::new(&out.delta_positions, tolerance);
+        out.compact_normals = CompactDeltas::new(&out.delta_normals, DELTA_TOLERANCE);
         Ok(out)
     }
 
@@ -236,6 +246,8 @@ impl MorphTargets {
             + self.runs.capacity() * std::mem::size_of::<Run>()
             + self.target_runs.capacity() * 8
             + self.influences.heap_bytes()
+            + self.compact_positions.heap_bytes()
+            + self.compact_normals.heap_bytes()
     }
 
     /// One target's deltas in vertex order: each vertex of its runs (the

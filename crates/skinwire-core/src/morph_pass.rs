@@ -11,10 +11,11 @@ use glam::Vec3A;
 
 use super::bindings::Influences;
 use super::cache::JointCache;
-use super::kernels::table::{AxpyFn, RangeKernel};
+use super::kernels::table::{AxpyFn, AxpyI16Fn, RangeKernel};
 use super::kernels::{Out, Rows, portable};
 use super::lanes::{Block, LANES};
 use super::morph::{MorphScratch, MorphTargets, NONE};
+use super::morph_compact::{BlockKind, CompactDeltas};
 
 /// What the morph pass needs of a bones-blending binding: its joint groups
 /// and each group's blocks (`BonesBlendingBinding` implements it).
@@ -48,8 +49,8 @@ pub(crate) struct Pass<'a> {
     pub fix_wide: Option<FixWide<'a>>,
     pub cache: &'a JointCache,
     pub kernel: RangeKernel,
-    /// The backend's accumulation (`KernelSet::axpy`).
-    pub axpy: AxpyFn,
+    /// The backend's accumulations (`KernelSet::axpy`, `axpy_i16`).
+    pub axpy: Axpy,
     pub binding: Option<&'a dyn BoundLanes>,
     pub normals: bool,
 }
@@ -91,7 +92,7 @@ impl Morph<'_> {
     ///
     /// # Safety
     /// `axpy` comes from the `KernelSet` of this CPU.
-    unsafe fn accumulate(&mut self, normals: bool, axpy: AxpyFn) {
+    unsafe fn accumulate(&mut self, normals: bool, axpy: Axpy) {
         let (m, s) = (self.targets, &mut *self.scratch);
         let k = m.moved.len();
         s.positions.resize(k, [0.0; 3]);
@@ -108,22 +109,28 @@ impl Morph<'_> {
                 s.normals[a..b].copy_from_slice(&m.bind_normals[a..b]);
             }
         }
+        let normals = normals && m.has_normals();
         for (t, &w) in self.weights.iter().enumerate().filter(|(_, w)| **w != 0.0) {
             let (a, b) = m.target_runs[t];
             for r in &m.runs[a as usize..b as usize] {
                 let (at, d, len) = (r.start as usize, r.delta as usize, r.len as usize);
-                // SAFETY: the function's contract; the slices are in range.
+                let run = d..d + len;
+                // SAFETY: the function's contract.
                 unsafe {
-                    axpy(
+                    add_run(
                         w,
-                        m.delta_positions[d..d + len].as_flattened(),
-                        s.positions[at..at + len].as_flattened_mut(),
+                        (&m.delta_positions, &m.compact_positions),
+                        run.clone(),
+                        &mut s.positions[at..at + len],
+                        axpy,
                     );
-                    if normals && m.has_normals() {
-                        axpy(
+                    if normals {
+                        add_run(
                             w,
-                            m.delta_normals[d..d + len].as_flattened(),
-                            s.normals[at..at + len].as_flattened_mut(),
+                            (&m.delta_normals, &m.compact_normals),
+                            run,
+                            &mut s.normals[at..at + len],
+                            axpy,
                         );
                     }
                 }
@@ -144,6 +151,7 @@ impl Morph<'_> {
         }
         // SAFETY: this function's contract (the table is this CPU's).
         unsafe { self.accumulate(pass.normals, pass.axpy) };
+
         let (m, s) = (self.targets, &mut *self.scratch);
         let (joints, weights) = m.influences.rows();
         let normals = pass.normals && !m.bind_normals.is_empty();
@@ -178,18 +186,62 @@ impl Morph<'_> {
         if let Some(binding) = pass.binding {
             blend_touched(m, binding, pass.cache, &rows, &touched, &moved_out);
         }
+        // The moved vertices are ascending, so a piece where each is one past
+        // the last is a run of the frame, copied whole.
         for &(a, b) in &s.spans {
-            for c in a as usize..b as usize {
-                let nrm = normals.then(|| Vec3A::from_array(s.out_normals[c]));
+            let (mut c, b) = (a as usize, b as usize);
+            while c < b {
+                let first = m.moved[c] as usize;
+                let mut e = c + 1;
+                while e < b && m.moved[e] as usize == first + (e - c) {
+                    e += 1;
+                }
                 // SAFETY: this function's contract (one thread, after the
                 // parallel passes); `moved` holds vertices of this mesh.
                 unsafe {
-                    out.write(
-                        m.moved[c] as usize,
-                        Vec3A::from_array(s.out_positions[c]),
-                        nrm,
+                    out.write_run(
+                        first,
+                        &s.out_positions[c..e],
+                        normals.then(|| &s.out_normals[c..e]),
                     )
                 };
+                c = e;
+            }
+        }
+    }
+}
+
+/// The backend's two accumulations: over f32 deltas and over compact ones.
+#[derive(Clone, Copy)]
+pub(crate) struct Axpy {
+    pub exact: AxpyFn,
+    pub compact: AxpyI16Fn,
+}
+
+/// Adds `w` times one target run's deltas (`run`, in one delta array's f32
+/// and compact forms) to `y`, block by block: compact blocks from their
+/// 16-bit values, exact ones from the f32 deltas, zero blocks not at all.
+///
+/// # Safety
+/// `axpy` comes from the `KernelSet` of this CPU; `y` is `run`'s length.
+unsafe fn add_run(
+    w: f32,
+    (exact, compact): (&[[f32; 3]], &CompactDeltas),
+    run: std::ops::Range<usize>,
+    y: &mut [[f32; 3]],
+    axpy: Axpy,
+) {
+    let d = run.start;
+    for (kind, a, b) in compact.parts(run.start, run.end) {
+        let y = y[a - d..b - d].as_flattened_mut();
+        // SAFETY: the function's contract.
+        unsafe {
+            match kind {
+                BlockKind::Zero => {}
+                BlockKind::Compact(step) => {
+                    (axpy.compact)(w * step, compact.values[a..b].as_flattened(), y)
+                }
+                BlockKind::Exact => (axpy.exact)(w, exact[a..b].as_flattened(), y),
             }
         }
     }
@@ -225,20 +277,21 @@ fn blend_touched(
     }
 }
 
-/// Sets bits `a..b`.
+/// Sets bits `a..b`: the partial words at its ends bit by bit, the whole
+/// words between at once.
 fn set_bits(bits: &mut [u64], a: usize, b: usize) {
-    let mut i = a;
-    while i < b {
-        let (word, bit) = (i / 64, i % 64);
-        let n = (64 - bit).min(b - i);
-        let mask = if n == 64 {
-            !0
-        } else {
-            ((1u64 << n) - 1) << bit
-        };
-        bits[word] |= mask;
-        i += n;
+    if a >= b {
+        return;
     }
+    let mask = |lo: usize, hi: usize| (!0u64 >> (64 - (hi - lo))) << lo;
+    let (wa, wb) = (a / 64, (b - 1) / 64);
+    if wa == wb {
+        bits[wa] |= mask(a % 64, (b - 1) % 64 + 1);
+        return;
+    }
+    bits[wa] |= mask(a % 64, 64);
+    bits[wa + 1..wb].fill(!0);
+    bits[wb] |= mask(0, (b - 1) % 64 + 1);
 }
 
 /// The maximal runs of set bits, as `(start, end)`.

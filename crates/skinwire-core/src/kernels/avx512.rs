@@ -1,5 +1,9 @@
 //! AVX-512 kernels, where they beat AVX2.
 //!
+//! The morph pass's accumulation of compact deltas gains too: sixteen
+//! values a step halve the loop's instructions (about 10% measured; the
+//! loop is bound by streaming its deltas).
+//!
 //! Only LBS positions gain (with normals the AVX2 kernel runs: splitting
 //! the 512-bit blend for the normal code cost more than it saved): a whole
 //! skinning matrix (16 floats) fits one 512-bit
@@ -14,6 +18,32 @@ use std::arch::x86_64::*;
 use crate::cache::LineMat4;
 
 use super::{Out, Rows};
+
+/// `y += step·x` over 16-bit values, sixteen a step (`portable::axpy_i16`
+/// is its reference).
+///
+/// # Safety
+/// The CPU runs AVX-512F (and AVX2 and FMA).
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub(crate) unsafe fn axpy_i16(step: f32, x: &[i16], y: &mut [f32]) {
+    let n = x.len().min(y.len());
+    let sv = _mm512_set1_ps(step);
+    let mut i = 0;
+    while i + 16 <= n {
+        // SAFETY: `i + 16 <= n`, which neither slice is shorter than: 32
+        // readable bytes of `x`, 64 of `y`.
+        unsafe {
+            let q = _mm256_loadu_si256(x.as_ptr().add(i) as *const __m256i);
+            let xv = _mm512_cvtepi32_ps(_mm512_cvtepi16_epi32(q));
+            let yv = _mm512_loadu_ps(y.as_ptr().add(i));
+            _mm512_storeu_ps(y.as_mut_ptr().add(i), _mm512_fmadd_ps(sv, xv, yv));
+        }
+        i += 16;
+    }
+    for k in i..n {
+        y[k] = step.mul_add(x[k] as f32, y[k]);
+    }
+}
 
 /// LBS positions over `start..end` with rows of `K` influences (with
 /// normals the AVX2 kernel runs; see the module docs).

@@ -202,4 +202,24 @@ impl<'a> Out<'a> {
             }
         }
     }
+
+    /// Writes `pos.len()` consecutive vertices from `v` (and their normals
+    /// where given and the frame has them).
+    ///
+    /// # Safety
+    /// No other task may write those vertices concurrently.
+    pub(crate) unsafe fn write_run(&self, v: usize, pos: &[[f32; 3]], nrm: Option<&[[f32; 3]]>) {
+        let n = pos.len();
+        assert!(v + n <= self.len, "vertices {v}..{} out of range", v + n);
+        assert!(nrm.is_none_or(|x| x.len() == n), "one normal per position");
+        // SAFETY: `v + n <= len` was checked; the frame's arrays are not the
+        // sources (those are borrowed here); exclusivity is the caller's
+        // contract.
+        unsafe {
+            std::ptr::copy_nonoverlapping(pos.as_ptr(), self.pos.add(v), n);
+            if let (Some(x), false) = (nrm, self.nrm.is_null()) {
+                std::ptr::copy_nonoverlapping(x.as_ptr(), self.nrm.add(v), n);
+            }
+        }
+    }
 }

@@ -237,3 +237,15 @@ pub(crate) unsafe fn axpy(w: f32, x: &[f32], y: &mut [f32]) {
         *y += w * x;
     }
 }
+
+/// `y += step·x` over 16-bit values, element by element, over the shorter
+/// of the two: the morph pass's accumulation of compact deltas (the AVX2
+/// one's reference), `step` the block's step times the target's weight.
+///
+/// # Safety
+/// None beyond the arguments' (it is `unsafe` only to share the table's type).
+pub(crate) unsafe fn axpy_i16(step: f32, x: &[i16], y: &mut [f32]) {
+    for (y, &x) in y.iter_mut().zip(x) {
+        *y += step * x as f32;
+    }
+}

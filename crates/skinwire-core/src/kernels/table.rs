@@ -37,6 +37,8 @@ pub(crate) type GroupFn = unsafe fn(&JointCache, &LbsGroups, (u32, u32, u32), bo
 pub(crate) type BlocksFn = unsafe fn(&BlendJoint, &[Block], Option<&[NormalBlock]>, &Out);
 /// The morph pass's accumulation, `y += w·x` over flat floats.
 pub(crate) type AxpyFn = unsafe fn(f32, &[f32], &mut [f32]);
+/// The same over compact 16-bit deltas, `y += step·x`.
+pub(crate) type AxpyI16Fn = unsafe fn(f32, &[i16], &mut [f32]);
 /// The grouped LBS kernel writing 16-bit positions (and normals).
 #[cfg(target_arch = "x86_64")]
 pub(crate) type QuantisedFn =
@@ -74,6 +76,8 @@ pub(crate) struct KernelSet {
     pub blocks: BlocksFn,
     /// The morph pass's accumulation.
     pub axpy: AxpyFn,
+    /// The morph pass's accumulation of compact deltas.
+    pub axpy_i16: AxpyI16Fn,
     /// Grouped LBS into 16-bit positions, where the backend has it.
     #[cfg(target_arch = "x86_64")]
     pub quantised: Option<QuantisedFn>,
@@ -179,6 +183,7 @@ static PORTABLE: KernelSet = KernelSet {
     group_names: ["-", "-"],
     blocks: portable::blend,
     axpy: portable::axpy,
+    axpy_i16: portable::axpy_i16,
     #[cfg(target_arch = "x86_64")]
     quantised: None,
 };
@@ -341,6 +346,7 @@ mod x86 {
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,
         axpy: avx2::axpy,
+        axpy_i16: avx2::axpy_i16,
         quantised: Some(quantised),
     };
 
@@ -350,6 +356,55 @@ mod x86 {
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,
         axpy: avx2::axpy,
+        axpy_i16: avx512::axpy_i16,
         quantised: Some(quantised),
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every backend's accumulations agree with the portable references
+    /// (to FMA's rounding), at lengths with and without a tail.
+    #[test]
+    fn accumulations_match_their_references() {
+        for backend in Backend::ALL.into_iter().filter(|b| b.is_supported()) {
+            let set = KernelSet::of(backend);
+            for n in [0, 1, 7, 8, 15, 16, 17, 33, 1536, 1541] {
+                let x: Vec<f32> = (0..n)
+                    .map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01)
+                    .collect();
+                let q: Vec<i16> = (0..n).map(|i| ((i * 7919) % 65535) as i16).collect();
+                let y0: Vec<f32> = (0..n).map(|i| (i as f32).sin()).collect();
+                let (mut a, mut b) = (y0.clone(), y0.clone());
+                let (mut c, mut d) = (y0.clone(), y0.clone());
+                // SAFETY: the set is this CPU's (filtered above).
+                unsafe {
+                    (set.axpy)(0.37, &x, &mut a);
+                    portable::axpy(0.37, &x, &mut b);
+                    (set.axpy_i16)(3e-6, &q, &mut c);
+                    portable::axpy_i16(3e-6, &q, &mut d);
+                }
+                for i in 0..n {
+                    // The sums written out in f64, then each kernel and its
+                    // reference against them.
+                    let sin = (i as f32).sin() as f64;
+                    let want_a = sin + 0.37f32 as f64 * x[i] as f64;
+                    let want_c = sin + 3e-6f32 as f64 * q[i] as f64;
+                    for (got, want, what) in
+                        [(a[i], want_a, "axpy"), (b[i], want_a, "portable axpy")]
+                            .into_iter()
+                            .chain([
+                                (c[i], want_c, "axpy_i16"),
+                                (d[i], want_c, "portable axpy_i16"),
+                            ])
+                    {
+                        let err = (got as f64 - want).abs();
+                        assert!(err <= 2e-7, "{backend:?} {what} n={n} [{i}]: off by {err}");
+                    }
+                }
+            }
+        }
+    }
 }

@@ -51,7 +51,7 @@ mod vertex;
 
 pub(crate) use blend::blend;
 pub(crate) use grouped::{dqs_group, lbs_group};
-pub(crate) use morph::axpy;
+pub(crate) use morph::{axpy, axpy_i16};
 pub(crate) use quantised::{QuantOut, lbs_group_quantised};
 pub(crate) use simd::{PREFETCH_AHEAD, prefetch_rows};
 pub(crate) use vertex::{dqs_k_for, lbs_k, rigid, rigid_normals};
