@@ -334,13 +334,14 @@ pub fn deform_into(
             cache,
             kernel,
             binding: match method {
-                Method::BonesBlending(b) => Some(b as &dyn morph_pass::BoundLanes),
+                Method::BonesBlending(b) => Some(b as &(dyn morph_pass::BoundLanes + Sync)),
                 _ => None,
             },
             normals: want_normals,
+            parallel: job.parallel,
         };
-        // SAFETY: after the frame's parallel passes, on this thread; the
-        // kernel is from this CPU's table and the cache was prepared for it.
+        // SAFETY: after the frame's parallel passes; the kernels are from
+        // this CPU's table and the cache was prepared for them.
         unsafe { m.skin_touched(&pass, &out) };
     }
     cache_mut.morph = morph_scratch;

@@ -384,6 +384,8 @@ pub(crate) struct MorphScratch {
     pub(crate) out_normals: Vec<[f32; 3]>,
     pub(crate) touched: Vec<u64>,
     pub(crate) spans: Vec<(u32, u32)>,
+    /// The pass's chunks of moved vertices, one per thread at most.
+    pub(crate) chunks: Vec<(u32, u32)>,
 }
 
 impl MorphScratch {
@@ -395,7 +397,7 @@ impl MorphScratch {
             + self.out_normals.capacity())
             * 12
             + self.touched.capacity() * 8
-            + self.spans.capacity() * 8
+            + (self.spans.capacity() + self.chunks.capacity()) * 8
     }
 }
 

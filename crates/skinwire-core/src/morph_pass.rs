@@ -8,6 +8,7 @@
 //! [`morph`]: crate::morph
 
 use glam::Vec3A;
+use rayon::prelude::*;
 
 use super::bindings::Influences;
 use super::cache::JointCache;
@@ -39,7 +40,7 @@ pub(crate) struct Morph<'a> {
 /// iterator names (their index in the moved influences' wide table), by
 /// the frame's method: `fix_wide`, bound to the method by the caller.
 pub(crate) type FixWide<'a> =
-    &'a dyn Fn(&Influences, &Rows<'_>, &mut dyn Iterator<Item = usize>, &Out);
+    &'a (dyn Fn(&Influences, &Rows<'_>, &mut dyn Iterator<Item = usize>, &Out) + Sync);
 
 /// What the second skinning of the moved vertices reads: its prepared
 /// cache, the per-vertex kernel for the moved vertices' row width, the
@@ -51,8 +52,10 @@ pub(crate) struct Pass<'a> {
     pub kernel: RangeKernel,
     /// The backend's accumulations (`KernelSet::axpy`, `axpy_i16`).
     pub axpy: Axpy,
-    pub binding: Option<&'a dyn BoundLanes>,
+    pub binding: Option<&'a (dyn BoundLanes + Sync)>,
     pub normals: bool,
+    /// Whether the frame runs on rayon's threads (the pass may too).
+    pub parallel: bool,
 }
 
 impl MorphTargets {
@@ -87,41 +90,180 @@ impl Morph<'_> {
         any
     }
 
-    /// The morphed bind vertices of the spans: bind, then each active
-    /// target's runs added with the backend's `axpy`.
+    /// Cuts `0..moved` into chunks of about equal touched vertices, one
+    /// per thread where the frame runs in parallel and the touched vertices
+    /// are many enough, else one chunk.
+    fn split(&mut self, parallel: bool) {
+        let (k, s) = (self.targets.moved.len(), &mut *self.scratch);
+        let touched: usize = s.spans.iter().map(|&(a, b)| (b - a) as usize).sum();
+        let threads = if parallel {
+            rayon::current_num_threads().min(touched / PARALLEL_CHUNK)
+        } else {
+            1
+        };
+        s.chunks.clear();
+        // At most one chunk per thread: allocated on the first frame only.
+        s.chunks.reserve(rayon::current_num_threads().max(1));
+        let per = touched.div_ceil(threads.max(1)).max(1);
+        let (mut lo, mut count) = (0usize, 0usize);
+        for &(a, b) in &s.spans {
+            let (mut a, b) = (a as usize, b as usize);
+            while count + (b - a) >= per && s.chunks.len() + 1 < threads {
+                let cut = a + (per - count);
+                s.chunks.push((lo as u32, cut as u32));
+                (lo, a, count) = (cut, cut, 0);
+            }
+            count += b - a;
+        }
+        s.chunks.push((lo as u32, k as u32));
+    }
+
+    /// Skins the touched vertices again from their morphed bind vertices
+    /// and writes them over the frame in `out`, chunk by chunk
+    /// ([`split`](Self::split)), the chunks on rayon's threads where there
+    /// are several. Each phase gives every vertex the same instructions
+    /// whatever its chunk, so the frame has the same bits on any threads.
+    ///
+    /// # Safety
+    /// Runs after the frame's parallel passes; `pass.kernel` and
+    /// `pass.axpy` come from the `KernelSet` of this CPU and the cache was
+    /// prepared as the kernel's `prep` says.
+    pub(crate) unsafe fn skin_touched(&mut self, pass: &Pass<'_>, out: &Out) {
+        if !self.mark() {
+            return;
+        }
+        self.split(pass.parallel);
+        let (m, weights) = (self.targets, self.weights);
+        let MorphScratch {
+            positions,
+            normals,
+            out_positions,
+            out_normals,
+            touched,
+            spans,
+            chunks,
+        } = &mut *self.scratch;
+        let k = m.moved.len();
+        let with_normals = pass.normals && !m.bind_normals.is_empty();
+        positions.resize(k, [0.0; 3]);
+        out_positions.resize(k, [0.0; 3]);
+        if with_normals {
+            normals.resize(k, [0.0; 3]);
+            out_normals.resize(k, [0.0; 3]);
+        }
+        let mut none: [[f32; 3]; 0] = [];
+        let nrm: &mut [[f32; 3]] = if with_normals { normals } else { &mut none };
+        let add = |lo: usize, hi: usize, pos: &mut [[f32; 3]], nrm: &mut [[f32; 3]]| {
+            let chunk = Chunk { lo, hi, spans };
+            // SAFETY: this function's contract (the table is this CPU's).
+            unsafe { chunk.accumulate(m, weights, pos, nrm, pass.axpy) };
+        };
+        for_chunks(chunks, 0, positions, nrm, &add);
+        let rows = Rows {
+            positions,
+            normals: with_normals.then_some(&normals[..]),
+            stride: m.influences.stride(),
+            joints: m.influences.rows().0,
+            weights: m.influences.rows().1,
+            dominant: m.influences.dominant_slice(),
+        };
+        let mut none: [[f32; 3]; 0] = [];
+        let moved_out = Out::new(
+            out_positions,
+            if with_normals { out_normals } else { &mut none },
+        );
+        let is_touched = |c: usize| touched[c / 64] >> (c % 64) & 1 == 1;
+        let skin = |&(lo, hi): &(u32, u32)| {
+            let chunk = Chunk {
+                lo: lo as usize,
+                hi: hi as usize,
+                spans,
+            };
+            // SAFETY: this function's contract; each chunk writes its own
+            // moved vertices of the scratch.
+            unsafe { chunk.skin(m, pass, &rows, &is_touched, &moved_out) };
+        };
+        on_chunks(chunks, &skin);
+        if let Some(binding) = pass.binding {
+            blend_touched(m, binding, pass.cache, &rows, &is_touched, &moved_out);
+        }
+        let write = |&(lo, hi): &(u32, u32)| {
+            let chunk = Chunk {
+                lo: lo as usize,
+                hi: hi as usize,
+                spans,
+            };
+            let nrm = with_normals.then_some(&out_normals[..]);
+            // SAFETY: this function's contract; each chunk writes its own
+            // moved vertices of the frame.
+            unsafe { chunk.write(m, out_positions, nrm, out) };
+        };
+        on_chunks(chunks, &write);
+    }
+}
+
+/// Touched vertices per thread below which the pass stays on one thread.
+const PARALLEL_CHUNK: usize = 2048;
+
+/// One chunk of the moved vertices, `lo..hi`, and the frame's touched spans.
+struct Chunk<'a> {
+    lo: usize,
+    hi: usize,
+    spans: &'a [(u32, u32)],
+}
+
+impl Chunk<'_> {
+    /// The touched spans cut to the chunk.
+    fn spans(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let first = self.spans.partition_point(|&(_, b)| b as usize <= self.lo);
+        self.spans[first..]
+            .iter()
+            .map(|&(a, b)| ((a as usize).max(self.lo), (b as usize).min(self.hi)))
+            .take_while(|&(a, _)| a < self.hi)
+            .filter(|&(a, b)| a < b)
+    }
+
+    /// The chunk's morphed bind vertices, into `pos` and `nrm` (the chunk's
+    /// own, from `lo`; `nrm` empty without normals): bind, then each active
+    /// target's runs, cut to the chunk, in target order.
     ///
     /// # Safety
     /// `axpy` comes from the `KernelSet` of this CPU.
-    unsafe fn accumulate(&mut self, normals: bool, axpy: Axpy) {
-        let (m, s) = (self.targets, &mut *self.scratch);
-        let k = m.moved.len();
-        s.positions.resize(k, [0.0; 3]);
-        s.out_positions.resize(k, [0.0; 3]);
-        let normals = normals && !m.bind_normals.is_empty();
-        if normals {
-            s.normals.resize(k, [0.0; 3]);
-            s.out_normals.resize(k, [0.0; 3]);
-        }
-        for &(a, b) in &s.spans {
-            let (a, b) = (a as usize, b as usize);
-            s.positions[a..b].copy_from_slice(&m.bind_positions[a..b]);
-            if normals {
-                s.normals[a..b].copy_from_slice(&m.bind_normals[a..b]);
+    unsafe fn accumulate(
+        &self,
+        m: &MorphTargets,
+        weights: &[f32],
+        pos: &mut [[f32; 3]],
+        nrm: &mut [[f32; 3]],
+        axpy: Axpy,
+    ) {
+        let lo = self.lo;
+        for (a, b) in self.spans() {
+            pos[a - lo..b - lo].copy_from_slice(&m.bind_positions[a..b]);
+            if !nrm.is_empty() {
+                nrm[a - lo..b - lo].copy_from_slice(&m.bind_normals[a..b]);
             }
         }
-        let normals = normals && m.has_normals();
-        for (t, &w) in self.weights.iter().enumerate().filter(|(_, w)| **w != 0.0) {
-            let (a, b) = m.target_runs[t];
-            for r in &m.runs[a as usize..b as usize] {
-                let (at, d, len) = (r.start as usize, r.delta as usize, r.len as usize);
-                let run = d..d + len;
+        let normals = !nrm.is_empty() && m.has_normals();
+        for (t, &w) in weights.iter().enumerate().filter(|(_, w)| **w != 0.0) {
+            let (first, end) = m.target_runs[t];
+            let runs = &m.runs[first as usize..end as usize];
+            let from = runs.partition_point(|r| (r.start + r.len) as usize <= lo);
+            for r in runs[from..]
+                .iter()
+                .take_while(|r| (r.start as usize) < self.hi)
+            {
+                let start = r.start as usize;
+                let (a, b) = (start.max(lo), (start + r.len as usize).min(self.hi));
+                let d = r.delta as usize + (a - start);
+                let run = d..d + (b - a);
                 // SAFETY: the function's contract.
                 unsafe {
                     add_run(
                         w,
                         (&m.delta_positions, &m.compact_positions),
                         run.clone(),
-                        &mut s.positions[at..at + len],
+                        &mut pos[a - lo..b - lo],
                         axpy,
                     );
                     if normals {
@@ -129,7 +271,7 @@ impl Morph<'_> {
                             w,
                             (&m.delta_normals, &m.compact_normals),
                             run,
-                            &mut s.normals[at..at + len],
+                            &mut nrm[a - lo..b - lo],
                             axpy,
                         );
                     }
@@ -138,76 +280,102 @@ impl Morph<'_> {
         }
     }
 
-    /// Skins the touched vertices again from their morphed bind vertices
-    /// and writes them over the frame in `out`.
+    /// Skins the chunk's touched vertices from `rows` into `out` (indexed
+    /// by moved vertex), the wide ones fixed by the method.
     ///
     /// # Safety
-    /// Runs after the frame's parallel passes, on the calling thread only;
-    /// `pass.kernel` comes from the `KernelSet` of this CPU and the cache
-    /// was prepared as its `prep` says.
-    pub(crate) unsafe fn skin_touched(&mut self, pass: &Pass<'_>, out: &Out) {
-        if !self.mark() {
-            return;
+    /// The kernel's contract (`Pass`); no other thread writes the chunk's
+    /// vertices of `out`.
+    unsafe fn skin(
+        &self,
+        m: &MorphTargets,
+        pass: &Pass<'_>,
+        rows: &Rows<'_>,
+        touched: &(dyn Fn(usize) -> bool + Sync),
+        out: &Out,
+    ) {
+        for (a, b) in self.spans() {
+            // SAFETY: the function's contract.
+            unsafe { (pass.kernel.run)(pass.cache, rows, a, b, out) };
         }
-        // SAFETY: this function's contract (the table is this CPU's).
-        unsafe { self.accumulate(pass.normals, pass.axpy) };
-
-        let (m, s) = (self.targets, &mut *self.scratch);
-        let (joints, weights) = m.influences.rows();
-        let normals = pass.normals && !m.bind_normals.is_empty();
-        let rows = Rows {
-            positions: &s.positions,
-            normals: normals.then_some(&s.normals[..]),
-            stride: m.influences.stride(),
-            joints,
-            weights,
-            dominant: m.influences.dominant_slice(),
-        };
-        let mut none: [[f32; 3]; 0] = [];
-        let moved_out = Out::new(
-            &mut s.out_positions,
-            if normals {
-                &mut s.out_normals
-            } else {
-                &mut none
-            },
-        );
-        for &(a, b) in &s.spans {
-            // SAFETY: this function's contract; one thread writes the
-            // scratch arrays, each span once.
-            unsafe { (pass.kernel.run)(pass.cache, &rows, a as usize, b as usize, &moved_out) };
-        }
-        let touched = |c: usize| s.touched[c / 64] >> (c % 64) & 1 == 1;
         if let Some(fix) = pass.fix_wide {
             let wide = m.influences.wide_vertices();
-            let mut which = (0..wide.len()).filter(|&i| touched(wide[i] as usize));
-            fix(&m.influences, &rows, &mut which, &moved_out);
+            let mine = |i: &usize| {
+                let c = wide[*i] as usize;
+                (self.lo..self.hi).contains(&c) && touched(c)
+            };
+            let mut which = (0..wide.len()).filter(mine);
+            fix(&m.influences, rows, &mut which, out);
         }
-        if let Some(binding) = pass.binding {
-            blend_touched(m, binding, pass.cache, &rows, &touched, &moved_out);
-        }
-        // The moved vertices are ascending, so a piece where each is one past
-        // the last is a run of the frame, copied whole.
-        for &(a, b) in &s.spans {
-            let (mut c, b) = (a as usize, b as usize);
+    }
+
+    /// Writes the chunk's touched vertices over the frame: the moved
+    /// vertices ascend, so a piece where each is one past the last is a
+    /// run of the frame, copied whole.
+    ///
+    /// # Safety
+    /// No other thread writes the chunk's vertices of `out`; `moved` holds
+    /// vertices of `out`'s mesh.
+    unsafe fn write(
+        &self,
+        m: &MorphTargets,
+        pos: &[[f32; 3]],
+        nrm: Option<&[[f32; 3]]>,
+        out: &Out,
+    ) {
+        for (mut c, b) in self.spans() {
             while c < b {
                 let first = m.moved[c] as usize;
                 let mut e = c + 1;
                 while e < b && m.moved[e] as usize == first + (e - c) {
                     e += 1;
                 }
-                // SAFETY: this function's contract (one thread, after the
-                // parallel passes); `moved` holds vertices of this mesh.
-                unsafe {
-                    out.write_run(
-                        first,
-                        &s.out_positions[c..e],
-                        normals.then(|| &s.out_normals[c..e]),
-                    )
-                };
+                // SAFETY: the function's contract.
+                unsafe { out.write_run(first, &pos[c..e], nrm.map(|n| &n[c..e])) };
                 c = e;
             }
         }
+    }
+}
+
+/// Runs `f` on each chunk's own part of `pos` and `nrm` (which cover
+/// `base..` up to the last chunk's end; `nrm` may be empty), splitting the
+/// arrays in halves down to one chunk, the halves on rayon's threads.
+fn for_chunks<F>(
+    chunks: &[(u32, u32)],
+    base: usize,
+    pos: &mut [[f32; 3]],
+    nrm: &mut [[f32; 3]],
+    f: &F,
+) where
+    F: Fn(usize, usize, &mut [[f32; 3]], &mut [[f32; 3]]) + Sync,
+{
+    match chunks {
+        [] => {}
+        [(lo, hi)] => f(*lo as usize, *hi as usize, pos, nrm),
+        _ => {
+            let mid = chunks.len() / 2;
+            let cut = chunks[mid].0 as usize - base;
+            let (pl, pr) = pos.split_at_mut(cut);
+            let (nl, nr) = if nrm.is_empty() {
+                (&mut [][..], &mut [][..])
+            } else {
+                nrm.split_at_mut(cut)
+            };
+            rayon::join(
+                || for_chunks(&chunks[..mid], base, pl, nl, f),
+                || for_chunks(&chunks[mid..], base + cut, pr, nr, f),
+            );
+        }
+    }
+}
+
+/// Runs `f` on every chunk, on rayon's threads where there are several.
+fn on_chunks(chunks: &[(u32, u32)], f: &(dyn Fn(&(u32, u32)) + Sync)) {
+    if chunks.len() > 1 {
+        chunks.par_iter().for_each(f);
+    } else {
+        chunks.iter().for_each(f);
     }
 }
 
