@@ -52,6 +52,7 @@ info:
     | `store-read-only` | 503 | the data folder cannot be written; nothing was stored |
     | `store-unavailable` | 503 | the shared store (NATS, `--store nats://`) cannot be reached; the write was not acknowledged (retry it: an upload cut off by the connection's loss may still appear as a rig of its own, never as half of one) |
     | `insufficient-storage` | 507 | the data folder is full; nothing was stored |
+    | `rig-unreadable` | 500 | the rig's stored source no longer decodes (rigs are registered from their metadata at start and decoded at first use); logged on the server; the rig stays stored and listed until deleted |
     | `internal` | 500 | logged on the server; never detailed to clients |
 
     ## The `SKW1` frame

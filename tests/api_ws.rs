@@ -669,6 +669,11 @@ async fn restart_keeps_rigs_byte_identical_and_deforming_identically() {
     );
 }
 
+/// A partial entry (blobs, no metadata) is never listed. An entry whose
+/// metadata is sound but whose source is garbage is registered (start-up
+/// reads metadata only, so that it does not grow with the rigs' sizes)
+/// and answers its first use with 500 `rig-unreadable`, while the good rig
+/// works; neither is deleted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn partial_and_corrupt_store_entries_are_skipped() {
     let dir = TempDir::new("ws-corrupt");
@@ -696,13 +701,32 @@ async fn partial_and_corrupt_store_entries_are_skipped() {
     let s = state_in(&dir, ServiceConfig::default()).await;
     let a = app(s);
     let r = call(&a, Request::get("/v1/rigs").body(Body::empty()).unwrap()).await;
-    let ids: Vec<_> = r.json()["rigs"]
+    let mut ids: Vec<_> = r.json()["rigs"]
         .as_array()
         .unwrap()
         .iter()
         .map(|x| x["id"].as_str().unwrap().to_owned())
         .collect();
-    assert_eq!(ids, vec![good]);
+    ids.sort();
+    let mut want = vec![good.clone(), "bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb".to_owned()];
+    want.sort();
+    assert_eq!(
+        ids, want,
+        "the partial entry is not listed, the corrupt one is"
+    );
+    let deform = |id: &str| {
+        post_json(
+            &format!("/v1/rigs/{id}/deform"),
+            json!({"pose": {"joints": {}}}),
+        )
+    };
+    let r = call(&a, deform("bbbbbbbbbbbbbbbbbbbbbbbbbbbbbbbb")).await;
+    let p = r.assert_problem(500, "rig-unreadable");
+    assert!(
+        !p.to_string().contains("asset"),
+        "the cause stays in the log: {p}"
+    );
+    assert_eq!(call(&a, deform(&good)).await.status, 200);
     assert!(
         bad.join("source").exists(),
         "a corrupt entry is never deleted"

@@ -1373,3 +1373,105 @@ fn tenants_stay_apart_across_replicas() {
         || get(&a.addr, &format!("/v1/rigs/{rig}"), ALICE).status == 404,
     );
 }
+
+/// A replica registers the store's rigs from their metadata and decodes
+/// each at its first use, so that its start does not grow with what the
+/// rigs hold: with 1,000 rigs in the store (written here, as another
+/// replica would have) it is ready with every rig listed and none decoded,
+/// and a rig decodes when it is first deformed. A delete removes the
+/// rig's metadata and blobs by name. The start-up time is printed (the
+/// issue's measurement; 11 ms a rig before this, decoding every one).
+#[test]
+fn a_replica_registers_stored_rigs_without_decoding_them() {
+    use skinwire::store::RigStore;
+    let dir = tempfile::tempdir().unwrap();
+    let nats = Nats::start(&dir.path().join("js"), free_port());
+    let a = replica(dir.path(), "a", &nats.url());
+    let first = upload(&a.addr, "RiggedSimple.glb");
+    let store = store_on(&nats.url());
+    let blob = |key: &str| store.get(&first, key).unwrap().unwrap();
+    let (source, glb) = (blob("source"), blob("rig.glb"));
+    let meta: serde_json::Value = serde_json::from_slice(&blob("meta.json")).unwrap();
+    const RIGS: usize = 1_000;
+    let ids: Vec<String> = (1..RIGS).map(|i| format!("{i:032x}")).collect();
+    let t = Instant::now();
+    for id in &ids {
+        let mut m = meta.clone();
+        m["id"] = serde_json::json!(id);
+        store.put(id, "source", &source).unwrap();
+        store.put(id, "rig.glb", &glb).unwrap();
+        store
+            .put(id, "meta.json", m.to_string().as_bytes())
+            .unwrap();
+    }
+    println!("wrote {} rigs in {:?}", ids.len(), t.elapsed());
+    let start = Instant::now();
+    let b = replica(dir.path(), "b", &nats.url());
+    let ready = wait_until("ready", Duration::from_secs(60), || {
+        http(&b.addr, "GET", "/readyz", "application/json", b"")
+            .unwrap()
+            .0
+            == 200
+    });
+    println!(
+        "replica ready {:?} after its start, {:?} after it listened, with {RIGS} rigs",
+        start.elapsed(),
+        ready
+    );
+    let gauge = |name: &str| -> i64 {
+        let (_, text) = http(&b.addr, "GET", "/metrics", "text/plain", b"").unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(name) && l[name.len()..].starts_with(' '))
+            .unwrap_or_else(|| panic!("no {name} in /metrics"));
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    assert_eq!(gauge("skinwire_rigs_stored"), RIGS as i64);
+    assert_eq!(
+        gauge("skinwire_rigs_loaded"),
+        0,
+        "no rig is decoded at start"
+    );
+    let (status, body) = deform(&b.addr, &ids[RIGS / 2], "lbs");
+    assert_eq!(status, 200, "{body}");
+    assert_eq!(
+        gauge("skinwire_rigs_loaded"),
+        1,
+        "the deformed rig is decoded"
+    );
+    let (status, body) = http(
+        &b.addr,
+        "GET",
+        "/v1/rigs?limit=1000",
+        "application/json",
+        b"",
+    )
+    .unwrap();
+    assert_eq!(status, 200, "{body}");
+    let listed: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(
+        listed["rigs"].as_array().unwrap().len(),
+        RIGS,
+        "every rig is listed"
+    );
+    let gone = &ids[7];
+    let (status, body) = http(
+        &b.addr,
+        "DELETE",
+        &format!("/v1/rigs/{gone}"),
+        "application/json",
+        b"",
+    )
+    .unwrap();
+    assert_eq!(status, 204, "{body}");
+    for key in ["meta.json", "source", "rig.glb"] {
+        assert!(
+            store.get(gone, key).unwrap().is_none(),
+            "{key} of a deleted rig"
+        );
+    }
+    assert!(
+        store.put(gone, "extra", b"x").is_err(),
+        "the store takes only the blobs delete knows by name"
+    );
+}

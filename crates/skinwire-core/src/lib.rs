@@ -425,7 +425,7 @@ impl Job<'_, '_> {
     }
 
     /// Vertices past four influences, with every influence, after the
-    /// parallel passes (on the calling thread only).
+    /// parallel passes (on the calling thread).
     fn fix_wide(&self, which: impl Iterator<Item = usize>) {
         fix_wide(
             self.kind, self.cache, self.infl, &self.rows, which, self.out,
@@ -692,7 +692,9 @@ pub(crate) fn fix_wide(
             MethodKind::Dqs => portable::dqs_vertex(cache, j, w, p, n),
             _ => portable::lbs_vertex(&cache.skin, j, w, p, n),
         };
-        // SAFETY: runs after the parallel passes, on the calling thread only.
+        // SAFETY: runs after the parallel passes, by one task per index:
+        // the frame's own fix on the calling thread, or a morph-pass chunk
+        // over its own moved vertices (`which` holds each index once).
         unsafe { out.write(v, pos, n.map(|_| nrm)) };
     }
 }

@@ -11,10 +11,11 @@
 //! **Exactness.** A block is compact only when rounding to its step moves
 //! no component by more than the tolerance: the tolerance times the bind
 //! bounding box's diagonal for positions, the tolerance itself for
-//! normals (unit vectors). A block of large deltas (a shape that moves a
-//! small mesh by its own size) stays f32, so such a target is morphed as
-//! exactly as before. A block whose deltas are all zero (the gaps a run
-//! spans) is skipped. The f32 deltas stay the rig's own: export,
+//! normals (unit vectors), checked on the rounded values themselves. A
+//! block of large deltas (a shape that moves a small mesh by its own size)
+//! stays f32, so such a target is morphed as exactly as before. A block
+//! whose deltas are all zero (the positions of a target that moves only
+//! normals, or long stretches of explicit zeros) is skipped. The f32 deltas stay the rig's own: export,
 //! subdivision and `MorphTargets::deltas` read them, never these.
 
 /// Deltas per block (one scale each).
@@ -56,22 +57,36 @@ impl CompactDeltas {
             values: vec![[0; 3]; deltas.len()],
         };
         for (b, block) in deltas.chunks(BLOCK).enumerate() {
+            debug_assert!(
+                block.iter().flatten().all(|c| c.is_finite()),
+                "deltas are checked finite"
+            );
             let max = block.iter().flatten().fold(0f32, |m, c| m.max(c.abs()));
             let step = max / i16::MAX as f32;
+            let at = b * BLOCK;
             let kind = if max == 0.0 {
                 BlockKind::Zero
-            } else if step * 0.5 <= tolerance && step.is_normal() {
-                BlockKind::Compact(step)
-            } else {
-                BlockKind::Exact
-            };
-            if let BlockKind::Compact(step) = kind {
-                let at = b * BLOCK;
-                for (q, d) in out.values[at..at + block.len()].iter_mut().zip(block) {
+            } else if step.is_normal() && step * 0.5 <= tolerance {
+                let values = &mut out.values[at..at + block.len()];
+                for (q, d) in values.iter_mut().zip(block) {
                     // |d| ≤ max, so the quotient is within ±32767.
                     *q = d.map(|c| (c / step).round() as i16);
                 }
-            }
+                // The bound as met, not as planned: rounding the quotient
+                // can add a little to half a step.
+                let worst = values
+                    .iter()
+                    .zip(block)
+                    .flat_map(|(q, d)| (0..3).map(move |k| (q[k] as f32 * step - d[k]).abs()));
+                if worst.fold(0f32, f32::max) <= tolerance {
+                    BlockKind::Compact(step)
+                } else {
+                    values.fill([0; 3]);
+                    BlockKind::Exact
+                }
+            } else {
+                BlockKind::Exact
+            };
             out.kinds.push(kind);
         }
         out
@@ -103,7 +118,8 @@ impl CompactDeltas {
     }
 }
 
-/// The diagonal of the bounding box of `positions` (0 for none).
+/// The diagonal of the bounding box of `positions` (0 for none, and for
+/// a box too large for f32: then no block is compact).
 pub(crate) fn diagonal(positions: &[[f32; 3]]) -> f32 {
     let Some(first) = positions.first() else {
         return 0.0;
@@ -115,8 +131,9 @@ pub(crate) fn diagonal(positions: &[[f32; 3]]) -> f32 {
             hi[c] = hi[c].max(p[c]);
         }
     }
-    let d: f32 = (0..3).map(|c| (hi[c] - lo[c]).powi(2)).sum();
-    d.sqrt()
+    let d: f64 = (0..3).map(|c| (hi[c] as f64 - lo[c] as f64).powi(2)).sum();
+    let d = d.sqrt() as f32;
+    if d.is_finite() { d } else { 0.0 }
 }
 
 #[cfg(test)]

@@ -137,7 +137,10 @@ pub(crate) struct Rows<'a> {
 /// `split_at_mut` cannot express. The invariant every caller upholds: each
 /// vertex index is written by exactly one task while tasks run, and every
 /// index is below `len`. (The morph pass writes some vertices a second
-/// time, after the tasks have ended, on the calling thread alone.) The lifetime ties `Out` to the borrow of the arrays it was made
+/// time, after the frame's tasks have ended, in phases of its own: within a
+/// phase each of its chunks writes only its own moved vertices, which are
+/// distinct because the moved vertices ascend.) The lifetime ties `Out` to
+/// the borrow of the arrays it was made
 /// from, so it cannot outlive them or alias a second borrow of them.
 pub(crate) struct Out<'a> {
     pos: *mut [f32; 3],

@@ -95,6 +95,19 @@ impl Problem {
         }
     }
 
+    /// A stored rig whose source no longer decodes (found at its first use
+    /// since start): 500, its cause logged, not sent.
+    pub fn rig_unreadable(err: impl std::fmt::Display) -> Self {
+        let mut p = Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "rig-unreadable",
+            "Stored rig unreadable",
+            "the rig's stored source no longer decodes; the error is logged, and the rig stays stored until it is deleted",
+        );
+        p.cause = Some(format!("decoding a stored rig: {err}"));
+        p
+    }
+
     /// 500: the detail goes to the log, the client gets a generic line.
     pub fn internal(context: &str, err: impl std::fmt::Display) -> Self {
         let mut p = Self::new(

@@ -141,16 +141,22 @@ impl AppState {
         }
     }
 
-    /// Reloads every rig from the store. A partial or corrupt entry is
-    /// skipped with a logged error; it is never served and never fatal.
-    /// Returns (loaded, skipped), or `None` when the store cannot even be
-    /// listed: then the service stays not ready (`/readyz` 503 with the
-    /// reason) rather than serve an empty store as if it were the real one.
+    /// Registers every rig of the store from its metadata alone: a rig is
+    /// decoded at its first use ([`AppState::loaded`]), so start-up reads
+    /// one `meta.json` a rig and its time does not grow with the rigs'
+    /// sizes (the replica or process that stored a rig checked it then).
+    /// An entry whose metadata is unreadable, or names another rig, is
+    /// skipped with a logged error; it is never served and never fatal. A
+    /// rig whose source no longer decodes answers its uses with 500
+    /// `rig-unreadable`. Returns (registered, skipped), or `None` when the
+    /// store cannot even be listed: then the service stays not ready
+    /// (`/readyz` 503 with the reason) rather than serve an empty store as
+    /// if it were the real one.
     pub async fn load(&self) -> Option<(usize, usize)> {
         let this = self.clone();
         let loaded = tokio::task::spawn_blocking(move || {
-            let ids = match this.store.list() {
-                Ok(ids) => ids,
+            let listed = match this.store.list_meta() {
+                Ok(listed) => listed,
                 Err(e) => {
                     tracing::error!(error = %e, "cannot list the store; not ready");
                     *this.store_error.lock().unwrap_or_else(|p| p.into_inner()) = Some(e.to_string());
@@ -158,18 +164,14 @@ impl AppState {
                 }
             };
             let (mut ok, mut bad) = (0, 0);
-            for id in ids {
+            for (id, meta) in listed {
                 // meta.json is written last, just before the 201: a rig
-                // without one was never acknowledged. It is an upload in
-                // flight (this replica's own, accepted while it loads, or on
-                // a shared store another replica's), which is left alone, or
-                // one abandoned when a server stopped mid-upload, which is
-                // removed: that loses nothing anyone was told is stored.
-                if matches!(this.store.get(&id, "meta.json"), Ok(None)) {
+                // without one was never acknowledged (see `sweep_incomplete`).
+                let Some(meta) = meta else {
                     this.sweep_incomplete(&id);
                     continue;
-                }
-                match this.load_entry(&id) {
+                };
+                match this.register_stored(&id, &meta) {
                     Ok(()) => ok += 1,
                     Err(e) => {
                         bad += 1;
@@ -186,8 +188,33 @@ impl AppState {
             *self.store_error.lock().unwrap_or_else(|p| p.into_inner()) = None;
             self.metrics.rigs_stored.set(self.rigs.len() as i64);
             self.ready.send_replace(true);
+            if self.store.shared() {
+                self.sweep_in_background();
+            }
         }
         loaded
+    }
+
+    /// On a shared store, whose metadata listing leaves out rigs with blobs
+    /// but no metadata: finds those after the service is ready (the full
+    /// listing reads every object's name, so it grows with the store) and
+    /// removes the abandoned ones.
+    fn sweep_in_background(&self) {
+        let this = self.clone();
+        tokio::task::spawn_blocking(move || {
+            let ids = match this.store.list() {
+                Ok(ids) => ids,
+                Err(e) => {
+                    tracing::warn!(error = %e, "cannot list the store for abandoned uploads");
+                    return;
+                }
+            };
+            for id in ids.iter().filter(|id| this.rigs.get(id).is_none()) {
+                if matches!(this.store.get(id, "meta.json"), Ok(None)) {
+                    this.sweep_incomplete(id);
+                }
+            }
+        });
     }
 
     /// Removes rig `id`, which has blobs but no `meta.json`, if it is an
@@ -252,7 +279,7 @@ impl AppState {
                     }
                 };
                 let Some(entry) = self.rigs.get(id) else {
-                    match self.load_entry(id) {
+                    match self.register_stored(id, &bytes) {
                         Ok(()) => {
                             self.metrics.rigs_stored.set(self.rigs.len() as i64);
                             tracing::info!(rig = %id, "rig added on another replica");
@@ -332,20 +359,13 @@ impl AppState {
         });
     }
 
-    fn load_entry(&self, id: &str) -> Result<(), String> {
-        let meta = self
-            .store
-            .get(id, "meta.json")
-            .map_err(|e| e.to_string())?
-            .ok_or("no meta.json: the upload never completed")?;
-        let meta: RigMeta = serde_json::from_slice(&meta).map_err(|e| format!("meta.json: {e}"))?;
+    /// Registers rig `id` from its stored `meta.json` bytes, undecoded.
+    fn register_stored(&self, id: &str, meta: &[u8]) -> Result<(), String> {
+        let meta: RigMeta = serde_json::from_slice(meta).map_err(|e| format!("meta.json: {e}"))?;
         if meta.id != id {
             return Err(format!("meta.json names rig {}, not {id}", meta.id));
         }
-        // Decode once to prove the entry is sound; keep it if the budget allows.
-        let loaded = self.decode(&meta)?;
-        let entry = self.rigs.insert(meta);
-        self.keep_loaded(&entry, loaded);
+        self.rigs.insert(meta);
         Ok(())
     }
 
@@ -496,7 +516,10 @@ impl AppState {
                     })
                     .await
                     .map_err(|e| Problem::internal("reloading a rig", e))?
-                    .map_err(|e| Problem::internal("reloading a rig", e))?;
+                    .map_err(|e| {
+                        tracing::error!(rig = %entry.meta().id, error = %e, "a stored rig does not decode");
+                        Problem::rig_unreadable(&e)
+                    })?;
                     self.keep_loaded(&entry, Arc::clone(&loaded));
                     loaded
                 }

@@ -71,6 +71,9 @@ impl StoreError {
     }
 }
 
+/// A rig id and its `meta.json` bytes, if it has one ([`RigStore::list_meta`]).
+pub type ListedRig = (String, Option<Vec<u8>>);
+
 /// Durable storage of rigs as named blobs.
 ///
 /// Every method may block; the service calls them off the async reactor.
@@ -92,6 +95,21 @@ pub trait RigStore: Send + Sync + 'static {
     }
     /// Every rig id with any blob.
     fn list(&self) -> Result<Vec<String>, StoreError>;
+    /// Every rig id with any blob and its `meta.json`, if it has one: what
+    /// a starting service registers, without reading any other blob. The
+    /// default lists, then reads each `meta.json`; a backend that keeps the
+    /// metadata apart (NATS's key-value bucket) lists it in one pass, and
+    /// may leave out rigs that have blobs but no metadata (uploads in
+    /// flight or abandoned, which [`RigStore::list`] still names).
+    fn list_meta(&self) -> Result<Vec<ListedRig>, StoreError> {
+        self.list()?
+            .into_iter()
+            .map(|id| {
+                let meta = self.get(&id, "meta.json")?;
+                Ok((id, meta))
+            })
+            .collect()
+    }
     /// Removes a rig and all its blobs.
     fn delete(&self, rig: &str) -> Result<(), StoreError>;
     /// Whether `rig`, which has blobs but no `meta.json`, is an upload

@@ -210,6 +210,17 @@ impl Lister {
 
     /// The keys of the key-value bucket `name-meta`, as of now.
     async fn keys(&self) -> Result<Vec<String>, NatsError> {
+        Ok(self
+            .entries(true)
+            .await?
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect())
+    }
+
+    /// The keys of the key-value bucket `name-meta` and their values (empty
+    /// with `headers_only`), as of now, in one pass over the bucket.
+    async fn entries(&self, headers_only: bool) -> Result<Vec<(String, bytes::Bytes)>, NatsError> {
         let name = &self.name;
         let prefix = format!("$KV.{name}-meta.");
         let listed = snapshot::last_per_subject(
@@ -217,14 +228,17 @@ impl Lister {
             &self.js,
             &format!("KV_{name}-meta"),
             format!("{prefix}>"),
-            true,
+            headers_only,
             "listing rigs",
         )
         .await?;
         Ok(listed
             .into_iter()
             .filter(|m| !snapshot::is_removal(m.headers.as_ref()))
-            .filter_map(|m| m.subject.strip_prefix(&prefix).map(str::to_owned))
+            .filter_map(|m| {
+                let key = m.subject.strip_prefix(&prefix)?.to_owned();
+                Some((key, m.payload))
+            })
             .collect())
     }
 
@@ -295,6 +309,11 @@ const LIST_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
 impl RigStore for NatsStore {
     fn put(&self, rig: &str, key: &str, bytes: &[u8]) -> Result<(), StoreError> {
         Self::check(rig, key)?;
+        // Only the blobs `delete` knows by name, so that deleting a rig
+        // never has to list the store to find the others.
+        if key != META && !BLOBS.contains(&key) {
+            return Err(StoreError::BadKey(key.to_owned()));
+        }
         let data = bytes::Bytes::copy_from_slice(bytes);
         if key == META {
             let kv = self.buckets()?.meta;
@@ -437,6 +456,25 @@ impl RigStore for NatsStore {
             })?)
     }
 
+    fn list_meta(&self) -> Result<Vec<super::contract::ListedRig>, StoreError> {
+        self.buckets()?;
+        let lister = Lister::of(self);
+        // The metadata bucket only, values included: one message a rig, no
+        // object listing (blobs without metadata are swept later, from
+        // `list`).
+        Ok(self
+            .link
+            .block_for("listing rigs", LIST_TIMEOUT, async move {
+                Ok(lister
+                    .entries(false)
+                    .await?
+                    .into_iter()
+                    .filter(|(id, _)| valid_key(id))
+                    .map(|(id, meta)| (id, Some(meta.to_vec())))
+                    .collect())
+            })?)
+    }
+
     fn delete(&self, rig: &str) -> Result<(), StoreError> {
         Self::check(rig, META)?;
         let Buckets {
@@ -444,24 +482,16 @@ impl RigStore for NatsStore {
             meta: kv,
         } = self.buckets()?;
         let rig = rig.to_owned();
-        let lister = Lister::of(self);
         Ok(self.link.block("deleting a rig", async move {
             // The key first: from then on the rig does not exist for anyone.
             kv.purge(&rig)
                 .await
                 .map_err(|e| nats_error("deleting metadata", e))?;
-            // The blobs the service writes, and any other under the rig.
-            let prefix = format!("{rig}/");
-            let mut names: BTreeSet<String> =
-                BLOBS.iter().map(|b| format!("{prefix}{b}")).collect();
-            names.extend(
-                lister
-                    .objects()
-                    .await?
-                    .into_iter()
-                    .filter(|n| n.starts_with(&prefix)),
-            );
-            for n in names {
+            // The blobs the service writes, by name: listing the objects to
+            // find others would read the whole store (object names are not
+            // filtered by prefix on the server), and there are no others
+            // (`put` refuses keys outside `BLOBS` and `meta.json`).
+            for n in BLOBS.iter().map(|b| format!("{rig}/{b}")) {
                 use async_nats::jetstream::object_store::DeleteErrorKind;
                 match os.delete(n.as_str()).await {
                     Ok(()) => {}
