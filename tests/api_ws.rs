@@ -669,13 +669,13 @@ async fn restart_keeps_rigs_byte_identical_and_deforming_identically() {
     );
 }
 
-/// A partial entry (blobs, no metadata) is never listed. An entry whose
-/// metadata is sound but whose source is garbage is registered (start-up
-/// reads metadata only, so that it does not grow with the rigs' sizes)
-/// and answers its first use with 500 `rig-unreadable`, while the good rig
-/// works; neither is deleted.
+/// A partial entry (blobs, no metadata: an abandoned upload on a store no
+/// one else writes) is never listed. An entry whose metadata is sound but
+/// whose source is garbage is registered (start-up reads metadata only, so
+/// that it does not grow with the rigs' sizes), answers its first use with
+/// 500 `rig-unreadable` while the good rig works, and is never deleted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn partial_and_corrupt_store_entries_are_skipped() {
+async fn partial_entries_are_skipped_and_corrupt_ones_refused() {
     let dir = TempDir::new("ws-corrupt");
     let good = {
         let s = state_in(&dir, ServiceConfig::default()).await;

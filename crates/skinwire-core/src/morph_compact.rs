@@ -161,10 +161,11 @@ mod tests {
             let BlockKind::Compact(s) = *kind else {
                 continue;
             };
-            for i in b * BLOCK..((b + 1) * BLOCK).min(deltas.len()) {
-                for k in 0..3 {
-                    let back = c.values[i][k] as f32 * s;
-                    let err = (back - deltas[i][k]).abs();
+            let end = ((b + 1) * BLOCK).min(deltas.len());
+            let pairs = c.values[b * BLOCK..end].iter().zip(&deltas[b * BLOCK..end]);
+            for (i, (q, d)) in pairs.enumerate() {
+                for (k, (&q, &d)) in q.iter().zip(d).enumerate() {
+                    let err = (q as f32 * s - d).abs();
                     assert!(err <= 0.5 * s * 1.0001, "delta {i}.{k}: off by {err}");
                     assert!(err <= 1e-6, "delta {i}.{k}: off by {err}");
                 }

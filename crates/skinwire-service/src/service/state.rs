@@ -37,7 +37,7 @@ pub struct Inner {
     /// The `mq16` encoders of channels with `mq16` viewers.
     pub channel_codecs: super::channel_codec::ChannelCodecs,
     /// Rigs this replica is storing and registering right now, which the
-    /// store's change feed must not load a second time (`resync`).
+    /// store's change feed must not register a second time (`resync`).
     pub local_writes: Mutex<std::collections::HashSet<String>>,
     /// Held by [`AppState::resync`]: one rig brought in line at a time.
     pub(super) resyncing: Mutex<()>,
@@ -155,6 +155,10 @@ impl AppState {
     pub async fn load(&self) -> Option<(usize, usize)> {
         let this = self.clone();
         let loaded = tokio::task::spawn_blocking(move || {
+            // The watch's changes wait until the listing is registered, then
+            // apply in order over it: a rig deleted during the listing is
+            // unregistered after it, not registered again by it.
+            let _one = this.resyncing.lock().unwrap_or_else(|p| p.into_inner());
             let listed = match this.store.list_meta() {
                 Ok(listed) => listed,
                 Err(e) => {
@@ -168,7 +172,13 @@ impl AppState {
                 // meta.json is written last, just before the 201: a rig
                 // without one was never acknowledged (see `sweep_incomplete`).
                 let Some(meta) = meta else {
-                    this.sweep_incomplete(&id);
+                    // The listing may be older than an upload of this
+                    // process that has finished since: look again, now.
+                    if this.rigs.get(&id).is_none()
+                        && matches!(this.store.get(&id, "meta.json"), Ok(None))
+                    {
+                        this.sweep_incomplete(&id);
+                    }
                     continue;
                 };
                 match this.register_stored(&id, &meta) {
@@ -245,7 +255,8 @@ impl AppState {
     }
 
     /// Brings the registry in line with the store for rig `id`, which
-    /// another replica changed (`RigStore::watch`): a new rig is loaded, a
+    /// another replica changed (`RigStore::watch`): a new rig is registered
+    /// (undecoded), a
     /// deleted one dropped (with its channels), a new bones-blending
     /// configuration rebuilt. Blocking. Uploads of this replica are
     /// skipped while they are being registered (`local_writes`).
@@ -348,7 +359,7 @@ impl AppState {
         tokio::spawn(async move {
             loop {
                 if let Some((ok, bad)) = this.load().await {
-                    tracing::info!(loaded = ok, skipped = bad, "store loaded");
+                    tracing::info!(registered = ok, skipped = bad, "store loaded");
                     return;
                 }
                 tokio::select! {
@@ -365,27 +376,27 @@ impl AppState {
         if meta.id != id {
             return Err(format!("meta.json names rig {}, not {id}", meta.id));
         }
-        self.rigs.insert(meta);
+        // A rig registered meanwhile (an upload here, or a change through
+        // the watch) is newer than this listing: it stays as it is.
+        if self.rigs.get(id).is_none() {
+            self.rigs.insert(meta);
+        }
         Ok(())
     }
 
     /// Decodes a stored rig (blocking).
-    fn decode(&self, meta: &RigMeta) -> Result<Arc<LoadedRig>, String> {
+    fn decode(&self, meta: &RigMeta) -> Result<Arc<LoadedRig>, DecodeError> {
         let source = self
             .store
-            .get(&meta.id, "source")
-            .map_err(|e| e.to_string())?
-            .ok_or("no source blob")?;
-        if self
-            .store
-            .get(&meta.id, "rig.glb")
-            .map_err(|e| e.to_string())?
-            .is_none()
-        {
-            return Err("no rig.glb blob".into());
+            .get(&meta.id, "source")?
+            .ok_or(DecodeError::Missing("source"))?;
+        if self.store.open(&meta.id, "rig.glb")?.is_none() {
+            return Err(DecodeError::Missing("rig.glb"));
         }
-        let rig = import(&source, &self.config.import_limits).map_err(|e| e.to_string())?;
-        let binding = binding_for(&rig, &meta.bones_blending_config)?;
+        let rig = import(&source, &self.config.import_limits)
+            .map_err(|e| DecodeError::Invalid(e.to_string()))?;
+        let binding =
+            binding_for(&rig, &meta.bones_blending_config).map_err(DecodeError::Invalid)?;
         Ok(self.assemble(&meta.id, rig, binding))
     }
 
@@ -515,17 +526,44 @@ impl AppState {
                         this.decode(&meta)
                     })
                     .await
-                    .map_err(|e| Problem::internal("reloading a rig", e))?
-                    .map_err(|e| {
-                        tracing::error!(rig = %entry.meta().id, error = %e, "a stored rig does not decode");
-                        Problem::rig_unreadable(&e)
-                    })?;
+                    .map_err(|e| Problem::internal("reloading a rig", e))?;
+                    let loaded = match loaded {
+                        Ok(l) => l,
+                        Err(e) => return Err(self.decode_problem(rig, &entry, e).await),
+                    };
                     self.keep_loaded(&entry, Arc::clone(&loaded));
                     loaded
                 }
             }
         };
         Ok((entry, loaded))
+    }
+
+    /// The answer to a rig that did not decode: the store's own problem
+    /// when it could not be read (503 while it is down), 404 when its blobs
+    /// are gone because another replica deleted it (seen once the store is
+    /// asked again), else 500 `rig-unreadable`.
+    async fn decode_problem(
+        &self,
+        rig: &super::tenant::RigRef,
+        entry: &Arc<RigEntry>,
+        e: DecodeError,
+    ) -> Problem {
+        match e {
+            DecodeError::Store(e) => super::request::store_problem("reading a rig", e),
+            DecodeError::Missing(blob) => {
+                let (this, id) = (self.clone(), rig.id.clone());
+                if self.store.shared() {
+                    let _ = tokio::task::spawn_blocking(move || this.resync(&id)).await;
+                }
+                if entry.is_deleted() || self.rigs.get(&rig.id).is_none() {
+                    rig.not_found()
+                } else {
+                    Problem::rig_unreadable(format!("no {blob} blob"))
+                }
+            }
+            DecodeError::Invalid(why) => Problem::rig_unreadable(why),
+        }
     }
 
     /// Adds a rig to the registry and the gauges.
@@ -560,4 +598,19 @@ fn binding_for(
         .resolve(rig.mesh.skeleton())
         .map_err(|e| e.to_string())?;
     BonesBlendingBinding::build(&rig.mesh, &resolved).map_err(|e| e.to_string())
+}
+
+/// Why a stored rig did not decode ([`AppState::loaded`] answers each
+/// differently).
+#[derive(Debug, thiserror::Error)]
+enum DecodeError {
+    /// The store could not be read.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    /// A blob is missing (deleted on another replica, or lost).
+    #[error("no {0} blob")]
+    Missing(&'static str),
+    /// The source no longer imports, or its binding no longer fits.
+    #[error("{0}")]
+    Invalid(String),
 }

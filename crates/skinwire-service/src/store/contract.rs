@@ -101,14 +101,20 @@ pub trait RigStore: Send + Sync + 'static {
     /// metadata apart (NATS's key-value bucket) lists it in one pass, and
     /// may leave out rigs that have blobs but no metadata (uploads in
     /// flight or abandoned, which [`RigStore::list`] still names).
+    /// A rig whose metadata cannot be read is left out, logged: it is
+    /// neither served nor removed.
     fn list_meta(&self) -> Result<Vec<ListedRig>, StoreError> {
-        self.list()?
+        Ok(self
+            .list()?
             .into_iter()
-            .map(|id| {
-                let meta = self.get(&id, "meta.json")?;
-                Ok((id, meta))
+            .filter_map(|id| match self.get(&id, "meta.json") {
+                Ok(meta) => Some((id, meta)),
+                Err(e) => {
+                    tracing::error!(rig = %id, error = %e, "skipping a stored rig whose metadata cannot be read");
+                    None
+                }
             })
-            .collect()
+            .collect())
     }
     /// Removes a rig and all its blobs.
     fn delete(&self, rig: &str) -> Result<(), StoreError>;
@@ -124,7 +130,7 @@ pub trait RigStore: Send + Sync + 'static {
     /// A line for logs: where the data lives.
     fn describe(&self) -> String;
     /// The rig ids other writers change (replicas sharing the store), once:
-    /// the service reloads each. `None` (the default) for a store no one
+    /// the service brings each in line (registers, updates or drops it). `None` (the default) for a store no one
     /// else writes, like a locked data folder.
     fn watch(&self) -> Option<tokio::sync::mpsc::UnboundedReceiver<String>> {
         None

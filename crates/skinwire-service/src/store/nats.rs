@@ -6,7 +6,7 @@
 //! key finds the objects it names. A DELETE removes the key first.
 //!
 //! Every replica watches the key-value bucket; [`RigStore::watch`] hands
-//! the rig ids that changed to the service, which reloads them.
+//! the rig ids that changed to the service, which brings them in line.
 
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex, OnceLock};
