@@ -121,6 +121,36 @@ impl Problem {
     }
 }
 
+/// A store failure as an answer: 507 when the disk or quota is full, 503
+/// when the data folder is read-only (an operator must act; the client may
+/// retry later), 500 otherwise. The detail names the operation, not paths.
+pub fn store_problem(what: &'static str, e: crate::store::StoreError) -> Problem {
+    use crate::store::StoreFault;
+    match e.fault() {
+        StoreFault::Full => Problem::new(
+            StatusCode::INSUFFICIENT_STORAGE,
+            "insufficient-storage",
+            "Insufficient storage",
+            format!("{what}: the data folder is full; nothing was stored"),
+        ),
+        StoreFault::ReadOnly => Problem::unavailable(
+            "store-read-only",
+            "Store read-only",
+            format!(
+                "{what}: the data folder cannot be written (read-only or no permission); nothing was stored"
+            ),
+            30,
+        ),
+        StoreFault::Unavailable => Problem::unavailable(
+            "store-unavailable",
+            "Store unavailable",
+            format!("{what}: the shared store (NATS) cannot be reached; nothing was stored"),
+            5,
+        ),
+        StoreFault::Other => Problem::internal(what, e),
+    }
+}
+
 impl IntoResponse for Problem {
     fn into_response(self) -> Response {
         let status = StatusCode::from_u16(self.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);

@@ -155,36 +155,6 @@ pub async fn json_body<T: serde::de::DeserializeOwned>(
         .map_err(|e| Problem::bad_request(format!("invalid JSON body: {e}")))
 }
 
-/// A store failure as an answer: 507 when the disk or quota is full, 503
-/// when the data folder is read-only (an operator must act; the client may
-/// retry later), 500 otherwise. The detail names the operation, not paths.
-pub fn store_problem(what: &'static str, e: crate::store::StoreError) -> Problem {
-    use crate::store::StoreFault;
-    match e.fault() {
-        StoreFault::Full => Problem::new(
-            StatusCode::INSUFFICIENT_STORAGE,
-            "insufficient-storage",
-            "Insufficient storage",
-            format!("{what}: the data folder is full; nothing was stored"),
-        ),
-        StoreFault::ReadOnly => Problem::unavailable(
-            "store-read-only",
-            "Store read-only",
-            format!(
-                "{what}: the data folder cannot be written (read-only or no permission); nothing was stored"
-            ),
-            30,
-        ),
-        StoreFault::Unavailable => Problem::unavailable(
-            "store-unavailable",
-            "Store unavailable",
-            format!("{what}: the shared store (NATS) cannot be reached; nothing was stored"),
-            5,
-        ),
-        StoreFault::Other => Problem::internal(what, e),
-    }
-}
-
 pub(super) fn media_type(headers: &HeaderMap) -> Option<String> {
     headers
         .get(header::CONTENT_TYPE)
@@ -319,7 +289,7 @@ pub(crate) async fn store_op<T: Send + 'static>(
     tokio::task::spawn_blocking(op)
         .await
         .map_err(|e| Problem::internal(what, e))?
-        .map_err(|e| store_problem(what, e))
+        .map_err(|e| super::problem::store_problem(what, e))
 }
 
 /// Runs a change to the store and the registry to its end even when the

@@ -550,7 +550,7 @@ impl AppState {
         e: DecodeError,
     ) -> Problem {
         match e {
-            DecodeError::Store(e) => super::request::store_problem("reading a rig", e),
+            DecodeError::Store(e) => super::problem::store_problem("reading a rig", e),
             DecodeError::Missing(blob) => {
                 let (this, id) = (self.clone(), rig.id.clone());
                 if self.store.shared() {
