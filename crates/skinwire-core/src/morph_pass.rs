@@ -154,7 +154,7 @@ impl Morph<'_> {
         let mut none: [[f32; 3]; 0] = [];
         let nrm: &mut [[f32; 3]] = if with_normals { normals } else { &mut none };
         let add = |lo: usize, hi: usize, pos: &mut [[f32; 3]], nrm: &mut [[f32; 3]]| {
-            let chunk = Chunk { lo, hi, spans };
+            let chunk = Chunk::of(lo as u32, hi as u32, spans);
             // SAFETY: this function's contract (the table is this CPU's).
             unsafe { chunk.accumulate(m, weights, pos, nrm, pass.axpy) };
         };
@@ -174,11 +174,7 @@ impl Morph<'_> {
         );
         let is_touched = |c: usize| touched[c / 64] >> (c % 64) & 1 == 1;
         let skin = |&(lo, hi): &(u32, u32)| {
-            let chunk = Chunk {
-                lo: lo as usize,
-                hi: hi as usize,
-                spans,
-            };
+            let chunk = Chunk::of(lo, hi, spans);
             // SAFETY: this function's contract; each chunk writes its own
             // moved vertices of the scratch.
             unsafe { chunk.skin(m, pass, &rows, &is_touched, &moved_out) };
@@ -188,11 +184,7 @@ impl Morph<'_> {
             blend_touched(m, binding, pass.cache, &rows, &is_touched, &moved_out);
         }
         let write = |&(lo, hi): &(u32, u32)| {
-            let chunk = Chunk {
-                lo: lo as usize,
-                hi: hi as usize,
-                spans,
-            };
+            let chunk = Chunk::of(lo, hi, spans);
             let nrm = with_normals.then_some(&out_normals[..]);
             // SAFETY: this function's contract; each chunk writes its own
             // moved vertices of the frame.
@@ -212,7 +204,16 @@ struct Chunk<'a> {
     spans: &'a [(u32, u32)],
 }
 
-impl Chunk<'_> {
+impl<'a> Chunk<'a> {
+    /// The chunk `lo..hi` of the frame whose touched spans are `spans`.
+    fn of(lo: u32, hi: u32, spans: &'a [(u32, u32)]) -> Self {
+        Self {
+            lo: lo as usize,
+            hi: hi as usize,
+            spans,
+        }
+    }
+
     /// The touched spans cut to the chunk.
     fn spans(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let first = self.spans.partition_point(|&(_, b)| b as usize <= self.lo);
