@@ -1,6 +1,6 @@
 //! The REST contract, in process through `app(state)` (issue 4).
 
-mod common;
+use crate::common;
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};

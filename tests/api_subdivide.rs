@@ -3,7 +3,7 @@
 //! whose GLB imports again and deforms as the core says, it survives a
 //! restart, the original is unchanged, and bad input is problem+json.
 
-mod common;
+use crate::common;
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};

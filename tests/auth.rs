@@ -5,7 +5,7 @@
 //! once, for rotation. A page from another origin cannot open a stream
 //! unless that origin is allowed.
 
-mod common;
+use crate::common;
 
 use axum::body::Body;
 use axum::http::Request;

@@ -4,7 +4,7 @@
 //! are closed; WebSocket sessions past theirs are refused before the
 //! upgrade. Each runs the product's accept loop on a real socket.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -5,7 +5,7 @@
 //! bit; bad targets and weights are refused; compact (16-bit) deltas stay
 //! within `DELTA_TOLERANCE` of the f32 sum, and large deltas stay exact.
 
-mod common;
+use crate::common;
 
 use common::{backends, bbox_diagonal, max_dist};
 use glam::{Quat, Vec3};

@@ -4,8 +4,6 @@
 //! in f64 from the same f32 skinning matrices (blend, cofactor matrix,
 //! normalise): the bound the tests hold is stated from that.
 
-mod common;
-
 use glam::{DMat3, DVec3};
 use skinwire::procedural::MeshKind;
 use skinwire::skin::{

@@ -3,7 +3,7 @@
 //! (long runs of few joint sets), uniform random weights (a set per
 //! vertex) and the realistic humanoid (short runs of many sets).
 
-mod common;
+use crate::common;
 
 use common::{backends, max_dist};
 use skinwire::procedural::MeshKind;

@@ -1,7 +1,7 @@
 //! Property tests of the skinning core on random skeletons, poses and
 //! vertices (issue 2, test 5, and fast-versus-reference).
 
-mod common;
+use crate::common;
 
 use common::{all_impls, bbox_diagonal};
 use glam::{Mat4, Quat, Vec3};

@@ -4,7 +4,7 @@
 //! that holds the frame, and its witness vertices' range (issue 4,
 //! WebSocket throughput).
 
-mod common;
+use crate::common;
 
 use common::{backends, bbox, fast, pose_each};
 use glam::Quat;

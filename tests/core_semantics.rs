@@ -1,6 +1,6 @@
 //! The skinning core against analytic expectations (issue 2, tests 1–4, 6, 8).
 
-mod common;
+use crate::common;
 
 use common::{all_impls, max_dist};
 use glam::{Mat4, Quat, Vec3};

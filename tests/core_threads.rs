@@ -2,7 +2,7 @@
 //! without morph targets (whose pass splits its touched vertices over the
 //! threads too).
 
-mod common;
+use crate::common;
 
 use common::{backends, fast, pose_each};
 use glam::Quat;

@@ -14,7 +14,7 @@
 //! subdivisions, big batches) and mutate their sizes with a fixed seed,
 //! so a run is the same run every time.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -7,7 +7,7 @@
 //! `SKINWIRE_CRASH_ROUNDS` sets the rounds (20 by default); the seed is
 //! printed, and `SKINWIRE_CRASH_SEED` replays one.
 
-mod common;
+use crate::common;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};

@@ -12,7 +12,7 @@
 //! namespaces. CI runs as root; the test fails (it does not skip) where
 //! neither is available.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::Command;

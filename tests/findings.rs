@@ -7,7 +7,7 @@
 //! another build: the build before the fix fails every one of them
 //! (docs/reliability.md, "Issue 24", has the run).
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::net::TcpStream;

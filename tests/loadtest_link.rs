@@ -3,7 +3,7 @@
 //! `16 + 12·N`, q16 `40 + 6·N`, mq16 below q16), every mq16 frame the
 //! viewer got decoded, and the viewer got frames in every encoding.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

@@ -3,7 +3,7 @@
 //! three `skinwire serve` processes with `--store nats://… --fanout
 //! nats://…`. Nothing is mocked.
 
-mod common;
+use crate::common;
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};

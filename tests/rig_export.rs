@@ -2,7 +2,7 @@
 //! rig survives export and re-import unchanged, and a posed GLB carries the
 //! deformed vertices with the source's UVs, materials and textures (issue 3).
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::Command;

@@ -2,7 +2,7 @@
 //! counts from the fixtures' MANIFEST, the glTF scene-graph rules, and the
 //! edge cases (rigid attachments, morph targets, zero weights, non-triangles).
 
-mod common;
+use crate::common;
 
 use base64::Engine;
 use common::max_dist;

@@ -6,7 +6,7 @@
 //! of no motion, a pose over layers, and MorphArm's morph weights at half
 //! weight. Bad layers get their problem.
 
-mod common;
+use crate::common;
 
 use common::service::{TempDir, call, post_json, state_in, upload};
 use glam::Quat;

@@ -5,7 +5,7 @@
 //! read with the gltf crate: `POSITION + Σ wᵢ·Δᵢ` moved by the node's rest
 //! world transform, normals `normalize(N·(n + Σ wᵢ·Δnᵢ))`.
 
-mod common;
+use crate::common;
 
 use common::service::{TempDir, call, fixture, post_json, state_in, upload};
 use glam::{Mat3, Mat4, Vec3};

@@ -1,7 +1,7 @@
 //! skinwire's LBS against three.js's CPU skinning (`SkinnedMesh.applyBoneTransform`),
 //! kept as golden files made by `tools/peer/make-golden.mjs` (issue 3).
 
-mod common;
+use crate::common;
 
 use common::{bbox_diagonal, max_dist};
 use serde::Deserialize;

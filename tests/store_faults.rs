@@ -6,7 +6,7 @@
 //! of `FsStore` that sleeps before a chosen operation), so that the request
 //! deadline falls while the write is under way.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::Duration;

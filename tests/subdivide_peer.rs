@@ -3,7 +3,7 @@
 //! again and deforms it the same, and three.js (r187, `tools/peer`)
 //! imports it and skins it to the same positions.
 
-mod common;
+use crate::common;
 
 use std::ffi::OsStr;
 

@@ -6,7 +6,7 @@
 //! Every expectation is computed from geometry here (areas, edge counts,
 //! midpoints, the arm's analytic weights), not from the subdivision code.
 
-mod common;
+use crate::common;
 
 /// Subdivision here is never stopped.
 static NEVER: skinwire::skin::Cancel = skinwire::skin::Cancel::never();

@@ -3,7 +3,7 @@
 //! another tenant's rig is 404 on every route of `ROUTES`, word for word
 //! what a missing rig answers; quotas bound what one tenant holds.
 
-mod common;
+use crate::common;
 
 use common::service::{TempDir, spawn_server, state_in};
 use common::tenants::{Answer, assert_apart, get, request, upload};

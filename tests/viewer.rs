@@ -4,7 +4,7 @@
 //! fails here rather than as a blank page. The page itself runs in
 //! `viewer_browser`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 

@@ -8,7 +8,7 @@
 //! `SKINWIRE_SCREENSHOTS=docs/screenshots cargo test --release --test
 //! viewer_browser` also keeps its screenshots there (the README shows one).
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

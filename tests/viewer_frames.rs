@@ -5,7 +5,7 @@
 //! reads from it; and frames it must refuse. Run by `node --test
 //! viewer/test/frames.test.mjs`.
 
-mod common;
+use crate::common;
 
 use bytes::BytesMut;
 use common::load_fixture;

@@ -2,7 +2,7 @@
 //! WebSocket throughput). Expectations are computed here from the layout's
 //! definition, not by calling the encoder twice.
 
-mod common;
+use crate::common;
 
 use bytes::BytesMut;
 use common::{bbox, q16_range};

@@ -4,7 +4,7 @@
 //! decode every frame they are sent; corrupt or truncated frames are
 //! errors, never a crash or a wrong mesh.
 
-mod common;
+use crate::common;
 
 use common::{busiest_joint, load_fixture, rotation_clip};
 use skinwire::procedural::MeshKind;
