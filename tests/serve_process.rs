@@ -33,7 +33,7 @@ async fn sigterm_closes_streams_with_1001_and_exits_0() {
             "--data",
         ])
         .arg(&data)
-        .env("NO_COLOR", "1")
+        .env_remove("NO_COLOR")
         .env("RUST_LOG", "info")
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -45,6 +45,8 @@ async fn sigterm_closes_streams_with_1001_and_exits_0() {
         line.contains("listening on http://") && line.contains(&data.display().to_string()),
         "{line}"
     );
+    // Its stdout is a pipe, not a terminal: plain text, no colour codes.
+    assert!(!line.contains('\x1b'), "escape codes in {line:?}");
     let addr = line
         .split("http://")
         .nth(1)
