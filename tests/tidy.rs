@@ -701,3 +701,46 @@ fn the_diagram_is_the_allowed_table() {
         "ARCHITECTURE.md's diagram and tidy's ALLOWED differ"
     );
 }
+
+/// With `autotests = false`, a test file that is neither a module of
+/// `tests/it.rs` nor a `[[test]]` of the manifest is never compiled, and
+/// its tests silently never run: every file is exactly one of the two.
+#[test]
+fn every_test_file_is_in_a_test_binary() {
+    let it = std::fs::read_to_string(root().join("tests/it.rs")).unwrap();
+    let modules: BTreeSet<String> = it
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("mod ")?.strip_suffix(';'))
+        .map(str::to_owned)
+        .collect();
+    let manifest = std::fs::read_to_string(root().join("Cargo.toml")).unwrap();
+    let binaries: BTreeSet<String> = manifest
+        .lines()
+        .filter_map(|l| {
+            l.trim()
+                .strip_prefix("path = \"tests/")?
+                .strip_suffix(".rs\"")
+        })
+        .map(str::to_owned)
+        .collect();
+    assert!(binaries.contains("it"), "tests/it.rs is a [[test]]");
+    let mut wrong = Vec::new();
+    for e in std::fs::read_dir(root().join("tests")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_none_or(|x| x != "rs") {
+            continue;
+        }
+        let stem = p.file_stem().unwrap().to_string_lossy().to_string();
+        if stem == "it" {
+            continue;
+        }
+        if modules.contains(&stem) == binaries.contains(&stem) {
+            wrong.push(stem);
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "in no test binary, or in two: {wrong:?} (add each to tests/it.rs or a [[test]])"
+    );
+    assert!(modules.contains("common"), "the helpers are a module of it");
+}
