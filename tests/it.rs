@@ -17,6 +17,7 @@ mod cli;
 mod connections;
 mod core_clips;
 mod core_curvature;
+mod core_hits;
 mod core_layers;
 mod core_morph;
 mod core_normals_precision;

@@ -42,6 +42,7 @@ pub mod clip;
 pub mod curvature;
 pub mod dual_quat;
 pub mod error;
+pub mod hits;
 pub mod kernels;
 pub mod lanes;
 pub mod layer;
