@@ -136,6 +136,10 @@ tags:
   - name: deform
   - name: subdivision
     description: The paper's triangle subdivision near joints and its skin-quality metrics.
+  - name: surface
+    description: >-
+      Raycasts, nearest points and per-joint boxes on the deformed surface,
+      for every method.
   - name: streams
   - name: operations
   - name: viewer
@@ -485,6 +489,117 @@ paths:
         "401": { $ref: "#/components/responses/Problem" }
         "403": { $ref: "#/components/responses/Problem" }
         "404": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/raycast:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [surface]
+      operationId: raycast
+      summary: Where rays meet the posed surface
+      description: |
+        Poses the rig as `deform` does (a pose, a clip at a time, or clip layers,
+        with morph weights) and casts each ray against the deformed triangles of
+        every primitive, in the frame's space (glTF world space for a skinned
+        mesh). A ray meets both faces of a triangle; distances are along the
+        normalised direction. `hits: closest` (the default) reports each ray's
+        nearest hit, `all` every hit nearest first, at most `max_hits` (default
+        16; rays × `max_hits` at most 16,384). The answers equal testing every
+        triangle: the tree (built once per rig at rest, refitted per frame)
+        only skips boxes that cannot hold a hit. A zero or non-finite
+        direction, a non-finite origin, a negative `max_distance` or more than
+        1,024 rays is 422 `invalid-query`; the job's cost (every ray may meet
+        every triangle) is checked against `--max-job-cost` first.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/RaycastRequest" }
+      responses:
+        "200":
+          description: Each ray's hits, in the order of `rays`.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/RaycastAnswer" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "406": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/nearest:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [surface]
+      operationId: nearest
+      summary: The nearest points of the posed surface
+      description: |
+        Poses the rig as `deform` does and finds, for each query point, the
+        nearest point of the deformed surface, with the same fields as a ray
+        hit (`distance` from the query point). `null` where nothing is within
+        `max_distance`. At most 1,024 points; a non-finite point or a negative
+        `max_distance` is 422 `invalid-query`.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/NearestRequest" }
+      responses:
+        "200":
+          description: Each point's nearest surface point, in the order of `points`.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/NearestAnswer" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "406": { $ref: "#/components/responses/Problem" }
+        "408": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "421": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+        "503": { $ref: "#/components/responses/Problem" }
+  /v1/rigs/{id}/bounds:
+    parameters:
+      - $ref: "#/components/parameters/RigId"
+    post:
+      tags: [surface]
+      operationId: bounds
+      summary: The posed frame's box and each joint's
+      description: |
+        Poses the rig as `deform` does and answers the frame's box and, for
+        each joint that dominates any vertex (its largest weight), the box of
+        the vertices it dominates (`joint_rule: dominant`): the boxes
+        partition the mesh, and their union is the frame's box.
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/BoundsRequest" }
+      responses:
+        "200":
+          description: The boxes.
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/BoundsAnswer" }
+        "400": { $ref: "#/components/responses/Problem" }
+        "401": { $ref: "#/components/responses/Problem" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "406": { $ref: "#/components/responses/Problem" }
         "408": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "415": { $ref: "#/components/responses/Problem" }
@@ -999,6 +1114,137 @@ components:
         clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
         layers: { anyOf: [{ $ref: "#/components/schemas/Layers" }, { type: "null" }] }
         normals: { type: boolean, default: false }
+    Ray:
+      type: object
+      additionalProperties: false
+      required: [origin, direction]
+      properties:
+        origin: { $ref: "#/components/schemas/Vec3" }
+        direction:
+          allOf: [{ $ref: "#/components/schemas/Vec3" }]
+          description: Any non-zero length; normalised by the server.
+        max_distance:
+          description: The farthest hit that counts (absent or null, any).
+          anyOf: [{ type: number, minimum: 0 }, { type: "null" }]
+    RaycastRequest:
+      type: object
+      additionalProperties: false
+      required: [rays]
+      description: Exactly one of pose, clip or layers, as for `deform`.
+      properties:
+        method: { $ref: "#/components/schemas/Method" }
+        pose: { anyOf: [{ $ref: "#/components/schemas/Pose" }, { type: "null" }] }
+        clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
+        layers: { anyOf: [{ $ref: "#/components/schemas/Layers" }, { type: "null" }] }
+        rays:
+          type: array
+          maxItems: 1024
+          items: { $ref: "#/components/schemas/Ray" }
+        hits: { type: string, enum: [closest, all], default: closest }
+        max_hits:
+          description: With `hits` `all`, hits reported per ray (default 16).
+          anyOf: [{ type: integer, minimum: 1, maximum: 256 }, { type: "null" }]
+    NearestRequest:
+      type: object
+      additionalProperties: false
+      required: [points]
+      description: Exactly one of pose, clip or layers, as for `deform`.
+      properties:
+        method: { $ref: "#/components/schemas/Method" }
+        pose: { anyOf: [{ $ref: "#/components/schemas/Pose" }, { type: "null" }] }
+        clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
+        layers: { anyOf: [{ $ref: "#/components/schemas/Layers" }, { type: "null" }] }
+        points:
+          type: array
+          maxItems: 1024
+          items: { $ref: "#/components/schemas/Vec3" }
+        max_distance:
+          anyOf: [{ type: number, minimum: 0 }, { type: "null" }]
+    BoundsRequest:
+      type: object
+      additionalProperties: false
+      description: Exactly one of pose, clip or layers, as for `deform`.
+      properties:
+        method: { $ref: "#/components/schemas/Method" }
+        pose: { anyOf: [{ $ref: "#/components/schemas/Pose" }, { type: "null" }] }
+        clip: { anyOf: [{ $ref: "#/components/schemas/ClipRef" }, { type: "null" }] }
+        layers: { anyOf: [{ $ref: "#/components/schemas/Layers" }, { type: "null" }] }
+    SurfaceHit:
+      type: object
+      required: [distance, point, normal, triangle, barycentric, joint]
+      properties:
+        distance: { type: number, minimum: 0 }
+        point: { $ref: "#/components/schemas/Vec3" }
+        normal:
+          allOf: [{ $ref: "#/components/schemas/Vec3" }]
+          description: >-
+            The unit normal there: the frame's normals interpolated and
+            renormalised where the rig has normals, else the triangle's own
+            (zero for a triangle of no area).
+        triangle:
+          type: object
+          required: [node, mesh, primitive, index]
+          properties:
+            node: { type: integer, minimum: 0 }
+            mesh: { type: integer, minimum: 0 }
+            primitive: { type: integer, minimum: 0, description: The primitive's index within the mesh. }
+            index: { type: integer, minimum: 0, description: The triangle's index within the primitive. }
+        barycentric:
+          allOf: [{ $ref: "#/components/schemas/Vec3" }]
+          description: For the triangle's three corners, in index order.
+        joint:
+          type: object
+          description: The joint with the largest weight at the point, its corners' weights interpolated.
+          required: [index, name]
+          properties:
+            index: { type: integer, minimum: 0 }
+            name: { type: string }
+    RaycastAnswer:
+      type: object
+      required: [rays]
+      properties:
+        rays:
+          type: array
+          items:
+            type: object
+            required: [hit, found, hits]
+            properties:
+              hit: { type: boolean }
+              found: { type: integer, minimum: 0, description: Hits found; more than `hits` holds when `max_hits` cut them. }
+              hits:
+                type: array
+                items: { $ref: "#/components/schemas/SurfaceHit" }
+    NearestAnswer:
+      type: object
+      required: [points]
+      properties:
+        points:
+          type: array
+          items:
+            anyOf: [{ $ref: "#/components/schemas/SurfaceHit" }, { type: "null" }]
+    BoundsAnswer:
+      type: object
+      required: [bounds, joint_rule, joints]
+      properties:
+        bounds:
+          anyOf:
+            - type: object
+              required: [min, max]
+              properties:
+                min: { $ref: "#/components/schemas/Vec3" }
+                max: { $ref: "#/components/schemas/Vec3" }
+            - type: "null"
+        joint_rule: { type: string, enum: [dominant] }
+        joints:
+          type: array
+          items:
+            type: object
+            required: [index, name, min, max]
+            properties:
+              index: { type: integer, minimum: 0 }
+              name: { type: string }
+              min: { $ref: "#/components/schemas/Vec3" }
+              max: { $ref: "#/components/schemas/Vec3" }
     Layers:
       type: array
       minItems: 1

@@ -281,6 +281,56 @@ fn probe(rng: &mut Rng, t: &mut Targets, route: &str, verb: &str) -> Option<Prob
             let what = body.to_string();
             json_probe("POST", format!("/v1/rigs/{rig}/analyze"), body, what)
         }
+        ("/v1/rigs/{id}/raycast", "POST") => {
+            // As many rays as fit in 4 KB (about 60 bytes each), half of
+            // them asking for every hit: each may meet every triangle.
+            let n = rng.range(0, 60) as usize;
+            let rays: Vec<Value> = (0..n)
+                .map(|_| {
+                    let mut c = || (rng.range(0, 2000) as f64 - 1000.0) / 100.0;
+                    json!({"origin": [c(), c(), c()], "direction": [c(), c(), c()]})
+                })
+                .collect();
+            let mut body = json!({"method": method(rng), "pose": pose(rng, joints), "rays": rays});
+            if rng.range(0, 1) == 1 {
+                body["hits"] = json!("all");
+                body["max_hits"] = json!(rng.range(1, 256));
+            }
+            json_probe(
+                "POST",
+                format!("/v1/rigs/{rig}/raycast"),
+                body,
+                format!("{n} rays"),
+            )
+        }
+        ("/v1/rigs/{id}/nearest", "POST") => {
+            let n = rng.range(0, 120) as usize;
+            let points: Vec<Value> = (0..n)
+                .map(|_| {
+                    json!([
+                        rng.range(0, 40) as f64 - 20.0,
+                        rng.range(0, 40) as f64 - 20.0,
+                        rng.range(0, 40) as f64 - 20.0
+                    ])
+                })
+                .collect();
+            let body = json!({"method": method(rng), "pose": pose(rng, joints), "points": points});
+            json_probe(
+                "POST",
+                format!("/v1/rigs/{rig}/nearest"),
+                body,
+                format!("{n} points"),
+            )
+        }
+        ("/v1/rigs/{id}/bounds", "POST") => {
+            let body = json!({"method": method(rng), "pose": pose(rng, joints)});
+            json_probe(
+                "POST",
+                format!("/v1/rigs/{rig}/bounds"),
+                body,
+                String::new(),
+            )
+        }
         // The WebSocket routes are measured with their messages below; over
         // plain HTTP they answer 426 at once.
         ("/v1/rigs/{id}/stream", "GET") => get(format!("/v1/rigs/{rig}/stream")),

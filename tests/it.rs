@@ -10,6 +10,7 @@
 
 mod common;
 
+mod api_hits;
 mod api_rest;
 mod api_subdivide;
 mod auth;

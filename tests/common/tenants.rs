@@ -176,6 +176,20 @@ fn case(path: &str, method: &str, id: &str) -> Option<(String, Option<String>, b
             json(serde_json::json!({"joints": ["node_3"], "pose": {"joints": {}}})),
             false,
         ),
+        ("/v1/rigs/{id}/raycast", "POST") => (
+            p,
+            json(serde_json::json!({"pose": {"joints": {}},
+                "rays": [{"origin": [0, 0, 5], "direction": [0, 0, -1]}]})),
+            false,
+        ),
+        ("/v1/rigs/{id}/nearest", "POST") => (
+            p,
+            json(serde_json::json!({"pose": {"joints": {}}, "points": [[0, 0, 0]]})),
+            false,
+        ),
+        ("/v1/rigs/{id}/bounds", "POST") => {
+            (p, json(serde_json::json!({"pose": {"joints": {}}})), false)
+        }
         ("/v1/rigs/{id}/stream", "GET") => (p, None, true),
         ("/v1/rigs/{id}/watch", "GET") => (format!("{p}?channel=probe"), None, true),
         _ => return None,

@@ -3,7 +3,7 @@
 //! depth is about log₂ of the triangles over [`LEAF`], whatever the mesh),
 //! built once from the rest pose and refitted to each frame.
 
-use super::{Aabb, HitError, Triangles};
+use super::shapes::{Aabb, HitError, Triangles};
 
 /// Most triangles a leaf holds.
 pub const LEAF: usize = 4;

@@ -2,7 +2,7 @@
 //! dominates (its largest weight; ties to the lower joint), so the boxes
 //! partition the mesh and their union is the frame's box.
 
-use super::Aabb;
+use super::shapes::Aabb;
 use crate::bindings::Influences;
 
 /// One box per joint of `joint_count` (empty where a joint dominates no

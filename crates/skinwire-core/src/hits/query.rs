@@ -4,7 +4,8 @@
 //! triangle index; the tree only skips boxes that are padded well past the
 //! tests' rounding.
 
-use super::{Aabb, Bvh, HitError, QueryPoint, Ray, Triangles};
+use super::bvh::Bvh;
+use super::shapes::{Aabb, HitError, QueryPoint, Ray, Triangles};
 use crate::bindings::Influences;
 
 /// Which hits a raycast reports.

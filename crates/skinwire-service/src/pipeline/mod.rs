@@ -13,6 +13,8 @@
 //!   [`deform_pose`] is its last step, for callers that hold a pose
 //!   ([`mod@deform`] also holds [`encode_document`]).
 //! - [`error`]: why a frame was not made.
+//! - [`hits`] answers raycasts, nearest points and per-joint boxes on a
+//!   deformed frame, located on the rig's glTF ([`HitSurface`]).
 //! - [`render`] makes a stream frame straight into its outgoing buffer;
 //!   [`encode_document`] a whole REST or CLI answer from a deformed frame.
 //!
@@ -21,6 +23,7 @@
 
 pub mod deform;
 pub mod error;
+pub mod hits;
 pub mod keyframes;
 pub mod layers;
 pub mod morph;
@@ -30,6 +33,7 @@ pub mod workspace;
 
 pub use deform::{Document, Settings, deform, deform_pose, deform_posed, encode_document, method};
 pub use error::{EncodeError, FrameError, RequestError};
+pub use hits::HitSurface;
 pub use layers::{LayerError, LayerPlan, clip_sel};
 pub use morph::{MorphError, default_morph, fill_morph};
 pub use render::{FrameSpec, render};

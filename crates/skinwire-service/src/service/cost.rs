@@ -80,6 +80,20 @@ pub enum Work {
         /// Methods compared.
         methods: usize,
     },
+    /// A surface query (`raycast`, `nearest`, `bounds`): one frame, the
+    /// rig's tree built (`3 T log T`; counted every time, as the estimate
+    /// does not know whether an earlier query built it) and refitted
+    /// (`3 T`), and per query at most every triangle: a ray along a stack
+    /// of coplanar triangles meets them all, so `T` is the honest bound,
+    /// though a typical ray visits about `log T` nodes.
+    Query {
+        /// The frame's own units ([`Work::Frame`]).
+        frame: u64,
+        /// Triangles the tree holds (0 for `bounds`, which needs none).
+        triangles: usize,
+        /// Rays or points.
+        queries: usize,
+    },
     /// `subdivide`: every level makes at most the triangle budget's worth
     /// of triangles (the core stops at the budget before a level's
     /// output exists), sorts their edges, and the result is written and
@@ -194,6 +208,17 @@ impl Work {
         }
     }
 
+    /// A surface query of `rig`: `queries` rays or points on a frame posed
+    /// from `layers` clip layers (`tree`: whether it needs the triangles'
+    /// tree; `bounds` does not).
+    pub fn query(rig: &Rig, normals: bool, layers: usize, queries: usize, tree: bool) -> Self {
+        Work::Query {
+            frame: Self::layered_frame(rig, normals, layers).units(),
+            triangles: if tree { rig.triangle_count() } else { 0 },
+            queries,
+        }
+    }
+
     /// `poses` frames of `rig`.
     pub fn batch(rig: &Rig, poses: usize, normals: bool) -> Self {
         Work::Batch {
@@ -246,6 +271,17 @@ impl Work {
             } => frame_units(vertices, influences, normals)
                 .saturating_add(morph)
                 .saturating_mul(poses as u64),
+            Work::Query {
+                frame,
+                triangles,
+                queries,
+            } => {
+                let t = triangles as u64;
+                let tree = t.saturating_mul(3 * log2(triangles) + 3);
+                frame
+                    .saturating_add(tree)
+                    .saturating_add(t.saturating_mul(queries as u64))
+            }
             Work::Binding {
                 vertices,
                 influences,
@@ -320,6 +356,14 @@ impl Work {
             Work::Batch {
                 poses, vertices, ..
             } => ("batch", format!("{poses} frames of {vertices} vertices")),
+            Work::Query {
+                triangles, queries, ..
+            } => (
+                "query",
+                format!(
+                    "{queries} queries on a frame of {triangles} triangles (each may meet every one)"
+                ),
+            ),
             Work::Binding {
                 vertices, joints, ..
             } => (

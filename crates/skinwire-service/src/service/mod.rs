@@ -11,6 +11,7 @@ pub mod cost;
 pub mod delivery;
 pub mod frame_buffers;
 pub mod gate;
+pub mod hits;
 pub mod listener;
 pub mod metrics;
 pub mod new_rig;
@@ -54,6 +55,9 @@ pub const ROUTES: &[(&str, &[&str])] = &[
     ("/v1/rigs/{id}/deform/batch", &["POST"]),
     ("/v1/rigs/{id}/subdivide", &["POST"]),
     ("/v1/rigs/{id}/analyze", &["POST"]),
+    ("/v1/rigs/{id}/raycast", &["POST"]),
+    ("/v1/rigs/{id}/nearest", &["POST"]),
+    ("/v1/rigs/{id}/bounds", &["POST"]),
     ("/v1/rigs/{id}/stream", &["GET"]),
     ("/v1/rigs/{id}/watch", &["GET"]),
     ("/openapi.yaml", &["GET"]),
@@ -79,6 +83,9 @@ pub fn app(state: AppState) -> Router {
         .route("/v1/rigs/{id}/deform/batch", post(api::deform_batch))
         .route("/v1/rigs/{id}/subdivide", post(subdivide::subdivide))
         .route("/v1/rigs/{id}/analyze", post(subdivide::analyze))
+        .route("/v1/rigs/{id}/raycast", post(hits::raycast))
+        .route("/v1/rigs/{id}/nearest", post(hits::nearest))
+        .route("/v1/rigs/{id}/bounds", post(hits::bounds))
         .route("/v1/rigs/{id}/stream", get(ws::stream))
         .route("/v1/rigs/{id}/watch", get(ws::watch))
         .route_layer(middleware::from_fn_with_state(state.clone(), authorize));

@@ -241,6 +241,9 @@ impl From<RequestError> for Problem {
             RequestError::Wire(WireError::Invalid(m)) => {
                 Problem::unprocessable("invalid-pose", "Invalid pose", m)
             }
+            RequestError::Wire(WireError::Query(m)) => {
+                Problem::unprocessable("invalid-query", "Invalid query", m)
+            }
         }
     }
 }

@@ -4,13 +4,15 @@
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
 
 use serde::{Deserialize, Serialize};
 
 use super::pool::WorkspacePool;
+use crate::pipeline::HitSurface;
 use crate::rig::{Rig, RigSummary};
 use crate::skin::bones_blending::BonesBlendingBinding;
+use crate::skin::hits::HitError;
 use crate::wire::bones_blending::BonesBlendingJson;
 
 /// What `meta.json` holds: everything the API reports about a rig without
@@ -89,9 +91,21 @@ pub struct LoadedRig {
     pub binding: RwLock<Arc<BonesBlendingBinding>>,
     /// Per-frame workspaces.
     pub pool: Arc<WorkspacePool>,
+    /// The triangles' tree for surface queries, built at the first one.
+    pub surface: OnceLock<Arc<HitSurface>>,
 }
 
 impl LoadedRig {
+    /// The rig's surface tree, built now if no query has built it yet (two
+    /// first queries at once may both build it; one is kept).
+    pub fn surface(&self) -> Result<Arc<HitSurface>, HitError> {
+        if let Some(s) = self.surface.get() {
+            return Ok(Arc::clone(s));
+        }
+        let built = Arc::new(HitSurface::of(&self.rig)?);
+        Ok(Arc::clone(self.surface.get_or_init(|| built)))
+    }
+
     /// Bytes of the vertex and binding arrays (positions, normals, weights,
     /// the bones-blending blocks, triangles and UVs).
     pub fn array_bytes(&self) -> usize {
@@ -112,8 +126,13 @@ impl LoadedRig {
     /// images and binding. Per-frame workspaces are counted apart
     /// ([`WorkspacePool::workspace_bytes`]): they scale with concurrency,
     /// not with the rig.
+    /// The surface tree is counted as if built (about 44 bytes a
+    /// triangle, [`HitSurface::bytes_for`]), so a query never takes the
+    /// registry past its budget unseen.
     pub fn resident_bytes(&self) -> usize {
-        self.rig.heap_bytes() + self.binding().heap_bytes()
+        self.rig.heap_bytes()
+            + self.binding().heap_bytes()
+            + HitSurface::bytes_for(self.rig.triangle_count())
     }
 
     /// The current binding.

@@ -413,6 +413,7 @@ impl AppState {
             rig,
             binding: RwLock::new(Arc::new(binding)),
             pool,
+            surface: std::sync::OnceLock::new(),
         })
     }
 

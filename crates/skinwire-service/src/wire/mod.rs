@@ -10,6 +10,7 @@
 pub mod body;
 pub mod bones_blending;
 pub mod frame;
+pub mod hits;
 pub mod layer;
 pub mod mq16;
 pub mod pose;
@@ -34,6 +35,10 @@ pub enum WireError {
     /// A field holds a value outside its documented range.
     #[error("{0}")]
     Invalid(String),
+    /// A surface query (a ray, a point, a count) outside its documented
+    /// range.
+    #[error("{0}")]
+    Query(String),
     /// Valid JSON in a combination the protocol does not allow (two of
     /// a one-of, a missing companion field, a number out of range).
     #[error("{0}")]

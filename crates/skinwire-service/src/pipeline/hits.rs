@@ -1,0 +1,173 @@
+//! Questions about a deformed frame's surface (raycasts, nearest points,
+//! per-joint boxes), answered by the core's `hits` on the frame the
+//! pipeline made, and located on the rig: each triangle as its glTF node,
+//! mesh, primitive and index, each hit's joint by the rig's joint order.
+
+use crate::rig::Rig;
+use crate::skin::Frame;
+use crate::skin::hits::{self, Aabb, Bvh, HitError, HitMode, QueryPoint, Ray, RayHit, Triangles};
+use crate::wire::hits::{RayAnswer, SurfaceHit, TriangleRef};
+
+/// A rig's triangles and their tree, built once from the rest pose.
+#[derive(Debug)]
+pub struct HitSurface {
+    bvh: Bvh,
+    /// Per primitive, its first triangle in the tree's triangle order.
+    starts: Vec<usize>,
+}
+
+impl HitSurface {
+    /// The triangles of every primitive of `rig`, in the rig's vertex
+    /// order, and their tree at rest.
+    pub fn of(rig: &Rig) -> Result<HitSurface, HitError> {
+        let mut corners = Vec::with_capacity(rig.triangle_count());
+        let mut starts = Vec::with_capacity(rig.primitives.len());
+        for p in &rig.primitives {
+            starts.push(corners.len());
+            let base = p.first_vertex as u32;
+            corners.extend(
+                p.indices
+                    .chunks_exact(3)
+                    .map(|t| [base + t[0], base + t[1], base + t[2]]),
+            );
+        }
+        let triangles = Triangles::new(corners, rig.mesh.vertex_count())?;
+        Ok(HitSurface {
+            bvh: Bvh::build(triangles, rig.mesh.positions())?,
+            starts,
+        })
+    }
+
+    /// The tree.
+    pub fn bvh(&self) -> &Bvh {
+        &self.bvh
+    }
+
+    /// Triangles over all primitives.
+    pub fn triangle_count(&self) -> usize {
+        self.bvh.triangles().len()
+    }
+
+    /// Bytes held, for memory accounting.
+    pub fn heap_bytes(&self) -> usize {
+        self.bvh.heap_bytes() + self.starts.capacity() * 8
+    }
+
+    /// The most a surface of `triangles` triangles holds: its corners
+    /// twice (12 bytes each), the leaf order (4) and about one node per two
+    /// triangles (8 bytes a node, 4 a triangle), besides a few bytes per
+    /// primitive; the tree's own leaves hold at most four triangles, and
+    /// its nodes are at most twice its leaves.
+    pub fn bytes_for(triangles: usize) -> usize {
+        triangles.saturating_mul(12 + 12 + 4 + 16)
+    }
+
+    /// Where triangle `t` sits in `rig`'s glTF.
+    fn locate(&self, rig: &Rig, t: u32) -> TriangleRef {
+        let t = t as usize;
+        let k = self.starts.partition_point(|&s| s <= t).saturating_sub(1);
+        let p = &rig.primitives[k];
+        TriangleRef {
+            node: p.node,
+            mesh: p.mesh,
+            primitive: p.index,
+            index: t - self.starts[k],
+        }
+    }
+
+    /// A core hit, located and completed at the frame.
+    fn surface_hit(
+        &self,
+        rig: &Rig,
+        frame: &Frame,
+        t: u32,
+        distance: f64,
+        point: [f64; 3],
+        bary: [f64; 3],
+    ) -> SurfaceHit {
+        let tris = self.bvh.triangles();
+        SurfaceHit {
+            distance,
+            point,
+            normal: hits::surface_normal(tris, frame.positions(), frame.normals(), t, bary),
+            triangle: self.locate(rig, t),
+            barycentric: bary,
+            joint: hits::dominant_joint(rig.mesh.influences(), tris, t, bary),
+        }
+    }
+}
+
+/// The frame's tree boxes: the tree refitted to `frame`.
+fn boxes(surface: &HitSurface, frame: &Frame) -> Result<Vec<Aabb>, HitError> {
+    let mut boxes = Vec::new();
+    surface.bvh.refit(frame.positions(), &mut boxes)?;
+    Ok(boxes)
+}
+
+/// Every ray's hits on `frame` of `rig`.
+pub fn raycast(
+    rig: &Rig,
+    surface: &HitSurface,
+    frame: &Frame,
+    rays: &[Ray],
+    mode: HitMode,
+) -> Result<Vec<RayAnswer>, HitError> {
+    let boxes = boxes(surface, frame)?;
+    let mut found: Vec<RayHit> = Vec::new();
+    rays.iter()
+        .map(|ray| {
+            let n = hits::raycast(
+                &surface.bvh,
+                &boxes,
+                frame.positions(),
+                ray,
+                mode,
+                &mut found,
+            )?;
+            let hits = found
+                .iter()
+                .map(|h| {
+                    let point = ray.at(h.distance);
+                    surface.surface_hit(rig, frame, h.triangle, h.distance, point, h.barycentric)
+                })
+                .collect();
+            Ok(RayAnswer { hits, found: n })
+        })
+        .collect()
+}
+
+/// Each point's nearest point of `frame`'s surface, within `max_distance`.
+pub fn nearest(
+    rig: &Rig,
+    surface: &HitSurface,
+    frame: &Frame,
+    points: &[QueryPoint],
+    max_distance: f64,
+) -> Result<Vec<Option<SurfaceHit>>, HitError> {
+    let boxes = boxes(surface, frame)?;
+    points
+        .iter()
+        .map(|q| {
+            let hit = hits::nearest(&surface.bvh, &boxes, frame.positions(), q, max_distance)?;
+            Ok(hit.map(|h| {
+                surface.surface_hit(rig, frame, h.triangle, h.distance, h.point, h.barycentric)
+            }))
+        })
+        .collect()
+}
+
+/// The frame's box and each joint's (the box of the vertices it
+/// dominates; empty where it dominates none).
+pub fn joint_bounds(rig: &Rig, frame: &Frame) -> (Aabb, Vec<Aabb>) {
+    let mut all = Aabb::EMPTY;
+    frame.positions().iter().for_each(|p| all.grow(*p));
+    let mut joints = Vec::new();
+    let mesh = &rig.mesh;
+    hits::joint_bounds(
+        mesh.influences(),
+        frame.positions(),
+        mesh.skeleton().len(),
+        &mut joints,
+    );
+    (all, joints)
+}
