@@ -43,6 +43,8 @@ enum Command {
     },
     /// Deform a rig offline, through the same core as the service.
     Deform(cli::rig::DeformArgs),
+    /// Cast rays against a posed rig's surface, offline, as `POST …/raycast` does; JSON out.
+    Raycast(cli::hits::RaycastArgs),
     /// Subdivide the triangles near joints (paper §3, 1:3 or 1:4) into a new skinned GLB.
     Subdivide(cli::paper::SubdivideArgs),
     /// Measure skin quality (curvature, distance, volume) per method and joint, as JSON.
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         Command::Inspect { file } => cli::rig::inspect(&file),
         Command::Export { file, out } => cli::rig::export(&file, &out),
         Command::Deform(args) => cli::rig::deform(args),
+        Command::Raycast(args) => cli::hits::raycast(args),
         Command::Subdivide(args) => cli::paper::subdivide(args),
         Command::Analyze(args) => cli::paper::analyze(args),
         Command::Probe { url } => cli::probe::probe(&url),

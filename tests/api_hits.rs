@@ -410,3 +410,45 @@ async fn a_query_past_the_budget_is_refused_by_the_cost_model() {
         .assert_problem(422, "cost-exceeded");
     a.ok("raycast", rays(8)).await;
 }
+
+#[tokio::test]
+async fn the_cli_answers_what_rest_answers_and_refuses_in_one_line() {
+    let a = api(ServiceConfig::default()).await;
+    let source = json!({"method": "dqs", "clip": {"index": 0, "time": 1.25}});
+    let positions = a.frame(&source).await;
+    let rays: Vec<Value> = rays_at(&positions, 12)
+        .iter()
+        .map(|(o, d)| json!({"origin": o, "direction": d}))
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rays.json");
+    std::fs::write(&file, Value::from(rays.clone()).to_string()).unwrap();
+    let fixture = format!("{}/tests/fixtures/CesiumMan.gltf", env!("CARGO_MANIFEST_DIR"));
+    let run = |rays: &std::path::Path, extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_skinwire"))
+            .args(["raycast", "--rig", &fixture, "--animation", "0", "--time", "1.25"])
+            .args(["--method", "dqs", "--rays"])
+            .arg(rays)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for (extra, hits) in [(&[][..], json!("closest")), (&["--hits", "all", "--max-hits", "3"][..], json!("all"))] {
+        let out = run(&file, extra);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let cli: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let mut body = source.clone();
+        body["rays"] = Value::from(rays.clone());
+        body["hits"] = hits;
+        if extra.len() > 2 {
+            body["max_hits"] = json!(3);
+        }
+        assert_eq!(cli, a.ok("raycast", body).await, "{extra:?}");
+    }
+    std::fs::write(&file, r#"[{"origin": [0, 0, 0], "direction": [0, 0, 0]}]"#).unwrap();
+    let out = run(&file, &[]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("rays[0]: direction"), "{err}");
+}

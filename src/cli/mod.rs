@@ -1,5 +1,6 @@
 //! The commands' flags and what each does with them.
 
+pub mod hits;
 #[cfg(feature = "tools")]
 pub mod measure;
 pub mod paper;

@@ -1,5 +1,6 @@
 //! `skinwire inspect`, `export` and `deform`: one rig file in, its
-//! summary, its stored form or a posed frame out.
+//! summary, its stored form or a posed frame out; `posed`, the pose
+//! source `deform` and `raycast` share.
 
 use std::path::{Path, PathBuf};
 
@@ -77,9 +78,10 @@ pub fn inspect(file: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// `skinwire deform`.
+/// Where a posed frame's pose comes from, and its method: the arguments
+/// `deform` and `raycast` share.
 #[derive(clap::Args)]
-pub struct DeformArgs {
+pub struct SourceArgs {
     /// A GLB or self-contained glTF file.
     #[arg(long)]
     pub rig: PathBuf,
@@ -102,6 +104,14 @@ pub struct DeformArgs {
     /// Bones-blending configuration: {"binding": "geometric"|"weights", "joints": [...]}.
     #[arg(long)]
     pub bones_blending: Option<PathBuf>,
+}
+
+/// `skinwire deform`.
+#[derive(clap::Args)]
+pub struct DeformArgs {
+    /// The rig, the pose and the method.
+    #[command(flatten)]
+    pub source: SourceArgs,
     /// Compute normals too.
     #[arg(long)]
     pub normals: bool,
@@ -113,9 +123,11 @@ pub struct DeformArgs {
     pub out: PathBuf,
 }
 
-/// `skinwire deform`: one frame through the pipeline, written as asked.
-pub fn deform(a: DeformArgs) -> Result<(), String> {
+/// The rig of `a`, posed and deformed through the pipeline into a
+/// workspace, with normals if asked (`None`: where the rig has them).
+pub fn posed(a: &SourceArgs, normals: Option<bool>) -> Result<(rig::Rig, Workspace), String> {
     let rig = load_rig(&a.rig)?;
+    let normals = normals.unwrap_or(rig.mesh.normals().is_some());
     let skel = rig.mesh.skeleton();
     let config = match &a.bones_blending {
         Some(path) => BonesBlendingJson::from_slice(&read(path)?)
@@ -165,8 +177,14 @@ pub fn deform(a: DeformArgs) -> Result<(), String> {
         MethodArg::Rigid => MethodKind::Rigid,
     };
     let mut ws = Workspace::new(skel, rig.mesh.vertex_count());
-    let settings = pipeline::Settings::new(kind, a.normals);
+    let settings = pipeline::Settings::new(kind, normals);
     pipeline::deform(&rig, &binding, source, settings, &mut ws).map_err(|e| e.to_string())?;
+    Ok((rig, ws))
+}
+
+/// `skinwire deform`: one frame through the pipeline, written as asked.
+pub fn deform(a: DeformArgs) -> Result<(), String> {
+    let (rig, ws) = posed(&a.source, Some(a.normals))?;
     let document = match a.format {
         FormatArg::Frame => Document::Frame,
         FormatArg::Json => Document::Json,

@@ -113,45 +113,59 @@ fn count(what: &str, n: usize) -> Result<(), WireError> {
 impl RaycastBody {
     /// The rays as the core's, each checked (`rays[i]: …` on error).
     pub fn rays(&self) -> Result<Vec<Ray>, WireError> {
-        count("rays", self.rays.len())?;
-        self.rays
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                Ray::new(r.origin, r.direction, r.max_distance)
-                    .map_err(|e| WireError::Query(format!("rays[{i}]: {e}")))
-            })
-            .collect()
+        rays_of(&self.rays)
     }
 
     /// Which hits to report.
     pub fn mode(&self) -> Result<HitMode, WireError> {
-        let mode = self.mode_asked()?;
-        if let HitMode::All(m) = mode
-            && m.saturating_mul(self.rays.len()) > MOST_REPORTED_HITS
-        {
+        mode_of(self.hits, self.max_hits, self.rays.len())
+    }
+}
+
+/// Rays as sent, as the core's, each checked (`rays[i]: …` on error), at
+/// most [`MAX_QUERIES`]: for the REST body and the CLI's rays file.
+pub fn rays_of(rays: &[RayJson]) -> Result<Vec<Ray>, WireError> {
+    count("rays", rays.len())?;
+    rays.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            Ray::new(r.origin, r.direction, r.max_distance)
+                .map_err(|e| WireError::Query(format!("rays[{i}]: {e}")))
+        })
+        .collect()
+}
+
+/// Which hits `rays` rays report: `closest`, or `all` up to `max_hits`
+/// (default [`DEFAULT_MAX_HITS`]) with at most [`MOST_REPORTED_HITS`] in
+/// the answer.
+pub fn mode_of(
+    hits: HitsWanted,
+    max_hits: Option<usize>,
+    rays: usize,
+) -> Result<HitMode, WireError> {
+    let mode = match (hits, max_hits) {
+        (HitsWanted::Closest, None) => HitMode::Closest,
+        (HitsWanted::Closest, Some(_)) => {
+            return Err(WireError::Shape(
+                "\"max_hits\" goes with \"hits\": \"all\"".into(),
+            ));
+        }
+        (HitsWanted::All, None) => HitMode::All(DEFAULT_MAX_HITS),
+        (HitsWanted::All, Some(m)) if (1..=MOST_HITS).contains(&m) => HitMode::All(m),
+        (HitsWanted::All, Some(m)) => {
             return Err(WireError::Query(format!(
-                "{} rays × max_hits {m} could report more than {MOST_REPORTED_HITS} hits; send fewer rays or a smaller max_hits",
-                self.rays.len()
+                "max_hits {m} is outside 1 to {MOST_HITS}"
             )));
         }
-        Ok(mode)
+    };
+    if let HitMode::All(m) = mode
+        && m.saturating_mul(rays) > MOST_REPORTED_HITS
+    {
+        return Err(WireError::Query(format!(
+            "{rays} rays × max_hits {m} could report more than {MOST_REPORTED_HITS} hits; send fewer rays or a smaller max_hits"
+        )));
     }
-
-    /// The mode as asked, before the answer's bound.
-    fn mode_asked(&self) -> Result<HitMode, WireError> {
-        match (self.hits, self.max_hits) {
-            (HitsWanted::Closest, None) => Ok(HitMode::Closest),
-            (HitsWanted::Closest, Some(_)) => Err(WireError::Shape(
-                "\"max_hits\" goes with \"hits\": \"all\"".into(),
-            )),
-            (HitsWanted::All, None) => Ok(HitMode::All(DEFAULT_MAX_HITS)),
-            (HitsWanted::All, Some(m)) if (1..=MOST_HITS).contains(&m) => Ok(HitMode::All(m)),
-            (HitsWanted::All, Some(m)) => Err(WireError::Query(format!(
-                "max_hits {m} is outside 1 to {MOST_HITS}"
-            ))),
-        }
-    }
+    Ok(mode)
 }
 
 impl NearestBody {
