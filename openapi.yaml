@@ -511,10 +511,14 @@ paths:
         nearest hit, `all` every hit nearest first, at most `max_hits` (default
         16; rays × `max_hits` at most 16,384). The answers equal testing every
         triangle: the tree (built once per rig at rest, refitted per frame)
-        only skips boxes that cannot hold a hit. A zero or non-finite
-        direction, a non-finite origin, a negative `max_distance` or more than
-        1,024 rays is 422 `invalid-query`; the job's cost (every ray may meet
-        every triangle) is checked against `--max-job-cost` first.
+        only skips boxes that cannot hold a hit. A ray within about 10⁻⁸
+        radians of a triangle's plane does not hit it. A zero or non-finite
+        direction, a non-finite origin, a negative `max_distance`, more than
+        1,024 rays or a `max_hits` out of range is 422 `invalid-query`;
+        `max_hits` without `hits: all` is 400. The job's cost (every ray may
+        meet every triangle) is checked against `--max-job-cost` first; a
+        costly one runs as a long job, stopped at the deadline (408). A pose
+        that takes the frame past f32's range is 422 `invalid-pose`.
       requestBody:
         required: true
         content:

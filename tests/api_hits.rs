@@ -395,10 +395,58 @@ async fn bad_queries_are_problems_before_any_work() {
     );
 }
 
+#[test]
+fn the_surface_holds_no_more_than_the_registry_counts() {
+    for name in [
+        "CesiumMan.gltf",
+        "RiggedFigure.gltf",
+        "SimpleSkin.gltf",
+        "AnimatedMorphCube.glb",
+    ] {
+        let rig = common::load_fixture(name);
+        let s = skinwire::pipeline::HitSurface::of(&rig).unwrap();
+        assert_eq!(s.triangle_count(), rig.triangle_count());
+        let bound = skinwire::pipeline::HitSurface::bytes_for(rig.triangle_count())
+            + 8 * rig.primitives.len();
+        assert!(
+            s.heap_bytes() <= bound,
+            "{name}: {} > {bound}",
+            s.heap_bytes()
+        );
+    }
+}
+
+#[tokio::test]
+async fn a_posed_frame_past_f32_has_no_surface_to_ask_about() {
+    let a = api(ServiceConfig::default()).await;
+    let skel = a.rig.mesh.skeleton();
+    let mut joints = serde_json::Map::new();
+    for j in skel.joints().take(3) {
+        joints.insert(
+            skel.name(j).to_owned(),
+            json!({"scale": [1e30, 1e30, 1e30]}),
+        );
+    }
+    let pose = json!({"joints": joints});
+    for (route, body) in [
+        ("bounds", json!({"pose": pose})),
+        ("nearest", json!({"pose": pose, "points": [[0, 0, 0]]})),
+        (
+            "raycast",
+            json!({"pose": pose, "rays": [{"origin": [0, 0, 5], "direction": [0, 0, -1]}]}),
+        ),
+    ] {
+        a.post(route, body)
+            .await
+            .assert_problem(422, "invalid-pose");
+    }
+}
+
 #[tokio::test]
 async fn a_query_past_the_budget_is_refused_by_the_cost_model() {
-    // CesiumMan: 4,273 triangles. 512 rays may each meet every one: about
-    // 2.2M units, over a budget of 1M; 8 rays are not.
+    // CesiumMan: 4,273 triangles. 512 rays may each meet every one, at 4
+    // units a test: about 8.8M units, over a budget of 1M; 8 rays (137k,
+    // and the tree's first build, 180k) are not.
     let config = ServiceConfig {
         max_job_cost: 1_000_000,
         ..ServiceConfig::default()
@@ -423,19 +471,37 @@ async fn the_cli_answers_what_rest_answers_and_refuses_in_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("rays.json");
     std::fs::write(&file, Value::from(rays.clone()).to_string()).unwrap();
-    let fixture = format!("{}/tests/fixtures/CesiumMan.gltf", env!("CARGO_MANIFEST_DIR"));
+    let fixture = format!(
+        "{}/tests/fixtures/CesiumMan.gltf",
+        env!("CARGO_MANIFEST_DIR")
+    );
     let run = |rays: &std::path::Path, extra: &[&str]| {
         std::process::Command::new(env!("CARGO_BIN_EXE_skinwire"))
-            .args(["raycast", "--rig", &fixture, "--animation", "0", "--time", "1.25"])
+            .args([
+                "raycast",
+                "--rig",
+                &fixture,
+                "--animation",
+                "0",
+                "--time",
+                "1.25",
+            ])
             .args(["--method", "dqs", "--rays"])
             .arg(rays)
             .args(extra)
             .output()
             .unwrap()
     };
-    for (extra, hits) in [(&[][..], json!("closest")), (&["--hits", "all", "--max-hits", "3"][..], json!("all"))] {
+    for (extra, hits) in [
+        (&[][..], json!("closest")),
+        (&["--hits", "all", "--max-hits", "3"][..], json!("all")),
+    ] {
         let out = run(&file, extra);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let cli: Value = serde_json::from_slice(&out.stdout).unwrap();
         let mut body = source.clone();
         body["rays"] = Value::from(rays.clone());

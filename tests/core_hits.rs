@@ -302,3 +302,61 @@ fn joint_boxes_partition_the_frame_and_name_the_weighted_joint() {
         1
     );
 }
+
+#[test]
+fn a_stack_of_one_triangle_keeps_only_what_it_reports_and_counts_the_rest() {
+    // 1,000 copies of one triangle: every ray through it meets them all at
+    // one distance; `All(5)` reports the five lowest triangles and counts
+    // the thousand.
+    let p = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let t = Triangles::new(vec![[0, 1, 2]; 1000], 3).unwrap();
+    let (bvh, boxes) = tree(&t, &p);
+    let ray = Ray::new([0.2, 0.2, 1.0], [0.0, 0.0, -1.0], None).unwrap();
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    assert_eq!(
+        raycast(&bvh, &boxes, &p, &ray, HitMode::All(5), &mut a),
+        Ok(1000)
+    );
+    assert_eq!(
+        raycast_brute(&t, &p, &ray, HitMode::All(5), &mut b),
+        Ok(1000)
+    );
+    assert_eq!(a, b);
+    assert_eq!(
+        a.iter().map(|h| h.triangle).collect::<Vec<_>>(),
+        [0, 1, 2, 3, 4]
+    );
+    assert!(a.capacity() <= 64, "kept {} hits", a.capacity());
+    raycast(&bvh, &boxes, &p, &ray, HitMode::Closest, &mut a).unwrap();
+    assert_eq!(a[0].triangle, 0, "ties go to the lowest triangle");
+}
+
+#[test]
+fn far_origins_and_far_points_still_agree_with_every_triangle() {
+    let spec = ArmSpec::default();
+    let mesh = cylinder_arm(spec).unwrap();
+    let t = Triangles::new(cylinder_arm_triangles(spec), mesh.vertex_count()).unwrap();
+    let p = mesh.positions();
+    let (bvh, boxes) = tree(&t, p);
+    let mut rng = SplitMix(0xFA4);
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for far in [1e3f32, 1e6, 1e9] {
+        for _ in 0..40 {
+            let dir = [rng.signed(), rng.signed(), rng.signed()];
+            let o = dir.map(|c| -c * far);
+            // Aimed back at a point of the arm's box.
+            let target = [8.0 * rng.unit(), rng.signed() * 0.6, rng.signed() * 0.6];
+            let d = std::array::from_fn(|k| target[k] - o[k]);
+            let ray = Ray::new(o, d, None).unwrap();
+            let na = raycast(&bvh, &boxes, p, &ray, HitMode::Closest, &mut a).unwrap();
+            let nb = raycast_brute(&t, p, &ray, HitMode::Closest, &mut b).unwrap();
+            assert_eq!((na, &a), (nb, &b), "from {far}");
+            let q = QueryPoint::new(o).unwrap();
+            assert_eq!(
+                nearest(&bvh, &boxes, p, &q, f64::INFINITY).unwrap(),
+                nearest_brute(&t, p, &q, f64::INFINITY).unwrap(),
+                "from {far}"
+            );
+        }
+    }
+}

@@ -53,7 +53,8 @@ pub fn raycast(a: RaycastArgs) -> Result<(), String> {
     // The hits' normals interpolate the frame's where the rig has them.
     let (rig, ws) = posed(&a.source, None)?;
     let surface = HitSurface::of(&rig).map_err(|e| e.to_string())?;
-    let answers = pipeline::hits::raycast(&rig, &surface, &ws.frame, &rays, mode)
+    let never = skinwire::skin::Cancel::never();
+    let answers = pipeline::hits::raycast(&rig, &surface, &ws.frame, &rays, mode, &never)
         .map_err(|e| e.to_string())?;
     let text = raycast_json(&answers, rig.mesh.skeleton()).to_string();
     match &a.out {

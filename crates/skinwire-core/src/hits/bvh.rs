@@ -8,6 +8,11 @@ use super::shapes::{Aabb, HitError, Triangles};
 /// Most triangles a leaf holds.
 pub const LEAF: usize = 4;
 
+/// The deepest a tree gets: each level halves the triangles (median
+/// splits) and [`Triangles`] holds fewer than 2³² of them, so 31 levels
+/// reach leaves of four; the traversals' stacks hold this many and two.
+pub(crate) const MAX_DEPTH: usize = 32;
+
 /// One node, in depth-first order: a parent comes before its children, the
 /// left child right after it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -41,9 +41,9 @@ pub struct NearestHit {
     pub barycentric: [f64; 3],
 }
 
-/// Depth a traversal's stack holds: the tree's depth is about
-/// log₂(triangles / 4) + 1, under 40 for any mesh the import limits allow.
-const STACK: usize = 64;
+/// Entries a traversal's stack holds: one per level of the tree and one
+/// more, and `Bvh::build` refuses a deeper tree ([`super::bvh::MAX_DEPTH`]).
+const STACK: usize = super::bvh::MAX_DEPTH + 2;
 
 /// The hits of `ray` on the frame `positions`, through the tree and its
 /// boxes from [`Bvh::refit`] at that frame, into `out` (cleared): the
@@ -57,12 +57,14 @@ pub fn raycast(
     mode: HitMode,
     out: &mut Vec<RayHit>,
 ) -> Result<usize, HitError> {
-    bvh.triangles.check(positions)?;
+    check(bvh, boxes, positions)?;
     out.clear();
-    if bvh.nodes.is_empty() || boxes.len() != bvh.nodes.len() {
+    if bvh.nodes.is_empty() {
         return Ok(0);
     }
+    let slack = ray_slack(ray);
     let mut best: Option<RayHit> = None;
+    let mut found = 0;
     let mut stack = [0u32; STACK];
     let mut top = 1;
     while top > 0 {
@@ -73,7 +75,7 @@ pub fn raycast(
             (HitMode::Closest, Some(b)) => b.distance,
             _ => ray.max_distance,
         };
-        if enter(ray, &boxes[i], reach).is_none() {
+        if enter(ray, &boxes[i], reach, slack).is_none() {
             continue;
         }
         if node.is_leaf() {
@@ -88,23 +90,22 @@ pub fn raycast(
                             best = Some(hit);
                         }
                     }
-                    HitMode::All(_) => out.push(hit),
+                    HitMode::All(most) => keep(out, hit, most, &mut found),
                 }
             }
             continue;
         }
         // The farther child first, so the nearer is searched first.
         let (l, r) = (i + 1, node.first as usize);
-        let tl = enter(ray, &boxes[l], reach);
-        let tr = enter(ray, &boxes[r], reach);
+        let tl = enter(ray, &boxes[l], reach, slack);
+        let tr = enter(ray, &boxes[r], reach, slack);
         for (c, _) in order_far_first((l, tl), (r, tr)) {
-            if top < STACK {
-                stack[top] = c as u32;
-                top += 1;
-            }
+            // The tree's depth is checked at build (`Bvh::depth`).
+            stack[top] = c as u32;
+            top += 1;
         }
     }
-    Ok(finish(best, mode, out))
+    Ok(finish(best, mode, out, found))
 }
 
 /// [`raycast`] by testing every triangle: the reference.
@@ -118,6 +119,7 @@ pub fn raycast_brute(
     triangles.check(positions)?;
     out.clear();
     let mut best: Option<RayHit> = None;
+    let mut found = 0;
     for t in 0..triangles.len() as u32 {
         if let Some(hit) = intersect(ray, triangles, positions, t) {
             match mode {
@@ -126,27 +128,56 @@ pub fn raycast_brute(
                         best = Some(hit);
                     }
                 }
-                HitMode::All(_) => out.push(hit),
+                HitMode::All(most) => keep(out, hit, most, &mut found),
             }
         }
     }
-    Ok(finish(best, mode, out))
+    Ok(finish(best, mode, out, found))
 }
 
-/// The answer from the best hit (closest) or the hits found (all).
-fn finish(best: Option<RayHit>, mode: HitMode, out: &mut Vec<RayHit>) -> usize {
+/// Checks the frame and the boxes against the tree.
+fn check(bvh: &Bvh, boxes: &[Aabb], positions: &[[f32; 3]]) -> Result<(), HitError> {
+    bvh.triangles.check(positions)?;
+    if boxes.len() != bvh.nodes.len() {
+        return Err(HitError::BoxMismatch {
+            got: boxes.len(),
+            expected: bvh.nodes.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Adds an `All` hit, keeping at most about twice `most` in `out`: past
+/// that the earliest `most` are kept, so a ray through a stack of many
+/// triangles holds `O(most)` hits, not one per triangle.
+fn keep(out: &mut Vec<RayHit>, hit: RayHit, most: usize, found: &mut usize) {
+    *found += 1;
+    out.push(hit);
+    if out.len() >= 2 * most.max(1) {
+        sort_hits(out);
+        out.truncate(most);
+    }
+}
+
+/// Nearest first, ties by triangle.
+fn sort_hits(out: &mut [RayHit]) {
+    out.sort_by(|a, b| {
+        a.distance
+            .total_cmp(&b.distance)
+            .then(a.triangle.cmp(&b.triangle))
+    });
+}
+
+/// The answer from the best hit (closest) or the hits kept (all), and how
+/// many there were.
+fn finish(best: Option<RayHit>, mode: HitMode, out: &mut Vec<RayHit>, found: usize) -> usize {
     match mode {
         HitMode::Closest => {
             out.extend(best);
             out.len()
         }
         HitMode::All(most) => {
-            out.sort_by(|a, b| {
-                a.distance
-                    .total_cmp(&b.distance)
-                    .then(a.triangle.cmp(&b.triangle))
-            });
-            let found = out.len();
+            sort_hits(out);
             out.truncate(most);
             found
         }
@@ -172,11 +203,21 @@ fn order_far_first(
         .filter_map(|(c, t)| t.map(|t| (c, t)))
 }
 
-/// Where the ray enters the box (padded), if it does before `reach`.
-fn enter(ray: &Ray, b: &Aabb, reach: f64) -> Option<f64> {
+/// What a ray adds to every box's padding: its origin's rounding in the
+/// triangle test grows with the origin's distance from zero (a ray from
+/// far away), about 10⁻¹⁶ of it, and grazing hits (the determinant down to
+/// [`GRAZING`] of its scale) amplify it up to 10⁸ times.
+fn ray_slack(ray: &Ray) -> f64 {
+    1e-7 * ray.origin.iter().fold(0.0f64, |m, c| m.max(c.abs()))
+}
+
+/// Where the ray enters the box (padded, and by `slack`), if it does
+/// before `reach`.
+fn enter(ray: &Ray, b: &Aabb, reach: f64, slack: f64) -> Option<f64> {
     let (mut near, mut far) = (0.0f64, reach);
     for k in 0..3 {
         let (lo, hi) = padded(b, k);
+        let (lo, hi) = (lo - slack, hi + slack);
         let (o, d) = (ray.origin[k], ray.direction[k]);
         if d == 0.0 {
             if o < lo || o > hi {
@@ -223,14 +264,21 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+/// Below this fraction of its scale (`|e1|·|e2|`), a triangle test's
+/// determinant counts as zero: the ray runs within about 10⁻⁸ radians of
+/// the triangle's plane, where the barycentrics are mostly rounding.
+const GRAZING: f64 = 1e-8;
+
 /// Möller–Trumbore, both faces, in f64: the hit of `ray` on triangle `t`
-/// within `0..=max_distance`. A triangle of no area is never hit.
+/// within `0..=max_distance`. A triangle of no area, or one the ray only
+/// grazes ([`GRAZING`]), is never hit.
 fn intersect(ray: &Ray, triangles: &Triangles, positions: &[[f32; 3]], t: u32) -> Option<RayHit> {
     let [a, b, c] = corner(triangles, positions, t);
     let (e1, e2) = (sub(b, a), sub(c, a));
     let p = cross(ray.direction, e2);
     let det = dot(e1, p);
-    if det == 0.0 || !det.is_finite() {
+    let scale = (dot(e1, e1) * dot(e2, e2)).sqrt();
+    if !det.is_finite() || det.abs() <= GRAZING * scale {
         return None;
     }
     let inv = 1.0 / det;
@@ -264,8 +312,8 @@ pub fn nearest(
     point: &QueryPoint,
     max_distance: f64,
 ) -> Result<Option<NearestHit>, HitError> {
-    bvh.triangles.check(positions)?;
-    if bvh.nodes.is_empty() || boxes.len() != bvh.nodes.len() {
+    check(bvh, boxes, positions)?;
+    if bvh.nodes.is_empty() {
         return Ok(None);
     }
     let p = point.0;
@@ -276,7 +324,9 @@ pub fn nearest(
     while top > 0 {
         top -= 1;
         let i = stack[top] as usize;
-        let reach = best.map_or(limit, |(d2, _)| d2);
+        // A millionth more than the best: the squared distances' rounding
+        // grows with them (a far query point).
+        let reach = best.map_or(limit, |(d2, _)| d2) * (1.0 + 1e-6);
         if box_distance2(p, &boxes[i]) > reach {
             continue;
         }
@@ -293,10 +343,8 @@ pub fn nearest(
         let (dl, dr) = (box_distance2(p, &boxes[l]), box_distance2(p, &boxes[r]));
         let pair = if dl < dr { [r, l] } else { [l, r] };
         for c in pair {
-            if top < STACK {
-                stack[top] = c as u32;
-                top += 1;
-            }
+            stack[top] = c as u32;
+            top += 1;
         }
     }
     Ok(best.map(|(_, h)| h))
@@ -324,7 +372,8 @@ pub fn nearest_brute(
 /// Keeps `hit` (at squared distance `d2`) if it is within `limit` and
 /// before the best so far: nearer, or as near on a lower triangle.
 fn offer(best: &mut Option<(f64, NearestHit)>, (d2, hit): (f64, NearestHit), limit: f64) {
-    if d2 > limit {
+    if d2.is_nan() || d2 > limit {
+        // Beyond the limit, or NaN (a frame with a non-finite corner).
         return;
     }
     let better = match best {

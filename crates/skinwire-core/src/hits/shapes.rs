@@ -54,7 +54,7 @@ pub enum HitError {
         /// The coordinates as sent.
         value: [f32; 3],
     },
-    /// A ray's direction is zero (or too short to normalise).
+    /// A ray's direction is zero.
     #[error("direction {0:?} has no length; give a non-zero vector")]
     ZeroDirection([f32; 3]),
     /// `max_distance` is negative or NaN.
@@ -70,6 +70,20 @@ pub enum HitError {
         /// Vertices of the mesh.
         vertices: usize,
     },
+    /// More triangles than a `u32` names.
+    #[error("{0} triangles, more than a tree holds (2³² − 1)")]
+    TooManyTriangles(usize),
+    /// The tree's boxes are not of this tree (refit it to the frame).
+    #[error("{got} boxes for a tree of {expected} nodes")]
+    BoxMismatch {
+        /// Boxes given.
+        got: usize,
+        /// Nodes of the tree.
+        expected: usize,
+    },
+    /// The caller stopped the queries (a deadline).
+    #[error(transparent)]
+    Cancelled(#[from] crate::cancel::Cancelled),
     /// A frame with another vertex count than the triangles were made for.
     #[error("the frame has {got} vertices, the triangles were made for {expected}")]
     FrameMismatch {
@@ -151,8 +165,12 @@ pub struct Triangles {
 }
 
 impl Triangles {
-    /// The triangles, if every index names one of `vertex_count` vertices.
+    /// The triangles, if every index names one of `vertex_count` vertices
+    /// and there are fewer than 2³² of them (they are named by `u32`).
     pub fn new(corners: Vec<[u32; 3]>, vertex_count: usize) -> Result<Triangles, HitError> {
+        if corners.len() > u32::MAX as usize {
+            return Err(HitError::TooManyTriangles(corners.len()));
+        }
         for (triangle, c) in corners.iter().enumerate() {
             if let Some(&vertex) = c.iter().find(|&&v| v as usize >= vertex_count) {
                 return Err(HitError::VertexOutOfRange {

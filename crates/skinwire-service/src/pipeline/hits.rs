@@ -4,8 +4,8 @@
 //! mesh, primitive and index, each hit's joint by the rig's joint order.
 
 use crate::rig::Rig;
-use crate::skin::Frame;
 use crate::skin::hits::{self, Aabb, Bvh, HitError, HitMode, QueryPoint, Ray, RayHit, Triangles};
+use crate::skin::{Cancel, Frame};
 use crate::wire::hits::{RayAnswer, SurfaceHit, TriangleRef};
 
 /// A rig's triangles and their tree, built once from the rest pose.
@@ -53,11 +53,12 @@ impl HitSurface {
         self.bvh.heap_bytes() + self.starts.capacity() * 8
     }
 
-    /// The most a surface of `triangles` triangles holds: its corners
-    /// twice (12 bytes each), the leaf order (4) and about one node per two
-    /// triangles (8 bytes a node, 4 a triangle), besides a few bytes per
-    /// primitive; the tree's own leaves hold at most four triangles, and
-    /// its nodes are at most twice its leaves.
+    /// The most a surface of `triangles` triangles holds, besides 8 bytes
+    /// per primitive: its corners twice (12 bytes each), the leaf order
+    /// (4), and its nodes (8 bytes each; at most one per triangle, since
+    /// leaves hold two to four and nodes are fewer than twice the leaves,
+    /// with room for the vector's growth): 44 bytes a triangle, checked
+    /// against `heap_bytes` by `tests/api_hits.rs`.
     pub fn bytes_for(triangles: usize) -> usize {
         triangles.saturating_mul(12 + 12 + 4 + 16)
     }
@@ -104,18 +105,21 @@ fn boxes(surface: &HitSurface, frame: &Frame) -> Result<Vec<Aabb>, HitError> {
     Ok(boxes)
 }
 
-/// Every ray's hits on `frame` of `rig`.
+/// Every ray's hits on `frame` of `rig`, `cancel` looked at before each
+/// ray (one ray tests at most every triangle).
 pub fn raycast(
     rig: &Rig,
     surface: &HitSurface,
     frame: &Frame,
     rays: &[Ray],
     mode: HitMode,
+    cancel: &Cancel,
 ) -> Result<Vec<RayAnswer>, HitError> {
     let boxes = boxes(surface, frame)?;
     let mut found: Vec<RayHit> = Vec::new();
     rays.iter()
         .map(|ray| {
+            cancel.check()?;
             let n = hits::raycast(
                 &surface.bvh,
                 &boxes,
@@ -136,18 +140,21 @@ pub fn raycast(
         .collect()
 }
 
-/// Each point's nearest point of `frame`'s surface, within `max_distance`.
+/// Each point's nearest point of `frame`'s surface, within `max_distance`,
+/// `cancel` looked at before each point.
 pub fn nearest(
     rig: &Rig,
     surface: &HitSurface,
     frame: &Frame,
     points: &[QueryPoint],
     max_distance: f64,
+    cancel: &Cancel,
 ) -> Result<Vec<Option<SurfaceHit>>, HitError> {
     let boxes = boxes(surface, frame)?;
     points
         .iter()
         .map(|q| {
+            cancel.check()?;
             let hit = hits::nearest(&surface.bvh, &boxes, frame.positions(), q, max_distance)?;
             Ok(hit.map(|h| {
                 surface.surface_hit(rig, frame, h.triangle, h.distance, h.point, h.barycentric)

@@ -18,6 +18,7 @@
 //! is in `ARCHITECTURE.md` ("Cost model") and `docs/reliability.md`.
 
 use super::problem::Problem;
+use super::registry::LoadedRig;
 use crate::rig::Rig;
 
 /// The default `--max-job-cost`: 2³⁰ units. An analysis of a 530k-vertex,
@@ -81,16 +82,18 @@ pub enum Work {
         methods: usize,
     },
     /// A surface query (`raycast`, `nearest`, `bounds`): one frame, the
-    /// rig's tree built (`3 T log T`; counted every time, as the estimate
-    /// does not know whether an earlier query built it) and refitted
-    /// (`3 T`), and per query at most every triangle: a ray along a stack
-    /// of coplanar triangles meets them all, so `T` is the honest bound,
-    /// though a typical ray visits about `log T` nodes.
+    /// rig's tree built (`3 T log T`, unless an earlier query built it) and
+    /// refitted (`3 T`), and per query at most every triangle, each test
+    /// [`TEST_UNITS`]: a ray through a stack of identical triangles meets
+    /// them all, so `T` is the honest bound, though a typical ray visits
+    /// about `log T` nodes.
     Query {
         /// The frame's own units ([`Work::Frame`]).
         frame: u64,
         /// Triangles the tree holds (0 for `bounds`, which needs none).
         triangles: usize,
+        /// Whether the tree is still to be built.
+        build: bool,
         /// Rays or points.
         queries: usize,
     },
@@ -114,6 +117,11 @@ pub enum Work {
         morph_targets: usize,
     },
 }
+
+/// Units of one triangle test of a surface query (an f64 ray-triangle or
+/// nearest-point test and its box tests): about four vertex-influences of
+/// a frame, by their operation counts (not measured apart).
+pub const TEST_UNITS: u64 = 4;
 
 /// ⌈log₂ n⌉, at least 1: the sorting factor of `n` elements.
 fn log2(n: usize) -> u64 {
@@ -208,13 +216,16 @@ impl Work {
         }
     }
 
-    /// A surface query of `rig`: `queries` rays or points on a frame posed
-    /// from `layers` clip layers (`tree`: whether it needs the triangles'
-    /// tree; `bounds` does not).
-    pub fn query(rig: &Rig, normals: bool, layers: usize, queries: usize, tree: bool) -> Self {
+    /// A surface query of `loaded`: `queries` rays or points on a frame
+    /// (with normals where the rig has them) posed from `layers` clip
+    /// layers (`tree`: whether it needs the triangles' tree; `bounds` does
+    /// not).
+    pub fn query(loaded: &LoadedRig, layers: usize, queries: usize, tree: bool) -> Self {
+        let rig = &loaded.rig;
         Work::Query {
-            frame: Self::layered_frame(rig, normals, layers).units(),
+            frame: Self::layered_frame(rig, rig.mesh.normals().is_some(), layers).units(),
             triangles: if tree { rig.triangle_count() } else { 0 },
+            build: tree && loaded.surface.get().is_none(),
             queries,
         }
     }
@@ -274,13 +285,13 @@ impl Work {
             Work::Query {
                 frame,
                 triangles,
+                build,
                 queries,
             } => {
                 let t = triangles as u64;
-                let tree = t.saturating_mul(3 * log2(triangles) + 3);
-                frame
-                    .saturating_add(tree)
-                    .saturating_add(t.saturating_mul(queries as u64))
+                let tree = t.saturating_mul(if build { 3 * log2(triangles) + 3 } else { 3 });
+                let tests = t.saturating_mul(queries as u64).saturating_mul(TEST_UNITS);
+                frame.saturating_add(tree).saturating_add(tests)
             }
             Work::Binding {
                 vertices,

@@ -10,13 +10,16 @@ use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
 
 use super::cost::Work;
+use super::pool::Pooled as PooledWorkspace;
 use super::problem::Problem;
 use super::registry::LoadedRig;
 use super::request::{ClipRef, Format, json_body, json_response, layered_source_of, negotiate};
 use super::state::AppState;
 use super::tenant::RigRef;
 use crate::pipeline;
-use crate::skin::Frame;
+use crate::skin::hits::HitError;
+use crate::skin::{Cancel, Frame};
+use crate::wire::frame;
 use crate::wire::hits::{
     BoundsBody, NearestBody, RaycastBody, bounds_json, nearest_json, raycast_json,
 };
@@ -48,9 +51,15 @@ macro_rules! posed_body {
 }
 posed_body!(RaycastBody, NearestBody, BoundsBody);
 
+/// Units past which a query runs as a long job (`compute_long`): on the
+/// blocking pool under the tenant's long-job places, stopped at its
+/// deadline between rays. Below it a query is about one frame's work and
+/// runs as frames do.
+const LONG_QUERY: u64 = 1 << 22;
+
 /// A query's job: the frame posed from `req`'s source, then `answer` on
-/// it, on the compute gate; `work` prices it from the rig and the layer
-/// count before anything runs.
+/// it (given the job's `Cancel`), on the compute gate; `work` prices it
+/// from the rig and the layer count before anything runs.
 async fn posed_query<B, F>(
     s: &AppState,
     rig: &RigRef,
@@ -60,7 +69,7 @@ async fn posed_query<B, F>(
 ) -> Result<Response, Problem>
 where
     B: PosedBody,
-    F: FnOnce(&LoadedRig, &Frame, &B) -> Result<serde_json::Value, Problem> + Send + 'static,
+    F: FnOnce(&LoadedRig, &Frame, &Cancel) -> Result<serde_json::Value, Problem> + Send + 'static,
 {
     let (_, pose, clip, layers) = req.source();
     let key = clip.as_ref().map(ClipRef::key).transpose()?;
@@ -73,38 +82,52 @@ where
         .map(|l| pipeline::LayerPlan::resolve(&loaded.rig, l))
         .transpose()
         .map_err(pipeline::RequestError::from)?;
-    let permit = s.admit()?;
-    let mut ws = loaded.pool.checkout().await;
     let l = Arc::clone(&loaded);
     let options = s.deform_options();
-    // Past this many units the job leaves the async thread, so that it
-    // can be cancelled at its deadline.
-    let size = usize::try_from(work.units()).unwrap_or(usize::MAX);
-    let out = s
-        .compute_admitted(
-            permit,
-            size,
-            move |_| -> Result<serde_json::Value, Problem> {
-                let (method, pose, clip, layers) = req.source();
-                let source = layered_source_of(pose, clip, &key, layers, plan.as_ref())?
-                    .expect("a layered source once the plan is made");
-                let ws = &mut *ws;
-                let settings = pipeline::Settings {
-                    kind: method.kind(),
-                    normals: l.rig.mesh.normals().is_some(),
-                    options,
-                };
-                pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
-                answer(&l, &ws.frame, &req)
-            },
-        )
-        .await??;
+    let job =
+        move |mut ws: PooledWorkspace, cancel: &Cancel| -> Result<serde_json::Value, Problem> {
+            let (method, pose, clip, layers) = req.source();
+            let source = layered_source_of(pose, clip, &key, layers, plan.as_ref())?
+                .expect("a layered source once the plan is made");
+            let ws = &mut *ws;
+            let settings = pipeline::Settings {
+                kind: method.kind(),
+                normals: l.rig.mesh.normals().is_some(),
+                options,
+            };
+            pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
+            // A pose that overflows the frame has no surface to ask about.
+            if !frame::all_finite(&ws.frame) {
+                return Err(pipeline::EncodeError::NotFinite(
+                    "; a surface query needs finite coordinates",
+                )
+                .into());
+            }
+            answer(&l, &ws.frame, cancel)
+        };
+    let out = if work.units() > LONG_QUERY {
+        let ws = loaded.pool.checkout().await;
+        s.compute_long(&rig.tenant, move |cancel| job(ws, cancel))
+            .await??
+    } else {
+        // Through the gate before waiting for a workspace, as `deform`: a
+        // hot rig answers 503 rather than queueing to the deadline.
+        let permit = s.admit()?;
+        let ws = loaded.pool.checkout().await;
+        let size = loaded.rig.mesh.vertex_count();
+        s.compute_admitted(permit, size, move |cancel| job(ws, cancel))
+            .await??
+    };
     Ok(json_response(StatusCode::OK, &out))
 }
 
-/// The problem for a core query error (the rig's own triangles: ours).
-fn internal(e: crate::skin::hits::HitError) -> Problem {
-    Problem::internal("surface query", e)
+/// The problem for a core query error: a deadline's cancellation is 408;
+/// anything else is the rig's own triangles, ours.
+fn query_problem(e: HitError) -> Problem {
+    match e {
+        HitError::Cancelled(_) => super::problem::deadline_problem(),
+        e => Problem::internal("surface query", e),
+    }
 }
 
 /// `POST /v1/rigs/{id}/raycast`: each ray's hits on the posed surface.
@@ -119,11 +142,11 @@ pub async fn raycast(
     let rays = req.rays()?;
     let mode = req.mode()?;
     let n = rays.len();
-    let work = move |l: &LoadedRig, layers| Work::query(&l.rig, true, layers, n, true);
-    posed_query(&s, &rig, req, work, move |l, frame, _| {
-        let surface = l.surface().map_err(internal)?;
-        let answers =
-            pipeline::hits::raycast(&l.rig, &surface, frame, &rays, mode).map_err(internal)?;
+    let work = move |l: &LoadedRig, layers| Work::query(l, layers, n, true);
+    posed_query(&s, &rig, req, work, move |l, frame, cancel| {
+        let surface = l.surface().map_err(query_problem)?;
+        let answers = pipeline::hits::raycast(&l.rig, &surface, frame, &rays, mode, cancel)
+            .map_err(query_problem)?;
         Ok(raycast_json(&answers, l.rig.mesh.skeleton()))
     })
     .await
@@ -142,11 +165,11 @@ pub async fn nearest(
     let points = req.points()?;
     let max = req.max_distance()?;
     let n = points.len();
-    let work = move |l: &LoadedRig, layers| Work::query(&l.rig, true, layers, n, true);
-    posed_query(&s, &rig, req, work, move |l, frame, _| {
-        let surface = l.surface().map_err(internal)?;
-        let answers =
-            pipeline::hits::nearest(&l.rig, &surface, frame, &points, max).map_err(internal)?;
+    let work = move |l: &LoadedRig, layers| Work::query(l, layers, n, true);
+    posed_query(&s, &rig, req, work, move |l, frame, cancel| {
+        let surface = l.surface().map_err(query_problem)?;
+        let answers = pipeline::hits::nearest(&l.rig, &surface, frame, &points, max, cancel)
+            .map_err(query_problem)?;
         Ok(nearest_json(&answers, l.rig.mesh.skeleton()))
     })
     .await
@@ -161,8 +184,8 @@ pub async fn bounds(
 ) -> Result<Response, Problem> {
     negotiate(&headers, &[Format::Json])?;
     let req: BoundsBody = json_body(&s, request).await?;
-    let work = |l: &LoadedRig, layers| Work::query(&l.rig, true, layers, 0, false);
-    posed_query(&s, &rig, req, work, |l, frame, _| {
+    let work = |l: &LoadedRig, layers| Work::query(l, layers, 0, false);
+    posed_query(&s, &rig, req, work, |l, frame, _cancel| {
         let (all, joints) = pipeline::hits::joint_bounds(&l.rig, frame);
         Ok(bounds_json(&all, &joints, l.rig.mesh.skeleton()))
     })
