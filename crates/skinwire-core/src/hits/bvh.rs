@@ -3,6 +3,8 @@
 //! depth is about log₂ of the triangles over [`LEAF`], whatever the mesh),
 //! built once from the rest pose and refitted to each frame.
 
+use glam::Vec3A;
+
 use super::shapes::{Aabb, HitError, Triangles};
 
 /// Most triangles a leaf holds.
@@ -91,19 +93,29 @@ impl Bvh {
         self.triangles.check(positions)?;
         boxes.clear();
         boxes.resize(self.nodes.len(), Aabb::EMPTY);
+        // SSE `minps`/`maxps` (glam's), not `f32::min`'s NaN rule: a
+        // vertex is finite or its triangles are never hit (their tests
+        // refuse non-finite values), so no box needs to hold it.
+        let v3 = |p: [f32; 3]| Vec3A::from_array(p);
         for i in (0..self.nodes.len()).rev() {
             let n = self.nodes[i];
-            boxes[i] = if n.is_leaf() {
-                let mut b = Aabb::EMPTY;
+            let (lo, hi) = if n.is_leaf() {
                 let (a, e) = (n.first as usize, (n.first + n.count) as usize);
+                let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
                 for c in &self.leaf_corners[a..e] {
                     for &v in c {
-                        b.grow(positions[v as usize]);
+                        let p = v3(positions[v as usize]);
+                        (lo, hi) = (lo.min(p), hi.max(p));
                     }
                 }
-                b
+                (lo, hi)
             } else {
-                Aabb::union(&boxes[i + 1], &boxes[n.first as usize])
+                let (l, r) = (&boxes[i + 1], &boxes[n.first as usize]);
+                (v3(l.min).min(v3(r.min)), v3(l.max).max(v3(r.max)))
+            };
+            boxes[i] = Aabb {
+                min: lo.to_array(),
+                max: hi.to_array(),
             };
         }
         Ok(())

@@ -21,6 +21,7 @@
 //! (`lbs_into_q16`, as a stream does), against the same memcpy.
 
 pub mod codec;
+pub mod hits;
 pub mod measure;
 pub mod meshes;
 pub mod morph;
@@ -62,6 +63,8 @@ pub struct BenchConfig {
     pub codec: bool,
     /// Also run the morph-target rows (`morph`).
     pub morph: bool,
+    /// Also run the surface-query rows (`hits`).
+    pub hits: bool,
 }
 
 impl BenchConfig {
@@ -82,6 +85,7 @@ impl BenchConfig {
             mesh_kinds: crate::procedural::MeshKind::ALL.to_vec(),
             codec: true,
             morph: true,
+            hits: true,
         }
     }
 }
@@ -132,6 +136,8 @@ pub struct BenchReport {
     pub codec: Vec<codec::CodecRow>,
     /// LBS-4 with morph targets active.
     pub morph: Vec<morph::MorphRow>,
+    /// Surface queries: refit, raycasts, nearest points.
+    pub hits: Vec<hits::HitsRow>,
 }
 
 struct Case {
@@ -281,6 +287,12 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     } else {
         Vec::new()
     };
+    let hits = if config.hits {
+        progress("hits: refit, 1,000 rays and 1,000 nearest points on 100k vertices");
+        hits::run(bench_pose, config.min_time)?
+    } else {
+        Vec::new()
+    };
     Ok(BenchReport {
         backend: backend.as_str().into(),
         cpu: cpu_model(),
@@ -288,6 +300,7 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
         meshes,
         codec,
         morph,
+        hits,
     })
 }
 
@@ -886,6 +899,9 @@ impl BenchReport {
         }
         if !self.morph.is_empty() {
             s += &morph::table(&self.morph);
+        }
+        if !self.hits.is_empty() {
+            s += &hits::table(&self.hits);
         }
         s
     }
