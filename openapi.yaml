@@ -651,6 +651,19 @@ paths:
           viewers does not download every frame it publishes. Absent or
           `true`: the poster gets its frames too. Another value is 400.
         schema: { type: string, enum: ["true", "false"], default: "true" }
+      - name: joint_bounds
+        in: query
+        required: false
+        description: |
+          `true`: every frame is preceded by the text message
+          `{"type": "joint_bounds", "seq", "bounds", "joint_rule":
+          "dominant", "joints": [{"index", "name", "min", "max"}]}`, the
+          `BoundsAnswer` of the frame as sent: the boxes of the positions
+          the client decodes (dequantised for `q16` and `mq16`, so within
+          one quantisation step of `POST …/bounds` at the same pose). Each
+          joint's box is that of the vertices it dominates; joints that
+          dominate none are left out. Another value is 400.
+        schema: { type: string, enum: ["true", "false"], default: "false" }
     get:
       tags: [streams]
       operationId: stream
@@ -679,6 +692,15 @@ paths:
           with `fade_ms` it crossfades from what is playing (slerp of the two
           poses by the fraction of the fade gone). `{"stop": {}}` stops
           playback and keyframe output.
+        - **Raycast:** `{"raycast": {"id"?, "rays": [Ray], "hits"?,
+          "max_hits"?}}` casts the rays (as `POST …/raycast`, with its
+          limits) at the stream's latest frame: its pose as deformed and
+          its method, in `f32`, whatever the stream's encoding. The answer
+          is the text `{"type": "raycast", "id", "seq", "method", "rays"}`,
+          `seq` the frame the rays met and `rays` as in `RaycastAnswer`.
+          Before any frame it is an error with status 409
+          (`/problems/no-frame`); bad rays are 422 (`invalid-query`). It is
+          priced as the REST query, and refused past the job budget.
 
         A bad message gets the text `{"type": "error", "problem": Problem}`
         and the stream stays open. Close codes: 1001 server shutdown, 1003 a
@@ -1478,3 +1500,15 @@ components:
           required: [stop]
           properties:
             stop: { type: object }
+        - type: object
+          required: [raycast]
+          properties:
+            raycast:
+              type: object
+              required: [rays]
+              additionalProperties: false
+              properties:
+                id: { type: integer, minimum: 0, maximum: 4294967295, description: "Echoed on the answer." }
+                rays: { type: array, maxItems: 1024, items: { $ref: "#/components/schemas/Ray" } }
+                hits: { type: string, enum: [closest, all], default: closest }
+                max_hits: { type: integer, minimum: 1, maximum: 256 }

@@ -76,7 +76,7 @@ fn v3(v: &Value) -> [f64; 3] {
 }
 
 /// Rays from a box around the frame through points near its vertices.
-fn rays_at(positions: &[[f32; 3]], n: usize) -> Vec<([f32; 3], [f32; 3])> {
+pub(crate) fn rays_at(positions: &[[f32; 3]], n: usize) -> Vec<([f32; 3], [f32; 3])> {
     let (lo, hi) = common::bbox(positions);
     let centre: [f32; 3] = std::array::from_fn(|k| (lo[k] + hi[k]) / 2.0);
     let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f32::max);

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use axum::body::Body;
 use axum::http::Request;
 use common::service::*;
+use common::ws::*;
 use common::{bbox, q16_range};
 use futures_util::{SinkExt, StreamExt};
 use glam::Quat;
@@ -17,69 +18,10 @@ use skinwire::service::{ServiceConfig, app};
 use skinwire::skin::{Frame, JointCache, Method, Pose, deform};
 use skinwire::wire::frame;
 use tokio::net::TcpStream;
+use tokio_tungstenite::connect_async;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::protocol::frame::Frame as WsFrame;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::{CloseCode, Data, OpCode};
-use tokio_tungstenite::{MaybeTlsStream, WebSocketStream, connect_async};
-
-type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
-
-async fn connect(server: &Server, path: &str) -> Ws {
-    let (ws, _) = connect_async(format!("ws://{}{path}", server.addr))
-        .await
-        .unwrap();
-    ws
-}
-
-/// An upgrade to `path` is refused before it happens: 400, with a problem
-/// document.
-async fn refused_with_400(server: &Server, path: &str) {
-    match connect_async(format!("ws://{}{path}", server.addr)).await {
-        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
-            assert_eq!(resp.status(), 400, "{path}");
-            let body: serde_json::Value =
-                serde_json::from_slice(resp.body().as_deref().unwrap()).unwrap();
-            assert_eq!(body["status"], 400, "{path}: {body}");
-        }
-        other => panic!("{path}: expected 400, got {other:?}"),
-    }
-}
-
-async fn next(ws: &mut Ws) -> Message {
-    loop {
-        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
-            Ok(Some(Ok(Message::Ping(_) | Message::Pong(_)))) => continue,
-            Ok(Some(Ok(m))) => return m,
-            other => panic!("no message: {other:?}"),
-        }
-    }
-}
-
-async fn next_json(ws: &mut Ws) -> serde_json::Value {
-    match next(ws).await {
-        Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
-        other => panic!("expected text, got {other:?}"),
-    }
-}
-
-async fn next_frame(ws: &mut Ws) -> frame::Decoded {
-    match next(ws).await {
-        Message::Binary(b) => frame::decode(&b).unwrap(),
-        Message::Text(t) => panic!("expected a frame, got {t}"),
-        other => panic!("expected a frame, got {other:?}"),
-    }
-}
-
-async fn send(ws: &mut Ws, v: serde_json::Value) {
-    ws.send(Message::Text(v.to_string().into())).await.unwrap();
-}
-
-async fn close_code(ws: &mut Ws) -> CloseCode {
-    match next(ws).await {
-        Message::Close(Some(f)) => f.code,
-        other => panic!("expected a close frame, got {other:?}"),
-    }
-}
 
 async fn server_with(dir: &TempDir, config: ServiceConfig) -> Server {
     spawn_server(state_in(dir, config).await).await
@@ -1067,13 +1009,6 @@ async fn overload_over_http_answers_503_not_a_queue() {
     // The load is gone: the next request is served.
     let (status, _) = raw_http(server.addr, "POST", &path, &body).await;
     assert_eq!(status, 200);
-}
-
-async fn next_bytes(ws: &mut Ws) -> Vec<u8> {
-    match next(ws).await {
-        Message::Binary(b) => b.to_vec(),
-        other => panic!("expected a frame, got {other:?}"),
-    }
 }
 
 /// `watch?encoding=mq16` (issue 12): a viewer gets the channel's frames

@@ -275,13 +275,20 @@ fn joint_boxes_partition_the_frame_and_name_the_weighted_joint() {
         .unwrap()
         .positions;
     let mut boxes = Vec::new();
-    joint_bounds(mesh.influences(), &posed, mesh.skeleton().len(), &mut boxes);
+    let returned = joint_bounds(
+        mesh.influences(),
+        posed.iter().copied(),
+        mesh.skeleton().len(),
+        &mut boxes,
+    );
     let (mut all, mut union) = (Aabb::EMPTY, Aabb::EMPTY);
     posed.iter().for_each(|p| all.grow(*p));
     for b in boxes.iter().filter(|b| !b.is_empty()) {
         union = Aabb::union(&union, b);
     }
     assert_eq!(union, all);
+    // What it returns is the frame's box, grown point by point here.
+    assert_eq!(returned, all);
     // Each box is exactly its dominated vertices' box, counted apart.
     for (j, b) in boxes.iter().enumerate() {
         let mut want = Aabb::EMPTY;

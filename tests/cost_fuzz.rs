@@ -464,7 +464,8 @@ fn every_route_costs_at_most_its_bound() {
 
 /// Stream messages, each at most 4 KB, measured per session of 12
 /// messages held open for a second: keyframes, fast configure, playback
-/// at extreme speeds, direct poses and junk; and a viewer of a channel.
+/// at extreme speeds, direct poses, raycasts and junk, every other session
+/// with joint boxes per frame; and a viewer of a channel.
 fn stream_messages(p: &Process, t: &Targets) -> (Vec<String>, Vec<String>) {
     use futures_util::{SinkExt, StreamExt};
     use tokio_tungstenite::tungstenite::Message;
@@ -475,18 +476,28 @@ fn stream_messages(p: &Process, t: &Targets) -> (Vec<String>, Vec<String>) {
         let (rig, joints) = rig_of(&mut rng, t);
         let messages: Vec<String> = (0..12)
             .map(|seq| {
-                let m = match rng.range(0, 5) {
+                let m = match rng.range(0, 6) {
                     0 => json!({"seq": seq, "method": method(&mut rng), "normals": true, "pose": pose(&mut rng, joints)}),
                     1 => json!({"keyframe": {"time": rng.range(0, 10_000) as f64 / 100.0, "pose": pose(&mut rng, joints)}}),
                     2 => json!({"configure": {"fps": rng.range(1, 240), "delay_ms": rng.range(0, 500), "normals": true}}),
                     3 => json!({"play": {"clip": {"index": 0}, "speed": rng.pick(&[1e-9, 1.0, 1e9, -5.0]), "fps": 240}}),
                     4 => json!({"stop": {}}),
+                    // As many rays as 4 KB holds, all hits, at the latest frame.
+                    5 => json!({"raycast": {"hits": "all", "max_hits": 256, "rays": (0..36).map(|_| {
+                        let c = |rng: &mut Rng| rng.range(0, 2000) as f64 / 1000.0 - 1.0;
+                        json!({"origin": [c(&mut rng), c(&mut rng), 3.0], "direction": [c(&mut rng), c(&mut rng), -1.0]})
+                    }).collect::<Vec<_>>()}}),
                     _ => json!({"seq": "x", "pose": "[[[["}),
                 };
                 m.to_string()
             })
             .collect();
-        let url = format!("ws://{}/v1/rigs/{rig}/stream", p.addr);
+        let boxes = if round % 2 == 1 {
+            "?joint_bounds=true"
+        } else {
+            ""
+        };
+        let url = format!("ws://{}/v1/rigs/{rig}/stream{boxes}", p.addr);
         let (_, peak0) = rss(p);
         reset_peak(p);
         let before = cpu(p);

@@ -51,3 +51,4 @@ mod viewer_browser;
 mod viewer_frames;
 mod wire_frame;
 mod wire_mq16;
+mod ws_hits;

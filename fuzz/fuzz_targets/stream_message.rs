@@ -97,5 +97,16 @@ fuzz_target!(|data: &[u8]| {
             DirectPose::Layers { layers: l, pose } => layers(&l, pose.as_ref(), 0.0),
         },
         StreamMessage::Stop => {}
+        StreamMessage::Raycast { rays, mode, .. } => {
+            assert!(rays.len() <= skinwire::wire::hits::MAX_QUERIES);
+            if let skinwire::skin::hits::HitMode::All(m) = mode {
+                assert!(m.saturating_mul(rays.len()) <= skinwire::wire::hits::MOST_REPORTED_HITS);
+            }
+            for r in &rays {
+                let d = r.direction();
+                let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                assert!(r.origin().iter().all(|c| c.is_finite()) && (len - 1.0).abs() < 1e-9);
+            }
+        }
     }
 });

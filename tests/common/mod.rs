@@ -89,6 +89,7 @@ pub mod hostile;
 pub mod process;
 pub mod service;
 pub mod tenants;
+pub mod ws;
 
 /// Per-axis bounds of `points`, `(min, max)`.
 pub fn bbox(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {

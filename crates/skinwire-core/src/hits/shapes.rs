@@ -130,6 +130,16 @@ impl Ray {
         })
     }
 
+    /// Where it starts.
+    pub fn origin(&self) -> [f64; 3] {
+        self.origin
+    }
+
+    /// Its unit direction.
+    pub fn direction(&self) -> [f64; 3] {
+        self.direction
+    }
+
     /// The point at distance `t` along the ray.
     pub fn at(&self, t: f64) -> [f64; 3] {
         std::array::from_fn(|k| self.origin[k] + t * self.direction[k])

@@ -6,6 +6,7 @@
 use crate::rig::Rig;
 use crate::skin::hits::{self, Aabb, Bvh, HitError, HitMode, QueryPoint, Ray, RayHit, Triangles};
 use crate::skin::{Cancel, Frame};
+use crate::wire::frame;
 use crate::wire::hits::{RayAnswer, SurfaceHit, TriangleRef};
 
 /// A rig's triangles and their tree, built once from the rest pose.
@@ -164,17 +165,27 @@ pub fn nearest(
 }
 
 /// The frame's box and each joint's (the box of the vertices it
-/// dominates; empty where it dominates none).
-pub fn joint_bounds(rig: &Rig, frame: &Frame) -> (Aabb, Vec<Aabb>) {
-    let mut all = Aabb::EMPTY;
-    frame.positions().iter().for_each(|p| all.grow(*p));
-    let mut joints = Vec::new();
+/// dominates; empty where it dominates none), in `joints` (reused).
+pub fn joint_bounds(rig: &Rig, frame: &Frame, joints: &mut Vec<Aabb>) -> Aabb {
+    positions_joint_bounds(rig, frame.positions().iter().copied(), joints)
+}
+
+/// [`joint_bounds`] of a frame as sent (`f32` or `q16`), read in place:
+/// the boxes of the positions a client decodes. `None` if `bytes` is not
+/// a frame of `rig`.
+pub fn sent_joint_bounds(rig: &Rig, bytes: &[u8], joints: &mut Vec<Aabb>) -> Option<Aabb> {
+    let positions = frame::positions(bytes)?;
+    if positions.len() != rig.mesh.vertex_count() {
+        return None;
+    }
+    Some(positions_joint_bounds(rig, positions, joints))
+}
+
+fn positions_joint_bounds(
+    rig: &Rig,
+    positions: impl IntoIterator<Item = [f32; 3]>,
+    joints: &mut Vec<Aabb>,
+) -> Aabb {
     let mesh = &rig.mesh;
-    hits::joint_bounds(
-        mesh.influences(),
-        frame.positions(),
-        mesh.skeleton().len(),
-        &mut joints,
-    );
-    (all, joints)
+    hits::joint_bounds(mesh.influences(), positions, mesh.skeleton().len(), joints)
 }

@@ -10,15 +10,14 @@ use axum::http::{HeaderMap, StatusCode};
 use axum::response::Response;
 
 use super::cost::Work;
-use super::pool::Pooled as PooledWorkspace;
 use super::problem::Problem;
 use super::registry::LoadedRig;
 use super::request::{ClipRef, Format, json_body, json_response, layered_source_of, negotiate};
 use super::state::AppState;
-use super::tenant::RigRef;
-use crate::pipeline;
-use crate::skin::hits::HitError;
-use crate::skin::{Cancel, Frame};
+use super::tenant::{RigRef, Tenant};
+use crate::pipeline::{self, Workspace};
+use crate::skin::hits::{HitError, HitMode, Ray};
+use crate::skin::{Cancel, DeformOptions, Frame, MethodKind, Pose};
 use crate::wire::frame;
 use crate::wire::hits::{
     BoundsBody, NearestBody, RaycastBody, bounds_json, nearest_json, raycast_json,
@@ -84,41 +83,89 @@ where
         .map_err(pipeline::RequestError::from)?;
     let l = Arc::clone(&loaded);
     let options = s.deform_options();
-    let job =
-        move |mut ws: PooledWorkspace, cancel: &Cancel| -> Result<serde_json::Value, Problem> {
-            let (method, pose, clip, layers) = req.source();
-            let source = layered_source_of(pose, clip, &key, layers, plan.as_ref())?
-                .expect("a layered source once the plan is made");
-            let ws = &mut *ws;
-            let settings = pipeline::Settings {
-                kind: method.kind(),
-                normals: l.rig.mesh.normals().is_some(),
-                options,
-            };
-            pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
-            // A pose that overflows the frame has no surface to ask about.
-            if !frame::all_finite(&ws.frame) {
-                return Err(pipeline::EncodeError::NotFinite(
-                    "; a surface query needs finite coordinates",
-                )
-                .into());
-            }
-            answer(&l, &ws.frame, cancel)
-        };
-    let out = if work.units() > LONG_QUERY {
-        let ws = loaded.pool.checkout().await;
-        s.compute_long(&rig.tenant, move |cancel| job(ws, cancel))
-            .await??
-    } else {
-        // Through the gate before waiting for a workspace, as `deform`: a
-        // hot rig answers 503 rather than queueing to the deadline.
-        let permit = s.admit()?;
-        let ws = loaded.pool.checkout().await;
-        let size = loaded.rig.mesh.vertex_count();
-        s.compute_admitted(permit, size, move |cancel| job(ws, cancel))
-            .await??
+    let job = move |ws: &mut Workspace, cancel: &Cancel| -> Result<serde_json::Value, Problem> {
+        let (method, pose, clip, layers) = req.source();
+        let source = layered_source_of(pose, clip, &key, layers, plan.as_ref())?
+            .expect("a layered source once the plan is made");
+        posed_frame(&l, ws, source, method.kind(), options)?;
+        answer(&l, &ws.frame, cancel)
     };
+    let out = run_query(s, &rig.tenant, &loaded, work, job).await?;
     Ok(json_response(StatusCode::OK, &out))
+}
+
+/// Deforms `source` with `kind` into `ws.frame`, with normals where the
+/// rig has them (a hit's normal interpolates them), and refuses a frame
+/// that is not finite: a pose that overflows has no surface to ask about.
+fn posed_frame(
+    l: &LoadedRig,
+    ws: &mut Workspace,
+    source: pipeline::PoseSource<'_>,
+    kind: MethodKind,
+    options: DeformOptions,
+) -> Result<(), Problem> {
+    let settings = pipeline::Settings {
+        kind,
+        normals: l.rig.mesh.normals().is_some(),
+        options,
+    };
+    pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
+    if !frame::all_finite(&ws.frame) {
+        return Err(
+            pipeline::EncodeError::NotFinite("; a surface query needs finite coordinates").into(),
+        );
+    }
+    Ok(())
+}
+
+/// Runs a priced query `job` on a pooled workspace of `loaded`: past
+/// [`LONG_QUERY`] units as a long job of `tenant`'s, stopped at its
+/// deadline; below it through the compute gate as a frame is, so a hot
+/// rig answers 503 rather than queueing to the deadline.
+async fn run_query<T: Send + 'static>(
+    s: &AppState,
+    tenant: &Tenant,
+    loaded: &LoadedRig,
+    work: Work,
+    job: impl FnOnce(&mut Workspace, &Cancel) -> Result<T, Problem> + Send + 'static,
+) -> Result<T, Problem> {
+    if work.units() > LONG_QUERY {
+        let mut ws = loaded.pool.checkout().await;
+        s.compute_long(tenant, move |cancel| job(&mut ws, cancel))
+            .await?
+    } else {
+        let permit = s.admit()?;
+        let mut ws = loaded.pool.checkout().await;
+        let size = loaded.rig.mesh.vertex_count();
+        s.compute_admitted(permit, size, move |cancel| job(&mut ws, cancel))
+            .await?
+    }
+}
+
+/// Rays cast at `pose` deformed by `kind` (a stream's latest frame), on
+/// `loaded` of `tenant`: the answer `raycast` gives for the same pose.
+/// The caller has priced it with [`Work::query`] and `rays.len()`.
+pub(crate) async fn raycast_pose(
+    s: &AppState,
+    tenant: &Tenant,
+    loaded: &Arc<LoadedRig>,
+    pose: Pose,
+    kind: MethodKind,
+    rays: Vec<Ray>,
+    mode: HitMode,
+) -> Result<serde_json::Value, Problem> {
+    let work = Work::query(loaded, 0, rays.len(), true);
+    let l = Arc::clone(loaded);
+    let options = s.deform_options();
+    let job = move |ws: &mut Workspace, cancel: &Cancel| {
+        ws.pose.copy_from(&pose);
+        posed_frame(&l, ws, pipeline::PoseSource::Posed, kind, options)?;
+        let surface = l.surface().map_err(query_problem)?;
+        let answers = pipeline::hits::raycast(&l.rig, &surface, &ws.frame, &rays, mode, cancel)
+            .map_err(query_problem)?;
+        Ok(raycast_json(&answers, l.rig.mesh.skeleton()))
+    };
+    run_query(s, tenant, loaded, work, job).await
 }
 
 /// The problem for a core query error: a deadline's cancellation is 408;
@@ -186,7 +233,8 @@ pub async fn bounds(
     let req: BoundsBody = json_body(&s, request).await?;
     let work = |l: &LoadedRig, layers| Work::query(l, layers, 0, false);
     posed_query(&s, &rig, req, work, |l, frame, _cancel| {
-        let (all, joints) = pipeline::hits::joint_bounds(&l.rig, frame);
+        let mut joints = Vec::new();
+        let all = pipeline::hits::joint_bounds(&l.rig, frame, &mut joints);
         Ok(bounds_json(&all, &joints, l.rig.mesh.skeleton()))
     })
     .await

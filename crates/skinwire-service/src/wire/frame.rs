@@ -179,16 +179,19 @@ pub fn header(bytes: &[u8]) -> Option<(u32, usize, u32)> {
     Some((u(4), u(8) as usize, u(12)))
 }
 
-/// Decodes one `SKW1` frame; `None` if it is malformed.
-pub fn decode(bytes: &[u8]) -> Option<Decoded> {
-    if bytes.len() < HEADER_LEN || &bytes[..4] != MAGIC {
-        return None;
-    }
-    let u =
-        |at: usize| u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]]);
-    let f = |at: usize| f32::from_bits(u(at));
-    let h = |at: usize| u16::from_le_bytes([bytes[at], bytes[at + 1]]);
-    let (seq, n, flags) = (u(4), u(8) as usize, u(12));
+/// Where a well-formed `SKW1` frame keeps its parts.
+struct Layout {
+    seq: u32,
+    n: usize,
+    encoding: Encoding,
+    with_normals: bool,
+    /// Where the bounds trailer starts, if the frame has one.
+    bounds_at: Option<usize>,
+}
+
+/// The layout of `bytes` as an `SKW1` frame; `None` if it is malformed.
+fn layout(bytes: &[u8]) -> Option<Layout> {
+    let (seq, n, flags) = header(bytes)?;
     let with_normals = flags & FLAG_NORMALS != 0;
     let encoding = if flags & FLAG_Q16 != 0 {
         Encoding::Q16
@@ -204,44 +207,81 @@ pub fn decode(bytes: &[u8]) -> Option<Decoded> {
     if bytes.len() != arrays_end + if with_bounds { BOUNDS_LEN } else { 0 } {
         return None;
     }
-    let bounds = with_bounds.then(|| {
-        let b: [f32; 6] = std::array::from_fn(|i| f(arrays_end + 4 * i));
+    Some(Layout {
+        seq,
+        n,
+        encoding,
+        with_normals,
+        bounds_at: with_bounds.then_some(arrays_end),
+    })
+}
+
+fn le_u32(bytes: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
+}
+
+fn le_f32(bytes: &[u8], at: usize) -> f32 {
+    f32::from_bits(le_u32(bytes, at))
+}
+
+fn le_u16(bytes: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([bytes[at], bytes[at + 1]])
+}
+
+/// An `f32` or `q16` frame's positions in vertex order, as a client
+/// decodes them (dequantised from `q16`), read in place; `None` if
+/// `bytes` is not a well-formed frame.
+pub fn positions(bytes: &[u8]) -> Option<impl ExactSizeIterator<Item = [f32; 3]> + '_> {
+    let l = layout(bytes)?;
+    Some(positions_of(bytes, &l))
+}
+
+fn positions_of<'a>(
+    bytes: &'a [u8],
+    l: &Layout,
+) -> impl ExactSizeIterator<Item = [f32; 3]> + use<'a> {
+    let q16 = l.encoding == Encoding::Q16;
+    let origin: [f32; 3] = std::array::from_fn(|a| le_f32(bytes, HEADER_LEN + a * 4));
+    let step: [f32; 3] = std::array::from_fn(|a| le_f32(bytes, HEADER_LEN + 12 + a * 4));
+    let body = HEADER_LEN + Q16_RANGE_LEN;
+    (0..l.n).map(move |v| {
+        std::array::from_fn(|a| {
+            if q16 {
+                origin[a] + f32::from(le_u16(bytes, body + (v * 3 + a) * 2)) * step[a]
+            } else {
+                le_f32(bytes, HEADER_LEN + (v * 3 + a) * 4)
+            }
+        })
+    })
+}
+
+/// Decodes one `SKW1` frame; `None` if it is malformed.
+pub fn decode(bytes: &[u8]) -> Option<Decoded> {
+    let l = layout(bytes)?;
+    let n = l.n;
+    let bounds = l.bounds_at.map(|at| {
+        let b: [f32; 6] = std::array::from_fn(|i| le_f32(bytes, at + 4 * i));
         ([b[0], b[1], b[2]], [b[3], b[4], b[5]])
     });
-    let (positions, normals) = match encoding {
-        Encoding::F32 => {
-            let read = |start: usize| -> Vec<[f32; 3]> {
-                (0..n)
-                    .map(|v| std::array::from_fn(|c| f(start + (v * 3 + c) * 4)))
-                    .collect()
-            };
-            (
-                read(HEADER_LEN),
-                with_normals.then(|| read(HEADER_LEN + n * 12)),
-            )
-        }
+    let normals = l.with_normals.then(|| match l.encoding {
+        Encoding::F32 => (0..n)
+            .map(|v| std::array::from_fn(|c| le_f32(bytes, HEADER_LEN + (n * 3 + v * 3 + c) * 4)))
+            .collect(),
         Encoding::Q16 => {
-            let origin: [f32; 3] = std::array::from_fn(|a| f(HEADER_LEN + a * 4));
-            let step: [f32; 3] = std::array::from_fn(|a| f(HEADER_LEN + 12 + a * 4));
-            let body = HEADER_LEN + Q16_RANGE_LEN;
-            let q = |v: usize, c: usize, start: usize| h(start + (v * 3 + c) * 2);
-            let positions = (0..n)
-                .map(|v| std::array::from_fn(|a| origin[a] + f32::from(q(v, a, body)) * step[a]))
-                .collect();
-            let normals = with_normals.then(|| {
-                (0..n)
-                    .map(|v| {
-                        std::array::from_fn(|a| f32::from(q(v, a, body + n * 6) as i16) / 32767.0)
+            let at = HEADER_LEN + Q16_RANGE_LEN + n * 6;
+            (0..n)
+                .map(|v| {
+                    std::array::from_fn(|a| {
+                        f32::from(le_u16(bytes, at + (v * 3 + a) * 2) as i16) / 32767.0
                     })
-                    .collect()
-            });
-            (positions, normals)
+                })
+                .collect()
         }
-    };
+    });
     Some(Decoded {
-        seq,
-        encoding,
-        positions,
+        seq: l.seq,
+        encoding: l.encoding,
+        positions: positions_of(bytes, &l).collect(),
         normals,
         bounds,
     })

@@ -8,11 +8,13 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use super::WireError;
+use super::hits::{HitsWanted, RayJson, mode_of, rays_of};
 use super::layer::{LayerJson, check_layers};
 use super::pose::PoseJson;
 use super::select::{ClipKey, ClipRef, MethodName};
 use crate::skin::MethodKind;
 use crate::skin::clip::Wrap;
+use crate::skin::hits::{HitMode, Ray};
 
 /// Keyframe times are within ±this many seconds (a day): far beyond any
 /// stream's length, and small enough that no `Duration` or `Instant`
@@ -87,6 +89,15 @@ pub enum StreamMessage {
     },
     /// Stop playback and keyframe output.
     Stop,
+    /// Rays cast at the stream's latest frame, answered as a text message.
+    Raycast {
+        /// Echoed on the answer, so a client can match answers to asks.
+        id: Option<u32>,
+        /// The rays, at most [`super::hits::MAX_QUERIES`], each checked.
+        rays: Vec<Ray>,
+        /// Which hits each ray reports.
+        mode: HitMode,
+    },
 }
 
 /// What a playback plays.
@@ -135,6 +146,17 @@ struct RawMessage {
     configure: Option<RawConfigure>,
     play: Option<RawPlay>,
     stop: Option<serde_json::Value>,
+    raycast: Option<RawRaycast>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRaycast {
+    id: Option<u32>,
+    rays: Vec<RayJson>,
+    #[serde(default)]
+    hits: HitsWanted,
+    max_hits: Option<usize>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -182,11 +204,24 @@ impl StreamMessage {
             msg.configure.is_some(),
             msg.play.is_some(),
             msg.stop.is_some(),
+            msg.raycast.is_some(),
         ];
         if kinds.iter().filter(|k| **k).count() != 1 {
             return Err(shape(
-                "a message is exactly one of: a direct pose, clip or layers (with seq), keyframe, configure, play, stop",
+                "a message is exactly one of: a direct pose, clip or layers (with seq), keyframe, configure, play, stop, raycast",
             ));
+        }
+        if let Some(r) = msg.raycast {
+            if msg.seq.is_some() || msg.method.is_some() || msg.normals.is_some() {
+                return Err(shape(
+                    "a raycast is cast at the latest frame, with its method: it takes no \"seq\", \"method\" or \"normals\"",
+                ));
+            }
+            return Ok(Self::Raycast {
+                id: r.id,
+                mode: mode_of(r.hits, r.max_hits, r.rays.len())?,
+                rays: rays_of(&r.rays)?,
+            });
         }
         let method = |m: Option<MethodName>| m.unwrap_or_default().kind();
         if let Some(k) = msg.keyframe {

@@ -6,6 +6,8 @@
 //! - [`watch`] (`GET /v1/rigs/{id}/watch`): a viewer of a channel.
 //! - `playback`: a stream's playback mode (a clip or clip layers) and its
 //!   crossfades.
+//! - `queries`: what a stream answers about its frames (a `raycast`
+//!   message, `?joint_bounds=true`).
 //! - [`membership`]: a poster's or viewer's place on a channel.
 //! - [`session`]: what both kinds of session share (limits, gauges, error
 //!   messages, the channel query).
@@ -14,6 +16,7 @@
 
 pub mod membership;
 mod playback;
+mod queries;
 pub mod session;
 pub mod stream;
 pub mod watch;

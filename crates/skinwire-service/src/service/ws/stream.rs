@@ -23,6 +23,11 @@
 //!   plays a stored clip or clip layers, crossfading from what plays now
 //!   over `fade_ms` (`ws::playback`); `{"stop": {}}` stops playback
 //!   and keyframe output.
+//! - **Raycast:** `{"raycast": {"id"?, "rays", "hits"?, "max_hits"?}}` is
+//!   cast at the latest frame's pose and method and answered as the text
+//!   `{"type": "raycast", "id", "seq", "method", "rays"}` (`ws::queries`).
+//! - With `?joint_bounds=true` each frame is preceded by the text
+//!   `{"type": "joint_bounds", "seq", "bounds", "joint_rule", "joints"}`.
 //! - A bad message gets `{"type": "error", "problem": {…}}` and the stream
 //!   stays open. A binary message closes with 1003, an oversized one with
 //!   1009; shutdown closes with 1001.
@@ -53,6 +58,7 @@ use tokio::time::{MissedTickBehavior, interval};
 
 use super::membership::Member;
 use super::playback::{Fade, FadeFrom, FadeScratch, Playback, Played};
+use super::queries::{self, LatestFrame};
 use super::session::{GaugeGuard, VIEWER_SEND_TIMEOUT, channel, error_message, limits};
 use crate::pipeline::keyframes::KeyframeBuffer;
 use crate::pipeline::{self, EncodeError, FrameError, FrameSpec, LayerPlan, PoseSource};
@@ -62,8 +68,9 @@ use crate::service::registry::LoadedRig;
 use crate::service::request::ChannelQuery;
 use crate::service::socket::{Inbox, Incoming, Out, Reader, Writer, WsUpgrade, close_code};
 use crate::service::state::AppState;
-use crate::service::tenant::RigRef;
+use crate::service::tenant::{RigRef, Tenant};
 use crate::skin::clip::Wrap;
+use crate::skin::hits::Aabb;
 use crate::skin::{MethodKind, Pose};
 use crate::wire::WireError;
 use crate::wire::frame::{self, Encoding};
@@ -94,39 +101,28 @@ pub async fn stream(
             false,
         ),
     };
-    let bounds = match q.get("bounds").map(String::as_str) {
-        None | Some("false") => false,
-        Some("true") if encoding == Encoding::F32 => true,
-        Some("true") => {
-            return Err(Problem::bad_request(
-                "bounds=true is for f32 frames: a q16 or mq16 frame's box is its bounds",
-            ));
-        }
-        Some(b) => {
-            return Err(Problem::bad_request(format!(
-                "bounds {b:?} is not one of \"true\", \"false\""
-            )));
-        }
-    };
-    let echo = match q.get("echo").map(String::as_str) {
-        None | Some("true") => true,
-        Some("false") if key.is_some() => false,
-        Some("false") => {
-            return Err(Problem::bad_request(
-                "echo=false is for posters: give ?channel=NAME, or the stream has nowhere to send its frames",
-            ));
-        }
-        Some(e) => {
-            return Err(Problem::bad_request(format!(
-                "echo {e:?} is not one of \"true\", \"false\""
-            )));
-        }
-    };
+    let bounds = flag(&q, "bounds")?.unwrap_or(false);
+    if bounds && encoding != Encoding::F32 {
+        return Err(Problem::bad_request(
+            "bounds=true is for f32 frames: a q16 or mq16 frame's box is its bounds",
+        ));
+    }
+    let echo = flag(&q, "echo")?.unwrap_or(true);
+    if !echo && key.is_none() {
+        return Err(Problem::bad_request(
+            "echo=false is for posters: give ?channel=NAME, or the stream has nowhere to send its frames",
+        ));
+    }
+    let joint_bounds = flag(&q, "joint_bounds")?.unwrap_or(false);
     // A request that is no upgrade gets its 426 before the rig is loaded.
     let ws = ws?;
     let (entry, loaded) = s.loaded(&rig).await?;
-    // Every frame of the stream costs at least this much.
-    s.afford(crate::service::cost::Work::frame(&loaded.rig, false))?;
+    // Every frame of the stream costs at least this much (with joint
+    // boxes, one more pass over the frame: a bounds query's price).
+    s.afford(match joint_bounds {
+        true => crate::service::cost::Work::query(&loaded, 0, 0, false),
+        false => crate::service::cost::Work::frame(&loaded.rig, false),
+    })?;
     let slot = s.websocket_slot(&rig.tenant)?;
     let hello = serde_json::json!({"type": "hello", "rig": entry.meta().to_json()}).to_string();
     // Joined before the upgrade, so that a full server refuses it with 503.
@@ -137,12 +133,44 @@ pub async fn stream(
             let _slot = slot;
             let _open = GaugeGuard::new(&s.metrics.streams_open);
             // Without echo nobody reads the poster's compressed frames.
-            Stream::new(s.clone(), loaded, member, encoding, mq16 && echo, bounds)
-                .echo(echo)
+            let options = StreamOptions {
+                encoding,
+                mq16: mq16 && echo,
+                bounds,
+                joint_bounds,
+                echo,
+            };
+            Stream::new(s.clone(), rig.tenant, loaded, member, options)
                 .run(reader, writer, hello)
                 .await;
         })
     }))
+}
+
+/// A `true`/`false` query parameter, `None` when absent.
+fn flag(q: &ChannelQuery, name: &str) -> Result<Option<bool>, Problem> {
+    match q.get(name).map(String::as_str) {
+        None => Ok(None),
+        Some("true") => Ok(Some(true)),
+        Some("false") => Ok(Some(false)),
+        Some(v) => Err(Problem::bad_request(format!(
+            "{name} {v:?} is not one of \"true\", \"false\""
+        ))),
+    }
+}
+
+/// How a stream's frames are sent, from its query.
+#[derive(Debug, Clone, Copy)]
+struct StreamOptions {
+    encoding: Encoding,
+    /// Its own socket gets `mq16` frames.
+    mq16: bool,
+    /// `f32` frames carry their bounds trailer.
+    bounds: bool,
+    /// Each frame is preceded by its joint boxes.
+    joint_bounds: bool,
+    /// The poster's socket gets its frames.
+    echo: bool,
 }
 
 /// socket has every earlier frame of the stream, so the frame is predicted
@@ -185,6 +213,8 @@ struct Output {
 
 struct Stream {
     s: AppState,
+    /// Whose stream it is: a long raycast runs in this tenant's places.
+    tenant: Tenant,
     rig: Arc<LoadedRig>,
     member: Option<Member>,
     encoding: Encoding,
@@ -210,6 +240,16 @@ struct Stream {
     /// With a fan-out that spans replicas, on a channel: the last frame's
     /// recipe ([`crate::wire::recipe`]), its buffer reused.
     recipe: Option<Vec<u8>>,
+    /// The latest frame's pose, for a raycast message.
+    latest: Option<LatestFrame>,
+    /// With `?joint_bounds=true`: the joint boxes, reused frame to frame.
+    joint_boxes: Option<Vec<Aabb>>,
+}
+
+/// A frame made, and the text message that goes before it, if any.
+struct Produced {
+    frame: Bytes,
+    joint_bounds: Option<String>,
 }
 
 enum Produce<'a> {
@@ -231,24 +271,24 @@ enum Produce<'a> {
 impl Stream {
     fn new(
         s: AppState,
+        tenant: Tenant,
         rig: Arc<LoadedRig>,
         member: Option<Member>,
-        encoding: Encoding,
-        mq16: bool,
-        bounds: bool,
+        options: StreamOptions,
     ) -> Self {
         let scratch = Pose::for_skeleton(rig.rig.mesh.skeleton());
         let keyframes = KeyframeBuffer::new(s.config.max_keyframes);
         let recipe = (member.is_some() && s.fanout.spans_replicas()).then(Vec::new);
         Self {
             s,
+            tenant,
             rig,
             member,
-            encoding,
+            encoding: options.encoding,
             q16_hint: frame::Q16Hint::default(),
-            mq16: mq16.then(crate::wire::mq16::Mq16Encoder::new),
-            bounds,
-            echo: true,
+            mq16: options.mq16.then(crate::wire::mq16::Mq16Encoder::new),
+            bounds: options.bounds,
+            echo: options.echo,
             buffers: FrameBuffers::default(),
             keyframes,
             t0: None,
@@ -257,13 +297,9 @@ impl Stream {
             scratch,
             fade: FadeScratch::default(),
             recipe,
+            latest: None,
+            joint_boxes: options.joint_bounds.then(Vec::new),
         }
-    }
-
-    /// Whether the poster's socket gets its frames (`?echo=`).
-    fn echo(mut self, echo: bool) -> Self {
-        self.echo = echo;
-        self
     }
 
     async fn run(mut self, reader: Reader, mut w: Writer, hello: String) {
@@ -365,7 +401,7 @@ impl Stream {
             heard = Instant::now();
             let (tick, many) = match replies {
                 Replies::Tick(t) => (t, Vec::new()),
-                Replies::Many(m) => ([None, None], m),
+                Replies::Many(m) => ([None, None, None], m),
             };
             let echo = self.echo;
             let sent = tick.into_iter().flatten().chain(many);
@@ -392,7 +428,7 @@ impl Stream {
         normals: bool,
         seq: u32,
         source: &'static str,
-    ) -> Result<Bytes, Problem> {
+    ) -> Result<Produced, Problem> {
         let permit = self.s.admit()?;
         let mut ws = self.rig.pool.checkout().await;
         let rig = Arc::clone(&self.rig);
@@ -420,7 +456,9 @@ impl Stream {
         let mut hint = self.q16_hint;
         let mut mq16 = self.mq16.take();
         let mut recipe = self.recipe.take();
-        let (result, hint, mq16, recipe) = self
+        let mut latest = self.latest.take();
+        let mut boxes = self.joint_boxes.take();
+        let (result, hint, mq16, recipe, latest, boxes) = self
             .s
             .compute_admitted(permit, cost, move |_| {
                 let ws = &mut *ws;
@@ -471,21 +509,29 @@ impl Stream {
                     .map_err(FrameError::from)
                     .and_then(|()| pipeline::render(&rig.rig, &binding, ws, &spec, &mut hint, buf));
                 // The poster's own compressed frame, from the q16 one; the
-                // channel carries the q16 frame.
+                // channel carries the q16 frame. The joint boxes are those
+                // of the frame as sent, before compression (which decodes
+                // to the same q16 frame).
                 let r = r.and_then(|(bytes, fused)| {
                     let packed = match mq16.as_mut() {
                         Some(enc) => Some(poster_mq16(enc, &bytes, seq)?),
                         None => None,
                     };
-                    Ok((bytes, fused, packed))
+                    queries::remember(&mut latest, &ws.pose, seq, method);
+                    let text = boxes
+                        .as_mut()
+                        .and_then(|b| queries::joint_bounds_text(&rig.rig, &bytes, seq, b));
+                    Ok((bytes, fused, packed, text))
                 });
-                (r, hint, mq16, recipe)
+                (r, hint, mq16, recipe, latest, boxes)
             })
             .await?;
         self.q16_hint = hint;
         self.mq16 = mq16;
         self.recipe = recipe;
-        let (bytes, fused, packed) = result?;
+        self.latest = latest;
+        self.joint_boxes = boxes;
+        let (bytes, fused, packed, joint_bounds) = result?;
         if let Some(fused) = fused {
             let path = if fused { "kernel" } else { "floats" };
             self.s.metrics.q16_frames.with_label_values(&[path]).inc();
@@ -503,7 +549,10 @@ impl Stream {
                 self.s.fanout.publish_recipe(k, Bytes::copy_from_slice(r));
             }
         }
-        Ok(packed.unwrap_or(bytes))
+        Ok(Produced {
+            frame: packed.unwrap_or(bytes),
+            joint_bounds,
+        })
     }
 
     async fn handle(&mut self, text: &str) -> Vec<Out> {
@@ -517,7 +566,8 @@ impl Stream {
                     "invalid message: {e}"
                 )))];
             }
-            Err(e) => return vec![error_message(&Problem::bad_request(e.to_string()))],
+            // A malformed message is 400; rays that are not rays, 422.
+            Err(e) => return vec![error_message(&Problem::from(e))],
         };
         match self.dispatch(msg).await {
             Ok(out) => out,
@@ -635,8 +685,15 @@ impl Stream {
                         }
                     }
                 };
-                let bytes = self.produce(what, method, normals, seq, "stream").await?;
-                Ok(vec![Out::Binary(bytes)])
+                let made = self.produce(what, method, normals, seq, "stream").await?;
+                let boxes = made.joint_bounds.map(Out::Text);
+                Ok(boxes.into_iter().chain([Out::Binary(made.frame)]).collect())
+            }
+            StreamMessage::Raycast { id, rays, mode } => {
+                let latest = self.latest.as_ref();
+                let answer =
+                    queries::raycast(&self.s, &self.tenant, &self.rig, latest, id, rays, mode);
+                Ok(vec![answer.await?])
             }
         }
     }
@@ -687,11 +744,11 @@ impl Stream {
         Ok(Arc::new(plan))
     }
 
-    /// One tick of the output clock: at most a timestamp and a frame, in
-    /// an array, so a steady stream allocates no list per frame.
-    async fn tick(&mut self) -> [Option<Out>; 2] {
+    /// One tick of the output clock: at most a timestamp, joint boxes and
+    /// a frame, in an array, so a steady stream allocates no list per frame.
+    async fn tick(&mut self) -> [Option<Out>; 3] {
         let Some(out) = &self.output else {
-            return [None, None];
+            return [None, None, None];
         };
         let (method, normals, timestamps) = (out.method, out.normals, out.timestamps);
         let seq = self.out_seq;
@@ -734,7 +791,7 @@ impl Stream {
             }
             Clock::Keyframes { delay } => {
                 let (Some(t0), false) = (self.t0, self.keyframes.is_empty()) else {
-                    return [None, None];
+                    return [None, None, None];
                 };
                 let tau = (Instant::now() - t0).as_secs_f64() - delay.as_secs_f64();
                 self.keyframes
@@ -749,18 +806,19 @@ impl Stream {
         };
         self.out_seq = self.out_seq.wrapping_add(1);
         match result {
-            Ok(bytes) => {
+            Ok(made) => {
                 let stamp = timestamps.then(|| {
                     Out::Text(
                         serde_json::json!({"type": "frame", "seq": seq, "time": time}).to_string(),
                     )
                 });
-                [stamp, Some(Out::Binary(bytes))]
+                let boxes = made.joint_bounds.map(Out::Text);
+                [stamp, boxes, Some(Out::Binary(made.frame))]
             }
-            Err(p) if p.status == 503 => [None, None],
+            Err(p) if p.status == 503 => [None, None, None],
             Err(p) => {
                 self.output = None;
-                [Some(error_message(&p)), None]
+                [Some(error_message(&p)), None, None]
             }
         }
     }
@@ -768,8 +826,9 @@ impl Stream {
 
 /// What one turn of the stream loop sends back.
 enum Replies {
-    /// An output tick: a timestamp and a frame, without a heap list.
-    Tick([Option<Out>; 2]),
+    /// An output tick: a timestamp, joint boxes and a frame, without a
+    /// heap list.
+    Tick([Option<Out>; 3]),
     /// Answers to a client message.
     Many(Vec<Out>),
 }
@@ -861,13 +920,19 @@ mod tests {
     fn open(h: &Harness) -> (mpsc::Sender<Incoming>, mpsc::Receiver<Out>) {
         let (client, inbox) = mpsc::channel(16);
         let (tx, frames) = mpsc::channel(4);
+        let options = StreamOptions {
+            encoding: Encoding::F32,
+            mq16: false,
+            bounds: false,
+            joint_bounds: false,
+            echo: true,
+        };
         let mut stream = Stream::new(
             h.s.clone(),
+            Tenant::default(),
             Arc::clone(&h.loaded),
             None,
-            Encoding::F32,
-            false,
-            false,
+            options,
         );
         tokio::spawn(async move {
             stream.serve(&mut Inbox::from_channel(inbox), &tx).await;

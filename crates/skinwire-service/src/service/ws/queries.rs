@@ -1,0 +1,110 @@
+//! What a stream answers about its own frames: a `{"raycast": …}` message
+//! is cast at the stream's latest frame and answered as a text message,
+//! and with `?joint_bounds=true` every frame is preceded by its per-joint
+//! boxes. The maths is the pipeline's (`pipeline::hits`); this module keeps
+//! what a stream must remember for it and shapes the messages.
+
+use std::sync::Arc;
+
+use crate::pipeline;
+use crate::rig::Rig;
+use crate::service::cost::Work;
+use crate::service::problem::Problem;
+use crate::service::registry::LoadedRig;
+use crate::service::socket::Out;
+use crate::service::state::AppState;
+use crate::service::tenant::Tenant;
+use crate::skin::hits::{Aabb, HitMode, Ray};
+use crate::skin::{MethodKind, Pose};
+use crate::wire::hits::bounds_json;
+
+/// The stream's latest frame, as a raycast needs it: its pose as deformed,
+/// bit for bit, and its method, so the rays meet the surface the client
+/// was sent (in `f32`, whatever the stream's encoding).
+#[derive(Debug)]
+pub(super) struct LatestFrame {
+    seq: u32,
+    method: MethodKind,
+    pose: Pose,
+}
+
+/// Remembers `pose` as the latest frame `seq`, reusing the pose held
+/// (no allocation once the first frame is kept).
+pub(super) fn remember(
+    latest: &mut Option<LatestFrame>,
+    pose: &Pose,
+    seq: u32,
+    method: MethodKind,
+) {
+    match latest {
+        Some(l) => {
+            l.pose.copy_from(pose);
+            l.seq = seq;
+            l.method = method;
+        }
+        None => {
+            *latest = Some(LatestFrame {
+                seq,
+                method,
+                pose: pose.clone(),
+            })
+        }
+    }
+}
+
+/// The problem of a raycast sent before the stream has made a frame.
+fn no_frame() -> Problem {
+    Problem::new(
+        axum::http::StatusCode::CONFLICT,
+        "no-frame",
+        "No frame yet",
+        "a raycast is cast at the stream's latest frame: send a pose, a clip or layers, or start output first",
+    )
+}
+
+/// Answers a `raycast` message: priced like `POST …/raycast` of the same
+/// rays, run on the compute gate, the answer `{"type": "raycast", "id",
+/// "seq", "method", "rays"}` with `seq` the frame the rays met.
+pub(super) async fn raycast(
+    s: &AppState,
+    tenant: &Tenant,
+    loaded: &Arc<LoadedRig>,
+    latest: Option<&LatestFrame>,
+    id: Option<u32>,
+    rays: Vec<Ray>,
+    mode: HitMode,
+) -> Result<Out, Problem> {
+    let latest = latest.ok_or_else(no_frame)?;
+    s.afford(Work::query(loaded, 0, rays.len(), true))?;
+    let (seq, method) = (latest.seq, latest.method);
+    let pose = latest.pose.clone();
+    let mut answer =
+        crate::service::hits::raycast_pose(s, tenant, loaded, pose, method, rays, mode).await?;
+    let rays = answer["rays"].take();
+    let message = serde_json::json!({
+        "type": "raycast",
+        "id": id,
+        "seq": seq,
+        "method": method.as_str(),
+        "rays": rays,
+    });
+    Ok(Out::Text(message.to_string()))
+}
+
+/// The text message of frame `seq`'s joint boxes, `{"type":
+/// "joint_bounds", "seq", "bounds", "joint_rule", "joints"}` (the answer
+/// of `POST …/bounds`), from the frame as sent (`bytes`, `f32` or `q16`:
+/// the boxes of the positions the client decodes), `boxes` reused. `None`
+/// if `bytes` is not a frame of `rig`, which the pipeline never makes.
+pub(super) fn joint_bounds_text(
+    rig: &Rig,
+    bytes: &[u8],
+    seq: u32,
+    boxes: &mut Vec<Aabb>,
+) -> Option<String> {
+    let all = pipeline::hits::sent_joint_bounds(rig, bytes, boxes)?;
+    let mut message = bounds_json(&all, boxes, rig.mesh.skeleton());
+    message["type"] = "joint_bounds".into();
+    message["seq"] = seq.into();
+    Some(message.to_string())
+}
