@@ -41,6 +41,7 @@ mod rig_import;
 mod rig_layers;
 mod rig_morph;
 mod rig_three_golden;
+mod rig_three_raycast;
 mod serve_process;
 mod store_faults;
 mod subdivide_peer;
