@@ -1209,12 +1209,18 @@ components:
             (zero for a triangle of no area).
         triangle:
           type: object
-          required: [node, mesh, primitive, index]
+          required: [node, mesh, primitive, index, vertices]
           properties:
             node: { type: integer, minimum: 0 }
             mesh: { type: integer, minimum: 0 }
             primitive: { type: integer, minimum: 0, description: The primitive's index within the mesh. }
             index: { type: integer, minimum: 0, description: The triangle's index within the primitive. }
+            vertices:
+              type: array
+              items: { type: integer, minimum: 0 }
+              minItems: 3
+              maxItems: 3
+              description: Its corners as indices into the frame's vertices (the rig's vertex order, as in SKW1 frames), so a client can draw it from the frame it holds.
         barycentric:
           allOf: [{ $ref: "#/components/schemas/Vec3" }]
           description: For the triangle's three corners, in index order.

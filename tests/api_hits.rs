@@ -125,7 +125,8 @@ async fn raycasts_at_clip_times_are_the_every_triangle_answer_on_the_deformed_fr
             let p = &a.rig.primitives[k];
             assert_eq!(
                 h["triangle"],
-                json!({"node": p.node, "mesh": p.mesh, "primitive": p.index, "index": i})
+                json!({"node": p.node, "mesh": p.mesh, "primitive": p.index, "index": i,
+                    "vertices": tris.corners(w.triangle as usize)})
             );
             assert!(
                 (h["distance"].as_f64().unwrap() - w.distance).abs() <= 1e-9 * w.distance.max(1.0)

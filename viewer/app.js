@@ -8,6 +8,7 @@ import { PerspectiveCamera, WebGLRenderer } from './vendor/three/build/three.mod
 import { OrbitControls } from './vendor/three/examples/jsm/controls/OrbitControls.js';
 import { MeshoptDecoder } from './vendor/three/examples/jsm/libs/meshopt_decoder.module.js';
 import { Api, ApiError } from './api.js';
+import { onClicks, rayAt } from './picking.js';
 import { deltaRotation, poseOf } from './posing.js';
 import { Stream } from './stream.js';
 import { View, frame } from './view.js';
@@ -29,6 +30,7 @@ const state = {
   angles: new Map(), // joint name → { swing1, swing2, twist } in degrees
   morph: new Map(), // mesh index (decimal) → weights, for meshes whose sliders moved
   selected: null,
+  pick: null, // the last click: { id, view, ray, pending, hit, seq }
   clip: { index: null, playing: false, time: 0, speed: 1, last: 0 },
   messages: [],
   status: 'connecting',
@@ -159,6 +161,7 @@ function openStreams() {
     streams[i] = new Stream(api, path, {
       meshopt: MeshoptDecoder,
       onFrame: (f) => views[i].receive(f),
+      onText: (m) => picked(i, m),
       onState: (s, detail) => {
         if (detail) say(`${i ? 'right' : 'left'} view: ${detail}`, s === 'error' ? 'error' : 'info');
         showStatus();
@@ -285,6 +288,39 @@ function buildMorphSliders(set) {
     row.append(input);
     box.append(row);
   }
+}
+
+// ---------- picking: the server casts the click's ray at the view's frame
+
+let pickId = 0;
+
+function pick(e) {
+  const active = activeViews();
+  const { view, origin, direction } = rayAt(camera, renderer.domElement, e.clientX, e.clientY, active.length);
+  const i = active[view];
+  if (state.watch) {
+    say('picking casts at a pose stream: a watched channel has none', 'info');
+    return;
+  }
+  const s = streams[i];
+  const id = ++pickId;
+  if (!s?.request({ raycast: { id, rays: [{ origin, direction }] } })) return;
+  state.pick = { id, view: i, ray: { origin, direction }, pending: true, hit: null, seq: null };
+}
+
+function picked(i, msg) {
+  if (msg.type !== 'raycast' || state.pick?.id !== msg.id) return;
+  const hit = msg.rays[0]?.hits[0] ?? null;
+  state.pick = { ...state.pick, pending: false, hit, seq: msg.seq };
+  views.forEach((v, k) => v.highlight.set(k === i && hit ? hit.triangle.vertices : null, v.drawn));
+  if (!hit) {
+    $('picked').textContent = 'nothing';
+    return;
+  }
+  const t = hit.triangle;
+  const joint = hit.joint.name || `joint ${hit.joint.index}`;
+  $('picked').textContent = `${joint}: triangle ${t.index} of mesh ${t.mesh}, primitive ${t.primitive}, ${hit.distance.toFixed(3)} away`;
+  if (hit.joint.name) selectJoint(hit.joint.name);
 }
 
 function selectJoint(name) {
@@ -503,6 +539,7 @@ $('split').onchange = () => {
   openStreams();
 };
 $('rig').onchange = () => useRig($('rig').value);
+onClicks(renderer.domElement, pick);
 $('reset').onclick = resetPose;
 $('gizmos').onchange = () => views.forEach((v) => (v.gizmosVisible = $('gizmos').checked));
 $('clip').onchange = () => {

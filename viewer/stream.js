@@ -85,7 +85,7 @@ export class Stream {
     } catch {
       return;
     }
-    if (msg.type === 'error') {
+    if (msg.type === 'error' && msg.problem?.type !== '/problems/no-frame') {
       // The pose that caused it gets no frame: do not wait for one.
       this.inFlight = null;
       this.setState('error', msg.problem?.detail ?? 'the server refused a message');
@@ -113,6 +113,13 @@ export class Stream {
     this.inFlight = { seq, at: now };
     this.sentAt.set(seq, now);
     if (this.sentAt.size > 64) this.sentAt.delete(this.sentAt.keys().next().value);
+  }
+
+  /** Sends `message` now, beside the poses (a raycast); false if not open. */
+  request(message) {
+    if (!this.ws || this.ws.readyState !== WebSocket.OPEN) return false;
+    this.ws.send(JSON.stringify(message));
+    return true;
   }
 
   close() {

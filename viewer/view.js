@@ -8,6 +8,7 @@ import {
   GridHelper, HemisphereLight, Mesh, Scene, SkeletonHelper, Sphere, Vector3,
 } from './vendor/three/build/three.module.js';
 import { GLTFLoader } from './vendor/three/examples/jsm/loaders/GLTFLoader.js';
+import { Highlight } from './picking.js';
 import { jointAxes } from './posing.js';
 
 export class View {
@@ -24,6 +25,8 @@ export class View {
     this.stats = { frames: 0, byEncoding: { f32: 0, q16: 0, mq16: 0 }, lastSeq: -1, bytes: 0, latencyMs: null, errors: 0 };
     this.window = []; // [time, bytes] of frames in the last second
     this.latest = null; // the newest frame not yet drawn
+    this.drawn = null; // the positions drawn now
+    this.highlight = new Highlight(this.scene); // the triangle a click hit
   }
 
   /**
@@ -106,6 +109,8 @@ export class View {
       p.mesh.geometry.dispose();
     }
     this.parts = [];
+    this.drawn = null;
+    this.highlight.set(null);
     for (const o of [this.gizmos, this.skeletonRoot, this.grid]) if (o) this.scene.remove(o);
     this.stats = { frames: 0, byEncoding: { f32: 0, q16: 0, mq16: 0 }, lastSeq: -1, bytes: 0, latencyMs: null, errors: 0 };
     this.window = [];
@@ -169,6 +174,8 @@ export class View {
         g.attributes.normal.needsUpdate = true;
       }
     }
+    this.drawn = f.positions;
+    this.highlight.update(f.positions);
     this.drawnSentAt = f.sentAt;
     return true;
   }

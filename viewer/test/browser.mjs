@@ -188,6 +188,48 @@ try {
   });
   check(twisted.every(Number.isFinite), 'the drawn positions are finite');
 
+  // 2b. A click on the upper arm (halfway from the shoulder to the elbow,
+  // which LBS's 180° twist has collapsed) is a ray the server casts at the
+  // view's frame (here an mq16 stream's): the triangle it hit is
+  // highlighted from the drawn frame and its joint is named and selected.
+  // The hit lies on the drawn triangle by its barycentrics and projects
+  // back onto the click.
+  const aim = await page.evaluate(() => {
+    const { views, camera } = window.skinwire;
+    const at = (n) => { const b = views[0].joints.find((x) => x.name === n).bone; return b.getWorldPosition(b.position.clone()); };
+    const p = at('shoulder').add(at('elbow')).multiplyScalar(0.5).project(camera);
+    const r = document.getElementById('canvas').getBoundingClientRect();
+    return { x: r.left + ((p.x + 1) / 2) * r.width, y: r.top + ((1 - p.y) / 2) * r.height };
+  });
+  await page.mouse.click(aim.x, aim.y);
+  await waitFor(page, () => window.skinwire.state.pick && !window.skinwire.state.pick.pending, null, 'the click is answered');
+  const hit = await page.evaluate(() => {
+    const { state, views, camera } = window.skinwire;
+    const v = views[0];
+    const h = state.pick.hit;
+    if (!h) return { miss: JSON.stringify({ pick: state.pick, bounds: v.bounds, cam: camera.position }) };
+    const drawn = h.triangle.vertices.map((i) => Array.from(v.drawn.subarray(3 * i, 3 * i + 3)));
+    const p = camera.position.clone().set(...h.point).project(camera);
+    const r = document.getElementById('canvas').getBoundingClientRect();
+    return {
+      joint: h.joint.name, joints: v.joints.map((j) => j.name), drawn, corners: v.highlight.corners(),
+      visible: v.highlight.mesh.visible, bary: h.barycentric, point: h.point,
+      screen: { x: r.left + ((p.x + 1) / 2) * r.width, y: r.top + ((1 - p.y) / 2) * r.height },
+      label: document.getElementById('picked').textContent, selected: document.getElementById('selected').textContent,
+      size: v.bounds.radius,
+    };
+  });
+  check(!hit.miss && hit.joints.includes(hit.joint), 'a click on the upper arm hits it and names a joint', hit.miss ?? hit.joint);
+  check(hit.visible && hit.corners.every((c, k) => c === hit.drawn[Math.floor(k / 3)][k % 3]),
+    'the triangle hit is highlighted where the frame draws it');
+  const onTriangle = Math.max(...[0, 1, 2].map((a) => Math.abs(
+    hit.bary[0] * hit.drawn[0][a] + hit.bary[1] * hit.drawn[1][a] + hit.bary[2] * hit.drawn[2][a] - hit.point[a])));
+  const offClick = Math.hypot(hit.screen.x - aim.x, hit.screen.y - aim.y);
+  check(onTriangle < 1e-3 * hit.size && offClick < 2, 'the hit lies on the drawn triangle, under the click',
+    `${onTriangle.toExponential(2)} off the triangle, ${offClick.toFixed(2)} px off the click`);
+  check(hit.label.startsWith(`${hit.joint}:`) && hit.selected === hit.joint, 'the picked joint is named and selected', hit.label);
+  await page.locator('#stage').screenshot({ path: join(SHOTS, 'pick-upper-arm.png') });
+
   // 3. LBS against bones blending in the split view, same camera and pose.
   await page.selectOption('#encoding', 'f32');
   await page.selectOption('#method-a', 'lbs');

@@ -74,6 +74,7 @@ impl HitSurface {
             mesh: p.mesh,
             primitive: p.index,
             index: t - self.starts[k],
+            vertices: self.bvh.triangles().corners(t),
         }
     }
 

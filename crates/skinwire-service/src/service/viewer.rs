@@ -70,6 +70,7 @@ const ASSETS: &[Asset] = &[
     own!("stream.js", "stream.js", JS),
     own!("view.js", "view.js", JS),
     own!("posing.js", "posing.js", JS),
+    own!("picking.js", "picking.js", JS),
     Asset {
         path: "mq16.js",
         bytes: include_bytes!("../../../../clients/js/mq16.js"),

@@ -204,6 +204,9 @@ pub struct TriangleRef {
     pub primitive: usize,
     /// The triangle's index within the primitive.
     pub index: usize,
+    /// Its corners as indices into the frame's vertices (the rig's vertex
+    /// order), so a client can draw it from the frame it holds.
+    pub vertices: [u32; 3],
 }
 
 /// One point of the surface a query found.
