@@ -59,29 +59,35 @@ pub fn raycast(
 ) -> Result<usize, HitError> {
     check(bvh, boxes, positions)?;
     out.clear();
-    if bvh.nodes.is_empty() {
+    let Some(root) = boxes.first() else {
         return Ok(0);
-    }
-    let slack = ray_slack(ray);
+    };
+    let slab = Slab::of(ray, root);
     let mut best: Option<RayHit> = None;
     let mut found = 0;
-    let mut stack = [0u32; STACK];
-    let mut top = 1;
+    // Each entry is a node the ray enters, with where it enters: a box is
+    // tested once, when its parent is opened.
+    let mut stack = [(0u32, 0.0f64); STACK];
+    let mut top = 0;
+    if let Some(t) = slab.enter(root, ray.max_distance) {
+        stack[0] = (0, t);
+        top = 1;
+    }
     while top > 0 {
         top -= 1;
-        let node = bvh.nodes[stack[top] as usize];
-        let i = stack[top] as usize;
+        let (i, entry) = stack[top];
         let reach = match (mode, best) {
             (HitMode::Closest, Some(b)) => b.distance,
             _ => ray.max_distance,
         };
-        if enter(ray, &boxes[i], reach, slack).is_none() {
+        if entry > reach {
             continue;
         }
+        let node = bvh.nodes[i as usize];
         if node.is_leaf() {
             let (a, e) = (node.first as usize, (node.first + node.count) as usize);
-            for &t in &bvh.order[a..e] {
-                let Some(hit) = intersect(ray, &bvh.triangles, positions, t) else {
+            for (&t, &c) in bvh.order[a..e].iter().zip(&bvh.leaf_corners[a..e]) {
+                let Some(hit) = intersect(ray, c, positions, t) else {
                     continue;
                 };
                 match mode {
@@ -96,12 +102,12 @@ pub fn raycast(
             continue;
         }
         // The farther child first, so the nearer is searched first.
-        let (l, r) = (i + 1, node.first as usize);
-        let tl = enter(ray, &boxes[l], reach, slack);
-        let tr = enter(ray, &boxes[r], reach, slack);
-        for (c, _) in order_far_first((l, tl), (r, tr)) {
+        let (l, r) = (i as usize + 1, node.first as usize);
+        let tl = slab.enter(&boxes[l], reach);
+        let tr = slab.enter(&boxes[r], reach);
+        for (c, t) in order_far_first((l, tl), (r, tr)) {
             // The tree's depth is checked at build (`Bvh::depth`).
-            stack[top] = c as u32;
+            stack[top] = (c as u32, t);
             top += 1;
         }
     }
@@ -121,7 +127,7 @@ pub fn raycast_brute(
     let mut best: Option<RayHit> = None;
     let mut found = 0;
     for t in 0..triangles.len() as u32 {
-        if let Some(hit) = intersect(ray, triangles, positions, t) {
+        if let Some(hit) = intersect(ray, triangles.corners[t as usize], positions, t) {
             match mode {
                 HitMode::Closest => {
                     if best.is_none_or(|b| earlier(&hit, &b)) {
@@ -203,49 +209,72 @@ fn order_far_first(
         .filter_map(|(c, t)| t.map(|t| (c, t)))
 }
 
-/// What a ray adds to every box's padding: its origin's rounding in the
-/// triangle test grows with the origin's distance from zero (a ray from
-/// far away), about 10⁻¹⁶ of it, and grazing hits (the determinant down to
-/// [`GRAZING`] of its scale) amplify it up to 10⁸ times.
-fn ray_slack(ray: &Ray) -> f64 {
-    1e-7 * ray.origin.iter().fold(0.0f64, |m, c| m.max(c.abs()))
+/// What every box of a frame is widened by in a query: three millionths
+/// of the frame's largest coordinate (the root's box), which is at least a
+/// millionth of any box's size and place, far beyond the rounding of the
+/// f64 triangle tests, so that no hit the tests find lies outside its
+/// leaf's widened box.
+fn frame_pad(root: &Aabb) -> f64 {
+    let far = (0..3).fold(0.0f64, |m, k| {
+        m.max((root.min[k] as f64).abs())
+            .max((root.max[k] as f64).abs())
+    });
+    3e-6 * far + 1e-30
 }
 
-/// Where the ray enters the box (padded, and by `slack`), if it does
-/// before `reach`.
-fn enter(ray: &Ray, b: &Aabb, reach: f64, slack: f64) -> Option<f64> {
-    let (mut near, mut far) = (0.0f64, reach);
-    for k in 0..3 {
-        let (lo, hi) = padded(b, k);
-        let (lo, hi) = (lo - slack, hi + slack);
-        let (o, d) = (ray.origin[k], ray.direction[k]);
-        if d == 0.0 {
-            if o < lo || o > hi {
-                return None;
-            }
-            continue;
+/// A ray made ready for box tests: its inverse direction, and what it
+/// widens every box by.
+struct Slab {
+    origin: [f64; 3],
+    /// `1 / direction`, per axis (unused where the direction is 0).
+    inv: [f64; 3],
+    /// Axes the ray runs parallel to.
+    flat: [bool; 3],
+    /// The frame's padding ([`frame_pad`]) and the ray's own slack: its
+    /// origin's rounding in the triangle test grows with the origin's
+    /// distance from zero (a ray from far away), about 10⁻¹⁶ of it, and
+    /// grazing hits (the determinant down to [`GRAZING`] of its scale)
+    /// amplify it up to 10⁸ times.
+    slack: f64,
+}
+
+impl Slab {
+    fn of(ray: &Ray, root: &Aabb) -> Slab {
+        let far = ray.origin.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+        Slab {
+            origin: ray.origin,
+            inv: ray.direction.map(|d| 1.0 / d),
+            flat: ray.direction.map(|d| d == 0.0),
+            slack: frame_pad(root) + 1e-7 * far,
         }
-        let (t1, t2) = ((lo - o) / d, (hi - o) / d);
-        near = near.max(t1.min(t2));
-        far = far.min(t1.max(t2));
     }
-    (near <= far).then_some(near)
+
+    /// Where the ray enters the box (widened by the slack), if it does
+    /// before `reach`.
+    #[inline]
+    fn enter(&self, b: &Aabb, reach: f64) -> Option<f64> {
+        let (mut near, mut far) = (0.0f64, reach);
+        for k in 0..3 {
+            let (lo, hi) = (b.min[k] as f64 - self.slack, b.max[k] as f64 + self.slack);
+            let o = self.origin[k];
+            if self.flat[k] {
+                if o < lo || o > hi {
+                    return None;
+                }
+                continue;
+            }
+            let (t1, t2) = ((lo - o) * self.inv[k], (hi - o) * self.inv[k]);
+            near = near.max(t1.min(t2));
+            far = far.min(t1.max(t2));
+        }
+        (near <= far).then_some(near)
+    }
 }
 
-/// Axis `k` of the box, widened by a millionth of its size and place: far
-/// beyond the rounding of the f64 triangle tests, so that no hit the
-/// tests find lies outside its leaf's padded box.
+/// A triangle's corners at the frame.
 #[inline]
-fn padded(b: &Aabb, k: usize) -> (f64, f64) {
-    let (lo, hi) = (b.min[k] as f64, b.max[k] as f64);
-    let pad = 1e-6 * (hi - lo + lo.abs().max(hi.abs())) + 1e-30;
-    (lo - pad, hi + pad)
-}
-
-/// A corner of triangle `t` at the frame.
-#[inline]
-fn corner(triangles: &Triangles, positions: &[[f32; 3]], t: u32) -> [[f64; 3]; 3] {
-    triangles.corners[t as usize].map(|v| positions[v as usize].map(f64::from))
+fn corner(corners: [u32; 3], positions: &[[f32; 3]]) -> [[f64; 3]; 3] {
+    corners.map(|v| positions[v as usize].map(f64::from))
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -270,15 +299,16 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 const GRAZING: f64 = 1e-8;
 
 /// Möller–Trumbore, both faces, in f64: the hit of `ray` on triangle `t`
-/// within `0..=max_distance`. A triangle of no area, or one the ray only
-/// grazes ([`GRAZING`]), is never hit.
-fn intersect(ray: &Ray, triangles: &Triangles, positions: &[[f32; 3]], t: u32) -> Option<RayHit> {
-    let [a, b, c] = corner(triangles, positions, t);
+/// (whose corners are `corners`) within `0..=max_distance`. A triangle of
+/// no area, or one the ray only grazes ([`GRAZING`]), is never hit.
+#[inline]
+fn intersect(ray: &Ray, corners: [u32; 3], positions: &[[f32; 3]], t: u32) -> Option<RayHit> {
+    let [a, b, c] = corner(corners, positions);
     let (e1, e2) = (sub(b, a), sub(c, a));
     let p = cross(ray.direction, e2);
     let det = dot(e1, p);
-    let scale = (dot(e1, e1) * dot(e2, e2)).sqrt();
-    if !det.is_finite() || det.abs() <= GRAZING * scale {
+    // |det| ≤ GRAZING·|e1|·|e2|, squared: no square root per triangle.
+    if !det.is_finite() || det * det <= GRAZING * GRAZING * dot(e1, e1) * dot(e2, e2) {
         return None;
     }
     let inv = 1.0 / det;
@@ -313,38 +343,48 @@ pub fn nearest(
     max_distance: f64,
 ) -> Result<Option<NearestHit>, HitError> {
     check(bvh, boxes, positions)?;
-    if bvh.nodes.is_empty() {
-        return Ok(None);
-    }
     let p = point.0;
     let mut best: Option<(f64, NearestHit)> = None;
     let limit = max_distance * max_distance;
-    let mut stack = [0u32; STACK];
+    // Each entry is a node with its box's squared distance: a box is
+    // measured once, when its parent is opened.
+    let Some(root) = boxes.first() else {
+        return Ok(None);
+    };
+    let pad = frame_pad(root);
+    let mut stack = [(0u32, box_distance2(p, root, pad)); STACK];
     let mut top = 1;
     while top > 0 {
         top -= 1;
-        let i = stack[top] as usize;
+        let (i, d2) = stack[top];
         // A millionth more than the best: the squared distances' rounding
         // grows with them (a far query point).
-        let reach = best.map_or(limit, |(d2, _)| d2) * (1.0 + 1e-6);
-        if box_distance2(p, &boxes[i]) > reach {
+        let reach = best.map_or(limit, |(b2, _)| b2) * (1.0 + 1e-6);
+        if d2 > reach {
             continue;
         }
-        let node = bvh.nodes[i];
+        let node = bvh.nodes[i as usize];
         if node.is_leaf() {
             let (a, e) = (node.first as usize, (node.first + node.count) as usize);
-            for &t in &bvh.order[a..e] {
-                let hit = closest_on(p, &bvh.triangles, positions, t);
-                offer(&mut best, hit, limit);
+            for (&t, &c) in bvh.order[a..e].iter().zip(&bvh.leaf_corners[a..e]) {
+                offer(&mut best, closest_on(p, c, positions, t), limit);
             }
             continue;
         }
-        let (l, r) = (i + 1, node.first as usize);
-        let (dl, dr) = (box_distance2(p, &boxes[l]), box_distance2(p, &boxes[r]));
-        let pair = if dl < dr { [r, l] } else { [l, r] };
-        for c in pair {
-            stack[top] = c as u32;
-            top += 1;
+        let (l, r) = (i + 1, node.first);
+        let dl = box_distance2(p, &boxes[l as usize], pad);
+        let dr = box_distance2(p, &boxes[r as usize], pad);
+        // The farther child first, so the nearer is searched first.
+        let pair = if dl < dr {
+            [(r, dr), (l, dl)]
+        } else {
+            [(l, dl), (r, dr)]
+        };
+        for (c, d) in pair {
+            if d <= reach {
+                stack[top] = (c, d);
+                top += 1;
+            }
         }
     }
     Ok(best.map(|(_, h)| h))
@@ -362,7 +402,7 @@ pub fn nearest_brute(
     for t in 0..triangles.len() as u32 {
         offer(
             &mut best,
-            closest_on(point.0, triangles, positions, t),
+            closest_on(point.0, triangles.corners[t as usize], positions, t),
             max_distance * max_distance,
         );
     }
@@ -385,11 +425,12 @@ fn offer(best: &mut Option<(f64, NearestHit)>, (d2, hit): (f64, NearestHit), lim
     }
 }
 
-/// Squared distance from `p` to the padded box (0 inside).
-fn box_distance2(p: [f64; 3], b: &Aabb) -> f64 {
+/// Squared distance from `p` to the box widened by `pad` (0 inside).
+#[inline]
+fn box_distance2(p: [f64; 3], b: &Aabb, pad: f64) -> f64 {
     (0..3)
         .map(|k| {
-            let (lo, hi) = padded(b, k);
+            let (lo, hi) = (b.min[k] as f64 - pad, b.max[k] as f64 + pad);
             let d = (lo - p[k]).max(0.0).max(p[k] - hi);
             d * d
         })
@@ -398,13 +439,9 @@ fn box_distance2(p: [f64; 3], b: &Aabb) -> f64 {
 
 /// The point of triangle `t` nearest `p` (Ericson, *Real-Time Collision
 /// Detection*, 5.1.5), with its squared distance.
-fn closest_on(
-    p: [f64; 3],
-    triangles: &Triangles,
-    positions: &[[f32; 3]],
-    t: u32,
-) -> (f64, NearestHit) {
-    let [a, b, c] = corner(triangles, positions, t);
+#[inline]
+fn closest_on(p: [f64; 3], corners: [u32; 3], positions: &[[f32; 3]], t: u32) -> (f64, NearestHit) {
+    let [a, b, c] = corner(corners, positions);
     let bary = closest_barycentric(p, a, b, c);
     let q: [f64; 3] = std::array::from_fn(|k| bary[0] * a[k] + bary[1] * b[k] + bary[2] * c[k]);
     let d = sub(p, q);
@@ -487,7 +524,7 @@ pub fn surface_normal(
             return u;
         }
     }
-    let [a, b, c] = corner(triangles, positions, t);
+    let [a, b, c] = corner(corners, positions);
     unit(cross(sub(b, a), sub(c, a))).unwrap_or([0.0; 3])
 }
 
