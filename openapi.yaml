@@ -44,6 +44,8 @@ info:
     | `invalid-morph` | 422 | a pose's `morph` names no mesh (or several), a target the mesh lacks, the wrong number of weights, or a weight beyond f32 range; or the rig has no morph targets |
     | `invalid-bones-blending` | 422 | the configuration does not fit the rig |
     | `not-deformable` | 422 | the method needs rotations the pose does not give |
+    | `invalid-query` | 422 | a surface query's rays or points are not finite, a direction is zero, a `max_distance` is negative, there are too many, `max_hits` is out of range, or the answer could pass 16 MiB (hits × the rig's longest joint name); on a stream, a raycast past one frame's work |
+    | `no-frame` | 409 | a stream's `raycast` before the stream has made a frame (a stream error message, not an HTTP status) |
     | `batch-too-large` | 422 | too many poses, or too many bytes, in a batch |
     | `overloaded` | 503 | compute queue full; retry after `Retry-After` seconds |
     | `not-ready` | 503 | the store is still loading, or cannot be listed |
@@ -514,7 +516,8 @@ paths:
         only skips boxes that cannot hold a hit. A ray within about 10⁻⁸
         radians of a triangle's plane does not hit it. A zero or non-finite
         direction, a non-finite origin, a negative `max_distance`, more than
-        1,024 rays or a `max_hits` out of range is 422 `invalid-query`;
+        1,024 rays, a `max_hits` out of range, or an answer that could pass
+        16 MiB (its hits × the rig's longest joint name) is 422 `invalid-query`;
         `max_hits` without `hits: all` is 400. The job's cost (every ray may
         meet every triangle) is checked against `--max-job-cost` first; a
         costly one runs as a long job, stopped at the deadline (408). A pose
@@ -646,7 +649,8 @@ paths:
         required: false
         description: |
           `false` (with `channel` only, else 400): the poster's socket gets
-          no binary frames, only text messages (errors, `timestamps`); its
+          no binary frames, only text messages (errors, `timestamps`,
+          `joint_bounds`, raycast answers); its
           frames go to the channel alone, so a remote poster driving
           viewers does not download every frame it publishes. Absent or
           `true`: the poster gets its frames too. Another value is 400.
@@ -699,7 +703,10 @@ paths:
           is the text `{"type": "raycast", "id", "seq", "method", "rays"}`,
           `seq` the frame the rays met and `rays` as in `RaycastAnswer`.
           Before any frame it is an error with status 409
-          (`/problems/no-frame`); bad rays are 422 (`invalid-query`). It is
+          (`/problems/no-frame`); bad rays are 422 (`invalid-query`), and
+          so is a raycast past one frame's work (2²² units: a stream's job
+          has no request deadline; cast more through `POST …/raycast`).
+          Errors of a raycast carry its `id`. It is
           priced as the REST query, and refused past the job budget.
 
         A bad message gets the text `{"type": "error", "problem": Problem}`

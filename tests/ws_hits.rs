@@ -201,6 +201,7 @@ async fn joint_bounds_go_before_each_frame_and_bound_what_it_carries() {
             .map(|k| (hi[k] - lo[k]) / 65535.0)
             .fold(0.0, f32::max);
         let tolerance = if encoding == "f32" { 0.0 } else { step };
+        assert_eq!(got.len(), joints_of(&exact).len(), "{encoding}");
         for ((j, lo, hi), (k, elo, ehi)) in got.iter().zip(joints_of(&exact)) {
             assert_eq!(*j, k);
             for a in 0..3 {
@@ -231,4 +232,81 @@ async fn joint_bounds_go_before_each_frame_and_bound_what_it_carries() {
     .await;
     assert_eq!(next_frame(&mut ws).await.seq, 1);
     refused_with_400(&server, &format!("/v1/rigs/{id}/stream?joint_bounds=yes")).await;
+}
+
+/// An answer's size is bounded before any work: on a rig whose joints are
+/// named with 60 KB each, one ray is answered (its hit names the joint in
+/// full), and 1,024 rays, which could answer 370 MB, are 422 through REST
+/// and on a stream, where the error carries the raycast's id.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn answers_that_could_pass_16_mib_are_refused_before_any_work() {
+    let dir = TempDir::new("ws-raycast-size");
+    let server = spawn_server(state_in(&dir, ServiceConfig::default()).await).await;
+    let mut gltf: Value = serde_json::from_slice(&fixture("RiggedSimple.gltf")).unwrap();
+    let long = "j".repeat(60_000);
+    // Every skin joint named so.
+    for j in gltf["skins"][0]["joints"].as_array().unwrap().clone() {
+        let k = j.as_u64().unwrap() as usize;
+        gltf["nodes"][k]["name"] = json!(format!("{long}{k}"));
+    }
+    let bytes = serde_json::to_vec(&gltf).unwrap();
+    let up = upload_bytes(&app(server.state.clone()), bytes, "model/gltf+json").await;
+    let id = up["id"].as_str().unwrap().to_owned();
+    let rig =
+        skinwire::rig::import(&serde_json::to_vec(&gltf).unwrap(), &Default::default()).unwrap();
+    let (lo, hi) = common::bbox(rig.mesh.positions());
+    let c: Vec<f32> = (0..3).map(|k| (lo[k] + hi[k]) / 2.0).collect();
+    let ray = json!({"origin": [c[0], c[1], hi[2] + 10.0], "direction": [0, 0, -1]});
+    let one = rest(
+        &server,
+        &id,
+        "raycast",
+        json!({"pose": {"joints": {}}, "rays": [ray]}),
+    )
+    .await;
+    let named = one["rays"][0]["hits"][0]["joint"]["name"]
+        .as_str()
+        .unwrap_or("")
+        .len();
+    let joint_names: Vec<usize> = rig
+        .mesh
+        .skeleton()
+        .joints()
+        .map(|j| rig.mesh.skeleton().name(j).len())
+        .collect();
+    assert!(joint_names.iter().any(|&n| n >= 60_000), "{joint_names:?}");
+    assert_eq!(one["rays"][0]["hit"], true, "{}", one["rays"][0]);
+    assert!(joint_names.contains(&named), "{named}");
+    let many: Vec<Value> = (0..1024).map(|_| ray.clone()).collect();
+    let r = call(
+        &app(server.state.clone()),
+        post_json(
+            &format!("/v1/rigs/{id}/raycast"),
+            json!({"pose": {"joints": {}}, "rays": many}),
+        ),
+    )
+    .await;
+    assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+    let p = r.json();
+    assert_eq!(p["type"], "/problems/invalid-query");
+    assert!(p["detail"].as_str().unwrap().contains("16777216"), "{p}");
+    let mut ws = connect(&server, &format!("/v1/rigs/{id}/stream")).await;
+    next_json(&mut ws).await;
+    send(&mut ws, json!({"seq": 1, "pose": {"joints": {}}})).await;
+    next_frame(&mut ws).await;
+    send(&mut ws, json!({"raycast": {"id": 77, "rays": many}})).await;
+    let m = next_json(&mut ws).await;
+    assert_eq!(
+        (m["type"].clone(), m["id"].clone()),
+        (json!("error"), json!(77)),
+        "{m}"
+    );
+    assert_eq!(m["problem"]["status"], 422);
+    send(&mut ws, json!({"raycast": {"id": 78, "rays": [ray]}})).await;
+    let m = next_json(&mut ws).await;
+    assert_eq!(
+        (m["type"].clone(), m["id"].clone()),
+        (json!("raycast"), json!(78)),
+        "{m}"
+    );
 }

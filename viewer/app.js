@@ -309,7 +309,13 @@ function pick(e) {
 }
 
 function picked(i, msg) {
-  if (msg.type !== 'raycast' || state.pick?.id !== msg.id) return;
+  if (state.pick?.id !== msg.id) return;
+  if (msg.type === 'error') {
+    state.pick = { ...state.pick, pending: false, hit: null, error: msg.problem };
+    say(`pick: ${msg.problem?.detail ?? 'the server refused it'}`, 'error');
+    return;
+  }
+  if (msg.type !== 'raycast') return;
   const hit = msg.rays[0]?.hits[0] ?? null;
   state.pick = { ...state.pick, pending: false, hit, seq: msg.seq };
   views.forEach((v, k) => v.highlight.set(k === i && hit ? hit.triangle.vertices : null, v.drawn));

@@ -29,7 +29,8 @@ export function rayAt(camera, canvas, clientX, clientY, views) {
 export function onClicks(element, onClick) {
   let down = null;
   element.addEventListener('pointerdown', (e) => {
-    down = { x: e.clientX, y: e.clientY };
+    // The primary button or a touch only; a second finger cancels.
+    down = e.button === 0 && e.isPrimary ? { x: e.clientX, y: e.clientY } : null;
   });
   element.addEventListener('pointerup', (e) => {
     if (down && Math.hypot(e.clientX - down.x, e.clientY - down.y) <= CLICK_SLOP) onClick(e);

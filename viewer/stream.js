@@ -85,7 +85,8 @@ export class Stream {
     } catch {
       return;
     }
-    if (msg.type === 'error' && msg.problem?.type !== '/problems/no-frame') {
+    // An error with an id answers a request (a raycast), not a pose.
+    if (msg.type === 'error' && msg.id === undefined) {
       // The pose that caused it gets no frame: do not wait for one.
       this.inFlight = null;
       this.setState('error', msg.problem?.detail ?? 'the server refused a message');

@@ -16,11 +16,13 @@ use super::request::{ClipRef, Format, json_body, json_response, layered_source_o
 use super::state::AppState;
 use super::tenant::{RigRef, Tenant};
 use crate::pipeline::{self, Workspace};
+use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::hits::{HitError, HitMode, Ray};
 use crate::skin::{Cancel, DeformOptions, Frame, MethodKind, Pose};
 use crate::wire::frame;
 use crate::wire::hits::{
-    BoundsBody, NearestBody, RaycastBody, bounds_json, nearest_json, raycast_json,
+    BoundsBody, NearestBody, RaycastBody, bounds_json, check_answer, nearest_json, raycast_json,
+    reported_hits,
 };
 use crate::wire::layer::LayerJson;
 use crate::wire::pose::PoseJson;
@@ -54,7 +56,7 @@ posed_body!(RaycastBody, NearestBody, BoundsBody);
 /// blocking pool under the tenant's long-job places, stopped at its
 /// deadline between rays. Below it a query is about one frame's work and
 /// runs as frames do.
-const LONG_QUERY: u64 = 1 << 22;
+pub(crate) const LONG_QUERY: u64 = 1 << 22;
 
 /// A query's job: the frame posed from `req`'s source, then `answer` on
 /// it (given the job's `Cancel`), on the compute gate; `work` prices it
@@ -63,7 +65,7 @@ async fn posed_query<B, F>(
     s: &AppState,
     rig: &RigRef,
     req: B,
-    work: impl FnOnce(&LoadedRig, usize) -> Work,
+    work: impl FnOnce(&LoadedRig, usize) -> Result<Work, Problem>,
     answer: F,
 ) -> Result<Response, Problem>
 where
@@ -75,7 +77,7 @@ where
     layered_source_of(pose, clip, &key, layers, None)?;
     let n_layers = layers.map_or(0, <[_]>::len);
     let (_, loaded) = s.loaded(rig).await?;
-    let work = work(&loaded, n_layers);
+    let work = work(&loaded, n_layers)?;
     s.afford(work)?;
     let plan = layers
         .map(|l| pipeline::LayerPlan::resolve(&loaded.rig, l))
@@ -87,7 +89,7 @@ where
         let (method, pose, clip, layers) = req.source();
         let source = layered_source_of(pose, clip, &key, layers, plan.as_ref())?
             .expect("a layered source once the plan is made");
-        posed_frame(&l, ws, source, method.kind(), options)?;
+        posed_frame(&l, &l.binding(), ws, source, method.kind(), options)?;
         answer(&l, &ws.frame, cancel)
     };
     let out = run_query(s, &rig.tenant, &loaded, work, job).await?;
@@ -99,6 +101,7 @@ where
 /// that is not finite: a pose that overflows has no surface to ask about.
 fn posed_frame(
     l: &LoadedRig,
+    binding: &BonesBlendingBinding,
     ws: &mut Workspace,
     source: pipeline::PoseSource<'_>,
     kind: MethodKind,
@@ -109,7 +112,7 @@ fn posed_frame(
         normals: l.rig.mesh.normals().is_some(),
         options,
     };
-    pipeline::deform(&l.rig, &l.binding(), source, settings, ws)?;
+    pipeline::deform(&l.rig, binding, source, settings, ws)?;
     if !frame::all_finite(&ws.frame) {
         return Err(
             pipeline::EncodeError::NotFinite("; a surface query needs finite coordinates").into(),
@@ -142,15 +145,26 @@ async fn run_query<T: Send + 'static>(
     }
 }
 
-/// Rays cast at `pose` deformed by `kind` (a stream's latest frame), on
+/// What a stream's frame was made from: its pose, method and bones-blending
+/// binding (the one in force then, which a `PUT …/bones-blending` since may
+/// have replaced).
+pub(crate) struct FrameMade {
+    /// The pose as deformed.
+    pub pose: Pose,
+    /// The method.
+    pub kind: MethodKind,
+    /// The binding.
+    pub binding: Arc<BonesBlendingBinding>,
+}
+
+/// Rays cast at a frame made as `made` says (a stream's latest), on
 /// `loaded` of `tenant`: the answer `raycast` gives for the same pose.
 /// The caller has priced it with [`Work::query`] and `rays.len()`.
 pub(crate) async fn raycast_pose(
     s: &AppState,
     tenant: &Tenant,
     loaded: &Arc<LoadedRig>,
-    pose: Pose,
-    kind: MethodKind,
+    made: FrameMade,
     rays: Vec<Ray>,
     mode: HitMode,
 ) -> Result<serde_json::Value, Problem> {
@@ -158,8 +172,9 @@ pub(crate) async fn raycast_pose(
     let l = Arc::clone(loaded);
     let options = s.deform_options();
     let job = move |ws: &mut Workspace, cancel: &Cancel| {
-        ws.pose.copy_from(&pose);
-        posed_frame(&l, ws, pipeline::PoseSource::Posed, kind, options)?;
+        ws.pose.copy_from(&made.pose);
+        let source = pipeline::PoseSource::Posed;
+        posed_frame(&l, &made.binding, ws, source, made.kind, options)?;
         let surface = l.surface().map_err(query_problem)?;
         let answers = pipeline::hits::raycast(&l.rig, &surface, &ws.frame, &rays, mode, cancel)
             .map_err(query_problem)?;
@@ -189,7 +204,10 @@ pub async fn raycast(
     let rays = req.rays()?;
     let mode = req.mode()?;
     let n = rays.len();
-    let work = move |l: &LoadedRig, layers| Work::query(l, layers, n, true);
+    let work = move |l: &LoadedRig, layers| {
+        check_answer(reported_hits(mode, n), l.rig.mesh.skeleton())?;
+        Ok(Work::query(l, layers, n, true))
+    };
     posed_query(&s, &rig, req, work, move |l, frame, cancel| {
         let surface = l.surface().map_err(query_problem)?;
         let answers = pipeline::hits::raycast(&l.rig, &surface, frame, &rays, mode, cancel)
@@ -212,7 +230,10 @@ pub async fn nearest(
     let points = req.points()?;
     let max = req.max_distance()?;
     let n = points.len();
-    let work = move |l: &LoadedRig, layers| Work::query(l, layers, n, true);
+    let work = move |l: &LoadedRig, layers| {
+        check_answer(n, l.rig.mesh.skeleton())?;
+        Ok(Work::query(l, layers, n, true))
+    };
     posed_query(&s, &rig, req, work, move |l, frame, cancel| {
         let surface = l.surface().map_err(query_problem)?;
         let answers = pipeline::hits::nearest(&l.rig, &surface, frame, &points, max, cancel)
@@ -231,7 +252,7 @@ pub async fn bounds(
 ) -> Result<Response, Problem> {
     negotiate(&headers, &[Format::Json])?;
     let req: BoundsBody = json_body(&s, request).await?;
-    let work = |l: &LoadedRig, layers| Work::query(l, layers, 0, false);
+    let work = |l: &LoadedRig, layers| Ok(Work::query(l, layers, 0, false));
     posed_query(&s, &rig, req, work, |l, frame, _cancel| {
         let mut joints = Vec::new();
         let all = pipeline::hits::joint_bounds(&l.rig, frame, &mut joints);

@@ -17,9 +17,41 @@ pub const MAX_QUERIES: usize = 1024;
 pub const DEFAULT_MAX_HITS: usize = 16;
 /// The most `max_hits` may ask for.
 pub const MOST_HITS: usize = 256;
-/// The most hits one answer may report (rays × `max_hits`): about 5 MB
-/// of JSON.
+/// The most hits one answer may report (rays × `max_hits`).
 pub const MOST_REPORTED_HITS: usize = 16_384;
+/// The most bytes an answer's hits may take ([`check_answer`]).
+pub const MOST_ANSWER_BYTES: usize = 16 << 20;
+/// Bytes of one hit in an answer besides its joint's name: every number
+/// at its longest, the keys and the triangle.
+const HIT_BYTES: usize = 640;
+
+/// Refuses a query whose answer could pass [`MOST_ANSWER_BYTES`]: `hits`
+/// hits (rays, or rays × `max_hits`, or points), each naming a joint of
+/// `skeleton`, at its longest name escaped (6 bytes a byte at worst). A
+/// rig's names are bounded only by its metadata budget, so without this a
+/// small request on a rig with a long joint name could ask for gigabytes.
+pub fn check_answer(hits: usize, skeleton: &Skeleton) -> Result<(), WireError> {
+    let longest = skeleton
+        .joints()
+        .map(|j| skeleton.name(j).len())
+        .max()
+        .unwrap_or(0);
+    let bytes = hits.saturating_mul(HIT_BYTES.saturating_add(longest.saturating_mul(6)));
+    if bytes > MOST_ANSWER_BYTES {
+        return Err(WireError::Query(format!(
+            "{hits} hits naming joints of up to {longest} bytes could answer {bytes} bytes, over the limit of {MOST_ANSWER_BYTES}; ask about fewer rays or points, or a smaller max_hits"
+        )));
+    }
+    Ok(())
+}
+
+/// The most hits `queries` rays report in `mode`.
+pub fn reported_hits(mode: HitMode, queries: usize) -> usize {
+    match mode {
+        HitMode::Closest => queries,
+        HitMode::All(m) => queries.saturating_mul(m),
+    }
+}
 
 /// Which hits a raycast reports.
 #[derive(Debug, Clone, Copy, Default, Deserialize, PartialEq, Eq)]

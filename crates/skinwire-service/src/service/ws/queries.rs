@@ -6,17 +6,20 @@
 
 use std::sync::Arc;
 
+use super::session::error_reply;
 use crate::pipeline;
 use crate::rig::Rig;
 use crate::service::cost::Work;
+use crate::service::hits::{FrameMade, LONG_QUERY, raycast_pose};
 use crate::service::problem::Problem;
 use crate::service::registry::LoadedRig;
 use crate::service::socket::Out;
 use crate::service::state::AppState;
 use crate::service::tenant::Tenant;
+use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::hits::{Aabb, HitMode, Ray};
 use crate::skin::{MethodKind, Pose};
-use crate::wire::hits::bounds_json;
+use crate::wire::hits::{bounds_json, check_answer, reported_hits};
 
 /// The stream's latest frame, as a raycast needs it: its pose as deformed,
 /// bit for bit, and its method, so the rays meet the surface the client
@@ -26,27 +29,33 @@ pub(super) struct LatestFrame {
     seq: u32,
     method: MethodKind,
     pose: Pose,
+    /// The bones-blending binding it was made with.
+    binding: Arc<BonesBlendingBinding>,
 }
 
-/// Remembers `pose` as the latest frame `seq`, reusing the pose held
-/// (no allocation once the first frame is kept).
+/// Remembers `pose` as the latest frame `seq`, made by `method` with
+/// `binding`, reusing the pose held (no allocation once the first frame
+/// is kept).
 pub(super) fn remember(
     latest: &mut Option<LatestFrame>,
     pose: &Pose,
     seq: u32,
     method: MethodKind,
+    binding: &Arc<BonesBlendingBinding>,
 ) {
     match latest {
         Some(l) => {
             l.pose.copy_from(pose);
             l.seq = seq;
             l.method = method;
+            l.binding = Arc::clone(binding);
         }
         None => {
             *latest = Some(LatestFrame {
                 seq,
                 method,
                 pose: pose.clone(),
+                binding: Arc::clone(binding),
             })
         }
     }
@@ -62,24 +71,67 @@ fn no_frame() -> Problem {
     )
 }
 
-/// Answers a `raycast` message: priced like `POST …/raycast` of the same
-/// rays, run on the compute gate, the answer `{"type": "raycast", "id",
-/// "seq", "method", "rays"}` with `seq` the frame the rays met.
+/// What a raycast message asks.
+pub(super) struct Ask {
+    /// Echoed on the answer, and on an error.
+    pub id: Option<u32>,
+    /// The rays, checked.
+    pub rays: Vec<Ray>,
+    /// Which hits to report.
+    pub mode: HitMode,
+}
+
+/// Answers a `raycast` message: the answer `{"type": "raycast", "id",
+/// "seq", "method", "rays"}` with `seq` the frame the rays met, or an
+/// error message carrying the `id`.
 pub(super) async fn raycast(
     s: &AppState,
     tenant: &Tenant,
     loaded: &Arc<LoadedRig>,
     latest: Option<&LatestFrame>,
-    id: Option<u32>,
-    rays: Vec<Ray>,
-    mode: HitMode,
+    ask: Ask,
+) -> Out {
+    let id = ask.id;
+    match cast(s, tenant, loaded, latest, ask).await {
+        Ok(out) => out,
+        Err(p) => error_reply(&p, id),
+    }
+}
+
+/// A raycast message's answer: priced like `POST …/raycast` of the same
+/// rays and refused past one frame's worth of work (a stream's job has no
+/// request deadline to stop it, so a longer one goes through REST, which
+/// runs it as a long job under one), then run on the compute gate.
+async fn cast(
+    s: &AppState,
+    tenant: &Tenant,
+    loaded: &Arc<LoadedRig>,
+    latest: Option<&LatestFrame>,
+    Ask { id, rays, mode }: Ask,
 ) -> Result<Out, Problem> {
     let latest = latest.ok_or_else(no_frame)?;
-    s.afford(Work::query(loaded, 0, rays.len(), true))?;
+    check_answer(reported_hits(mode, rays.len()), loaded.rig.mesh.skeleton())
+        .map_err(Problem::from)?;
+    let work = Work::query(loaded, 0, rays.len(), true);
+    s.afford(work)?;
+    if work.units() > LONG_QUERY {
+        return Err(Problem::unprocessable(
+            "invalid-query",
+            "Invalid surface query",
+            format!(
+                "{} rays on this rig are {} units of work, over a stream's {LONG_QUERY}; cast them with POST /v1/rigs/{{id}}/raycast, which runs long queries under a deadline",
+                rays.len(),
+                work.units()
+            ),
+        ));
+    }
     let (seq, method) = (latest.seq, latest.method);
-    let pose = latest.pose.clone();
-    let mut answer =
-        crate::service::hits::raycast_pose(s, tenant, loaded, pose, method, rays, mode).await?;
+    let made = FrameMade {
+        pose: latest.pose.clone(),
+        kind: method,
+        binding: Arc::clone(&latest.binding),
+    };
+    let mut answer = raycast_pose(s, tenant, loaded, made, rays, mode).await?;
     let rays = answer["rays"].take();
     let message = serde_json::json!({
         "type": "raycast",

@@ -60,9 +60,19 @@ impl Drop for GaugeGuard {
 }
 
 pub(super) fn error_message(p: &Problem) -> Out {
+    error_reply(p, None)
+}
+
+/// An error message; with `id`, the answer to the message that sent it
+/// (a raycast), so a client that does not wait can tell which failed.
+pub(super) fn error_reply(p: &Problem, id: Option<u32>) -> Out {
     // A stream has no response for the HTTP middleware to log a 500 from.
     if let Some(cause) = &p.cause {
         tracing::error!(%cause, "internal error on a stream");
     }
-    Out::Text(serde_json::json!({"type": "error", "problem": p}).to_string())
+    let mut m = serde_json::json!({"type": "error", "problem": p});
+    if let Some(id) = id {
+        m["id"] = id.into();
+    }
+    Out::Text(m.to_string())
 }

@@ -517,7 +517,7 @@ impl Stream {
                         Some(enc) => Some(poster_mq16(enc, &bytes, seq)?),
                         None => None,
                     };
-                    queries::remember(&mut latest, &ws.pose, seq, method);
+                    queries::remember(&mut latest, &ws.pose, seq, method, &binding);
                     let text = boxes
                         .as_mut()
                         .and_then(|b| queries::joint_bounds_text(&rig.rig, &bytes, seq, b));
@@ -691,9 +691,9 @@ impl Stream {
             }
             StreamMessage::Raycast { id, rays, mode } => {
                 let latest = self.latest.as_ref();
-                let answer =
-                    queries::raycast(&self.s, &self.tenant, &self.rig, latest, id, rays, mode);
-                Ok(vec![answer.await?])
+                let ask = queries::Ask { id, rays, mode };
+                let answer = queries::raycast(&self.s, &self.tenant, &self.rig, latest, ask);
+                Ok(vec![answer.await])
             }
         }
     }
