@@ -368,25 +368,58 @@ pub struct JointBoxJson<'a> {
     pub max: [f32; 3],
 }
 
+/// The answer of `bounds`, or on a stream the `joint_bounds` message of
+/// frame `seq` (typed, so a stream serialises each frame's boxes straight
+/// to its text, without a JSON tree per frame).
+#[derive(Debug, Serialize)]
+pub struct BoundsAnswer<'a> {
+    /// `joint_bounds` on a stream.
+    #[serde(rename = "type", skip_serializing_if = "Option::is_none")]
+    pub kind: Option<&'static str>,
+    /// The frame's sequence number, on a stream.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u32>,
+    /// The frame's box (none for a frame of no vertices).
+    pub bounds: Option<BoxJson>,
+    /// How a vertex is given to a joint: `dominant`.
+    pub joint_rule: &'static str,
+    /// Each joint's box that dominates any vertex.
+    pub joints: Vec<JointBoxJson<'a>>,
+}
+
+impl<'a> BoundsAnswer<'a> {
+    /// The frame's box `all` and each joint's, named from `skeleton`.
+    pub fn of(all: &Aabb, joints: &[Aabb], skeleton: &'a Skeleton) -> Self {
+        let joints = joints
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| !b.is_empty())
+            .map(|(j, b)| JointBoxJson {
+                index: j,
+                name: joint_name(skeleton, j),
+                min: b.min,
+                max: b.max,
+            })
+            .collect();
+        let bounds = (!all.is_empty()).then_some(BoxJson {
+            min: all.min,
+            max: all.max,
+        });
+        BoundsAnswer {
+            kind: None,
+            seq: None,
+            bounds,
+            joint_rule: "dominant",
+            joints,
+        }
+    }
+}
+
 /// The answer of `bounds`: the frame's box, and each joint's that
 /// dominates any vertex.
 pub fn bounds_json(all: &Aabb, joints: &[Aabb], skeleton: &Skeleton) -> serde_json::Value {
-    let joints: Vec<JointBoxJson<'_>> = joints
-        .iter()
-        .enumerate()
-        .filter(|(_, b)| !b.is_empty())
-        .map(|(j, b)| JointBoxJson {
-            index: j,
-            name: joint_name(skeleton, j),
-            min: b.min,
-            max: b.max,
-        })
-        .collect();
-    let bounds = (!all.is_empty()).then_some(BoxJson {
-        min: all.min,
-        max: all.max,
-    });
-    serde_json::json!({ "bounds": bounds, "joint_rule": "dominant", "joints": joints })
+    // Numbers, strings and lists only: serialising them cannot fail.
+    serde_json::to_value(BoundsAnswer::of(all, joints, skeleton)).unwrap_or_default()
 }
 
 /// Joint `j`'s name (empty past the skeleton, which the core never gives).

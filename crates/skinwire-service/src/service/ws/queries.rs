@@ -19,7 +19,7 @@ use crate::service::tenant::Tenant;
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::skin::hits::{Aabb, HitMode, Ray};
 use crate::skin::{MethodKind, Pose};
-use crate::wire::hits::{bounds_json, check_answer, reported_hits};
+use crate::wire::hits::{BoundsAnswer, check_answer, reported_hits};
 
 /// The stream's latest frame, as a raycast needs it: its pose as deformed,
 /// bit for bit, and its method, so the rays meet the surface the client
@@ -155,8 +155,10 @@ pub(super) fn joint_bounds_text(
     boxes: &mut Vec<Aabb>,
 ) -> Option<String> {
     let all = pipeline::hits::sent_joint_bounds(rig, bytes, boxes)?;
-    let mut message = bounds_json(&all, boxes, rig.mesh.skeleton());
-    message["type"] = "joint_bounds".into();
-    message["seq"] = seq.into();
-    Some(message.to_string())
+    let message = BoundsAnswer {
+        kind: Some("joint_bounds"),
+        seq: Some(seq),
+        ..BoundsAnswer::of(&all, boxes, rig.mesh.skeleton())
+    };
+    serde_json::to_string(&message).ok()
 }
