@@ -16,6 +16,7 @@ mod api_subdivide;
 mod auth;
 mod cli;
 mod connections;
+mod core_centers;
 mod core_clips;
 mod core_curvature;
 mod core_hits;

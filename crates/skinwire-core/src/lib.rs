@@ -38,6 +38,7 @@ pub mod bindings;
 pub mod bones_blending;
 pub mod cache;
 pub mod cancel;
+pub mod centers;
 pub mod clip;
 pub mod curvature;
 pub mod dual_quat;
