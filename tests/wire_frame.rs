@@ -257,3 +257,36 @@ fn q16_streams_reuse_the_last_box_grown_by_a_sixteenth_while_it_fits() {
         Err(NotFinite)
     );
 }
+
+/// Frames of no and one vertex, f32 and q16, decode and read in place
+/// (`frame::positions`) to what was encoded: an f32 frame of one vertex is
+/// shorter than a q16 frame's header and range, which only q16 reads
+/// (found by the `frame_decode` fuzzer).
+#[test]
+fn tiny_frames_decode_and_read_in_place() {
+    for n in [0usize, 1, 2] {
+        let positions: Vec<[f32; 3]> = (0..n).map(|v| [v as f32, 1.5, -2.0]).collect();
+        let f = Frame::from_vertices(positions.clone(), None);
+        let mut bytes = Vec::new();
+        frame::encode(7, &f, &mut bytes);
+        assert_eq!(bytes.len(), 16 + 12 * n);
+        assert_eq!(frame::decode(&bytes).unwrap().positions, positions);
+        assert_eq!(
+            frame::positions(&bytes).unwrap().collect::<Vec<_>>(),
+            positions
+        );
+        if n > 0 {
+            let q = q16(&f).unwrap();
+            let read: Vec<[f32; 3]> = frame::positions(&q).unwrap().collect();
+            assert_eq!(read, frame::decode(&q).unwrap().positions);
+            for (r, p) in read.iter().zip(&positions) {
+                for a in 0..3 {
+                    assert!(
+                        (r[a] - p[a]).abs() <= 1e-4 * (1.0 + p[a].abs()),
+                        "{r:?} {p:?}"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -241,8 +241,12 @@ fn positions_of<'a>(
     l: &Layout,
 ) -> impl ExactSizeIterator<Item = [f32; 3]> + use<'a> {
     let q16 = l.encoding == Encoding::Q16;
-    let origin: [f32; 3] = std::array::from_fn(|a| le_f32(bytes, HEADER_LEN + a * 4));
-    let step: [f32; 3] = std::array::from_fn(|a| le_f32(bytes, HEADER_LEN + 12 + a * 4));
+    // Only a q16 frame has a range after its header: an f32 frame of one
+    // vertex is shorter than header and range.
+    let range = |at: usize| -> [f32; 3] {
+        std::array::from_fn(|a| if q16 { le_f32(bytes, at + a * 4) } else { 0.0 })
+    };
+    let (origin, step) = (range(HEADER_LEN), range(HEADER_LEN + 12));
     let body = HEADER_LEN + Q16_RANGE_LEN;
     (0..l.n).map(move |v| {
         std::array::from_fn(|a| {
