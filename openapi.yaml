@@ -44,6 +44,7 @@ info:
     | `invalid-morph` | 422 | a pose's `morph` names no mesh (or several), a target the mesh lacks, the wrong number of weights, or a weight beyond f32 range; or the rig has no morph targets |
     | `invalid-bones-blending` | 422 | the configuration does not fit the rig |
     | `not-deformable` | 422 | the method needs rotations the pose does not give |
+    | `method-unavailable` | 422 | `cor` on a rig whose centers of rotation were not computed (over `--max-center-terms`) |
     | `invalid-query` | 422 | a surface query's rays or points are not finite, a direction is zero, a `max_distance` is negative, there are too many, `max_hits` is out of range, or the answer could pass 16 MiB (hits × the rig's longest joint name); on a stream, a raycast past one frame's work |
     | `no-frame` | 409 | a stream's `raycast` before the stream has made a frame (a stream error message, not an HTTP status) |
     | `batch-too-large` | 422 | too many poses, or too many bytes, in a batch |
@@ -1131,9 +1132,13 @@ components:
         time: { type: number, description: Seconds; clamped to the keys unless loop. }
         loop: { type: boolean, default: false }
     Method:
-      enum: [lbs, bones_blending, dqs, rigid]
+      enum: [lbs, bones_blending, dqs, rigid, cor]
       default: lbs
-      description: "`bones_blending` uses the rig's configuration."
+      description: >-
+        `bones_blending` uses the rig's configuration. `cor` is skinning with
+        optimized centers of rotation (Le & Hodgins 2016), computed when the
+        rig is stored; on a rig whose centers were over the server's budget
+        (its `warnings` say so) it is 422 `method-unavailable`.
     DeformRequest:
       type: object
       additionalProperties: false
@@ -1389,7 +1394,8 @@ components:
           type: array
           minItems: 1
           items: { $ref: "#/components/schemas/Method" }
-          default: [lbs, bones_blending, dqs]
+          default: [lbs, bones_blending, dqs, cor]
+          description: "`cor` is in the default only where the rig has centers of rotation."
         joints:
           type: array
           minItems: 1

@@ -61,6 +61,7 @@ async fn upload_every_fixture_and_deform_with_every_method_and_format() {
         ("bones_blending", MethodKind::BonesBlending),
         ("dqs", MethodKind::Dqs),
         ("rigid", MethodKind::Rigid),
+        ("cor", MethodKind::Cor),
     ];
     for name in FIXTURES {
         let summary = upload_bytes(&app, fixture(name), content_type_of(name)).await;

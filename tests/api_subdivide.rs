@@ -307,7 +307,8 @@ async fn analyze_answers_the_metrics_per_method_and_joint() {
         .iter()
         .map(|m| m["method"].as_str().unwrap())
         .collect();
-    assert_eq!(methods, ["lbs", "bones_blending", "dqs"]);
+    // `cor` is in the default: the arm has centers of rotation.
+    assert_eq!(methods, ["lbs", "bones_blending", "dqs", "cor"]);
     let joint = |m: usize| &a["methods"][m]["joints"][0];
     assert_eq!(joint(0)["joint"], "elbow");
     assert_eq!(joint(0)["vertices"], 36);
@@ -315,6 +316,22 @@ async fn analyze_answers_the_metrics_per_method_and_joint() {
     assert!(joint(0)["axis_ratio"]["min"].as_f64().unwrap() < 1e-4);
     assert!((joint(1)["axis_ratio"]["min"].as_f64().unwrap() - 1.0).abs() < 1e-4);
     assert!(a["methods"][0]["volume"]["ratio"].as_f64().unwrap() < 0.8);
+    // Centers of rotation keep the twisted elbow round (≥ 0.9 of the
+    // radius). At a pure twist each ring turns about the axis as with DQS,
+    // so the volume is DQS's: this coarse arm's twisted prisms lose 8%.
+    let cor_axis = joint(3)["axis_ratio"]["min"].as_f64().unwrap();
+    let volume = |m: usize| a["methods"][m]["volume"]["ratio"].as_f64().unwrap();
+    println!(
+        "cor at the 180° twist: axis ratio {cor_axis:.4}, volume ratio {:.4}",
+        volume(3)
+    );
+    assert!(cor_axis >= 0.9, "cor keeps {cor_axis} of the radius");
+    assert!(
+        (volume(3) - volume(2)).abs() < 1e-4,
+        "cor {} against dqs {}",
+        volume(3),
+        volume(2)
+    );
     assert!((joint(1)["rest_curvature_deg"]["max"].as_f64().unwrap() - 30.0).abs() < 1e-3);
     // A clip time works too, on a fixture without a configuration.
     let cesium = upload(&app, "CesiumMan.gltf").await;

@@ -484,4 +484,28 @@ fn bench_reports_the_path_each_mesh_takes() {
         rows.iter()
             .all(|r| r["max_rel_error"].as_f64().unwrap() < 1e-4)
     );
+    // `cor` rows on both kinds, with and without normals, each checked
+    // against the scalar formula like the others (the bench fails if not).
+    for mesh in ["random", "chain"] {
+        for normals in [false, true] {
+            assert!(
+                rows.iter().any(|r| r["mesh"] == mesh
+                    && r["method"] == "cor"
+                    && r["influences"] == 4
+                    && r["normals"] == normals),
+                "no {mesh} cor row (normals {normals})"
+            );
+        }
+    }
+    // The precompute rows: both 100k meshes, most vertices with a center.
+    let centers = v["centers"].as_array().unwrap();
+    assert_eq!(centers.len(), 2, "{centers:?}");
+    for c in centers {
+        let (with, n) = (
+            c["with_center"].as_u64().unwrap(),
+            c["vertices"].as_u64().unwrap(),
+        );
+        println!("precompute {c}");
+        assert!(with > 0 && with <= n, "{c}");
+    }
 }

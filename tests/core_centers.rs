@@ -7,7 +7,9 @@
 use glam::{Mat4, Quat, Vec3};
 use skinwire::procedural::{ArmSpec, SplitMix, cylinder_arm, cylinder_arm_triangles};
 use skinwire::skin::bindings::InfluencesBuilder;
-use skinwire::skin::centers::{Centers, SIGMA, centers_brute, deform_vertex, similarity};
+use skinwire::skin::centers::{
+    BIN_STEP, Centers, CentersError, SIGMA, centers_brute, deform_vertex, similarity,
+};
 use skinwire::skin::hits::Triangles;
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::{Cancel, Pose, reference};
@@ -185,4 +187,91 @@ fn a_150_degree_twist_keeps_the_arm_round_where_lbs_collapses() {
         worst_cor >= 0.9,
         "centers of rotation keep {worst_cor} of the radius"
     );
+}
+
+#[test]
+fn binned_sums_stay_near_the_exact_ones() {
+    // The bound on each term's Gaussian factor, by its formula.
+    let bound = skinwire::skin::centers::bin_error_bound(SIGMA, BIN_STEP);
+    assert!((bound - (2.0 / std::f64::consts::E).sqrt() * 10.0 / 512.0).abs() < 1e-12);
+    let (_, arm, exact) = arm();
+    let spec = ArmSpec {
+        rings: 81,
+        segments: 32,
+        ..ArmSpec::default()
+    };
+    let tris = Triangles::new(cylinder_arm_triangles(spec), arm.vertex_count()).unwrap();
+    let mut rng = SplitMix(31);
+    let mut cases = vec![(
+        arm.positions().to_vec(),
+        arm.influences().clone(),
+        tris,
+        exact,
+    )];
+    for _ in 0..5 {
+        let n = 400;
+        let positions: Vec<[f32; 3]> = (0..n)
+            .map(|v| [v as f32 * 0.01, rng.signed() * 0.2, rng.signed() * 0.2])
+            .collect();
+        let mut b = InfluencesBuilder::new(6);
+        for v in 0..n {
+            let first = (v * 5 / n).min(3);
+            let w: Vec<(usize, f32)> = (0..1 + v % 3)
+                .map(|i| (first + i, 0.1 + rng.unit()))
+                .collect();
+            b.push(&w).unwrap();
+        }
+        let inf = b.finish();
+        let corners: Vec<[u32; 3]> = (0..n as u32 - 2).map(|v| [v, v + 1, v + 2]).collect();
+        let tris = Triangles::new(corners, n).unwrap();
+        let exact = Centers::compute(&positions, &inf, &tris, SIGMA, &Cancel::never()).unwrap();
+        cases.push((positions, inf, tris, exact));
+    }
+    for (i, (positions, inf, tris, exact)) in cases.iter().enumerate() {
+        let binned = Centers::compute_binned(
+            positions,
+            inf,
+            tris,
+            SIGMA,
+            BIN_STEP,
+            u64::MAX,
+            &Cancel::never(),
+        )
+        .unwrap();
+        let size = reference::bbox_diagonal(positions);
+        let mut worst = 0f32;
+        for v in 0..positions.len() {
+            match (binned.of(v), exact.of(v)) {
+                (None, None) => {}
+                (Some(a), Some(b)) => worst = worst.max(Vec3::from(a).distance(Vec3::from(b))),
+                (a, b) => panic!("case {i} vertex {v}: {a:?} against {b:?}"),
+            }
+        }
+        println!(
+            "case {i}: binned centers within {:.2e} of the size",
+            worst / size
+        );
+        assert!(worst <= 2e-3 * size, "case {i}: {worst} of {size}");
+    }
+}
+
+#[test]
+fn over_the_budget_no_sum_is_taken() {
+    let (_, arm, _) = arm();
+    let spec = ArmSpec {
+        rings: 81,
+        segments: 32,
+        ..ArmSpec::default()
+    };
+    let tris = Triangles::new(cylinder_arm_triangles(spec), arm.vertex_count()).unwrap();
+    let (p, w) = (arm.positions(), arm.influences());
+    for got in [
+        Centers::compute_within(p, w, &tris, SIGMA, 10, &Cancel::never()),
+        Centers::compute_binned(p, w, &tris, SIGMA, BIN_STEP, 10, &Cancel::never()),
+    ] {
+        match got {
+            Err(CentersError::TooCostly { terms, limit: 10 }) => assert!(terms > 10),
+            other => panic!("{other:?}"),
+        }
+    }
 }

@@ -177,10 +177,13 @@ async fn stored_bytes_quota_counts_every_blob() {
         let glb_len = get(&addr, &format!("/v1/rigs/{rig}/gltf"), ALICE)
             .body
             .len() as u64;
-        let meta_len = get(&addr, &format!("/v1/rigs/{rig}"), ALICE).body.len() as u64;
+        let summary = get(&addr, &format!("/v1/rigs/{rig}"), ALICE);
+        let meta_len = summary.body.len() as u64;
+        // centers.bin: a 52-byte header and 16 bytes a vertex.
+        let centers_len = 52 + 16 * summary.json()["vertex_count"].as_u64().unwrap();
         // meta.json is the summary pretty-printed, with the configuration:
         // more than the summary, less than twice it.
-        let blobs = upload_len + glb_len;
+        let blobs = upload_len + glb_len + centers_len;
         assert!(
             stored > blobs + meta_len && stored < blobs + 2 * meta_len + 1024,
             "stored {stored} bytes for blobs of {blobs} and a summary of {meta_len}"

@@ -14,7 +14,7 @@ import { Stream } from './stream.js';
 import { View, frame } from './view.js';
 
 const $ = (id) => document.getElementById(id);
-const METHODS = ['lbs', 'bones_blending', 'dqs', 'rigid'];
+const METHODS = ['lbs', 'bones_blending', 'dqs', 'cor', 'rigid'];
 const params = new URLSearchParams(location.search);
 
 const api = new Api();

@@ -18,6 +18,7 @@ const LIMITS: ImportLimits = ImportLimits {
     nodes: 4096,
     depth: 64,
     morph_deltas: 1 << 20,
+    center_terms: 1 << 22,
 };
 
 /// Vertices, triangles, joints (name, parent) and clip names.

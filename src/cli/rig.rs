@@ -26,6 +26,8 @@ pub enum MethodArg {
     Dqs,
     /// One joint per vertex.
     Rigid,
+    /// Centers of rotation (Le & Hodgins 2016), computed at import.
+    Cor,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -175,6 +177,7 @@ pub fn posed(a: &SourceArgs, normals: Option<bool>) -> Result<(rig::Rig, Workspa
         MethodArg::BonesBlending => MethodKind::BonesBlending,
         MethodArg::Dqs => MethodKind::Dqs,
         MethodArg::Rigid => MethodKind::Rigid,
+        MethodArg::Cor => MethodKind::Cor,
     };
     let mut ws = Workspace::new(skel, rig.mesh.vertex_count());
     let settings = pipeline::Settings::new(kind, normals);

@@ -248,6 +248,14 @@ try {
   const same = await regionDifference(page, boxes);
   check(same.changed < diff.changed / 4, 'with LBS on both sides the elbow regions match',
     `${(100 * same.changed).toFixed(1)}% changed`);
+  // 3a. Centers of rotation on the right (computed when the arm was
+  // uploaded): its frames arrive and its elbow differs from LBS's, as
+  // bones blending's did.
+  await framesAfter(page, [1], 'f32', () => page.selectOption('#method-b', 'cor'), 'right view cor frames');
+  await page.waitForTimeout(300);
+  const corDiff = await regionDifference(page, boxes);
+  check(corDiff.changed > 0.05, 'the elbow region differs between LBS and centers of rotation',
+    `${(100 * corDiff.changed).toFixed(1)}% changed`);
   // 3b. The bones-blending panel: a narrower geometric blend on the elbow
   // changes the right view's frames live.
   await page.selectOption('#method-b', 'bones_blending');

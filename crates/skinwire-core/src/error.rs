@@ -159,6 +159,9 @@ pub enum SkinError {
     /// The mesh has no normals but normals were asked for.
     #[error("normals were requested but the mesh has none")]
     NoNormals,
+    /// The `cor` method was asked of a mesh without centers of rotation.
+    #[error("the mesh has no centers of rotation (SkinnedMesh::with_centers)")]
+    NoCenters,
     /// A bones-blending configuration is inconsistent.
     #[error("bones blending, joint \"{joint}\": {reason}")]
     BonesBlending {

@@ -278,6 +278,10 @@ pub fn deform_into(
         joints,
         weights,
         dominant: infl.dominant_slice(),
+        centers: match method {
+            Method::Cor => mesh.centers().ok_or(SkinError::NoCenters)?.rows(),
+            _ => &[],
+        },
     };
     let table = KernelSet::of(options.backend);
     let kind = method.kind();
@@ -339,6 +343,7 @@ pub fn deform_into(
                 Method::BonesBlending(b) => Some(b as &(dyn morph_pass::BoundLanes + Sync)),
                 _ => None,
             },
+            centers: mesh.moved_centers(),
             normals: want_normals,
             parallel: job.parallel,
         };
@@ -377,7 +382,8 @@ fn prepare(
 ) -> Result<(), SkinError> {
     let skel = mesh.skeleton();
     match method {
-        Method::Dqs => cache.prepare_dqs(skel, mesh.influences().pairs())?,
+        // `cor` reads each joint's rotation, the dual quaternions' real part.
+        Method::Dqs | Method::Cor => cache.prepare_dqs(skel, mesh.influences().pairs())?,
         Method::BonesBlending(b) => {
             let mismatch = |got, expected, unit| SkinError::Mismatch {
                 what: "bones-blending binding",
@@ -692,6 +698,7 @@ pub(crate) fn fix_wide(
         let n = rows.normals.map(|ns| &ns[v]);
         let (pos, nrm) = match kind {
             MethodKind::Dqs => portable::dqs_vertex(cache, j, w, p, n),
+            MethodKind::Cor => portable::cor_vertex(cache, j, w, p, n, &rows.centers[v]),
             _ => portable::lbs_vertex(&cache.skin, j, w, p, n),
         };
         // SAFETY: runs after the parallel passes, by one task per index:

@@ -7,6 +7,7 @@ use super::cancel::Cancel;
 use super::error::SkinError;
 use std::sync::OnceLock;
 
+use super::centers::Centers;
 use super::lbs_groups::LbsGroups;
 use super::morph::{Base, MorphTargets, SparseTarget};
 use super::path::{LbsPath, SetLayout};
@@ -31,6 +32,11 @@ pub struct SkinnedMesh {
     groups: OnceLock<LbsGroups>,
     /// Morph targets, if the mesh has any.
     morph: Option<MorphTargets>,
+    /// Centers of rotation, for the `cor` method, if computed.
+    centers: Option<Centers>,
+    /// The centers of the morph targets' moved vertices, in their order,
+    /// for the morph pass (empty without centers or targets).
+    moved_centers: Vec<[f32; 4]>,
 }
 
 /// Meshes are equal when their data are; the derived layouts follow.
@@ -125,6 +131,8 @@ impl SkinnedMesh {
             path,
             groups,
             morph: None,
+            centers: None,
+            moved_centers: Vec::new(),
         })
     }
 
@@ -142,7 +150,50 @@ impl SkinnedMesh {
             };
             self.morph = Some(MorphTargets::new(&base, targets)?);
         }
+        self.gather_moved_centers();
         Ok(self)
+    }
+
+    /// The mesh with these centers of rotation (from
+    /// [`Centers::compute`] over this mesh's own bind vertices, weights
+    /// and triangles), so that it can be deformed by [`Method::Cor`].
+    ///
+    /// [`Method::Cor`]: crate::Method::Cor
+    pub fn with_centers(mut self, centers: Centers) -> Result<Self, SkinError> {
+        self.set_centers(centers)?;
+        Ok(self)
+    }
+
+    /// [`Self::with_centers`] in place.
+    pub fn set_centers(&mut self, centers: Centers) -> Result<(), SkinError> {
+        if centers.len() != self.vertex_count() {
+            return Err(SkinError::Mismatch {
+                what: "centers of rotation",
+                got: centers.len(),
+                expected: self.vertex_count(),
+                unit: "vertices",
+            });
+        }
+        self.centers = Some(centers);
+        self.gather_moved_centers();
+        Ok(())
+    }
+
+    /// Its centers of rotation, if computed.
+    pub fn centers(&self) -> Option<&Centers> {
+        self.centers.as_ref()
+    }
+
+    /// The centers of the morph pass's moved vertices, in its order.
+    pub(crate) fn moved_centers(&self) -> &[[f32; 4]] {
+        &self.moved_centers
+    }
+
+    fn gather_moved_centers(&mut self) {
+        self.moved_centers = match (&self.centers, &self.morph) {
+            (Some(c), Some(m)) => m.moved.iter().map(|&v| c.rows()[v as usize]).collect(),
+            _ => Vec::new(),
+        };
     }
 
     /// Its morph targets, if any.
@@ -207,5 +258,7 @@ impl SkinnedMesh {
             + self.influences.heap_bytes()
             + self.groups.get().map_or(0, LbsGroups::heap_bytes)
             + self.morph.as_ref().map_or(0, MorphTargets::heap_bytes)
+            + self.centers.as_ref().map_or(0, Centers::heap_bytes)
+            + self.moved_centers.capacity() * 16
     }
 }

@@ -1,5 +1,6 @@
 //! The skinning methods: the paper's rigid skinning, vertex blending (LBS)
-//! and bones blending, and dual quaternion skinning beside them.
+//! and bones blending, and dual quaternion skinning and skinning with
+//! optimized centers of rotation beside them.
 
 use super::bones_blending::BonesBlendingBinding;
 
@@ -14,6 +15,9 @@ pub enum Method<'a> {
     BonesBlending(&'a BonesBlendingBinding),
     /// Dual quaternion skinning.
     Dqs,
+    /// Skinning with optimized centers of rotation (Le & Hodgins 2016),
+    /// with the mesh's own centers ([`crate::SkinnedMesh::with_centers`]).
+    Cor,
 }
 
 /// The method names of the API, without a binding attached.
@@ -28,15 +32,18 @@ pub enum MethodKind {
     BonesBlending,
     /// See [`Method::Dqs`].
     Dqs,
+    /// See [`Method::Cor`].
+    Cor,
 }
 
 impl MethodKind {
     /// Every method, in documentation order.
-    pub const ALL: [MethodKind; 4] = [
+    pub const ALL: [MethodKind; 5] = [
         MethodKind::Rigid,
         MethodKind::Lbs,
         MethodKind::BonesBlending,
         MethodKind::Dqs,
+        MethodKind::Cor,
     ];
 
     /// The wire name.
@@ -46,6 +53,19 @@ impl MethodKind {
             MethodKind::Lbs => "lbs",
             MethodKind::BonesBlending => "bones_blending",
             MethodKind::Dqs => "dqs",
+            MethodKind::Cor => "cor",
+        }
+    }
+
+    /// The method of this name, with `binding` for bones blending (the
+    /// others take none; `cor` reads the mesh's own centers).
+    pub fn with(self, binding: &BonesBlendingBinding) -> Method<'_> {
+        match self {
+            MethodKind::Rigid => Method::Rigid,
+            MethodKind::Lbs => Method::Lbs,
+            MethodKind::BonesBlending => Method::BonesBlending(binding),
+            MethodKind::Dqs => Method::Dqs,
+            MethodKind::Cor => Method::Cor,
         }
     }
 
@@ -63,6 +83,7 @@ impl Method<'_> {
             Method::Lbs => MethodKind::Lbs,
             Method::BonesBlending(_) => MethodKind::BonesBlending,
             Method::Dqs => MethodKind::Dqs,
+            Method::Cor => MethodKind::Cor,
         }
     }
 }

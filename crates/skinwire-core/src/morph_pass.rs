@@ -45,7 +45,7 @@ pub(crate) type FixWide<'a> =
 /// What the second skinning of the moved vertices reads: its prepared
 /// cache, the per-vertex kernel for the moved vertices' row width, the
 /// wide vertices' fix (none for rigid skinning, which reads only the
-/// dominant joint) and the bones-blending binding.
+/// dominant joint), the bones-blending binding and the centers of rotation.
 pub(crate) struct Pass<'a> {
     pub fix_wide: Option<FixWide<'a>>,
     pub cache: &'a JointCache,
@@ -53,6 +53,8 @@ pub(crate) struct Pass<'a> {
     /// The backend's accumulations (`KernelSet::axpy`, `axpy_i16`).
     pub axpy: Axpy,
     pub binding: Option<&'a (dyn BoundLanes + Sync)>,
+    /// The moved vertices' centers of rotation, in their order (`cor`).
+    pub centers: &'a [[f32; 4]],
     pub normals: bool,
     /// Whether the frame runs on rayon's threads (the pass may too).
     pub parallel: bool,
@@ -166,6 +168,7 @@ impl Morph<'_> {
             joints: m.influences.rows().0,
             weights: m.influences.rows().1,
             dominant: m.influences.dominant_slice(),
+            centers: pass.centers,
         };
         let mut none: [[f32; 3]; 0] = [];
         let moved_out = Out::new(

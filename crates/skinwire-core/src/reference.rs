@@ -10,6 +10,7 @@
 use glam::{Mat3, Mat4, Quat, Vec3};
 
 use super::bones_blending::BonesBlendingBinding;
+use super::centers::deform_vertex;
 use super::dual_quat::DualQuat;
 use super::error::SkinError;
 use super::mesh::SkinnedMesh;
@@ -144,6 +145,13 @@ pub fn deform(
                 )
             }
             (MethodKind::Dqs, _) => dqs_vertex(mesh, &s, v, p, n)?,
+            (MethodKind::Cor, _) => {
+                let centers = mesh.centers().ok_or(SkinError::NoCenters)?;
+                let w: Vec<(usize, f32)> = infl.vertex(v).collect();
+                let center = centers.of(v).map(Vec3::from_array);
+                let (pos, nrm) = deform_vertex(&s, &w, p, n.unwrap_or(Vec3::ZERO), center);
+                (pos, n.map(|_| nrm.normalize_or_zero()))
+            }
             _ => {
                 let mut m = Mat4::ZERO;
                 for (j, w) in infl.vertex(v) {

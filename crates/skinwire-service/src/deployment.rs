@@ -201,6 +201,10 @@ pub struct ServeOptions {
     /// Import limit: morph-target deltas per rig (targets × vertices).
     #[arg(long, env = "SKINWIRE_MAX_MORPH_DELTAS", default_value_t = ImportLimits::default().morph_deltas)]
     pub max_morph_deltas: usize,
+    /// Import limit: similarity terms a rig's centers of rotation may take
+    /// (past it the rig is kept without them, and `cor` is refused on it).
+    #[arg(long, env = "SKINWIRE_MAX_CENTER_TERMS", default_value_t = ImportLimits::default().center_terms)]
+    pub max_center_terms: u64,
     /// Most triangles a rig made by `POST …/subdivide` may have.
     #[arg(long, env = "SKINWIRE_MAX_SUBDIVIDE_TRIANGLES", default_value_t = ServiceConfig::default().max_subdivide_triangles)]
     pub max_subdivide_triangles: usize,
@@ -311,6 +315,7 @@ impl ServeOptions {
                 nodes: self.max_nodes,
                 depth: self.max_depth,
                 morph_deltas: self.max_morph_deltas,
+                center_terms: self.max_center_terms,
             },
             max_subdivide_triangles: self.max_subdivide_triangles.max(1),
             max_job_cost: self.max_job_cost.max(1),

@@ -205,7 +205,7 @@ pub fn synthetic_rig(
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
-    Ok(rig_of(mesh, Clip::new("bend", channels)))
+    rig_of(mesh, Clip::new("bend", channels))
 }
 
 /// [`realistic_mesh`] with [`swing_clip`]: a humanoid in motion, the
@@ -213,7 +213,7 @@ pub fn synthetic_rig(
 pub fn humanoid_rig(vertices: usize) -> Result<crate::rig::Rig, SkinError> {
     let mesh = realistic_mesh(vertices, 4)?;
     let clip = swing_clip(mesh.skeleton())?;
-    Ok(rig_of(mesh, clip))
+    rig_of(mesh, clip)
 }
 
 /// Eight joints (1–8) swinging through ±0.6 rad (scaled up a little per
@@ -244,12 +244,12 @@ pub fn swing_clip(skel: &Skeleton) -> Result<crate::skin::clip::Clip, SkinError>
 
 /// A one-primitive rig of `mesh` (triangles over consecutive vertices, no
 /// materials) with one clip.
-fn rig_of(mesh: SkinnedMesh, clip: crate::skin::clip::Clip) -> crate::rig::Rig {
+fn rig_of(mesh: SkinnedMesh, clip: crate::skin::clip::Clip) -> Result<crate::rig::Rig, SkinError> {
     let skel = mesh.skeleton();
     let vertices = mesh.vertex_count();
     let indices = (0..(vertices / 3 * 3) as u32).collect();
     let joint_nodes = (0..skel.len()).collect();
-    crate::rig::Rig {
+    with_centers(crate::rig::Rig {
         primitives: vec![crate::rig::Primitive {
             node: skel.len(),
             mesh: 0,
@@ -267,7 +267,19 @@ fn rig_of(mesh: SkinnedMesh, clip: crate::skin::clip::Clip) -> crate::rig::Rig {
         warnings: Vec::new(),
         morph: Default::default(),
         mesh,
-    }
+    })
+}
+
+/// `rig` with its centers of rotation, as import gives them (within
+/// import's default budget).
+fn with_centers(rig: crate::rig::Rig) -> Result<crate::rig::Rig, SkinError> {
+    let limit = crate::rig::import::CENTER_TERMS;
+    Ok(crate::rig::centers::attach(
+        rig,
+        None,
+        limit,
+        &crate::skin::Cancel::never(),
+    )?)
 }
 
 /// The report's arm: the paper's coarse two-bone cylinder (Figs. 4, 8),
@@ -318,7 +330,7 @@ pub fn paper_arm(spec: ArmSpec) -> Result<crate::rig::Rig, SkinError> {
     }
     let mesh = SkinnedMesh::new(skel, positions, Some(normals), b.finish())?;
     let vertex_count = mesh.vertex_count();
-    Ok(crate::rig::Rig {
+    with_centers(crate::rig::Rig {
         primitives: vec![crate::rig::Primitive {
             node: mesh.skeleton().len(),
             mesh: 0,

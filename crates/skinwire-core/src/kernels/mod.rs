@@ -117,8 +117,9 @@ impl Backend {
     }
 }
 
-/// The per-vertex inputs the kernels read: bind positions and normals, and
-/// the fixed-width influence rows.
+/// The per-vertex inputs the kernels read: bind positions and normals, the
+/// fixed-width influence rows, and (for `cor`, else empty) the centers of
+/// rotation as `[x, y, z, has]`.
 #[derive(Clone, Copy)]
 pub(crate) struct Rows<'a> {
     pub positions: &'a [[f32; 3]],
@@ -127,6 +128,7 @@ pub(crate) struct Rows<'a> {
     pub joints: &'a [u16],
     pub weights: &'a [f32],
     pub dominant: &'a [u16],
+    pub centers: &'a [[f32; 4]],
 }
 
 /// Where kernels write: raw pointers into the frame's position and normal

@@ -167,6 +167,58 @@ pub(crate) unsafe fn dqs(cache: &JointCache, rows: &Rows, start: usize, end: usi
     }
 }
 
+/// One vertex with its center of rotation `center` (`[x, y, z, 1]`; `w =
+/// 0`: no center, LBS): `q = normalise(Σ wᵢ qᵢ)`, each joint's rotation
+/// (`JointCache::dq`'s real parts) in the hemisphere of the heaviest
+/// influence's (the row's first), `v' = R(v − p) + (Σ wᵢ S(jᵢ)) p`, `n' = R n`.
+#[inline]
+pub(crate) fn cor_vertex(
+    cache: &JointCache,
+    joints: &[u16],
+    weights: &[f32],
+    p: &[f32; 3],
+    n: Option<&[f32; 3]>,
+    center: &[f32; 4],
+) -> (Vec3A, Vec3A) {
+    if center[3] == 0.0 {
+        return lbs_vertex(&cache.skin, joints, weights, p, n);
+    }
+    let c = blend_matrix(&cache.skin, joints, weights);
+    let heaviest = cache.dq[joints[0] as usize].real;
+    let mut q = Vec4::ZERO;
+    for (&j, &w) in joints.iter().zip(weights) {
+        let qj = cache.dq[j as usize].real;
+        q += qj * if qj.dot(heaviest) < 0.0 { -w } else { w };
+    }
+    let r = Mat3A::from_quat(glam::Quat::from_vec4(q.normalize()));
+    let pc = Vec3A::new(center[0], center[1], center[2]);
+    let pos = r * (load(p) - pc) + apply(&c, pc);
+    let nrm = n.map_or(Vec3A::ZERO, |n| normalize(r * load(n)));
+    (pos, nrm)
+}
+
+/// Centers of rotation over `start..end`.
+///
+/// # Safety
+/// No other task writes a vertex of `start..end` while this runs (the
+/// callers split a frame into disjoint ranges). Indices past `out`'s
+/// length panic; they never write out of bounds.
+pub(crate) unsafe fn cor(cache: &JointCache, rows: &Rows, start: usize, end: usize, out: &Out) {
+    let s = rows.stride;
+    for v in start..end {
+        let (pos, nrm) = cor_vertex(
+            cache,
+            &rows.joints[v * s..(v + 1) * s],
+            &rows.weights[v * s..(v + 1) * s],
+            &rows.positions[v],
+            rows.normals.map(|n| &n[v]),
+            &rows.centers[v],
+        );
+        // SAFETY: as in `lbs`.
+        unsafe { out.write(v, pos, rows.normals.is_some().then_some(nrm)) };
+    }
+}
+
 /// Bones blending of one lane, rigid `S(p)^-1 S(j)` or not.
 #[inline]
 pub(crate) fn blend_lane(bj: &BlendJoint, x: Vec3A, t: f32, n: Option<Vec3A>) -> (Vec3A, Vec3A) {

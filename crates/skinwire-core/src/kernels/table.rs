@@ -67,7 +67,7 @@ pub(crate) struct RangeKernel {
 /// The kernels of one backend.
 pub(crate) struct KernelSet {
     /// `[method][K − 1][normals]`, method in [`method_slot`] order.
-    range: [[[RangeKernel; 2]; 4]; 3],
+    range: [[[RangeKernel; 2]; 4]; 4],
     /// Grouped LBS and DQS, where the backend has them.
     group: [Option<GroupFn>; 2],
     /// The grouped kernels' names.
@@ -89,6 +89,7 @@ fn method_slot(kind: MethodKind) -> usize {
         MethodKind::Rigid => 0,
         MethodKind::Lbs | MethodKind::BonesBlending => 1,
         MethodKind::Dqs => 2,
+        MethodKind::Cor => 3,
     }
 }
 
@@ -178,6 +179,7 @@ static PORTABLE: KernelSet = KernelSet {
         ]; 4],
         every_k(skin(portable_lbs, "portable/lbs")),
         every_k(skin(portable::dqs, "portable/dqs")),
+        every_k(skin(portable::cor, "portable/cor")),
     ],
     group: [None, None],
     group_names: ["-", "-"],
@@ -340,8 +342,23 @@ mod x86 {
         [skin(dqs::<4>, "avx2/dqs"), skin(dqs::<4>, "avx2/dqs")],
     ];
 
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety").
+    unsafe fn cor<const K: usize>(c: &JointCache, r: &Rows, s: usize, e: usize, o: &Out) {
+        // SAFETY: forwarded contract; `deform_into` fills `centers` for `cor`.
+        unsafe { avx2::cor_k::<K>(c, r, s, e, o) }
+    }
+
+    const COR: [[RangeKernel; 2]; 4] = [
+        [skin(cor::<1>, "avx2/cor"), skin(cor::<1>, "avx2/cor")],
+        [skin(cor::<2>, "avx2/cor"), skin(cor::<2>, "avx2/cor")],
+        [skin(cor::<3>, "avx2/cor"), skin(cor::<3>, "avx2/cor")],
+        [skin(cor::<4>, "avx2/cor"), skin(cor::<4>, "avx2/cor")],
+    ];
+
     pub(super) static AVX2: KernelSet = KernelSet {
-        range: [RIGID, lbs_rows!(lbs, "avx2/lbs"), DQS],
+        range: [RIGID, lbs_rows!(lbs, "avx2/lbs"), DQS, COR],
         group: [Some(lbs_group), Some(dqs_group)],
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,
@@ -351,7 +368,7 @@ mod x86 {
     };
 
     pub(super) static AVX512: KernelSet = KernelSet {
-        range: [RIGID, lbs_rows!(lbs512, "avx512/lbs"), DQS],
+        range: [RIGID, lbs_rows!(lbs512, "avx512/lbs"), DQS, COR],
         group: [Some(lbs_group), Some(dqs_group)],
         group_names: ["avx2/lbs_group", "avx2/dqs_group"],
         blocks,

@@ -12,12 +12,7 @@ use crate::wire::frame::{self, JsonFrame};
 
 /// The core method for `kind`, with `binding` for bones blending.
 pub fn method(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
-    match kind {
-        MethodKind::Rigid => Method::Rigid,
-        MethodKind::Lbs => Method::Lbs,
-        MethodKind::BonesBlending => Method::BonesBlending(binding),
-        MethodKind::Dqs => Method::Dqs,
-    }
+    kind.with(binding)
 }
 
 /// How to deform: method, normals, threading.

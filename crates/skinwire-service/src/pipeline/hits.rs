@@ -4,7 +4,7 @@
 //! mesh, primitive and index, each hit's joint by the rig's joint order.
 
 use crate::rig::Rig;
-use crate::skin::hits::{self, Aabb, Bvh, HitError, HitMode, QueryPoint, Ray, RayHit, Triangles};
+use crate::skin::hits::{self, Aabb, Bvh, HitError, HitMode, QueryPoint, Ray, RayHit};
 use crate::skin::{Cancel, Frame};
 use crate::wire::frame;
 use crate::wire::hits::{RayAnswer, SurfaceHit, TriangleRef};
@@ -21,18 +21,16 @@ impl HitSurface {
     /// The triangles of every primitive of `rig`, in the rig's vertex
     /// order, and their tree at rest.
     pub fn of(rig: &Rig) -> Result<HitSurface, HitError> {
-        let mut corners = Vec::with_capacity(rig.triangle_count());
-        let mut starts = Vec::with_capacity(rig.primitives.len());
-        for p in &rig.primitives {
-            starts.push(corners.len());
-            let base = p.first_vertex as u32;
-            corners.extend(
-                p.indices
-                    .chunks_exact(3)
-                    .map(|t| [base + t[0], base + t[1], base + t[2]]),
-            );
-        }
-        let triangles = Triangles::new(corners, rig.mesh.vertex_count())?;
+        let starts = rig
+            .primitives
+            .iter()
+            .scan(0, |first, p| {
+                let here = *first;
+                *first += p.indices.len() / 3;
+                Some(here)
+            })
+            .collect();
+        let triangles = crate::rig::centers::triangles(&rig.primitives, rig.mesh.vertex_count())?;
         Ok(HitSurface {
             bvh: Bvh::build(triangles, rig.mesh.positions())?,
             starts,

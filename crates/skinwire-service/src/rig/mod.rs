@@ -7,8 +7,11 @@
 //!   every rule: scene graph, vertex order, weights, animations).
 //! - [`export`] writes a posed mesh, or the rig itself, as GLB.
 //! - [`glb`] is the binary container.
+//! - [`centers`] computes a rig's centers of rotation and keeps them as a
+//!   stored blob.
 //! - [`subdivide`] turns a rig's primitives into the core's surface and back.
 
+pub mod centers;
 pub mod export;
 pub mod glb;
 pub mod import;
@@ -16,7 +19,7 @@ pub mod model;
 pub mod morph;
 pub mod subdivide;
 
-pub use import::{ImportError, ImportLimits, import, import_with};
+pub use import::{ImportError, ImportLimits, import, import_stored, import_with};
 pub use model::{
     AttributeSemantic, ClipSel, ClipSummary, Image, JointSummary, MAX_EXTRA_ATTRIBUTES,
     MaterialSet, Primitive, Rig, RigSummary, VertexAttribute,

@@ -88,8 +88,10 @@ pub async fn store_new_rig(
         .map_err(|e| Problem::internal("encoding meta.json", e))?
         .len();
     metadata_fits(s, meta_len)?;
+    let centers = crate::rig::centers::blob(&rig);
+    let centers_len = centers.as_ref().map_or(0, Vec::len);
     // What the store will hold; the count itself adds a few digits.
-    meta.stored_bytes = (new.source.len() + new.glb.len() + meta_len + 24) as u64;
+    meta.stored_bytes = (new.source.len() + new.glb.len() + centers_len + meta_len + 24) as u64;
     let reservation = reserve(s, &new.tenant, meta.stored_bytes)?;
     let meta_json =
         serde_json::to_vec_pretty(&meta).map_err(|e| Problem::internal("encoding meta.json", e))?;
@@ -104,6 +106,9 @@ pub async fn store_new_rig(
             move || {
                 store.put(&rid, "source", &source)?;
                 store.put(&rid, "rig.glb", &glb)?;
+                if let Some(c) = &centers {
+                    store.put(&rid, crate::rig::centers::BLOB, c)?;
+                }
                 // Written last: a rig exists once its meta.json does.
                 store.put(&rid, "meta.json", &meta_json)
             }

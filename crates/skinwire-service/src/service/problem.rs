@@ -293,6 +293,13 @@ impl From<SkinError> for Problem {
             SkinError::BadLayer { .. } => {
                 Problem::unprocessable("invalid-layer", "Invalid clip layer", e.to_string())
             }
+            SkinError::NoCenters => Problem::unprocessable(
+                "method-unavailable",
+                "Method not available on this rig",
+                "method \"cor\" needs the rig's centers of rotation, which were not computed: \
+                 they would take more terms than the server's limit (--max-center-terms; the \
+                 rig's warnings say how many); dqs or bones_blending work on every rig",
+            ),
             SkinError::BadMorphWeight { .. } | SkinError::MorphWeightCount { .. } => {
                 Problem::unprocessable("invalid-morph", "Invalid morph weights", e.to_string())
             }

@@ -14,7 +14,7 @@ use tokio_util::sync::CancellationToken;
 use super::metrics::Metrics;
 use super::pool::WorkspacePool;
 use super::problem::Problem;
-use crate::rig::{Rig, import};
+use crate::rig::{Rig, import_stored};
 use crate::skin::bones_blending::BonesBlendingBinding;
 use crate::store::RigStore;
 use crate::streams::FanOut;
@@ -393,8 +393,17 @@ impl AppState {
         if self.store.open(&meta.id, "rig.glb")?.is_none() {
             return Err(DecodeError::Missing("rig.glb"));
         }
-        let rig = import(&source, &self.config.import_limits)
-            .map_err(|e| DecodeError::Invalid(e.to_string()))?;
+        // Rigs stored before centers of rotation were kept have none: they
+        // are computed again, as is a blob that does not match the rig.
+        let centers = self.store.get(&meta.id, crate::rig::centers::BLOB)?;
+        let limits = &self.config.import_limits;
+        let rig = import_stored(
+            &source,
+            limits,
+            &crate::skin::Cancel::never(),
+            centers.as_deref(),
+        )
+        .map_err(|e| DecodeError::Invalid(e.to_string()))?;
         let binding =
             binding_for(&rig, &meta.bones_blending_config).map_err(DecodeError::Invalid)?;
         Ok(self.assemble(&meta.id, rig, binding))

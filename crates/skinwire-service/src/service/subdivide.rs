@@ -288,7 +288,12 @@ pub async fn analyze(
     let req: AnalyzeBody = json_body(&s, request).await?;
     let keys = joint_keys(&req.joints)?;
     let methods: Vec<MethodKind> = match &req.methods {
-        None => vec![MethodKind::Lbs, MethodKind::BonesBlending, MethodKind::Dqs],
+        None => vec![
+            MethodKind::Lbs,
+            MethodKind::BonesBlending,
+            MethodKind::Dqs,
+            MethodKind::Cor,
+        ],
         Some(m) => {
             let mut kinds: Vec<MethodKind> = Vec::new();
             for k in m.iter().map(|m| m.kind()) {
@@ -314,6 +319,12 @@ pub async fn analyze(
     let clip_key = req.clip.as_ref().map(ClipRef::key).transpose()?;
     source_of(&req.pose, &req.clip, &clip_key)?;
     let (entry, loaded) = s.loaded(&rig).await?;
+    let mut methods = methods;
+    if req.methods.is_none() && loaded.rig.mesh.centers().is_none() {
+        // Unasked, `cor` is left out on a rig without centers; asked for,
+        // it is 422 `method-unavailable`.
+        methods.retain(|&m| m != MethodKind::Cor);
+    }
     let configured = has_configuration(&entry.meta().bones_blending_config);
     s.afford(Work::analysis(&loaded.rig, methods.len()))?;
     let l = Arc::clone(&loaded);

@@ -182,7 +182,8 @@ impl NatsStore {
 const META: &str = "meta.json";
 
 /// The blobs the service writes before `meta.json`.
-const BLOBS: [&str; 2] = ["source", "rig.glb"];
+/// (`centers.bin` is `rig::centers::BLOB`, which the store does not read.)
+const BLOBS: [&str; 3] = ["source", "rig.glb", "centers.bin"];
 
 /// How old the blobs of a rig without metadata must be before a starting
 /// replica removes them. An upload writes its blobs and its metadata

@@ -55,6 +55,7 @@ fn method_code(m: MethodKind) -> u8 {
         MethodKind::Lbs => 1,
         MethodKind::BonesBlending => 2,
         MethodKind::Dqs => 3,
+        MethodKind::Cor => 4,
     }
 }
 
@@ -64,6 +65,7 @@ fn method_of(code: u8) -> Option<MethodKind> {
         1 => MethodKind::Lbs,
         2 => MethodKind::BonesBlending,
         3 => MethodKind::Dqs,
+        4 => MethodKind::Cor,
         _ => return None,
     })
 }

@@ -20,6 +20,8 @@ pub enum MethodName {
     Dqs,
     /// Rigid skinning.
     Rigid,
+    /// Centers of rotation (Le & Hodgins 2016).
+    Cor,
 }
 
 impl MethodName {
@@ -30,6 +32,7 @@ impl MethodName {
             MethodName::BonesBlending => MethodKind::BonesBlending,
             MethodName::Dqs => MethodKind::Dqs,
             MethodName::Rigid => MethodKind::Rigid,
+            MethodName::Cor => MethodKind::Cor,
         }
     }
 }

@@ -1,4 +1,4 @@
-//! The bench's mesh-kind rows: LBS and DQS on the three kinds of input
+//! The bench's mesh-kind rows: LBS, DQS and `cor` on the three kinds of input
 //! (`procedural::MeshKind`: chain, random, realistic), through each LBS
 //! path and the portable kernels, against memcpy of the same bytes, in
 //! interleaved bursts. Each row names its mesh, its joint-set count and
@@ -25,7 +25,7 @@ pub struct MeshRow {
     pub sets: usize,
     /// Mean run of consecutive vertices with the same set.
     pub mean_run: f32,
-    /// `lbs` or `dqs`.
+    /// `lbs`, `dqs` or `cor`.
     pub method: String,
     /// Influences per vertex.
     pub influences: usize,
@@ -131,24 +131,42 @@ pub fn run(
     Ok(out)
 }
 
-/// The meshes of `kind` with `n` vertices and 1, 2 and 4 influences.
+/// The meshes of `kind` with `n` vertices and 1, 2 and 4 influences, each
+/// with a center of rotation on every vertex of two influences or more (as
+/// a rig's blended vertices have), for the `cor` rows.
 fn kind_meshes(kind: MeshKind, n: usize) -> Result<Vec<(usize, SkinnedMesh)>, String> {
     [1usize, 2, 4]
         .into_iter()
         .map(|k| {
-            kind.build(n, 64, k)
-                .map(|m| (k, m))
-                .map_err(|e| e.to_string())
+            let mesh = kind.build(n, 64, k).map_err(|e| e.to_string())?;
+            Ok((k, with_centers(mesh)?))
         })
         .collect::<Result<_, _>>()
 }
 
-/// LBS or DQS, the two methods of these rows.
-fn lbs_or_dqs(method: MethodKind) -> Method<'static> {
-    if method == MethodKind::Lbs {
-        Method::Lbs
-    } else {
-        Method::Dqs
+/// `mesh` with centers: the kernel's cost does not depend on where they
+/// are, only on which vertices have one. These meshes have no triangles;
+/// each blended vertex's center is its bind position moved a little.
+fn with_centers(mesh: SkinnedMesh) -> Result<SkinnedMesh, String> {
+    let infl = mesh.influences();
+    let points = (0..mesh.vertex_count()).map(|v| {
+        let p = mesh.positions()[v];
+        (infl.vertex(v).filter(|&(_, w)| w > 0.0).count() > 1).then_some([p[0] + 0.05, p[1], p[2]])
+    });
+    let centers = crate::skin::centers::Centers::from_points(points.collect::<Vec<_>>())
+        .ok_or("a bench mesh's center is not finite")?;
+    mesh.with_centers(centers).map_err(|e| e.to_string())
+}
+
+/// The methods of these rows.
+const METHODS: [MethodKind; 3] = [MethodKind::Lbs, MethodKind::Dqs, MethodKind::Cor];
+
+/// The core method of a row (none of them takes a binding).
+fn method_of(method: MethodKind) -> Method<'static> {
+    match method {
+        MethodKind::Dqs => Method::Dqs,
+        MethodKind::Cor => Method::Cor,
+        _ => Method::Lbs,
     }
 }
 
@@ -157,9 +175,9 @@ fn lbs_or_dqs(method: MethodKind) -> Method<'static> {
 fn references(meshes: &[(usize, SkinnedMesh)], pose: &Pose) -> Result<Vec<Reference>, String> {
     let mut refs = Vec::new();
     for (k, mesh) in meshes {
-        for method in [MethodKind::Lbs, MethodKind::Dqs] {
+        for method in METHODS {
             for normals in [false, true] {
-                let r = reference::deform(mesh, pose, lbs_or_dqs(method), normals)
+                let r = reference::deform(mesh, pose, method_of(method), normals)
                     .map_err(|e| e.to_string())?;
                 refs.push(((*k, method, normals), (r.positions, r.normals)));
             }
@@ -173,9 +191,15 @@ fn references(meshes: &[(usize, SkinnedMesh)], pose: &Pose) -> Result<Vec<Refere
 fn timed_rows(meshes: &[(usize, SkinnedMesh)], n: usize) -> Vec<Row<'_>> {
     let mut rows: Vec<Row> = Vec::new();
     for (k, mesh) in meshes {
-        for method in [MethodKind::Lbs, MethodKind::Dqs] {
+        for method in METHODS {
             for normals in [false, true] {
-                for path in [Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None] {
+                // `cor` has one kernel, per vertex, for every backend.
+                let paths: &[Option<LbsPath>] = if method == MethodKind::Cor {
+                    &[Some(LbsPath::PerVertex)]
+                } else {
+                    &[Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None]
+                };
+                for &path in paths {
                     rows.push(Row {
                         method,
                         influences: *k,
@@ -237,7 +261,7 @@ fn time_interleaved(
             Ok::<(), String>(())
         })?;
         for r in rows.iter_mut() {
-            let m = lbs_or_dqs(r.method);
+            let m = method_of(r.method);
             let opts = timing.options(r.path);
             let mut samples = std::mem::take(&mut r.samples);
             time_burst(burst, &mut samples, || {
@@ -290,7 +314,7 @@ fn mesh_row(
         threads,
         normals: r.normals,
         path: r.path.map_or("portable", LbsPath::as_str).into(),
-        chosen: r.path == Some(r.mesh.lbs_path_for(r.normals)),
+        chosen: r.method == MethodKind::Cor || r.path == Some(r.mesh.lbs_path_for(r.normals)),
         mvert_per_s: mvps,
         vs_memcpy: mvps / memcpy,
         max_rel_error: err,

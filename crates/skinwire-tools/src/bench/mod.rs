@@ -20,6 +20,7 @@
 //! the last frame's box) and LBS straight into q16 positions
 //! (`lbs_into_q16`, as a stream does), against the same memcpy.
 
+pub mod centers;
 pub mod codec;
 pub mod hits;
 pub mod measure;
@@ -65,6 +66,8 @@ pub struct BenchConfig {
     pub morph: bool,
     /// Also run the surface-query rows (`hits`).
     pub hits: bool,
+    /// Also run the centers-of-rotation precompute rows (`centers`).
+    pub centers: bool,
 }
 
 impl BenchConfig {
@@ -86,6 +89,7 @@ impl BenchConfig {
             codec: true,
             morph: true,
             hits: true,
+            centers: true,
         }
     }
 }
@@ -138,6 +142,8 @@ pub struct BenchReport {
     pub morph: Vec<morph::MorphRow>,
     /// Surface queries: refit, raycasts, nearest points.
     pub hits: Vec<hits::HitsRow>,
+    /// The `cor` method's precompute.
+    pub centers: Vec<centers::CentersRow>,
 }
 
 struct Case {
@@ -236,7 +242,7 @@ impl Run<'_> {
         binding: &BonesBlendingBinding,
         opts: DeformOptions,
     ) -> Result<(), String> {
-        let method = method_of(self.kind, binding);
+        let method = self.kind.with(binding);
         deform_with(
             self.mesh,
             pose,
@@ -293,7 +299,14 @@ pub fn run(config: &BenchConfig, mut progress: impl FnMut(&str)) -> Result<Bench
     } else {
         Vec::new()
     };
+    let centers = if config.centers {
+        progress("centers: the cor method's precompute on 100k vertices");
+        centers::run(config.min_time)?
+    } else {
+        Vec::new()
+    };
     Ok(BenchReport {
+        centers,
         backend: backend.as_str().into(),
         cpu: cpu_model(),
         rows,
@@ -381,7 +394,7 @@ fn reference_results(
     for case in &CASES {
         for normals in [false, true] {
             let mesh = chain.mesh(case.influences);
-            let method = method_of(case.kind, &chain.binding);
+            let method = case.kind.with(&chain.binding);
             progress(&format!(
                 "reference {} k={} n={n} normals={normals}",
                 case.kind.as_str(),
@@ -803,7 +816,7 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
                     deform_with(
                         mesh,
                         &pose,
-                        method_of(kind, &binding),
+                        kind.with(&binding),
                         &mut cache,
                         &mut frame,
                         opts,
@@ -830,15 +843,6 @@ fn paper_rows(min_time: Duration) -> Result<Vec<BenchRow>, String> {
         }
     }
     Ok(rows)
-}
-
-fn method_of(kind: MethodKind, binding: &BonesBlendingBinding) -> Method<'_> {
-    match kind {
-        MethodKind::Rigid => Method::Rigid,
-        MethodKind::Lbs => Method::Lbs,
-        MethodKind::BonesBlending => Method::BonesBlending(binding),
-        MethodKind::Dqs => Method::Dqs,
-    }
 }
 
 /// The CPU model name, for the record.
@@ -902,6 +906,9 @@ impl BenchReport {
         }
         if !self.hits.is_empty() {
             s += &hits::table(&self.hits);
+        }
+        if !self.centers.is_empty() {
+            s += &centers::table(&self.centers);
         }
         s
     }

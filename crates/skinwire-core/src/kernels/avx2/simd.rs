@@ -297,3 +297,40 @@ pub(super) unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
         _mm256_fmsub_ps(a[0], b[1], _mm256_mul_ps(a[1], b[0])),
     ]
 }
+
+/// `1 / |q|` of eight quaternions (SoA xyzw), a true square root and
+/// division (DQS and `cor` normalise by it).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quat_inv_len(q: [__m256; 4]) -> __m256 {
+    let [rx, ry, rz, rw] = q;
+    let n2 = _mm256_fmadd_ps(
+        rx,
+        rx,
+        _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
+    );
+    _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2))
+}
+
+/// Eight vectors rotated by eight unit quaternions (SoA xyzw):
+/// `x' = x + 2 r × (r × x + w x)`.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quat_rotate_soa(q: [__m256; 4], x: [__m256; 3]) -> [__m256; 3] {
+    let [rx, ry, rz, rw] = q;
+    let two = _mm256_set1_ps(2.0);
+    let ux = _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
+    let uy = _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
+    let uz = _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
+    [
+        _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
+        _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
+        _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
+    ]
+}

@@ -7,7 +7,8 @@ use std::arch::x86_64::*;
 
 use super::simd::{
     PREFETCH_AHEAD, Rows8, SIGN, load_batch, normalize_soa, normalize_soa_signed, prefetch_lines,
-    prefetch_rows, store_batch, store3, transpose4_in_halves, transpose8,
+    prefetch_rows, quat_inv_len, quat_rotate_soa, store_batch, store3, transpose4_in_halves,
+    transpose8,
 };
 use crate::cache::{JointCache, LineMat4};
 use crate::kernels::{Out, Rows};
@@ -557,12 +558,8 @@ pub(super) unsafe fn dq_apply_soa(
     n_in: Option<[__m256; 3]>,
 ) -> ([__m256; 3], Option<[__m256; 3]>) {
     let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
-    let n2 = _mm256_fmadd_ps(
-        rx,
-        rx,
-        _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
-    );
-    let inv = _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2));
+    // SAFETY: the same CPU contract.
+    let inv = unsafe { quat_inv_len([rx, ry, rz, rw]) };
     let (rx, ry, rz, rw) = (
         _mm256_mul_ps(rx, inv),
         _mm256_mul_ps(ry, inv),
@@ -600,17 +597,8 @@ pub(super) unsafe fn dq_apply_soa(
             ),
         ),
     ];
-    // x' = x + 2 r × (r × x + w x)
-    let rotate = |x: [__m256; 3]| {
-        let ux = _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
-        let uy = _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
-        let uz = _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
-        [
-            _mm256_fmadd_ps(two, _mm256_fmsub_ps(ry, uz, _mm256_mul_ps(rz, uy)), x[0]),
-            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rz, ux, _mm256_mul_ps(rx, uz)), x[1]),
-            _mm256_fmadd_ps(two, _mm256_fmsub_ps(rx, uy, _mm256_mul_ps(ry, ux)), x[2]),
-        ]
-    };
+    // SAFETY: AVX2+FMA are enabled in this function, hence in the closure's caller.
+    let rotate = |x: [__m256; 3]| unsafe { quat_rotate_soa([rx, ry, rz, rw], x) };
     let p = rotate(p_in);
     let p = [
         _mm256_add_ps(p[0], t[0]),

@@ -23,6 +23,8 @@ pub(super) struct Builder<'a> {
     pub(super) decoded_budget: u64,
     /// Looked at between primitives, vertices and channels.
     pub(super) cancel: &'a Cancel,
+    /// A stored `centers.bin` to read the centers of rotation from.
+    pub(super) stored_centers: Option<&'a [u8]>,
 }
 
 impl<'a> Builder<'a> {

@@ -17,6 +17,10 @@ pub struct ImportLimits {
     /// Morph-target deltas over all primitives: targets × vertices, what
     /// reading every target of every morphing primitive costs.
     pub morph_deltas: usize,
+    /// Similarity terms the centers of rotation may take (vertex weight
+    /// vectors × triangles sharing a joint pair with them); past it the
+    /// rig is kept without them and `cor` is refused on it.
+    pub center_terms: u64,
 }
 
 impl Default for ImportLimits {
@@ -34,9 +38,15 @@ impl Default for ImportLimits {
             nodes: 65_536,
             depth: 256,
             morph_deltas: 16 * 1024 * 1024,
+            center_terms: CENTER_TERMS,
         }
     }
 }
+
+/// The default [`ImportLimits::center_terms`]: 2³⁰ terms of the binned
+/// sums (`Centers::compute_binned`), a few seconds on two cores; a
+/// 100k-vertex humanoid takes well under a second.
+pub const CENTER_TERMS: u64 = 1 << 30;
 
 /// What a file may decode to beyond four times its bytes: accessors
 /// without a buffer view (zeros, or a few sparse values) cost nothing to

@@ -73,12 +73,12 @@ use self::document::read_document;
 use self::hierarchy::Graph;
 use self::materials::{load_images, material_set};
 use self::skins::Bones;
-use crate::rig::model::Image;
-use crate::rig::model::Rig;
+use crate::rig::centers;
+use crate::rig::model::{Image, Rig};
 use crate::skin::Cancel;
 
 pub use self::error::ImportError;
-pub use self::limits::{DECODE_ALLOWANCE, ImportLimits, decoded_budget};
+pub use self::limits::{CENTER_TERMS, DECODE_ALLOWANCE, ImportLimits, decoded_budget};
 
 /// Imports a rig from GLB or self-contained glTF JSON bytes.
 ///
@@ -95,7 +95,20 @@ pub fn import_with(
     limits: &ImportLimits,
     cancel: &Cancel,
 ) -> Result<Rig, ImportError> {
-    match catch_unwind(AssertUnwindSafe(|| import_checked(bytes, limits, cancel))) {
+    import_stored(bytes, limits, cancel, None)
+}
+
+/// [`import_with`] for a stored rig: its centers of rotation are read from
+/// its `centers.bin` where that matches the rig (`rig::centers`), and
+/// computed again otherwise.
+pub fn import_stored(
+    bytes: &[u8],
+    limits: &ImportLimits,
+    cancel: &Cancel,
+    stored_centers: Option<&[u8]>,
+) -> Result<Rig, ImportError> {
+    let run = || import_checked(bytes, limits, cancel, stored_centers);
+    match catch_unwind(AssertUnwindSafe(run)) {
         Ok(result) => result,
         Err(panic) => {
             let msg = panic
@@ -113,6 +126,7 @@ fn import_checked(
     bytes: &[u8],
     limits: &ImportLimits,
     cancel: &Cancel,
+    stored_centers: Option<&[u8]>,
 ) -> Result<Rig, ImportError> {
     let (doc, bin) = read_document(bytes, limits)?;
     let buffers = load_buffers(&doc, bin)?;
@@ -128,6 +142,7 @@ fn import_checked(
         warnings: Vec::new(),
         decoded_budget: decoded_budget(bytes.len()),
         cancel,
+        stored_centers,
     }
     .build(images)
 }
@@ -135,7 +150,8 @@ fn import_checked(
 impl Builder<'_> {
     /// The rig, in its steps (each a method in the file named for it): skin
     /// joints, mesh nodes and skeleton (`skins`), vertices (`geometry`),
-    /// then clips (`clips`) and materials (`materials`).
+    /// then clips (`clips`) and materials (`materials`), and last its
+    /// centers of rotation (`rig::centers`).
     fn build(mut self, images: Vec<Image>) -> Result<Rig, ImportError> {
         let doc = self.doc;
         let nodes: Vec<gltf::Node> = doc.nodes().collect();
@@ -149,7 +165,7 @@ impl Builder<'_> {
         let (mesh, primitives, morph) = self.vertices(&nodes, &mesh_nodes, skeleton, &joint_of)?;
         let clips = self.read_clips(&joint_of, mesh.skeleton(), &morph)?;
         let materials = material_set(doc, images);
-        Ok(Rig {
+        let rig = Rig {
             mesh,
             clips,
             joint_nodes: order,
@@ -157,6 +173,8 @@ impl Builder<'_> {
             materials,
             warnings: self.warnings,
             morph,
-        })
+        };
+        let (stored, limit) = (self.stored_centers, self.limits.center_terms);
+        Ok(centers::attach(rig, stored, limit, self.cancel)?)
     }
 }

@@ -1,0 +1,270 @@
+//! The `cor` method (centers of rotation, issue 29) through `deform`: every
+//! kernel set, on one thread and on many, against the scalar formula
+//! (`centers::deform_vertex`, which the reference runs) on random rigs with
+//! local triangles, on an arm at a twist and a bend, with vertices past
+//! four influences, and with morph targets (morph in bind space, then
+//! skin, centers unchanged); bit-identical across thread counts; refused on
+//! a mesh without centers.
+
+use crate::common;
+
+use common::{backends, fast, max_dist, pose_each};
+use glam::{Quat, Vec3};
+use skinwire::procedural::{ArmSpec, SplitMix, bench_mesh, cylinder_arm, cylinder_arm_triangles};
+use skinwire::skin::centers::{Centers, SIGMA};
+use skinwire::skin::hits::Triangles;
+use skinwire::skin::pose::RawJointPose;
+use skinwire::skin::{
+    Cancel, Method, PARALLEL_THRESHOLD, Pose, SkinError, SkinnedMesh, SparseTarget, Threads,
+    reference,
+};
+
+/// Triangles over runs of neighbouring vertices, as a real mesh's are:
+/// `(v, v+1, v+2)` and `(v, v+2, v+3)` for every other `v`.
+fn strip_triangles(n: usize) -> Triangles {
+    let corners: Vec<[u32; 3]> = (0..n.saturating_sub(3) as u32)
+        .step_by(2)
+        .flat_map(|v| [[v, v + 1, v + 2], [v, v + 2, v + 3]])
+        .collect();
+    Triangles::new(corners, n).unwrap()
+}
+
+/// `mesh` with the centers its own bind vertices, weights and `tris` give.
+fn with_computed_centers(mesh: SkinnedMesh, tris: &Triangles) -> SkinnedMesh {
+    let c = Centers::compute(
+        mesh.positions(),
+        mesh.influences(),
+        tris,
+        SIGMA,
+        &Cancel::never(),
+    )
+    .unwrap();
+    // One influence everywhere: no center anywhere, and `cor` is LBS.
+    let blended = mesh.influences().max_influences() > 1;
+    assert_eq!(c.with_center() > 0, blended, "{} centers", c.with_center());
+    mesh.with_centers(c).unwrap()
+}
+
+fn random_pose(mesh: &SkinnedMesh, seed: u64) -> Pose {
+    pose_each(mesh, |j| {
+        let mut rng = SplitMix(seed * 1000 + j as u64);
+        let axis = Vec3::new(rng.signed(), rng.signed(), rng.signed()).normalize_or(Vec3::Y);
+        RawJointPose {
+            delta_rotation: Some(Quat::from_axis_angle(axis, 2.5 * rng.signed()).to_array()),
+            ..Default::default()
+        }
+    })
+}
+
+/// Every kernel set, one thread and all, against the reference: positions
+/// within `tol` of the mesh's size, normals within `tol` (unit vectors).
+fn kernels_match_reference(mesh: &SkinnedMesh, pose: &Pose, tol: f32, what: &str) {
+    let want = reference::deform(mesh, pose, Method::Cor, true).unwrap();
+    let size = skinwire::skin::reference::bbox_diagonal(&want.positions).max(1.0);
+    for backend in backends() {
+        for threads in [Threads::Single, Threads::Auto] {
+            let (p, n) = fast(mesh, pose, Method::Cor, true, backend, threads).unwrap();
+            let dp = max_dist(&p, &want.positions) / size;
+            let dn = max_dist(&n.unwrap(), want.normals.as_ref().unwrap());
+            assert!(
+                dp <= tol && dn <= tol,
+                "{what} {backend:?} {threads:?}: positions off by {dp:e} of the size, normals by {dn:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn kernels_equal_the_scalar_formula_on_random_rigs() {
+    for (round, k) in [1, 2, 3, 4].into_iter().enumerate() {
+        let n = 900 + 37 * round;
+        let mesh = bench_mesh(n, 9, k).unwrap();
+        let mesh = with_computed_centers(mesh, &strip_triangles(n));
+        for seed in 0..3 {
+            let pose = random_pose(&mesh, 100 * round as u64 + seed);
+            kernels_match_reference(&mesh, &pose, 2e-5, &format!("K={k} seed {seed}"));
+        }
+    }
+}
+
+#[test]
+fn kernels_equal_the_scalar_formula_past_four_influences() {
+    let n = 700;
+    let skeleton = bench_mesh(8, 12, 1).unwrap().skeleton().clone();
+    let mut rng = SplitMix(41);
+    let mut b = skinwire::skin::bindings::InfluencesBuilder::new(skeleton.len());
+    let positions: Vec<[f32; 3]> = (0..n)
+        .map(|v| [v as f32 * 0.01, rng.signed() * 0.3, rng.signed() * 0.3])
+        .collect();
+    let normals: Vec<[f32; 3]> = (0..n)
+        .map(|_| {
+            Vec3::new(rng.signed(), rng.signed(), 1.0)
+                .normalize()
+                .to_array()
+        })
+        .collect();
+    for v in 0..n {
+        // Every fifth vertex has six influences, the rest two to four.
+        let k = if v % 5 == 0 { 6 } else { 2 + v % 3 };
+        let first = (v * 11 / n).min(skeleton.len() - 6);
+        let w: Vec<(usize, f32)> = (0..k).map(|i| (first + i, 0.1 + rng.unit())).collect();
+        b.push(&w).unwrap();
+    }
+    let mesh = SkinnedMesh::new(skeleton, positions, Some(normals), b.finish()).unwrap();
+    assert_eq!(mesh.influences().max_influences(), 6);
+    let mesh = with_computed_centers(mesh, &strip_triangles(n));
+    for seed in 0..3 {
+        kernels_match_reference(&mesh, &random_pose(&mesh, seed), 2e-5, "wide");
+    }
+}
+
+#[test]
+fn kernels_equal_the_scalar_formula_on_a_twisted_and_a_bent_arm() {
+    let spec = ArmSpec {
+        rings: 41,
+        segments: 24,
+        ..ArmSpec::default()
+    };
+    let mesh = cylinder_arm(spec).unwrap();
+    let tris = Triangles::new(cylinder_arm_triangles(spec), mesh.vertex_count()).unwrap();
+    let mesh = with_computed_centers(mesh, &tris);
+    for (what, q) in [
+        ("150° twist", Quat::from_rotation_x(150f32.to_radians())),
+        ("90° bend", Quat::from_rotation_z(90f32.to_radians())),
+    ] {
+        let mut pose = Pose::for_skeleton(mesh.skeleton());
+        let raw = RawJointPose {
+            delta_rotation: Some(q.to_array()),
+            ..Default::default()
+        };
+        pose.set_raw(mesh.skeleton(), "elbow", &raw).unwrap();
+        kernels_match_reference(&mesh, &pose, 1e-5, what);
+    }
+}
+
+#[test]
+fn kernels_equal_the_scalar_formula_on_the_fixture_rigs() {
+    for name in ["CesiumMan.gltf", "RiggedFigure.gltf", "RiggedSimple.glb"] {
+        let rig = common::load_fixture(name);
+        let mesh = &rig.mesh;
+        let c = mesh.centers().expect("import computes the centers");
+        assert!(c.with_center() > 0, "{name}: no vertex has a center");
+        let duration = rig.clips[0].duration();
+        for step in 1..4 {
+            let mut pose = Pose::for_skeleton(mesh.skeleton());
+            let t = duration * step as f32 / 4.0;
+            rig.clips[0].sample_into(t, skinwire::skin::clip::Wrap::Clamp, &mut pose);
+            kernels_match_reference(mesh, &pose, 2e-5, &format!("{name} at {t} s"));
+        }
+    }
+}
+
+#[test]
+fn a_morphed_frame_equals_skinning_the_morphed_bind_vertices() {
+    let n = 1200;
+    let mesh = bench_mesh(n, 9, 3).unwrap();
+    let tris = strip_triangles(n);
+    let base = with_computed_centers(mesh.clone(), &tris);
+    let mut rng = SplitMix(5);
+    let vertices: Vec<u32> = (0..n as u32).filter(|v| v % 3 != 1).collect();
+    let target = SparseTarget {
+        positions: vertices
+            .iter()
+            .map(|_| [rng.signed() * 0.1, rng.signed() * 0.1, rng.signed() * 0.1])
+            .collect(),
+        normals: None,
+        vertices,
+    };
+    let w = 0.7f32;
+    let morphing = base
+        .clone()
+        .with_morph_targets(std::slice::from_ref(&target))
+        .unwrap();
+    // The morphed bind vertices, summed here; the same centers (they are
+    // the rest mesh's, not the morphed one's).
+    let mut pos = mesh.positions().to_vec();
+    for (k, &v) in target.vertices.iter().enumerate() {
+        pos[v as usize] =
+            (Vec3::from(pos[v as usize]) + w * Vec3::from(target.positions[k])).to_array();
+    }
+    let centers = base.centers().unwrap().clone();
+    let moved = SkinnedMesh::new(
+        mesh.skeleton().clone(),
+        pos,
+        mesh.normals().map(<[_]>::to_vec),
+        mesh.influences().clone(),
+    )
+    .unwrap()
+    .with_centers(centers)
+    .unwrap();
+    let mut pose = random_pose(&mesh, 9);
+    let want = reference::deform(&moved, &pose, Method::Cor, true).unwrap();
+    pose.set_morph_weights(&[w]);
+    for backend in backends() {
+        for threads in [Threads::Single, Threads::Auto] {
+            let (p, nrm) = fast(&morphing, &pose, Method::Cor, true, backend, threads).unwrap();
+            let dp = max_dist(&p, &want.positions);
+            let dn = max_dist(&nrm.unwrap(), want.normals.as_ref().unwrap());
+            assert!(
+                dp <= 1e-4 && dn <= 1e-4,
+                "{backend:?} {threads:?}: off by {dp:e}, normals {dn:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn single_and_multi_threaded_frames_are_bit_identical() {
+    let n = 3 * PARALLEL_THRESHOLD + 1237;
+    let mesh = bench_mesh(n, 24, 4).unwrap();
+    // Any points do for this test: it compares the kernel with itself.
+    let mut rng = SplitMix(77);
+    let centers = Centers::from_points(
+        (0..n).map(|v| (v % 7 != 0).then(|| [rng.signed(), rng.signed() * 3.0, rng.signed()])),
+    )
+    .unwrap();
+    let mesh = mesh.with_centers(centers).unwrap();
+    let pose = random_pose(&mesh, 3);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(4)
+        .build()
+        .unwrap();
+    let bits = |v: &[[f32; 3]]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for backend in backends() {
+        let one = fast(&mesh, &pose, Method::Cor, true, backend, Threads::Single).unwrap();
+        let many =
+            pool.install(|| fast(&mesh, &pose, Method::Cor, true, backend, Threads::Auto).unwrap());
+        assert!(
+            bits(&one.0) == bits(&many.0),
+            "{backend:?}: positions differ"
+        );
+        assert!(
+            bits(one.1.as_ref().unwrap()) == bits(many.1.as_ref().unwrap()),
+            "{backend:?}: normals differ"
+        );
+    }
+}
+
+#[test]
+fn a_mesh_without_centers_is_refused_and_wrong_lengths_too() {
+    let mesh = bench_mesh(100, 4, 2).unwrap();
+    let pose = Pose::for_skeleton(mesh.skeleton());
+    for backend in backends() {
+        let got = fast(&mesh, &pose, Method::Cor, false, backend, Threads::Single);
+        assert!(matches!(got, Err(SkinError::NoCenters)), "{got:?}");
+    }
+    assert!(matches!(
+        reference::deform(&mesh, &pose, Method::Cor, false),
+        Err(SkinError::NoCenters)
+    ));
+    let short = Centers::from_points((0..99).map(|_| None)).unwrap();
+    assert!(matches!(
+        mesh.clone().with_centers(short),
+        Err(SkinError::Mismatch {
+            got: 99,
+            expected: 100,
+            ..
+        })
+    ));
+    assert!(Centers::from_points([Some([f32::NAN, 0.0, 0.0])]).is_none());
+}
