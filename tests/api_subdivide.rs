@@ -226,6 +226,12 @@ async fn bad_subdivisions_are_problems_and_change_nothing() {
             "bad-request",
         ),
         (json!({"joints": ["wrist"]}), 422, "invalid-subdivision"),
+        // The intermediate meshes have no centers of rotation.
+        (
+            json!({"joints": ["elbow"], "adaptive": {"max_curvature_deg": 5, "pose": {}, "method": "cor"}}),
+            422,
+            "invalid-subdivision",
+        ),
     ];
     for (body, status, slug) in cases {
         let r = call(&app, post_json(&uri, body.clone())).await;

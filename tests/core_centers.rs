@@ -275,3 +275,50 @@ fn over_the_budget_no_sum_is_taken() {
         }
     }
 }
+
+#[test]
+fn a_hostile_weight_layout_is_refused_before_its_indexes_are_built() {
+    // 1,000 vertices of 16 influences over 1,000 joints, and 200,000
+    // triangles over them: each triangle's mean weights name up to 48
+    // joints, 1,128 pairs, so the indexes would hold about 225M entries
+    // (tens of GB). The count before them refuses it.
+    let (n, joints) = (1000usize, 1000usize);
+    let mut rng = SplitMix(99);
+    let mut b = InfluencesBuilder::new(joints);
+    for _ in 0..n {
+        let w: Vec<(usize, f32)> = (0..16)
+            .map(|_| ((rng.next_u64() % joints as u64) as usize, 0.1 + rng.unit()))
+            .collect();
+        b.push(&w).unwrap();
+    }
+    let inf = b.finish();
+    let positions: Vec<[f32; 3]> = (0..n)
+        .map(|_| std::array::from_fn(|_| rng.signed()))
+        .collect();
+    let corners: Vec<[u32; 3]> = (0..200_000)
+        .map(|_| std::array::from_fn(|_| (rng.next_u64() % n as u64) as u32))
+        .collect();
+    let tris = Triangles::new(corners, n).unwrap();
+    let limit = 1u64 << 30;
+    for got in [
+        Centers::compute_binned(
+            &positions,
+            &inf,
+            &tris,
+            SIGMA,
+            BIN_STEP,
+            limit,
+            &Cancel::never(),
+        ),
+        Centers::compute_within(&positions, &inf, &tris, SIGMA, limit, &Cancel::never()),
+    ] {
+        match got {
+            Err(CentersError::TooCostly { terms, .. }) => {
+                let entries = terms / skinwire::skin::centers::ENTRY_TERMS;
+                println!("refused: {entries} index entries");
+                assert!(entries > 100_000_000, "{entries}");
+            }
+            other => panic!("{:?}", other.map(|c| c.len())),
+        }
+    }
+}

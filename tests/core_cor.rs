@@ -45,6 +45,18 @@ fn with_computed_centers(mesh: SkinnedMesh, tris: &Triangles) -> SkinnedMesh {
     mesh.with_centers(c).unwrap()
 }
 
+/// The test arm with `rings` rings of `segments`, and its centers.
+fn arm(rings: usize, segments: usize) -> SkinnedMesh {
+    let spec = ArmSpec {
+        rings,
+        segments,
+        ..ArmSpec::default()
+    };
+    let mesh = cylinder_arm(spec).unwrap();
+    let tris = Triangles::new(cylinder_arm_triangles(spec), mesh.vertex_count()).unwrap();
+    with_computed_centers(mesh, &tris)
+}
+
 fn random_pose(mesh: &SkinnedMesh, seed: u64) -> Pose {
     pose_each(mesh, |j| {
         let mut rng = SplitMix(seed * 1000 + j as u64);
@@ -120,14 +132,7 @@ fn kernels_equal_the_scalar_formula_past_four_influences() {
 
 #[test]
 fn kernels_equal_the_scalar_formula_on_a_twisted_and_a_bent_arm() {
-    let spec = ArmSpec {
-        rings: 41,
-        segments: 24,
-        ..ArmSpec::default()
-    };
-    let mesh = cylinder_arm(spec).unwrap();
-    let tris = Triangles::new(cylinder_arm_triangles(spec), mesh.vertex_count()).unwrap();
-    let mesh = with_computed_centers(mesh, &tris);
+    let mesh = arm(41, 24);
     for (what, q) in [
         ("150° twist", Quat::from_rotation_x(150f32.to_radians())),
         ("90° bend", Quat::from_rotation_z(90f32.to_radians())),
@@ -267,4 +272,50 @@ fn a_mesh_without_centers_is_refused_and_wrong_lengths_too() {
         })
     ));
     assert!(Centers::from_points([Some([f32::NAN, 0.0, 0.0])]).is_none());
+}
+
+#[test]
+fn a_90_degree_bend_changes_distances_to_the_joint_less_than_lbs() {
+    // Issue 29 asks that the relative change of each vertex's distance to
+    // the bent joint be no larger than DQS's. On this arm DQS blends the
+    // identity with a rotation about the joint, so it keeps every distance
+    // (0); `cor` moves each center by LBS, which pulls it towards the joint
+    // at a bend, so it changes them, by less than half of LBS's. The goal
+    // as stated is not met; this records what is.
+    let mesh = arm(81, 32);
+    let elbow = mesh.skeleton().find("elbow").unwrap();
+    let joint = mesh.skeleton().bind_position(elbow);
+    let mut pose = Pose::for_skeleton(mesh.skeleton());
+    let raw = RawJointPose {
+        delta_rotation: Some(Quat::from_rotation_z(90f32.to_radians()).to_array()),
+        ..Default::default()
+    };
+    pose.set_raw(mesh.skeleton(), "elbow", &raw).unwrap();
+    let change = |method: Method<'_>| {
+        let (p, _) = fast(
+            &mesh,
+            &pose,
+            method,
+            false,
+            skinwire::skin::Backend::detect(),
+            Threads::Single,
+        )
+        .unwrap();
+        (0..mesh.vertex_count())
+            .map(|v| {
+                let rest = Vec3::from(mesh.positions()[v]).distance(joint);
+                (Vec3::from(p[v]).distance(joint) / rest - 1.0).abs()
+            })
+            .fold(0f32, f32::max)
+    };
+    let (cor, dqs, lbs) = (
+        change(Method::Cor),
+        change(Method::Dqs),
+        change(Method::Lbs),
+    );
+    println!(
+        "90° bend, largest relative change of distance to the elbow: cor {cor:.4}, dqs {dqs:.4}, lbs {lbs:.4}"
+    );
+    assert!(dqs < 1e-4, "dqs {dqs}");
+    assert!(cor < 0.5 * lbs, "cor {cor} against lbs {lbs}");
 }

@@ -174,7 +174,7 @@ fn pose(rng: &mut Rng, joints: &[&str]) -> Value {
 }
 
 fn method(rng: &mut Rng) -> &'static str {
-    rng.pick(&["lbs", "bones_blending", "dqs", "rigid"])
+    rng.pick(&["lbs", "bones_blending", "dqs", "rigid", "cor"])
 }
 
 fn json_probe(method: &'static str, path: String, body: Value, what: String) -> Probe {

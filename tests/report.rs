@@ -21,6 +21,7 @@ fn the_arms_experiments_show_what_the_report_says() {
         Variant::BonesBlending,
         Variant::BonesBlending1x4,
         Variant::Dqs,
+        Variant::Cor,
     ] {
         assert!(
             (get(v).axis_min - 1.0).abs() < 1e-4,
@@ -44,7 +45,9 @@ fn the_arms_experiments_show_what_the_report_says() {
     // The ordering measured on this arm (mean curvature over 0–135°),
     // smoothest first. On the coarse mesh smoothstep concentrates the bend
     // in the middle of the blend region and is worse than linear; on the
-    // 1:4 mesh both improve, linear most.
+    // 1:4 mesh both improve, linear most. Centers of rotation bend this
+    // 12-gon with more crease than DQS (its points follow LBS's
+    // translation at the center), less than LBS.
     let order = fig9_ordering(&e);
     for v in &order {
         println!("{:>36}: {:.2}°", v.label(), mean_curvature(&e, *v));
@@ -56,6 +59,7 @@ fn the_arms_experiments_show_what_the_report_says() {
             Variant::Smoothstep1x4,
             Variant::BonesBlending,
             Variant::Dqs,
+            Variant::Cor,
             Variant::Smoothstep,
             Variant::Lbs,
         ]
@@ -123,7 +127,7 @@ fn the_cli_writes_the_report_its_csvs_plots_and_glbs() {
     }
     let csv = std::fs::read_to_string(dir.join("fig9.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap().split(',').count(), 7);
+    assert_eq!(lines.next().unwrap().split(',').count(), 8);
     assert_eq!(lines.count(), 28);
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     for heading in ["## Fig. 8", "## Fig. 9", "## Tables 1 and 2", "## Fig. 11"] {

@@ -28,7 +28,7 @@ fn config(path: Option<&Path>) -> Result<BonesBlendingJson, String> {
 
 fn parse_method(s: &str) -> Result<MethodKind, String> {
     MethodKind::parse(&s.replace('-', "_"))
-        .ok_or_else(|| format!("unknown method {s:?} (lbs, bones_blending, dqs, rigid)"))
+        .ok_or_else(|| format!("unknown method {s:?} (lbs, bones_blending, dqs, rigid, cor)"))
 }
 
 /// A pose from `--pose FILE` or `--animation A --time T`.
@@ -149,7 +149,11 @@ pub struct AnalyzeArgs {
     #[arg(long)]
     time: Option<f32>,
     /// Methods, comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "lbs,bones_blending,dqs")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "lbs,bones_blending,dqs,cor"
+    )]
     methods: Vec<String>,
     /// Joints to measure, by name or index, comma-separated.
     #[arg(long, value_delimiter = ',', required = true)]

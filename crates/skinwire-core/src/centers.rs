@@ -138,6 +138,56 @@ pub enum CentersError {
 /// area, and its area times its centroid.
 type PairEntry = (f64, f64, f64, [f64; 3]);
 
+/// Terms one entry of the sums' indexes counts as against a budget: an
+/// entry (a joint pair of one triangle's mean weights, or of one vertex's
+/// weights) holds about 100 bytes while the sums run, so a budget of 2³⁰
+/// terms lets the indexes hold at most 4M entries (about 400 MB).
+pub const ENTRY_TERMS: u64 = 256;
+
+/// The entries the sums' indexes will hold, counted in one pass over the
+/// triangles before any is built.
+fn index_entries(
+    weights: &[Weights],
+    triangles: &Triangles,
+    cancel: &Cancel,
+) -> Result<u64, Cancelled> {
+    let pairs = |m: usize| (m * m.saturating_sub(1) / 2) as u64;
+    let mut entries: u64 = weights.iter().map(|w| pairs(w.len())).sum();
+    let mut joints: Vec<u32> = Vec::new();
+    for t in 0..triangles.len() {
+        if t.is_multiple_of(CHECK_EVERY) {
+            cancel.check()?;
+        }
+        joints.clear();
+        for v in triangles.corners(t) {
+            joints.extend(weights[v as usize].iter().map(|&(j, _)| j));
+        }
+        joints.sort_unstable();
+        joints.dedup();
+        entries += pairs(joints.len());
+    }
+    Ok(entries)
+}
+
+/// Refuses sums whose indexes would hold more than `max_terms /
+/// ENTRY_TERMS` entries, before they are built; returns what the entries
+/// count as.
+fn entries_within(
+    weights: &[Weights],
+    triangles: &Triangles,
+    max_terms: u64,
+    cancel: &Cancel,
+) -> Result<u64, CentersError> {
+    let cost = index_entries(weights, triangles, cancel)?.saturating_mul(ENTRY_TERMS);
+    if cost > max_terms {
+        return Err(CentersError::TooCostly {
+            terms: cost,
+            limit: max_terms,
+        });
+    }
+    Ok(cost)
+}
+
 /// The triangles by joint pair `(j, k)`, `j < k`, each with its weights of
 /// `j` and `k`.
 fn pair_index(
@@ -201,6 +251,7 @@ impl Centers {
         use rayon::prelude::*;
         let n = positions.len().min(influences.vertex_count());
         let weights: Vec<Weights> = (0..n).map(|v| weights_of(influences, v)).collect();
+        let entries = entries_within(&weights, triangles, max_terms, cancel)?;
         let by_pair = pair_index(positions, &weights, triangles, cancel)?;
         // Vertices with equal weights share a center.
         let mut slot_of: HashMap<Vec<(u32, u64)>, u32> = HashMap::new();
@@ -215,15 +266,16 @@ impl Centers {
                 })
             })
             .collect();
-        let entries = |j: u32, k: u32| by_pair.get(&(j, k)).map_or(&[][..], Vec::as_slice);
+        let entries_of = |j: u32, k: u32| by_pair.get(&(j, k)).map_or(&[][..], Vec::as_slice);
         fn pairs_of(w: &Weights) -> impl Iterator<Item = ((u32, f64), (u32, f64))> + '_ {
             (0..w.len()).flat_map(move |x| (x + 1..w.len()).map(move |y| (w[x], w[y])))
         }
         let terms: u64 = distinct
             .iter()
             .flat_map(|w| pairs_of(w))
-            .map(|((j, _), (k, _))| entries(j, k).len() as u64)
-            .sum();
+            .map(|((j, _), (k, _))| entries_of(j, k).len() as u64)
+            .sum::<u64>()
+            .saturating_add(entries);
         if terms > max_terms {
             return Err(CentersError::TooCostly {
                 terms,
@@ -231,9 +283,10 @@ impl Centers {
             });
         }
         let one = |w: &&Weights| -> Result<[f32; 4], Cancelled> {
+            cancel.check()?;
             let (mut num, mut den) = ([0.0f64; 3], 0.0f64);
             for ((j, aj), (k, ak)) in pairs_of(w) {
-                let list = entries(j, k);
+                let list = entries_of(j, k);
                 for (i, &(bj, bk, area, moment)) in list.iter().enumerate() {
                     if i % CHECK_EVERY == CHECK_EVERY - 1 {
                         cancel.check()?;
@@ -354,6 +407,7 @@ impl Centers {
         use std::collections::BTreeMap;
         let n = positions.len().min(influences.vertex_count());
         let weights: Vec<Weights> = (0..n).map(|v| weights_of(influences, v)).collect();
+        let entries = entries_within(&weights, triangles, max_terms, cancel)?;
         // Triangle cells by pair, in key order (so sums run in one order).
         let mut tri_cells: HashMap<(u32, u32), BTreeMap<(u32, u32), Bin>> = HashMap::new();
         for t in 0..triangles.len() {
@@ -391,7 +445,10 @@ impl Centers {
             .collect();
         // Vertex cells by pair: each vertex's pairs, and every distinct one.
         let mut keys: BTreeMap<(u32, u32, u32, u32), u32> = BTreeMap::new();
-        for w in &weights {
+        for (v, w) in weights.iter().enumerate() {
+            if v.is_multiple_of(CHECK_EVERY) {
+                cancel.check()?;
+            }
             for (x, &(j, aj)) in w.iter().enumerate() {
                 for &(k, ak) in &w[x + 1..] {
                     keys.insert((j, k, cell(aj, step), cell(ak, step)), 0);
@@ -402,7 +459,8 @@ impl Centers {
         let terms: u64 = keys
             .keys()
             .map(|&(j, k, _, _)| bins_of(j, k).len() as u64)
-            .sum();
+            .sum::<u64>()
+            .saturating_add(entries);
         if terms > max_terms {
             return Err(CentersError::TooCostly {
                 terms,
@@ -415,6 +473,7 @@ impl Centers {
         }
         // One pair's sums `Σ g·W·c` and `Σ g·W` at a vertex cell's centre.
         let sums = |&(j, k, qj, qk): &(u32, u32, u32, u32)| -> Result<[f64; 4], Cancelled> {
+            cancel.check()?;
             let (aj, ak) = ((qj as f64 + 0.5) * step, (qk as f64 + 0.5) * step);
             let mut out = [0.0f64; 4];
             for (i, (b, bin)) in bins_of(j, k).iter().enumerate() {
@@ -432,6 +491,7 @@ impl Centers {
             .par_iter()
             .map(sums)
             .collect::<Result<_, Cancelled>>()?;
+        cancel.check()?;
         let points = weights
             .iter()
             .map(|w| {

@@ -102,10 +102,11 @@ pub async fn create_rig(
             let resolved = config.resolve(rig.mesh.skeleton())?;
             let binding = BonesBlendingBinding::build(&rig.mesh, &resolved)?;
             let glb = export::rig_glb(&rig);
-            Ok((rig, binding, config, glb))
+            let centers = crate::rig::centers::blob(&rig);
+            Ok((rig, binding, config, glb, centers))
         })
         .await??;
-    let (rig, binding, config, glb) = decoded;
+    let (rig, binding, config, glb, centers) = decoded;
     let new = NewRig {
         tenant,
         name: query.name,
@@ -113,6 +114,7 @@ pub async fn create_rig(
         content_type: content_type.to_owned(),
         source: body,
         glb,
+        centers,
         derived_from: None,
     };
     store_new_rig(&s, new, rig, binding, config).await

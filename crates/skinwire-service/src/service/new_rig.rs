@@ -30,6 +30,9 @@ pub struct NewRig {
     pub source: Bytes,
     /// The canonical skinned GLB.
     pub glb: Vec<u8>,
+    /// `centers.bin`, if the rig has centers of rotation (made where the
+    /// rig was decoded, off the async threads: it hashes the whole mesh).
+    pub centers: Option<Vec<u8>>,
     /// How it was derived from another rig, if it was.
     pub derived_from: Option<serde_json::Value>,
 }
@@ -88,7 +91,7 @@ pub async fn store_new_rig(
         .map_err(|e| Problem::internal("encoding meta.json", e))?
         .len();
     metadata_fits(s, meta_len)?;
-    let centers = crate::rig::centers::blob(&rig);
+    let centers = new.centers;
     let centers_len = centers.as_ref().map_or(0, Vec::len);
     // What the store will hold; the count itself adds a few digits.
     meta.stored_bytes = (new.source.len() + new.glb.len() + centers_len + meta_len + 24) as u64;

@@ -152,6 +152,20 @@ fn check_subdivide(s: &AppState, req: &SubdivideBody) -> Result<Checked, Problem
             ),
         ));
     }
+    // The adaptive mode deforms each level's refined mesh, which has no
+    // centers of rotation until it is stored.
+    if req
+        .adaptive
+        .as_ref()
+        .is_some_and(|a| a.method == Some(MethodName::Cor))
+    {
+        return Err(Problem::unprocessable(
+            "invalid-subdivision",
+            "Invalid subdivision",
+            "the adaptive mode's test method cannot be \"cor\": the intermediate meshes have no \
+             centers of rotation; use bones_blending, dqs, lbs or rigid",
+        ));
+    }
     if let Some(name) = &req.name
         && (name.is_empty() || name.chars().count() > 200 || name.chars().any(char::is_control))
     {
@@ -216,7 +230,7 @@ pub async fn subdivide(
             .map_or(0, |t| t.delta_count()),
         morph_targets: loaded.rig.morph.target_count(),
     })?;
-    let (refined_rig, binding, glb, derivation) = s
+    let (refined_rig, binding, glb, centers, derivation) = s
         .compute_long(&rig.tenant, move |cancel| -> Result<_, Problem> {
             let adaptive = match &req.adaptive {
                 None => None,
@@ -252,7 +266,8 @@ pub async fn subdivide(
             let rig = import_with(&glb, &limits, cancel)?;
             let resolved = cfg.resolve(rig.mesh.skeleton())?;
             let binding = BonesBlendingBinding::build_with(&rig.mesh, &resolved, cancel)?;
-            Ok((rig, binding, glb, derivation))
+            let centers = crate::rig::centers::blob(&rig);
+            Ok((rig, binding, glb, centers, derivation))
         })
         .await??;
     let derived = serde_json::to_value(&derivation)
@@ -274,6 +289,7 @@ pub async fn subdivide(
         content_type: GLB.to_owned(),
         source: Bytes::from(glb.clone()),
         glb,
+        centers,
         derived_from: Some(derived),
     };
     store_new_rig(&s, new, refined_rig, binding, config).await

@@ -2,7 +2,8 @@
 //! replace the default data folder without touching the service.
 //!
 //! A rig is a set of named blobs under its id. The service writes
-//! `source` (the upload), `rig.glb` (the canonical skinned GLB) and, last,
+//! `source` (the upload), `rig.glb` (the canonical skinned GLB),
+//! `centers.bin` (its centers of rotation, where it has them) and, last,
 //! `meta.json`: a rig whose `meta.json` is missing was never completed and
 //! is skipped at start.
 

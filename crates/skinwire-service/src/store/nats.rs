@@ -1,5 +1,5 @@
 //! `--store nats://HOST:PORT[/BUCKET]`: rigs in NATS JetStream, shared by
-//! every replica. The blobs (`source`, `rig.glb`) are objects `RIG/KEY` in
+//! every replica. The blobs (`source`, `rig.glb`, `centers.bin`) are objects `RIG/KEY` in
 //! the object store `BUCKET`; `meta.json` is the value of key `RIG` in the
 //! key-value bucket `BUCKET-meta`. The metadata is written last, as on
 //! disk, so a rig exists once its key does, and a reader that finds the

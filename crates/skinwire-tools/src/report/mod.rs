@@ -63,6 +63,8 @@ pub enum Variant {
     BonesBlending1x4,
     /// Dual quaternion skinning on the original mesh.
     Dqs,
+    /// Centers of rotation (Le & Hodgins 2016) on the original mesh.
+    Cor,
     /// Bones blending with smoothstep `t` on the original mesh.
     Smoothstep,
     /// Bones blending with smoothstep `t` on the 1:4 mesh.
@@ -71,11 +73,12 @@ pub enum Variant {
 
 impl Variant {
     /// Every variant, in the plots' order.
-    pub const ALL: [Variant; 6] = [
+    pub const ALL: [Variant; 7] = [
         Variant::Lbs,
         Variant::BonesBlending,
         Variant::BonesBlending1x4,
         Variant::Dqs,
+        Variant::Cor,
         Variant::Smoothstep,
         Variant::Smoothstep1x4,
     ];
@@ -87,6 +90,7 @@ impl Variant {
             Variant::BonesBlending => "bones blending",
             Variant::BonesBlending1x4 => "bones blending, 1:4",
             Variant::Dqs => "DQS",
+            Variant::Cor => "centers of rotation",
             Variant::Smoothstep => "bones blending, smoothstep t",
             Variant::Smoothstep1x4 => "bones blending, smoothstep t, 1:4",
         }
@@ -99,6 +103,7 @@ impl Variant {
             Variant::BonesBlending => "bones_blending",
             Variant::BonesBlending1x4 => "bones_blending_1x4",
             Variant::Dqs => "dqs",
+            Variant::Cor => "cor",
             Variant::Smoothstep => "smoothstep",
             Variant::Smoothstep1x4 => "smoothstep_1x4",
         }
@@ -112,6 +117,7 @@ impl Variant {
         match self {
             Variant::Lbs => MethodKind::Lbs,
             Variant::Dqs => MethodKind::Dqs,
+            Variant::Cor => MethodKind::Cor,
             _ => MethodKind::BonesBlending,
         }
     }
@@ -409,6 +415,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
         Variant::BonesBlending,
         Variant::BonesBlending1x4,
         Variant::Dqs,
+        Variant::Cor,
     ];
     let mut fig8 = Vec::new();
     let mut fig8_profile = Vec::new();
@@ -461,6 +468,7 @@ pub fn experiments(rig: &Rig, joint: &str, timing: Duration) -> Result<Experimen
         Variant::Lbs,
         Variant::BonesBlending,
         Variant::BonesBlending1x4,
+        Variant::Cor,
     ] {
         fig11.push(measure(subject(v), v, j, &fence)?);
         let (frame, _) = posed(subject(v), v, &fence)?;

@@ -12,11 +12,12 @@ pub struct Series {
     pub points: Vec<(f32, f32)>,
 }
 
-const COLOURS: [RGBColor; 6] = [
+const COLOURS: [RGBColor; 7] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
     RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
     RGBColor(255, 127, 14),
     RGBColor(23, 190, 207),
 ];

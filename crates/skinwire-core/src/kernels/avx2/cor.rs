@@ -34,6 +34,7 @@ pub(crate) unsafe fn cor_k<const K: usize>(
         rows.stride == K
             && end <= rows.positions.len()
             && rows.joints.len() >= end * K
+            && rows.weights.len() >= end * K
             && rows.centers.len() >= end
     );
     let dqs = cache.dq.as_ptr() as *const f32;
