@@ -173,6 +173,7 @@ impl JointCache {
         &mut self,
         skeleton: &Skeleton,
         pairs: &[(u16, u16)],
+        method: &'static str,
     ) -> Result<(), SkinError> {
         self.any_stretch = false;
         for j in 0..self.skin.len() {
@@ -181,7 +182,7 @@ impl JointCache {
             let Some((r, p)) = polar(m3) else {
                 return Err(SkinError::NotARotation {
                     joint: skeleton.label(skeleton.index(j)?),
-                    method: "dual quaternion skinning",
+                    method,
                     det: m3.determinant(),
                 });
             };

@@ -383,7 +383,10 @@ fn prepare(
     let skel = mesh.skeleton();
     match method {
         // `cor` reads each joint's rotation, the dual quaternions' real part.
-        Method::Dqs | Method::Cor => cache.prepare_dqs(skel, mesh.influences().pairs())?,
+        Method::Dqs => {
+            cache.prepare_dqs(skel, mesh.influences().pairs(), "dual quaternion skinning")?
+        }
+        Method::Cor => cache.prepare_dqs(skel, mesh.influences().pairs(), "centers of rotation")?,
         Method::BonesBlending(b) => {
             let mismatch = |got, expected, unit| SkinError::Mismatch {
                 what: "bones-blending binding",

@@ -16,7 +16,10 @@ use crate::cache::JointCache;
 use crate::kernels::{Out, Rows, portable};
 use crate::lanes::LANES;
 
-/// `cor` over `start..end` with rows of `K` influences.
+/// `cor` over `start..end` with rows of `K` influences: without the
+/// hemisphere test where the frame needs none (`JointCache::dq_sign_free`:
+/// no vertex's first influence is antipodal to another of its own, the
+/// same test with the same first joint), with it otherwise.
 ///
 /// # Safety
 /// The module's CPU and range contracts hold (module doc, "Safety"). The
@@ -24,6 +27,29 @@ use crate::lanes::LANES;
 /// one row per vertex.
 #[target_feature(enable = "avx2,fma")]
 pub(crate) unsafe fn cor_k<const K: usize>(
+    cache: &JointCache,
+    rows: &Rows,
+    start: usize,
+    end: usize,
+    out: &Out,
+) {
+    // SAFETY: forwarded contract.
+    unsafe {
+        if K == 1 || cache.dq_sign_free {
+            cor_signed::<K, false>(cache, rows, start, end, out)
+        } else {
+            cor_signed::<K, true>(cache, rows, start, end, out)
+        }
+    }
+}
+
+/// [`cor_k`] with the hemisphere test if `SIGNED`.
+///
+/// # Safety
+/// As [`cor_k`].
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
     cache: &JointCache,
     rows: &Rows,
     start: usize,
@@ -80,7 +106,7 @@ pub(crate) unsafe fn cor_k<const K: usize>(
                             _mm_fmadd_ps(_mm_load_ps(m.add(8)), cz, _mm_load_ps(m.add(12))),
                         ),
                     );
-                    let wq = if K == 1 {
+                    let wq = if !SIGNED {
                         w
                     } else {
                         _mm_xor_ps(w, _mm_and_ps(_mm_dp_ps::<0xFF>(q0, q), sign))
