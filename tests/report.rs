@@ -32,6 +32,13 @@ fn the_arms_experiments_show_what_the_report_says() {
     }
     assert!(get(Variant::Lbs).volume_ratio.unwrap() < 0.7);
     assert!(get(Variant::BonesBlending).volume_ratio.unwrap() > 0.95);
+    // Centers of rotation keep the closed arm's volume within 2% (issue
+    // 29's goal) where LBS loses a third.
+    let cor_volume = get(Variant::Cor).volume_ratio.unwrap();
+    assert!(
+        (cor_volume - 1.0).abs() <= 0.02,
+        "cor keeps {cor_volume} of the volume"
+    );
     // 1:4 shows the smooth twist bones blending computes: lower curvature.
     assert!(
         get(Variant::BonesBlending1x4).curvature_deg < get(Variant::BonesBlending).curvature_deg
