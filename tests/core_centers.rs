@@ -73,7 +73,8 @@ fn the_pair_index_sums_what_every_triangle_sums() {
     }
 }
 
-fn arm() -> (ArmSpec, skinwire::skin::SkinnedMesh, Centers) {
+/// The test arm, its exact centers, and its triangles.
+fn arm_and_triangles() -> (ArmSpec, skinwire::skin::SkinnedMesh, Centers, Triangles) {
     let spec = ArmSpec {
         rings: 81,
         segments: 32,
@@ -89,6 +90,11 @@ fn arm() -> (ArmSpec, skinwire::skin::SkinnedMesh, Centers) {
         &Cancel::never(),
     )
     .unwrap();
+    (spec, mesh, c, tris)
+}
+
+fn arm() -> (ArmSpec, skinwire::skin::SkinnedMesh, Centers) {
+    let (spec, mesh, c, _) = arm_and_triangles();
     (spec, mesh, c)
 }
 
@@ -194,13 +200,7 @@ fn binned_sums_stay_near_the_exact_ones() {
     // The bound on each term's Gaussian factor, by its formula.
     let bound = skinwire::skin::centers::bin_error_bound(SIGMA, BIN_STEP);
     assert!((bound - (2.0 / std::f64::consts::E).sqrt() * 10.0 / 512.0).abs() < 1e-12);
-    let (_, arm, exact) = arm();
-    let spec = ArmSpec {
-        rings: 81,
-        segments: 32,
-        ..ArmSpec::default()
-    };
-    let tris = Triangles::new(cylinder_arm_triangles(spec), arm.vertex_count()).unwrap();
+    let (_, arm, exact, tris) = arm_and_triangles();
     let mut rng = SplitMix(31);
     let mut cases = vec![(
         arm.positions().to_vec(),
@@ -257,13 +257,7 @@ fn binned_sums_stay_near_the_exact_ones() {
 
 #[test]
 fn over_the_budget_no_sum_is_taken() {
-    let (_, arm, _) = arm();
-    let spec = ArmSpec {
-        rings: 81,
-        segments: 32,
-        ..ArmSpec::default()
-    };
-    let tris = Triangles::new(cylinder_arm_triangles(spec), arm.vertex_count()).unwrap();
+    let (_, arm, _, tris) = arm_and_triangles();
     let (p, w) = (arm.positions(), arm.influences());
     for got in [
         Centers::compute_within(p, w, &tris, SIGMA, 10, &Cancel::never()),
