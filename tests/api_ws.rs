@@ -441,40 +441,59 @@ async fn playback_arrives_at_the_requested_rate() {
 }
 
 /// Three viewers get the poster's frames; a viewer that never reads blocks
-/// no one, and the server's memory stays bounded while it is stuck.
+/// no one, and the server's memory stays bounded while it is stuck. The
+/// server is a process of its own, its peak resident size read from
+/// /proc: this binary's other tests run beside this one, and measured in
+/// this process their allocations (and the test's own clients') counted
+/// as the server's (CI saw 101 and 145 MB under load; alone it grows 7).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
-    let dir = TempDir::new("ws-chan");
-    let server = server_with(&dir, ServiceConfig::default()).await;
+    let data = tempfile::tempdir().unwrap();
+    let server = common::process::start(common::process::serve_command(data.path()));
+    let addr = server.addr.clone();
     // A 100k-vertex rig: 1.2 MB per frame, so an unbounded buffer would show.
     let synthetic = skinwire::procedural::synthetic_rig(100_000, 32, 4).unwrap();
     let glb = skinwire::rig::export::rig_glb(&synthetic);
-    let id = upload_bytes(&app(server.state.clone()), glb, "model/gltf-binary").await["id"]
-        .as_str()
+    let uploaded = {
+        let addr = addr.clone();
+        tokio::task::spawn_blocking(move || {
+            common::hostile::upload(&addr, &glb, &[("Content-Type", "model/gltf-binary")])
+        })
+        .await
         .unwrap()
-        .to_owned();
+    };
+    assert_eq!(uploaded.status, 201, "{}", uploaded.text());
+    let id = uploaded.json()["id"].as_str().unwrap().to_owned();
+    let open = |path: String| {
+        let url = format!("ws://{addr}{path}");
+        async move { connect_async(url).await.unwrap().0 }
+    };
 
     // The stuck viewer: a WebSocket handshake, then never a read.
-    let stuck = {
-        let (ws, _) = connect_async(format!("ws://{}/v1/rigs/{id}/watch?channel=c", server.addr))
-            .await
-            .unwrap();
-        ws
-    };
+    let stuck = open(format!("/v1/rigs/{id}/watch?channel=c")).await;
     let mut viewers = Vec::new();
     for _ in 0..3 {
-        let mut v = connect(&server, &format!("/v1/rigs/{id}/watch?channel=c")).await;
+        let mut v = open(format!("/v1/rigs/{id}/watch?channel=c")).await;
         assert_eq!(next_json(&mut v).await["channel"], "c");
         viewers.push(v);
     }
-    let mut poster = connect(&server, &format!("/v1/rigs/{id}/stream?channel=c")).await;
+    let mut poster = open(format!("/v1/rigs/{id}/stream?channel=c")).await;
     next_json(&mut poster).await;
-    let m = server.state.metrics.render();
+    let metrics = {
+        let addr = addr.clone();
+        tokio::task::spawn_blocking(move || {
+            common::hostile::request(&addr, "GET", "/metrics", &[], b"")
+        })
+        .await
+        .unwrap()
+        .text()
+    };
     assert!(
-        m.contains("skinwire_viewers 4") && m.contains("skinwire_streams_open 1"),
-        "{m}"
+        metrics.contains("skinwire_viewers 4") && metrics.contains("skinwire_streams_open 1"),
+        "{metrics}"
     );
-    let rss_before = rss_bytes();
+    common::hostile::reset_peak(&server);
+    let (rss_before, _) = common::hostile::rss(&server);
     let frames = 150u32;
     // The viewers read concurrently with the poster.
     let readers: Vec<_> = viewers
@@ -499,7 +518,7 @@ async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
         assert_eq!(f.seq, seq);
     }
     let posting = start.elapsed();
-    let rss_peak = rss_bytes();
+    let (_, rss_peak) = common::hostile::rss(&server);
     for r in readers {
         let seqs = tokio::time::timeout(Duration::from_secs(20), r)
             .await
@@ -514,14 +533,14 @@ async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
     }
     let grew = rss_peak.saturating_sub(rss_before);
     println!(
-        "posted {frames} frames of 1.2 MB in {:.2} s with a stuck viewer; server RSS grew {:.1} MB ({:.1} MB would be every frame)",
+        "posted {frames} frames of 1.2 MB in {:.2} s with a stuck viewer; the server's peak RSS grew {:.1} MB ({:.1} MB would be every frame)",
         posting.as_secs_f64(),
         grew as f64 / 1e6,
         frames as f64 * 1.2
     );
     assert!(
         grew < 64 << 20,
-        "memory grew by {grew} bytes while a viewer was stuck"
+        "the server's memory grew by {grew} bytes while a viewer was stuck"
     );
     drop(stuck);
 }

@@ -15,8 +15,8 @@ use skinwire::skin::centers::{Centers, SIGMA};
 use skinwire::skin::hits::Triangles;
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::{
-    Cancel, Method, PARALLEL_THRESHOLD, Pose, SkinError, SkinnedMesh, SparseTarget, Threads,
-    reference,
+    Cancel, DeformOptions, Frame, JointCache, LbsPath, Method, MethodKind, PARALLEL_THRESHOLD,
+    Pose, SkinError, SkinnedMesh, SparseTarget, Threads, deform_with, kernel_name, reference,
 };
 
 /// Triangles over runs of neighbouring vertices, as a real mesh's are:
@@ -247,6 +247,71 @@ fn single_and_multi_threaded_frames_are_bit_identical() {
             bits(one.1.as_ref().unwrap()) == bits(many.1.as_ref().unwrap()),
             "{backend:?}: normals differ"
         );
+    }
+}
+
+/// The grouped kernel (a chain's blocks of one joint set each, on
+/// sign-free frames) against the formula: with normals, with vertices
+/// without a center among its blocks' lanes (LBS there, the cofactor
+/// normals blended in), with a stretched joint (the matrices carry it, the
+/// rotation is its polar part), on one thread and many, bit-identical.
+#[test]
+fn the_grouped_kernel_equals_the_scalar_formula_on_sign_free_frames() {
+    let n = 2 * PARALLEL_THRESHOLD + 555;
+    let mesh = bench_mesh(n, 24, 4).unwrap();
+    assert_eq!(mesh.lbs_path(), LbsPath::Grouped);
+    let mut rng = SplitMix(13);
+    let centers = Centers::from_points(
+        (0..n).map(|v| (v % 5 != 2).then(|| [rng.signed(), rng.signed() * 3.0, rng.signed()])),
+    )
+    .unwrap();
+    let mesh = mesh.with_centers(centers).unwrap();
+    for stretch in [None, Some([1.3, 0.8, 1.1])] {
+        let pose = pose_each(&mesh, |j| RawJointPose {
+            delta_rotation: Some(Quat::from_rotation_z(0.2 + 0.02 * j as f32).to_array()),
+            scale: stretch.filter(|_| j == 5),
+            ..Default::default()
+        });
+        let want = reference::deform(&mesh, &pose, Method::Cor, true).unwrap();
+        let size = reference::bbox_diagonal(&want.positions);
+        for backend in backends() {
+            let mut bits = Vec::new();
+            for threads in [Threads::Single, Threads::Auto] {
+                let options = DeformOptions {
+                    threads,
+                    backend,
+                    path: Some(LbsPath::Grouped),
+                };
+                let kernel = kernel_name(&mesh, MethodKind::Cor, true, options);
+                let mut cache = JointCache::new(mesh.skeleton());
+                let mut frame = Frame::new(n, true);
+                deform_with(&mesh, &pose, Method::Cor, &mut cache, &mut frame, options).unwrap();
+                let label = format!("{kernel} {threads:?} stretch {stretch:?}");
+                assert!(cache.sign_free(), "{label}: the frame needs the sign test");
+                if backend != skinwire::skin::Backend::Portable {
+                    assert_eq!(kernel, "avx2/cor_group", "{label}");
+                }
+                let dp = max_dist(frame.positions(), &want.positions) / size;
+                let dn = max_dist(frame.normals().unwrap(), want.normals.as_ref().unwrap());
+                assert!(
+                    dp <= 2e-6 && dn <= 2e-5,
+                    "{label}: positions off by {dp:e} of the size, normals by {dn:e}"
+                );
+                bits.push(
+                    frame
+                        .positions()
+                        .iter()
+                        .chain(frame.normals().unwrap())
+                        .flatten()
+                        .map(|x| x.to_bits())
+                        .collect::<Vec<_>>(),
+                );
+            }
+            assert!(
+                bits[0] == bits[1],
+                "{backend:?} stretch {stretch:?}: threads change the bits"
+            );
+        }
     }
 }
 

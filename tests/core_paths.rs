@@ -108,8 +108,21 @@ fn large_positions_only_frames_need_long_runs_for_the_grouped_path() {
     assert_eq!(mesh.lbs_path_for(true), LbsPath::Grouped, "{l:?}");
 }
 
-/// Every path and kernel set against the scalar reference, rigid, LBS and
-/// DQS, with and without normals, on the three kinds; and each
+/// `mesh` with a center near every vertex but every seventh, which has
+/// none (then `cor` is LBS there): any points serve a test of the kernels
+/// against the formula.
+fn with_some_centers(mesh: SkinnedMesh) -> SkinnedMesh {
+    let points = mesh
+        .positions()
+        .iter()
+        .enumerate()
+        .map(|(v, p)| (v % 7 != 3).then(|| [p[0] * 0.9 + 0.01, p[1] * 0.8, p[2] * 0.7 - 0.02]));
+    let centers = skinwire::skin::centers::Centers::from_points(points).unwrap();
+    mesh.with_centers(centers).unwrap()
+}
+
+/// Every path and kernel set against the scalar reference, rigid, LBS,
+/// DQS and `cor`, with and without normals, on the three kinds; and each
 /// bit-identical on one thread and many (meshes above the parallel
 /// threshold). The vertex count is odd so that the batch kernels end on a
 /// partial batch.
@@ -117,10 +130,10 @@ fn large_positions_only_frames_need_long_runs_for_the_grouped_path() {
 fn every_path_equals_the_reference_on_every_mesh_kind() {
     for kind in MeshKind::ALL {
         for k in [1, 2, 4] {
-            let mesh = kind.build(40_003, 64, k).unwrap();
+            let mesh = with_some_centers(kind.build(40_003, 64, k).unwrap());
             let pose = pose(&mesh);
             let diag = reference::bbox_diagonal(mesh.positions());
-            for method in [Method::Rigid, Method::Lbs, Method::Dqs] {
+            for method in [Method::Rigid, Method::Lbs, Method::Dqs, Method::Cor] {
                 let want = reference::deform(&mesh, &pose, method, true).unwrap();
                 for backend in backends() {
                     for path in [LbsPath::Grouped, LbsPath::PerVertex] {

@@ -3,8 +3,10 @@
 //! instead of one per file (the files compiled as 45 binaries took most of
 //! CI's test build), and their tests spread over the cores together.
 //! Three files stay binaries of their own: `core_alloc` installs a
-//! counting global allocator, `api_ws` reads this process's resident
-//! size, and `tidy` runs alone before a commit
+//! counting global allocator, `api_ws` keeps its streams' timing tests
+//! (playback rate, deadlines) apart from this binary's load (its memory
+//! test reads a server process's size, not this one's), and `tidy` runs
+//! alone before a commit
 //! (`cargo test --release --test tidy`). Run one file's tests with
 //! `cargo test --release --test it FILE::`.
 

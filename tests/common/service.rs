@@ -154,17 +154,6 @@ pub async fn spawn_server(state: AppState) -> Server {
     Server { addr, state, task }
 }
 
-/// Resident set size of this process, in bytes (Linux).
-pub fn rss_bytes() -> usize {
-    let statm = std::fs::read_to_string("/proc/self/statm").unwrap_or_default();
-    let pages: usize = statm
-        .split_whitespace()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    pages * 4096
-}
-
 /// The `/metrics` text of `app`.
 pub async fn metrics_text(app: &Router) -> String {
     let r = call(app, Request::get("/metrics").body(Body::empty()).unwrap()).await;

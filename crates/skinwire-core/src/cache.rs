@@ -109,6 +109,13 @@ impl JointCache {
         self.skin[j].0
     }
 
+    /// Whether the last DQS or `cor` frame needed no hemisphere test (no
+    /// pair of joints the mesh blends is antipodal): only such frames take
+    /// the grouped DQS and `cor` kernels.
+    pub fn sign_free(&self) -> bool {
+        self.dq_sign_free
+    }
+
     /// Bytes held, for memory accounting.
     pub fn heap_bytes(&self) -> usize {
         let n = self.skin.len();

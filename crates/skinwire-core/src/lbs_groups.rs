@@ -268,6 +268,42 @@ impl LbsGroups {
         &self.witnesses
     }
 
+    /// The `cor` kernel's center lanes, four rows per block in block order:
+    /// x, y, z of each lane's center of rotation and 1, or, where the
+    /// vertex has none (`centers` row's fourth entry 0), its `positions`
+    /// entry and 0, so that the kernel's `R(v − c) + M c` is LBS there.
+    /// Padding lanes hold the origin and 1.
+    pub fn center_lanes(&self, centers: &[[f32; 4]], positions: &[[f32; 3]]) -> Vec<Lanes> {
+        let per = 4 + self.stride;
+        let mut out = Vec::with_capacity(self.rows.len() / per * 4);
+        for block in self.rows.chunks_exact(per) {
+            let mut rows = [
+                Lanes([0.0; LANES]),
+                Lanes([0.0; LANES]),
+                Lanes([0.0; LANES]),
+                Lanes([1.0; LANES]),
+            ];
+            for (lane, &bits) in block[3 + self.stride].0.iter().enumerate() {
+                let v = bits.to_bits();
+                if v == u32::MAX {
+                    continue;
+                }
+                let c = centers[v as usize];
+                let (p, has) = if c[3] != 0.0 {
+                    ([c[0], c[1], c[2]], 1.0)
+                } else {
+                    (positions[v as usize], 0.0)
+                };
+                for a in 0..3 {
+                    rows[a].0[lane] = p[a];
+                }
+                rows[3].0[lane] = has;
+            }
+            out.extend(rows);
+        }
+        out
+    }
+
     /// Bytes held, for memory accounting.
     pub fn heap_bytes(&self) -> usize {
         self.rows.capacity() * std::mem::size_of::<Lanes>()

@@ -84,7 +84,7 @@ pub use skeleton::{JointIndex, Skeleton, Transform};
 use kernels::table::{BlocksFn, GroupFn, KernelSet, Prep, RangeKernel};
 use kernels::{Out, Rows, portable};
 use lanes::{LANES, VERTICES_PER_TASK};
-use lbs_groups::LbsGroups;
+use lbs_groups::{Lanes, LbsGroups};
 
 /// Meshes with at least this many vertices are deformed on all threads.
 /// Below it, one task of ~30 µs beats the cost of waking other threads, and
@@ -228,8 +228,8 @@ pub fn deform_with(
 
 /// The kernel [`deform_with`] runs for `kind` on `mesh` with or without
 /// normals, as `backend/kernel` (for the bench and `skinwire inspect`).
-/// DQS runs grouped only on frames whose dual quaternions need no sign
-/// test; this names the kernel of such a frame.
+/// DQS and `cor` run grouped only on frames whose dual quaternions need
+/// no sign test; this names the kernel of such a frame.
 pub fn kernel_name(
     mesh: &SkinnedMesh,
     kind: MethodKind,
@@ -238,6 +238,20 @@ pub fn kernel_name(
 ) -> &'static str {
     let grouped = options.path.unwrap_or(mesh.lbs_path_for(normals)) == LbsPath::Grouped;
     KernelSet::of(options.backend).name(kind, mesh.influences().stride(), normals, grouped)
+}
+
+/// Whether a frame of `kind` may take the grouped kernel, known once the
+/// cache holds the frame: LBS always; DQS only sign-free and without
+/// stretch (its stretch is a per-vertex matrix); `cor` sign-free (a
+/// group's joints are in ascending order, not heaviest first, the same
+/// blend only when no pair flips; its matrices carry any stretch).
+fn grouped_applies(kind: MethodKind, cache: &JointCache) -> bool {
+    match kind {
+        MethodKind::Lbs => true,
+        MethodKind::Dqs => !cache.any_stretch && cache.dq_sign_free,
+        MethodKind::Cor => cache.dq_sign_free,
+        MethodKind::Rigid | MethodKind::BonesBlending => false,
+    }
 }
 
 /// Deforms into caller-provided arrays: `positions`, and `normals` when
@@ -302,7 +316,7 @@ pub fn deform_into(
     let grouped = (options.path.unwrap_or(mesh.lbs_path_for(want_normals)) == LbsPath::Grouped)
         .then(|| table.group(kind))
         .flatten()
-        .filter(|_| kind == MethodKind::Lbs || (!cache.any_stretch && cache.dq_sign_free));
+        .filter(|_| grouped_applies(kind, cache));
     let mut no_normals: [[f32; 3]; 0] = [];
     let out = Out::new(positions, out_normals.unwrap_or(&mut no_normals));
     let job = Job {
@@ -318,7 +332,14 @@ pub fn deform_into(
     };
     match (method, grouped) {
         (Method::BonesBlending(binding), _) => job.bones_blending(binding, table.blocks),
-        (_, Some(group)) => job.grouped(mesh.lbs_groups(), group),
+        (_, Some(group)) => job.grouped(
+            mesh.lbs_groups(),
+            // `cor` frames reach here only with centers (`rows` above).
+            mesh.center_lanes()
+                .filter(|_| kind == MethodKind::Cor)
+                .unwrap_or(&[]),
+            group,
+        ),
         (_, None) => job.per_vertex(),
     }
     if let (Some(targets), Some(kernel)) = (morph_targets, morph_kernel) {
@@ -462,11 +483,12 @@ impl Job<'_, '_> {
 
     /// Grouped by joint set: eight vertices per step with the group's
     /// matrices (or dual quaternions) broadcast (see `lbs_groups`).
-    fn grouped(&self, groups: &LbsGroups, group: GroupFn) {
+    fn grouped(&self, groups: &LbsGroups, centers: &[Lanes], group: GroupFn) {
         let normals = self.rows.normals.is_some();
         // SAFETY: the type's contract; a task's blocks are distinct vertices.
-        let task =
-            |&t: &(u32, u32, u32)| unsafe { group(self.cache, groups, t, normals, self.out) };
+        let task = |&t: &(u32, u32, u32)| unsafe {
+            group(self.cache, groups, centers, t, normals, self.out)
+        };
         if self.parallel {
             (0..groups.region_count())
                 .into_par_iter()

@@ -8,7 +8,7 @@ use super::error::SkinError;
 use std::sync::OnceLock;
 
 use super::centers::Centers;
-use super::lbs_groups::LbsGroups;
+use super::lbs_groups::{Lanes, LbsGroups};
 use super::morph::{Base, MorphTargets, SparseTarget};
 use super::path::{LbsPath, SetLayout};
 use super::skeleton::Skeleton;
@@ -37,6 +37,9 @@ pub struct SkinnedMesh {
     /// The centers of the morph targets' moved vertices, in their order,
     /// for the morph pass (empty without centers or targets).
     moved_centers: Vec<[f32; 4]>,
+    /// The centers in the grouped blocks' lanes (`LbsGroups::center_lanes`),
+    /// built with the centers when the groups are, else on first use.
+    center_lanes: OnceLock<Vec<Lanes>>,
 }
 
 /// Meshes are equal when their data are; the derived layouts follow.
@@ -47,6 +50,7 @@ impl PartialEq for SkinnedMesh {
             && self.normals == o.normals
             && self.influences == o.influences
             && self.morph == o.morph
+            && self.centers == o.centers
     }
 }
 
@@ -133,6 +137,7 @@ impl SkinnedMesh {
             morph: None,
             centers: None,
             moved_centers: Vec::new(),
+            center_lanes: OnceLock::new(),
         })
     }
 
@@ -174,9 +179,24 @@ impl SkinnedMesh {
                 unit: "vertices",
             });
         }
+        self.center_lanes = OnceLock::new();
+        if let Some(groups) = self.groups.get() {
+            let lanes = groups.center_lanes(centers.rows(), &self.positions);
+            self.center_lanes = OnceLock::from(lanes);
+        }
         self.centers = Some(centers);
         self.gather_moved_centers();
         Ok(())
+    }
+
+    /// The centers in the grouped blocks' lanes, for the grouped `cor`
+    /// kernel; `None` without centers.
+    pub(crate) fn center_lanes(&self) -> Option<&[Lanes]> {
+        let centers = self.centers.as_ref()?;
+        Some(self.center_lanes.get_or_init(|| {
+            self.lbs_groups()
+                .center_lanes(centers.rows(), &self.positions)
+        }))
     }
 
     /// Its centers of rotation, if computed.
@@ -260,5 +280,9 @@ impl SkinnedMesh {
             + self.morph.as_ref().map_or(0, MorphTargets::heap_bytes)
             + self.centers.as_ref().map_or(0, Centers::heap_bytes)
             + self.moved_centers.capacity() * 16
+            + self
+                .center_lanes
+                .get()
+                .map_or(0, |l| l.capacity() * std::mem::size_of::<Lanes>())
     }
 }

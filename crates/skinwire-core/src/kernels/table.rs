@@ -20,7 +20,7 @@
 use super::{Backend, Out, Rows, portable};
 use crate::cache::{BlendJoint, JointCache};
 use crate::lanes::{Block, NormalBlock};
-use crate::lbs_groups::LbsGroups;
+use crate::lbs_groups::{Lanes, LbsGroups};
 use crate::method::MethodKind;
 
 // Calling any kernel of these types is unsafe for the contracts the `avx2`
@@ -31,8 +31,9 @@ use crate::method::MethodKind;
 /// A per-vertex kernel over `start..end`.
 pub(crate) type RangeFn = unsafe fn(&JointCache, &Rows, usize, usize, &Out);
 /// A grouped kernel over one task `(group, first block, end block)`, with
-/// normals if the flag is set.
-pub(crate) type GroupFn = unsafe fn(&JointCache, &LbsGroups, (u32, u32, u32), bool, &Out);
+/// normals if the flag is set; `cor` reads its centers' lane rows (four
+/// per block of the groups, `LbsGroups::center_lanes`), the others none.
+pub(crate) type GroupFn = unsafe fn(&JointCache, &LbsGroups, &[Lanes], (u32, u32, u32), bool, &Out);
 /// A bones-blending kernel over one joint's blocks.
 pub(crate) type BlocksFn = unsafe fn(&BlendJoint, &[Block], Option<&[NormalBlock]>, &Out);
 /// The morph pass's accumulation, `y += w·x` over flat floats.
@@ -68,10 +69,10 @@ pub(crate) struct RangeKernel {
 pub(crate) struct KernelSet {
     /// `[method][K − 1][normals]`, method in [`method_slot`] order.
     range: [[[RangeKernel; 2]; 4]; 4],
-    /// Grouped LBS and DQS, where the backend has them.
-    group: [Option<GroupFn>; 2],
+    /// Grouped LBS, DQS and `cor`, where the backend has them.
+    group: [Option<GroupFn>; 3],
     /// The grouped kernels' names.
-    group_names: [&'static str; 2],
+    group_names: [&'static str; 3],
     /// Bones blending.
     pub blocks: BlocksFn,
     /// The morph pass's accumulation.
@@ -127,6 +128,7 @@ impl KernelSet {
         match (grouped, kind) {
             (true, MethodKind::Lbs) if self.group[0].is_some() => self.group_names[0],
             (true, MethodKind::Dqs) if self.group[1].is_some() => self.group_names[1],
+            (true, MethodKind::Cor) if self.group[2].is_some() => self.group_names[2],
             _ => self.range(kind, stride, normals).name,
         }
     }
@@ -136,6 +138,7 @@ impl KernelSet {
         match kind {
             MethodKind::Lbs => self.group[0],
             MethodKind::Dqs => self.group[1],
+            MethodKind::Cor => self.group[2],
             _ => None,
         }
     }
@@ -181,8 +184,8 @@ static PORTABLE: KernelSet = KernelSet {
         every_k(skin(portable::dqs, "portable/dqs")),
         every_k(skin(portable::cor, "portable/cor")),
     ],
-    group: [None, None],
-    group_names: ["-", "-"],
+    group: [None, None, None],
+    group_names: ["-", "-", "-"],
     blocks: portable::blend,
     axpy: portable::axpy,
     axpy_i16: portable::axpy_i16,
@@ -264,7 +267,14 @@ mod x86 {
     /// # Safety
     /// The contract of the kernel it forwards to (the `avx2` module doc,
     /// "Safety").
-    unsafe fn lbs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
+    unsafe fn lbs_group(
+        c: &JointCache,
+        g: &LbsGroups,
+        _: &[Lanes],
+        t: (u32, u32, u32),
+        n: bool,
+        o: &Out,
+    ) {
         let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
         unsafe { avx2::lbs_group(&c.skin, g.stride(), joints, blocks, nblocks, o) }
@@ -273,10 +283,35 @@ mod x86 {
     /// # Safety
     /// The contract of the kernel it forwards to (the `avx2` module doc,
     /// "Safety").
-    unsafe fn dqs_group(c: &JointCache, g: &LbsGroups, t: (u32, u32, u32), n: bool, o: &Out) {
+    unsafe fn dqs_group(
+        c: &JointCache,
+        g: &LbsGroups,
+        _: &[Lanes],
+        t: (u32, u32, u32),
+        n: bool,
+        o: &Out,
+    ) {
         let (joints, blocks, nblocks) = task_parts(g, t, n);
         // SAFETY: forwarded contract; a task's blocks are distinct vertices.
         unsafe { avx2::dqs_group(c, g.stride(), joints, blocks, nblocks, o) }
+    }
+
+    /// # Safety
+    /// The contract of the kernel it forwards to (the `avx2` module doc,
+    /// "Safety"); `centers` are the groups' center lanes.
+    unsafe fn cor_group(
+        c: &JointCache,
+        g: &LbsGroups,
+        centers: &[Lanes],
+        t: (u32, u32, u32),
+        n: bool,
+        o: &Out,
+    ) {
+        let (joints, blocks, nblocks) = task_parts(g, t, n);
+        let rows = avx2::CENTER_ROWS;
+        let centers = &centers[t.1 as usize * rows..t.2 as usize * rows];
+        // SAFETY: forwarded contract; a task's blocks are distinct vertices.
+        unsafe { avx2::cor_group(c, g.stride(), joints, blocks, centers, nblocks, o) }
     }
 
     /// # Safety
@@ -359,8 +394,8 @@ mod x86 {
 
     pub(super) static AVX2: KernelSet = KernelSet {
         range: [RIGID, lbs_rows!(lbs, "avx2/lbs"), DQS, COR],
-        group: [Some(lbs_group), Some(dqs_group)],
-        group_names: ["avx2/lbs_group", "avx2/dqs_group"],
+        group: [Some(lbs_group), Some(dqs_group), Some(cor_group)],
+        group_names: ["avx2/lbs_group", "avx2/dqs_group", "avx2/cor_group"],
         blocks,
         axpy: avx2::axpy,
         axpy_i16: avx2::axpy_i16,
@@ -369,8 +404,8 @@ mod x86 {
 
     pub(super) static AVX512: KernelSet = KernelSet {
         range: [RIGID, lbs_rows!(lbs512, "avx512/lbs"), DQS, COR],
-        group: [Some(lbs_group), Some(dqs_group)],
-        group_names: ["avx2/lbs_group", "avx2/dqs_group"],
+        group: [Some(lbs_group), Some(dqs_group), Some(cor_group)],
+        group_names: ["avx2/lbs_group", "avx2/dqs_group", "avx2/cor_group"],
         blocks,
         axpy: avx2::axpy,
         axpy_i16: avx512::axpy_i16,

@@ -193,13 +193,7 @@ fn timed_rows(meshes: &[(usize, SkinnedMesh)], n: usize) -> Vec<Row<'_>> {
     for (k, mesh) in meshes {
         for method in METHODS {
             for normals in [false, true] {
-                // `cor` has one kernel, per vertex, for every backend.
-                let paths: &[Option<LbsPath>] = if method == MethodKind::Cor {
-                    &[Some(LbsPath::PerVertex)]
-                } else {
-                    &[Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None]
-                };
-                for &path in paths {
+                for path in [Some(LbsPath::Grouped), Some(LbsPath::PerVertex), None] {
                     rows.push(Row {
                         method,
                         influences: *k,
@@ -314,7 +308,7 @@ fn mesh_row(
         threads,
         normals: r.normals,
         path: r.path.map_or("portable", LbsPath::as_str).into(),
-        chosen: r.method == MethodKind::Cor || r.path == Some(r.mesh.lbs_path_for(r.normals)),
+        chosen: r.path == Some(r.mesh.lbs_path_for(r.normals)),
         mvert_per_s: mvps,
         vs_memcpy: mvps / memcpy,
         max_rel_error: err,

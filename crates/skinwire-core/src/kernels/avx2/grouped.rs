@@ -264,40 +264,52 @@ pub(super) unsafe fn lbs_blocks<const K: usize>(
                 )
             });
             let nrm = match (with_normals, normals) {
-                (true, Some(nb)) => {
-                    let nb = &nb[i];
-                    let c0 = [acc[0], acc[1], acc[2]];
-                    let c1 = [acc[3], acc[4], acc[5]];
-                    let c2 = [acc[6], acc[7], acc[8]];
-                    let x12 = cross_soa(c1, c2);
-                    let x20 = cross_soa(c2, c0);
-                    let x01 = cross_soa(c0, c1);
-                    let det = _mm256_fmadd_ps(
-                        c0[0],
-                        x12[0],
-                        _mm256_fmadd_ps(c0[1], x12[1], _mm256_mul_ps(c0[2], x12[2])),
-                    );
-                    let sign = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
-                    let (nx, ny, nz) = (
-                        _mm256_load_ps(nb.x.as_ptr()),
-                        _mm256_load_ps(nb.y.as_ptr()),
-                        _mm256_load_ps(nb.z.as_ptr()),
-                    );
-                    let n = [0, 1, 2].map(|c| {
-                        let v = _mm256_fmadd_ps(
-                            nx,
-                            x12[c],
-                            _mm256_fmadd_ps(ny, x20[c], _mm256_mul_ps(nz, x01[c])),
-                        );
-                        _mm256_xor_ps(v, sign)
-                    });
-                    Some(normalize_soa(n))
-                }
+                (true, Some(nb)) => Some(cofactor_normals(&acc, &nb[i])),
                 _ => None,
             };
             let index: &[u32; LANES] = bytemuck::cast_ref(&block[3 + K].0);
             sink.put(index, pos, nrm);
         }
+    }
+}
+
+/// The normals of eight lanes under their blended matrices (entries
+/// `0..9` of `acc`, columns without the bottom row): the cofactor matrix
+/// applied to the bind normals, its sign the determinant's, normalised.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn cofactor_normals(acc: &[__m256], nb: &NormalBlock) -> [__m256; 3] {
+    let c0 = [acc[0], acc[1], acc[2]];
+    let c1 = [acc[3], acc[4], acc[5]];
+    let c2 = [acc[6], acc[7], acc[8]];
+    // SAFETY: the same CPU contract; normal blocks are 32-byte aligned.
+    unsafe {
+        let x12 = cross_soa(c1, c2);
+        let x20 = cross_soa(c2, c0);
+        let x01 = cross_soa(c0, c1);
+        let det = _mm256_fmadd_ps(
+            c0[0],
+            x12[0],
+            _mm256_fmadd_ps(c0[1], x12[1], _mm256_mul_ps(c0[2], x12[2])),
+        );
+        let sign = _mm256_and_ps(det, _mm256_set1_ps(SIGN));
+        let (nx, ny, nz) = (
+            _mm256_load_ps(nb.x.as_ptr()),
+            _mm256_load_ps(nb.y.as_ptr()),
+            _mm256_load_ps(nb.z.as_ptr()),
+        );
+        let n = [0, 1, 2].map(|c| {
+            let v = _mm256_fmadd_ps(
+                nx,
+                x12[c],
+                _mm256_fmadd_ps(ny, x20[c], _mm256_mul_ps(nz, x01[c])),
+            );
+            _mm256_xor_ps(v, sign)
+        });
+        normalize_soa(n)
     }
 }
 

@@ -1,6 +1,6 @@
 //! AVX2 + FMA kernels, one file per kind: `vertex` (LBS, rigid and DQS
-//! one vertex at a time), `cor` (centers of rotation, eight vertices a
-//! batch), `blend` (bones blending), `grouped` (LBS and DQS
+//! one vertex at a time), `cor` (centers of rotation, per vertex and by
+//! joint set), `blend` (bones blending), `grouped` (LBS and DQS
 //! by joint set), `quantised` (grouped LBS written as `q16`) and `morph`
 //! (the morph pass's accumulation). `simd`
 //! holds the lane helpers they share; this file, the contracts they all keep.
@@ -52,7 +52,7 @@ mod simd;
 mod vertex;
 
 pub(crate) use blend::blend;
-pub(crate) use cor::cor_k;
+pub(crate) use cor::{CENTER_ROWS, cor_group, cor_k};
 pub(crate) use grouped::{dqs_group, lbs_group};
 pub(crate) use morph::{axpy, axpy_i16};
 pub(crate) use quantised::{QuantOut, lbs_group_quantised};

@@ -306,13 +306,24 @@ pub(super) unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn quat_inv_len(q: [__m256; 4]) -> __m256 {
+    // SAFETY: the same CPU contract.
+    let n2 = unsafe { quat_len2(q) };
+    _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2))
+}
+
+/// `|q|²` of eight quaternions (SoA xyzw).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quat_len2(q: [__m256; 4]) -> __m256 {
     let [rx, ry, rz, rw] = q;
-    let n2 = _mm256_fmadd_ps(
+    _mm256_fmadd_ps(
         rx,
         rx,
         _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
-    );
-    _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2))
+    )
 }
 
 /// Eight vectors rotated by eight unit quaternions (SoA xyzw):
@@ -323,8 +334,24 @@ pub(super) unsafe fn quat_inv_len(q: [__m256; 4]) -> __m256 {
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn quat_rotate_soa(q: [__m256; 4], x: [__m256; 3]) -> [__m256; 3] {
+    // SAFETY: the same CPU contract.
+    unsafe { quat_rotate_scaled_soa(q, x, _mm256_set1_ps(2.0)) }
+}
+
+/// Eight vectors rotated by eight quaternions of any length (SoA xyzw):
+/// `x' = x + two · r × (r × x + w x)` with `two = 2 / |q|²`, the rotation
+/// of `q / |q|` without its square root (`q`'s length enters squared).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn quat_rotate_scaled_soa(
+    q: [__m256; 4],
+    x: [__m256; 3],
+    two: __m256,
+) -> [__m256; 3] {
     let [rx, ry, rz, rw] = q;
-    let two = _mm256_set1_ps(2.0);
     let ux = _mm256_fmadd_ps(rw, x[0], _mm256_fmsub_ps(ry, x[2], _mm256_mul_ps(rz, x[1])));
     let uy = _mm256_fmadd_ps(rw, x[1], _mm256_fmsub_ps(rz, x[0], _mm256_mul_ps(rx, x[2])));
     let uz = _mm256_fmadd_ps(rw, x[2], _mm256_fmsub_ps(rx, x[1], _mm256_mul_ps(ry, x[0])));
