@@ -298,19 +298,6 @@ pub(super) unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
     ]
 }
 
-/// `1 / |q|` of eight quaternions (SoA xyzw), a true square root and
-/// division (DQS and `cor` normalise by it).
-///
-/// # Safety
-/// The CPU runs AVX2 and FMA.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn quat_inv_len(q: [__m256; 4]) -> __m256 {
-    // SAFETY: the same CPU contract.
-    let n2 = unsafe { quat_len2(q) };
-    _mm256_div_ps(_mm256_set1_ps(1.0), _mm256_sqrt_ps(n2))
-}
-
 /// `|q|²` of eight quaternions (SoA xyzw).
 ///
 /// # Safety
@@ -324,18 +311,6 @@ pub(super) unsafe fn quat_len2(q: [__m256; 4]) -> __m256 {
         rx,
         _mm256_fmadd_ps(ry, ry, _mm256_fmadd_ps(rz, rz, _mm256_mul_ps(rw, rw))),
     )
-}
-
-/// Eight vectors rotated by eight unit quaternions (SoA xyzw):
-/// `x' = x + 2 r × (r × x + w x)`.
-///
-/// # Safety
-/// The CPU runs AVX2 and FMA.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn quat_rotate_soa(q: [__m256; 4], x: [__m256; 3]) -> [__m256; 3] {
-    // SAFETY: the same CPU contract.
-    unsafe { quat_rotate_scaled_soa(q, x, _mm256_set1_ps(2.0)) }
 }
 
 /// Eight vectors rotated by eight quaternions of any length (SoA xyzw):

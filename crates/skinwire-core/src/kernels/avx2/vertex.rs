@@ -7,7 +7,7 @@ use std::arch::x86_64::*;
 
 use super::simd::{
     PREFETCH_AHEAD, Rows8, SIGN, load_batch, normalize_soa, normalize_soa_signed, prefetch_lines,
-    prefetch_rows, quat_inv_len, quat_rotate_soa, store_batch, store3, transpose4_in_halves,
+    prefetch_rows, quat_len2, quat_rotate_scaled_soa, store_batch, store3, transpose4_in_halves,
     transpose8,
 };
 use crate::cache::{JointCache, LineMat4};
@@ -545,8 +545,13 @@ pub(super) unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
     }
 }
 
-/// Normalises eight blended dual quaternions (SoA: real xyzw, dual xyzw)
-/// and applies them to eight points and, if given, normals.
+/// Applies eight blended dual quaternions (SoA: real xyzw, dual xyzw) to
+/// eight points and, if given, normals, as their normalised selves would
+/// be applied: both halves carry the real part's length `s`, so the
+/// translation `2(w d − d_w r + r × d)` and the rotation's cross term carry
+/// `s²`, and one division by `|r|²` serves both. Normalising first took a
+/// square root, a division and eight products more (the square root alone
+/// held the `cor` kernels, which share the rotation, to half their speed).
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA.
@@ -559,21 +564,8 @@ pub(super) unsafe fn dq_apply_soa(
 ) -> ([__m256; 3], Option<[__m256; 3]>) {
     let [rx, ry, rz, rw, dx, dy, dz, dw] = c;
     // SAFETY: the same CPU contract.
-    let inv = unsafe { quat_inv_len([rx, ry, rz, rw]) };
-    let (rx, ry, rz, rw) = (
-        _mm256_mul_ps(rx, inv),
-        _mm256_mul_ps(ry, inv),
-        _mm256_mul_ps(rz, inv),
-        _mm256_mul_ps(rw, inv),
-    );
-    let (dx, dy, dz, dw) = (
-        _mm256_mul_ps(dx, inv),
-        _mm256_mul_ps(dy, inv),
-        _mm256_mul_ps(dz, inv),
-        _mm256_mul_ps(dw, inv),
-    );
-    let two = _mm256_set1_ps(2.0);
-    // t = 2 (w·d − d_w·r + r × d)
+    let two = _mm256_div_ps(_mm256_set1_ps(2.0), unsafe { quat_len2([rx, ry, rz, rw]) });
+    // t = 2 (w·d − d_w·r + r × d) / |r|²
     let t = [
         _mm256_mul_ps(
             two,
@@ -598,7 +590,7 @@ pub(super) unsafe fn dq_apply_soa(
         ),
     ];
     // SAFETY: AVX2+FMA are enabled in this function, hence in the closure's caller.
-    let rotate = |x: [__m256; 3]| unsafe { quat_rotate_soa([rx, ry, rz, rw], x) };
+    let rotate = |x: [__m256; 3]| unsafe { quat_rotate_scaled_soa([rx, ry, rz, rw], x, two) };
     let p = rotate(p_in);
     let p = [
         _mm256_add_ps(p[0], t[0]),
