@@ -493,7 +493,13 @@ async fn channels_fan_out_and_a_stuck_viewer_blocks_no_one() {
         "{metrics}"
     );
     common::hostile::reset_peak(&server);
-    let (rss_before, _) = common::hostile::rss(&server);
+    let (rss_before, peak_before) = common::hostile::rss(&server);
+    // The upload's import peaked higher; a peak that did not reset would
+    // count it here.
+    assert!(
+        peak_before < rss_before + (8 << 20),
+        "the peak did not reset (/proc/PID/clear_refs): {peak_before} against {rss_before} resident"
+    );
     let frames = 150u32;
     // The viewers read concurrently with the poster.
     let readers: Vec<_> = viewers

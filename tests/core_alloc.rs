@@ -66,6 +66,15 @@ fn deform_allocates_nothing_after_warm_up() {
 fn run_frames() {
     for vertices in [5_000, 100_000] {
         let mesh = bench_mesh(vertices, 16, 4).unwrap();
+        // Centers for `cor`: any points serve a count of allocations.
+        let centers = skinwire::skin::centers::Centers::from_points(
+            mesh.positions()
+                .iter()
+                .enumerate()
+                .map(|(v, p)| (v % 9 != 4).then_some([p[0] + 0.1, p[1], p[2]])),
+        )
+        .unwrap();
+        let mesh = mesh.with_centers(centers).unwrap();
         let binding = BonesBlendingBinding::build(&mesh, &BonesBlendingConfig::default()).unwrap();
         assert!(binding.bound_vertices() > 0);
         let skel = mesh.skeleton();
@@ -94,6 +103,7 @@ fn run_frames() {
                 Method::Rigid,
                 Method::Lbs,
                 Method::Dqs,
+                Method::Cor,
                 Method::BonesBlending(&binding),
             ] {
                 // Warm-up: first frame may size the cache's per-method parts
@@ -215,6 +225,7 @@ fn morphed_frames(mesh: &SkinnedMesh, binding: &BonesBlendingBinding, clip: &Cli
             Method::Rigid,
             Method::Lbs,
             Method::Dqs,
+            Method::Cor,
             Method::BonesBlending(binding),
         ] {
             for i in 0..3 {

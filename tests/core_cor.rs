@@ -15,8 +15,9 @@ use skinwire::skin::centers::{Centers, SIGMA};
 use skinwire::skin::hits::Triangles;
 use skinwire::skin::pose::RawJointPose;
 use skinwire::skin::{
-    Cancel, DeformOptions, Frame, JointCache, LbsPath, Method, MethodKind, PARALLEL_THRESHOLD,
-    Pose, SkinError, SkinnedMesh, SparseTarget, Threads, deform_with, kernel_name, reference,
+    Backend, Cancel, DeformOptions, Frame, JointCache, LbsPath, Method, MethodKind,
+    PARALLEL_THRESHOLD, Pose, SkinError, SkinnedMesh, SparseTarget, Threads, deform_with,
+    kernel_name, reference,
 };
 
 /// Triangles over runs of neighbouring vertices, as a real mesh's are:
@@ -202,20 +203,104 @@ fn a_morphed_frame_equals_skinning_the_morphed_bind_vertices() {
     .unwrap()
     .with_centers(centers)
     .unwrap();
-    let mut pose = random_pose(&mesh, 9);
-    let want = reference::deform(&moved, &pose, Method::Cor, true).unwrap();
-    pose.set_morph_weights(&[w]);
+    // A pose that needs the sign test (the per-vertex kernel), and a mild
+    // one that does not (the chain's grouped kernel, then the morph pass
+    // over the moved vertices).
+    let mild = pose_each(&mesh, |j| RawJointPose {
+        delta_rotation: Some(Quat::from_rotation_z(0.1 + 0.03 * j as f32).to_array()),
+        ..Default::default()
+    });
+    assert_eq!(morphing.lbs_path(), LbsPath::Grouped);
+    for (what, mut pose, sign_free) in [
+        ("random", random_pose(&mesh, 9), false),
+        ("mild", mild, true),
+    ] {
+        let want = reference::deform(&moved, &pose, Method::Cor, true).unwrap();
+        pose.set_morph_weights(&[w]);
+        for backend in backends() {
+            for threads in [Threads::Single, Threads::Auto] {
+                let options = DeformOptions {
+                    threads,
+                    backend,
+                    path: None,
+                };
+                let mut cache = JointCache::new(mesh.skeleton());
+                let mut frame = Frame::new(n, true);
+                deform_with(
+                    &morphing,
+                    &pose,
+                    Method::Cor,
+                    &mut cache,
+                    &mut frame,
+                    options,
+                )
+                .unwrap();
+                assert_eq!(cache.sign_free(), sign_free, "{what}");
+                let dp = max_dist(frame.positions(), &want.positions);
+                let dn = max_dist(frame.normals().unwrap(), want.normals.as_ref().unwrap());
+                assert!(
+                    dp <= 1e-4 && dn <= 1e-4,
+                    "{what} {backend:?} {threads:?}: off by {dp:e}, normals {dn:e}"
+                );
+            }
+        }
+    }
+}
+
+/// Centers replaced on a mesh whose grouped lanes were built: the next
+/// frame uses the new ones, on either path.
+#[test]
+fn replaced_centers_replace_the_grouped_lanes() {
+    let n = 1500;
+    let mesh = bench_mesh(n, 9, 2).unwrap();
+    assert_eq!(mesh.lbs_path(), LbsPath::Grouped);
+    let points = |shift: f32| {
+        Centers::from_points(
+            mesh.positions()
+                .iter()
+                .map(|p| Some([p[0] + shift, p[1], p[2] - shift])),
+        )
+        .unwrap()
+    };
+    let mut mesh = mesh.clone().with_centers(points(0.5)).unwrap();
+    let pose = pose_each(&mesh, |j| RawJointPose {
+        delta_rotation: Some(Quat::from_rotation_x(0.4 + 0.01 * j as f32).to_array()),
+        ..Default::default()
+    });
+    let before = fast(
+        &mesh,
+        &pose,
+        Method::Cor,
+        true,
+        Backend::detect(),
+        Threads::Single,
+    )
+    .unwrap();
+    mesh.set_centers(points(-0.3)).unwrap();
+    let want = reference::deform(&mesh, &pose, Method::Cor, true).unwrap();
+    let size = reference::bbox_diagonal(&want.positions);
     for backend in backends() {
-        for threads in [Threads::Single, Threads::Auto] {
-            let (p, nrm) = fast(&morphing, &pose, Method::Cor, true, backend, threads).unwrap();
-            let dp = max_dist(&p, &want.positions);
-            let dn = max_dist(&nrm.unwrap(), want.normals.as_ref().unwrap());
+        for path in [LbsPath::Grouped, LbsPath::PerVertex] {
+            let options = DeformOptions {
+                threads: Threads::Single,
+                backend,
+                path: Some(path),
+            };
+            let mut cache = JointCache::new(mesh.skeleton());
+            let mut frame = Frame::new(n, true);
+            deform_with(&mesh, &pose, Method::Cor, &mut cache, &mut frame, options).unwrap();
+            assert!(cache.sign_free());
+            let dp = max_dist(frame.positions(), &want.positions) / size;
             assert!(
-                dp <= 1e-4 && dn <= 1e-4,
-                "{backend:?} {threads:?}: off by {dp:e}, normals {dn:e}"
+                dp <= 2e-6,
+                "{backend:?} {path:?}: off by {dp:e} of the size"
             );
         }
     }
+    // And the old centers gave another frame: the test can tell them apart.
+    let apart = max_dist(&before.0, &want.positions) / size;
+    println!("the two centers give frames {apart:e} of the size apart");
+    assert!(apart > 50.0 * 2e-6, "{apart:e}");
 }
 
 #[test]
@@ -375,7 +460,9 @@ fn a_90_degree_bend_bulges_no_more_than_dqs_and_changes_distances_less_than_lbs(
                 let rest = Vec3::from(mesh.positions()[v]).distance(joint);
                 Vec3::from(p[v]).distance(joint) / rest - 1.0
             })
-            .fold((f32::MIN, 0f32), |(up, any), c| (up.max(c), any.max(c.abs())))
+            .fold((f32::MIN, 0f32), |(up, any), c| {
+                (up.max(c), any.max(c.abs()))
+            })
     };
     let (cor, dqs, lbs) = (
         change(Method::Cor),
@@ -388,6 +475,11 @@ fn a_90_degree_bend_bulges_no_more_than_dqs_and_changes_distances_less_than_lbs(
         cor.0, cor.1, dqs.0, dqs.1, lbs.0, lbs.1
     );
     assert!(dqs.1 < 1e-4, "dqs {dqs:?}");
-    assert!(cor.0 <= dqs.0 + 1e-4, "cor bulges by {} against dqs's {}", cor.0, dqs.0);
+    assert!(
+        cor.0 <= dqs.0 + 1e-4,
+        "cor bulges by {} against dqs's {}",
+        cor.0,
+        dqs.0
+    );
     assert!(cor.1 < 0.5 * lbs.1, "cor {cor:?} against lbs {lbs:?}");
 }

@@ -30,19 +30,27 @@ fn pose(mesh: &SkinnedMesh) -> Pose {
     pose
 }
 
+/// A frame's positions and normals.
+type Attributes = (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>);
+
+/// A frame's positions and normals, and whether it was sign-free (DQS and
+/// `cor` take their grouped kernels only then).
 fn run(
     mesh: &SkinnedMesh,
     pose: &Pose,
     method: Method<'_>,
     normals: bool,
     options: DeformOptions,
-) -> (Vec<[f32; 3]>, Option<Vec<[f32; 3]>>) {
+) -> (Attributes, bool) {
     let mut cache = JointCache::new(mesh.skeleton());
     let mut frame = Frame::new(mesh.vertex_count(), normals);
     deform_with(mesh, pose, method, &mut cache, &mut frame, options).unwrap();
     (
-        frame.positions().to_vec(),
-        frame.normals().map(<[_]>::to_vec),
+        (
+            frame.positions().to_vec(),
+            frame.normals().map(<[_]>::to_vec),
+        ),
+        cache.sign_free(),
     )
 }
 
@@ -151,9 +159,18 @@ fn every_path_equals_the_reference_on_every_mesh_kind() {
                                 path.as_str(),
                                 kernel_name(&mesh, method.kind(), normals, opts(Threads::Single)),
                             );
-                            let (p1, n1) =
+                            let ((p1, n1), sign_free) =
                                 run(&mesh, &pose, method, normals, opts(Threads::Single));
-                            let (pn, nn) = run(&mesh, &pose, method, normals, opts(Threads::Auto));
+                            let ((pn, nn), _) =
+                                run(&mesh, &pose, method, normals, opts(Threads::Auto));
+                            // The chain blends neighbours only: this pose
+                            // needs no sign test there, so its grouped DQS
+                            // and `cor` rows run the grouped kernels.
+                            if kind == MeshKind::Chain
+                                && matches!(method, Method::Dqs | Method::Cor)
+                            {
+                                assert!(sign_free, "{label}: not sign-free");
+                            }
                             assert_eq!(p1, pn, "{label}: threads change the positions");
                             assert_eq!(n1, nn, "{label}: threads change the normals");
                             let dp = max_dist(&p1, &want.positions) / diag;
@@ -175,6 +192,64 @@ fn every_path_equals_the_reference_on_every_mesh_kind() {
                         }
                     }
                 }
+            }
+        }
+    }
+}
+
+/// DQS and `cor` on frames that need the hemisphere test, per vertex, on
+/// skeletons below and above `SIGN_TABLE_JOINTS` (the frame's table of
+/// antipodal pairs, and the dot product per influence without it),
+/// against the reference, positions and normals, one thread and many.
+#[test]
+fn both_hemisphere_rules_equal_the_reference() {
+    use skinwire::skin::cache::SIGN_TABLE_JOINTS;
+    for joints in [SIGN_TABLE_JOINTS / 2, SIGN_TABLE_JOINTS + 72] {
+        let mesh = with_some_centers(MeshKind::Random.build(20_011, joints, 4).unwrap());
+        let pose = common::pose_each(&mesh, |j| {
+            let mut rng = skinwire::procedural::SplitMix(900 + j as u64);
+            let axis = glam::Vec3::new(rng.signed(), rng.signed(), rng.signed())
+                .normalize_or(glam::Vec3::Y);
+            skinwire::skin::pose::RawJointPose {
+                delta_rotation: Some(glam::Quat::from_axis_angle(axis, 2.5).to_array()),
+                ..Default::default()
+            }
+        });
+        let diag = reference::bbox_diagonal(mesh.positions());
+        for method in [Method::Dqs, Method::Cor] {
+            let want = reference::deform(&mesh, &pose, method, true).unwrap();
+            for backend in backends() {
+                let mut frames = Vec::new();
+                for threads in [Threads::Single, Threads::Auto] {
+                    let options = DeformOptions {
+                        threads,
+                        backend,
+                        path: Some(LbsPath::PerVertex),
+                    };
+                    let mut cache = JointCache::new(mesh.skeleton());
+                    let mut frame = Frame::new(mesh.vertex_count(), true);
+                    deform_with(&mesh, &pose, method, &mut cache, &mut frame, options).unwrap();
+                    let label = format!(
+                        "{joints} joints {} {} {threads:?}",
+                        method.kind().as_str(),
+                        backend.as_str()
+                    );
+                    assert!(!cache.sign_free(), "{label}: the pose needs no sign test");
+                    let dp = max_dist(frame.positions(), &want.positions) / diag;
+                    let dn = max_dist(frame.normals().unwrap(), want.normals.as_ref().unwrap());
+                    assert!(
+                        dp < 1e-5 && dn < 1e-4,
+                        "{label}: positions {dp:e}, normals {dn:e}"
+                    );
+                    frames.push((
+                        frame.positions().to_vec(),
+                        frame.normals().unwrap().to_vec(),
+                    ));
+                }
+                assert!(
+                    frames[0] == frames[1],
+                    "{joints} joints: threads change the frame"
+                );
             }
         }
     }

@@ -60,6 +60,10 @@ pub struct BlendJoint {
 #[repr(C, align(64))]
 pub struct LineMat4(pub Mat4);
 
+/// Skeletons up to this many joints keep a table of which joints' rotations
+/// are antipodal (`JointCache::hemispheres`, 64 KiB at this size).
+pub const SIGN_TABLE_JOINTS: usize = 128;
+
 /// Per-rig, per-frame workspace. Create once per skeleton, reuse every frame.
 #[derive(Debug, Clone)]
 pub struct JointCache {
@@ -72,6 +76,13 @@ pub struct JointCache {
     /// No vertex of the current mesh pairs two antipodal dual quaternions
     /// this frame, so the DQS sign test would flip nothing and is skipped.
     pub(crate) dq_sign_free: bool,
+    /// On frames that are not sign-free, for skeletons of at most
+    /// [`SIGN_TABLE_JOINTS`] joints: `hemispheres[a · n + b]` is `-0.0` where
+    /// joints `a` and `b`'s rotations are antipodal, `0.0` where not, for
+    /// every pair the mesh blends (`Influences::pairs`; other entries are
+    /// stale and never read). The per-vertex kernels fold it into the
+    /// weight with one XOR instead of a dot product per influence.
+    pub(crate) hemispheres: Vec<f32>,
     pub(crate) blend: Vec<BlendJoint>,
     /// The morph pass's arrays (`morph`), sized on the first morphed frame.
     pub(crate) morph: crate::morph::MorphScratch,
@@ -87,6 +98,11 @@ impl JointCache {
             normal: vec![Mat3A::IDENTITY; n],
             dq: vec![DualQuat::default(); n],
             stretch: vec![Mat3::IDENTITY; n],
+            hemispheres: if n <= SIGN_TABLE_JOINTS {
+                vec![0.0; n * n]
+            } else {
+                Vec::new()
+            },
             any_stretch: false,
             dq_sign_free: false,
             blend: Vec::new(),
@@ -111,7 +127,8 @@ impl JointCache {
 
     /// Whether the last DQS or `cor` frame needed no hemisphere test (no
     /// pair of joints the mesh blends is antipodal): only such frames take
-    /// the grouped DQS and `cor` kernels.
+    /// the grouped `cor` kernel, and the grouped DQS one if no joint
+    /// stretches.
     pub fn sign_free(&self) -> bool {
         self.dq_sign_free
     }
@@ -120,6 +137,7 @@ impl JointCache {
     pub fn heap_bytes(&self) -> usize {
         let n = self.skin.len();
         n * (2 * 64 + 48 + 32 + 36)
+            + self.hemispheres.capacity() * 4
             + self.blend.capacity() * std::mem::size_of::<BlendJoint>()
             + self.morph.heap_bytes()
     }
@@ -207,9 +225,17 @@ impl JointCache {
                 dq.dual = -dq.dual;
             }
         }
-        self.dq_sign_free = pairs
-            .iter()
-            .all(|&(a, b)| self.dq[a as usize].real.dot(self.dq[b as usize].real) >= 0.0);
+        let n = self.dq.len();
+        let table = !self.hemispheres.is_empty();
+        self.dq_sign_free = true;
+        for &(a, b) in pairs {
+            let (a, b) = (a as usize, b as usize);
+            let antipodal = self.dq[a].real.dot(self.dq[b].real) < 0.0;
+            self.dq_sign_free &= !antipodal;
+            if table {
+                self.hemispheres[a * n + b] = if antipodal { -0.0 } else { 0.0 };
+            }
+        }
         Ok(())
     }
 

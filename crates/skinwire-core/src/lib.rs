@@ -335,8 +335,9 @@ pub fn deform_into(
         (_, Some(group)) => job.grouped(
             mesh.lbs_groups(),
             // `cor` frames reach here only with centers (`rows` above).
-            mesh.center_lanes()
-                .filter(|_| kind == MethodKind::Cor)
+            (kind == MethodKind::Cor)
+                .then(|| mesh.center_lanes())
+                .flatten()
                 .unwrap_or(&[]),
             group,
         ),

@@ -16,8 +16,9 @@ use std::arch::x86_64::*;
 
 use super::grouped::{BLOCKS_AHEAD, blend_block, cofactor_normals, store_lanes};
 use super::simd::{
-    Rows8, SIGN, load_batch, normalize_soa, prefetch_lines, prefetch_rows, quat_len2,
-    quat_rotate_scaled_soa, store_batch, transpose8,
+    Rows8, SIGNS_DOT, SIGNS_NONE, SIGNS_TABLE, aligned_weight, load_batch, normalize_soa,
+    prefetch_lines, prefetch_rows, quat_len2, quat_rotate_scaled_soa, signs_of, store_batch,
+    transpose8,
 };
 use super::vertex::blend_k;
 use crate::cache::JointCache;
@@ -44,45 +45,51 @@ pub(crate) unsafe fn cor_k<const K: usize>(
 ) {
     // SAFETY: forwarded contract.
     unsafe {
-        if K == 1 || cache.dq_sign_free {
-            cor_signed::<K, false>(cache, rows, start, end, out)
-        } else {
-            cor_signed::<K, true>(cache, rows, start, end, out)
+        match signs_of(cache, K) {
+            SIGNS_NONE => cor_signed::<K, SIGNS_NONE>(cache, rows, start, end, out),
+            SIGNS_TABLE => cor_signed::<K, SIGNS_TABLE>(cache, rows, start, end, out),
+            _ => cor_signed::<K, SIGNS_DOT>(cache, rows, start, end, out),
         }
     }
 }
 
-/// Vertex `v`'s blended rotation `Σ w q` (each `q` in the hemisphere of the
-/// first influence's if `SIGNED`), unnormalised.
+/// Vertex `v`'s blended rotation `Σ w q`, each `q` in the hemisphere of
+/// the first influence's by the rule `SIGNS` (`simd::SIGNS_NONE`),
+/// unnormalised.
 ///
 /// # Safety
 /// The CPU runs AVX2 and FMA; `jrow` and `wrow` point at vertex `v`'s `K`
-/// joints and weights, each joint one of `dqs`' 8-float dual quaternions.
+/// joints and weights, each joint one of the cache's `n` 8-float dual
+/// quaternions at `dqs`; with `SIGNS_TABLE`, `table` is the cache's
+/// `n × n` hemisphere table.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn blend_rotation<const K: usize, const SIGNED: bool>(
+unsafe fn blend_rotation<const K: usize, const SIGNS: u8>(
     dqs: *const f32,
+    table: *const f32,
+    n: usize,
     jrow: *const u16,
     wrow: *const f32,
     v: usize,
 ) -> __m128 {
     // SAFETY: the caller's.
     unsafe {
-        let q0 = _mm_loadu_ps(dqs.add(*jrow.add(v * K) as usize * 8));
+        let j0 = *jrow.add(v * K) as usize;
+        let q0 = _mm_loadu_ps(dqs.add(j0 * 8));
+        let row = table.wrapping_add(j0 * n);
         let mut acc = _mm_mul_ps(_mm_broadcast_ss(&*wrow.add(v * K)), q0);
         for k in 1..K {
-            let q = _mm_loadu_ps(dqs.add(*jrow.add(v * K + k) as usize * 8));
-            let mut w = _mm_broadcast_ss(&*wrow.add(v * K + k));
-            if SIGNED {
-                w = _mm_xor_ps(w, _mm_and_ps(_mm_dp_ps::<0xFF>(q0, q), _mm_set1_ps(SIGN)));
-            }
-            acc = _mm_fmadd_ps(w, q, acc);
+            let j = *jrow.add(v * K + k) as usize;
+            let q = _mm_loadu_ps(dqs.add(j * 8));
+            // The weight, signed, lands in lane 0; broadcast it.
+            let w = aligned_weight::<SIGNS>(wrow.add(v * K + k), q0, q, row, j);
+            acc = _mm_fmadd_ps(_mm_shuffle_ps::<0>(w, w), q, acc);
         }
         acc
     }
 }
 
-/// [`cor_k`] with the hemisphere test if `SIGNED`: per vertex the blended
+/// [`cor_k`] with the hemisphere rule `SIGNS`: per vertex the blended
 /// columns (LBS's `blend_k`) applied to the center and the blended rotation
 /// make one register `[q | M p]`; eight are transposed into lanes and
 /// rotated there.
@@ -91,7 +98,7 @@ unsafe fn blend_rotation<const K: usize, const SIGNED: bool>(
 /// As [`cor_k`].
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
+unsafe fn cor_signed<const K: usize, const SIGNS: u8>(
     cache: &JointCache,
     rows: &Rows,
     start: usize,
@@ -105,7 +112,9 @@ unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
             && rows.weights.len() >= end * K
             && rows.centers.len() >= end
             && cache.dq.len() == cache.skin.len()
+            && (SIGNS != SIGNS_TABLE || cache.hemispheres.len() == cache.dq.len().pow(2))
     );
+    let (table, n) = (cache.hemispheres.as_ptr(), cache.dq.len());
     let dqs = cache.dq.as_ptr() as *const f32;
     let mats = cache.skin.as_ptr() as *const f32;
     let (jrow, wrow) = (rows.joints.as_ptr(), rows.weights.as_ptr());
@@ -140,7 +149,7 @@ unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
                 let z1 = _mm256_blend_ps::<0xF0>(_mm256_set1_ps(c[2]), _mm256_set1_ps(1.0));
                 let r = _mm256_fmadd_ps(a23, z1, _mm256_mul_ps(a01, xy));
                 let moved = _mm_add_ps(_mm256_castps256_ps128(r), _mm256_extractf128_ps::<1>(r));
-                let q = blend_rotation::<K, SIGNED>(dqs, jrow, wrow, v);
+                let q = blend_rotation::<K, SIGNS>(dqs, table, n, jrow, wrow, v);
                 _mm_store_ps(blended.0[i].as_mut_ptr(), q);
                 _mm_store_ps(blended.0[i].as_mut_ptr().add(4), moved);
             }
@@ -172,7 +181,8 @@ unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
             }
         }
         if rows.normals.is_some() {
-            lbs_normals(cache, rows, v0, lbs, out);
+            // SAFETY: the batch's vertices are this task's (range contract).
+            unsafe { lbs_normals(cache, rows, v0, lbs, out) };
         }
         v0 += count;
     }
@@ -180,7 +190,11 @@ unsafe fn cor_signed<const K: usize, const SIGNED: bool>(
 
 /// Rewrites the vertices of batch `v0` whose bits are set in `lanes` (they
 /// have no center) with LBS, for LBS's normal.
-fn lbs_normals(cache: &JointCache, rows: &Rows, v0: usize, mut lanes: u32, out: &Out) {
+///
+/// # Safety
+/// The module's range contract holds for those vertices: they are the
+/// calling kernel's, and no other task writes them.
+unsafe fn lbs_normals(cache: &JointCache, rows: &Rows, v0: usize, mut lanes: u32, out: &Out) {
     let k = rows.stride;
     while lanes != 0 {
         let v = v0 + lanes.trailing_zeros() as usize;
@@ -192,7 +206,7 @@ fn lbs_normals(cache: &JointCache, rows: &Rows, v0: usize, mut lanes: u32, out: 
             &rows.positions[v],
             rows.normals.map(|n| &n[v]),
         );
-        // SAFETY: `v` is in the calling kernel's range (its range contract).
+        // SAFETY: `v` is one of the caller's vertices (the function's contract).
         unsafe { out.write(v, pos, Some(nrm)) };
     }
 }

@@ -298,6 +298,73 @@ pub(super) unsafe fn cross_soa(a: [__m256; 3], b: [__m256; 3]) -> [__m256; 3] {
     ]
 }
 
+/// How a per-vertex kernel aligns each influence's rotation to the first
+/// influence's hemisphere: not at all (a sign-free frame), by the frame's
+/// table (`JointCache::hemispheres`), or by a dot product.
+pub(super) const SIGNS_NONE: u8 = 0;
+/// See [`SIGNS_NONE`].
+pub(super) const SIGNS_TABLE: u8 = 1;
+/// See [`SIGNS_NONE`].
+pub(super) const SIGNS_DOT: u8 = 2;
+
+/// The rule for this frame's cache (see [`SIGNS_NONE`]).
+pub(super) fn signs_of(cache: &crate::cache::JointCache, k: usize) -> u8 {
+    if k == 1 || cache.dq_sign_free {
+        SIGNS_NONE
+    } else if !cache.hemispheres.is_empty() {
+        SIGNS_TABLE
+    } else {
+        SIGNS_DOT
+    }
+}
+
+/// Influence `k`'s weight at `w` with its hemisphere sign folded in, in
+/// lane 0 (see [`SIGNS_NONE`]): `q0` and `q` the first influence's and
+/// this one's rotations, `row` the table's row of the first joint, `j`
+/// this joint.
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA; `w` is readable; with [`SIGNS_TABLE`], `row`
+/// points at the first joint's row of `JointCache::hemispheres` and `j` is
+/// below its length.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn aligned_weight<const SIGNS: u8>(
+    w: *const f32,
+    q0: __m128,
+    q: __m128,
+    row: *const f32,
+    j: usize,
+) -> __m128 {
+    // SAFETY: the caller's.
+    unsafe {
+        let w = _mm_load_ss(w);
+        match SIGNS {
+            SIGNS_TABLE => _mm_xor_ps(w, _mm_load_ss(row.add(j))),
+            SIGNS_DOT => signed_weight(q0, q, w),
+            _ => w,
+        }
+    }
+}
+
+/// `w` with the sign of `a · b` folded in, in lane 0: `−w` where the two
+/// quaternions are in opposite hemispheres (the DQS and `cor` blends'
+/// test), `w` otherwise; the other lanes are not meaningful. A product and
+/// two adds: `dpps` is several micro-ops on the CPUs measured (it held
+/// the per-vertex DQS kernel on random weights to half its sign-free
+/// speed).
+///
+/// # Safety
+/// The CPU runs AVX2 and FMA.
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn signed_weight(a: __m128, b: __m128, w: __m128) -> __m128 {
+    let p = _mm_mul_ps(a, b);
+    let s = _mm_add_ps(p, _mm_movehl_ps(p, p));
+    let d = _mm_add_ss(s, _mm_shuffle_ps::<0b01>(s, s));
+    _mm_xor_ps(w, _mm_and_ps(d, _mm_set1_ps(SIGN)))
+}
+
 /// `|q|²` of eight quaternions (SoA xyzw).
 ///
 /// # Safety

@@ -6,9 +6,9 @@
 use std::arch::x86_64::*;
 
 use super::simd::{
-    PREFETCH_AHEAD, Rows8, SIGN, load_batch, normalize_soa, normalize_soa_signed, prefetch_lines,
-    prefetch_rows, quat_len2, quat_rotate_scaled_soa, store_batch, store3, transpose4_in_halves,
-    transpose8,
+    PREFETCH_AHEAD, Rows8, SIGN, SIGNS_DOT, SIGNS_NONE, SIGNS_TABLE, aligned_weight, load_batch,
+    normalize_soa, normalize_soa_signed, prefetch_lines, prefetch_rows, quat_len2,
+    quat_rotate_scaled_soa, signs_of, store_batch, store3, transpose4_in_halves, transpose8,
 };
 use crate::cache::{JointCache, LineMat4};
 use crate::kernels::{Out, Rows};
@@ -453,10 +453,10 @@ pub(crate) unsafe fn dqs_k_for<const K: usize>(
     }
     // SAFETY: forwarded contract.
     unsafe {
-        if K == 1 || cache.dq_sign_free {
-            dqs_k::<K, false>(cache, rows, start, end, out)
-        } else {
-            dqs_k::<K, true>(cache, rows, start, end, out)
+        match signs_of(cache, K) {
+            SIGNS_NONE => dqs_k::<K, SIGNS_NONE>(cache, rows, start, end, out),
+            SIGNS_TABLE => dqs_k::<K, SIGNS_TABLE>(cache, rows, start, end, out),
+            _ => dqs_k::<K, SIGNS_DOT>(cache, rows, start, end, out),
         }
     }
 }
@@ -471,7 +471,7 @@ pub(crate) unsafe fn dqs_k_for<const K: usize>(
 /// holds the dual quaternions (`prepare_dqs`).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
+pub(super) unsafe fn dqs_k<const K: usize, const SIGNS: u8>(
     cache: &JointCache,
     rows: &Rows,
     start: usize,
@@ -479,10 +479,11 @@ pub(super) unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
     out: &Out,
 ) {
     assert!(rows.stride == K && end <= rows.positions.len() && rows.joints.len() >= end * K);
+    let n = cache.dq.len();
+    assert!(SIGNS != SIGNS_TABLE || cache.hemispheres.len() == n * n);
     let dqs = cache.dq.as_ptr() as *const f32;
     let jrow = rows.joints.as_ptr();
     let wrow = rows.weights.as_ptr();
-    let sign = _mm_set1_ps(SIGN);
     let identity = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
     let mut blended = Rows8([identity; 8]);
     let mut scratch = Rows8([[0.0; 8]; 8]);
@@ -499,23 +500,18 @@ pub(super) unsafe fn dqs_k<const K: usize, const SIGNED: bool>(
                 debug_assert!(j0 < cache.dq.len());
                 let q0 = _mm256_loadu_ps(dqs.add(j0 * 8));
                 let mut acc = _mm256_mul_ps(_mm256_broadcast_ss(&*wrow.add(v * K)), q0);
+                let row = cache.hemispheres.as_ptr().wrapping_add(j0 * n);
                 for k in 1..K {
                     let j = *jrow.add(v * K + k) as usize;
                     debug_assert!(j < cache.dq.len());
                     let q = _mm256_loadu_ps(dqs.add(j * 8));
-                    let w = if SIGNED {
-                        let d = _mm_dp_ps::<0xFF>(
-                            _mm256_castps256_ps128(q0),
-                            _mm256_castps256_ps128(q),
-                        );
-                        let w = _mm_xor_ps(
-                            _mm_broadcast_ss(&*wrow.add(v * K + k)),
-                            _mm_and_ps(d, sign),
-                        );
-                        _mm256_broadcastss_ps(w)
-                    } else {
-                        _mm256_broadcast_ss(&*wrow.add(v * K + k))
-                    };
+                    let w = _mm256_broadcastss_ps(aligned_weight::<SIGNS>(
+                        wrow.add(v * K + k),
+                        _mm256_castps256_ps128(q0),
+                        _mm256_castps256_ps128(q),
+                        row,
+                        j,
+                    ));
                     acc = _mm256_fmadd_ps(w, q, acc);
                 }
                 _mm256_store_ps(blended.0[i].as_mut_ptr(), acc);
