@@ -403,7 +403,7 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
     );
     done_tx.send_replace(Some(last));
     // Each watcher's last frame is the poster's last, soon after it was
-    // posted, and each saw most frames: a stuck viewer next to them would
+    // posted, and each saw many frames: a stuck viewer next to them would
     // otherwise have held them at the few frames its buffers took.
     for (name, task) in [("B", b_task), ("C", c_task)] {
         let (got, at) = task.await.unwrap();
@@ -412,8 +412,12 @@ async fn a_poster_on_one_replica_reaches_viewers_on_the_others() {
             "{name}: {got} of {frames} frames, the last equal to the poster's, {lag:?} after it was posted"
         );
         assert!(lag < Duration::from_secs(1), "{name} lagged {lag:?}");
+        // A third: a reader that falls behind skips frames by design
+        // (latest wins), and with the whole `it` binary on two cores one
+        // saw under 270 of 300 once; held by the stuck viewer it would see
+        // about what that viewer's buffers took (12).
         assert!(
-            got >= frames * 9 / 10,
+            got >= frames / 3,
             "{name} saw only {got} of {frames} frames"
         );
     }
