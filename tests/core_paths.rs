@@ -200,24 +200,31 @@ fn every_path_equals_the_reference_on_every_mesh_kind() {
 /// DQS and `cor` on frames that need the hemisphere test, per vertex, on
 /// skeletons below and above `SIGN_TABLE_JOINTS` (the frame's table of
 /// antipodal pairs, and the dot product per influence without it),
-/// against the reference, positions and normals, one thread and many.
+/// against the reference, positions and normals, one thread and many
+/// (the meshes are past the parallel threshold). One workspace serves two
+/// meshes of the same skeleton with different pairs in turn, and then the
+/// first again, so that a sign left in the table by another mesh or frame
+/// would show.
 #[test]
 fn both_hemisphere_rules_equal_the_reference() {
+    use skinwire::skin::PARALLEL_THRESHOLD;
     use skinwire::skin::cache::SIGN_TABLE_JOINTS;
     for joints in [SIGN_TABLE_JOINTS / 2, SIGN_TABLE_JOINTS + 72] {
-        let mesh = with_some_centers(MeshKind::Random.build(20_011, joints, 4).unwrap());
-        let pose = common::pose_each(&mesh, |j| {
-            let mut rng = skinwire::procedural::SplitMix(900 + j as u64);
-            let axis = glam::Vec3::new(rng.signed(), rng.signed(), rng.signed())
-                .normalize_or(glam::Vec3::Y);
-            skinwire::skin::pose::RawJointPose {
-                delta_rotation: Some(glam::Quat::from_axis_angle(axis, 2.5).to_array()),
-                ..Default::default()
-            }
-        });
-        let diag = reference::bbox_diagonal(mesh.positions());
+        let meshes = [2 * PARALLEL_THRESHOLD + 11, PARALLEL_THRESHOLD + 4_001]
+            .map(|n| with_some_centers(MeshKind::Random.build(n, joints, 4).unwrap()));
+        assert!(meshes[0].skeleton() == meshes[1].skeleton());
+        let pose = |seed: u64| {
+            common::pose_each(&meshes[0], |j| {
+                let mut rng = skinwire::procedural::SplitMix(seed + j as u64);
+                let axis = glam::Vec3::new(rng.signed(), rng.signed(), rng.signed())
+                    .normalize_or(glam::Vec3::Y);
+                skinwire::skin::pose::RawJointPose {
+                    delta_rotation: Some(glam::Quat::from_axis_angle(axis, 2.5).to_array()),
+                    ..Default::default()
+                }
+            })
+        };
         for method in [Method::Dqs, Method::Cor] {
-            let want = reference::deform(&mesh, &pose, method, true).unwrap();
             for backend in backends() {
                 let mut frames = Vec::new();
                 for threads in [Threads::Single, Threads::Auto] {
@@ -226,29 +233,37 @@ fn both_hemisphere_rules_equal_the_reference() {
                         backend,
                         path: Some(LbsPath::PerVertex),
                     };
-                    let mut cache = JointCache::new(mesh.skeleton());
-                    let mut frame = Frame::new(mesh.vertex_count(), true);
-                    deform_with(&mesh, &pose, method, &mut cache, &mut frame, options).unwrap();
-                    let label = format!(
-                        "{joints} joints {} {} {threads:?}",
-                        method.kind().as_str(),
-                        backend.as_str()
-                    );
-                    assert!(!cache.sign_free(), "{label}: the pose needs no sign test");
-                    let dp = max_dist(frame.positions(), &want.positions) / diag;
-                    let dn = max_dist(frame.normals().unwrap(), want.normals.as_ref().unwrap());
-                    assert!(
-                        dp < 1e-5 && dn < 1e-4,
-                        "{label}: positions {dp:e}, normals {dn:e}"
-                    );
-                    frames.push((
-                        frame.positions().to_vec(),
-                        frame.normals().unwrap().to_vec(),
-                    ));
+                    let mut cache = JointCache::new(meshes[0].skeleton());
+                    for (round, (m, seed)) in
+                        [(0, 900), (1, 2_000), (0, 3_100)].into_iter().enumerate()
+                    {
+                        let (mesh, pose) = (&meshes[m], pose(seed));
+                        let want = reference::deform(mesh, &pose, method, true).unwrap();
+                        let diag = reference::bbox_diagonal(mesh.positions());
+                        let mut frame = Frame::new(mesh.vertex_count(), true);
+                        deform_with(mesh, &pose, method, &mut cache, &mut frame, options).unwrap();
+                        let label = format!(
+                            "{joints} joints {} {} {threads:?} round {round}",
+                            method.kind().as_str(),
+                            backend.as_str()
+                        );
+                        assert!(!cache.sign_free(), "{label}: the pose needs no sign test");
+                        let dp = max_dist(frame.positions(), &want.positions) / diag;
+                        let dn = max_dist(frame.normals().unwrap(), want.normals.as_ref().unwrap());
+                        assert!(
+                            dp < 1e-5 && dn < 1e-4,
+                            "{label}: positions {dp:e}, normals {dn:e}"
+                        );
+                        frames.push((
+                            frame.positions().to_vec(),
+                            frame.normals().unwrap().to_vec(),
+                        ));
+                    }
                 }
+                let (one, many) = frames.split_at(frames.len() / 2);
                 assert!(
-                    frames[0] == frames[1],
-                    "{joints} joints: threads change the frame"
+                    one == many,
+                    "{joints} joints {backend:?}: threads change the frames"
                 );
             }
         }

@@ -277,6 +277,34 @@ fn single_influence_dqs_and_lbs_equal_rigid() {
 fn error_paths_are_typed() {
     let mesh = cylinder_arm(ArmSpec::default()).unwrap();
     let skel = mesh.skeleton();
+    // Influences built for a larger skeleton than the mesh's: the kernels
+    // read joints unchecked, so the mesh refuses them (in the fixed rows,
+    // and past them in a vertex of six influences).
+    let twelve = bench_mesh(4, 12, 1).unwrap().skeleton().clone();
+    let past = twelve.len() + 2;
+    for lists in [
+        vec![vec![(0, 0.5), (past, 0.5)]],
+        vec![vec![
+            (0, 0.3),
+            (1, 0.25),
+            (2, 0.2),
+            (3, 0.15),
+            (4, 0.06),
+            (past, 0.04),
+        ]],
+    ] {
+        let wide = Influences::from_lists(past + 1, &lists).unwrap();
+        match SkinnedMesh::new(twelve.clone(), vec![[0.0; 3]], None, wide) {
+            Err(SkinError::InfluenceJointOutOfRange {
+                vertex: 0,
+                joint,
+                count,
+            }) => {
+                assert_eq!((joint, count), (past, twelve.len()));
+            }
+            other => panic!("a joint past the skeleton gave {:?}", other.map(|_| ())),
+        }
+    }
     let mut pose = Pose::for_skeleton(skel);
     let nan = RawJointPose {
         rotation: Some([f32::NAN, 0.0, 0.0, 1.0]),

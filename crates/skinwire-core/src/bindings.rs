@@ -227,6 +227,27 @@ impl Influences {
         (&self.joints, &self.weights)
     }
 
+    /// The first vertex with a joint at or past `count`, and that joint:
+    /// `SkinnedMesh` refuses influences built for a larger skeleton than
+    /// its own, so that the kernels' unchecked joint reads stay in range.
+    pub(crate) fn joint_past(&self, count: usize) -> Option<(usize, usize)> {
+        let fixed = self
+            .joints
+            .iter()
+            .position(|&j| j as usize >= count)
+            .map(|i| (i / self.stride.max(1), self.joints[i] as usize));
+        let wide = || {
+            self.wide_vertices.iter().enumerate().find_map(|(i, &v)| {
+                self.wide(i)
+                    .0
+                    .iter()
+                    .find(|&&j| j as usize >= count)
+                    .map(|&j| (v as usize, j as usize))
+            })
+        };
+        fixed.or_else(wide)
+    }
+
     /// Distinct `(first joint, other joint)` pairs of the fixed rows: the only
     /// pairs whose dual quaternions DQS ever compares.
     pub(crate) fn pairs(&self) -> &[(u16, u16)] {

@@ -79,9 +79,11 @@ pub struct JointCache {
     /// On frames that are not sign-free, for skeletons of at most
     /// [`SIGN_TABLE_JOINTS`] joints: `hemispheres[a · n + b]` is `-0.0` where
     /// joints `a` and `b`'s rotations are antipodal, `0.0` where not, for
-    /// every pair the mesh blends (`Influences::pairs`; other entries are
-    /// stale and never read). The per-vertex kernels fold it into the
-    /// weight with one XOR instead of a dot product per influence.
+    /// every pair the mesh blends in either order (`Influences::pairs`;
+    /// other entries are stale and never read; on sign-free frames none
+    /// is). Empty above that size. The per-vertex kernels fold
+    /// it into the weight with one XOR instead of a dot product per
+    /// influence.
     pub(crate) hemispheres: Vec<f32>,
     pub(crate) blend: Vec<BlendJoint>,
     /// The morph pass's arrays (`morph`), sized on the first morphed frame.
@@ -98,6 +100,8 @@ impl JointCache {
             normal: vec![Mat3A::IDENTITY; n],
             dq: vec![DualQuat::default(); n],
             stretch: vec![Mat3::IDENTITY; n],
+            // Sized with the cache, not on the first frame that needs it:
+            // that frame can come at any time, and a frame allocates nothing.
             hemispheres: if n <= SIGN_TABLE_JOINTS {
                 vec![0.0; n * n]
             } else {
@@ -225,15 +229,22 @@ impl JointCache {
                 dq.dual = -dq.dual;
             }
         }
+        let antipodal =
+            |dq: &[DualQuat], a: u16, b: u16| dq[a as usize].real.dot(dq[b as usize].real) < 0.0;
+        // `>= 0` rather than "not antipodal", so that a NaN is not sign-free.
+        self.dq_sign_free = pairs
+            .iter()
+            .all(|&(a, b)| self.dq[a as usize].real.dot(self.dq[b as usize].real) >= 0.0);
         let n = self.dq.len();
-        let table = !self.hemispheres.is_empty();
-        self.dq_sign_free = true;
-        for &(a, b) in pairs {
-            let (a, b) = (a as usize, b as usize);
-            let antipodal = self.dq[a].real.dot(self.dq[b].real) < 0.0;
-            self.dq_sign_free &= !antipodal;
-            if table {
-                self.hemispheres[a * n + b] = if antipodal { -0.0 } else { 0.0 };
+        if !self.dq_sign_free && self.hemispheres.len() == n * n {
+            // Both orders of a pair, so that a row whose first joint
+            // differs from the mesh's (the morph pass's gathered rows)
+            // reads this frame's sign too.
+            for &(a, b) in pairs {
+                let sign = if antipodal(&self.dq, a, b) { -0.0 } else { 0.0 };
+                let (a, b) = (a as usize, b as usize);
+                self.hemispheres[a * n + b] = sign;
+                self.hemispheres[b * n + a] = sign;
             }
         }
         Ok(())

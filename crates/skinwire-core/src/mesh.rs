@@ -83,6 +83,13 @@ impl SkinnedMesh {
                 expected: n,
             });
         }
+        if let Some((vertex, joint)) = influences.joint_past(skeleton.len()) {
+            return Err(SkinError::InfluenceJointOutOfRange {
+                vertex,
+                joint,
+                count: skeleton.len(),
+            });
+        }
         if let Some(v) = positions
             .iter()
             .position(|p| !Vec3::from_array(*p).is_finite())
